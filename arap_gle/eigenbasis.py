@@ -1,0 +1,76 @@
+"""Laplace–Beltrami eigenbases ``A φ = λ M φ`` (``M``-orthonormal), cached on disk."""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from .cache import disk_load, disk_save, memo
+
+__all__ = ["eigenbasis"]
+
+
+def _progress_printer(mesh, r):
+    t0 = time.perf_counter()
+
+    def report(done, total):
+        sys.stderr.write(f"\r[arap-gle] eigenbasis of {mesh.name} (n={mesh.n}): {done}/{total} pairs, "
+                         f"{time.perf_counter() - t0:.1f} s")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+    return report
+
+
+def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
+    """The ``r`` smallest generalised eigenpairs of ``A φ = λ M φ``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    r : int
+        Number of pairs, ``1 ≤ r ≤ n``.
+    cache : bool
+        Keep the result on disk (``$ARAP_GLE_CACHE``, default ``~/.cache/arap-gle``),
+        keyed by the mesh's content and ``r``; a later call (any process) is a load. A
+        cached basis with more pairs also serves a smaller ``r``.
+    progress : bool
+        Print progress to stderr while solving.
+
+    Returns
+    -------
+    lam : (r,) ascending eigenvalues (one zero per connected component).
+    Phi : (n, r) eigenvectors, ``Phiᵀ M Phi = I``.
+
+    Raises
+    ------
+    ValueError
+        ``r`` out of range.
+    RuntimeError
+        The eigen-solver did not converge.
+    """
+    from solvers.eigen import smallest_eigenpairs
+
+    r = int(r)
+    if not 1 <= r <= mesh.n:
+        raise ValueError(f"eigenbasis: r must be between 1 and n = {mesh.n} (the number of vertices), got {r}")
+
+    def compute():
+        key = {"mesh": mesh.content_hash, "r": r, "v": 1}
+        if cache:
+            hit = disk_load("eigenbasis", key)
+            if hit is not None and hit["Phi"].shape == (mesh.n, r):
+                return hit["lam"], hit["Phi"]
+        lam, Phi = smallest_eigenpairs(mesh.A, mesh.M, r,
+                                       progress=_progress_printer(mesh, r) if progress else None)
+        lam, Phi = np.asarray(lam, dtype=np.float64), np.asarray(Phi, dtype=np.float64)
+        if cache:
+            disk_save("eigenbasis", key, {"lam": lam, "Phi": Phi})
+        return lam, Phi
+
+    # in memory: a larger basis already computed for this mesh serves smaller r
+    for k, v in list(mesh.cache.items()):
+        if isinstance(k, tuple) and k[0] == "eigenbasis" and k[1] >= r:
+            return v[0][:r], v[1][:, :r]
+    return memo(mesh, ("eigenbasis", r), compute, limit=2)

@@ -1,0 +1,147 @@
+"""The GLE solve (paper eq. 2, corrected for the null space: NOTES.md §2).
+
+For one coordinate at a time, GLE minimises ``Σ_i w_i (f(p_i) − d_i)² + γ Σ_k μ_k c_k²``;
+its minimiser is ``f = K[:, H] a + N b`` with
+
+    [ γW + K_HH   N_H ] [a]   [D]
+    [ N_Hᵀ         0  ] [b] = [0],        W = diag(1/w_i).
+
+With ``null_space=False`` the paper's own system ``(γW + K_HH) a = D``, ``f = K[:, H] a``
+is solved instead; it forbids the unpenalised functions (for Laplacian kernels: it
+forces a zero-mean displacement) and is kept only to compare with the paper.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.linalg as sla
+
+from .errors import HandleError
+from .handles import check_weights
+
+__all__ = ["gle_solve", "GLEProblem"]
+
+
+def _check_H(kernel, handles):
+    H = np.asarray(handles)
+    if H.ndim != 1 or H.size == 0:
+        raise HandleError(f"handles must be a non-empty 1-D array of vertex indices, got shape {H.shape}")
+    if not np.issubdtype(H.dtype, np.integer):
+        raise HandleError(f"handle indices must be integers, got dtype {H.dtype}")
+    H = H.astype(np.int64)
+    bad = np.flatnonzero((H < 0) | (H >= kernel.n))
+    if bad.size:
+        raise HandleError(f"handle index out of range (n = {kernel.n}): handle #{int(bad[0])} is {int(H[bad[0]])}")
+    u, c = np.unique(H, return_counts=True)
+    if np.any(c > 1):
+        raise HandleError(f"vertex {int(u[c > 1][0])} appears twice among the handles")
+    return H
+
+
+class GLEProblem:
+    """The GLE system for one kernel and one handle set, factored once.
+
+    ``solve(D)`` is then O(l² + n·l) (or O(n·r) for spectral kernels): changing the
+    targets re-solves without new kernel columns. A new kernel (e.g. new penalties of the
+    same eigenbasis) needs a new problem, which costs only ``kernel.block(H)``.
+
+    Parameters
+    ----------
+    kernel : a kernel (see :mod:`arap_gle.kernels`)
+    handles : (l,) int array, distinct vertex indices
+    gamma : float ≥ 0
+    weights : (l,) positive, optional
+    null_space : bool
+        Use the augmented system (default) or the paper's plain one.
+    """
+
+    def __init__(self, kernel, handles, gamma=0.0, weights=None, null_space=True):
+        H = _check_H(kernel, handles)
+        gamma = float(gamma)
+        if not (np.isfinite(gamma) and gamma >= 0):
+            raise ValueError(f"gamma must be a finite number >= 0, got {gamma}")
+        w = check_weights(weights, H.size)
+        self.kernel, self.H, self.gamma, self.w = kernel, H, gamma, w
+        N = kernel.null_space if null_space else np.zeros((kernel.n, 0))
+        if N.shape[1] and kernel.mesh is not None:
+            kernel.mesh.require_pinned(H, "GLE with unpenalised constants")
+        self.N = N
+        l, k0 = H.size, N.shape[1]
+        S = np.zeros((l + k0, l + k0))
+        S[:l, :l] = kernel.block(H) + np.diag(gamma / w)
+        S[:l, l:] = N[H]
+        S[l:, :l] = N[H].T
+        self.system = S
+        self.l, self.k0 = l, k0
+        try:
+            self._lu = sla.lu_factor(S, check_finite=True)
+            ok = np.all(np.isfinite(self._lu[0])) and np.min(np.abs(np.diag(self._lu[0]))) > 1e-13 * max(np.abs(S).max(), 1e-300)
+        except (sla.LinAlgError, ValueError):
+            ok = False
+        if not ok:
+            # e.g. hard constraints (γ = 0) on more handles than a truncated basis can fit
+            warnings.warn("GLE system is singular (more independent constraints than the kernel "
+                          "can satisfy, e.g. gamma = 0 with a truncated basis); using least squares",
+                          RuntimeWarning, stacklevel=2)
+            self._lu = None
+
+    def coefficients(self, D):
+        """``(a, b)`` for displacements ``D`` (l, k)."""
+        D = np.asarray(D, dtype=np.float64)
+        if D.ndim != 2 or D.shape[0] != self.l:
+            raise HandleError(f"displacements must have shape ({self.l}, k), got {D.shape}")
+        rhs = np.zeros((self.l + self.k0, D.shape[1]))
+        rhs[: self.l] = D
+        if self._lu is not None:
+            x = sla.lu_solve(self._lu, rhs)
+        else:
+            x = np.linalg.lstsq(self.system, rhs, rcond=None)[0]
+        return x[: self.l], x[self.l:]
+
+    def solve(self, D):
+        """(n, k) displacement field ``f = K[:, H] a + N b``."""
+        a, b = self.coefficients(D)
+        f = self.kernel.apply(self.H, a)
+        if self.k0:
+            f = f + self.N @ b
+        return f
+
+
+def gle_solve(kernel, handles, displacements, gamma=0.0, weights=None, null_space=True):
+    """Generalized Linear Editing: spread handle displacements by a kernel.
+
+    Parameters
+    ----------
+    kernel : kernel object (:class:`~arap_gle.SpectralKernel`, :class:`~arap_gle.ExactKernel`, ...)
+    handles : (l,) array_like of int, distinct vertex indices
+    displacements : (l, 3) array_like: ``D = targets − V_H``
+    gamma : float ≥ 0
+        0 gives hard constraints.
+    weights : (l,) array_like, optional
+        Handle weights ``w_i`` (``W = diag(1/w_i)``).
+    null_space : bool, default True
+        Augmented system of NOTES.md §2 (right) or the paper's plain eq. (2) (kept to compare).
+
+    Returns
+    -------
+    f : (n, 3) displacement field; the edited positions are ``V + f``.
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> K = arap_gle.ExactKernel(mesh, "bilaplacian")
+    >>> H = np.array([mesh.V[:, 2].argmin(), mesh.V[:, 2].argmax()])
+    >>> f = arap_gle.gle_solve(K, H, [[0, 0, 0], [0, 0, 1.0]])
+    >>> U = arap_gle.naive_laplacian(mesh, H, mesh.V[H] + [[0, 0, 0], [0, 0, 1.0]])
+    >>> bool(np.allclose(mesh.V + f, U))
+    True
+    """
+    D = np.asarray(displacements, dtype=np.float64)
+    H = np.asarray(handles)
+    if D.shape != (H.size, 3):
+        raise HandleError(f"displacements must have shape ({H.size}, 3), got {D.shape}")
+    if not np.all(np.isfinite(D)):
+        raise HandleError("displacements must be finite")
+    return GLEProblem(kernel, H, gamma, weights, null_space).solve(D)

@@ -1,0 +1,95 @@
+"""Validation of handle sets, targets and handle weights (one convention for every method).
+
+``handles`` is a 1-D array of ``l`` vertex indices and ``targets`` an ``l × 3`` array of
+positions. A vertex listed twice with the same target counts once; with different
+targets it is an error.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import HandleError
+
+__all__ = ["check_handles", "check_weights"]
+
+
+def check_handles(mesh, handles, targets):
+    """Validate and normalise a handle set.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    handles : (l,) array_like of int
+    targets : (l, 3) array_like of float
+
+    Returns
+    -------
+    H : (l',) int64 array, duplicates (with equal targets) removed, order of first
+        appearance kept.
+    C : (l', 3) float64 array of targets.
+
+    Raises
+    ------
+    HandleError
+        Empty handle set, non-integer or out-of-range indices, targets of the wrong
+        shape or not finite, a vertex repeated with conflicting targets.
+    """
+    H = np.asarray(handles)
+    if H.ndim != 1:
+        raise HandleError(f"handles must be a 1-D array of vertex indices, got shape {H.shape}")
+    if H.size == 0:
+        raise HandleError("no handles: at least one handle vertex is needed")
+    if not np.issubdtype(H.dtype, np.integer):
+        if np.issubdtype(H.dtype, np.floating) and np.all(np.isfinite(H)) and np.all(H == np.round(H)):
+            H = H.astype(np.int64)
+        else:
+            raise HandleError(f"handle indices must be integers, got dtype {H.dtype}")
+    H = H.astype(np.int64)
+    bad = np.flatnonzero((H < 0) | (H >= mesh.n))
+    if bad.size:
+        raise HandleError(
+            f"handle index out of range (mesh has {mesh.n} vertices): "
+            f"handle #{int(bad[0])} is vertex {int(H[bad[0]])}" + (f" ({bad.size} in all)" if bad.size > 1 else ""))
+    C = np.asarray(targets)
+    if C.shape != (H.size, 3):
+        raise HandleError(f"targets must be an array of shape ({H.size}, 3) (one row per handle), "
+                          f"got shape {C.shape}")
+    try:
+        C = C.astype(np.float64)
+    except (TypeError, ValueError) as exc:
+        raise HandleError(f"targets must be numbers: {exc}") from exc
+    bad = np.flatnonzero(~np.isfinite(C).all(axis=1))
+    if bad.size:
+        raise HandleError(f"non-finite target for handle #{int(bad[0])} (vertex {int(H[bad[0]])}): "
+                          f"{C[bad[0]].tolist()}")
+    uniq, first, inv = np.unique(H, return_index=True, return_inverse=True)
+    if uniq.size != H.size:
+        conflict = np.flatnonzero(np.abs(C - C[first][inv]).max(axis=1) > 0)
+        if conflict.size:
+            k = int(conflict[0])
+            v = int(H[k])
+            raise HandleError(
+                f"vertex {v} is a handle twice with conflicting targets: "
+                f"{C[first[inv[k]]].tolist()} and {C[k].tolist()}")
+        keep = np.sort(first)
+        H, C = H[keep], C[keep]
+    return H, np.ascontiguousarray(C)
+
+
+def check_weights(weights, l: int):
+    """Validate handle weights ``w_i`` (``None`` → all ones); returns an (l,) float64 array.
+
+    Raises
+    ------
+    HandleError
+        Wrong length, non-finite or non-positive weights.
+    """
+    if weights is None:
+        return np.ones(l)
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (l,):
+        raise HandleError(f"weights must have shape ({l},) (one per handle), got {w.shape}")
+    bad = np.flatnonzero(~(np.isfinite(w) & (w > 0)))
+    if bad.size:
+        raise HandleError(f"weights must be positive and finite: weight #{int(bad[0])} is {w[bad[0]]}")
+    return w

@@ -1,0 +1,218 @@
+"""GLE kernels ``K = Σ_i e_i e_iᵀ / μ_i`` (paper §5–6; NOTES.md §1–3).
+
+The kernel protocol, all that :func:`~arap_gle.gle.gle_solve`, the editor and later
+bases need, is four members:
+
+- ``columns(H)`` → (n, l) ``K[:, H]``;
+- ``block(H)`` → (l, l) ``K[H, H]``;
+- ``apply(H, a)`` → (n, k) ``K[:, H] @ a`` (may avoid forming the columns: spectral
+  kernels compute ``Φ (diag(1/μ) (Φ_Hᵀ a))`` in O(n·r));
+- ``null_space`` → (n, k0) the unpenalised functions ``N`` (``μ = 0``), empty when none.
+
+Kernels also carry ``n`` and ``mesh`` (``None`` for kernels on a bare basis).
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from .poisson import poisson_solver
+
+__all__ = ["Kernel", "SpectralKernel", "ExactKernel", "BasisKernel", "spectral_penalty"]
+
+
+class Kernel:
+    """Base class with the default ``block`` and ``apply`` from ``columns``."""
+
+    mesh = None
+    n: int
+
+    @property
+    def null_space(self) -> np.ndarray:
+        return np.zeros((self.n, 0))
+
+    def columns(self, H) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def block(self, H) -> np.ndarray:
+        H = np.asarray(H, dtype=np.int64)
+        return self.columns(H)[H]
+
+    def apply(self, H, a) -> np.ndarray:
+        return self.columns(H) @ a
+
+
+class BasisKernel(Kernel):
+    """``K = E diag(1/μ) Eᵀ`` for an explicit basis ``E`` (n × k) and penalties ``μ ≥ 0``;
+    columns with ``μ = 0`` form the null space. Orthonormal in whatever inner product the
+    caller chose (``M`` for eigenbases, Euclidean for the paper's wavelets).
+
+    Parameters
+    ----------
+    E : (n, k) array
+    mu : (k,) array of penalties ``μ ≥ 0`` (``inf`` drops a column).
+    mesh : Mesh, optional
+    """
+
+    def __init__(self, E, mu, mesh=None):
+        E = np.asarray(E, dtype=np.float64)
+        mu = np.asarray(mu, dtype=np.float64).ravel()
+        if E.ndim != 2 or mu.shape != (E.shape[1],):
+            raise ValueError(f"basis of shape {E.shape} needs one penalty per column, got {mu.shape}")
+        if np.any(np.isnan(mu)) or np.any(mu < 0):
+            raise ValueError("penalties must be >= 0 (use inf to drop a basis function)")
+        self.mesh, self.n = mesh, E.shape[0]
+        self.E, self.mu = E, mu
+        zero = mu == 0
+        self._N = E[:, zero]
+        keep = (~zero) & np.isfinite(mu)
+        self._Ek = E[:, keep]
+        self._inv = 1.0 / mu[keep]
+
+    @property
+    def null_space(self):
+        return self._N
+
+    def with_penalty(self, mu):
+        """The same basis with new penalties: no eigen-solve, no kernel columns."""
+        return BasisKernel(self.E, mu, self.mesh)
+
+    def columns(self, H):
+        H = np.asarray(H, dtype=np.int64)
+        return self._Ek @ (self._inv[:, None] * self._Ek[H].T)
+
+    def block(self, H):
+        EH = self._Ek[np.asarray(H, dtype=np.int64)]
+        return (EH * self._inv) @ EH.T
+
+    def apply(self, H, a):
+        EH = self._Ek[np.asarray(H, dtype=np.int64)]
+        return self._Ek @ (self._inv[:, None] * (EH.T @ a))
+
+
+def spectral_penalty(lam, penalty):
+    """Penalties ``μ`` from eigenvalues ``λ`` (NOTES.md §1).
+
+    ``penalty``: ``"gradient"`` (μ = λ), ``"bilaplacian"`` (μ = λ²), ``("power", k)``
+    (μ = λ^k), an array of ``len(lam)`` values, or a callable of ``λ``. Eigenvalues below
+    ``1e-9·max λ`` are the constants of the components and get μ = 0 for the power laws.
+    """
+    lam = np.asarray(lam, dtype=np.float64)
+    zero = lam <= 1e-9 * max(float(lam.max(initial=0.0)), 1e-300)
+    lam0 = np.where(zero, 0.0, lam)
+    if isinstance(penalty, str):
+        if penalty == "gradient":
+            return lam0.copy()
+        if penalty == "bilaplacian":
+            return lam0**2
+        raise ValueError(f"unknown penalty {penalty!r}; expected 'gradient', 'bilaplacian', "
+                         "('power', k), an array or a function of lambda")
+    if isinstance(penalty, (tuple, list)) and len(penalty) == 2 and penalty[0] == "power":
+        k = float(penalty[1])
+        if not k > 0:
+            raise ValueError(f"power penalty needs k > 0, got {k}")
+        return lam0**k
+    if callable(penalty):
+        mu = np.asarray(penalty(lam0), dtype=np.float64)
+    else:
+        mu = np.asarray(penalty, dtype=np.float64)
+    if mu.shape != lam.shape:
+        raise ValueError(f"penalty array must have {lam.size} values (one per eigenpair), got shape {mu.shape}")
+    if np.any(np.isnan(mu)) or np.any(mu < 0):
+        raise ValueError("penalties must be >= 0")
+    return mu
+
+
+class SpectralKernel(BasisKernel):
+    """Truncated Laplace–Beltrami eigenbasis kernel: the first ``r`` eigenpairs of
+    ``A φ = λ M φ`` (``M``-orthonormal) with penalties ``μ = penalty(λ)``.
+    Stores n×r, never n×n.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    r : int
+        Number of eigenpairs (``r ≤ n``).
+    penalty : str, tuple, array or callable
+        See :func:`spectral_penalty`.
+    eig : (lam, Phi), optional
+        Precomputed eigenpairs (otherwise :func:`~arap_gle.eigenbasis.eigenbasis`, cached).
+
+    Examples
+    --------
+    >>> import arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> K = arap_gle.SpectralKernel(mesh, 20, "bilaplacian", progress=False)
+    >>> K.null_space.shape
+    (162, 1)
+    """
+
+    def __init__(self, mesh, r, penalty="bilaplacian", eig=None, progress=True):
+        if eig is None:
+            from .eigenbasis import eigenbasis
+            eig = eigenbasis(mesh, r, progress=progress)
+        lam, Phi = eig
+        lam, Phi = np.asarray(lam)[:r], np.asarray(Phi)[:, :r]
+        self.lam, self.r, self.penalty = lam, r, penalty
+        super().__init__(Phi, spectral_penalty(lam, penalty), mesh)
+
+    def with_penalty(self, penalty):
+        """The same eigenpairs with other penalties (no eigen-solve)."""
+        return SpectralKernel(self.mesh, self.r, penalty, eig=(self.lam, self.E))
+
+
+class ExactKernel(Kernel):
+    """The untruncated gradient (``Σ_{λ>0} φφᵀ/λ``) or bi-Laplacian (``Σ φφᵀ/λ²``)
+    kernel through one factorisation of the grounded ``A`` per mesh (NOTES.md §3).
+
+    ``K₁ y = z`` with ``A z = (I − M N Nᵀ) y`` and ``Nᵀ M z = 0``; ``K₂ = K₁ M K₁``.
+    A column costs one (gradient) or two (bi-Laplacian) back-substitutions; columns are
+    kept per vertex (bounded memory), so regrouping handles reuses them.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    kind : {"gradient", "bilaplacian"}
+    max_cached_bytes : int
+        Memory for kept columns (default 256 MiB).
+    """
+
+    def __init__(self, mesh, kind="gradient", max_cached_bytes=2**28):
+        if kind not in ("gradient", "bilaplacian"):
+            raise ValueError(f"unknown exact kernel {kind!r}; expected 'gradient' or 'bilaplacian'")
+        self.mesh, self.n, self.kind = mesh, mesh.n, kind
+        self.solver = poisson_solver(mesh)
+        self._cols: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._max_cols = max(16, int(max_cached_bytes // (8 * mesh.n)))
+        self.columns_computed = 0  # back-substitution batches are observable in tests
+
+    @property
+    def null_space(self):
+        return self.mesh.null_space
+
+    def apply_full(self, Y):
+        """``K Y`` for any (n, k) ``Y`` (one or two solves per column)."""
+        s = self.solver
+        Z = s.solve(s.project_rhs(Y))
+        if self.kind == "bilaplacian":
+            Z = s.solve(s.project_rhs(self.mesh.mass[:, None] * Z))
+        return Z
+
+    def columns(self, H):
+        H = np.asarray(H, dtype=np.int64)
+        missing = [h for h in dict.fromkeys(H.tolist()) if h not in self._cols]
+        if missing:
+            Y = np.zeros((self.n, len(missing)))
+            Y[missing, np.arange(len(missing))] = 1.0
+            Z = self.apply_full(Y)
+            self.columns_computed += len(missing)
+            for i, h in enumerate(missing):
+                self._cols[h] = Z[:, i].copy()
+        out = np.empty((self.n, H.size))
+        for i, h in enumerate(H.tolist()):
+            out[:, i] = self._cols[h]
+            self._cols.move_to_end(h)
+        while len(self._cols) > max(self._max_cols, H.size):
+            self._cols.popitem(last=False)
+        return out

@@ -1,0 +1,46 @@
+"""The result object every iterative editing method returns."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["EditResult"]
+
+
+@dataclass
+class EditResult:
+    """Outcome of an editing solve.
+
+    Attributes
+    ----------
+    U : (n, 3) ndarray
+        Deformed positions.
+    energies : list of float
+        ARAP energy ``min_R E(U, R)`` after every iteration (one value for linear methods).
+    handle_residual : float
+        Largest distance of a handle vertex from its target.
+    iterations : int
+    converged : bool
+        Whether the stopping criterion (``tol``) was met.
+    reason : str
+        Why the iteration stopped, in words.
+    residuals : list of float
+        Handle residual after every iteration.
+    info : dict
+        Method-specific extras (e.g. accepted Anderson steps, timing).
+    """
+
+    U: np.ndarray
+    energies: list = field(default_factory=list)
+    handle_residual: float = 0.0
+    iterations: int = 0
+    converged: bool = False
+    reason: str = ""
+    residuals: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def energy(self) -> float:
+        """The last energy (NaN when there is none)."""
+        return self.energies[-1] if self.energies else float("nan")

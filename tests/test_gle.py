@@ -1,0 +1,142 @@
+"""GLE: the closed form reproduces the linear methods exactly with the null-space
+correction (NOTES.md §1–3); the paper's plain system does not."""
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import arap_gle as ag
+from arap_gle import ExactKernel, SpectralKernel, gle_solve
+from meshdata import max_planck, mesh
+
+
+def _full(m):
+    lam, Phi = sla.eigh(m.A.toarray(), m.M.toarray())
+    return lam, Phi
+
+
+def _handles(m, l, seed):
+    rng = np.random.default_rng(seed)
+    H = rng.choice(m.n, l, replace=False)
+    D = 0.05 * m.bbox_diagonal * rng.standard_normal((l, 3))
+    return H, D
+
+
+@pytest.fixture(scope="module")
+def knight_full():
+    m = mesh("decimated-knight.off")
+    return m, _full(m)
+
+
+@pytest.mark.parametrize("penalty, method", [("bilaplacian", ag.naive_laplacian),
+                                             ("gradient", ag.gradient_editing)])
+@pytest.mark.parametrize("gamma, weighted", [(0.0, False), (1e-3, False), (1e-2, True)])
+def test_full_spectrum_equals_linear_method(knight_full, penalty, method, gamma, weighted):
+    m, eig = knight_full
+    K = SpectralKernel(m, m.n, penalty, eig=eig)
+    assert K.null_space.shape == (m.n, 1)
+    H, D = _handles(m, 15, 1)
+    w = np.random.default_rng(2).uniform(0.3, 3.0, H.size) if weighted else None
+    f = gle_solve(K, H, D, gamma=gamma, weights=w)
+    U = method(m, H, m.V[H] + D, gamma=gamma, weights=w)
+    assert np.abs(m.V + f - U).max() <= 1e-9 * m.bbox_diagonal
+
+
+@pytest.mark.parametrize("name, l", [("decimated-max.obj", 40), ("armadillo.obj", 12)])
+@pytest.mark.parametrize("kind, method", [("bilaplacian", ag.naive_laplacian),
+                                          ("gradient", ag.gradient_editing)])
+def test_exact_kernel_equals_linear_method_at_scale(name, l, kind, method):
+    m = mesh(name)
+    K = ExactKernel(m, kind)
+    H, D = _handles(m, l, 5)
+    for gamma in (0.0, 1e-3 * m.bbox_diagonal**2):
+        f = gle_solve(K, H, D, gamma=gamma)
+        U = method(m, H, m.V[H] + D, gamma=gamma)
+        assert np.abs(m.V + f - U).max() <= 1e-9 * m.bbox_diagonal, gamma
+
+
+def test_exact_kernel_on_tutorial_401_targets():
+    m, H, bc = max_planck()
+    # 2371 handles: the hard bi-Laplacian solve through the kernel equals libigl's
+    K = ExactKernel(m, "bilaplacian")
+    import igl
+    f = gle_solve(K, H, bc - m.V[H])
+    ref = igl.harmonic(m.V, m.F, H, bc - m.V[H], 2)
+    assert np.abs(f - ref).max() <= 1e-8 * m.bbox_diagonal
+
+
+def test_paper_system_is_wrong_and_null_space_fixes_it():
+    m = ag.shapes.icosphere(3)
+    assert m.n == 642
+    eig = _full(m)
+    K = SpectralKernel(m, m.n, "bilaplacian", eig=eig)
+    H = np.array([m.V[:, 2].argmin(), m.V[:, 2].argmax()])
+    D = np.array([[0, 0, 0], [0, 0, 1.0]])
+    U = ag.naive_laplacian(m, H, m.V[H] + D, gamma=1e-3)
+    paper = m.V + gle_solve(K, H, D, gamma=1e-3, null_space=False)
+    ours = m.V + gle_solve(K, H, D, gamma=1e-3)
+    assert np.linalg.norm(paper - U, axis=1).max() == pytest.approx(0.66, abs=0.01)  # NOTES.md §2
+    assert np.abs(ours - U).max() <= 1e-9 * m.bbox_diagonal
+    # the paper's system forces a zero area-weighted mean displacement
+    assert np.abs(m.mass @ (paper - m.V)).max() < 1e-10
+
+
+@pytest.mark.parametrize("kernel", ["exact-gradient", "exact-bilaplacian", "spectral"])
+def test_single_handle_translates_rigidly(kernel):
+    m = mesh("decimated-knight.off")
+    K = (ExactKernel(m, kernel.split("-")[1]) if kernel.startswith("exact")
+         else SpectralKernel(m, 60, "bilaplacian", eig=tuple(a[..., :60] for a in _full(m))))
+    d = np.array([[0.1, -0.2, 0.3]])
+    f = gle_solve(K, [17], d, gamma=0.0)
+    assert np.abs(f - d).max() < 1e-10
+    f_paper = gle_solve(K, [17], d, gamma=0.0, null_space=False)
+    assert np.abs(f_paper - d).max() > 1e-2
+
+
+def test_two_components():
+    a = ag.shapes.icosphere(2)
+    m = ag.Mesh(np.vstack([a.V, a.V + [3, 0, 0]]), np.vstack([a.F, a.F + a.n]), name="two")
+    lam, Phi = _full(m)
+    assert np.sum(lam < 1e-9) == 2
+    K = SpectralKernel(m, m.n, "bilaplacian", eig=(lam, Phi))
+    assert K.null_space.shape[1] == 2
+    assert ExactKernel(m, "gradient").null_space.shape[1] == 2
+    with pytest.raises(ag.MeshError, match="component 1 has no handle"):
+        gle_solve(K, [0, 5], np.zeros((2, 3)))
+    with pytest.raises(ag.MeshError, match="component 1 has no handle"):
+        gle_solve(ExactKernel(m, "bilaplacian"), [0, 5], np.zeros((2, 3)))
+    H = np.array([0, 5, a.n + 3])
+    D = np.array([[0, 0, 0], [0, 0, 0.2], [0.1, 0, 0]])
+    f = gle_solve(ExactKernel(m, "bilaplacian"), H, D)
+    U = ag.naive_laplacian(m, H, m.V[H] + D)
+    assert np.abs(m.V + f - U).max() < 1e-10
+    # the second sphere has one handle: it translates rigidly
+    assert np.abs(f[a.n:] - D[2]).max() < 1e-10
+
+
+def test_penalty_forms_and_interactive_resolve(knight_full):
+    m, (lam, Phi) = knight_full
+    r = 80
+    eig = (lam[:r], Phi[:, :r])
+    K2 = SpectralKernel(m, r, "bilaplacian", eig=eig)
+    Kp = SpectralKernel(m, r, ("power", 2), eig=eig)
+    Kf = SpectralKernel(m, r, lambda l: l**2, eig=eig)
+    Ka = SpectralKernel(m, r, np.where(lam[:r] < 1e-9, 0, lam[:r]) ** 2, eig=eig)
+    H, D = _handles(m, 10, 4)
+    ref = gle_solve(K2, H, D, gamma=1e-3)
+    for K in (Kp, Kf, Ka):
+        assert np.abs(gle_solve(K, H, D, gamma=1e-3) - ref).max() < 1e-12
+    # new penalties reuse the eigenpairs; the kernel equals the dense E diag(1/mu) E^T
+    Kg = K2.with_penalty("gradient")
+    assert np.shares_memory(Kg.E, K2.E)  # no new eigen-solve, no copy
+    mu = Kg.mu.copy()
+    dense = Phi[:, 1:r] @ np.diag(1 / mu[1:]) @ Phi[:, 1:r].T
+    assert np.abs(Kg.columns(H) - dense[:, H]).max() < 1e-10
+    assert np.abs(Kg.block(H) - dense[np.ix_(H, H)]).max() < 1e-10
+    prob = ag.GLEProblem(Kg, H, gamma=1e-3)
+    f1 = prob.solve(D)
+    f2 = prob.solve(2 * D)
+    assert np.abs(f2 - 2 * f1).max() < 1e-12
+    with pytest.raises(ValueError, match="one per eigenpair"):
+        SpectralKernel(m, r, np.ones(3), eig=eig)
+    with pytest.raises(ValueError, match="unknown penalty"):
+        SpectralKernel(m, r, "laplace", eig=eig)
