@@ -17,6 +17,8 @@ import warnings
 import numpy as np
 import scipy.linalg as sla
 
+from solvers.threads import single_threaded_blas
+
 from .errors import HandleError
 from .handles import check_weights
 
@@ -144,4 +146,5 @@ def gle_solve(kernel, handles, displacements, gamma=0.0, weights=None, null_spac
         raise HandleError(f"displacements must have shape ({H.size}, 3), got {D.shape}")
     if not np.all(np.isfinite(D)):
         raise HandleError("displacements must be finite")
-    return GLEProblem(kernel, H, gamma, weights, null_space).solve(D)
+    with single_threaded_blas():
+        return GLEProblem(kernel, H, gamma, weights, null_space).solve(D)

@@ -191,6 +191,15 @@ class ExactKernel(Kernel):
     def null_space(self):
         return self.mesh.null_space
 
+    def apply(self, H, a):
+        """``K[:, H] a`` as ``K (Sᵀ a)``: one solve per column of ``a`` (two for the
+        bi-Laplacian), O(n) memory, no kernel columns."""
+        H = np.asarray(H, dtype=np.int64)
+        a = np.asarray(a, dtype=np.float64)
+        Y = np.zeros((self.n,) + a.shape[1:])
+        np.add.at(Y, H, a)
+        return self.apply_full(Y)
+
     def apply_full(self, Y):
         """``K Y`` for any (n, k) ``Y`` (one or two solves per column)."""
         s = self.solver

@@ -160,3 +160,50 @@ register("arap", _arap, {"energy": "spokes_and_rims", "iterations": 100, "tol": 
          "classic ARAP, hard constraints")
 register("libigl-arap", _libigl_arap, {"energy": "spokes_and_rims", "iterations": 100, "tol": 0.0},
          "libigl's arap_solve (reference)")
+
+
+def _gle(mesh, p):
+    from .gle import GLEProblem
+    from .handles import check_handles
+    from .kernel_spec import make_kernel, normalize
+
+    p["kernel"] = normalize(p["kernel"])
+    p["gamma"] = _number(p, "gamma", 0.0)
+    if not isinstance(p["null_space"], bool):
+        raise ValueError(f"method parameter 'null_space' must be true or false, got {p['null_space']!r}")
+    kernel = make_kernel(mesh, p["kernel"])
+    state = {}
+
+    def solve(handles, targets, init=None):
+        H, C = check_handles(mesh, handles, targets)
+        key = H.tobytes()
+        if state.get("key") != key:  # frames with the same handles reuse the factored system
+            state["prob"], state["key"] = GLEProblem(kernel, H, p["gamma"], None, p["null_space"]), key
+        U = mesh.V + state["prob"].solve(C - mesh.V[H])
+        return EditResult(U=U, energies=[arap_energy(mesh, "spokes_and_rims")(U)],
+                          handle_residual=_residual(U, H, C), iterations=1, converged=True,
+                          reason="direct solve (energy: spokes-and-rims ARAP energy of the result)")
+    return solve
+
+
+def _arap_gle(mesh, p):
+    from .editor import Editor
+    from .kernel_spec import make_kernel, normalize
+
+    _iterative(p)
+    p["kernel"] = normalize(p["kernel"])
+    p["gamma"] = _number(p, "gamma", 0.0)
+    editor = Editor(mesh, make_kernel(mesh, p["kernel"]), energy=p["energy"], gamma=p["gamma"],
+                    accelerate=None if p["accelerate"] in ("", "none") else p["accelerate"])
+
+    def solve(handles, targets, init=None):
+        return editor.solve(handles, targets, iterations=p["iterations"], tol=p["tol"], init=init)
+    solve.editor = editor
+    return solve
+
+
+register("gle", _gle, {"kernel": {"type": "exact", "penalty": "bilaplacian"}, "gamma": 0.0, "null_space": True},
+         "Generalized Linear Editing with any kernel (paper §5-6)")
+register("arap-gle", _arap_gle, {"kernel": {"type": "exact", "penalty": "gradient"}, "gamma": 0.0,
+                                 "energy": "spokes_and_rims", "accelerate": "", "iterations": 100, "tol": 1e-6},
+         "ARAP whose global step is GLE (the editor)")

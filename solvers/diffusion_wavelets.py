@@ -34,12 +34,14 @@ compressed operator is diagonal, ``T_j = diag(λ_i^(2^j))`` on the surviving eig
 so the dyadic squaring ``T_{j+1} = (T_j restricted to V_{j+1})²`` is exact and costs O(d_j),
 a level of full numerical rank costs nothing (no wavelets, the operator is squared again),
 and range and complement at every level come out orthonormal to machine precision and
-exactly nested. Compared with the original column-pivoted Gram–Schmidt (which is what
-``vitali`` implements) this (i) replaces one O(d_j^3) orthogonalisation per level, including
-the full-rank early levels, by a single O(n^3) eigendecomposition, (ii) avoids the loss of
-orthogonality and the drift of the squared operator that Gram–Schmidt with thresholding
-suffers, and (iii) gives the *ideal* subspaces that the Gram–Schmidt construction
-approximates at precision ε: ``W_j`` is exactly the spectral band above.
+exactly nested. Compared with the original column-pivoted Gram–Schmidt on the columns of
+``T_j`` (which is what ``vitali`` implements) this replaces one O(d_j^3) orthogonalisation
+per level, the full-rank early levels included, by a single O(n^3) eigendecomposition, and
+it gives the *ideal* subspaces that the Gram–Schmidt construction approximates at
+precision ε: ``W_j`` is exactly the spectral band above. (On the same kNN operator the two
+trees have the same number of levels, level dims within a few functions, and subspaces
+that agree to ~99% of the energy at the densest band and to within 1e-5 elsewhere, on a
+482-point sphere.)
 
 Locality. Eigenvectors are global. With ``localize=True`` (default) every level's basis is
 replaced, inside its own subspace, by a localised orthonormal basis: the column-pivoted
@@ -53,9 +55,11 @@ while the subspaces (and so every kernel ``Σ_j w_j P_{W_j}`` built from them) a
 unchanged and orthogonality stays at machine precision. ``localize=False`` skips it
 (roughly a third cheaper) and returns eigenvectors, smoothest first in each level.
 
-Cost. Dense: O(n^2) memory (the basis itself is a dense n×n matrix) and O(n^3) time;
-comfortable up to a few thousand vertices (n = 2000: about 2 s, n = 4000: about 15 s on
-two cores, localisation included).
+Cost. Dense: O(n^2) memory (the basis is a dense n×n matrix, plus the eigenvectors while
+building) and O(n^3) time, dominated by the eigendecomposition and, with ``localize``, the
+pivoted QR of the largest level. Measured on a shared 2-core machine, single-threaded
+OpenBLAS: n = 964: 0.2 s, 2000: 2.3 s, 4000: 17 s (12 s without localisation); 10^4 is
+several minutes. Multithreaded OpenBLAS is much slower than that when the cores are busy.
 """
 from __future__ import annotations
 

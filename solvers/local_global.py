@@ -62,8 +62,8 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
     accelerate : None or "anderson"
     window : int
         Anderson history length ``m``.
-    monitor : callable(x) -> float, optional
-        A value recorded after every iteration (e.g. the handle residual).
+    monitor : callable(x, aux) -> object, optional
+        A value recorded after every iteration (e.g. the ARAP energy and handle residual).
     stop_on_increase : bool
         Stop with ``converged = False`` as soon as the energy grows by more than
         ``increase_rtol`` relative (for fixed-point maps that minimise no single energy).
@@ -114,7 +114,7 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
         x, aux, E = x_new, aux_new, E_new
         res.energies.append(float(E))
         if monitor is not None:
-            res.monitors.append(float(monitor(x)))
+            res.monitors.append(monitor(x, aux))
         res.iterations = k + 1
         if callback is not None:
             callback(k, x, E)

@@ -1,0 +1,179 @@
+"""The editor: ARAP local/global iterations whose global step is GLE (NOTES.md §4).
+
+Each iteration
+
+1. fits the rotations ``R`` to the current positions (batched local step);
+2. reconstructs ``u(R)``, the minimiser of ``E(·, R)`` with no handles at all, from one
+   factorisation of the grounded cotangent matrix made once per mesh (``A u = b(R)``);
+3. spreads the handle residual ``D = C − u_H`` with the GLE system of NOTES.md §2:
+   ``U = u + K[:, H] a + N b``.
+
+With the exact gradient kernel and ``γ = 0`` this *is* classic ARAP; any other kernel
+(truncated eigenbasis with any penalties, bi-Laplacian, wavelets, ...) replaces the
+global step, and the iteration then minimises no single energy: the ARAP energy and the
+handle residual are traced at every iteration and a growing energy stops the run.
+
+Handle sets are cheap to change: a new set costs kernel columns (``K[H, H]``) and an
+l×l factorisation, never an n×n one (``editor.stats``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import solvers.cholesky as _chol
+from solvers.local_global import local_global
+from solvers.threads import single_threaded_blas
+
+from .arap import initial_guess
+from .arap_energy import arap_energy
+from .gle import GLEProblem
+from .handles import check_handles, check_weights
+from .poisson import poisson_solver
+from .result import EditResult
+
+__all__ = ["Editor"]
+
+
+class Editor:
+    """Rotation-aware mesh editor with a GLE global step.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    kernel : kernel, optional
+        Any kernel of :mod:`arap_gle.kernels` (or a wavelet / ROI kernel); default
+        ``ExactKernel(mesh, "gradient")``, which makes the editor classic ARAP at γ = 0.
+    energy : {"spokes_and_rims", "spokes"}
+    gamma : float ≥ 0
+        Soft-constraint weight of the GLE step; 0 = hard constraints.
+    accelerate : None or "anderson"
+        Anderson acceleration of the local/global fixed point, energy-safeguarded.
+    null_space : bool
+        Augmented GLE system (default) or the paper's plain one.
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> ed = arap_gle.Editor(mesh)
+    >>> H = np.array([mesh.V[:, 2].argmin(), mesh.V[:, 2].argmax()])
+    >>> res = ed.solve(H, mesh.V[H] + [[0, 0, 0], [0, 0, 0.5]], iterations=20)
+    >>> bool(res.handle_residual < 1e-10), len(res.energies) == res.iterations
+    (True, True)
+    """
+
+    def __init__(self, mesh, kernel=None, energy="spokes_and_rims", gamma=0.0, accelerate=None,
+                 null_space=True):
+        if kernel is None:
+            from .kernels import ExactKernel
+            kernel = ExactKernel(mesh, "gradient")
+        if getattr(kernel, "n", mesh.n) != mesh.n:
+            raise ValueError(f"kernel is for {kernel.n} vertices, mesh has {mesh.n}")
+        gamma = float(gamma)
+        if not (np.isfinite(gamma) and gamma >= 0):
+            raise ValueError(f"gamma must be a finite number >= 0, got {gamma}")
+        if accelerate not in (None, "none", "anderson"):
+            raise ValueError(f"unknown acceleration {accelerate!r}; expected None or 'anderson'")
+        self.mesh, self.kernel, self.gamma = mesh, kernel, gamma
+        self.accelerate = None if accelerate == "none" else accelerate
+        self.null_space = bool(null_space)
+        self.energy = arap_energy(mesh, energy)
+        before = _chol.FACTORIZATIONS["count"]
+        self.poisson = poisson_solver(mesh)
+        self._N = mesh.null_space
+        self._MN = mesh.mass[:, None] * self._N
+        self._problem = None
+        self._key = None
+        #: observable costs: handle sets seen, n×n factorisations made by this editor
+        self.stats = {"handle_sets": 0, "nxn_factorizations": _chol.FACTORIZATIONS["count"] - before,
+                      "gle_factorizations": 0}
+
+    # ---------------------------------------------------------------- handles
+    def set_handles(self, handles, weights=None):
+        """Prepare the GLE system for a handle set (done by :meth:`solve` when needed)."""
+        H = np.asarray(handles, dtype=np.int64)
+        w = check_weights(weights, H.size)
+        key = (H.tobytes(), w.tobytes())
+        if key == self._key:
+            return self._problem
+        before = _chol.FACTORIZATIONS["count"]
+        self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
+        self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
+        self.stats["handle_sets"] += 1
+        self.stats["gle_factorizations"] += 1
+        self._key = key
+        return self._problem
+
+    # ------------------------------------------------------------------ steps
+    def reconstruct(self, R, like):
+        """``u(R)``: ``A u = b(R)``; its free translation (per component) is set to that of
+        ``like`` so that kernels without unpenalised constants see a stable frame."""
+        u = self.poisson.solve(self.energy.rhs(R), project=True)
+        return u + self._N @ (self._MN.T @ like)
+
+    def solve(self, handles, targets, iterations=100, tol=1e-6, init=None, weights=None) -> EditResult:
+        """Edit: move ``handles`` to ``targets``.
+
+        Parameters
+        ----------
+        handles : (l,) array_like of int
+        targets : (l, 3) array_like of float
+        iterations : int
+            Maximum local/global iterations.
+        tol : float
+            Stop when the relative change of the objective (ARAP energy, plus the
+            soft-constraint term when γ > 0) is at most ``tol``.
+        init : (n, 3), optional
+            Warm start (default rest pose); its handle rows are set to the targets.
+        weights : (l,), optional
+            Handle weights of the soft constraints.
+
+        Returns
+        -------
+        EditResult
+            ``energies`` (ARAP energy per iteration), ``residuals`` (handle residual per
+            iteration), ``converged`` and ``reason`` (also when the energy grew).
+        """
+        H, C = check_handles(self.mesh, handles, targets)
+        if int(iterations) < 0:
+            raise ValueError(f"iterations must be >= 0, got {iterations}")
+        prob = self.set_handles(H, weights)
+        w = prob.w
+        E = self.energy
+        U0 = initial_guess(self.mesh, H, C, init)
+        before = _chol.FACTORIZATIONS["count"]
+
+        def global_(aux):
+            R, _, U = aux
+            u = self.reconstruct(R, U)
+            return u + prob.solve(C - u[H])
+
+        def local(U):
+            R, S = E.local(U)
+            return R, S, U
+
+        penalty = (2.0 / self.gamma) if self.gamma > 0 else 0.0
+
+        def objective(U, aux):
+            e = E.value(U, aux[0], aux[1])
+            if penalty:
+                e += penalty * float(np.sum(w[:, None] * (U[H] - C) ** 2))
+            return e
+
+        def monitor(U, aux):
+            return (E.value(U, aux[0], aux[1]), float(np.linalg.norm(U[H] - C, axis=1).max()))
+
+        with single_threaded_blas():
+            out = local_global(U0, local, global_, objective, iterations=int(iterations), tol=float(tol),
+                               accelerate=self.accelerate, monitor=monitor, stop_on_increase=True)
+        self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
+        U = out.x
+        energies = [m[0] for m in out.monitors]
+        residuals = [m[1] for m in out.monitors]
+        info = {"objective": out.energies}
+        if self.accelerate:
+            info["accepted_accelerated_steps"] = out.accepted
+        return EditResult(U=U, energies=energies,
+                          handle_residual=float(np.linalg.norm(U[H] - C, axis=1).max()),
+                          iterations=out.iterations, converged=out.converged, reason=out.reason,
+                          residuals=residuals, info=info)
