@@ -5,6 +5,7 @@ Quick reference (numpy in, numpy out):
 - meshes: :class:`Mesh`, :func:`load_mesh`, generators in :mod:`arap_gle.shapes`;
 - baselines: :func:`naive_laplacian`, :func:`gradient_editing`, :func:`arap`, :func:`libigl_arap`;
 - GLE: :class:`SpectralKernel`, :class:`ExactKernel`, :func:`gle_solve`, :func:`eigenbasis`;
+- the editor: :class:`Editor` (ARAP with a GLE global step);
 - scenes: :func:`load_scene`, :func:`run_scene`.
 """
 from .errors import HandleError, MeshError, SceneError
@@ -18,6 +19,7 @@ from .libigl_arap import libigl_arap
 from .kernels import BasisKernel, ExactKernel, SpectralKernel
 from .gle import GLEProblem, gle_solve
 from .eigenbasis import eigenbasis
+from .editor import Editor
 from .scene import load_scene
 from .runner import run_scene
 
@@ -27,5 +29,5 @@ __all__ = [
     "Mesh", "load_mesh", "MeshError", "HandleError", "SceneError", "shapes", "EditResult",
     "naive_laplacian", "gradient_editing", "arap", "libigl_arap", "ArapEnergy", "arap_energy",
     "SpectralKernel", "ExactKernel", "BasisKernel", "gle_solve", "GLEProblem", "eigenbasis",
-    "load_scene", "run_scene",
+    "Editor", "load_scene", "run_scene",
 ]

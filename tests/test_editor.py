@@ -1,0 +1,141 @@
+"""The editor: ARAP whose global step is GLE (NOTES.md §4)."""
+import numpy as np
+import pytest
+
+import arap_gle as ag
+import solvers.cholesky as chol
+from arap_gle import Editor, ExactKernel, SpectralKernel
+from meshdata import knight_frame, max_planck, mesh
+
+SCENES = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenes"
+
+
+def _iterates(fn, k):
+    """Positions after each of k iterations (warm-starting one iteration at a time is the
+    same map, since an iteration depends only on the positions)."""
+    out, U = [], None
+    for _ in range(k):
+        U = fn(U)
+        out.append(U)
+    return out
+
+
+@pytest.mark.parametrize("energy", ["spokes_and_rims", "spokes"])
+@pytest.mark.parametrize("scene", ["knight", "max_planck"])
+def test_exact_gradient_kernel_is_classic_arap_iterate_by_iterate(scene, energy):
+    m, H, bc = knight_frame(0.3) if scene == "knight" else max_planck()
+    ed = Editor(m, energy=energy)
+    a = _iterates(lambda U: ag.arap(m, H, bc, energy=energy, iterations=1, init=U).U, 20)
+    b = _iterates(lambda U: ed.solve(H, bc, iterations=1, tol=0, init=U).U, 20)
+    for k, (ua, ub) in enumerate(zip(a, b)):
+        assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k
+    full_a = ag.arap(m, H, bc, energy=energy, iterations=20)
+    full_b = ed.solve(H, bc, iterations=20, tol=0)
+    assert np.abs(full_a.U - full_b.U).max() <= 1e-9 * m.bbox_diagonal
+    assert np.allclose(full_a.energies, full_b.energies, rtol=1e-9, atol=1e-12 * abs(full_a.energies[0]))
+    assert len(full_b.residuals) == 20 and max(full_b.residuals) < 1e-9 * m.bbox_diagonal
+
+
+def test_changing_handles_needs_no_new_factorisation():
+    m, H, bc = knight_frame(0.3)
+    ed = Editor(m)
+    ed.solve(H, bc, iterations=5)
+    before = chol.FACTORIZATIONS["count"]
+    n_before = ed.stats["nxn_factorizations"]
+    cols_before = ed.kernel.columns_computed
+    rng = np.random.default_rng(0)
+    extra = rng.choice(np.setdiff1d(np.arange(m.n), H), 5, replace=False)
+    H2 = np.concatenate([H[::2], extra])                      # remove half, add five
+    C2 = np.vstack([bc[::2], m.V[extra] + 0.02])
+    r2 = ed.solve(H2, C2, iterations=10, tol=0)
+    assert chol.FACTORIZATIONS["count"] == before              # no n×n factorisation
+    assert ed.stats["nxn_factorizations"] == n_before
+    assert ed.stats["handle_sets"] == 2
+    assert ed.kernel.columns_computed - cols_before == 5       # only the new vertices' columns
+    fresh = Editor(ag.Mesh(m.V, m.F)).solve(H2, C2, iterations=10, tol=0)
+    assert np.abs(r2.U - fresh.U).max() <= 1e-9 * m.bbox_diagonal
+    # regrouping (same vertices, other order) computes no columns at all
+    perm = rng.permutation(H2.size)
+    r3 = ed.solve(H2[perm], C2[perm], iterations=10, tol=0)
+    assert ed.kernel.columns_computed - cols_before == 5
+    assert np.abs(r3.U - r2.U).max() <= 1e-9 * m.bbox_diagonal
+
+
+@pytest.mark.parametrize("name", ["bar_twist", "bar_bend"])
+def test_anderson_reaches_plain_energy_and_never_increases(name):
+    sc = ag.load_scene(SCENES / f"{name}.toml")
+    m, H, C = sc.mesh, sc.handles(), sc.targets(1.0)
+    # plain local/global needs ~4100 iterations on the 180° twist (measured), Anderson ~1200
+    plain = Editor(m).solve(H, C, iterations=6000, tol=1e-13)
+    acc = Editor(m, accelerate="anderson").solve(H, C, iterations=6000, tol=1e-13)
+    assert plain.converged and acc.converged
+    assert acc.energies[-1] <= plain.energies[-1] * (1 + 1e-6)
+    assert acc.energies[-1] == pytest.approx(plain.energies[-1], rel=1e-6)
+    e = np.array(acc.energies)
+    assert np.all(np.diff(e) <= 1e-12 * e[0])
+    assert acc.iterations < plain.iterations
+    assert acc.info["accepted_accelerated_steps"] > 0
+
+
+@pytest.mark.parametrize("kernel", ["exact-bilaplacian", "spectral-bilaplacian", "spectral-gradient"])
+def test_other_kernels_finite_with_trace(kernel):
+    m, H, bc = knight_frame(0.3)
+    kind, pen = kernel.split("-")
+    K = ExactKernel(m, pen) if kind == "exact" else SpectralKernel(m, 120, pen, progress=False)
+    res = Editor(m, K).solve(H, bc, iterations=30, tol=1e-6)
+    assert np.isfinite(res.U).all()
+    assert len(res.energies) == res.iterations == len(res.residuals)
+    assert res.reason
+    if not res.converged:
+        assert "increased" in res.reason or "limit" in res.reason
+
+
+def test_divergence_is_reported_not_hidden():
+    # Hard constraints on 81 handles through a 20-function basis: the GLE system cannot be
+    # satisfied, the step is a least-squares compromise and the ARAP energy explodes.
+    m, H, bc = knight_frame(0.6)
+    K = SpectralKernel(m, 20, "bilaplacian", progress=False)
+    with pytest.warns(RuntimeWarning, match="singular"):
+        res = Editor(m, K).solve(H, bc, iterations=100, tol=1e-8)
+    assert not res.converged
+    assert "energy increased at iteration" in res.reason
+    assert res.iterations < 100
+    assert np.isfinite(res.U).all()
+
+
+def test_every_kernel_runs_every_scene(tmp_path):
+    kernels = [{"type": "exact", "penalty": "bilaplacian"},
+               {"type": "spectral", "r": 40, "penalty": "bilaplacian"},
+               {"type": "spectral", "r": 40, "penalty": "gradient"}]
+    for path in sorted(SCENES.glob("*.toml")):
+        sc = ag.load_scene(path)
+        for kern in kernels:
+            sc.method = {"name": "arap-gle", "kernel": kern, "iterations": 5, "tol": 0.0, "gamma": 1e-3}
+            with __import__("warnings").catch_warnings():
+                __import__("warnings").simplefilter("ignore", RuntimeWarning)
+                run = ag.run_scene(sc, frames=1, progress=False)
+            U = run.frames_U[-1]
+            fr = run.report["frames"][-1]
+            assert np.isfinite(U).all(), (path.name, kern)
+            assert 1 <= len(fr["energies"]) <= 5 and all(np.isfinite(fr["energies"])), (path.name, kern)
+            assert isinstance(fr["converged"], bool) and fr["reason"]
+
+
+def test_soft_constraints_gamma():
+    m, H, bc = knight_frame(0.3)
+    hard = Editor(m).solve(H, bc, iterations=30, tol=0)
+    soft = Editor(m, gamma=1e-3).solve(H, bc, iterations=30, tol=0)
+    assert soft.handle_residual > hard.handle_residual
+    assert soft.energies[-1] < hard.energies[-1]
+    obj = np.array(soft.info["objective"])
+    assert np.all(np.diff(obj) <= 1e-10 * obj[0])  # ARAP + (2/γ)·handle term never grows
+
+
+def test_editor_bad_arguments():
+    m = mesh("decimated-knight.off")
+    with pytest.raises(ValueError, match="gamma"):
+        Editor(m, gamma=-1)
+    with pytest.raises(ValueError, match="acceleration"):
+        Editor(m, accelerate="nesterov")
+    with pytest.raises(ag.HandleError):
+        Editor(m).solve([0, 99999], m.V[[0, 0]])
