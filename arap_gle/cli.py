@@ -24,7 +24,7 @@ def _parser():
     s.add_argument("--penalty", default="bilaplacian", choices=["bilaplacian", "gradient"])
     s.add_argument("--out", default=None, help="output directory for the table and plot")
     f = sub.add_parser("figure", help="render the paper's figures (headless polyscope)")
-    f.add_argument("which", choices=["fig1", "fig2", "fig3", "all"])
+    f.add_argument("which", choices=["fig1", "fig2", "fig3", "all", "measure"])
     f.add_argument("--out", default="docs")
     return p
 

@@ -44,7 +44,9 @@ def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterati
     bc = np.ascontiguousarray(C)
     energies = []
     prev = E(U)
-    converged, reason = False, f"iteration limit ({iterations}) reached"
+    converged = False
+    reason = (f"iteration limit ({iterations}) reached" if tol > 0 else
+              f"ran the requested {iterations} iterations (tol = 0: no convergence test)")
     k = 0
     for k in range(1, iterations + 1):
         U = np.asarray(igl.arap_solve(bc, data, U))

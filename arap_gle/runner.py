@@ -254,7 +254,7 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
             e = f"{fr['energy']:.6g}" if fr["energy"] is not None else "-"
             print(f"frame {k + 1}/{n_frames} t={t:.3f}: {fr['iterations']} iterations, "
                   f"energy {e}, residual {fr['handle_residual']:.3g}, {secs:.2f} s"
-                  f"{'' if fr['converged'] else ' (not converged: ' + fr['reason'] + ')'}",
+                  f"{'' if fr['converged'] or 'tol = 0' in fr['reason'] else ' (not converged: ' + fr['reason'] + ')'}",
                   file=sys.stderr, flush=True)
 
     mesh = scene.mesh
@@ -346,7 +346,7 @@ def cli_run(args) -> int:
         print(f"arap-gle: error: {exc}", file=sys.stderr)
         return 1
     frames = run.report["frames"]
-    bad = sum(1 for f in frames if not f["converged"])
+    bad = sum(1 for f in frames if not f["converged"] and "tol = 0" not in f.get("reason", ""))
     note = f"; {bad} of {len(frames)} frames did not converge" if bad else ""
     print(f"wrote {len(frames)} frame(s) and report.json to {run.out}{note}")
     return 0

@@ -73,6 +73,9 @@ __all__ = ["WaveletTree", "diffusion_wavelets", "localize_basis"]
 
 _SYMMETRY_TOL = 1e-10
 _SPECTRUM_TOL = 1e-8
+# After 2^127 squarings every |λ| <= 1 - 1e-16 is far below any precision: a hard cap that
+# the stopping rule below always reaches first.
+_LEVEL_CAP = 128
 
 
 # --------------------------------------------------------------------------------------
@@ -365,7 +368,8 @@ def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None
     p = a.copy()
     killed_sets: list[np.ndarray] = []
     j = 0
-    while max_levels is None or j < max_levels:
+    cap = _LEVEL_CAP if max_levels is None else min(max_levels, _LEVEL_CAP)
+    while j < cap:
         keep = p > eps
         if not keep.any():
             break  # T_j kills all of V_j: V_j is the coarsest space

@@ -311,6 +311,7 @@ class _BlockLanczos:
         self.Q[:, :b] = Q0
         self.m = b  # number of basis vectors stored
         self.k = 0  # number of basis vectors whose image T q is known
+        self.n_second = 0
         self.rng = rng
 
     @property
@@ -321,15 +322,21 @@ class _BlockLanczos:
         b, m = self.b, self.m
         Q = self.Q
         j0 = m - b
-        W = self.apply_T(Q[:, j0:m])
+        Qj = Q[:, j0:m]
+        W = self.apply_T(Qj)
         W = np.asarray(W, dtype=np.float64, order="F")
         wnorm = float(np.max(np.linalg.norm(W, axis=0)))
+        # local three-term block recurrence ...
+        Aj = Qj.T @ W
+        W -= Qj @ Aj
+        if j0 > 0:
+            W -= Q[:, j0 - b:j0] @ self.H[j0:m, j0 - b:j0].T
+        # ... followed by one pass of full reorthogonalisation (the coefficients
+        # are at the level of the loss of orthogonality, so one pass is enough)
         Qm = Q[:, :m]
         C = Qm.T @ W
         W -= Qm @ C
-        C2 = Qm.T @ W
-        W -= Qm @ C2
-        C += C2
+        Aj += C[j0:m]
         Qn, R = np.linalg.qr(W)
         thr = 1e-10 * max(wnorm, np.finfo(float).tiny)
         if np.min(np.abs(np.diag(R))) < thr:
@@ -345,18 +352,23 @@ class _BlockLanczos:
                 Y, _ = np.linalg.qr(Y)
             Qn = Y
             R = Qn.T @ W
-        self.H[:m, j0:m] = C
+        elif np.min(np.abs(np.diag(R))) < 1e-3 * wnorm:
+            # strong cancellation: one more full pass (twice is enough)
+            self.n_second += 1
+            Qn = Qn - Qm @ (Qm.T @ Qn)
+            Qn, R2 = np.linalg.qr(Qn)
+            R = R2 @ R
+        self.H[j0:m, j0:m] = 0.5 * (Aj + Aj.T)
+        if j0 > 0:
+            self.H[j0 - b:j0, j0:m] = self.H[j0:m, j0 - b:j0].T
         self.H[m:m + b, j0:m] = R
         self.k = m
-        if m + b <= self.m_max + b:
-            Q[:, m:m + b] = Qn
-            self.m = m + b
+        Q[:, m:m + b] = Qn
+        self.m = m + b
 
     def ritz(self):
         k, b = self.k, self.b
-        Hk = self.H[:k, :k]
-        Hs = 0.5 * (Hk + Hk.T)
-        theta, S = np.linalg.eigh(Hs)
+        theta, S = np.linalg.eigh(self.H[:k, :k], UPLO="L")
         Rn = self.H[k:k + b, k - b:k]
         res = np.linalg.norm(Rn @ S[k - b:k, :], axis=0)
         return theta, S, res
@@ -454,11 +466,10 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
         lam_b, Y_b, c_next, n_below = res
         if n_below - count != lam_b.size:  # _band guarantees this
             raise RuntimeError("spectrum slicing: eigenvalue count mismatch")
-        width = c_next - (c_lo if c_lo is not None else 0.0)
-        if lam_b.size > 0 and width > 0:
-            nd = lam_b.size / width
-            # (the null space of a Laplacian inflates the density of band 0)
-            density = nd if density is None else nd
+        # eigenvalue density (Weyl: the counting function of a surface grows
+        # linearly, so the cumulative density is a stable estimate)
+        if c_next > 0 and n_below > 0:
+            density = n_below / c_next
         elif density is None:
             density = 1.0 / max(abs(c_next), eps_lam)
         lam_acc.append(lam_b)
@@ -526,7 +537,7 @@ def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_ab
         stats["solves"] += X.shape[1]
         return solve(X)
 
-    m_budget = int(max(4 * kb + 4 * b, 10 * b))
+    m_budget = int(max(8 * kb + 4 * b, 12 * b))
     m_budget = int(max(min(m_budget, 5e7 // max(n, 1)), 3 * b))  # <= ~400 MB of basis
     m_budget = max(min(m_budget, n - b), b)
     lz = _BlockLanczos(apply_T, n, b, m_budget, rng)
@@ -552,65 +563,73 @@ def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_ab
         conv = ok & (resT <= tol_T * np.abs(theta))
         order = np.argsort(lam)
         lam_s, conv_s = lam[order], conv[order]
-        # ---- window that must be fully converged ----
+        # ---- converged values, contiguous from the lower end of the band ----
+        fin = np.isfinite(lam_s)
         if c_lo is None:
-            if np.count_nonzero(np.isfinite(lam_s)) < kb_w:
+            # band 0: sigma < 0 is below the spectrum; converged prefix from the bottom
+            nbad = np.flatnonzero(~conv_s & fin)
+            p = nbad[0] if nbad.size else int(np.count_nonzero(fin))
+            Cw = lam_s[:p]
+            nxt = lam_s[p] if p < lam_s.size and fin[p] else np.inf
+            if Cw.size < min(kb, need + 1):
                 continue
-            top = lam_s[kb_w - 1]
-            inwin = lam_s <= top
+            base = Cw[0]
         else:
-            top = sigma + d_w
-            inwin = (lam_s >= lo) & (lam_s <= top)
-        if not np.all(conv_s[inwin]):
-            continue
-        if c_lo is not None and np.count_nonzero(inwin & (lam_s < sigma)) < n_lower:
-            continue
-        Cw = lam_s[inwin]
-        above = lam_s[(lam_s > top) & np.isfinite(lam_s)]
-        nxt = above[0] if above.size else np.inf
-        if c_next is not None and np.min(np.abs(lam_s[np.isfinite(lam_s)] - c_next)) < 0.5 * gap_tol:
+            low = (lam_s >= lo) & (lam_s < sigma)
+            if not np.all(conv_s[low]) or np.count_nonzero(low) < n_lower:
+                continue
+            up = np.flatnonzero((lam_s >= sigma) & fin)
+            nbad = np.flatnonzero(~conv_s[up])
+            p = nbad[0] if nbad.size else up.size
+            Cw = np.concatenate([lam_s[low], lam_s[up[:p]]])
+            nxt = lam_s[up[p]] if p < up.size else np.inf
+            base = sigma
+            if Cw.size == 0:
+                Cw = np.array([lo])  # empty band so far: measure gaps from lo
+        if c_next is not None and np.min(np.abs(lam_s[fin] - c_next)) < 0.5 * gap_tol:
             c_next = n_next = None  # a Ritz value moved onto the cut: choose a new one
         if c_next is None:
             # ---- choose the cut point in a gap of the converged values ----
-            # gaps between consecutive converged window values; the gap between
-            # the last one and the next (unconverged) Ritz value is a last resort
+            # gaps between consecutive converged values; the gap between the
+            # last one and the next (unconverged) Ritz value is a last resort
             ext = np.append(Cw, nxt)
             gaps = np.diff(ext)
             with np.errstate(invalid="ignore"):
                 gpt = 0.5 * (ext[1:] + ext[:-1])
-            if not np.isfinite(nxt) and gpt.size:
-                gpt[-1] = ext[-2] + gap_tol
-                gaps[-1] = 2.0 * gap_tol
+            dd = d if d is not None else max(Cw[-1] - base, gap_tol)
+            if gpt.size:
+                # the last gap borders an unconverged Ritz value: cut no further
+                # than the band is expected to reach (the inertia check decides)
+                if not np.isfinite(nxt):
+                    gaps[-1] = np.inf
+                    gpt[-1] = ext[-2] + max(gap_tol, 0.5 * dd)
+                gpt[-1] = min(gpt[-1], max(base + 1.2 * dd, ext[-2] + gap_tol))
             valid = gaps > gap_tol
             inner = valid.copy()
             if inner.size:
                 inner[-1] = False
+            c_try = None
             if Cw.size >= need:
                 # final band: first gap above the need-th eigenvalue of the band
                 cand = np.flatnonzero(valid & (np.arange(gaps.size) >= need - 1))
-                c_try = float(gpt[cand[0]]) if cand.size else None
-            else:
-                base = sigma if c_lo is not None else Cw[0]
-                cand = np.flatnonzero(inner & (gpt >= base + 0.5 * (top - base)))
-                if not cand.size:
-                    cand = np.flatnonzero(inner)
-                if not cand.size:
-                    cand = np.flatnonzero(valid)
                 if cand.size:
-                    # widest gap, ties broken towards the top
-                    score = gaps[cand] * (1.0 + 1e-3 * np.arange(cand.size))
-                    c_try = float(gpt[cand[np.argmax(score)]])
-                else:
-                    c_try = None
+                    c_try = float(gpt[cand[0]])
+            else:
+                # highest gap of decent size in the upper part of the band
+                spacing = (Cw[-1] - Cw[0]) / max(Cw.size - 1, 1)
+                upper = inner & (gpt >= base + 0.3 * dd)
+                good = upper & (gaps >= 0.3 * spacing)
+                if np.any(good):
+                    c_try = float(gpt[np.flatnonzero(good)[-1]])
+                elif np.any(upper) and Cw[-1] >= base + 0.5 * dd:
+                    cand = np.flatnonzero(upper)
+                    c_try = float(gpt[cand[np.argmax(gaps[cand] * (1.0 + 1e-3 * np.arange(cand.size)))]])
+                elif valid.size and valid[-1] and (c_lo is not None or Cw.size >= kb):
+                    c_try = float(gpt[-1])
             if c_try is None:
-                # no usable gap (one big cluster): widen the window
-                if c_lo is None:
-                    kb_w += b
-                else:
-                    d_w *= 1.25
-                continue
+                continue  # no usable gap yet: more Ritz values have to converge
             c_next, (_, n_next) = factor(c_try)
-            if np.min(np.abs(lam_s[np.isfinite(lam_s)] - c_next)) < 0.5 * gap_tol:
+            if np.min(np.abs(lam_s[fin] - c_next)) < 0.5 * gap_tol:
                 c_next = n_next = None
                 continue
         # ---- verify the count in [c_lo, c_next) with the inertia ----
@@ -639,6 +658,9 @@ def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_ab
                     f"{sigma:.6e}")
             continue
         stats.setdefault("krylov_dims", []).append(lz.k)
+        if _DEBUG:
+            print(f"band: sigma={sigma:.5g} d={d} lo={lo:.5g} c_next={c_next:.5g} kb={kb} found={lam_sel.size} "
+                  f"K={lz.k} second_passes={lz.n_second}/{lz.k // b}")
         return lam_sel, Y, c_next, n_next
 
 

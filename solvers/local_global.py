@@ -81,7 +81,8 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
     res = LoopResult(x=x, aux=aux)
     hist_f, hist_g = [], []
     prev_f = prev_g = None
-    res.reason = f"iteration limit ({iterations}) reached"
+    res.reason = (f"iteration limit ({iterations}) reached" if tol > 0 else
+                  f"ran the requested {iterations} iterations (tol = 0: no convergence test)")
     for k in range(iterations):
         g = global_(aux)
         if accelerate == "anderson":

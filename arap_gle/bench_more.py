@@ -1,0 +1,147 @@
+"""``arap-gle bench editor|gle|eigen|wavelets`` (``bench arap`` is in :mod:`arap_gle.bench`)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .bench import _log, _median_time, machine, sphere_handles
+
+
+def _sparse_handles(mesh, l=50):
+    """``l`` handles: half spread over the bottom cap (fixed), half over the top cap (moved)."""
+    H, C = sphere_handles(mesh)
+    z = mesh.V[H, 2]
+    bot = np.flatnonzero(z < np.median(mesh.V[:, 2]))
+    top = np.flatnonzero(z >= np.median(mesh.V[:, 2]))
+    pick = np.concatenate([bot[np.linspace(0, bot.size - 1, l // 2).astype(int)],
+                           top[np.linspace(0, top.size - 1, l - l // 2).astype(int)]])
+    return H[pick], C[pick]
+
+
+def bench_editor(sizes=None, repeats=5, armadillo=False):
+    """Editor iteration and handle-set change vs libigl; Anderson vs plain iteration counts."""
+    import igl
+
+    from . import shapes
+    from .editor import Editor
+    from .libigl_arap import libigl_arap_data
+
+    rows = []
+    for s in sizes or (6, 7):
+        m = shapes.icosphere(s)
+        H, C = _sparse_handles(m, 50)
+        _log(f"editor on icosphere {m.n}, l = {H.size}")
+        ed = Editor(m)
+        ed.solve(H, C, iterations=1)
+        U = ed.solve(H, C, iterations=2).U
+        t1 = _median_time(lambda: ed.solve(H, C, iterations=1, init=U), repeats)
+        t6 = _median_time(lambda: ed.solve(H, C, iterations=6, init=U), repeats)
+        it_ours = (t6 - t1) / 5
+        data = libigl_arap_data(m, H)
+        st = {"U": U.copy()}
+
+        def it_igl():
+            st["U"] = igl.arap_solve(C, data, st["U"])
+        it_igl()
+        it_lib = _median_time(it_igl, repeats)
+        # a new handle set: the other 50 of a shifted selection
+        H2, C2 = _sparse_handles(m, 52)
+        H2, C2 = H2[1:-1], C2[1:-1]
+
+        def change_ours():
+            ed.kernel._cols.clear()  # cold: no column of the new set is cached
+            ed._key = None
+            ed.solve(H2, C2, iterations=1, init=U)
+        t_change = _median_time(change_ours, max(3, repeats // 2))
+
+        def change_igl():
+            d = libigl_arap_data(m, H2)
+            igl.arap_solve(C2, d, U)
+        t_change_igl = _median_time(change_igl, max(3, repeats // 2))
+        rows.append((f"icosphere {m.n}", it_ours, it_lib, t_change, t_change_igl))
+        _log(f"  iteration {1e3*it_ours:.1f} ms vs {1e3*it_lib:.1f} ms; new handles + first solve "
+             f"{t_change:.2f} s vs {t_change_igl:.2f} s")
+        m.cache.clear()
+    table = ["| mesh | editor: 1 iteration | libigl: 1 iteration | ratio | new handle set + first solve | libigl: precompute + 1 iteration | speed-up |",
+             "|---|---|---|---|---|---|---|"]
+    for lab, a, b, c, d in rows:
+        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*b:.1f} ms | {a/b:.2f} | {c:.2f} s | {d:.2f} s | {d/c:.1f}× |")
+    table += ["", *_anderson_table()]
+    return (f"Editor (exact gradient kernel, gamma = 0, 50 handles) vs libigl arap_solve, medians of "
+            f"{repeats}; {machine()}"), table, rows
+
+
+def _anderson_table():
+    from pathlib import Path
+
+    from .editor import Editor
+    from .scene import load_scene
+
+    scenes = Path(__file__).resolve().parents[1] / "scenes"
+    out = ["| scene (final targets, from rest) | plain: iterations to rel. change < 1e-5 | Anderson | ratio | plain energy there | Anderson energy there |",
+           "|---|---|---|---|---|---|"]
+    for name in ("bar_twist", "bar_bend"):
+        sc = load_scene(scenes / f"{name}.toml")
+        H, C = sc.handles(), sc.targets(1.0)
+        res = {}
+        for acc in (None, "anderson"):
+            r = Editor(sc.mesh, accelerate=acc).solve(H, C, iterations=5000, tol=1e-5)
+            res[acc] = r
+        p, a = res[None], res["anderson"]
+        out.append(f"| {name} | {p.iterations} | {a.iterations} | {p.iterations / a.iterations:.1f}× "
+                   f"| {p.energies[-1]:.6g} | {a.energies[-1]:.6g} |")
+        _log(f"  {name}: plain {p.iterations}, Anderson {a.iterations}")
+    return out
+
+
+def bench_gle(sizes=None, repeats=7, armadillo=False):
+    """Interactive re-solve: new penalties or new targets for a fixed handle set (r = 300, l = 50)."""
+    from . import shapes
+    from .eigenbasis import eigenbasis
+    from .gle import GLEProblem
+    from .kernels import SpectralKernel
+    from solvers.threads import single_threaded_blas
+
+    rows = []
+    for s in sizes or (6, 7):
+        m = shapes.icosphere(s)
+        H, C = _sparse_handles(m, 50)
+        D = C - m.V[H]
+        lam, Phi = eigenbasis(m, 300)
+        K = SpectralKernel(m, 300, "bilaplacian", eig=(lam, Phi))
+        prob = GLEProblem(K, H, gamma=1e-4)
+        with single_threaded_blas():
+            t_targets = _median_time(lambda: prob.solve(1.1 * D), repeats)
+
+            def new_penalty():
+                K2 = K.with_penalty(("power", 1.5))
+                GLEProblem(K2, H, gamma=1e-4).solve(D)
+            t_pen = _median_time(new_penalty, repeats)
+        floor = Phi.nbytes / 1e9
+        rows.append((f"icosphere {m.n}", t_targets, t_pen, floor))
+        _log(f"  {m.n}: new targets {1e3*t_targets:.1f} ms, new penalties {1e3*t_pen:.1f} ms")
+        m.cache.clear()
+    table = ["| mesh | new targets | new penalties | Φ (n×300) size |", "|---|---|---|---|"]
+    for lab, a, b, gb in rows:
+        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*b:.1f} ms | {gb:.2f} GB |")
+    return f"GLE re-solve, r = 300, l = 50, medians of {repeats}; {machine()}", table, rows
+
+
+def bench_eigen(sizes=None, repeats=1, armadillo=False):
+    from solvers.bench_eigen import bench_eigen as run
+    sizes = sizes or (10242, 40962)
+    rows = run(n_targets=tuple(sizes), r=300, repeats=repeats)
+    keys = list(rows[0]) if rows else []
+    table = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        table.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    return f"300 smallest eigenpairs of A φ = λ M φ; {machine()}", table, rows
+
+
+def bench_wavelets(sizes=None, repeats=3, armadillo=False):
+    from solvers.bench_wavelets import bench_wavelets as run
+    rows = run(sizes=tuple(sizes or (482, 964, 2000)), repeats=repeats)
+    keys = list(rows[0]) if rows else []
+    table = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        table.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    return f"Diffusion wavelet construction, ours vs vitali; {machine()}", table, rows

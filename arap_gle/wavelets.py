@@ -1,0 +1,394 @@
+"""GLE with a diffusion wavelet basis (paper §6–7; NOTES.md §1, §6).
+
+The paper's recipe (§6, steps 1–5) with ``E`` the diffusion wavelet basis of
+Coifman–Maggioni (:mod:`solvers.diffusion_wavelets`):
+
+    R^n = W_1 ⊕ W_2 ⊕ … ⊕ W_m ⊕ V_m,        E = [W_1 | W_2 | … | W_m | V_m],
+
+penalties per level ``μ_k = 1/j^α`` (or ``μ_k = 1/β^j``, β > 1) for a basis function
+``e_k`` of level ``j`` (``V_m`` counts as level ``m``), and the kernel
+
+    K = E diag(1/μ) Eᵀ                               (paper §6: "K = E M Eᵀ").
+
+Two diffusion operators ``T`` (symmetric, spectrum in [0, 1]) are provided:
+
+- ``"pointcloud"`` (:func:`pointcloud_operator`), the paper's: the vertices as a point
+  cloud, Gaussian weights to the k nearest neighbours, symmetrically normalised and made
+  lazy. The tree's basis ``B`` is orthonormal in the Euclidean inner product (the paper's
+  ``M = I``), so ``E = B``; this is what breaks on non-uniform sampling (paper Fig. 3b).
+- ``"mesh"`` (:func:`mesh_operator`, NOTES.md §6): ``T = I − τ M^{-1/2} A M^{-1/2}`` from
+  the cotangent Laplacian ``A = −L`` and the Voronoi mass ``M``. The tree is built in the
+  ``M^{1/2}``-scaled coordinates, and ``E = M^{-1/2} B`` is ``M``-orthonormal
+  (``Eᵀ M E = I``), which is the framework of NOTES.md §1 and independent of the sampling.
+
+The kernel is never formed: with ``w_j = 1/μ`` on level ``j`` and ``s = M^{-1/2}`` (``s = I``
+for the point cloud), ``K[:, H] = s Σ_j w_j B_j (B_j[H])ᵀ s_H`` level by level.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .cache import disk_load, disk_save, memo
+from .kernels import Kernel
+
+__all__ = ["pointcloud_operator", "mesh_operator", "default_tau", "level_weights", "WaveletKernel", "OPERATORS"]
+
+OPERATORS = ("mesh", "pointcloud")
+
+#: bump when the construction or the operators change, so that old disk caches are not read
+_CACHE_VERSION = 1
+
+
+# --------------------------------------------------------------------------------------
+# operators
+# --------------------------------------------------------------------------------------
+def pointcloud_operator(V, k: int = 10, sigma: float | None = None) -> sp.csr_matrix:
+    """The paper's point-cloud diffusion operator (§6) on the vertices ``V``.
+
+    ``W_pq = exp(−‖p − q‖² / σ²)`` for ``q`` among the ``k`` nearest neighbours of ``p``
+    (``scipy.spatial.cKDTree``), symmetrised ``W ← max(W, Wᵀ)``, normalised symmetrically
+    ``P = D^{-1/2} W D^{-1/2}`` (``D = diag(W 1)``, spectrum in [−1, 1]) and made lazy,
+
+        T = (I + P) / 2,                 spectrum in [0, 1],
+
+    so that ``T`` is a symmetric diffusion operator whose diffusion wavelet basis is
+    Euclidean-orthonormal (the paper's ``M = I``).
+
+    Parameters
+    ----------
+    V : (n, 3) array
+    k : int
+        Neighbours per point (the point itself excluded); clipped to ``n − 1``.
+    sigma : float, optional
+        Gaussian width; default the median distance to the ``k`` nearest neighbours.
+
+    Returns
+    -------
+    T : (n, n) scipy.sparse.csr_matrix, symmetric.
+    """
+    from scipy.spatial import cKDTree
+
+    V = np.asarray(V, dtype=np.float64)
+    n = V.shape[0]
+    if V.ndim != 2 or n < 2:
+        raise ValueError(f"need at least two points as an (n, d) array, got shape {V.shape}")
+    k = int(k)
+    if k < 1:
+        raise ValueError(f"k must be at least 1, got {k}")
+    k = min(k, n - 1)
+    d, idx = cKDTree(V).query(V, k + 1)
+    d, idx = d[:, 1:], idx[:, 1:]
+    if sigma is None:
+        sigma = float(np.median(d))
+    sigma = float(sigma)
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma must be a positive number, got {sigma}")
+    W = sp.csr_matrix((np.exp(-(d.ravel() / sigma) ** 2), (np.repeat(np.arange(n), k), idx.ravel())),
+                      shape=(n, n))
+    W = W.maximum(W.T).tocsr()
+    deg = np.asarray(W.sum(axis=1)).ravel()
+    s = sp.diags(1.0 / np.sqrt(deg))
+    P = s @ W @ s
+    P = 0.5 * (P + P.T)
+    return (0.5 * (sp.eye(n, format="csr") + P)).tocsr()
+
+
+def _lambda_max(S) -> float:
+    """Largest eigenvalue of the symmetric PSD sparse ``S`` (``eigsh``), never an
+    underestimate: the Lanczos value is raised by its residual; Gershgorin on failure."""
+    n = S.shape[0]
+    gersh = float(np.max(np.asarray(abs(S).sum(axis=1)).ravel()))
+    if n < 3:
+        return float(np.linalg.eigvalsh(S.toarray())[-1])
+    try:
+        lam, vec = spla.eigsh(S, k=1, which="LA", tol=1e-10, maxiter=20 * n)
+        lam, v = float(lam[0]), vec[:, 0]
+        # ‖S v − λ v‖ bounds the distance from λ to the spectrum (v is a unit vector)
+        res = float(np.linalg.norm(S @ v - lam * v))
+        return min(lam + res + 1e-12 * abs(lam), gersh)
+    except Exception:  # ArpackNoConvergence etc.: the safe upper bound
+        return gersh
+
+
+def mesh_operator(mesh, tau: float | None = None) -> sp.csr_matrix:
+    """Mesh-native diffusion operator (NOTES.md §6) in ``M^{1/2}``-scaled coordinates.
+
+    With ``S = M^{-1/2} A M^{-1/2}`` (``A = −L`` cotangent, ``M`` Voronoi mass; ``S`` is
+    symmetric PSD and similar to the Laplace–Beltrami operator ``M^{-1} A``)
+
+        T = I − τ S,        τ = 1 / λ_max(S),
+
+    so the spectrum of ``T`` lies in [0, 1] (eigenvalue 1: the ``M^{1/2}``-scaled
+    constants). ``λ_max`` comes from ``eigsh`` and is rounded up by the Lanczos residual
+    (falls back to the Gershgorin bound), so ``1 − τ λ`` never goes below 0.
+
+    The orthonormal basis ``B`` of the wavelet tree of ``T`` maps back to the mesh as
+    ``E = M^{-1/2} B``, which is ``M``-orthonormal: ``Eᵀ M E = Bᵀ B = I``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    tau : float, optional
+        Step; default ``1/λ_max(S)``. Must satisfy ``0 < τ ≤ 1/λ_max(S)`` (a smaller τ
+        puts the spectrum in ``[1 − τ λ_max, 1]``: the first wavelet levels are empty).
+
+    Returns
+    -------
+    T : (n, n) scipy.sparse.csr_matrix, symmetric.
+    """
+    s = sp.diags(1.0 / np.sqrt(mesh.mass))
+    S = (s @ mesh.A @ s).tocsr()
+    S = 0.5 * (S + S.T)
+    lmax = _lambda_max(S)
+    if tau is None:
+        tau = 1.0 / lmax
+    tau = float(tau)
+    if not (np.isfinite(tau) and tau > 0):
+        raise ValueError(f"tau must be a positive number, got {tau}")
+    if tau * lmax > 1.0 + 1e-9:
+        raise ValueError(f"tau = {tau:g} is too large: the spectrum of T would leave [0, 1] "
+                         f"(need tau <= 1/lambda_max = {1.0 / lmax:g})")
+    return (sp.eye(mesh.n, format="csr") - tau * S).tocsr()
+
+
+# --------------------------------------------------------------------------------------
+# penalties
+# --------------------------------------------------------------------------------------
+def _check_penalty(penalty):
+    if not (isinstance(penalty, (tuple, list)) and len(penalty) == 2 and isinstance(penalty[0], str)):
+        raise ValueError(f"wavelet penalty must be ('alpha', a) or ('beta', b), got {penalty!r}")
+    kind, value = penalty[0], float(penalty[1])
+    if kind == "alpha":
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"alpha must be a number >= 0, got {penalty[1]!r}")
+    elif kind == "beta":
+        if not (np.isfinite(value) and value > 1):
+            raise ValueError(f"beta must be a number > 1, got {penalty[1]!r}")
+    else:
+        raise ValueError(f"unknown wavelet penalty {kind!r}; expected 'alpha' (mu = 1/j^alpha) "
+                         "or 'beta' (mu = 1/beta^j)")
+    return (kind, value)
+
+
+def level_weights(n_levels: int, penalty) -> np.ndarray:
+    """Kernel weights ``1/μ`` per level (paper §6): ``j^α`` or ``β^j`` for ``j = 1..m``,
+    then ``V_m`` with level ``m``'s weight; ``m + 1`` entries.
+
+    >>> level_weights(3, ("alpha", 2)).tolist()
+    [1.0, 4.0, 9.0, 9.0]
+    """
+    kind, value = _check_penalty(penalty)
+    j = np.arange(1, n_levels + 1, dtype=np.float64)
+    w = j**value if kind == "alpha" else value**j
+    return np.append(w, w[-1] if n_levels else 1.0)
+
+
+# --------------------------------------------------------------------------------------
+# the kernel
+# --------------------------------------------------------------------------------------
+def _progress_printer(label):
+    t0 = time.perf_counter()
+
+    def progress(level, dim):
+        print(f"  wavelets ({label}): level {level}, dim V_{level} = {dim} "
+              f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
+    return progress
+
+
+def _build_tree(mesh, operator, params, precision, levels, progress):
+    """The wavelet tree for ``mesh`` (memory cache, then disk cache, then build)."""
+    from solvers import diffusion_wavelets as dw
+
+    key = {"version": _CACHE_VERSION, "mesh": mesh.content_hash, "operator": operator,
+           "params": params, "precision": float(precision), "levels": levels, "localize": True}
+
+    def make():
+        label = f"{operator}, n = {mesh.n}"
+        d = disk_load("wavelets", key)
+        if d is not None:
+            try:
+                tree = dw.WaveletTree.from_dict(d)
+                if tree.n == mesh.n:
+                    if progress:
+                        print(f"wavelets ({label}): loaded from the disk cache, "
+                              f"{tree.n_levels} levels", file=sys.stderr, flush=True)
+                    return tree
+            except (KeyError, ValueError):
+                pass
+        t0 = time.perf_counter()
+        if progress:
+            print(f"wavelets ({label}): building the diffusion wavelet tree "
+                  f"(precision {precision:g}, max levels {levels})", file=sys.stderr, flush=True)
+        if operator == "mesh":
+            T = mesh_operator(mesh, tau=params["tau"])
+        else:
+            T = pointcloud_operator(mesh.V, k=params["k"], sigma=params["sigma"])
+        tree = dw.diffusion_wavelets(T, precision=precision, max_levels=levels,
+                                     progress=_progress_printer(label) if progress else None)
+        disk_save("wavelets", key, tree.to_dict())
+        if progress:
+            print(f"wavelets ({label}): {tree.n_levels} levels, dims {tree.level_dims()}, "
+                  f"{time.perf_counter() - t0:.1f} s (saved to the disk cache)",
+                  file=sys.stderr, flush=True)
+        return tree
+
+    mkey = ("wavelet_tree", operator, tuple(sorted((k, v) for k, v in params.items())),
+            float(precision), levels)
+    return memo(mesh, mkey, make)
+
+
+class WaveletKernel(Kernel):
+    """GLE kernel of a diffusion wavelet basis (paper §6): ``K = E diag(1/μ) Eᵀ``.
+
+    ``E`` is the tree's basis ``B`` (``operator="pointcloud"``, Euclidean-orthonormal, the
+    paper's choice) or ``M^{-1/2} B`` (``operator="mesh"``, ``M``-orthonormal), and a basis
+    function of level ``j`` (``V_m`` counts as level ``m``) has penalty
+
+        μ = 1 / j^α      (penalty=("alpha", α), α ≥ 0)   or   μ = 1 / β^j   (("beta", β), β > 1),
+
+    so large α or β prefer the coarse, smooth levels. All ``μ > 0``: the null space is
+    empty and GLE solves the plain system ``(γW + K_HH) a = D``, ``f = K[:, H] a``. With
+    α = 0 the kernel is ``E Eᵀ``: the identity for the point cloud, ``M^{-1}`` for the mesh
+    operator, and an edit moves only the handles.
+
+    Kernel products go through the tree's level structure,
+    ``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` with ``w_j = 1/μ_j`` and ``s = M^{-1/2}`` (or
+    ``I``): O(n·n·l) for columns, O(n·n·k) for ``apply(H, a)`` with ``a`` of k columns,
+    O(n·l²) for the block. No n×n kernel is formed (the tree itself stores the dense n×n
+    basis: O(n²) memory, O(n³) to build; see :mod:`solvers.diffusion_wavelets`).
+
+    The tree is cached in memory per mesh and on disk (``$ARAP_GLE_CACHE``, key: the
+    mesh's content hash, the operator and its parameters, ``precision``, ``levels``);
+    :meth:`with_penalty` reuses it.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    operator : {"mesh", "pointcloud"}
+    levels : int, optional
+        Maximum number of levels ``m`` of the construction (paper: 12); ``None`` builds
+        until ``V_m`` holds one function per connected component.
+    penalty : ("alpha", α) or ("beta", β)
+    precision : float
+        ε of the construction (``solvers.diffusion_wavelets``).
+    progress : bool
+        Print the construction's progress to stderr.
+    k, sigma : point-cloud operator parameters (:func:`pointcloud_operator`).
+    tau : mesh operator step (:func:`mesh_operator`).
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> from arap_gle.wavelets import WaveletKernel
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> K = WaveletKernel(mesh, "pointcloud", penalty=("alpha", 0), progress=False)
+    >>> bool(np.allclose(K.columns([0, 5]), np.eye(mesh.n)[:, [0, 5]]))
+    True
+    """
+
+    def __init__(self, mesh, operator="mesh", levels=None, penalty=("alpha", 4.0), precision=1e-6,
+                 progress=True, *, k=10, sigma=None, tau=None, _tree=None):
+        if operator not in OPERATORS:
+            raise ValueError(f"unknown wavelet operator {operator!r}; expected 'mesh' or 'pointcloud'")
+        if levels is not None:
+            if isinstance(levels, bool) or int(levels) != levels or levels < 1:
+                raise ValueError(f"levels must be a whole number >= 1 (or None), got {levels!r}")
+            levels = int(levels)
+        precision = float(precision)
+        if not 0.0 < precision < 1.0:
+            raise ValueError(f"precision must lie in (0, 1), got {precision!r}")
+        self.penalty = _check_penalty(penalty)
+        self.mesh, self.n = mesh, mesh.n
+        self.operator, self.levels, self.precision = operator, levels, precision
+        if operator == "mesh":
+            self.params = {"tau": None if tau is None else float(tau)}
+        else:
+            self.params = {"k": int(k), "sigma": None if sigma is None else float(sigma)}
+        self.tree = _tree if _tree is not None else _build_tree(mesh, operator, self.params, precision,
+                                                                levels, progress)
+        if self.tree.n != mesh.n:
+            raise ValueError(f"wavelet tree has {self.tree.n} functions, mesh has {mesh.n} vertices")
+        self.n_levels = self.tree.n_levels
+        #: (m + 1,) kernel weights 1/μ of W_1 .. W_m, V_m
+        self.weights = level_weights(self.n_levels, self.penalty)
+        #: (n,) diagonal of the scaling s (M^{-1/2}, or ones)
+        self.scale = 1.0 / np.sqrt(mesh.mass) if operator == "mesh" else np.ones(mesh.n)
+        dims = np.asarray(self.tree.level_dims())
+        self._blocks = [(self.tree.block(b), self.weights[b]) for b in range(dims.size) if dims[b]]
+
+    # ---------------------------------------------------------------- structure
+    def with_penalty(self, penalty):
+        """The same tree (no construction, no disk access) with other penalties."""
+        return WaveletKernel(self.mesh, self.operator, self.levels, penalty, self.precision,
+                             progress=False, _tree=self.tree, **self.params)
+
+    @property
+    def null_space(self):
+        """Empty (n, 0): every μ > 0."""
+        return np.zeros((self.n, 0))
+
+    def level_of_columns(self) -> np.ndarray:
+        """(n,) level ``j`` of every column of :meth:`basis` (``V_m`` → ``m``)."""
+        return self.tree.levels()
+
+    @property
+    def mu(self) -> np.ndarray:
+        """(n,) penalty of every column of :meth:`basis`."""
+        return 1.0 / np.repeat(self.weights, self.tree.level_dims())
+
+    def basis(self) -> np.ndarray:
+        """The dense (n, n) basis ``E`` (``M^{-1/2} B`` or ``B``); for tests and plots."""
+        return self.scale[:, None] * self.tree.basis()
+
+    # ---------------------------------------------------------------- protocol
+    def columns(self, H) -> np.ndarray:
+        """``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` (``tree.kernel_columns``)."""
+        H = np.asarray(H, dtype=np.int64).ravel()
+        C = self.tree.kernel_columns(self.weights, H)
+        return self.scale[:, None] * C * self.scale[H][None, :]
+
+    def block(self, H) -> np.ndarray:
+        """``K[H, H] = s_H (Σ_j w_j B_j[H] B_j[H]ᵀ) s_H``, O(n·l²)."""
+        H = np.asarray(H, dtype=np.int64).ravel()
+        out = np.zeros((H.size, H.size))
+        for Bk, w in self._blocks:
+            BH = Bk[H]
+            out += w * (BH @ BH.T)
+        sH = self.scale[H]
+        out = sH[:, None] * out * sH[None, :]
+        return 0.5 * (out + out.T)
+
+    def apply(self, H, a) -> np.ndarray:
+        """``K[:, H] a = s Σ_j w_j B_j (B_j[H]ᵀ (s_H a))`` without forming the columns."""
+        H = np.asarray(H, dtype=np.int64).ravel()
+        a = np.asarray(a, dtype=np.float64)
+        vec = a.ndim == 1
+        a2 = (a[:, None] if vec else a) * self.scale[H][:, None]
+        out = np.zeros((self.n, a2.shape[1]))
+        for Bk, w in self._blocks:
+            out += Bk @ (w * (Bk[H].T @ a2))
+        out *= self.scale[:, None]
+        return out[:, 0] if vec else out
+
+    def apply_full(self, Y) -> np.ndarray:
+        """``K Y`` for any (n, k) ``Y`` (``tree.apply_kernel``)."""
+        Y = np.asarray(Y, dtype=np.float64)
+        s = self.scale if Y.ndim == 1 else self.scale[:, None]
+        return s * self.tree.apply_kernel(self.weights, s * Y)
+
+    def __repr__(self):
+        return (f"WaveletKernel(n={self.n}, operator={self.operator!r}, levels={self.n_levels}, "
+                f"penalty={self.penalty}, dims={self.tree.level_dims()})")
+
+
+def default_tau(mesh) -> float:
+    """``1/λ_max(M^{-1/2} A M^{-1/2})``, the step :func:`mesh_operator` uses by default
+    (λ_max rounded up, so any ``τ`` up to this value keeps the spectrum in [0, 1])."""
+    s = sp.diags(1.0 / np.sqrt(mesh.mass))
+    S = (s @ mesh.A @ s).tocsr()
+    return 1.0 / _lambda_max(0.5 * (S + S.T))
