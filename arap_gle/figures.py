@@ -10,8 +10,13 @@ Every panel is GLE (:func:`~arap_gle.gle.gle_solve`) with a
 naive cotangent Laplacian editing (:func:`~arap_gle.linear.naive_laplacian`), under the
 constraints of the shipped scenes ``scenes/paper_fig*.toml``. Constraints are hard
 (``γ = 0``): the paper's figures show the handles on their targets (Fig. 2's band squeezed
-to exactly half its radius), and with the paper's literal penalties (``1/μ`` up to
-``12^16 ≈ 2e17``) any "small" γ such as 1e-3 is numerically the same as 0 anyway.
+to exactly half its radius), and with the paper's literal penalties at α = 16 (``1/μ`` up
+to ``12^16 ≈ 2e17``) a γ of 1e-3, or even 1, gives the same result as 0 to ~1e-13; at
+α = 0 (``K = I``) γ = 1e-3 would only shorten the handle moves by 0.1%.
+
+Fig. 3 adds, next to the paper's ``m = 12``, the mesh operator with ``m`` chosen by the
+paper's own rule (build until ``V_m`` is one-dimensional), and a reference row with the
+constraints of Fig. 3b on the icosphere.
 
 Wavelet panels are red and Laplacian panels green, as in the paper; handle vertices are
 dark dots. Each wavelet panel is shown for both diffusion operators: the paper's
@@ -161,10 +166,10 @@ def _tile(panels, titles, row_labels, path, suptitle, col_titles_only=False):
     pw = 2.35                          # panel width, inches
     th = 0.04 + 0.15 * lines           # title height per row
     ph = pw * h / w + th
-    W, Ht = pw * cols + 0.35, ph * rows + 0.35
-    fig = Figure(figsize=(W, Ht), dpi=200)
+    W, Ht = pw * cols + 0.5, ph * rows + 0.35
+    fig = Figure(figsize=(W, Ht), dpi=min(200.0, 2400.0 / W))
     FigureCanvasAgg(fig)
-    gs = fig.add_gridspec(rows, cols, left=0.3 / W, right=0.998, top=1 - (0.3 + th) / Ht, bottom=0.005, wspace=0.03, hspace=th / (ph - th))
+    gs = fig.add_gridspec(rows, cols, left=0.48 / W, right=0.998, top=1 - (0.3 + th) / Ht, bottom=0.005, wspace=0.03, hspace=th / (ph - th))
     for r in range(rows):
         for c in range(cols):
             ax = fig.add_subplot(gs[r, c])
@@ -356,7 +361,7 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
     for op in OPERATORS:
         lines.append(f"| wavelets, {_SHORT[op]} operator | "
                      + " | ".join(f"{fr[(op, a)]:.3f}" for a in ALPHAS) + " |")
-    lines.append("| naive Laplacian editing | " + " | ".join(
+    lines.append("| naive Laplacian editing (no α) | " + " | ".join(
         f"{fr[('laplacian', None)]:.3f}" for _ in ALPHAS) + " |")
     dist = fig3_distances(progress=progress)
     lines += ["", f"### Fig. 3: distance between the deformed lon-lat sphere and the deformed "

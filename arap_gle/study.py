@@ -48,7 +48,12 @@ def truncation_study(mesh, handles, targets, ranks, penalty="bilaplacian", gamma
 def cli_study(args) -> int:
     from .scene import load_scene
 
-    scene = load_scene(args.scene)
+    if args.what == "compare":
+        print("\n".join(compare_table(compare(args.scene))))
+        return 0
+    if len(args.scene) != 1:
+        raise ValueError("study truncation takes one scene")
+    scene = load_scene(args.scene[0])
     H, C = scene.handles(), scene.targets(1.0)
     ranks = [int(x) for x in str(args.r).split(",") if x.strip()]
     gamma = float(scene.method.get("gamma", 0.0) or 0.0)
@@ -81,3 +86,69 @@ def cli_study(args) -> int:
         print(f"| {x['r']} | {x['max']:.2e} | {x['rms']:.2e} | {x['handle']:.2e}{ls} |")
     print(f"wrote {out / 'truncation.csv'} and {out / 'truncation.png'}")
     return 0
+
+
+#: The methods compared by ``arap-gle study compare`` (name, method table).
+COMPARE_METHODS = [
+    ("naive Laplacian", {"name": "naive-laplacian"}),
+    ("classic ARAP", {"name": "arap", "iterations": 200, "tol": 1e-6}),
+    ("libigl ARAP", {"name": "libigl-arap", "iterations": 200, "tol": 1e-6}),
+    ("ARAP-GLE exact gradient", {"name": "arap-gle", "iterations": 200, "tol": 1e-6,
+                                 "kernel": {"type": "exact", "penalty": "gradient"}}),
+    ("ARAP-GLE exact bi-Laplacian", {"name": "arap-gle", "iterations": 200, "tol": 1e-6,
+                                     "kernel": {"type": "exact", "penalty": "bilaplacian"}}),
+    ("ARAP-GLE spectral r=100 bi-Laplacian, γ=1e-4", {"name": "arap-gle", "iterations": 200, "tol": 1e-6, "gamma": 1e-4,
+                                                "kernel": {"type": "spectral", "r": 100, "penalty": "bilaplacian"}}),
+    ("ARAP-GLE spectral r=100 gradient, γ=1e-4", {"name": "arap-gle", "iterations": 200, "tol": 1e-6, "gamma": 1e-4,
+                                            "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"}}),
+]
+
+
+def compare(scene_paths, methods=COMPARE_METHODS, progress=True):
+    """Run every method on the final targets (t = 1) of every scene, from the rest pose.
+
+    Returns rows: scene, method, ARAP energy (spokes and rims), handle residual and the
+    largest distance from classic ARAP's result (both / bbox diagonal), iterations,
+    seconds, converged, reason.
+    """
+    import time
+
+    from .methods import make_solver
+    from .scene import load_scene
+
+    rows = []
+    for p in scene_paths:
+        sc = load_scene(p)
+        m, H, C = sc.mesh, sc.handles(), sc.targets(1.0)
+        ref = None
+        results = []
+        for label, params in methods:
+            solver = make_solver(m, params)
+            t = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                res = solver.solve(H, C)
+            secs = time.perf_counter() - t
+            if params["name"] == "arap":
+                ref = res.U
+            results.append((label, res, secs))
+            if progress:
+                sys.stderr.write(f"[compare] {Path(p).stem}: {label}: {res.iterations} it, {secs:.2f} s\n")
+        from .arap_energy import arap_energy
+        E = arap_energy(m, "spokes_and_rims")
+        for label, res, secs in results:
+            rows.append({"scene": Path(p).stem, "method": label, "energy": float(E(res.U)),
+                         "residual": res.handle_residual / m.bbox_diagonal,
+                         "dist_arap": float(np.linalg.norm(res.U - ref, axis=1).max() / m.bbox_diagonal),
+                         "iterations": res.iterations, "seconds": secs, "converged": res.converged,
+                         "reason": res.reason})
+    return rows
+
+
+def compare_table(rows):
+    out = ["| scene | method | ARAP energy | handle residual | max dist. from classic ARAP | iterations | seconds | converged |",
+           "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['scene']} | {r['method']} | {r['energy']:.4g} | {r['residual']:.1e} | {r['dist_arap']:.2e} "
+                   f"| {r['iterations']} | {r['seconds']:.2f} | {'yes' if r['converged'] else 'no'} |")
+    return out

@@ -154,7 +154,10 @@ def _dense(A, M, d, r, tol):
         normA = _norm_est(At)
         Ad = At.toarray()
         Ad = 0.5 * (Ad + Ad.T)
-        lam, Psi = sla.eigh(Ad, subset_by_index=[0, r - 1], driver="evr" if r < n else "evd")
+        if r < n:
+            lam, Psi = sla.eigh(Ad, subset_by_index=[0, r - 1], driver="evr")
+        else:  # "evd" computes every pair and takes no subset
+            lam, Psi = sla.eigh(Ad, driver="evd")
         lam = np.asarray(lam, dtype=np.float64)
         res = _residuals_scaled(At, lam, Psi, normA)
         Phi = Psi * s[:, None]
@@ -584,8 +587,10 @@ def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_ab
             Cw = np.concatenate([lam_s[low], lam_s[up[:p]]])
             nxt = lam_s[up[p]] if p < up.size else np.inf
             base = sigma
-            if Cw.size == 0:
-                Cw = np.array([lo])  # empty band so far: measure gaps from lo
+        pad = 0
+        if Cw.size == 0:
+            Cw = np.array([lo])  # empty band so far: measure the gap from lo
+            pad = 1
         if c_next is not None and np.min(np.abs(lam_s[fin] - c_next)) < 0.5 * gap_tol:
             c_next = n_next = None  # a Ritz value moved onto the cut: choose a new one
         if c_next is None:
@@ -609,9 +614,9 @@ def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_ab
             if inner.size:
                 inner[-1] = False
             c_try = None
-            if Cw.size >= need:
+            if Cw.size - pad >= need:
                 # final band: first gap above the need-th eigenvalue of the band
-                cand = np.flatnonzero(valid & (np.arange(gaps.size) >= need - 1))
+                cand = np.flatnonzero(valid & (np.arange(gaps.size) >= need - 1 + pad))
                 if cand.size:
                     c_try = float(gpt[cand[0]])
             else:
@@ -624,7 +629,8 @@ def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_ab
                 elif np.any(upper) and Cw[-1] >= base + 0.5 * dd:
                     cand = np.flatnonzero(upper)
                     c_try = float(gpt[cand[np.argmax(gaps[cand] * (1.0 + 1e-3 * np.arange(cand.size)))]])
-                elif valid.size and valid[-1] and (c_lo is not None or Cw.size >= kb):
+                elif (valid.size and valid[-1] and (c_lo is not None or Cw.size >= kb)
+                      and gpt[-1] >= base + 0.3 * dd):
                     c_try = float(gpt[-1])
             if c_try is None:
                 continue  # no usable gap yet: more Ritz values have to converge

@@ -66,7 +66,8 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
         A value recorded after every iteration (e.g. the ARAP energy and handle residual).
     stop_on_increase : bool
         Stop with ``converged = False`` as soon as the energy grows by more than
-        ``increase_rtol`` relative (for fixed-point maps that minimise no single energy).
+        ``increase_rtol`` relative between two iterates (for fixed-point maps that minimise
+        no single energy); the step away from ``x0`` itself is not judged.
     callback : callable(k, x, E), optional
 
     Returns
@@ -122,7 +123,9 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
         if not np.isfinite(E):
             res.converged, res.reason = False, f"energy became non-finite at iteration {k + 1}"
             break
-        if stop_on_increase and grew:
+        # the first step leaves the caller's starting point, which need not lie on the
+        # method's path; growth is judged from the first iterate on
+        if stop_on_increase and grew and k > 0:
             res.converged = False
             res.reason = (f"energy increased at iteration {k + 1} "
                           f"({E_prev:.6g} -> {E:.6g}): "
