@@ -99,7 +99,9 @@ class ArapEnergy:
             S = self.covariances(U)
         quad = float(np.sum(U * (self.A @ U)))
         cross = float(np.einsum("rba,arb->", R, S))
-        # Rounding can leave a tiny negative value at the rest pose; that is the true 0.
+        # Not clamped at 0: with negative cotangent weights (obtuse angles) E can be
+        # negative, e.g. the spokes energy of the rest knight is -0.29; rounding also
+        # leaves about -1e-13 at a rest pose whose true value is 0.
         return self.c * quad + self._const - 2.0 * cross
 
     def __call__(self, U) -> float:

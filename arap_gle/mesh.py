@@ -125,7 +125,7 @@ class Mesh:
         bad = np.flatnonzero(counts > 2)
         if bad.size:
             e = uniq[bad[0]]
-            faces = np.flatnonzero(inv.reshape(-1, 3).__eq__(bad[0]).any(axis=1))
+            faces = np.flatnonzero((inv.reshape(-1, 3) == bad[0]).any(axis=1))
             raise MeshError(
                 f"{self.name}: non-manifold edges (shared by more than two faces): "
                 f"{len(bad)} edge(s); edge ({e[0]}, {e[1]}) is shared by faces {_list(faces)}")
