@@ -70,26 +70,31 @@ def bench_editor(sizes=None, repeats=5, armadillo=False):
             f"{repeats}; {machine()}"), table, rows
 
 
-def _anderson_table():
+def _anderson_table(tol=1e-5):
+    """Iterations to a relative energy change below ``tol``, summed over the scene's frames
+    (each warm-started from the last), plain vs Anderson."""
     from pathlib import Path
 
     from .editor import Editor
     from .scene import load_scene
 
     scenes = Path(__file__).resolve().parents[1] / "scenes"
-    out = ["| scene (final targets, from rest) | plain: iterations to rel. change < 1e-5 | Anderson | ratio | plain energy there | Anderson energy there |",
+    out = [f"| scene (all frames, warm-started) | plain: iterations to rel. change < {tol:g} | Anderson | ratio "
+           "| plain: last-frame energy | Anderson: last-frame energy |",
            "|---|---|---|---|---|---|"]
     for name in ("bar_twist", "bar_bend"):
         sc = load_scene(scenes / f"{name}.toml")
-        H, C = sc.handles(), sc.targets(1.0)
+        H = sc.handles()
         res = {}
         for acc in (None, "anderson"):
-            r = Editor(sc.mesh, accelerate=acc).solve(H, C, iterations=5000, tol=1e-5)
-            res[acc] = r
-        p, a = res[None], res["anderson"]
-        out.append(f"| {name} | {p.iterations} | {a.iterations} | {p.iterations / a.iterations:.1f}× "
-                   f"| {p.energies[-1]:.6g} | {a.energies[-1]:.6g} |")
-        _log(f"  {name}: plain {p.iterations}, Anderson {a.iterations}")
+            ed, U, its, last = Editor(sc.mesh, accelerate=acc), None, 0, None
+            for t in sc.frame_times():
+                last = ed.solve(H, sc.targets(t), iterations=5000, tol=tol, init=U)
+                U, its = last.U, its + last.iterations
+            res[acc] = (its, last.energies[-1])
+        (pi, pe), (ai, ae) = res[None], res["anderson"]
+        out.append(f"| {name} ({len(sc.frame_times())} frames) | {pi} | {ai} | {pi / ai:.1f}× | {pe:.8g} | {ae:.8g} |")
+        _log(f"  {name}: plain {pi}, Anderson {ai}")
     return out
 
 

@@ -84,6 +84,10 @@ class Editor:
         self._MN = mesh.mass[:, None] * self._N
         self._problem = None
         self._key = None
+        self._KH = None
+        self._fused = False
+        #: memory allowed for the kernel columns K[:, H] kept per handle set (bytes)
+        self.column_budget = 2**28
         #: observable costs: handle sets seen, n×n factorisations made by this editor
         self.stats = {"handle_sets": 0, "nxn_factorizations": _chol.FACTORIZATIONS["count"] - before,
                       "gle_factorizations": 0}
@@ -98,6 +102,14 @@ class Editor:
             return self._problem
         before = _chol.FACTORIZATIONS["count"]
         self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
+        # Keep K[:, H] when affordable: exact kernels then apply it as one n×l product
+        # instead of solves, and the gradient kernel fuses the reconstruction u(R) with the
+        # correction (u_H = K[:, H]ᵀ b, U = K (b + Sᵀa) + N c: one solve per iteration).
+        from .kernels import ExactKernel
+        self._KH, self._fused = None, False
+        if isinstance(self.kernel, ExactKernel) and self.mesh.n * H.size * 8 <= self.column_budget:
+            self._KH = self.kernel.columns(H)
+            self._fused = self.kernel.kind == "gradient" and self.null_space
         self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
         self.stats["handle_sets"] += 1
         self.stats["gle_factorizations"] += 1
@@ -143,9 +155,22 @@ class Editor:
         U0 = initial_guess(self.mesh, H, C, init)
         before = _chol.FACTORIZATIONS["count"]
 
+        KH, N, MN, ps = self._KH, self._N, self._MN, self.poisson
+
         def global_(aux):
             R, _, U = aux
+            if self._fused:
+                b = E.rhs(R)
+                shift = MN.T @ U  # keep the current translation of every component
+                uH = KH.T @ b + N[H] @ shift
+                a, c = prob.coefficients(C - uH)
+                y = b.copy()
+                np.add.at(y, H, a)
+                return ps.solve(ps.project_rhs(y), project=True) + N @ (shift + c)
             u = self.reconstruct(R, U)
+            if KH is not None:
+                a, c = prob.coefficients(C - u[H])
+                return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
             return u + prob.solve(C - u[H])
 
         def local(U):
@@ -154,14 +179,18 @@ class Editor:
 
         penalty = (2.0 / self.gamma) if self.gamma > 0 else 0.0
 
+        last = {}
+
         def objective(U, aux):
             e = E.value(U, aux[0], aux[1])
+            last["arap"] = e
             if penalty:
                 e += penalty * float(np.sum(w[:, None] * (U[H] - C) ** 2))
             return e
 
         def monitor(U, aux):
-            return (E.value(U, aux[0], aux[1]), float(np.linalg.norm(U[H] - C, axis=1).max()))
+            # the loop evaluates the objective of this iterate just before; reuse its ARAP part
+            return (last["arap"], float(np.linalg.norm(U[H] - C, axis=1).max()))
 
         with single_threaded_blas():
             out = local_global(U0, local, global_, objective, iterations=int(iterations), tol=float(tol),

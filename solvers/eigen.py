@@ -7,34 +7,46 @@ Nothing here knows about meshes.
 Public API
 ----------
 ``smallest_eigenpairs(A, M, r, *, tol=1e-10, progress=None, method="auto")``
-    -> ``(lam, Phi)`` with ``lam`` ascending (shape ``(r,)``) and ``Phi`` (n x r)
+    -> ``(lam, Phi)``, ``lam`` ascending (shape ``(r,)``), ``Phi`` (n x r)
     ``M``-orthonormal.
 
 Methods
 -------
 ``"dense"``
-    LAPACK ``eigh`` on the dense matrix (small ``n`` or ``r`` close to ``n``).
+    LAPACK ``eigh`` of the dense matrix (small ``n``, or ``r`` close to ``n``).
 ``"bands"``
-    Spectrum slicing (Vallet & Levy 2008, "Spectral geometry processing with
-    manifold harmonics"): the spectrum is cut into consecutive bands
-    ``[c_0, c_1), [c_1, c_2), ...``; each band is computed by a block Lanczos
-    iteration (full reorthogonalisation, BLAS-3) on the shift-invert operator
-    ``(A~ - sigma I)^{-1}`` with a sparse LDL^T factorisation of
-    ``A~ - sigma I`` (``A~ = M^{-1/2} A M^{-1/2}``; indefinite for
-    ``sigma > 0``, CHOLMOD's simplicial LDL^T or, without scikit-sparse, a
-    pivot-free SuperLU with a symmetric ordering).  The number of eigenvalues
-    below every cut point ``c_j`` is read off exactly from the inertia
-    (Sylvester's law) of the LDL^T factor of ``A~ - c_j I``, so every band is
-    *verified* to contain exactly the right number of eigenvalues: none is
-    missed and none is doubled.  Cut points are put in gaps of the spectrum, so
-    a (numerically) repeated eigenvalue is never split between two bands.
+    Spectrum slicing in the spirit of Vallet & Levy 2008 ("Spectral geometry
+    processing with manifold harmonics").  With ``A~ = M^-1/2 A M^-1/2`` the
+    spectrum is cut into consecutive bands ``[c_0, c_1), [c_1, c_2), ...``.
+    Band ``j`` runs a block Lanczos iteration (full reorthogonalisation,
+    BLAS-3) on the shift-invert operator ``(A~ - c_j I)^-1``, with every
+    eigenvector found so far near ``c_j`` deflated, and collects the converged
+    eigenvalues above ``c_j`` until it can put the next cut ``c_{j+1}`` in a
+    gap of the converged spectrum.  ``A~ - c_{j+1} I`` is then factorised
+    (sparse LDL^T, indefinite: CHOLMOD's simplicial LDL^T, or without
+    scikit-sparse a pivot-free SuperLU with a symmetric fill-reducing
+    ordering); by Sylvester's law of inertia its number of negative pivots is
+    *exactly* the number of eigenvalues below ``c_{j+1}``, and the band is
+    accepted only when it holds exactly that many eigenvalues in
+    ``[c_j, c_{j+1})`` -- no eigenvalue can be missed or counted twice, and a
+    repeated eigenvalue is never split between bands.  The same factorisation
+    is the shift-invert operator of the next band, so each band costs a
+    single factorisation.  At the end a Rayleigh-Ritz step on all computed
+    vectors makes them ``M``-orthonormal to machine precision, and every
+    residual is checked.
 ``"auto"``
     ``"dense"`` for ``n <= 2000`` or ``r > n/3``, ``"bands"`` otherwise.
+
+The iterative method is dominated by tall-skinny matrix products and small
+LAPACK calls, for which multithreaded BLAS is slower than single-threaded BLAS
+as soon as the cores are shared; it therefore runs with ``blas_threads=1`` by
+default (threadpoolctl if installed, else the OpenBLAS entry points).
 """
 
 from __future__ import annotations
 
-import math
+import contextlib
+import ctypes
 import warnings
 from typing import Callable, Optional
 
@@ -45,13 +57,79 @@ import scipy.sparse as sp
 __all__ = ["smallest_eigenpairs"]
 
 DENSE_MAX_N = 2000
-_DEBUG = False
-# |lam| below ZERO_TOL * ||M^{-1/2} A M^{-1/2}|| is returned as exactly 0.0.
+# |lam| <= ZERO_TOL * ||M^-1/2 A M^-1/2|| is returned as exactly 0.0
 ZERO_TOL = 1e-12
+_DEBUG = False
 
 
 # --------------------------------------------------------------------------
-# input handling
+# BLAS threads
+# --------------------------------------------------------------------------
+
+_OPENBLAS_CTL = None
+
+
+def _openblas_controls():
+    """(get, set) pairs for every OpenBLAS loaded in this process (Linux)."""
+    global _OPENBLAS_CTL
+    if _OPENBLAS_CTL is not None:
+        return _OPENBLAS_CTL
+    ctl = []
+    try:
+        paths = set()
+        with open("/proc/self/maps") as fh:
+            for line in fh:
+                p = line.split()[-1]
+                if "openblas" in p.lower() and ".so" in p:
+                    paths.add(p)
+        for p in sorted(paths):
+            lib = ctypes.CDLL(p)
+            for pre in ("scipy_openblas", "openblas"):
+                for suf in ("64_", ""):
+                    try:
+                        g = getattr(lib, f"{pre}_get_num_threads{suf}")
+                        s = getattr(lib, f"{pre}_set_num_threads{suf}")
+                    except AttributeError:
+                        continue
+                    g.restype = ctypes.c_int
+                    s.argtypes = [ctypes.c_int]
+                    ctl.append((g, s))
+                    break
+                else:
+                    continue
+                break
+    except Exception:  # not Linux, no /proc, exotic BLAS: leave threads alone
+        ctl = []
+    _OPENBLAS_CTL = ctl
+    return ctl
+
+
+@contextlib.contextmanager
+def _blas_threads(k):
+    if k is None:
+        yield
+        return
+    try:
+        from threadpoolctl import threadpool_limits  # optional
+    except ImportError:
+        threadpool_limits = None
+    if threadpool_limits is not None:
+        with threadpool_limits(limits=int(k), user_api="blas"):
+            yield
+        return
+    ctl = _openblas_controls()
+    old = [g() for g, _ in ctl]
+    try:
+        for _, s in ctl:
+            s(int(k))
+        yield
+    finally:
+        for (_, s), o in zip(ctl, old):
+            s(o)
+
+
+# --------------------------------------------------------------------------
+# input handling, dense path, factorisations
 # --------------------------------------------------------------------------
 
 
@@ -294,77 +372,108 @@ class _SingularShift(Exception):
 # --------------------------------------------------------------------------
 
 
+# --------------------------------------------------------------------------
+# block Lanczos on a shift-invert operator
+# --------------------------------------------------------------------------
+
+
+def _orthonormalise(W, thr):
+    """W = Q R (CholQR2).  Returns None when W is (nearly) rank deficient."""
+    G = W.T @ W
+    dg = np.sqrt(np.maximum(np.diag(G), 0.0))
+    if dg.min() <= thr:
+        return None
+    try:
+        R1 = np.linalg.cholesky(G).T
+        Q = sla.solve_triangular(R1, W.T, trans="T", lower=False).T
+        R2 = np.linalg.cholesky(Q.T @ Q).T
+        Q = sla.solve_triangular(R2, Q.T, trans="T", lower=False).T
+    except np.linalg.LinAlgError:
+        return None
+    R = R2 @ R1
+    if np.min(np.abs(np.diag(R))) <= thr or not np.all(np.isfinite(Q)):
+        return None
+    return np.asfortranarray(Q), R
+
+
 class _BlockLanczos:
     """Block Lanczos with full reorthogonalisation for a symmetric operator T.
 
-    After ``step()`` calls, ``T Q_k = Q_k H_k + Q_next R E^T``; ``ritz()``
-    returns the Ritz values of H_k, Ritz coefficient vectors and the residual
-    norms ``||T y - theta y||`` of the Ritz vectors (exact in exact arithmetic).
+    After ``step()`` calls, ``T Q_k = Q_k H_k + Q_next R E_k^T`` with ``H_k``
+    block tridiagonal; ``ritz()`` returns the Ritz values of ``H_k``, the
+    coefficient vectors and the residual norms ``||T y - theta y||``.
+    ``lock`` (n x l, orthonormal) spans vectors that are kept out of the
+    Krylov space (eigenvectors found before).
     """
 
-    def __init__(self, apply_T, n, b, m_max, rng):
+    def __init__(self, apply_T, n, b, m_max, rng, lock=None):
+        self.lock = lock if (lock is not None and lock.shape[1] > 0) else None
         self.apply_T = apply_T
-        self.n = n
-        self.b = b
-        self.m_max = m_max
+        self.n, self.b, self.m_max, self.rng = n, b, m_max, rng
         self.Q = np.empty((n, m_max + b), order="F")
-        self.H = np.zeros((m_max + b, m_max))
+        self.H = np.zeros((m_max + b, m_max + b))
         V = rng.standard_normal((n, b))
-        Q0, _ = np.linalg.qr(V)
-        self.Q[:, :b] = Q0
-        self.m = b  # number of basis vectors stored
-        self.k = 0  # number of basis vectors whose image T q is known
+        V = self._deflate(V)
+        V = self._deflate(V)
+        self.Q[:, :b] = np.linalg.qr(V)[0]
+        self.m = b  # basis vectors stored
+        self.k = 0  # basis vectors whose image under T is known
         self.n_second = 0
-        self.rng = rng
+
+    def _deflate(self, X):
+        if self.lock is not None:
+            X = X - self.lock @ (self.lock.T @ X)
+        return X
 
     @property
     def full(self):
-        return self.k + self.b > self.m_max or self.m + self.b > self.n
+        """No room for another block."""
+        return self.m > self.m_max or self.m + self.b > self.n
 
     def step(self):
-        b, m = self.b, self.m
-        Q = self.Q
+        b, m, Q = self.b, self.m, self.Q
         j0 = m - b
         Qj = Q[:, j0:m]
-        W = self.apply_T(Qj)
-        W = np.asarray(W, dtype=np.float64, order="F")
+        W = np.asarray(self.apply_T(Qj), dtype=np.float64, order="F")
         wnorm = float(np.max(np.linalg.norm(W, axis=0)))
-        # local three-term block recurrence ...
+        # three-term block recurrence ...
         Aj = Qj.T @ W
         W -= Qj @ Aj
         if j0 > 0:
             W -= Q[:, j0 - b:j0] @ self.H[j0:m, j0 - b:j0].T
-        # ... followed by one pass of full reorthogonalisation (the coefficients
-        # are at the level of the loss of orthogonality, so one pass is enough)
+        # ... then one pass of full reorthogonalisation (its coefficients are at
+        # the level of the loss of orthogonality, so one pass suffices) and the
+        # deflation of the locked vectors
+        W = self._deflate(W)
         Qm = Q[:, :m]
         C = Qm.T @ W
         W -= Qm @ C
         Aj += C[j0:m]
-        Qn, R = np.linalg.qr(W)
         thr = 1e-10 * max(wnorm, np.finfo(float).tiny)
-        if np.min(np.abs(np.diag(R))) < thr:
-            # (near) rank deficient block: keep its range, fill up with random
-            # directions orthogonal to everything so far
-            U, s, _ = np.linalg.svd(W, full_matrices=False)
-            keep = s > thr
-            Y = np.empty((self.n, b), order="F")
-            Y[:, : keep.sum()] = U[:, keep]
-            Y[:, keep.sum():] = self.rng.standard_normal((self.n, b - keep.sum()))
-            for _ in range(2):
-                Y -= Qm @ (Qm.T @ Y)
-                Y, _ = np.linalg.qr(Y)
-            Qn = Y
-            R = Qn.T @ W
-        elif np.min(np.abs(np.diag(R))) < 1e-3 * wnorm:
-            # strong cancellation: one more full pass (twice is enough)
+        qr = _orthonormalise(W, 1e-3 * wnorm)
+        if qr is None:
+            # strong cancellation or (near) rank deficiency: second full pass,
+            # Householder QR, random fill-up of directions that vanished
             self.n_second += 1
-            Qn = Qn - Qm @ (Qm.T @ Qn)
-            Qn, R2 = np.linalg.qr(Qn)
-            R = R2 @ R
+            W2 = self._deflate(W)
+            W2 = W2 - Qm @ (Qm.T @ W2)
+            U, s, _ = np.linalg.svd(W2, full_matrices=False)
+            keep = s > thr
+            nk = int(keep.sum())
+            Y = np.empty((self.n, b), order="F")
+            Y[:, :nk] = U[:, keep]
+            Y[:, nk:] = self.rng.standard_normal((self.n, b - nk))
+            for _ in range(2):
+                Y = self._deflate(Y)
+                Y -= Qm @ (Qm.T @ Y)
+                Y = np.linalg.qr(Y)[0]
+            Qn = np.asfortranarray(Y)
+            R = Qn.T @ W
+        else:
+            Qn, R = qr
         self.H[j0:m, j0:m] = 0.5 * (Aj + Aj.T)
-        if j0 > 0:
-            self.H[j0 - b:j0, j0:m] = self.H[j0:m, j0 - b:j0].T
         self.H[m:m + b, j0:m] = R
+        self.H[j0:m, m:m + b] = R.T
         self.k = m
         Q[:, m:m + b] = Qn
         self.m = m + b
@@ -381,104 +490,74 @@ class _BlockLanczos:
 
 
 # --------------------------------------------------------------------------
-# spectrum slicing driver
+# spectrum slicing
 # --------------------------------------------------------------------------
 
 
-def _gap_points(lam_sorted, lo, hi, gap_tol):
-    """Midpoints g of gaps > gap_tol between consecutive values, lo < g < hi.
-
-    Returns (g, gap) arrays.
-    """
-    if lam_sorted.size < 2:
-        return np.empty(0), np.empty(0)
-    gaps = np.diff(lam_sorted)
-    g = 0.5 * (lam_sorted[1:] + lam_sorted[:-1])
-    ok = (gaps > gap_tol) & (g > lo) & (g < hi)
-    return g[ok], gaps[ok]
-
-
-def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
+def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None,
+           lock_width=3.0):
     n = At.shape[0]
     normA = _norm_est(At)
-    if normA == 0.0:
-        # A == 0: every vector is an eigenvector with eigenvalue 0
+    stats = dict(bands=0, factorizations=0, solves=0, retries=0, krylov_dims=[], band_sizes=[])
+    if normA == 0.0:  # A == 0: every vector is an eigenvector with eigenvalue 0
         Q, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((n, r)))
         return np.zeros(r), Q, normA
     fac = _ShiftedLDL(At)
+    stats["backend"] = fac.backend
     rng = np.random.default_rng(seed)
-    kb_nom = int(band_size) if band_size else int(min(max(40, r // 4 + 10), 120))
-    b = int(block) if block else int(min(16, max(6, kb_nom // 6)))
-    # T-space convergence threshold (see _band: ||(A~-lam) y|| <~ ||A~-sigma|| res/|theta|)
-    tol_T = 0.1 * tol
-    res_tol_abs = tol * normA  # final acceptance, absolute in lambda units
-    eps_lam = 1e-14 * normA
-
-    lam_acc: list[np.ndarray] = []
-    vec_acc: list[np.ndarray] = []
-    count = 0  # exact number of eigenvalues below c_lo (inertia)
-    c_lo = None
-    density = None
-    stats = dict(bands=0, factorizations=0, solves=0, retries=0, backend=fac.backend)
+    kb = int(band_size) if band_size else int(min(max(30, r // 5), 80))
+    b = int(block) if block else int(min(12, max(4, kb // 6)))
+    b = max(1, min(b, n // 4 if n >= 8 else 1))
+    res_tol_abs = tol * normA  # acceptance, absolute in eigenvalue units
+    tol_T = 0.5 * tol  # T-space stopping threshold (see _band)
 
     def factor(sigma):
-        # perturb a shift that hits an eigenvalue / zero pivot
-        for attempt in range(6):
+        for attempt in range(8):
             try:
                 stats["factorizations"] += 1
                 return sigma, fac.factor(sigma)
-            except _SingularShift:
-                sigma = sigma + (attempt + 1) * 1e-7 * max(abs(sigma), 1e-6 * normA)
+            except _SingularShift:  # hit an eigenvalue / zero pivot: nudge
+                sigma = sigma + (attempt + 1) * 1e-8 * max(abs(sigma), 1e-6 * normA)
         raise RuntimeError(f"spectrum slicing: could not factorise A~ - sigma I near sigma={sigma:.6e}")
 
-    # ---- first shift: below the spectrum (A is PSD) ----
-    sigma0 = -1e-6 * normA
+    # first shift below the spectrum (A is PSD)
+    sigma, (solve, n_neg) = factor(-1e-6 * normA)
+    if n_neg != 0:
+        raise ValueError(
+            f"A is not positive semidefinite: A~ - sigma I has {n_neg} negative pivots at "
+            f"sigma={sigma:.3e} < 0")
+    lam_acc, vec_acc = [], []
+    count = 0  # = number of eigenvalues below sigma (inertia)
+    width = None
     while count < r:
         need = r - count
-        final_guess = False
-        if c_lo is None:
-            kb = min(kb_nom, need + max(4, need // 10)) if need + max(4, need // 10) < kb_nom * 1.5 else kb_nom
-            sigma = sigma0
-            d = None
-        else:
-            kb = kb_nom
-            if need + max(6, need // 8) <= 1.5 * kb_nom:
-                kb = need + max(6, need // 8)
-                final_guess = True
-            d = 0.5 * kb / density
-            sigma = c_lo + d
-        shrink = 0
-        while True:
-            res = _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T,
-                        res_tol_abs, eps_lam, normA, rng, stats)
-            if res is not None:
+        lock = None
+        if lam_acc and lock_width > 0:
+            lam_all = np.concatenate(lam_acc)
+            keep = lam_all >= sigma - lock_width * width
+            if np.any(keep):
+                V_all = np.concatenate(vec_acc, axis=1) if len(vec_acc) > 1 else vec_acc[0]
+                lock = np.asfortranarray(V_all[:, keep])
+        out = None
+        m_budget = int(max(10 * kb + 4 * b, 16 * b))
+        for attempt in range(3):
+            out = _band(At, solve, sigma, count, need, kb, b, tol_T, res_tol_abs, normA,
+                        m_budget, rng, stats, factor, lock)
+            if out is not None:
                 break
-            # band too large for the Krylov budget: halve it and retry
-            shrink += 1
             stats["retries"] += 1
-            if shrink > 4:
-                raise RuntimeError(
-                    f"spectrum slicing: block Lanczos did not converge for the band starting at "
-                    f"{c_lo if c_lo is not None else sigma0:.6e} (found {count} of {r} eigenpairs)")
-            if c_lo is None:
-                kb = max(8, kb // 2)
-            else:
-                d = 0.5 * d
-                sigma = c_lo + d
-                kb = max(8, kb // 2)
-        lam_b, Y_b, c_next, n_below = res
-        if n_below - count != lam_b.size:  # _band guarantees this
-            raise RuntimeError("spectrum slicing: eigenvalue count mismatch")
-        # eigenvalue density (Weyl: the counting function of a surface grows
-        # linearly, so the cumulative density is a stable estimate)
-        if c_next > 0 and n_below > 0:
-            density = n_below / c_next
-        elif density is None:
-            density = 1.0 / max(abs(c_next), eps_lam)
+            m_budget *= 2
+        if out is None:
+            raise RuntimeError(
+                f"spectrum slicing: block Lanczos did not converge in the band above "
+                f"{sigma:.6e} (found {count} of {r} eigenpairs)")
+        lam_b, Y_b, c_next, (solve, n_next) = out
         lam_acc.append(lam_b)
         vec_acc.append(Y_b)
-        count = n_below
-        c_lo = c_next
+        width = c_next - max(sigma, 0.0)
+        stats["band_sizes"].append(int(lam_b.size))
+        count = n_next
+        sigma = c_next
         stats["bands"] += 1
         if progress is not None:
             progress(min(count, r), r)
@@ -487,187 +566,156 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
     order = np.argsort(lam, kind="stable")[:r]
     lam = lam[order]
     Psi = np.asfortranarray(Psi[:, order])
-    # ---- global M-orthonormalisation: Rayleigh-Ritz on the computed subspace ----
+    # Rayleigh-Ritz on the computed (invariant to ~tol) subspace: orthonormal
+    # to machine precision, eigenvalues unchanged to ~tol^2
     G = Psi.T @ Psi
-    if np.max(np.abs(G - np.eye(r))) > 1e-13:
+    if np.max(np.abs(G - np.eye(r))) > 1e-14:
         Hm = Psi.T @ (At @ Psi)
-        Hm = 0.5 * (Hm + Hm.T)
-        G = 0.5 * (G + G.T)
         try:
-            lam2, Z = sla.eigh(Hm, G)
+            lam, Z = sla.eigh(0.5 * (Hm + Hm.T), 0.5 * (G + G.T))
         except np.linalg.LinAlgError:
             raise RuntimeError("spectrum slicing: computed eigenvectors are linearly dependent") from None
         Psi = Psi @ Z
-        # the subspace is invariant to ~tol, so Ritz values keep the order
-        lam = lam2
-        # one more (cheap) pass against roundoff of the Rayleigh-Ritz step
-        Gc = Psi.T @ Psi
-        if np.max(np.abs(Gc - np.eye(r))) > 1e-13:
-            Lc = np.linalg.cholesky(0.5 * (Gc + Gc.T))
-            Psi = sla.solve_triangular(Lc, Psi.T, lower=True).T
     if info is not None:
         info.update(stats)
     return lam, Psi, normA
 
 
-def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs,
-          eps_lam, normA, rng, stats):
-    """Compute all eigenvalues in [c_lo, c_next) for one shift sigma.
+def _band(At, solve, sigma, count, need, kb, b, tol_T, res_tol_abs, normA, m_budget,
+          rng, stats, factor, lock):
+    """All eigenvalues in [sigma, c_next) for a cut point c_next > sigma.
 
-    Band 0 (``c_lo is None``): sigma < 0 lies below the spectrum and the window
-    is the ``kb`` smallest eigenvalues.  Later bands: sigma = c_lo + d and the
-    window is [c_lo, sigma + d].  Once every Ritz value in the window has
-    converged, a cut point ``c_next`` is put in a gap of the converged values,
-    ``A~ - c_next I`` is factorised and the iteration goes on until exactly
-    ``N(c_next) - count`` converged Ritz values lie in [c_lo, c_next)
-    (N = number of negative pivots = number of eigenvalues below).
+    ``solve`` applies ``(A~ - sigma I)^-1``; there are exactly ``count``
+    eigenvalues below ``sigma``.  Returns ``(lam, Y, c_next, (solve_next,
+    N(c_next)))`` with exactly ``N(c_next) - count`` eigenpairs, or ``None``
+    if the Krylov budget ran out.
 
-    Returns (lam, Y, c_next, N(c_next)) or None if the Krylov budget ran out.
+    Stopping: a Ritz pair (theta, y) with ||T y - theta y|| = res has
+    ``(A~ - lam) y = -(A~ - sigma) (T y - theta y) / theta``, so
+    ``res <= tol_T |theta|`` gives a relative residual <~ 2 tol_T in lambda.
     """
     n = At.shape[0]
-    sigma, (solve, n_sigma) = factor(sigma)
-    if c_lo is None:
-        if n_sigma != 0:
-            raise ValueError(
-                f"A is not positive semidefinite: A~ - sigma I has {n_sigma} negative pivots "
-                f"at sigma={sigma:.3e} < 0")
-        lo = -np.inf
-    else:
-        lo = c_lo
-    n_lower = n_sigma - count  # eigenvalues in [c_lo, sigma)
 
     def apply_T(X):
         stats["solves"] += X.shape[1]
         return solve(X)
 
-    m_budget = int(max(8 * kb + 4 * b, 12 * b))
-    m_budget = int(max(min(m_budget, 5e7 // max(n, 1)), 3 * b))  # <= ~400 MB of basis
+    m_budget = int(max(min(m_budget, 6e7 // max(n, 1)), 4 * b))  # <= ~500 MB of basis
     m_budget = max(min(m_budget, n - b), b)
-    lz = _BlockLanczos(apply_T, n, b, m_budget, rng)
+    lz = _BlockLanczos(apply_T, n, b, m_budget, rng, lock=lock)
     gap_tol = max(100.0 * res_tol_abs, 1e-10 * normA)
-    min_k = max(b, min(kb, m_budget // 2))
-    c_next = n_next = None
-    kb_w = kb
-    d_w = d
+    min_k = max(b, min(kb, need + 1, m_budget // 2))
+    target = min(kb, need + 1)
+    c_next = nxt_fac = None
     while True:
         if lz.full:
             return None
         lz.step()
-        if lz.k < min_k:
+        if lz.k < min_k and not lz.full:
             continue
         theta, S, resT = lz.ritz()
+        pos = theta > 0
+        lam = np.full(theta.shape, np.inf)
+        lam[pos] = sigma + 1.0 / theta[pos]
+        conv = pos & (resT <= tol_T * np.abs(theta))
+        # eigenvalues above sigma in ascending order = positive theta descending
+        up = np.flatnonzero(pos)
+        up = up[np.argsort(lam[up])]
+        bad = np.flatnonzero(~conv[up])
+        p = int(bad[0]) if bad.size else up.size
+        Cw = lam[up[:p]]  # converged prefix above sigma
+        nxt = lam[up[p]] if p < up.size else np.inf
+        exhausted = lz.full
         if _DEBUG:
-            _o = np.argsort(-np.abs(theta))[:kb + 5]
-            print(f"  k={lz.k} sigma={sigma:.4g} nconv={np.count_nonzero(resT <= tol_T * np.abs(theta))} "
-                  f"worst_in_kb={np.max(resT[_o[:kb]] / np.abs(theta[_o[:kb]])):.2e}")
-        ok = np.abs(theta) > 0
-        with np.errstate(divide="ignore"):
-            lam = np.where(ok, sigma + 1.0 / np.where(ok, theta, 1.0), np.inf)
-        conv = ok & (resT <= tol_T * np.abs(theta))
-        order = np.argsort(lam)
-        lam_s, conv_s = lam[order], conv[order]
-        # ---- converged values, contiguous from the lower end of the band ----
-        fin = np.isfinite(lam_s)
-        if c_lo is None:
-            # band 0: sigma < 0 is below the spectrum; converged prefix from the bottom
-            nbad = np.flatnonzero(~conv_s & fin)
-            p = nbad[0] if nbad.size else int(np.count_nonzero(fin))
-            Cw = lam_s[:p]
-            nxt = lam_s[p] if p < lam_s.size and fin[p] else np.inf
-            if Cw.size < min(kb, need + 1):
-                continue
-            base = Cw[0]
-        else:
-            low = (lam_s >= lo) & (lam_s < sigma)
-            if not np.all(conv_s[low]) or np.count_nonzero(low) < n_lower:
-                continue
-            up = np.flatnonzero((lam_s >= sigma) & fin)
-            nbad = np.flatnonzero(~conv_s[up])
-            p = nbad[0] if nbad.size else up.size
-            Cw = np.concatenate([lam_s[low], lam_s[up[:p]]])
-            nxt = lam_s[up[p]] if p < up.size else np.inf
-            base = sigma
-        pad = 0
-        if Cw.size == 0:
-            Cw = np.array([lo])  # empty band so far: measure the gap from lo
-            pad = 1
-        if c_next is not None and np.min(np.abs(lam_s[fin] - c_next)) < 0.5 * gap_tol:
-            c_next = n_next = None  # a Ritz value moved onto the cut: choose a new one
+            print(f"  k={lz.k} sigma={sigma:.5g} prefix={p} nconv={int(conv.sum())}")
+        if Cw.size < target and not exhausted:
+            continue
+        if c_next is not None and np.min(np.abs(lam[pos] - c_next), initial=np.inf) < 0.5 * gap_tol:
+            c_next = nxt_fac = None  # a Ritz value moved onto the cut: choose another
         if c_next is None:
-            # ---- choose the cut point in a gap of the converged values ----
-            # gaps between consecutive converged values; the gap between the
-            # last one and the next (unconverged) Ritz value is a last resort
-            ext = np.append(Cw, nxt)
-            gaps = np.diff(ext)
-            with np.errstate(invalid="ignore"):
-                gpt = 0.5 * (ext[1:] + ext[:-1])
-            dd = d if d is not None else max(Cw[-1] - base, gap_tol)
-            if gpt.size:
-                # the last gap borders an unconverged Ritz value: cut no further
-                # than the band is expected to reach (the inertia check decides)
-                if not np.isfinite(nxt):
-                    gaps[-1] = np.inf
-                    gpt[-1] = ext[-2] + max(gap_tol, 0.5 * dd)
-                gpt[-1] = min(gpt[-1], max(base + 1.2 * dd, ext[-2] + gap_tol))
-            valid = gaps > gap_tol
-            inner = valid.copy()
-            if inner.size:
-                inner[-1] = False
-            c_try = None
-            if Cw.size - pad >= need:
-                # final band: first gap above the need-th eigenvalue of the band
-                cand = np.flatnonzero(valid & (np.arange(gaps.size) >= need - 1 + pad))
-                if cand.size:
-                    c_try = float(gpt[cand[0]])
-            else:
-                # highest gap of decent size in the upper part of the band
-                spacing = (Cw[-1] - Cw[0]) / max(Cw.size - 1, 1)
-                upper = inner & (gpt >= base + 0.3 * dd)
-                good = upper & (gaps >= 0.3 * spacing)
-                if np.any(good):
-                    c_try = float(gpt[np.flatnonzero(good)[-1]])
-                elif np.any(upper) and Cw[-1] >= base + 0.5 * dd:
-                    cand = np.flatnonzero(upper)
-                    c_try = float(gpt[cand[np.argmax(gaps[cand] * (1.0 + 1e-3 * np.arange(cand.size)))]])
-                elif (valid.size and valid[-1] and (c_lo is not None or Cw.size >= kb)
-                      and gpt[-1] >= base + 0.3 * dd):
-                    c_try = float(gpt[-1])
+            c_try = _choose_cut(Cw, nxt, sigma, need, gap_tol, exhausted)
             if c_try is None:
-                continue  # no usable gap yet: more Ritz values have to converge
-            c_next, (_, n_next) = factor(c_try)
-            if np.min(np.abs(lam_s[fin] - c_next)) < 0.5 * gap_tol:
-                c_next = n_next = None
+                if exhausted:
+                    return None
                 continue
-        # ---- verify the count in [c_lo, c_next) with the inertia ----
+            c_next, nxt_fac = factor(c_try)
+            if np.min(np.abs(lam[pos] - c_next), initial=np.inf) < 0.5 * gap_tol:
+                c_next = nxt_fac = None
+                continue
+        # verify the count in [sigma, c_next) with the inertia
+        n_true = nxt_fac[1] - count
         sel = conv & (lam < c_next)
-        if c_lo is not None:
-            sel &= lam >= lo
         n_found = int(np.count_nonzero(sel))
-        n_true = n_next - count
         if n_found < n_true:
+            if exhausted:
+                return None
             continue  # an eigenvalue below the cut has not converged yet
         if n_found > n_true:
             raise RuntimeError(
-                f"spectrum slicing: {n_found} converged Ritz values in [{lo:.6e}, {c_next:.6e}) "
+                f"spectrum slicing: {n_found} converged Ritz values in [{sigma:.6e}, {c_next:.6e}) "
                 f"but the inertia says there are {n_true} eigenvalues")
         idx = np.flatnonzero(sel)
         idx = idx[np.argsort(lam[idx])]
         Y = lz.vectors(S[:, idx])
         lam_sel = lam[idx]
-        # explicit residual check in lambda units
         rn = np.linalg.norm(At @ Y - Y * lam_sel[None, :], axis=0)
         if np.any(rn > res_tol_abs):
             tol_T *= 0.1
-            if tol_T < 1e-18:
+            if tol_T < 1e-18 or exhausted:
                 raise RuntimeError(
-                    f"spectrum slicing: relative residual {rn.max() / normA:.3e} above tol at shift "
-                    f"{sigma:.6e}")
+                    f"spectrum slicing: relative residual {rn.max() / normA:.3e} above tol in the band "
+                    f"above {sigma:.6e}")
             continue
-        stats.setdefault("krylov_dims", []).append(lz.k)
+        stats["krylov_dims"].append(int(lz.k))
         if _DEBUG:
-            print(f"band: sigma={sigma:.5g} d={d} lo={lo:.5g} c_next={c_next:.5g} kb={kb} found={lam_sel.size} "
-                  f"K={lz.k} second_passes={lz.n_second}/{lz.k // b}")
-        return lam_sel, Y, c_next, n_next
+            print(f"band: sigma={sigma:.6g} c_next={c_next:.6g} found={lam_sel.size} K={lz.k} "
+                  f"lock={0 if lock is None else lock.shape[1]} second={lz.n_second}")
+        return lam_sel, Y, c_next, nxt_fac
+
+
+def _choose_cut(Cw, nxt, sigma, need, gap_tol, exhausted):
+    """Cut point in a gap of the converged prefix ``Cw`` (ascending, > sigma).
+
+    ``nxt`` is the next (unconverged) Ritz value above the prefix; the gap
+    towards it is used only as a last resort (the inertia check decides).
+    """
+    if Cw.size == 0:
+        if np.isfinite(nxt) and nxt - sigma > 2 * gap_tol and exhausted:
+            return float(sigma + 0.5 * (nxt - sigma))
+        return None
+    ext = np.append(Cw, nxt)
+    gaps = np.diff(ext)
+    with np.errstate(invalid="ignore"):
+        gpt = 0.5 * (ext[1:] + ext[:-1])
+    span = Cw[-1] - sigma
+    if not np.isfinite(nxt):
+        gaps[-1] = np.inf
+        gpt[-1] = Cw[-1] + max(gap_tol, 0.25 * span)
+    # do not cut further above the prefix than a quarter of its extent
+    gpt[-1] = min(gpt[-1], Cw[-1] + max(gap_tol, 0.25 * span))
+    valid = gaps > gap_tol
+    inner = valid.copy()
+    inner[-1] = False
+    if Cw.size >= need:
+        # final band: the first gap above the need-th eigenvalue
+        cand = np.flatnonzero((inner if Cw.size > need else valid) & (np.arange(gaps.size) >= need - 1))
+        if not cand.size and Cw.size > need:
+            cand = np.flatnonzero(valid & (np.arange(gaps.size) >= need - 1))
+        return float(gpt[cand[0]]) if cand.size else None
+    # highest gap of decent size in the upper part of the prefix
+    spacing = span / max(Cw.size, 1)
+    upper = inner & (gpt >= sigma + 0.5 * span)
+    good = upper & (gaps >= 0.3 * spacing)
+    if np.any(good):
+        return float(gpt[np.flatnonzero(good)[-1]])
+    if valid[-1] and gaps[-1] >= 0.3 * spacing:
+        return float(gpt[-1])
+    if np.any(upper):
+        cand = np.flatnonzero(upper)
+        return float(gpt[cand[np.argmax(gaps[cand] * (1.0 + 1e-3 * np.arange(cand.size)))]])
+    if valid[-1]:
+        return float(gpt[-1])
+    return None
 
 
 # --------------------------------------------------------------------------
@@ -678,39 +726,44 @@ def _band(fac, factor, At, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_ab
 def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
                         progress: Optional[Callable[[int, int], None]] = None,
                         method: str = "auto", band_size: Optional[int] = None,
-                        block_size: Optional[int] = None, info: Optional[dict] = None):
+                        block_size: Optional[int] = None, blas_threads: Optional[int] = 1,
+                        info: Optional[dict] = None):
     """The ``r`` smallest eigenpairs of ``A phi = lam M phi``.
 
     Parameters
     ----------
     A : (n, n) sparse symmetric positive semidefinite (e.g. ``-igl.cotmatrix``).
-    M : (n, n) sparse symmetric positive definite, diagonal for the iterative
-        method (lumped mass).
+    M : (n, n) sparse symmetric positive definite; diagonal (lumped mass) for
+        the iterative method.
     r : number of eigenpairs, ``1 <= r <= n``.
-    tol : every returned pair satisfies
-        ``||A phi - lam M phi||_{M^-1} <= tol * ||M^-1/2 A M^-1/2|| * ||phi||_M``
-        (checked; the ``||.||`` of the scaled matrix is its Gershgorin bound).
-    progress : optional ``callable(done, total)``, called after every band.
-    method : ``"auto"``, ``"dense"`` or ``"bands"`` (spectrum slicing with
-        shift-invert block Lanczos and inertia-verified counts).
-    band_size, block_size : tuning knobs of ``"bands"`` (eigenvalues per band,
-        Lanczos block size); default from ``r``.
-    info : optional dict, filled with statistics of the ``"bands"`` method.
+    tol : every returned pair satisfies ``||A~ psi - lam psi|| <= tol ||A~|| ||psi||``
+        with ``A~ = M^-1/2 A M^-1/2``, ``psi = M^1/2 phi`` (i.e. the residual
+        ``A phi - lam M phi`` measured in the ``M^-1`` norm); ``||A~||`` is its
+        Gershgorin bound (>= lam_max).  Checked on the result.
+    progress : optional ``callable(done, total)``, called after every band
+        (once at the end for the dense method).
+    method : ``"auto"``, ``"dense"`` or ``"bands"`` (spectrum slicing, see the
+        module docstring).
+    band_size, block_size : tuning knobs of ``"bands"`` (target eigenvalues per
+        band, Lanczos block size); by default chosen from ``r``.
+    blas_threads : BLAS threads used by ``"bands"`` (``None``: leave as is).
+    info : optional dict, filled with statistics of ``"bands"``.
 
     Returns
     -------
-    lam : (r,) float64, ascending; (numerically) zero eigenvalues, one per
-        connected component of a Laplacian, are returned as exactly ``0.0``
-        (``|lam| <= 1e-12 ||M^-1/2 A M^-1/2||``).
-    Phi : (r, n) float64 ``M``-orthonormal eigenvectors, ``Phi.T @ M @ Phi = I``.
-        Within a repeated eigenvalue any orthonormal basis may be returned.
+    lam : (r,) float64, ascending.  Zero eigenvalues (one per connected
+        component of a Laplacian; their number is exact) are returned as
+        exactly ``0.0`` (``|lam| <= 1e-12 ||A~||``).
+    Phi : (n, r) float64, ``Phi.T @ M @ Phi = I``.  Within a repeated
+        eigenvalue any orthonormal basis of the eigenspace may be returned.
 
     Raises
     ------
-    ValueError : bad shapes, ``r < 1`` or ``r > n``, non-symmetric input,
-        ``A`` not positive semidefinite, non-diagonal ``M`` with ``"bands"``.
-    RuntimeError : the iteration did not converge / a result failed its
-        residual, orthonormality or eigenvalue-count check.
+    ValueError : bad shapes or types, ``r < 1`` or ``r > n``, non-symmetric
+        input, ``A`` not positive semidefinite, ``M`` not positive, a
+        non-diagonal ``M`` with ``method="bands"``, unknown ``method``.
+    RuntimeError : the iteration did not converge, or the result failed its
+        residual, orthonormality or eigenvalue-count checks.
     """
     A, M, n, r = _check_inputs(A, M, r)
     if not (tol > 0):
@@ -719,15 +772,17 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
     if d is not None and not np.all(d > 0):
         raise ValueError("M must be positive definite (its diagonal has entries <= 0)")
     if method == "auto":
-        method = "dense" if (n <= DENSE_MAX_N or 3 * r > n or d is None and n <= 4 * DENSE_MAX_N) else "bands"
+        method = "dense" if (n <= DENSE_MAX_N or 3 * r > n or d is None) else "bands"
     if method == "dense":
         lam, Phi = _dense(A, M, d, r, tol)
     elif method == "bands":
         if d is None:
             raise ValueError("method='bands' needs a diagonal (lumped) mass matrix M")
         At, s = _scaled(A, d)
-        lam, Psi, normA = _bands(At, r, tol, progress, band_size=band_size, block=block_size, info=info)
-        res = _residuals_scaled(At, lam, Psi, normA)
+        with _blas_threads(blas_threads):
+            lam, Psi, normA = _bands(At, r, tol, progress, band_size=band_size,
+                                     block=block_size, info=info)
+            res = _residuals_scaled(At, lam, Psi, normA)
         if not np.all(np.isfinite(lam)) or np.max(res) > tol:
             raise RuntimeError(
                 f"spectrum slicing: max relative residual {np.max(res):.3e} above tol={tol:.1e}")
@@ -737,15 +792,9 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
         raise ValueError(f"unknown method {method!r}; use 'auto', 'dense' or 'bands'")
     lam = np.ascontiguousarray(lam, dtype=np.float64)
     Phi = np.ascontiguousarray(Phi, dtype=np.float64)
-    # final M-orthonormality check (and a cheap correction if needed)
+    # final M-orthonormality check
     MPhi = (M @ Phi) if d is None else Phi * d[:, None]
-    G = Phi.T @ MPhi
-    err = np.max(np.abs(G - np.eye(r)))
-    if err > 1e-12:
-        Lc = np.linalg.cholesky(0.5 * (G + G.T))
-        Phi = np.ascontiguousarray(sla.solve_triangular(Lc, Phi.T, lower=True).T)
-        MPhi = (M @ Phi) if d is None else Phi * d[:, None]
-        err = np.max(np.abs(Phi.T @ MPhi - np.eye(r)))
+    err = float(np.max(np.abs(Phi.T @ MPhi - np.eye(r))))
     if err > 1e-10:
         raise RuntimeError(f"eigenvectors are not M-orthonormal: max |Phi^T M Phi - I| = {err:.3e}")
     if np.any(np.diff(lam) < 0):
