@@ -71,30 +71,42 @@ def bench_editor(sizes=None, repeats=5, armadillo=False):
 
 
 def _anderson_table(tol=1e-5):
-    """Iterations to a relative energy change below ``tol``, summed over the scene's frames
-    (each warm-started from the last), plain vs Anderson."""
+    """Iterations to a relative energy change below ``tol``, plain vs Anderson, from rest:
+    the 90° bend (bar_bend at t = 1) and a 90° twist (bar_twist at t = 0.5; the full 180°
+    twist in one step can turn either way and is decided by round-off), plus the energy
+    each reaches there and after 3000 iterations."""
     from pathlib import Path
 
     from .editor import Editor
     from .scene import load_scene
 
     scenes = Path(__file__).resolve().parents[1] / "scenes"
-    out = [f"| scene (all frames, warm-started) | plain: iterations to rel. change < {tol:g} | Anderson | ratio "
-           "| plain: last-frame energy | Anderson: last-frame energy |",
-           "|---|---|---|---|---|---|"]
-    for name in ("bar_twist", "bar_bend"):
+    out = [f"| edit (from rest) | iterations to rel. change < {tol:g}: plain / Anderson | ratio "
+           "| energy there: plain / Anderson | iterations to E ≤ E*(1 + 1e-5): plain / Anderson | ratio "
+           "| after 3000 iterations: plain / Anderson |",
+           "|---|---|---|---|---|---|---|"]
+    for name, t, label in (("bar_twist", 0.5, "bar_twist, 90° twist"), ("bar_bend", 1.0, "bar_bend, 90° bend")):
         sc = load_scene(scenes / f"{name}.toml")
-        H = sc.handles()
+        H, C = sc.handles(), sc.targets(t)
         res = {}
         for acc in (None, "anderson"):
-            ed, U, its, last = Editor(sc.mesh, accelerate=acc), None, 0, None
-            for t in sc.frame_times():
-                last = ed.solve(H, sc.targets(t), iterations=5000, tol=tol, init=U)
-                U, its = last.U, its + last.iterations
-            res[acc] = (its, last.energies[-1])
-        (pi, pe), (ai, ae) = res[None], res["anderson"]
-        out.append(f"| {name} ({len(sc.frame_times())} frames) | {pi} | {ai} | {pi / ai:.1f}× | {pe:.8g} | {ae:.8g} |")
-        _log(f"  {name}: plain {pi}, Anderson {ai}")
+            r = Editor(sc.mesh, accelerate=acc).solve(H, C, iterations=3000, tol=0.0)
+            e = np.array(r.energies)
+            rel = np.abs(np.diff(e)) / np.abs(e[:-1])
+            k = int(np.argmax(rel < tol)) + 1 if np.any(rel < tol) else None
+            res[acc] = (k, e[k] if k else float("nan"), e[-1], e)
+        (pk, pe, pf, pt), (ak, ae, af, at) = res[None], res["anderson"]
+        estar = min(pf, af)  # E*: the lowest energy either reached
+
+        def reach(e):
+            hit = np.flatnonzero(e <= estar * (1 + 1e-5))
+            return int(hit[0]) + 1 if hit.size else None
+        pr, ar = reach(pt), reach(at)
+        ratio = f"{pk / ak:.1f}×" if pk and ak else "-"
+        ratio2 = f"{pr / ar:.1f}×" if pr and ar else "-"
+        out.append(f"| {label} | {pk} / {ak} | {ratio} | {pe:.8g} / {ae:.8g} | {pr} / {ar} | {ratio2} "
+                   f"| {pf:.10g} / {af:.10g} |")
+        _log(f"  {label}: plain {pk}, Anderson {ak}")
     return out
 
 

@@ -214,11 +214,11 @@ class ExactKernel(Kernel):
         if missing:
             Y = np.zeros((self.n, len(missing)))
             Y[missing, np.arange(len(missing))] = 1.0
-            Z = self.apply_full(Y)
+            Z = np.asfortranarray(self.apply_full(Y))  # contiguous columns to keep
             self.columns_computed += len(missing)
             for i, h in enumerate(missing):
-                self._cols[h] = Z[:, i].copy()
-        out = np.empty((self.n, H.size))
+                self._cols[h] = Z[:, i]
+        out = np.empty((self.n, H.size), order="F")
         for i, h in enumerate(H.tolist()):
             out[:, i] = self._cols[h]
             self._cols.move_to_end(h)

@@ -494,8 +494,7 @@ class _BlockLanczos:
 # --------------------------------------------------------------------------
 
 
-def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None,
-           lock_width=3.0):
+def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
     n = At.shape[0]
     normA = _norm_est(At)
     stats = dict(bands=0, factorizations=0, solves=0, retries=0, krylov_dims=[], band_sizes=[])
@@ -505,8 +504,8 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None,
     fac = _ShiftedLDL(At)
     stats["backend"] = fac.backend
     rng = np.random.default_rng(seed)
-    kb = int(band_size) if band_size else int(min(max(30, r // 5), 80))
-    b = int(block) if block else int(min(12, max(4, kb // 6)))
+    kb_nom = int(band_size) if band_size else int(min(max(30, r // 5), 60))
+    b = int(block) if block else int(min(12, max(4, kb_nom // 6)))
     b = max(1, min(b, n // 4 if n >= 8 else 1))
     res_tol_abs = tol * normA  # acceptance, absolute in eigenvalue units
     tol_T = 0.5 * tol  # T-space stopping threshold (see _band)
@@ -520,44 +519,49 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None,
                 sigma = sigma + (attempt + 1) * 1e-8 * max(abs(sigma), 1e-6 * normA)
         raise RuntimeError(f"spectrum slicing: could not factorise A~ - sigma I near sigma={sigma:.6e}")
 
-    # first shift below the spectrum (A is PSD)
-    sigma, (solve, n_neg) = factor(-1e-6 * normA)
-    if n_neg != 0:
-        raise ValueError(
-            f"A is not positive semidefinite: A~ - sigma I has {n_neg} negative pivots at "
-            f"sigma={sigma:.3e} < 0")
     lam_acc, vec_acc = [], []
-    count = 0  # = number of eigenvalues below sigma (inertia)
-    width = None
+    count = 0  # exact number of eigenvalues below c_lo (inertia)
+    c_lo = None  # lower end of the current band (None: bottom of the spectrum)
+    density = None
     while count < r:
         need = r - count
-        lock = None
-        if lam_acc and lock_width > 0:
-            lam_all = np.concatenate(lam_acc)
-            keep = lam_all >= sigma - lock_width * width
-            if np.any(keep):
-                V_all = np.concatenate(vec_acc, axis=1) if len(vec_acc) > 1 else vec_acc[0]
-                lock = np.asfortranarray(V_all[:, keep])
+        if c_lo is None:
+            sigma, d = -1e-6 * normA, None  # below the spectrum (A is PSD)
+            kb = min(kb_nom, need + max(4, need // 8)) if need < 1.5 * kb_nom else kb_nom
+        else:
+            kb = need + max(6, need // 8) if need + max(6, need // 8) <= 1.5 * kb_nom else kb_nom
+            d = 0.5 * kb / density
+            sigma = c_lo + d
         out = None
-        m_budget = int(max(10 * kb + 4 * b, 16 * b))
-        for attempt in range(3):
-            out = _band(At, solve, sigma, count, need, kb, b, tol_T, res_tol_abs, normA,
-                        m_budget, rng, stats, factor, lock)
+        m_budget = int(max(8 * max(kb, kb_nom) + 4 * b, 16 * b))
+        for attempt in range(4):
+            out = _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs,
+                        normA, m_budget, rng, stats)
             if out is not None:
                 break
+            # Krylov budget exhausted: a narrower band, a larger budget
             stats["retries"] += 1
-            m_budget *= 2
+            m_budget = int(1.5 * m_budget)
+            kb = max(4, kb // 2)
+            if d is not None:
+                d *= 0.5
+                sigma = c_lo + d
         if out is None:
             raise RuntimeError(
                 f"spectrum slicing: block Lanczos did not converge in the band above "
-                f"{sigma:.6e} (found {count} of {r} eigenpairs)")
-        lam_b, Y_b, c_next, (solve, n_next) = out
+                f"{(c_lo if c_lo is not None else 0.0):.6e} (found {count} of {r} eigenpairs)")
+        lam_b, Y_b, c_next, n_next = out
         lam_acc.append(lam_b)
         vec_acc.append(Y_b)
-        width = c_next - max(sigma, 0.0)
         stats["band_sizes"].append(int(lam_b.size))
+        # Weyl: the counting function of a surface grows linearly in lambda,
+        # so the cumulative density is a stable estimate for the next band
+        if c_next > 0 and n_next > 0:
+            density = n_next / c_next
+        elif density is None:
+            density = 1.0 / max(abs(c_next), 1e-14 * normA)
         count = n_next
-        sigma = c_next
+        c_lo = c_next
         stats["bands"] += 1
         if progress is not None:
             progress(min(count, r), r)
@@ -581,32 +585,49 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None,
     return lam, Psi, normA
 
 
-def _band(At, solve, sigma, count, need, kb, b, tol_T, res_tol_abs, normA, m_budget,
-          rng, stats, factor, lock):
-    """All eigenvalues in [sigma, c_next) for a cut point c_next > sigma.
+def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, normA,
+          m_budget, rng, stats):
+    """All eigenvalues in [c_lo, c_next) for one shift sigma.
 
-    ``solve`` applies ``(A~ - sigma I)^-1``; there are exactly ``count``
-    eigenvalues below ``sigma``.  Returns ``(lam, Y, c_next, (solve_next,
-    N(c_next)))`` with exactly ``N(c_next) - count`` eigenpairs, or ``None``
-    if the Krylov budget ran out.
+    Band 0 (``c_lo is None``): ``sigma < 0`` is below the spectrum, the band
+    starts at the bottom.  Later bands: ``sigma = c_lo + d``; exactly
+    ``count`` eigenvalues lie below ``c_lo``, and the inertia at ``sigma``
+    tells how many lie in [c_lo, sigma).  Once those and a contiguous run of
+    eigenvalues above ``sigma`` have converged, a cut ``c_next`` is put in a
+    gap of the converged values, ``A~ - c_next I`` is factorised, and the
+    band is accepted when exactly ``N(c_next) - count`` converged Ritz values
+    lie in [c_lo, c_next).
 
-    Stopping: a Ritz pair (theta, y) with ||T y - theta y|| = res has
-    ``(A~ - lam) y = -(A~ - sigma) (T y - theta y) / theta``, so
-    ``res <= tol_T |theta|`` gives a relative residual <~ 2 tol_T in lambda.
+    Returns ``(lam, Y, c_next, N(c_next))`` or ``None`` if the Krylov budget
+    ran out.
+
+    Stopping: a Ritz pair (theta, y) with ``||T y - theta y|| = res`` has
+    ``(A~ - lam) y = -(A~ - sigma)(T y - theta y) / theta``, so
+    ``res <= tol_T |theta|`` means a relative residual <~ 2 tol_T in lambda
+    (checked explicitly before the band is accepted).
     """
     n = At.shape[0]
+    sigma, (solve, n_sigma) = factor(sigma)
+    if c_lo is None:
+        if n_sigma != 0:
+            raise ValueError(
+                f"A is not positive semidefinite: A~ - sigma I has {n_sigma} negative pivots "
+                f"at sigma={sigma:.3e} < 0")
+        lo = -np.inf
+    else:
+        lo = c_lo
+    n_lower = n_sigma - count  # eigenvalues in [c_lo, sigma)
 
     def apply_T(X):
         stats["solves"] += X.shape[1]
         return solve(X)
 
     m_budget = int(max(min(m_budget, 6e7 // max(n, 1)), 4 * b))  # <= ~500 MB of basis
-    m_budget = max(min(m_budget, n - b), b)
-    lz = _BlockLanczos(apply_T, n, b, m_budget, rng, lock=lock)
+    m_budget = max(min(m_budget, n - 2 * b), b)
+    lz = _BlockLanczos(apply_T, n, b, m_budget, rng)
     gap_tol = max(100.0 * res_tol_abs, 1e-10 * normA)
-    min_k = max(b, min(kb, need + 1, m_budget // 2))
-    target = min(kb, need + 1)
-    c_next = nxt_fac = None
+    min_k = max(b, min(kb, m_budget // 2))
+    c_next = n_next = None
     while True:
         if lz.full:
             return None
@@ -614,45 +635,53 @@ def _band(At, solve, sigma, count, need, kb, b, tol_T, res_tol_abs, normA, m_bud
         if lz.k < min_k and not lz.full:
             continue
         theta, S, resT = lz.ritz()
-        pos = theta > 0
+        ok = theta != 0
         lam = np.full(theta.shape, np.inf)
-        lam[pos] = sigma + 1.0 / theta[pos]
-        conv = pos & (resT <= tol_T * np.abs(theta))
-        # eigenvalues above sigma in ascending order = positive theta descending
-        up = np.flatnonzero(pos)
-        up = up[np.argsort(lam[up])]
-        bad = np.flatnonzero(~conv[up])
-        p = int(bad[0]) if bad.size else up.size
-        Cw = lam[up[:p]]  # converged prefix above sigma
-        nxt = lam[up[p]] if p < up.size else np.inf
-        exhausted = lz.full
+        lam[ok] = sigma + 1.0 / theta[ok]
+        conv = ok & (resT <= tol_T * np.abs(theta))
+        fin = np.isfinite(lam)
         if _DEBUG:
-            print(f"  k={lz.k} sigma={sigma:.5g} prefix={p} nconv={int(conv.sum())}")
-        if Cw.size < target and not exhausted:
-            continue
-        if c_next is not None and np.min(np.abs(lam[pos] - c_next), initial=np.inf) < 0.5 * gap_tol:
-            c_next = nxt_fac = None  # a Ritz value moved onto the cut: choose another
+            print(f"  k={lz.k} sigma={sigma:.5g} nconv={int(conv.sum())}")
+        # ---- converged values, contiguous from the lower end of the band ----
+        if c_lo is None:
+            o = np.argsort(lam)
+            bad = np.flatnonzero(~conv[o] & fin[o])
+            p = int(bad[0]) if bad.size else int(np.count_nonzero(fin))
+            Cw = lam[o[:p]]
+            nxt = lam[o[p]] if p < o.size and fin[o[p]] else np.inf
+            if Cw.size < min(kb, need + 1):
+                continue
+            base = Cw[0]
+        else:
+            low = (lam >= lo) & (lam < sigma)
+            if not np.all(conv[low]) or np.count_nonzero(low) < n_lower:
+                continue
+            up = np.flatnonzero((lam >= sigma) & fin)
+            up = up[np.argsort(lam[up])]
+            bad = np.flatnonzero(~conv[up])
+            p = int(bad[0]) if bad.size else up.size
+            Cw = np.concatenate([np.sort(lam[low]), lam[up[:p]]])
+            nxt = lam[up[p]] if p < up.size else np.inf
+            base = sigma
+        if c_next is not None and np.min(np.abs(lam[fin] - c_next), initial=np.inf) < 0.5 * gap_tol:
+            c_next = n_next = None  # a Ritz value moved onto the cut: choose another
         if c_next is None:
-            c_try = _choose_cut(Cw, nxt, sigma, need, gap_tol, exhausted)
+            c_try = _choose_cut(Cw, nxt, base, lo, d, need, gap_tol)
             if c_try is None:
-                if exhausted:
-                    return None
+                continue  # no usable gap yet: more Ritz values have to converge
+            c_next, (_, n_next) = factor(c_try)
+            if np.min(np.abs(lam[fin] - c_next), initial=np.inf) < 0.5 * gap_tol:
+                c_next = n_next = None
                 continue
-            c_next, nxt_fac = factor(c_try)
-            if np.min(np.abs(lam[pos] - c_next), initial=np.inf) < 0.5 * gap_tol:
-                c_next = nxt_fac = None
-                continue
-        # verify the count in [sigma, c_next) with the inertia
-        n_true = nxt_fac[1] - count
-        sel = conv & (lam < c_next)
+        # ---- verify the count in [c_lo, c_next) with the inertia ----
+        sel = conv & (lam < c_next) & (lam >= lo)
         n_found = int(np.count_nonzero(sel))
+        n_true = n_next - count
         if n_found < n_true:
-            if exhausted:
-                return None
             continue  # an eigenvalue below the cut has not converged yet
         if n_found > n_true:
             raise RuntimeError(
-                f"spectrum slicing: {n_found} converged Ritz values in [{sigma:.6e}, {c_next:.6e}) "
+                f"spectrum slicing: {n_found} converged Ritz values in [{lo:.6e}, {c_next:.6e}) "
                 f"but the inertia says there are {n_true} eigenvalues")
         idx = np.flatnonzero(sel)
         idx = idx[np.argsort(lam[idx])]
@@ -661,59 +690,61 @@ def _band(At, solve, sigma, count, need, kb, b, tol_T, res_tol_abs, normA, m_bud
         rn = np.linalg.norm(At @ Y - Y * lam_sel[None, :], axis=0)
         if np.any(rn > res_tol_abs):
             tol_T *= 0.1
-            if tol_T < 1e-18 or exhausted:
+            if tol_T < 1e-18:
                 raise RuntimeError(
-                    f"spectrum slicing: relative residual {rn.max() / normA:.3e} above tol in the band "
-                    f"above {sigma:.6e}")
+                    f"spectrum slicing: relative residual {rn.max() / normA:.3e} above tol at "
+                    f"shift {sigma:.6e}")
             continue
         stats["krylov_dims"].append(int(lz.k))
         if _DEBUG:
-            print(f"band: sigma={sigma:.6g} c_next={c_next:.6g} found={lam_sel.size} K={lz.k} "
-                  f"lock={0 if lock is None else lock.shape[1]} second={lz.n_second}")
-        return lam_sel, Y, c_next, nxt_fac
+            print(f"band: sigma={sigma:.6g} lo={lo:.6g} c_next={c_next:.6g} found={lam_sel.size} "
+                  f"K={lz.k} second={lz.n_second}")
+        return lam_sel, Y, c_next, n_next
 
 
-def _choose_cut(Cw, nxt, sigma, need, gap_tol, exhausted):
-    """Cut point in a gap of the converged prefix ``Cw`` (ascending, > sigma).
+def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol):
+    """A cut point in a gap of the converged values ``Cw`` (ascending).
 
-    ``nxt`` is the next (unconverged) Ritz value above the prefix; the gap
-    towards it is used only as a last resort (the inertia check decides).
+    ``Cw`` holds every eigenvalue of the band from its lower end up to
+    ``Cw[-1]`` (if nothing was missed; the inertia check decides), ``nxt`` is
+    the next, unconverged Ritz value; the gap towards it is a last resort.
+    ``base`` is the shift (or the bottom of the spectrum for band 0).
+    Returns None when no acceptable cut exists yet.
     """
+    pad = 0
     if Cw.size == 0:
-        if np.isfinite(nxt) and nxt - sigma > 2 * gap_tol and exhausted:
-            return float(sigma + 0.5 * (nxt - sigma))
-        return None
+        Cw = np.array([lo])  # nothing in [lo, ...) converged yet: measure from lo
+        pad = 1
     ext = np.append(Cw, nxt)
     gaps = np.diff(ext)
     with np.errstate(invalid="ignore"):
         gpt = 0.5 * (ext[1:] + ext[:-1])
-    span = Cw[-1] - sigma
+    dd = d if d is not None else max(Cw[-1] - base, gap_tol)
     if not np.isfinite(nxt):
         gaps[-1] = np.inf
-        gpt[-1] = Cw[-1] + max(gap_tol, 0.25 * span)
-    # do not cut further above the prefix than a quarter of its extent
-    gpt[-1] = min(gpt[-1], Cw[-1] + max(gap_tol, 0.25 * span))
+        gpt[-1] = Cw[-1] + max(gap_tol, 0.5 * dd)
+    # never cut much further than the band was meant to reach
+    gpt[-1] = min(gpt[-1], max(base + 1.2 * dd, Cw[-1] + gap_tol))
     valid = gaps > gap_tol
     inner = valid.copy()
     inner[-1] = False
-    if Cw.size >= need:
-        # final band: the first gap above the need-th eigenvalue
-        cand = np.flatnonzero((inner if Cw.size > need else valid) & (np.arange(gaps.size) >= need - 1))
-        if not cand.size and Cw.size > need:
-            cand = np.flatnonzero(valid & (np.arange(gaps.size) >= need - 1))
+    idx = np.arange(gaps.size)
+    if Cw.size - pad >= need:
+        # final band: the first gap above the need-th eigenvalue of the band
+        cand = np.flatnonzero(inner & (idx >= need - 1 + pad))
+        if not cand.size:
+            cand = np.flatnonzero(valid & (idx >= need - 1 + pad))
         return float(gpt[cand[0]]) if cand.size else None
-    # highest gap of decent size in the upper part of the prefix
-    spacing = span / max(Cw.size, 1)
-    upper = inner & (gpt >= sigma + 0.5 * span)
+    # the highest gap of decent size in the upper part of the band
+    spacing = (Cw[-1] - Cw[0]) / max(Cw.size - 1, 1)
+    upper = inner & (gpt >= base + 0.3 * dd)
     good = upper & (gaps >= 0.3 * spacing)
     if np.any(good):
         return float(gpt[np.flatnonzero(good)[-1]])
-    if valid[-1] and gaps[-1] >= 0.3 * spacing:
-        return float(gpt[-1])
-    if np.any(upper):
+    if np.any(upper) and Cw[-1] >= base + 0.5 * dd:
         cand = np.flatnonzero(upper)
         return float(gpt[cand[np.argmax(gaps[cand] * (1.0 + 1e-3 * np.arange(cand.size)))]])
-    if valid[-1]:
+    if valid[-1] and gpt[-1] >= base + 0.3 * dd and (d is not None or Cw.size >= 2):
         return float(gpt[-1])
     return None
 
