@@ -20,6 +20,7 @@ from .kernels import BasisKernel, ExactKernel, SpectralKernel
 from .gle import GLEProblem, gle_solve
 from .eigenbasis import eigenbasis
 from .editor import Editor
+from .wavelets import WaveletKernel
 from .scene import load_scene
 from .runner import run_scene
 
@@ -29,5 +30,5 @@ __all__ = [
     "Mesh", "load_mesh", "MeshError", "HandleError", "SceneError", "shapes", "EditResult",
     "naive_laplacian", "gradient_editing", "arap", "libigl_arap", "ArapEnergy", "arap_energy",
     "SpectralKernel", "ExactKernel", "BasisKernel", "gle_solve", "GLEProblem", "eigenbasis",
-    "Editor", "load_scene", "run_scene",
+    "Editor", "WaveletKernel", "load_scene", "run_scene",
 ]

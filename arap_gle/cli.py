@@ -48,9 +48,12 @@ def main(argv=None) -> int:
         if args.command == "figure":
             from .figures import cli_figure
             return cli_figure(args)
-    except ValueError as exc:
+    except (ValueError, ArithmeticError) as exc:
         print(f"arap-gle: error: {exc}", file=sys.stderr)
         return 2
+    except (OSError, RuntimeError) as exc:
+        print(f"arap-gle: error: {exc}", file=sys.stderr)
+        return 1
     p.print_help()
     return 2
 

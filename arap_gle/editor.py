@@ -95,7 +95,8 @@ class Editor:
     # ---------------------------------------------------------------- handles
     def set_handles(self, handles, weights=None):
         """Prepare the GLE system for a handle set (done by :meth:`solve` when needed)."""
-        H = np.asarray(handles, dtype=np.int64)
+        from .gle import _check_H
+        H = _check_H(self.kernel, handles)
         w = check_weights(weights, H.size)
         key = (H.tobytes(), w.tobytes())
         if key == self._key:
@@ -177,7 +178,9 @@ class Editor:
             R, S = E.local(U)
             return R, S, U
 
-        penalty = (2.0 / self.gamma) if self.gamma > 0 else 0.0
+        # The GLE step minimises E(U, R) + (c/γ) Σ w_i ‖U_i − C_i‖² for fixed R, where c is
+        # the energy's edge multiplicity (E = c·tr((U − u)ᵀA(U − u)) + const, NOTES.md §4).
+        penalty = (E.c / self.gamma) if self.gamma > 0 else 0.0
 
         last = {}
 

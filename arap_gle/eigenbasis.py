@@ -33,8 +33,9 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
         Number of pairs, ``1 ≤ r ≤ n``.
     cache : bool
         Keep the result on disk (``$ARAP_GLE_CACHE``, default ``~/.cache/arap-gle``),
-        keyed by the mesh's content and ``r``; a later call (any process) is a load. A
-        cached basis with more pairs also serves a smaller ``r``.
+        keyed by the mesh's content and ``r``; a later call (any process) is a load. In
+        memory, a basis with more pairs already computed for the same mesh object also
+        serves a smaller ``r``.
     progress : bool
         Print progress to stderr while solving.
 

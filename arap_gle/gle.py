@@ -30,7 +30,8 @@ def _check_H(kernel, handles):
     if H.ndim != 1 or H.size == 0:
         raise HandleError(f"handles must be a non-empty 1-D array of vertex indices, got shape {H.shape}")
     if not np.issubdtype(H.dtype, np.integer):
-        raise HandleError(f"handle indices must be integers, got dtype {H.dtype}")
+        if not (np.issubdtype(H.dtype, np.floating) and np.all(np.isfinite(H)) and np.all(H == np.round(H))):
+            raise HandleError(f"handle indices must be integers, got dtype {H.dtype}")
     H = H.astype(np.int64)
     bad = np.flatnonzero((H < 0) | (H >= kernel.n))
     if bad.size:

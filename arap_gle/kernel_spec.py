@@ -62,6 +62,10 @@ def make_kernel(mesh, table):
             raise ValueError(f"[method.kernel]: r must be a whole number between 1 and n = {mesh.n}, got {r!r}")
         return SpectralKernel(mesh, r, _penalty(t["penalty"]))
     from .wavelets import WaveletKernel
-    levels = t["levels"] or None
+    levels = t["levels"]
+    if isinstance(levels, bool) or not isinstance(levels, int) or not 0 <= levels <= 128:
+        raise ValueError(f"[method.kernel]: levels must be a whole number from 0 (until one function "
+                         f"per component) to 128, got {levels!r}")
+    levels = levels or None
     return WaveletKernel(mesh, operator=t["operator"], levels=levels, penalty=_penalty(t["penalty"]),
                          precision=float(t["precision"]))

@@ -66,8 +66,11 @@ class BasisKernel(Kernel):
         self.E, self.mu = E, mu
         zero = mu == 0
         self._N = E[:, zero]
-        keep = (~zero) & np.isfinite(mu)
-        self._Ek = E[:, keep]
+        keep = np.flatnonzero((~zero) & np.isfinite(mu))
+        if keep.size and np.all(np.diff(keep) == 1):
+            self._Ek = E[:, keep[0]:keep[-1] + 1]  # a view: new penalties copy nothing n×r
+        else:
+            self._Ek = E[:, keep]
         self._inv = 1.0 / mu[keep]
 
     @property
@@ -153,6 +156,8 @@ class SpectralKernel(BasisKernel):
             from .eigenbasis import eigenbasis
             eig = eigenbasis(mesh, r, progress=progress)
         lam, Phi = eig
+        if np.asarray(lam).shape[0] < r or np.asarray(Phi).shape[1] < r:
+            raise ValueError(f"SpectralKernel: r = {r} but only {np.asarray(lam).shape[0]} eigenpairs were given")
         lam, Phi = np.asarray(lam)[:r], np.asarray(Phi)[:, :r]
         self.lam, self.r, self.penalty = lam, r, penalty
         super().__init__(Phi, spectral_penalty(lam, penalty), mesh)
@@ -208,8 +213,15 @@ class ExactKernel(Kernel):
             Z = s.solve(s.project_rhs(self.mesh.mass[:, None] * Z))
         return Z
 
-    def columns(self, H):
+    def block(self, H):
+        """``K[H, H]`` from the kept columns' rows H (no n×l gather)."""
         H = np.asarray(H, dtype=np.int64)
+        self._ensure(H)
+        out = np.stack([self._cols[h][H] for h in H.tolist()], axis=1)
+        self._trim(H.size)
+        return out
+
+    def _ensure(self, H):
         missing = [h for h in dict.fromkeys(H.tolist()) if h not in self._cols]
         if missing:
             Y = np.zeros((self.n, len(missing)))
@@ -217,11 +229,18 @@ class ExactKernel(Kernel):
             Z = np.asfortranarray(self.apply_full(Y))  # contiguous columns to keep
             self.columns_computed += len(missing)
             for i, h in enumerate(missing):
-                self._cols[h] = Z[:, i]
+                self._cols[h] = Z[:, i].copy()
+
+    def _trim(self, keep):
+        while len(self._cols) > max(self._max_cols, keep):
+            self._cols.popitem(last=False)
+
+    def columns(self, H):
+        H = np.asarray(H, dtype=np.int64)
+        self._ensure(H)
         out = np.empty((self.n, H.size), order="F")
         for i, h in enumerate(H.tolist()):
             out[:, i] = self._cols[h]
             self._cols.move_to_end(h)
-        while len(self._cols) > max(self._max_cols, H.size):
-            self._cols.popitem(last=False)
+        self._trim(H.size)
         return out

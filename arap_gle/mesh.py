@@ -65,7 +65,7 @@ class Mesh:
             raise MeshError(f"{name}: vertices must be an n x 3 array, got shape {V.shape}")
         if not np.issubdtype(V.dtype, np.number):
             raise MeshError(f"{name}: vertex coordinates must be numbers, got dtype {V.dtype}")
-        V = np.ascontiguousarray(V, dtype=np.float64)
+        V = np.array(V, dtype=np.float64, order="C", copy=True)  # frozen below: never the caller's
         bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
         if bad.size:
             raise MeshError(f"{name}: non-finite coordinates at vertex {_list(bad)}")
@@ -80,7 +80,7 @@ class Mesh:
                 F = F.astype(np.int64)
             else:
                 raise MeshError(f"{name}: face indices must be integers, got dtype {F.dtype}")
-        F = np.ascontiguousarray(F, dtype=np.int64)
+        F = np.array(F, dtype=np.int64, order="C", copy=True)
         n = V.shape[0]
         bad = np.flatnonzero(((F < 0) | (F >= n)).any(axis=1))
         if bad.size:

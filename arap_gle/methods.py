@@ -85,6 +85,8 @@ def _number(p, key, lo=0.0, integer=False):
     v = p[key]
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise ValueError(f"method parameter {key!r} must be a number, got {v!r}")
+    if not np.isfinite(float(v)):
+        raise ValueError(f"method parameter {key!r} must be finite, got {v!r}")
     if integer and float(v) != int(v):
         raise ValueError(f"method parameter {key!r} must be a whole number, got {v!r}")
     v = int(v) if integer else float(v)

@@ -336,7 +336,7 @@ def cli_run(args) -> int:
                         frames=getattr(args, "frames", None), out=out,
                         screenshot=bool(getattr(args, "screenshot", False)),
                         progress=not getattr(args, "quiet", False))
-    except ValueError as exc:
+    except (ValueError, ArithmeticError) as exc:
         print(f"arap-gle: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -38,7 +38,7 @@ def truncation_study(mesh, handles, targets, ranks, penalty="bilaplacian", gamma
         d = np.linalg.norm(f - exact, axis=1)
         rows.append({"r": r, "max": float(d.max() / diag), "rms": float(np.sqrt(np.mean(d**2)) / diag),
                      "handle": float(np.linalg.norm(f[H] - D, axis=1).max() / diag),
-                     "least_squares": bool(w)})
+                     "least_squares": any("singular" in str(x.message) for x in w)})
         if progress:
             sys.stderr.write(f"[study] r = {r}: max {rows[-1]['max']:.3g}, rms {rows[-1]['rms']:.3g}, "
                              f"handle {rows[-1]['handle']:.3g}\n")

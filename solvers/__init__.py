@@ -4,7 +4,8 @@
 - :mod:`solvers.rotations`: batched closest rotations (the ARAP local step).
 - :mod:`solvers.eigen`: smallest generalised eigenpairs of sparse pencils.
 - :mod:`solvers.diffusion_wavelets`: Coifman–Maggioni diffusion wavelets.
-- :mod:`solvers.anderson`: Anderson acceleration of fixed-point iterations.
+- :mod:`solvers.local_global`: the local/global loop with Anderson acceleration.
+- :mod:`solvers.threads`: single-threaded BLAS around many small solves.
 """
 from .cholesky import Factor, available_backends
 from .rotations import closest_rotations

@@ -60,6 +60,9 @@ DENSE_MAX_N = 2000
 # |lam| <= ZERO_TOL * ||M^-1/2 A M^-1/2|| is returned as exactly 0.0
 ZERO_TOL = 1e-12
 _DEBUG = False
+_RESTART = 3.0  # Krylov-Schur restart length / band size
+_KEEP = 1.5  # Ritz vectors kept at a restart / band size
+_SOLVES = 16  # solve budget of a band / band size
 
 
 # --------------------------------------------------------------------------
@@ -378,52 +381,45 @@ class _SingularShift(Exception):
 
 
 def _orthonormalise(W, thr):
-    """W = Q R (CholQR2).  Returns None when W is (nearly) rank deficient."""
+    """W = Q R by CholQR2.  Returns None when W is (nearly) rank deficient."""
     G = W.T @ W
-    dg = np.sqrt(np.maximum(np.diag(G), 0.0))
-    if dg.min() <= thr:
+    if np.sqrt(max(float(np.min(np.diag(G))), 0.0)) <= thr:
         return None
     try:
         R1 = np.linalg.cholesky(G).T
-        Q = sla.solve_triangular(R1, W.T, trans="T", lower=False).T
+        Q = W @ np.linalg.inv(R1)
         R2 = np.linalg.cholesky(Q.T @ Q).T
-        Q = sla.solve_triangular(R2, Q.T, trans="T", lower=False).T
+        Q = Q @ np.linalg.inv(R2)
     except np.linalg.LinAlgError:
         return None
     R = R2 @ R1
-    if np.min(np.abs(np.diag(R))) <= thr or not np.all(np.isfinite(Q)):
+    if np.min(np.abs(np.diag(R))) <= thr or not np.all(np.isfinite(R)):
         return None
     return np.asfortranarray(Q), R
 
 
 class _BlockLanczos:
-    """Block Lanczos with full reorthogonalisation for a symmetric operator T.
+    """Thick-restarted block Lanczos (Krylov-Schur) with full
+    reorthogonalisation for a symmetric operator T.
 
-    After ``step()`` calls, ``T Q_k = Q_k H_k + Q_next R E_k^T`` with ``H_k``
-    block tridiagonal; ``ritz()`` returns the Ritz values of ``H_k``, the
-    coefficient vectors and the residual norms ``||T y - theta y||``.
-    ``lock`` (n x l, orthonormal) spans vectors that are kept out of the
-    Krylov space (eigenvectors found before).
+    After ``step()``, ``T Q_k = Q_k H_k + Q_next R E^T`` (E: the last block);
+    ``H_k`` is block tridiagonal, plus an "arrow" after a restart.
+    ``ritz()`` returns the Ritz values of ``H_k``, the coefficient vectors and
+    the residual norms ``||T y - theta y||``; ``restart(S_keep, theta_keep)``
+    compresses the basis to the given Ritz vectors (plus the next block).
     """
 
-    def __init__(self, apply_T, n, b, m_max, rng, lock=None):
-        self.lock = lock if (lock is not None and lock.shape[1] > 0) else None
+    def __init__(self, apply_T, n, b, m_max, rng):
         self.apply_T = apply_T
         self.n, self.b, self.m_max, self.rng = n, b, m_max, rng
         self.Q = np.empty((n, m_max + b), order="F")
         self.H = np.zeros((m_max + b, m_max + b))
-        V = rng.standard_normal((n, b))
-        V = self._deflate(V)
-        V = self._deflate(V)
-        self.Q[:, :b] = np.linalg.qr(V)[0]
+        self.Q[:, :b] = np.linalg.qr(rng.standard_normal((n, b)))[0]
         self.m = b  # basis vectors stored
         self.k = 0  # basis vectors whose image under T is known
+        self.clo = 0  # the block being expanded couples to Q[:, clo:m-b]
         self.n_second = 0
-
-    def _deflate(self, X):
-        if self.lock is not None:
-            X = X - self.lock @ (self.lock.T @ X)
-        return X
+        self.restarts = 0
 
     @property
     def full(self):
@@ -436,27 +432,24 @@ class _BlockLanczos:
         Qj = Q[:, j0:m]
         W = np.asarray(self.apply_T(Qj), dtype=np.float64, order="F")
         wnorm = float(np.max(np.linalg.norm(W, axis=0)))
-        # three-term block recurrence ...
+        # the (block) recurrence: subtract the known couplings ...
         Aj = Qj.T @ W
         W -= Qj @ Aj
-        if j0 > 0:
-            W -= Q[:, j0 - b:j0] @ self.H[j0:m, j0 - b:j0].T
+        if self.clo < j0:
+            W -= Q[:, self.clo:j0] @ self.H[self.clo:j0, j0:m]
         # ... then one pass of full reorthogonalisation (its coefficients are at
-        # the level of the loss of orthogonality, so one pass suffices) and the
-        # deflation of the locked vectors
-        W = self._deflate(W)
+        # the level of the loss of orthogonality, so one pass suffices)
         Qm = Q[:, :m]
         C = Qm.T @ W
         W -= Qm @ C
         Aj += C[j0:m]
-        thr = 1e-10 * max(wnorm, np.finfo(float).tiny)
         qr = _orthonormalise(W, 1e-3 * wnorm)
         if qr is None:
             # strong cancellation or (near) rank deficiency: second full pass,
-            # Householder QR, random fill-up of directions that vanished
+            # Householder QR, random fill-up of the directions that vanished
             self.n_second += 1
-            W2 = self._deflate(W)
-            W2 = W2 - Qm @ (Qm.T @ W2)
+            thr = 1e-10 * max(wnorm, np.finfo(float).tiny)
+            W2 = W - Qm @ (Qm.T @ W)
             U, s, _ = np.linalg.svd(W2, full_matrices=False)
             keep = s > thr
             nk = int(keep.sum())
@@ -464,7 +457,6 @@ class _BlockLanczos:
             Y[:, :nk] = U[:, keep]
             Y[:, nk:] = self.rng.standard_normal((self.n, b - nk))
             for _ in range(2):
-                Y = self._deflate(Y)
                 Y -= Qm @ (Qm.T @ Y)
                 Y = np.linalg.qr(Y)[0]
             Qn = np.asfortranarray(Y)
@@ -475,6 +467,7 @@ class _BlockLanczos:
         self.H[m:m + b, j0:m] = R
         self.H[j0:m, m:m + b] = R.T
         self.k = m
+        self.clo = j0
         Q[:, m:m + b] = Qn
         self.m = m + b
 
@@ -487,6 +480,24 @@ class _BlockLanczos:
 
     def vectors(self, S_sel):
         return self.Q[:, :self.k] @ S_sel
+
+    def restart(self, S_keep, theta_keep):
+        """Keep the Ritz vectors ``Q_k S_keep`` (Ritz values ``theta_keep``)."""
+        k, b, Q, H = self.k, self.b, self.Q, self.H
+        p = S_keep.shape[1]
+        E = H[k:k + b, k - b:k] @ S_keep[k - b:k, :]  # coupling to the next block
+        Y = Q[:, :k] @ S_keep
+        Qnext = Q[:, k:k + b].copy()
+        Q[:, :p] = Y
+        Q[:, p:p + b] = Qnext
+        H[:, :] = 0.0
+        H[:p, :p] = np.diag(theta_keep)
+        H[p:p + b, :p] = E
+        H[:p, p:p + b] = E.T
+        self.k = p
+        self.m = p + b
+        self.clo = 0
+        self.restarts += 1
 
 
 # --------------------------------------------------------------------------
@@ -533,7 +544,7 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
             d = 0.5 * kb / density
             sigma = c_lo + d
         out = None
-        m_budget = int(max(8 * max(kb, kb_nom) + 4 * b, 16 * b))
+        m_budget = int(max(_SOLVES * max(kb, kb_nom) + 4 * b, 16 * b))  # solves per band
         for attempt in range(4):
             out = _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs,
                         normA, m_budget, rng, stats)
@@ -573,13 +584,14 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
     # Rayleigh-Ritz on the computed (invariant to ~tol) subspace: orthonormal
     # to machine precision, eigenvalues unchanged to ~tol^2
     G = Psi.T @ Psi
-    if np.max(np.abs(G - np.eye(r))) > 1e-14:
-        Hm = Psi.T @ (At @ Psi)
-        try:
-            lam, Z = sla.eigh(0.5 * (Hm + Hm.T), 0.5 * (G + G.T))
-        except np.linalg.LinAlgError:
-            raise RuntimeError("spectrum slicing: computed eigenvectors are linearly dependent") from None
-        Psi = Psi @ Z
+    Hm = Psi.T @ (At @ Psi)
+    try:
+        lam, Z = sla.eigh(0.5 * (Hm + Hm.T), 0.5 * (G + G.T))
+    except np.linalg.LinAlgError:
+        raise RuntimeError("spectrum slicing: computed eigenvectors are linearly dependent") from None
+    Psi = Psi @ Z
+    # Gram matrix of the result (Psi Z)^T (Psi Z) = Z^T G Z, without another n r^2 product
+    stats["orthonormality"] = float(np.max(np.abs(Z.T @ G @ Z - np.eye(r))))
     if info is not None:
         info.update(stats)
     return lam, Psi, normA
@@ -622,19 +634,36 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
         stats["solves"] += X.shape[1]
         return solve(X)
 
-    m_budget = int(max(min(m_budget, 6e7 // max(n, 1)), 4 * b))  # <= ~500 MB of basis
-    m_budget = max(min(m_budget, n - 2 * b), b)
-    lz = _BlockLanczos(apply_T, n, b, m_budget, rng)
+    # restart length (Krylov-Schur); at most ~500 MB of basis vectors
+    m_rst = int(max(_RESTART * kb, 8 * b, kb + 4 * b))
+    m_rst = int(max(min(m_rst, 6e7 // max(n, 1)), 4 * b))
+    m_rst = max(min(m_rst, n - 2 * b), b)
+    p_keep = int(min(m_rst - 2 * b, max(_KEEP * kb, 2 * b)))
+    lz = _BlockLanczos(apply_T, n, b, m_rst, rng)
     gap_tol = max(100.0 * res_tol_abs, 1e-10 * normA)
-    min_k = max(b, min(kb, m_budget // 2))
+    min_k = max(b, min(kb, m_rst - b))
     c_next = n_next = None
+    solves0 = stats["solves"]
+    # (A~ - sigma) acts on the Lanczos residual direction with a norm of the
+    # order of the band width, not ||A~||: a looser T-space threshold is
+    # enough (the explicit residual check below tightens it if not)
+    reach = max(abs(sigma), 2.0 * d if d is not None else 0.0, 1e-12 * normA)
+    tol_T = min(max(tol_T, 0.25 * res_tol_abs / reach), 1e-6)
+    last = None
     while True:
+        used = stats["solves"] - solves0
         if lz.full:
-            return None
+            if lz.m + lz.b > n or used >= m_budget or p_keep < b:
+                return None
+            theta_l, S_l = last if last is not None else lz.ritz()[:2]
+            keep = np.sort(np.argsort(-np.abs(theta_l))[:p_keep])
+            lz.restart(S_l[:, keep], theta_l[keep])
+        last = None
         lz.step()
         if lz.k < min_k and not lz.full:
             continue
         theta, S, resT = lz.ritz()
+        last = (theta, S)
         ok = theta != 0
         lam = np.full(theta.shape, np.inf)
         lam[ok] = sigma + 1.0 / theta[ok]
@@ -666,7 +695,9 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
         if c_next is not None and np.min(np.abs(lam[fin] - c_next), initial=np.inf) < 0.5 * gap_tol:
             c_next = n_next = None  # a Ritz value moved onto the cut: choose another
         if c_next is None:
-            c_try = _choose_cut(Cw, nxt, base, lo, d, need, gap_tol)
+            relaxed = used >= 0.75 * m_budget
+            c_try = _choose_cut(Cw, nxt, base, lo, d, need, gap_tol,
+                                final=(kb >= need and not relaxed))
             if c_try is None:
                 continue  # no usable gap yet: more Ritz values have to converge
             c_next, (_, n_next) = factor(c_try)
@@ -698,18 +729,19 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
         stats["krylov_dims"].append(int(lz.k))
         if _DEBUG:
             print(f"band: sigma={sigma:.6g} lo={lo:.6g} c_next={c_next:.6g} found={lam_sel.size} "
-                  f"K={lz.k} second={lz.n_second}")
+                  f"K={lz.k} solves={stats['solves'] - solves0} restarts={lz.restarts} second={lz.n_second}")
         return lam_sel, Y, c_next, n_next
 
 
-def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol):
+def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol, final=False):
     """A cut point in a gap of the converged values ``Cw`` (ascending).
 
     ``Cw`` holds every eigenvalue of the band from its lower end up to
     ``Cw[-1]`` (if nothing was missed; the inertia check decides), ``nxt`` is
     the next, unconverged Ritz value; the gap towards it is a last resort.
     ``base`` is the shift (or the bottom of the spectrum for band 0).
-    Returns None when no acceptable cut exists yet.
+    ``final``: the band is meant to reach the need-th eigenvalue, do not cut
+    before it.  Returns None when no acceptable cut exists yet.
     """
     pad = 0
     if Cw.size == 0:
@@ -735,6 +767,8 @@ def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol):
         if not cand.size:
             cand = np.flatnonzero(valid & (idx >= need - 1 + pad))
         return float(gpt[cand[0]]) if cand.size else None
+    if final:
+        return None
     # the highest gap of decent size in the upper part of the band
     spacing = (Cw[-1] - Cw[0]) / max(Cw.size - 1, 1)
     upper = inner & (gpt >= base + 0.3 * dd)
@@ -804,16 +838,22 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
         raise ValueError("M must be positive definite (its diagonal has entries <= 0)")
     if method == "auto":
         method = "dense" if (n <= DENSE_MAX_N or 3 * r > n or d is None) else "bands"
+    orth_err = None
     if method == "dense":
         lam, Phi = _dense(A, M, d, r, tol)
     elif method == "bands":
         if d is None:
             raise ValueError("method='bands' needs a diagonal (lumped) mass matrix M")
         At, s = _scaled(A, d)
+        stats = {}
         with _blas_threads(blas_threads):
             lam, Psi, normA = _bands(At, r, tol, progress, band_size=band_size,
-                                     block=block_size, info=info)
+                                     block=block_size, info=stats)
             res = _residuals_scaled(At, lam, Psi, normA)
+        orth_err = stats["orthonormality"]
+        stats["max_residual"] = float(np.max(res))
+        if info is not None:
+            info.update(stats)
         if not np.all(np.isfinite(lam)) or np.max(res) > tol:
             raise RuntimeError(
                 f"spectrum slicing: max relative residual {np.max(res):.3e} above tol={tol:.1e}")
@@ -823,11 +863,12 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
         raise ValueError(f"unknown method {method!r}; use 'auto', 'dense' or 'bands'")
     lam = np.ascontiguousarray(lam, dtype=np.float64)
     Phi = np.ascontiguousarray(Phi, dtype=np.float64)
-    # final M-orthonormality check
-    MPhi = (M @ Phi) if d is None else Phi * d[:, None]
-    err = float(np.max(np.abs(Phi.T @ MPhi - np.eye(r))))
-    if err > 1e-10:
-        raise RuntimeError(f"eigenvectors are not M-orthonormal: max |Phi^T M Phi - I| = {err:.3e}")
+    # final M-orthonormality check (for "bands" from the r x r Gram identity)
+    if orth_err is None:
+        MPhi = (M @ Phi) if d is None else Phi * d[:, None]
+        orth_err = float(np.max(np.abs(Phi.T @ MPhi - np.eye(r))))
+    if not orth_err <= 1e-10:
+        raise RuntimeError(f"eigenvectors are not M-orthonormal: max |Phi^T M Phi - I| = {orth_err:.3e}")
     if np.any(np.diff(lam) < 0):
         raise RuntimeError("eigenvalues are not in ascending order")
     if progress is not None and method == "dense":

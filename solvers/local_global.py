@@ -87,6 +87,10 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
     for k in range(iterations):
         g = global_(aux)
         if accelerate == "anderson":
+            if not np.all(np.isfinite(g)):
+                res.iterations = k + 1
+                res.converged, res.reason = False, f"iterate became non-finite at iteration {k + 1}"
+                break
             f = g - x
             if prev_f is not None:
                 hist_f.append(f - prev_f)
@@ -108,6 +112,10 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
             x_new, aux_new, E_new = xa, aux_a, Ea
         else:
             x_new = g
+            if not np.all(np.isfinite(x_new)):
+                res.iterations = k + 1
+                res.converged, res.reason = False, f"iterate became non-finite at iteration {k + 1}"
+                break
             aux_new = local(x_new)
             E_new = energy(x_new, aux_new)
         rel = abs(E_new - E) / max(abs(E), 1e-300)

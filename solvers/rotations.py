@@ -10,13 +10,15 @@ time; without it, vectorised in numpy. It runs the scaled Newton iteration for t
 ``Y ← ½(ζY + (ζY)^{-T})``, ``ζ = |det Y|^{-1/3}`` (Higham 1986), vectorised over all
 matrices at once, which converges quadratically for well-conditioned ``X`` with
 ``det X > 0`` — nearly every vertex of an ARAP solve. Matrices with ``det X ≤ 0``,
-ill-conditioned ones and any that have not converged go to a batched SVD.
+ill-conditioned ones and any that have not converged take a Jacobi fit of the two leading
+singular vectors (exact for rank-2 matrices, i.e. flat neighbourhoods); only matrices of
+rank ≤ 1 go to a batched SVD.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["closest_rotations", "closest_rotations_svd", "closest_rotations_from_covariances"]
+__all__ = ["closest_rotations", "closest_rotations_svd"]
 
 try:
     import numba as _nb

@@ -1,5 +1,7 @@
 """Classic ARAP: agreement with libigl (NOTES.md §4), monotone energy, batched rotations,
 factorisation reuse."""
+import zlib
+
 import numpy as np
 import pytest
 
@@ -49,7 +51,7 @@ def test_energy_matches_brute_force_sum_of_terms():
 @pytest.mark.parametrize("energy", ["spokes_and_rims", "spokes"])
 def test_energy_never_increases(name, energy):
     m = mesh(name)
-    rng = np.random.default_rng(hash(name) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))  # same handles every run
     for trial in range(2):
         H = rng.choice(m.n, rng.integers(2, 30), replace=False)
         C = m.V[H] + rng.normal(scale=0.1 * m.bbox_diagonal, size=(H.size, 3))
@@ -71,6 +73,12 @@ def test_rotations_batched_match_svd_including_reflections():
     assert np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max() < 1e-12
     ok = slice(6, None)
     assert np.abs(R[ok] - R2[ok]).max() < 1e-10
+    assert np.abs(R[5] - np.eye(3)).max() < 1e-12  # rank 2: the flat-neighbourhood case
+    # rank-2 covariances in any orientation, as flat neighbourhoods produce
+    Q1 = closest_rotations_svd(rng.standard_normal((500, 3, 3)))
+    Q2 = closest_rotations_svd(rng.standard_normal((500, 3, 3)))
+    Y = Q1 @ np.diag([2.0, 0.7, 0.0]) @ Q2
+    assert np.abs(closest_rotations(Y) - closest_rotations_svd(Y)).max() < 1e-10
     assert (np.linalg.det(X) < 0).sum() > 500
 
 

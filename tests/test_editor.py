@@ -113,9 +113,11 @@ def test_every_kernel_runs_every_scene(tmp_path):
     kernels = [{"type": "exact", "penalty": "bilaplacian"},
                {"type": "spectral", "r": 40, "penalty": "bilaplacian"},
                {"type": "spectral", "r": 40, "penalty": "gradient"}]
+    wavelets = {"type": "wavelets", "levels": 12, "penalty": ["alpha", 4.0]}
     for path in sorted(SCENES.glob("*.toml")):
         sc = ag.load_scene(path)
-        for kern in kernels:
+        # the wavelet basis is dense (O(n^3) to build): only on the smaller scenes here
+        for kern in kernels + ([wavelets] if sc.mesh.n <= 1300 else []):
             sc.method = {"name": "arap-gle", "kernel": kern, "iterations": 5, "tol": 0.0, "gamma": 1e-3}
             with __import__("warnings").catch_warnings():
                 __import__("warnings").simplefilter("ignore", RuntimeWarning)
@@ -135,6 +137,28 @@ def test_soft_constraints_gamma():
     assert soft.energies[-1] < hard.energies[-1]
     obj = np.array(soft.info["objective"])
     assert np.all(np.diff(obj) <= 1e-10 * obj[0])  # ARAP + (2/γ)·handle term never grows
+
+
+@pytest.mark.parametrize("energy", ["spokes_and_rims", "spokes"])
+def test_soft_step_minimises_the_reported_objective(energy):
+    m, H, bc = knight_frame(0.3)
+    gamma = 1e-3
+    ed = Editor(m, energy=energy, gamma=gamma)
+    r1 = ed.solve(H, bc, iterations=1, tol=0)
+    E = ag.arap_energy(m, energy)
+    U0 = m.V.copy()
+    U0[H] = bc
+    R0, _ = E.local(U0)
+    obj = lambda U: E.value(U, R0) + E.c / gamma * np.sum((U[H] - bc) ** 2)
+    rng = np.random.default_rng(7)
+    base = obj(r1.U)
+    for _ in range(5):  # the step's output is the minimiser for the rotations it used
+        P = rng.standard_normal(m.V.shape) * 1e-4
+        assert obj(r1.U + P) > base
+    # and the editor reports exactly that objective (ARAP energy at the new rotations)
+    R1, S1 = E.local(r1.U)
+    assert r1.info["objective"][0] == pytest.approx(
+        E.value(r1.U, R1, S1) + E.c / gamma * np.sum((r1.U[H] - bc) ** 2), rel=1e-12)
 
 
 def test_editor_bad_arguments():
