@@ -1,7 +1,7 @@
 """Solves with the singular cotangent stiffness ``A = −L``, factored once per mesh.
 
 ``A`` has the component indicators as its null space. One vertex per connected component
-is grounded (its row and column removed) and the rest is an SPD system; the solution of
+is grounded, which makes an SPD system; the solution of
 ``A z = y`` (``y`` summing to zero over every component) is then made ``M``-orthogonal to
 the null space ``N`` (NOTES.md §3). Both the exact GLE kernels and the editor's
 reconstruction ``u(R)`` use the same factorisation.
@@ -9,6 +9,7 @@ reconstruction ``u(R)`` use the same factorisation.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from solvers.cholesky import cholesky
 
@@ -18,28 +19,28 @@ __all__ = ["PoissonSolver", "poisson_solver"]
 
 
 class PoissonSolver:
-    """Factorisation of the grounded ``A`` of one mesh (see module docstring)."""
+    """Factorisation of the grounded ``A`` of one mesh (see module docstring).
+
+    Grounding adds ``e_g e_gᵀ`` for one vertex ``g`` of every component instead of removing
+    its row and column: ``A + Σ e_g e_gᵀ`` is SPD with the same sparsity, and for a
+    right-hand side ``y`` that sums to zero over every component its solution ``z`` has
+    ``z_g = Σ y = 0`` and so solves ``A z = y``. No index gathering per solve.
+    """
 
     def __init__(self, mesh):
         self.mesh = mesh
         labels = mesh.component_labels
-        # the first vertex of every component is grounded
-        _, ground = np.unique(labels, return_index=True)
+        _, ground = np.unique(labels, return_index=True)  # first vertex of every component
         self.ground = ground
-        keep = np.ones(mesh.n, bool)
-        keep[ground] = False
-        self.keep = np.flatnonzero(keep)
-        A = mesh.A
-        self.factor = cholesky(A[self.keep][:, self.keep])
+        G = sp.csc_matrix((np.ones(ground.size), (ground, ground)), shape=(mesh.n, mesh.n))
+        self.factor = cholesky((mesh.A + G).tocsc())
         self.N = mesh.null_space
         self.MN = mesh.mass[:, None] * self.N
 
     def solve(self, Y, project=True):
         """``z`` with ``A z = Y`` (``Y`` (n,) or (n, k), zero-sum per component) and, when
-        ``project``, ``Nᵀ M z = 0``; otherwise ``z`` is zero at the grounded vertices."""
-        Y = np.asarray(Y, dtype=np.float64)
-        Z = np.zeros_like(Y)
-        Z[self.keep] = self.factor(Y[self.keep])
+        ``project``, ``Nᵀ M z = 0`` (otherwise the translation of ``z`` is unspecified)."""
+        Z = self.factor(np.asarray(Y, dtype=np.float64))
         if project:
             Z -= self.N @ (self.MN.T @ Z)
         return Z
