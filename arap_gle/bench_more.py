@@ -116,7 +116,6 @@ def bench_gle(sizes=None, repeats=7, armadillo=False):
     from .eigenbasis import eigenbasis
     from .gle import GLEProblem
     from .kernels import SpectralKernel
-    from solvers.threads import single_threaded_blas
 
     rows = []
     for s in sizes or (6, 7):
@@ -126,20 +125,22 @@ def bench_gle(sizes=None, repeats=7, armadillo=False):
         lam, Phi = eigenbasis(m, 300)
         K = SpectralKernel(m, 300, "bilaplacian", eig=(lam, Phi))
         prob = GLEProblem(K, H, gamma=1e-4)
-        with single_threaded_blas():
-            t_targets = _median_time(lambda: prob.solve(1.1 * D), repeats)
+        t_targets = _median_time(lambda: prob.solve(1.1 * D), repeats)
 
-            def new_penalty():
-                K2 = K.with_penalty(("power", 1.5))
-                GLEProblem(K2, H, gamma=1e-4).solve(D)
-            t_pen = _median_time(new_penalty, repeats)
-        floor = Phi.nbytes / 1e9
-        rows.append((f"icosphere {m.n}", t_targets, t_pen, floor))
+        def new_penalty():
+            K2 = K.with_penalty(("power", 1.5))
+            GLEProblem(K2, H, gamma=1e-4).solve(D)
+        t_pen = _median_time(new_penalty, repeats)
+        # the floor: one pass over Φ (n×r float64), which any re-solve of all n vertices reads
+        c = np.ones((Phi.shape[1], 3))
+        t_floor = _median_time(lambda: Phi @ c, repeats)
+        rows.append((f"icosphere {m.n}", t_targets, t_pen, t_floor, Phi.nbytes / 1e9))
         _log(f"  {m.n}: new targets {1e3*t_targets:.1f} ms, new penalties {1e3*t_pen:.1f} ms")
         m.cache.clear()
-    table = ["| mesh | new targets | new penalties | Φ (n×300) size |", "|---|---|---|---|"]
-    for lab, a, b, gb in rows:
-        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*b:.1f} ms | {gb:.2f} GB |")
+    table = ["| mesh | new targets | new penalties | one pass over Φ (Φ @ c) | Φ (n×300) size |",
+             "|---|---|---|---|---|"]
+    for lab, a, b, f, gb in rows:
+        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*b:.1f} ms | {1e3*f:.1f} ms | {gb:.2f} GB |")
     return f"GLE re-solve, r = 300, l = 50, medians of {repeats}; {machine()}", table, rows
 
 

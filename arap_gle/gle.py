@@ -96,10 +96,11 @@ class GLEProblem:
             raise HandleError(f"displacements must have shape ({self.l}, k), got {D.shape}")
         rhs = np.zeros((self.l + self.k0, D.shape[1]))
         rhs[: self.l] = D
-        if self._lu is not None:
-            x = sla.lu_solve(self._lu, rhs)
-        else:
-            x = np.linalg.lstsq(self.system, rhs, rcond=None)[0]
+        with single_threaded_blas():  # a small system: threads only cost here
+            if self._lu is not None:
+                x = sla.lu_solve(self._lu, rhs)
+            else:
+                x = np.linalg.lstsq(self.system, rhs, rcond=None)[0]
         return x[: self.l], x[self.l:]
 
     def solve(self, D):
@@ -147,5 +148,4 @@ def gle_solve(kernel, handles, displacements, gamma=0.0, weights=None, null_spac
         raise HandleError(f"displacements must have shape ({H.size}, 3), got {D.shape}")
     if not np.all(np.isfinite(D)):
         raise HandleError("displacements must be finite")
-    with single_threaded_blas():
-        return GLEProblem(kernel, H, gamma, weights, null_space).solve(D)
+    return GLEProblem(kernel, H, gamma, weights, null_space).solve(D)

@@ -60,9 +60,10 @@ DENSE_MAX_N = 2000
 # |lam| <= ZERO_TOL * ||M^-1/2 A M^-1/2|| is returned as exactly 0.0
 ZERO_TOL = 1e-12
 _DEBUG = False
-_RESTART = 3.0  # Krylov-Schur restart length / band size
+_RESTART = 2.5  # Krylov-Schur restart length / band size
 _KEEP = 1.5  # Ritz vectors kept at a restart / band size
 _SOLVES = 16  # solve budget of a band / band size
+_REACH = 2.0
 
 
 # --------------------------------------------------------------------------
@@ -515,8 +516,12 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
     fac = _ShiftedLDL(At)
     stats["backend"] = fac.backend
     rng = np.random.default_rng(seed)
-    kb_nom = int(band_size) if band_size else int(min(max(30, r // 5), 60))
-    b = int(block) if block else int(min(12, max(4, kb_nom // 6)))
+    # band size: large bands have fewer slowly converging edges and need fewer
+    # factorisations; the restarted Krylov basis (_RESTART * band) must fit in
+    # ~500 MB
+    kb_mem = int(6e7 // max(n, 1) / _RESTART)
+    kb_nom = int(band_size) if band_size else int(max(10, min(max(30, r // 2), 150, kb_mem)))
+    b = int(block) if block else int(min(12, max(4, kb_nom // 8)))
     b = max(1, min(b, n // 4 if n >= 8 else 1))
     res_tol_abs = tol * normA  # acceptance, absolute in eigenvalue units
     tol_T = 0.5 * tol  # T-space stopping threshold (see _band)
@@ -647,8 +652,14 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
     # (A~ - sigma) acts on the Lanczos residual direction with a norm of the
     # order of the band width, not ||A~||: a looser T-space threshold is
     # enough (the explicit residual check below tightens it if not)
-    reach = max(abs(sigma), 2.0 * d if d is not None else 0.0, 1e-12 * normA)
-    tol_T = min(max(tol_T, 0.25 * res_tol_abs / reach), 1e-6)
+    # (band 0: from the extent of its kb smallest Ritz values, once known)
+    tight = stats.get("tight", 1.0)  # tightened after failed explicit residual checks
+    tol_T0 = tol_T
+
+    def tol_T_for(width):
+        return tight * min(max(tol_T0, 0.25 * res_tol_abs / max(_REACH * width, 1e-12 * normA)), 1e-6)
+
+    tol_T = tol_T_for(d) if d is not None else tol_T0
     last = None
     while True:
         used = stats["solves"] - solves0
@@ -667,6 +678,12 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
         ok = theta != 0
         lam = np.full(theta.shape, np.inf)
         lam[ok] = sigma + 1.0 / theta[ok]
+        if d is None:
+            ls = np.sort(lam[theta > 0])
+            if ls.size >= min(kb, need + 1):
+                tol_T = tol_T_for(0.5 * (ls[min(kb, need + 1) - 1] - sigma))
+            else:
+                tol_T = tight * tol_T0
         conv = ok & (resT <= tol_T * np.abs(theta))
         fin = np.isfinite(lam)
         if _DEBUG:
@@ -719,8 +736,18 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
         Y = lz.vectors(S[:, idx])
         lam_sel = lam[idx]
         rn = np.linalg.norm(At @ Y - Y * lam_sel[None, :], axis=0)
-        if np.any(rn > res_tol_abs):
-            tol_T *= 0.1
+        if np.any(rn > 0.25 * res_tol_abs):  # margin for the final Rayleigh-Ritz
+            # the lambda-space residual scales with the T-space one: tighten
+            # the stopping threshold by the observed excess
+            stats["residual_retries"] = stats.get("residual_retries", 0) + 1
+            if _DEBUG:
+                bad = np.argsort(-rn)[:3]
+                print(f"  residual retry at sigma={sigma:.5g}: worst lam={lam_sel[bad]} rn/thr={rn[bad] / (0.25 * res_tol_abs)} "
+                      f"tol_T={tol_T:.2e}")
+            f = min(0.5, 0.125 * res_tol_abs / float(np.max(rn)))
+            tight *= f
+            tol_T *= f
+            stats["tight"] = tight
             if tol_T < 1e-18:
                 raise RuntimeError(
                     f"spectrum slicing: relative residual {rn.max() / normA:.3e} above tol at "
