@@ -24,7 +24,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.eigen import smallest_eigenpairs
+from solvers.eigen import _blas_threads, smallest_eigenpairs
 
 _SUBDIV = {10 * 4 ** s + 2: s for s in range(0, 9)}  # icosphere vertex counts
 
@@ -79,8 +79,12 @@ def _run_igl(A, M, r):
 
 
 def bench_eigen(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh", "igl"),
-                verbose=True):
+                peer_blas_threads=None, verbose=True):
     """Time ours vs the peers on icospheres; returns one dict per (n, solver).
+
+    ``peer_blas_threads``: BLAS threads for the peers (``None``: as the
+    environment says; ours always uses its default, one thread).  igl's
+    Spectra does not use BLAS.
 
     Every dict: ``n, r, solver, seconds`` (best of ``repeats``), ``ratio``
     (peer seconds / our seconds, for peers), ``max_rel_diff`` and
@@ -112,12 +116,14 @@ def bench_eigen(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh"
             run = {"eigsh": _run_eigsh, "igl": _run_igl}[peer]
             pbest, pout = np.inf, None
             for _ in range(repeats):
-                t = time.perf_counter()
-                pout = run(A, M, k)
-                pbest = min(pbest, time.perf_counter() - t)
+                with _blas_threads(peer_blas_threads):
+                    t = time.perf_counter()
+                    pout = run(A, M, k)
+                    pbest = min(pbest, time.perf_counter() - t)
             plam, pPhi = pout
             rel, absz = _rel_diff(lam, plam)
             row = dict(n=n, r=k, solver=peer, seconds=pbest, ratio=pbest / best,
+                       blas_threads=peer_blas_threads,
                        max_rel_diff=rel, max_abs_diff_zero=absz,
                        residual=_residual(A, M, plam, pPhi))
             rows.append(row)
@@ -135,8 +141,11 @@ def main(argv=None):
     ap.add_argument("--r", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--peers", nargs="*", default=["eigsh", "igl"], choices=["eigsh", "igl"])
+    ap.add_argument("--peer-threads", type=int, default=None,
+                    help="limit the peers' BLAS threads (default: the environment's)")
     a = ap.parse_args(argv)
-    bench_eigen(tuple(a.n), r=a.r, repeats=a.repeats, peers=tuple(a.peers))
+    bench_eigen(tuple(a.n), r=a.r, repeats=a.repeats, peers=tuple(a.peers),
+                peer_blas_threads=a.peer_threads)
 
 
 if __name__ == "__main__":

@@ -324,7 +324,19 @@ class _ShiftedLDL:
         return B
 
     def factor(self, sigma):
+        """(solve, n_neg) for A~ - sigma I; _SingularShift if it is (nearly)
+        singular or the pivot-free factorisation is unstable."""
         B = self.matrix(sigma)
+        solve, n_neg = self._factor(B)
+        # LDL^T without pivoting of an indefinite matrix: check the backward error
+        x = np.random.default_rng(12345).standard_normal(self.n)
+        rhs = B @ x
+        err = np.linalg.norm(B @ solve(rhs) - rhs) / max(np.linalg.norm(rhs), np.finfo(float).tiny)
+        if not err <= 1e-8:
+            raise _SingularShift(f"unstable factorisation (backward error {err:.1e})")
+        return solve, n_neg
+
+    def _factor(self, B):
         if self.backend == "cholmod":
             from sksparse.cholmod import CholmodError
 
@@ -369,11 +381,6 @@ class _ShiftedLDL:
 
 class _SingularShift(Exception):
     pass
-
-
-# --------------------------------------------------------------------------
-# block Lanczos on a shift-invert operator
-# --------------------------------------------------------------------------
 
 
 # --------------------------------------------------------------------------
@@ -506,13 +513,15 @@ class _BlockLanczos:
 # --------------------------------------------------------------------------
 
 
-def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
+def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None, mass_total=None):
     n = At.shape[0]
     normA = _norm_est(At)
     stats = dict(bands=0, factorizations=0, solves=0, retries=0, krylov_dims=[], band_sizes=[])
     if normA == 0.0:  # A == 0: every vector is an eigenvector with eigenvalue 0
         Q, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((n, r)))
         return np.zeros(r), Q, normA
+    if mass_total is None:
+        mass_total = float(n)
     fac = _ShiftedLDL(At)
     stats["backend"] = fac.backend
     rng = np.random.default_rng(seed)
@@ -535,23 +544,39 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
                 sigma = sigma + (attempt + 1) * 1e-8 * max(abs(sigma), 1e-6 * normA)
         raise RuntimeError(f"spectrum slicing: could not factorise A~ - sigma I near sigma={sigma:.6e}")
 
+    # A is PSD: no eigenvalue below a small negative shift
+    s0, (_, n0) = factor(-1e-6 * normA)
+    if n0 != 0:
+        raise ValueError(
+            f"A is not positive semidefinite: A~ - sigma I has {n0} negative pivots at sigma={s0:.3e} < 0")
     lam_acc, vec_acc = [], []
     count = 0  # exact number of eigenvalues below c_lo (inertia)
-    c_lo = None  # lower end of the current band (None: bottom of the spectrum)
+    c_lo = -np.inf  # lower end of the current band
     density = None
     while count < r:
         need = r - count
-        if c_lo is None:
-            sigma, d = -1e-6 * normA, None  # below the spectrum (A is PSD)
+        if density is None:
+            # first band, centred by the inertia: about kb/2 eigenvalues below
+            # sigma.  Initial guess from Weyl's law for surfaces,
+            # N(lam) ~ trace(M) lam / (4 pi), corrected by the counts.
             kb = min(kb_nom, need + max(4, need // 8)) if need < 1.5 * kb_nom else kb_nom
+            target = max(1.0, 0.5 * kb)
+            sigma = 4.0 * np.pi * target / max(mass_total, np.finfo(float).tiny)
+            for _ in range(6):
+                sigma, fs = factor(sigma)
+                if 0.3 * kb <= fs[1] <= 0.7 * kb or (fs[1] <= 0.7 * kb and sigma > 0.5 * normA):
+                    break
+                sigma *= target / fs[1] if fs[1] > 0 else 4.0
+            d = sigma
         else:
             kb = need + max(6, need // 8) if need + max(6, need // 8) <= 1.5 * kb_nom else kb_nom
             d = 0.5 * kb / density
-            sigma = c_lo + d
+            sigma, fs = factor(c_lo + d)
+            d = sigma - c_lo
         out = None
         m_budget = int(max(_SOLVES * max(kb, kb_nom) + 4 * b, 16 * b))  # solves per band
         for attempt in range(4):
-            out = _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs,
+            out = _band(At, factor, fs, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs,
                         normA, m_budget, rng, stats)
             if out is not None:
                 break
@@ -559,13 +584,12 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
             stats["retries"] += 1
             m_budget = int(1.5 * m_budget)
             kb = max(4, kb // 2)
-            if d is not None:
-                d *= 0.5
-                sigma = c_lo + d
+            d *= 0.5
+            sigma, fs = factor((c_lo if np.isfinite(c_lo) else 0.0) + d)
         if out is None:
             raise RuntimeError(
                 f"spectrum slicing: block Lanczos did not converge in the band above "
-                f"{(c_lo if c_lo is not None else 0.0):.6e} (found {count} of {r} eigenpairs)")
+                f"{(c_lo if np.isfinite(c_lo) else 0.0):.6e} (found {count} of {r} eigenpairs)")
         lam_b, Y_b, c_next, n_next = out
         lam_acc.append(lam_b)
         vec_acc.append(Y_b)
@@ -602,38 +626,32 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None):
     return lam, Psi, normA
 
 
-def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, normA,
+def _band(At, factor, fs, sigma, d, lo, count, need, kb, b, tol_T, res_tol_abs, normA,
           m_budget, rng, stats):
-    """All eigenvalues in [c_lo, c_next) for one shift sigma.
+    """All eigenvalues in [lo, c_next) for the shift sigma = lo + d.
 
-    Band 0 (``c_lo is None``): ``sigma < 0`` is below the spectrum, the band
-    starts at the bottom.  Later bands: ``sigma = c_lo + d``; exactly
-    ``count`` eigenvalues lie below ``c_lo``, and the inertia at ``sigma``
-    tells how many lie in [c_lo, sigma).  Once those and a contiguous run of
-    eigenvalues above ``sigma`` have converged, a cut ``c_next`` is put in a
-    gap of the converged values, ``A~ - c_next I`` is factorised, and the
-    band is accepted when exactly ``N(c_next) - count`` converged Ritz values
-    lie in [c_lo, c_next).
+    ``fs = (solve, N(sigma))`` is the factorisation of ``A~ - sigma I``;
+    exactly ``count`` eigenvalues lie below ``lo`` (``lo = -inf``, ``count =
+    0`` for the first band, then ``d`` is the distance to 0), so exactly
+    ``N(sigma) - count`` lie in [lo, sigma).  Once those and a contiguous run
+    of eigenvalues above ``sigma`` have converged, a cut ``c_next`` is put in a
+    gap of the converged values, ``A~ - c_next I`` is factorised, and the band
+    is accepted when exactly ``N(c_next) - count`` converged Ritz values lie in
+    [lo, c_next).
 
     Returns ``(lam, Y, c_next, N(c_next))`` or ``None`` if the Krylov budget
     ran out.
 
     Stopping: a Ritz pair (theta, y) with ``||T y - theta y|| = res`` has
     ``(A~ - lam) y = -(A~ - sigma)(T y - theta y) / theta``, so
-    ``res <= tol_T |theta|`` means a relative residual <~ 2 tol_T in lambda
-    (checked explicitly before the band is accepted).
+    ``res <= tol_T |theta|`` means a relative residual <~ 2 tol_T in lambda if
+    ``(A~ - sigma)`` is bounded by ~``_REACH d`` on the Lanczos residual
+    direction; the explicit residual check before acceptance tightens
+    ``tol_T`` if that guess was wrong.
     """
     n = At.shape[0]
-    sigma, (solve, n_sigma) = factor(sigma)
-    if c_lo is None:
-        if n_sigma != 0:
-            raise ValueError(
-                f"A is not positive semidefinite: A~ - sigma I has {n_sigma} negative pivots "
-                f"at sigma={sigma:.3e} < 0")
-        lo = -np.inf
-    else:
-        lo = c_lo
-    n_lower = n_sigma - count  # eigenvalues in [c_lo, sigma)
+    solve, n_sigma = fs
+    n_lower = n_sigma - count  # eigenvalues in [lo, sigma)
 
     def apply_T(X):
         stats["solves"] += X.shape[1]
@@ -650,16 +668,11 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
     c_next = n_next = None
     solves0 = stats["solves"]
     # (A~ - sigma) acts on the Lanczos residual direction with a norm of the
-    # order of the band width, not ||A~||: a looser T-space threshold is
-    # enough (the explicit residual check below tightens it if not)
-    # (band 0: from the extent of its kb smallest Ritz values, once known)
-    tight = stats.get("tight", 1.0)  # tightened after failed explicit residual checks
-    tol_T0 = tol_T
-
-    def tol_T_for(width):
-        return tight * min(max(tol_T0, 0.25 * res_tol_abs / max(_REACH * width, 1e-12 * normA)), 1e-6)
-
-    tol_T = tol_T_for(d) if d is not None else tol_T0
+    # order of the band width, not ||A~||: a looser T-space threshold than
+    # the rigorous one is usually enough (the explicit residual check below
+    # tightens it, for this and the later bands, if not)
+    tight = stats.get("tight", 1.0)
+    tol_T = tight * min(max(tol_T, 0.25 * res_tol_abs / max(_REACH * d, 1e-12 * normA)), 1e-6)
     last = None
     while True:
         used = stats["solves"] - solves0
@@ -678,37 +691,23 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
         ok = theta != 0
         lam = np.full(theta.shape, np.inf)
         lam[ok] = sigma + 1.0 / theta[ok]
-        if d is None:
-            ls = np.sort(lam[theta > 0])
-            if ls.size >= min(kb, need + 1):
-                tol_T = tol_T_for(0.5 * (ls[min(kb, need + 1) - 1] - sigma))
-            else:
-                tol_T = tight * tol_T0
         conv = ok & (resT <= tol_T * np.abs(theta))
         fin = np.isfinite(lam)
         if _DEBUG:
             print(f"  k={lz.k} sigma={sigma:.5g} nconv={int(conv.sum())}")
         # ---- converged values, contiguous from the lower end of the band ----
-        if c_lo is None:
-            o = np.argsort(lam)
-            bad = np.flatnonzero(~conv[o] & fin[o])
-            p = int(bad[0]) if bad.size else int(np.count_nonzero(fin))
-            Cw = lam[o[:p]]
-            nxt = lam[o[p]] if p < o.size and fin[o[p]] else np.inf
-            if Cw.size < min(kb, need + 1):
-                continue
-            base = Cw[0]
-        else:
-            low = (lam >= lo) & (lam < sigma)
-            if not np.all(conv[low]) or np.count_nonzero(low) < n_lower:
-                continue
-            up = np.flatnonzero((lam >= sigma) & fin)
-            up = up[np.argsort(lam[up])]
-            bad = np.flatnonzero(~conv[up])
-            p = int(bad[0]) if bad.size else up.size
-            Cw = np.concatenate([np.sort(lam[low]), lam[up[:p]]])
-            nxt = lam[up[p]] if p < up.size else np.inf
-            base = sigma
+        low = (lam >= lo) & (lam < sigma)
+        if not np.all(conv[low]) or np.count_nonzero(low) < n_lower:
+            continue
+        up = np.flatnonzero((lam >= sigma) & fin)
+        up = up[np.argsort(lam[up])]
+        bad = np.flatnonzero(~conv[up])
+        p = int(bad[0]) if bad.size else up.size
+        Cw = np.concatenate([np.sort(lam[low]), lam[up[:p]]])
+        nxt = lam[up[p]] if p < up.size else np.inf
+        base = sigma
+        if Cw.size == 0 and not np.isfinite(lo):
+            continue
         if c_next is not None and np.min(np.abs(lam[fin] - c_next), initial=np.inf) < 0.5 * gap_tol:
             c_next = n_next = None  # a Ritz value moved onto the cut: choose another
         if c_next is None:
@@ -721,7 +720,7 @@ def _band(At, factor, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs, no
             if np.min(np.abs(lam[fin] - c_next), initial=np.inf) < 0.5 * gap_tol:
                 c_next = n_next = None
                 continue
-        # ---- verify the count in [c_lo, c_next) with the inertia ----
+        # ---- verify the count in [lo, c_next) with the inertia ----
         sel = conv & (lam < c_next) & (lam >= lo)
         n_found = int(np.count_nonzero(sel))
         n_true = n_next - count
@@ -766,7 +765,7 @@ def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol, final=False):
     ``Cw`` holds every eigenvalue of the band from its lower end up to
     ``Cw[-1]`` (if nothing was missed; the inertia check decides), ``nxt`` is
     the next, unconverged Ritz value; the gap towards it is a last resort.
-    ``base`` is the shift (or the bottom of the spectrum for band 0).
+    ``base`` is the shift, ``d`` its distance to the lower end of the band.
     ``final``: the band is meant to reach the need-th eigenvalue, do not cut
     before it.  Returns None when no acceptable cut exists yet.
     """
@@ -778,7 +777,7 @@ def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol, final=False):
     gaps = np.diff(ext)
     with np.errstate(invalid="ignore"):
         gpt = 0.5 * (ext[1:] + ext[:-1])
-    dd = d if d is not None else max(Cw[-1] - base, gap_tol)
+    dd = d
     if not np.isfinite(nxt):
         gaps[-1] = np.inf
         gpt[-1] = Cw[-1] + max(gap_tol, 0.5 * dd)
@@ -805,7 +804,7 @@ def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol, final=False):
     if np.any(upper) and Cw[-1] >= base + 0.5 * dd:
         cand = np.flatnonzero(upper)
         return float(gpt[cand[np.argmax(gaps[cand] * (1.0 + 1e-3 * np.arange(cand.size)))]])
-    if valid[-1] and gpt[-1] >= base + 0.3 * dd and (d is not None or Cw.size >= 2):
+    if valid[-1] and gpt[-1] >= base + 0.3 * dd:
         return float(gpt[-1])
     return None
 
@@ -838,7 +837,9 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
         module docstring).
     band_size, block_size : tuning knobs of ``"bands"`` (target eigenvalues per
         band, Lanczos block size); by default chosen from ``r``.
-    blas_threads : BLAS threads used by ``"bands"`` (``None``: leave as is).
+    blas_threads : BLAS threads during the computation (``None``: leave as
+        is).  Default 1: on shared cores multithreaded BLAS is several times
+        slower for these (tall-skinny / small) products.
     info : optional dict, filled with statistics of ``"bands"``.
 
     Returns
@@ -867,7 +868,8 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
         method = "dense" if (n <= DENSE_MAX_N or 3 * r > n or d is None) else "bands"
     orth_err = None
     if method == "dense":
-        lam, Phi = _dense(A, M, d, r, tol)
+        with _blas_threads(blas_threads):
+            lam, Phi = _dense(A, M, d, r, tol)
     elif method == "bands":
         if d is None:
             raise ValueError("method='bands' needs a diagonal (lumped) mass matrix M")
@@ -875,7 +877,7 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
         stats = {}
         with _blas_threads(blas_threads):
             lam, Psi, normA = _bands(At, r, tol, progress, band_size=band_size,
-                                     block=block_size, info=stats)
+                                     block=block_size, info=stats, mass_total=float(np.sum(d)))
             res = _residuals_scaled(At, lam, Psi, normA)
         orth_err = stats["orthonormality"]
         stats["max_residual"] = float(np.max(res))

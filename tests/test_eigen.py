@@ -13,7 +13,7 @@ from scipy.sparse.linalg import eigsh
 igl = pytest.importorskip("igl")
 trimesh = pytest.importorskip("trimesh")
 
-from solvers.eigen import smallest_eigenpairs  # noqa: E402
+from solvers.eigen import _blas_threads, smallest_eigenpairs  # noqa: E402
 
 MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
@@ -59,13 +59,15 @@ def max_planck():
 
 
 def _lam_max(A, M):
-    return float(eigsh(A, k=1, M=M, which="LA", return_eigenvectors=False, tol=1e-6)[0])
+    with _blas_threads(1):  # multithreaded BLAS crawls on shared cores
+        return float(eigsh(A, k=1, M=M, which="LA", return_eigenvectors=False, tol=1e-6)[0])
 
 
 def _reference(A, M, r):
     """eigsh shift-invert with eigenvectors (the eigenvalues returned without
     eigenvectors are noticeably less accurate)."""
-    lam, _ = eigsh(A, k=r, M=M, sigma=-1e-8, which="LM")
+    with _blas_threads(1):
+        lam, _ = eigsh(A, k=r, M=M, sigma=-1e-8, which="LM")
     return np.sort(lam)
 
 
