@@ -7,40 +7,45 @@ Nothing here knows about meshes.
 Public API
 ----------
 ``smallest_eigenpairs(A, M, r, *, tol=1e-10, progress=None, method="auto")``
-    -> ``(lam, Phi)``, ``lam`` ascending (shape ``(r,)``), ``Phi`` (n x r)
-    ``M``-orthonormal.
+    -> ``(lam, Phi)``, ``lam`` ascending (shape ``(r,)``), ``Phi`` (n x r),
+    ``Phi.T @ M @ Phi = I``.
 
 Methods
 -------
 ``"dense"``
     LAPACK ``eigh`` of the dense matrix (small ``n``, or ``r`` close to ``n``).
 ``"bands"``
-    Spectrum slicing in the spirit of Vallet & Levy 2008 ("Spectral geometry
-    processing with manifold harmonics").  With ``A~ = M^-1/2 A M^-1/2`` the
-    spectrum is cut into consecutive bands ``[c_0, c_1), [c_1, c_2), ...``.
-    Band ``j`` runs a block Lanczos iteration (full reorthogonalisation,
-    BLAS-3) on the shift-invert operator ``(A~ - c_j I)^-1``, with every
-    eigenvector found so far near ``c_j`` deflated, and collects the converged
-    eigenvalues above ``c_j`` until it can put the next cut ``c_{j+1}`` in a
-    gap of the converged spectrum.  ``A~ - c_{j+1} I`` is then factorised
-    (sparse LDL^T, indefinite: CHOLMOD's simplicial LDL^T, or without
-    scikit-sparse a pivot-free SuperLU with a symmetric fill-reducing
-    ordering); by Sylvester's law of inertia its number of negative pivots is
-    *exactly* the number of eigenvalues below ``c_{j+1}``, and the band is
-    accepted only when it holds exactly that many eigenvalues in
-    ``[c_j, c_{j+1})`` -- no eigenvalue can be missed or counted twice, and a
-    repeated eigenvalue is never split between bands.  The same factorisation
-    is the shift-invert operator of the next band, so each band costs a
-    single factorisation.  At the end a Rayleigh-Ritz step on all computed
-    vectors makes them ``M``-orthonormal to machine precision, and every
-    residual is checked.
+    Spectrum slicing (Vallet & Levy 2008, "Spectral geometry processing with
+    manifold harmonics") with exact eigenvalue counts.  With
+    ``A~ = M^-1/2 A M^-1/2`` the spectrum is cut into consecutive bands
+    ``[c_0, c_1), [c_1, c_2), ...`` (``c_0 = -inf``).  For band ``j`` a shift
+    ``sigma_j`` is put inside the band (the first one by inertia so that about
+    half the band lies below it, the later ones from the eigenvalue density
+    seen so far), ``A~ - sigma_j I`` is factorised (sparse LDL^T, indefinite:
+    CHOLMOD's simplicial LDL^T with METIS, or without scikit-sparse a
+    pivot-free SuperLU with a symmetric fill-reducing ordering), and a
+    thick-restarted block Lanczos iteration (Krylov-Schur, full
+    reorthogonalisation, BLAS-3) on ``(A~ - sigma_j I)^-1`` converges the
+    eigenvalues around the shift.  By Sylvester's law of inertia the number of
+    negative pivots of an LDL^T factor of ``A~ - s I`` is *exactly* the number
+    of eigenvalues below ``s``: the band waits until all of ``[c_j, sigma_j)``
+    has converged, puts the cut ``c_{j+1}`` in a gap of the converged values
+    above the shift, factorises ``A~ - c_{j+1} I`` and is accepted only when it
+    holds exactly ``N(c_{j+1}) - N(c_j)`` converged eigenvalues.  So no
+    eigenvalue is missed or counted twice, and a (numerically) repeated
+    eigenvalue is never split between two bands.  A Rayleigh-Ritz step on all
+    computed vectors makes them orthonormal to machine precision; every
+    residual is checked.  Several connected components (of the graph of
+    ``A``) are solved one by one and merged: identical components repeat every
+    eigenvalue more often than a Lanczos block can be trusted with.
 ``"auto"``
-    ``"dense"`` for ``n <= 2000`` or ``r > n/3``, ``"bands"`` otherwise.
+    ``"dense"`` for ``n <= 2000``, ``r > n/3`` or a non-diagonal ``M``,
+    ``"bands"`` otherwise.
 
-The iterative method is dominated by tall-skinny matrix products and small
-LAPACK calls, for which multithreaded BLAS is slower than single-threaded BLAS
-as soon as the cores are shared; it therefore runs with ``blas_threads=1`` by
-default (threadpoolctl if installed, else the OpenBLAS entry points).
+Both run with single-threaded BLAS by default (``blas_threads=1``): they are
+dominated by tall-skinny matrix products and small LAPACK calls, for which
+multithreaded OpenBLAS is several times slower as soon as the cores are
+shared (threadpoolctl if installed, else the OpenBLAS entry points).
 """
 
 from __future__ import annotations
@@ -60,10 +65,10 @@ DENSE_MAX_N = 2000
 # |lam| <= ZERO_TOL * ||M^-1/2 A M^-1/2|| is returned as exactly 0.0
 ZERO_TOL = 1e-12
 _DEBUG = False
-_RESTART = 2.5  # Krylov-Schur restart length / band size
+_RESTART = 3.0  # Krylov-Schur restart length / band size
 _KEEP = 1.5  # Ritz vectors kept at a restart / band size
 _SOLVES = 16  # solve budget of a band / band size
-_REACH = 2.0
+_CONV = 0.2  # a Ritz pair has converged at a residual <= _CONV * tol * ||A~||
 
 
 # --------------------------------------------------------------------------
@@ -217,9 +222,15 @@ def _snap_and_check(lam, normA, what):
     return lam
 
 
+def _spmm(S, X):
+    """S @ X for sparse S and a dense block X (scipy's kernels are several
+    times faster on C-ordered blocks)."""
+    return S @ np.ascontiguousarray(X)
+
+
 def _residuals_scaled(At, lam, Psi, normA):
     """||A~ psi - lam psi|| / (||A~|| ||psi||) for every column."""
-    R = At @ Psi - Psi * lam[None, :]
+    R = _spmm(At, Psi) - Psi * lam[None, :]
     den = max(normA, np.finfo(float).tiny) * np.maximum(np.linalg.norm(Psi, axis=0), np.finfo(float).tiny)
     return np.linalg.norm(R, axis=0) / den
 
@@ -480,11 +491,16 @@ class _BlockLanczos:
         self.m = m + b
 
     def ritz(self):
+        """Ritz values theta, coefficients S and ``RS = R S_last`` (b x k):
+        ``T y_i - theta_i y_i = Q_next RS[:, i]``."""
         k, b = self.k, self.b
         theta, S = np.linalg.eigh(self.H[:k, :k], UPLO="L")
-        Rn = self.H[k:k + b, k - b:k]
-        res = np.linalg.norm(Rn @ S[k - b:k, :], axis=0)
-        return theta, S, res
+        RS = self.H[k:k + b, k - b:k] @ S[k - b:k, :]
+        return theta, S, RS
+
+    @property
+    def next_block(self):
+        return self.Q[:, self.k:self.k + self.b]
 
     def vectors(self, S_sel):
         return self.Q[:, :self.k] @ S_sel
@@ -519,6 +535,9 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None, 
     stats = dict(bands=0, factorizations=0, solves=0, retries=0, krylov_dims=[], band_sizes=[])
     if normA == 0.0:  # A == 0: every vector is an eigenvector with eigenvalue 0
         Q, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((n, r)))
+        stats["orthonormality"] = float(np.max(np.abs(Q.T @ Q - np.eye(r))))
+        if info is not None:
+            info.update(stats)
         return np.zeros(r), Q, normA
     if mass_total is None:
         mass_total = float(n)
@@ -529,11 +548,10 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None, 
     # factorisations; the restarted Krylov basis (_RESTART * band) must fit in
     # ~500 MB
     kb_mem = int(6e7 // max(n, 1) / _RESTART)
-    kb_nom = int(band_size) if band_size else int(max(10, min(max(30, r // 2), 150, kb_mem)))
+    kb_nom = int(band_size) if band_size else int(max(10, min(max(30, (2 * r) // 3), 200, kb_mem)))
     b = int(block) if block else int(min(12, max(4, kb_nom // 8)))
     b = max(1, min(b, n // 4 if n >= 8 else 1))
     res_tol_abs = tol * normA  # acceptance, absolute in eigenvalue units
-    tol_T = 0.5 * tol  # T-space stopping threshold (see _band)
 
     def factor(sigma):
         for attempt in range(8):
@@ -576,7 +594,7 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None, 
         out = None
         m_budget = int(max(_SOLVES * max(kb, kb_nom) + 4 * b, 16 * b))  # solves per band
         for attempt in range(4):
-            out = _band(At, factor, fs, sigma, d, c_lo, count, need, kb, b, tol_T, res_tol_abs,
+            out = _band(At, factor, fs, sigma, d, c_lo, count, need, kb, b, res_tol_abs,
                         normA, m_budget, rng, stats)
             if out is not None:
                 break
@@ -613,7 +631,7 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None, 
     # Rayleigh-Ritz on the computed (invariant to ~tol) subspace: orthonormal
     # to machine precision, eigenvalues unchanged to ~tol^2
     G = Psi.T @ Psi
-    Hm = Psi.T @ (At @ Psi)
+    Hm = Psi.T @ _spmm(At, Psi)
     try:
         lam, Z = sla.eigh(0.5 * (Hm + Hm.T), 0.5 * (G + G.T))
     except np.linalg.LinAlgError:
@@ -626,7 +644,7 @@ def _bands(At, r, tol, progress, band_size=None, block=None, seed=0, info=None, 
     return lam, Psi, normA
 
 
-def _band(At, factor, fs, sigma, d, lo, count, need, kb, b, tol_T, res_tol_abs, normA,
+def _band(At, factor, fs, sigma, d, lo, count, need, kb, b, res_tol_abs, normA,
           m_budget, rng, stats):
     """All eigenvalues in [lo, c_next) for the shift sigma = lo + d.
 
@@ -642,12 +660,10 @@ def _band(At, factor, fs, sigma, d, lo, count, need, kb, b, tol_T, res_tol_abs, 
     Returns ``(lam, Y, c_next, N(c_next))`` or ``None`` if the Krylov budget
     ran out.
 
-    Stopping: a Ritz pair (theta, y) with ``||T y - theta y|| = res`` has
-    ``(A~ - lam) y = -(A~ - sigma)(T y - theta y) / theta``, so
-    ``res <= tol_T |theta|`` means a relative residual <~ 2 tol_T in lambda if
-    ``(A~ - sigma)`` is bounded by ~``_REACH d`` on the Lanczos residual
-    direction; the explicit residual check before acceptance tightens
-    ``tol_T`` if that guess was wrong.
+    Convergence: a Ritz pair with ``T y = theta y + Q_next R s`` has
+    ``(A~ - lam) y = -(A~ - sigma) Q_next R s / theta``, so its residual is
+    known from ``(A~ - sigma) Q_next`` (b sparse products) without forming
+    ``y``; the accepted pairs are checked explicitly.
     """
     n = At.shape[0]
     solve, n_sigma = fs
@@ -667,12 +683,10 @@ def _band(At, factor, fs, sigma, d, lo, count, need, kb, b, tol_T, res_tol_abs, 
     min_k = max(b, min(kb, m_rst - b))
     c_next = n_next = None
     solves0 = stats["solves"]
-    # (A~ - sigma) acts on the Lanczos residual direction with a norm of the
-    # order of the band width, not ||A~||: a looser T-space threshold than
-    # the rigorous one is usually enough (the explicit residual check below
-    # tightens it, for this and the later bands, if not)
-    tight = stats.get("tight", 1.0)
-    tol_T = tight * min(max(tol_T, 0.25 * res_tol_abs / max(_REACH * d, 1e-12 * normA)), 1e-6)
+    # convergence is judged by the eigen-residual in lambda units, which the
+    # Lanczos relation gives without forming Ritz vectors: for T y = theta y +
+    # Q_next R s, (A~ - lam) y = -(A~ - sigma) Q_next R s / theta
+    res_conv = _CONV * res_tol_abs
     last = None
     while True:
         used = stats["solves"] - solves0
@@ -686,12 +700,17 @@ def _band(At, factor, fs, sigma, d, lo, count, need, kb, b, tol_T, res_tol_abs, 
         lz.step()
         if lz.k < min_k and not lz.full:
             continue
-        theta, S, resT = lz.ritz()
+        theta, S, RS = lz.ritz()
         last = (theta, S)
         ok = theta != 0
         lam = np.full(theta.shape, np.inf)
         lam[ok] = sigma + 1.0 / theta[ok]
-        conv = ok & (resT <= tol_T * np.abs(theta))
+        Qn = lz.next_block
+        Z = _spmm(At, Qn) - sigma * Qn
+        GZ = Z.T @ Z
+        res_lam = np.full(theta.shape, np.inf)
+        res_lam[ok] = np.sqrt(np.maximum(np.einsum("ij,ik,kj->j", RS[:, ok], GZ, RS[:, ok]), 0.0)) / np.abs(theta[ok])
+        conv = ok & (res_lam <= res_conv)
         fin = np.isfinite(lam)
         if _DEBUG:
             print(f"  k={lz.k} sigma={sigma:.5g} nconv={int(conv.sum())}")
@@ -734,20 +753,16 @@ def _band(At, factor, fs, sigma, d, lo, count, need, kb, b, tol_T, res_tol_abs, 
         idx = idx[np.argsort(lam[idx])]
         Y = lz.vectors(S[:, idx])
         lam_sel = lam[idx]
-        rn = np.linalg.norm(At @ Y - Y * lam_sel[None, :], axis=0)
+        rn = np.linalg.norm(_spmm(At, Y) - Y * lam_sel[None, :], axis=0)
         if np.any(rn > 0.25 * res_tol_abs):  # margin for the final Rayleigh-Ritz
-            # the lambda-space residual scales with the T-space one: tighten
-            # the stopping threshold by the observed excess
+            # the estimate was off (inexact solves): converge further
             stats["residual_retries"] = stats.get("residual_retries", 0) + 1
             if _DEBUG:
                 bad = np.argsort(-rn)[:3]
-                print(f"  residual retry at sigma={sigma:.5g}: worst lam={lam_sel[bad]} rn/thr={rn[bad] / (0.25 * res_tol_abs)} "
-                      f"tol_T={tol_T:.2e}")
-            f = min(0.5, 0.125 * res_tol_abs / float(np.max(rn)))
-            tight *= f
-            tol_T *= f
-            stats["tight"] = tight
-            if tol_T < 1e-18:
+                print(f"  residual retry at sigma={sigma:.5g}: worst lam={lam_sel[bad]} "
+                      f"rn/thr={rn[bad] / (0.25 * res_tol_abs)}")
+            res_conv *= min(0.5, 0.125 * res_tol_abs / float(np.max(rn)))
+            if res_conv < 1e-8 * res_tol_abs:
                 raise RuntimeError(
                     f"spectrum slicing: relative residual {rn.max() / normA:.3e} above tol at "
                     f"shift {sigma:.6e}")
@@ -809,6 +824,42 @@ def _choose_cut(Cw, nxt, base, lo, d, need, gap_tol, final=False):
     return None
 
 
+def _by_components(A, M, r, ncomp, labels, tol, progress, band_size, block_size,
+                   blas_threads, info):
+    """Eigenpairs of a block-diagonal pencil, one connected component at a time."""
+    n = A.shape[0]
+    parts = []
+    done = 0
+    stats = dict(components=int(ncomp), component_info=[])
+    for k in range(ncomp):
+        idx = np.flatnonzero(labels == k)
+        rk = min(r, idx.size)
+        sub = "bands" if (idx.size > DENSE_MAX_N and 3 * rk <= idx.size) else "dense"
+        if sub == "bands" and idx.size < 8 * max(rk, 16):
+            sub = "dense"
+        ik = {}
+        lam_k, Phi_k = smallest_eigenpairs(A[idx][:, idx], M[idx][:, idx], rk, tol=tol, method=sub,
+                                           band_size=band_size, block_size=block_size,
+                                           blas_threads=blas_threads, info=ik)
+        stats["component_info"].append(dict(n=int(idx.size), r=int(rk), method=sub, **ik))
+        parts.append((lam_k, idx, Phi_k))
+        done += rk
+        if progress is not None:
+            progress(min(done, r) if k < ncomp - 1 else r, r)
+    lam_all = np.concatenate([p[0] for p in parts])
+    comp = np.concatenate([np.full(p[0].size, j) for j, p in enumerate(parts)])
+    col = np.concatenate([np.arange(p[0].size) for p in parts])
+    order = np.argsort(lam_all, kind="stable")[:r]
+    lam = np.ascontiguousarray(lam_all[order])
+    Phi = np.zeros((n, r))
+    for j, (c, i) in enumerate(zip(comp[order], col[order])):
+        _, idx, Phi_k = parts[c]
+        Phi[idx, j] = Phi_k[:, i]
+    if info is not None:
+        info.update(stats)
+    return lam, Phi
+
+
 # --------------------------------------------------------------------------
 # public entry point
 # --------------------------------------------------------------------------
@@ -830,17 +881,23 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
     tol : every returned pair satisfies ``||A~ psi - lam psi|| <= tol ||A~|| ||psi||``
         with ``A~ = M^-1/2 A M^-1/2``, ``psi = M^1/2 phi`` (i.e. the residual
         ``A phi - lam M phi`` measured in the ``M^-1`` norm); ``||A~||`` is its
-        Gershgorin bound (>= lam_max).  Checked on the result.
+        Gershgorin bound (>= lam_max).  Checked on the result.  Eigenvalues
+        are far more accurate than that (they agree with ARPACK's to ~1e-13).
     progress : optional ``callable(done, total)``, called after every band
-        (once at the end for the dense method).
-    method : ``"auto"``, ``"dense"`` or ``"bands"`` (spectrum slicing, see the
-        module docstring).
+        (after every connected component when they are solved one by one;
+        once at the end for the dense method).
+    method : ``"auto"`` (dense for ``n <= 2000``, ``r > n/3`` or a
+        non-diagonal ``M``, else ``"bands"``), ``"dense"`` or ``"bands"``
+        (spectrum slicing, see the module docstring; a pencil with several
+        connected components is solved component by component).
     band_size, block_size : tuning knobs of ``"bands"`` (target eigenvalues per
         band, Lanczos block size); by default chosen from ``r``.
     blas_threads : BLAS threads during the computation (``None``: leave as
         is).  Default 1: on shared cores multithreaded BLAS is several times
         slower for these (tall-skinny / small) products.
-    info : optional dict, filled with statistics of ``"bands"``.
+    info : optional dict, filled with statistics of ``"bands"`` (bands,
+        factorizations, solves, krylov_dims, band_sizes, backend,
+        orthonormality, max_residual; components/component_info).
 
     Returns
     -------
@@ -854,7 +911,8 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
     ------
     ValueError : bad shapes or types, ``r < 1`` or ``r > n``, non-symmetric
         input, ``A`` not positive semidefinite, ``M`` not positive, a
-        non-diagonal ``M`` with ``method="bands"``, unknown ``method``.
+        non-diagonal ``M`` with ``method="bands"`` (or with ``n > 8000``),
+        unknown ``method``.
     RuntimeError : the iteration did not converge, or the result failed its
         residual, orthonormality or eigenvalue-count checks.
     """
@@ -864,15 +922,31 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
     d = _diag_of(M)
     if d is not None and not np.all(d > 0):
         raise ValueError("M must be positive definite (its diagonal has entries <= 0)")
+    if method not in ("auto", "dense", "bands"):
+        raise ValueError(f"unknown method {method!r}; use 'auto', 'dense' or 'bands'")
     if method == "auto":
+        if d is None and n > 4 * DENSE_MAX_N:
+            raise ValueError(
+                f"M is not diagonal: only the dense method handles a consistent mass matrix, "
+                f"and n={n} is too large for it (lump M, e.g. igl.MASSMATRIX_TYPE_VORONOI)")
         method = "dense" if (n <= DENSE_MAX_N or 3 * r > n or d is None) else "bands"
+    if method == "bands" and d is None:
+        raise ValueError("method='bands' needs a diagonal (lumped) mass matrix M")
+    if method == "bands":
+        # several connected components: solve them one by one.  (Identical
+        # components repeat every eigenvalue, a multiplicity a block Krylov
+        # method cannot be trusted with; the cost is the same to leading order.)
+        from scipy.sparse.csgraph import connected_components
+
+        ncomp, labels = connected_components(A, directed=False)
+        if ncomp > 1:
+            return _by_components(A, M, r, ncomp, labels, tol, progress, band_size,
+                                  block_size, blas_threads, info)
     orth_err = None
     if method == "dense":
         with _blas_threads(blas_threads):
             lam, Phi = _dense(A, M, d, r, tol)
-    elif method == "bands":
-        if d is None:
-            raise ValueError("method='bands' needs a diagonal (lumped) mass matrix M")
+    else:
         At, s = _scaled(A, d)
         stats = {}
         with _blas_threads(blas_threads):
@@ -888,8 +962,6 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
                 f"spectrum slicing: max relative residual {np.max(res):.3e} above tol={tol:.1e}")
         lam = _snap_and_check(lam, normA, "spectrum slicing")
         Phi = Psi * s[:, None]
-    else:
-        raise ValueError(f"unknown method {method!r}; use 'auto', 'dense' or 'bands'")
     lam = np.ascontiguousarray(lam, dtype=np.float64)
     Phi = np.ascontiguousarray(Phi, dtype=np.float64)
     # final M-orthonormality check (for "bands" from the r x r Gram identity)

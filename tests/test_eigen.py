@@ -212,14 +212,26 @@ def test_progress_reports_bands(ico2562):
 # --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("method", ["dense", "bands"])
-def test_two_components(method):
-    V1, F1 = _icosphere(3)
-    V2, F2 = _icosphere(3, center=(3.0, 0.0, 0.0), radius=0.5)
-    V = np.vstack([V1, V2])
-    F = np.vstack([F1, F2 + V1.shape[0]])
+def _union(*meshes):
+    Vs, Fs, off = [], [], 0
+    for V, F in meshes:
+        Vs.append(V)
+        Fs.append(F + off)
+        off += V.shape[0]
+    return np.vstack(Vs), np.vstack(Fs)
+
+
+@pytest.mark.parametrize("method,subdiv", [("dense", 3), ("auto", 3), ("bands", 4)])
+def test_two_components(method, subdiv):
+    V1, F1 = _icosphere(subdiv)
+    V2, F2 = _icosphere(subdiv, center=(3.0, 0.0, 0.0), radius=0.5)
+    V, F = _union((V1, F1), (V2, F2))
     A, M = _matrices(V, F)
-    lam, Phi = smallest_eigenpairs(A, M, 12, method=method)
+    info = {}
+    lam, Phi = smallest_eigenpairs(A, M, 12, method=method, info=info)
+    if method == "bands":
+        # solved component by component, each with the iterative method
+        assert [c["method"] for c in info["component_info"]] == ["bands", "bands"]
     _check_pairs(A, M, lam, Phi, 12)
     assert np.count_nonzero(lam == 0.0) == 2
     assert lam[2] > 1.0  # the first nonzero eigenvalue is 2 (unit sphere)
@@ -230,6 +242,20 @@ def test_two_components(method):
     P = Phi[:, :2]
     proj = ind @ np.linalg.lstsq(ind, P, rcond=None)[0]
     assert np.max(np.abs(proj - P)) < 1e-8 * np.max(np.abs(P))
+
+
+def test_many_identical_components():
+    """14 identical spheres: every eigenvalue is 14-fold (more than a Lanczos
+    block holds); the zero eigenvalue must come out exactly 14 times."""
+    spheres = [_icosphere(2, center=(3.0 * k, 0.0, 0.0)) for k in range(14)]
+    A, M = _matrices(*_union(*spheres))
+    r = 30
+    lam, Phi = smallest_eigenpairs(A, M, r, method="bands")
+    _check_pairs(A, M, lam, Phi, r)
+    assert np.count_nonzero(lam == 0.0) == 14
+    # then the l = 1 eigenvalue of a sphere, 3 x 14 = 42 times (16 of them returned)
+    np.testing.assert_allclose(lam[14:], lam[14], rtol=1e-10)
+    assert 1.8 < lam[14] < 2.2
 
 
 # --------------------------------------------------------------------------
