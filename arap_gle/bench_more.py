@@ -125,6 +125,9 @@ def bench_gle(sizes=None, repeats=7, armadillo=False):
         lam, Phi = eigenbasis(m, 300)
         K = SpectralKernel(m, 300, "bilaplacian", eig=(lam, Phi))
         prob = GLEProblem(K, H, gamma=1e-4)
+        t_first = _median_time(lambda: GLEProblem(K, H, gamma=1e-4).solve(1.1 * D), repeats)
+        prob.solve(D)
+        prob.solve(D)  # from the second solve on, K[:, H] is kept
         t_targets = _median_time(lambda: prob.solve(1.1 * D), repeats)
 
         def new_penalty():
@@ -134,13 +137,13 @@ def bench_gle(sizes=None, repeats=7, armadillo=False):
         # the floor: one pass over Φ (n×r float64), which any re-solve of all n vertices reads
         c = np.ones((Phi.shape[1], 3))
         t_floor = _median_time(lambda: Phi @ c, repeats)
-        rows.append((f"icosphere {m.n}", t_targets, t_pen, t_floor, Phi.nbytes / 1e9))
+        rows.append((f"icosphere {m.n}", t_targets, t_first, t_pen, t_floor, Phi.nbytes / 1e9))
         _log(f"  {m.n}: new targets {1e3*t_targets:.1f} ms, new penalties {1e3*t_pen:.1f} ms")
         m.cache.clear()
-    table = ["| mesh | new targets | new penalties | one pass over Φ (Φ @ c) | Φ (n×300) size |",
-             "|---|---|---|---|---|"]
-    for lab, a, b, f, gb in rows:
-        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*b:.1f} ms | {1e3*f:.1f} ms | {gb:.2f} GB |")
+    table = ["| mesh | new targets (K[:, H] kept) | first solve of a handle set | new penalties | one pass over Φ (Φ @ c) | Φ (n×300) size |",
+             "|---|---|---|---|---|---|"]
+    for lab, a, a1, b, f, gb in rows:
+        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*a1:.1f} ms | {1e3*b:.1f} ms | {1e3*f:.1f} ms | {gb:.2f} GB |")
     return f"GLE re-solve, r = 300, l = 50, medians of {repeats}; {machine()}", table, rows
 
 

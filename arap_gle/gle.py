@@ -103,10 +103,21 @@ class GLEProblem:
                 x = np.linalg.lstsq(self.system, rhs, rcond=None)[0]
         return x[: self.l], x[self.l:]
 
+    #: memory allowed for keeping ``K[:, H]`` between solves (bytes)
+    column_budget = 2**28
+
     def solve(self, D):
-        """(n, k) displacement field ``f = K[:, H] a + N b``."""
+        """(n, k) displacement field ``f = K[:, H] a + N b``.
+
+        From the second solve on (an interactive session moving the targets), ``K[:, H]``
+        is kept when it fits ``column_budget``: a re-solve then reads n×l numbers instead
+        of the kernel's n×r basis (or l sparse solves)."""
         a, b = self.coefficients(D)
-        f = self.kernel.apply(self.H, a)
+        self._solves = getattr(self, "_solves", 0) + 1
+        KH = getattr(self, "_KH", None)
+        if KH is None and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
+            KH = self._KH = np.ascontiguousarray(self.kernel.columns(self.H))
+        f = KH @ a if KH is not None else self.kernel.apply(self.H, a)
         if self.k0:
             f = f + self.N @ b
         return f
