@@ -104,6 +104,9 @@ def bar(size=(4.0, 1.0, 1.0), divisions=(40, 10, 10)) -> Mesh:
     """
     lx, ly, lz = _triple(size, "bar size", "float")
     nx, ny, nz = _triple(divisions, "bar divisions", "int")
+    if (nx + 1) * (ny + 1) * (nz + 1) > 50_000_000:  # the grid below is dense
+        raise ValueError(f"bar divisions {divisions} are too fine (the surface would come from a "
+                         f"{nx + 1} x {ny + 1} x {nz + 1} grid); use at most ~50 million grid points")
     N = (nx, ny, nz)
     shape = (nx + 1, ny + 1, nz + 1)
     I, J, K = np.meshgrid(*(np.arange(s) for s in shape), indexing="ij")

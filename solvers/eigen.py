@@ -240,6 +240,10 @@ def _residuals_scaled(At, lam, Psi, normA):
 # --------------------------------------------------------------------------
 
 
+#: largest n the dense path accepts (3 dense n×n float64 arrays: about 2.4 GiB)
+DENSE_LIMIT_N = 10_000
+
+
 def _dense(A, M, d, r, tol):
     n = A.shape[0]
     if d is not None:
@@ -932,6 +936,12 @@ def smallest_eigenpairs(A, M, r, *, tol: float = 1e-10,
         method = "dense" if (n <= DENSE_MAX_N or 3 * r > n or d is None) else "bands"
     if method == "bands" and d is None:
         raise ValueError("method='bands' needs a diagonal (lumped) mass matrix M")
+    if method == "dense" and n > DENSE_LIMIT_N:
+        # a dense n×n pencil needs about 3·8·n² bytes: refuse before running out of memory
+        raise ValueError(
+            f"{r} eigenpairs of a {n}-vertex pencil would need the dense solver "
+            f"({3 * 8 * n * n / 2**30:.1f} GiB); ask for r <= n/3 = {n // 3} "
+            f"(the banded solver) or use a smaller mesh")
     if method == "bands":
         # several connected components: solve them one by one.  (Identical
         # components repeat every eigenvalue, a multiplicity a block Krylov
