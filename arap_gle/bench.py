@@ -45,7 +45,7 @@ def bench_meshes(sizes=None, armadillo=True):
     from . import shapes
     from .mesh import load_mesh
     subs = sizes or (4, 5, 6, 7)
-    out = [(f"icosphere {shapes.icosphere(s).n}", shapes.icosphere(s)) for s in subs]
+    out = [(f"icosphere {m.n}", m) for m in map(shapes.icosphere, subs)]
     if armadillo and (SHARED / "armadillo.obj").exists():
         out.append(("armadillo 43243", load_mesh(SHARED / "armadillo.obj")))
     return out

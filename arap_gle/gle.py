@@ -115,7 +115,10 @@ class GLEProblem:
         a, b = self.coefficients(D)
         self._solves = getattr(self, "_solves", 0) + 1
         KH = getattr(self, "_KH", None)
-        if KH is None and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
+        # worth it only where K[:, H] (n×l) is smaller than what apply reads (n×rank for
+        # basis kernels; l solves for exact ones)
+        cheaper = self.l < getattr(self.kernel, "rank", self.kernel.n)
+        if KH is None and cheaper and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
             KH = self._KH = np.ascontiguousarray(self.kernel.columns(self.H))
         f = KH @ a if KH is not None else self.kernel.apply(self.H, a)
         if self.k0:

@@ -77,6 +77,11 @@ class BasisKernel(Kernel):
     def null_space(self):
         return self._N
 
+    @property
+    def rank(self) -> int:
+        """Number of penalised basis functions: ``apply`` reads an n×rank block."""
+        return self._Ek.shape[1]
+
     def with_penalty(self, mu):
         """The same basis with new penalties: no eigen-solve, no kernel columns."""
         return BasisKernel(self.E, mu, self.mesh)

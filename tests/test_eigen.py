@@ -40,22 +40,19 @@ def ico2562():
     return _matrices(*_icosphere(4))
 
 
+def _shared(name):
+    V, F = igl.read_triangle_mesh(str(MESHES / name))  # the shared meshes are required
+    return _matrices(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
+
+
 @pytest.fixture(scope="module")
 def knight():
-    path = MESHES / "decimated-knight.off"
-    if not path.exists():
-        pytest.skip(f"{path} not found")
-    V, F = igl.read_triangle_mesh(str(path))
-    return _matrices(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
+    return _shared("decimated-knight.off")
 
 
 @pytest.fixture(scope="module")
 def max_planck():
-    path = MESHES / "decimated-max.obj"
-    if not path.exists():
-        pytest.skip(f"{path} not found")
-    V, F = igl.read_triangle_mesh(str(path))
-    return _matrices(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
+    return _shared("decimated-max.obj")
 
 
 def _lam_max(A, M):
