@@ -32,7 +32,8 @@ def bench_editor(sizes=None, repeats=5, armadillo=False):
         _log(f"editor on icosphere {m.n}, l = {H.size}")
         ed = Editor(m)
         ed.solve(H, C, iterations=1)
-        U = ed.solve(H, C, iterations=2).U
+        # past l/3 iterations the editor keeps K[:, H] (steady state: one solve per iteration)
+        U = ed.solve(H, C, iterations=H.size // 3 + 2).U
         t1 = _median_time(lambda: ed.solve(H, C, iterations=1, init=U), repeats)
         t6 = _median_time(lambda: ed.solve(H, C, iterations=6, init=U), repeats)
         it_ours = (t6 - t1) / 5
@@ -134,16 +135,30 @@ def bench_gle(sizes=None, repeats=7, armadillo=False):
             K2 = K.with_penalty(("power", 1.5))
             GLEProblem(K2, H, gamma=1e-4).solve(D)
         t_pen = _median_time(new_penalty, repeats)
+        K32 = SpectralKernel(m, 300, "bilaplacian", eig=(lam, Phi), dtype=np.float32)
+        err32 = np.abs(GLEProblem(K32, H, gamma=1e-4).solve(D) - prob.solve(D)).max() / m.bbox_diagonal
+
+        def new_penalty32():
+            K2 = K32.with_penalty(("power", 1.5))
+            GLEProblem(K2, H, gamma=1e-4).solve(D)
+        t_pen32 = _median_time(new_penalty32, repeats)
         # the floor: one pass over Φ (n×r float64), which any re-solve of all n vertices reads
         c = np.ones((Phi.shape[1], 3))
         t_floor = _median_time(lambda: Phi @ c, repeats)
-        rows.append((f"icosphere {m.n}", t_targets, t_first, t_pen, t_floor, Phi.nbytes / 1e9))
-        _log(f"  {m.n}: new targets {1e3*t_targets:.1f} ms, new penalties {1e3*t_pen:.1f} ms")
+        # the machine's read bandwidth on the same array (a sum reads Φ once, nothing else):
+        # no exact re-solve with new penalties can beat Φ.nbytes / bandwidth
+        t_read = _median_time(lambda: Phi.sum(), repeats)
+        rows.append((f"icosphere {m.n}", t_targets, t_first, t_pen, t_pen32, err32, t_floor,
+                     Phi.nbytes / 1e9, Phi.nbytes / t_read / 1e9))
+        _log(f"  {m.n}: new targets {1e3*t_targets:.1f} ms, new penalties {1e3*t_pen:.1f} ms "
+             f"(float32 Φ: {1e3*t_pen32:.1f} ms, {err32:.1e} of the diagonal from float64)")
+        del K32
         m.cache.clear()
-    table = ["| mesh | new targets (K[:, H] kept) | first solve of a handle set | new penalties | one pass over Φ (Φ @ c) | Φ (n×300) size |",
-             "|---|---|---|---|---|---|"]
-    for lab, a, a1, b, f, gb in rows:
-        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*a1:.1f} ms | {1e3*b:.1f} ms | {1e3*f:.1f} ms | {gb:.2f} GB |")
+    table = ["| mesh | new targets (K[:, H] kept) | first solve of a handle set | new penalties | new penalties, Φ in float32 | float32 − float64 (of diagonal) | numpy Φ @ c | Φ (n×300) size | read bandwidth (Φ.sum()) | floor: size / bandwidth |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for lab, a, a1, b, b32, e32, f, gb, bw in rows:
+        table.append(f"| {lab} | {1e3*a:.1f} ms | {1e3*a1:.1f} ms | {1e3*b:.1f} ms | {1e3*b32:.1f} ms | "
+                     f"{e32:.1e} | {1e3*f:.1f} ms | {gb:.2f} GB | {bw:.1f} GB/s | {1e3*gb/bw:.1f} ms |")
     return f"GLE re-solve, r = 300, l = 50, medians of {repeats}; {machine()}", table, rows
 
 

@@ -13,8 +13,10 @@ With the exact gradient kernel and ``γ = 0`` this *is* classic ARAP; any other 
 global step, and the iteration then minimises no single energy: the ARAP energy and the
 handle residual are traced at every iteration and a growing energy stops the run.
 
-Handle sets are cheap to change: a new set costs kernel columns (``K[H, H]``) and an
-l×l factorisation, never an n×n one (``editor.stats``).
+Handle sets are cheap to change: a new set costs the block ``K[H, H]`` (for the exact
+gradient kernel with CHOLMOD: sparse forward solves along the elimination tree, no kernel
+column) and an l×l factorisation, never an n×n one (``editor.stats``). ``K[:, H]`` is
+computed once a handle set has run long enough to pay for it (:meth:`Editor._keep_columns`).
 """
 from __future__ import annotations
 
@@ -86,6 +88,7 @@ class Editor:
         self._key = None
         self._KH = None
         self._fused = False
+        self._steps = 0
         #: memory allowed for the kernel columns K[:, H] kept per handle set (bytes)
         self.column_budget = 2**28
         #: observable costs: handle sets seen, n×n factorisations made by this editor
@@ -103,19 +106,31 @@ class Editor:
             return self._problem
         before = _chol.FACTORIZATIONS["count"]
         self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
-        # Keep K[:, H] when affordable: exact kernels then apply it as one n×l product
-        # instead of solves, and the gradient kernel fuses the reconstruction u(R) with the
-        # correction (u_H = K[:, H]ᵀ b, U = K (b + Sᵀa) + N c: one solve per iteration).
-        from .kernels import ExactKernel
-        self._KH, self._fused = None, False
-        if isinstance(self.kernel, ExactKernel) and self.mesh.n * H.size * 8 <= self.column_budget:
-            self._KH = self.kernel.columns(H)
-            self._fused = self.kernel.kind == "gradient" and self.null_space
+        self._KH, self._fused, self._steps = None, False, 0
         self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
         self.stats["handle_sets"] += 1
         self.stats["gle_factorizations"] += 1
         self._key = key
         return self._problem
+
+    def _keep_columns(self):
+        """Keep ``K[:, H]`` once it pays for itself: exact kernels then apply it as one n×l
+        product instead of solves, and the gradient kernel fuses the reconstruction u(R)
+        with the correction (u_H = K[:, H]ᵀ b, U = K (b + Sᵀa) + N c: one solve per
+        iteration instead of two). Computing the columns costs l back-substitutions (l/3
+        iterations' worth of 3-column solves), so they are made right away only when they
+        are kept already, and otherwise after l/3 iterations on this handle set, which is
+        never more than twice the cheaper of the two choices (a new handle set and its
+        first iterations then need only ``K[H, H]``)."""
+        from .kernels import ExactKernel
+        ker, H = self.kernel, self._problem.H
+        if self._KH is not None or not isinstance(ker, ExactKernel):
+            return
+        if self.mesh.n * H.size * 8 > self.column_budget:
+            return
+        if ker.has_columns(H) or 3 * self._steps >= H.size:
+            self._KH = ker.columns(H)
+            self._fused = ker.kind == "gradient" and self.null_space
 
     # ------------------------------------------------------------------ steps
     def reconstruct(self, R, like):
@@ -156,10 +171,13 @@ class Editor:
         U0 = initial_guess(self.mesh, H, C, init)
         before = _chol.FACTORIZATIONS["count"]
 
-        KH, N, MN, ps = self._KH, self._N, self._MN, self.poisson
+        N, MN, ps = self._N, self._MN, self.poisson
 
         def global_(aux):
             R, _, U = aux
+            self._keep_columns()
+            self._steps += 1
+            KH = self._KH
             if self._fused:
                 b = E.rhs(R)
                 shift = MN.T @ U  # keep the current translation of every component
@@ -172,6 +190,10 @@ class Editor:
             if KH is not None:
                 a, c = prob.coefficients(C - u[H])
                 return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
+            if hasattr(self.kernel, "has_columns"):
+                # exact kernel before its columns pay off: K[:, H] a by solves
+                a, c = prob.coefficients(C - u[H])
+                return u + self.kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
             return u + prob.solve(C - u[H])
 
         def local(U):

@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 import scipy.linalg as sla
 
+from solvers.dense import tall_matmul
 from solvers.threads import single_threaded_blas
 
 from .errors import HandleError
@@ -72,7 +73,9 @@ class GLEProblem:
         self.N = N
         l, k0 = H.size, N.shape[1]
         S = np.zeros((l + k0, l + k0))
-        S[:l, :l] = kernel.block(H) + np.diag(gamma / w)
+        with single_threaded_blas():  # small products: OpenBLAS's spinning threads would
+            KHH = kernel.block(H)     # then slow the numba products that follow (16 ms vs 0.1)
+        S[:l, :l] = KHH + np.diag(gamma / w)
         S[:l, l:] = N[H]
         S[l:, :l] = N[H].T
         self.system = S
@@ -120,7 +123,8 @@ class GLEProblem:
         cheaper = self.l < getattr(self.kernel, "rank", self.kernel.n)
         if KH is None and cheaper and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
             KH = self._KH = np.ascontiguousarray(self.kernel.columns(self.H))
-        f = KH @ a if KH is not None else self.kernel.apply(self.H, a)
+        with single_threaded_blas():
+            f = tall_matmul(KH, a) if KH is not None else self.kernel.apply(self.H, a)
         if self.k0:
             f = f + self.N @ b
         return f

@@ -48,30 +48,43 @@ class BasisKernel(Kernel):
     columns with ``μ = 0`` form the null space. Orthonormal in whatever inner product the
     caller chose (``M`` for eigenbases, Euclidean for the paper's wavelets).
 
+    ``apply`` (every re-solve) is ``E (diag(1/μ) (E_Hᵀ a))``: one pass over ``E``
+    (:func:`solvers.dense.tall_matmul`), which bounds what a re-solve with new penalties
+    costs (~25 ms for 164k × 300 in float64 on this project's machine, half in float32).
+
     Parameters
     ----------
     E : (n, k) array
     mu : (k,) array of penalties ``μ ≥ 0`` (``inf`` drops a column).
     mesh : Mesh, optional
+    dtype : numpy.float64 (default) or numpy.float32
+        Storage of ``E``. float32 halves memory and re-solve time; every product still
+        accumulates in float64 (``apply``, ``block``) except ``columns``, which uses float32
+        BLAS: results then agree with float64 storage to ~1e-6 relative, not to round-off.
     """
 
-    def __init__(self, E, mu, mesh=None):
-        E = np.asarray(E, dtype=np.float64)
+    def __init__(self, E, mu, mesh=None, dtype=np.float64):
+        dtype = np.dtype(dtype)
+        if dtype not in (np.float64, np.float32):
+            raise ValueError(f"basis storage must be float64 or float32, got {dtype}")
+        E = np.ascontiguousarray(E, dtype=dtype)
         mu = np.asarray(mu, dtype=np.float64).ravel()
         if E.ndim != 2 or mu.shape != (E.shape[1],):
             raise ValueError(f"basis of shape {E.shape} needs one penalty per column, got {mu.shape}")
         if np.any(np.isnan(mu)) or np.any(mu < 0):
             raise ValueError("penalties must be >= 0 (use inf to drop a basis function)")
         self.mesh, self.n = mesh, E.shape[0]
-        self.E, self.mu = E, mu
+        self.E, self.mu, self.dtype = E, mu, dtype
         zero = mu == 0
-        self._N = E[:, zero]
+        self._N = np.asarray(E[:, zero], dtype=np.float64)
         keep = np.flatnonzero((~zero) & np.isfinite(mu))
         if keep.size and np.all(np.diff(keep) == 1):
-            self._Ek = E[:, keep[0]:keep[-1] + 1]  # a view: new penalties copy nothing n×r
+            # the penalised columns are E[:, j0:j0 + rank]: new penalties copy nothing n×r
+            self._base, self._j0 = E, int(keep[0])
         else:
-            self._Ek = E[:, keep]
+            self._base, self._j0 = np.ascontiguousarray(E[:, keep]), 0
         self._inv = 1.0 / mu[keep]
+        self._Ek = self._base[:, self._j0:self._j0 + keep.size]
 
     @property
     def null_space(self):
@@ -84,19 +97,22 @@ class BasisKernel(Kernel):
 
     def with_penalty(self, mu):
         """The same basis with new penalties: no eigen-solve, no kernel columns."""
-        return BasisKernel(self.E, mu, self.mesh)
+        return BasisKernel(self.E, mu, self.mesh, self.dtype)
+
+    def _rows(self, H):
+        return np.asarray(self._Ek[np.asarray(H, dtype=np.int64)], dtype=np.float64)
 
     def columns(self, H):
-        H = np.asarray(H, dtype=np.int64)
-        return self._Ek @ (self._inv[:, None] * self._Ek[H].T)
+        W = self._inv[:, None] * self._rows(H).T
+        return np.asarray(self._Ek @ W.astype(self.dtype, copy=False), dtype=np.float64)
 
     def block(self, H):
-        EH = self._Ek[np.asarray(H, dtype=np.int64)]
+        EH = self._rows(H)
         return (EH * self._inv) @ EH.T
 
     def apply(self, H, a):
-        EH = self._Ek[np.asarray(H, dtype=np.int64)]
-        return self._Ek @ (self._inv[:, None] * (EH.T @ a))
+        from solvers.dense import tall_matmul
+        return tall_matmul(self._base, self._inv[:, None] * (self._rows(H).T @ a), self._j0)
 
 
 def spectral_penalty(lam, penalty):
@@ -146,6 +162,11 @@ class SpectralKernel(BasisKernel):
         See :func:`spectral_penalty`.
     eig : (lam, Phi), optional
         Precomputed eigenpairs (otherwise :func:`~arap_gle.eigenbasis.eigenbasis`, cached).
+    progress : bool
+        Show the eigen-solver's progress.
+    dtype : numpy.float64 or numpy.float32
+        Storage of ``Φ`` (see :class:`BasisKernel`): float32 for interactive penalty
+        sliders on large meshes (half the memory, re-solves about twice as fast).
 
     Examples
     --------
@@ -156,7 +177,7 @@ class SpectralKernel(BasisKernel):
     (162, 1)
     """
 
-    def __init__(self, mesh, r, penalty="bilaplacian", eig=None, progress=True):
+    def __init__(self, mesh, r, penalty="bilaplacian", eig=None, progress=True, dtype=np.float64):
         if eig is None:
             from .eigenbasis import eigenbasis
             eig = eigenbasis(mesh, r, progress=progress)
@@ -165,11 +186,11 @@ class SpectralKernel(BasisKernel):
             raise ValueError(f"SpectralKernel: r = {r} but only {np.asarray(lam).shape[0]} eigenpairs were given")
         lam, Phi = np.asarray(lam)[:r], np.asarray(Phi)[:, :r]
         self.lam, self.r, self.penalty = lam, r, penalty
-        super().__init__(Phi, spectral_penalty(lam, penalty), mesh)
+        super().__init__(Phi, spectral_penalty(lam, penalty), mesh, dtype)
 
     def with_penalty(self, penalty):
-        """The same eigenpairs with other penalties (no eigen-solve)."""
-        return SpectralKernel(self.mesh, self.r, penalty, eig=(self.lam, self.E))
+        """The same eigenpairs with other penalties (no eigen-solve, no copy of Φ)."""
+        return SpectralKernel(self.mesh, self.r, penalty, eig=(self.lam, self.E), dtype=self.dtype)
 
 
 class ExactKernel(Kernel):
@@ -178,7 +199,9 @@ class ExactKernel(Kernel):
 
     ``K₁ y = z`` with ``A z = (I − M N Nᵀ) y`` and ``Nᵀ M z = 0``; ``K₂ = K₁ M K₁``.
     A column costs one (gradient) or two (bi-Laplacian) back-substitutions; columns are
-    kept per vertex (bounded memory), so regrouping handles reuses them.
+    kept per vertex (bounded memory), so regrouping handles reuses them. The gradient
+    kernel's block ``K[H, H]`` needs no column at all when CHOLMOD is installed: sparse
+    forward solves along the elimination tree (:mod:`solvers.triangular`), ~10× cheaper.
 
     Parameters
     ----------
@@ -196,6 +219,7 @@ class ExactKernel(Kernel):
         self._cols: OrderedDict[int, np.ndarray] = OrderedDict()
         self._max_cols = max(16, int(max_cached_bytes // (8 * mesh.n)))
         self.columns_computed = 0  # back-substitution batches are observable in tests
+        self.blocks_from_factor = 0  # K[H, H] made by sparse forward solves
 
     @property
     def null_space(self):
@@ -219,8 +243,15 @@ class ExactKernel(Kernel):
         return Z
 
     def block(self, H):
-        """``K[H, H]`` from the kept columns' rows H (no n×l gather)."""
+        """``K[H, H]``. Gradient kernel with CHOLMOD: from sparse forward solves
+        (:meth:`PoissonSolver.inverse_block`, no column computed); otherwise from the kept
+        columns' rows H (no n×l gather)."""
         H = np.asarray(H, dtype=np.int64)
+        if self.kind == "gradient" and not all(h in self._cols for h in H.tolist()):
+            out = self.solver.inverse_block(H)
+            if out is not None:
+                self.blocks_from_factor += 1
+                return out
         self._ensure(H)
         out = np.stack([self._cols[h][H] for h in H.tolist()], axis=1)
         self._trim(H.size)
@@ -239,6 +270,10 @@ class ExactKernel(Kernel):
     def _trim(self, keep):
         while len(self._cols) > max(self._max_cols, keep):
             self._cols.popitem(last=False)
+
+    def has_columns(self, H) -> bool:
+        """Whether ``K[:, H]`` is kept already (no solve needed)."""
+        return all(int(h) in self._cols for h in np.asarray(H).ravel())
 
     def columns(self, H):
         H = np.asarray(H, dtype=np.int64)

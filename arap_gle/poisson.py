@@ -12,6 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solvers.cholesky import cholesky
+from solvers.triangular import lower_cholesky
 
 from .cache import memo
 
@@ -33,9 +34,11 @@ class PoissonSolver:
         _, ground = np.unique(labels, return_index=True)  # first vertex of every component
         self.ground = ground
         G = sp.csc_matrix((np.ones(ground.size), (ground, ground)), shape=(mesh.n, mesh.n))
-        self.factor = cholesky((mesh.A + G).tocsc())
+        self._Q = (mesh.A + G).tocsc()
+        self.factor = cholesky(self._Q)
         self.N = mesh.null_space
         self.MN = mesh.mass[:, None] * self.N
+        self._lower = None
 
     def solve(self, Y, project=True):
         """``z`` with ``A z = Y`` (``Y`` (n,) or (n, k), zero-sum per component) and, when
@@ -44,6 +47,36 @@ class PoissonSolver:
         if project:
             Z -= self.N @ (self.MN.T @ Z)
         return Z
+
+    def lower(self):
+        """The CHOLMOD lower factor of the grounded ``A`` (:mod:`solvers.triangular`),
+        made on first use, or ``None`` when CHOLMOD is not installed."""
+        if self._lower is None:
+            lc = lower_cholesky(self._Q)
+            if lc is None:
+                self._lower = False
+                return None
+            # L^{-1} P M N: the null-space part of every projected unit right-hand side
+            self._lower = (lc, lc.forward(self.MN))
+        return self._lower[0] if self._lower else None
+
+    def inverse_block(self, H):
+        """``K[H, H]`` of ``K = (I − N Nᵀ M) A_g^{-1} (I − M N Nᵀ)`` (the exact gradient
+        kernel, NOTES.md §3) from sparse forward solves only, or ``None`` without CHOLMOD.
+
+        With ``L Lᵀ = P A_g Pᵀ``, ``Y = L^{-1} P E_H`` (sparse: etree paths) and
+        ``z = L^{-1} P M N``: ``K[H, H] = ŶᵀŶ`` with ``Ŷ = Y − z N_Hᵀ``. O(l · path) work
+        instead of the l full back-substitutions of ``K[:, H]``.
+        """
+        if self.lower() is None:
+            return None
+        lc, z = self._lower
+        H = np.asarray(H, dtype=np.int64)
+        Y = lc.forward_unit(H)
+        NH = self.N[H]
+        Yz = np.asarray(Y.T @ z)
+        out = (Y.T @ Y).toarray() - Yz @ NH.T - NH @ Yz.T + NH @ (z.T @ z) @ NH.T
+        return 0.5 * (out + out.T)
 
     def project_rhs(self, Y):
         """``(I − M N Nᵀ) Y``: removes the part of ``Y`` that ``A`` cannot produce."""

@@ -43,6 +43,7 @@ def test_changing_handles_needs_no_new_factorisation():
     before = chol.FACTORIZATIONS["count"]
     n_before = ed.stats["nxn_factorizations"]
     cols_before = ed.kernel.columns_computed
+    blocks_before = ed.kernel.blocks_from_factor
     rng = np.random.default_rng(0)
     extra = rng.choice(np.setdiff1d(np.arange(m.n), H), 5, replace=False)
     H2 = np.concatenate([H[::2], extra])                      # remove half, add five
@@ -51,14 +52,52 @@ def test_changing_handles_needs_no_new_factorisation():
     assert chol.FACTORIZATIONS["count"] == before              # no n×n factorisation
     assert ed.stats["nxn_factorizations"] == n_before
     assert ed.stats["handle_sets"] == 2
-    assert ed.kernel.columns_computed - cols_before == 5       # only the new vertices' columns
+    if ed.kernel.blocks_from_factor > blocks_before:
+        # K[H2, H2] from sparse forward solves, and 10 iterations < l/3: no column at all
+        assert ed.kernel.columns_computed == cols_before
+    else:  # no CHOLMOD: the block comes from columns, only the new vertices' are computed
+        assert ed.kernel.columns_computed - cols_before == 5
     fresh = Editor(ag.Mesh(m.V, m.F)).solve(H2, C2, iterations=10, tol=0)
     assert np.abs(r2.U - fresh.U).max() <= 1e-9 * m.bbox_diagonal
     # regrouping (same vertices, other order) computes no columns at all
+    cols_before = ed.kernel.columns_computed
     perm = rng.permutation(H2.size)
     r3 = ed.solve(H2[perm], C2[perm], iterations=10, tol=0)
-    assert ed.kernel.columns_computed - cols_before == 5
+    assert ed.kernel.columns_computed == cols_before
     assert np.abs(r3.U - r2.U).max() <= 1e-9 * m.bbox_diagonal
+
+
+def test_block_from_sparse_forward_solves_equals_the_columns():
+    pytest.importorskip("sksparse.cholmod")
+    m, H, _ = knight_frame(0.3)
+    K = ExactKernel(m, "gradient")
+    B = K.block(H)
+    assert K.blocks_from_factor == 1 and K.columns_computed == 0
+    C = K.columns(H)  # l back-substitutions
+    assert np.abs(B - C[H]).max() <= 1e-12 * np.abs(C).max()
+    assert np.array_equal(B, B.T)
+    two = ag.Mesh(np.vstack([m.V, m.V + [5.0, 0, 0]]), np.vstack([m.F, m.F + m.n]))
+    K2 = ExactKernel(two, "gradient")  # two components: two grounded vertices, N is n×2
+    H2 = np.concatenate([H, H + m.n])
+    B2 = K2.block(H2)
+    assert K2.blocks_from_factor == 1
+    assert np.abs(B2 - K2.columns(H2)[H2]).max() <= 1e-12 * np.abs(B2).max()
+
+
+def test_columns_kept_mid_run_give_the_same_iterates():
+    # l = 7 handles: K[:, H] (7 solves) pays off after ceil(7/3) = 3 two-solve steps; the
+    # fused one-solve step takes over from the 4th
+    m, H, bc = knight_frame(0.3)
+    H, bc = H[::12], bc[::12]
+    assert H.size == 7
+    ed = Editor(m)
+    a = _iterates(lambda U: ag.arap(m, H, bc, iterations=1, init=U).U, 6)
+    b = []
+    for k in range(6):
+        b.append(ed.solve(H, bc, iterations=1, tol=0, init=b[-1] if b else None).U)
+        assert (ed._KH is not None) == (k >= 3), k
+    for k, (ua, ub) in enumerate(zip(a, b)):
+        assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k
 
 
 @pytest.mark.parametrize("name, t", [("bar_bend", 1.0), ("bar_twist", 0.5)])

@@ -140,3 +140,37 @@ def test_penalty_forms_and_interactive_resolve(knight_full):
         SpectralKernel(m, r, np.ones(3), eig=eig)
     with pytest.raises(ValueError, match="unknown penalty"):
         SpectralKernel(m, r, "laplace", eig=eig)
+
+
+def test_tall_matmul_equals_numpy():
+    from solvers.dense import tall_matmul
+    rng = np.random.default_rng(3)
+    E = rng.standard_normal((1000, 40))
+    C = rng.standard_normal((40, 3))
+    assert np.abs(tall_matmul(E, C) - E @ C).max() <= 1e-13 * np.abs(E @ C).max()
+    assert np.abs(tall_matmul(E, C[5:], 5) - E[:, 5:] @ C[5:]).max() <= 1e-13 * np.abs(E @ C).max()
+    assert tall_matmul(E, C[:, 0]).shape == (1000,)
+    E32 = E.astype(np.float32)  # widened entry by entry: the float64 product of the float32 values
+    assert np.abs(tall_matmul(E32, C) - E32.astype(np.float64) @ C).max() <= 1e-13 * np.abs(E @ C).max()
+    big = rng.standard_normal((40, 9))  # more than 8 columns: BLAS
+    assert np.allclose(tall_matmul(E, big), E @ big)
+    with pytest.raises(ValueError):
+        tall_matmul(E, C, 1)
+
+
+def test_float32_basis_storage(knight_full):
+    m, (lam, Phi) = knight_full
+    H, D = _handles(m, 12, 5)
+    K64 = SpectralKernel(m, 200, "bilaplacian", eig=(lam, Phi))
+    K32 = SpectralKernel(m, 200, "bilaplacian", eig=(lam, Phi), dtype=np.float32)
+    assert K32.E.dtype == np.float32 and K32.E.nbytes * 2 == K64.E.nbytes
+    scale = np.abs(K64.columns(H)).max()
+    for f in (lambda K: K.columns(H), lambda K: K.block(H), lambda K: K.apply(H, D)):
+        assert np.abs(f(K32) - f(K64)).max() <= 1e-5 * max(scale, np.abs(f(K64)).max())
+    f64, f32 = gle_solve(K64, H, D, gamma=1e-3), gle_solve(K32, H, D, gamma=1e-3)
+    assert np.abs(f32 - f64).max() <= 1e-6 * m.bbox_diagonal
+    # new penalties share the stored basis (no n×r copy), in the same precision
+    K2 = K32.with_penalty(("power", 1.5))
+    assert K2.dtype == np.float32 and np.shares_memory(K2.E, K32.E) and np.shares_memory(K2._Ek, K32.E)
+    with pytest.raises(ValueError, match="float64 or float32"):
+        SpectralKernel(m, 20, "gradient", eig=(lam, Phi), dtype=np.int32)

@@ -1,0 +1,175 @@
+"""The lower Cholesky factor of a sparse SPD matrix, for right-hand sides that are sparse.
+
+``P Q Pᵀ = L Lᵀ`` (CHOLMOD's fill-reducing permutation ``P``). The forward solve
+``L y = P e_h`` of a unit vector only touches the ancestors of ``P e_h`` in the
+elimination tree of ``L`` (Gilbert's reach: the path from that row to the root), so
+
+    y_h = L^{-1} P e_h       costs  Σ_{j on the path} nnz(L[:, j])
+
+instead of ``nnz(L)`` — for a 2-D mesh of 164k vertices ~0.8M multiply-adds against 9.7M
+(measured: path of ~1600 of the 164k columns). Gram blocks of the inverse are then products
+of these sparse vectors: ``(Q^{-1})_{HH} = (L^{-1} P E_H)ᵀ (L^{-1} P E_H)``, with no full
+back-substitution at all. Needs CHOLMOD (scikit-sparse) for ``L``; :func:`lower_cholesky`
+returns ``None`` without it.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+from .cholesky import FACTORIZATIONS, FactorizationError
+
+__all__ = ["LowerCholesky", "lower_cholesky"]
+
+
+@numba.njit(cache=True)
+def _union_of_paths(parent, start, mark):
+    """Sorted union of the etree paths from every ``start`` to its root (``mark``: zeros,
+    left as found)."""
+    cnt = 0
+    for k in range(start.size):
+        p = start[k]
+        while p >= 0 and mark[p] == 0:
+            mark[p] = 1
+            cnt += 1
+            p = parent[p]
+    out = np.empty(cnt, np.int64)
+    q = 0
+    for k in range(start.size):
+        p = start[k]
+        while p >= 0 and mark[p] == 1:
+            mark[p] = 0
+            out[q] = p
+            q += 1
+            p = parent[p]
+    out.sort()
+    return out
+
+
+@numba.njit(cache=True)
+def _forward_unit_block(indptr, indices, data, U, pos, start, W):
+    """``W[:, k] = (L^{-1} e_{start[k]})[U]``. ``U`` is closed under etree parents, so every
+    row a column of ``L`` in ``U`` touches is in ``U``; the columns near the root, shared by
+    all paths, are read once for all right-hand sides."""
+    l = start.size
+    for k in range(l):
+        W[pos[start[k]], k] = 1.0
+    for t in range(U.size):
+        j = U[t]
+        d = data[indptr[j]]
+        r = W[t]
+        for c in range(l):
+            r[c] /= d
+        for s in range(indptr[j] + 1, indptr[j + 1]):
+            v = data[s]
+            ri = W[pos[indices[s]]]
+            for c in range(l):
+                ri[c] -= v * r[c]
+
+
+@numba.njit(cache=True)
+def _forward_dense(indptr, indices, data, X):
+    n, k = X.shape
+    for j in range(n):
+        d = data[indptr[j]]
+        for c in range(k):
+            X[j, c] /= d
+        for s in range(indptr[j] + 1, indptr[j + 1]):
+            i, v = indices[s], data[s]
+            for c in range(k):
+                X[i, c] -= v * X[j, c]
+
+
+class LowerCholesky:
+    """``P Q Pᵀ = L Lᵀ`` with the elimination tree of ``L``; see the module docstring.
+
+    Parameters
+    ----------
+    Q : (n, n) sparse SPD matrix.
+
+    Attributes
+    ----------
+    perm : (n,) int, ``(P x)[i] = x[perm[i]]``
+    iperm : (n,) int, inverse of ``perm``: vertex ``h`` sits at row ``iperm[h]`` of ``L``
+    parent : (n,) int, elimination-tree parent of every column (−1 at a root)
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> Q = sp.diags([[-1.0] * 4, [3.0] * 5, [-1.0] * 4], [-1, 0, 1]).tocsc()
+    >>> lc = lower_cholesky(Q)  # None without CHOLMOD
+    >>> H = np.array([1, 3])
+    >>> lc is None or bool(np.allclose(lc.inverse_block(H), np.linalg.inv(Q.toarray())[np.ix_(H, H)]))
+    True
+    """
+
+    def __init__(self, Q):
+        from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
+
+        Q = sp.csc_matrix(Q, dtype=np.float64)
+        FACTORIZATIONS["count"] += 1
+        try:
+            f = cholesky(Q)
+        except CholmodNotPositiveDefiniteError as exc:
+            raise FactorizationError(f"matrix is not positive definite: {exc}") from exc
+        L = f.L().tocsc()
+        L.sort_indices()
+        self.n = Q.shape[0]
+        self.perm = np.asarray(f.P(), dtype=np.int64)
+        self.iperm = np.empty_like(self.perm)
+        self.iperm[self.perm] = np.arange(self.n)
+        self._ip = L.indptr.astype(np.int64)
+        self._ix = L.indices.astype(np.int64)
+        self._dx = np.ascontiguousarray(L.data)
+        self.nnz = int(L.nnz)
+        self.parent = np.full(self.n, -1, np.int64)
+        below = np.diff(self._ip) > 1
+        self.parent[below] = self._ix[self._ip[:-1][below] + 1]  # first subdiagonal row
+        self._mark = np.zeros(self.n, np.int8)
+        self._pos = np.zeros(self.n, np.int64)
+
+    #: right-hand sides solved together (bounds the dense |union of paths| × chunk block)
+    chunk = 64
+
+    def forward_unit(self, rows) -> sp.csc_matrix:
+        """``L^{-1} P E_rows`` (n × len(rows), rows of ``L``'s ordering), sparse: column
+        ``k`` is supported on the etree path from ``iperm[rows[k]]`` to the root."""
+        rows = np.asarray(rows, dtype=np.int64).ravel()
+        parts = []
+        for c0 in range(0, rows.size, self.chunk):
+            start = self.iperm[rows[c0:c0 + self.chunk]]
+            U = _union_of_paths(self.parent, start, self._mark)
+            self._pos[U] = np.arange(U.size)
+            W = np.zeros((U.size, start.size))
+            _forward_unit_block(self._ip, self._ix, self._dx, U, self._pos, start, W)
+            ptr = np.arange(0, (start.size + 1) * U.size, U.size, dtype=np.int64)
+            parts.append(sp.csc_matrix((W.T.ravel(), np.tile(U, start.size), ptr),
+                                       shape=(self.n, start.size)))
+        if not parts:
+            return sp.csc_matrix((self.n, 0))
+        Y = sp.hstack(parts, format="csc")
+        Y.eliminate_zeros()
+        return Y
+
+    def forward(self, B) -> np.ndarray:
+        """``L^{-1} P B`` for a dense (n,) or (n, k) ``B`` (rows of ``L``'s ordering)."""
+        B = np.asarray(B, dtype=np.float64)
+        X = np.ascontiguousarray(B[self.perm].reshape(self.n, -1))
+        _forward_dense(self._ip, self._ix, self._dx, X)
+        return X.reshape(B.shape)
+
+    def inverse_block(self, rows) -> np.ndarray:
+        """``(Q^{-1})[rows, rows]`` from sparse forward solves only (l × l)."""
+        Y = self.forward_unit(rows)
+        G = (Y.T @ Y).toarray()
+        return 0.5 * (G + G.T)
+
+
+def lower_cholesky(Q):
+    """:class:`LowerCholesky` of ``Q``, or ``None`` when CHOLMOD is not installed."""
+    try:
+        import sksparse.cholmod  # noqa: F401
+    except Exception:
+        return None
+    return LowerCholesky(Q)
