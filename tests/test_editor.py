@@ -95,7 +95,9 @@ def test_columns_kept_mid_run_give_the_same_iterates():
     b = []
     for k in range(6):
         b.append(ed.solve(H, bc, iterations=1, tol=0, init=b[-1] if b else None).U)
-        assert (ed._KH is not None) == (k >= 3), k
+        # without CHOLMOD the block itself computes the columns: kept from the start
+        first = 3 if ed.kernel.blocks_from_factor else 0
+        assert (ed._KH is not None) == (k >= first), k
     for k, (ua, ub) in enumerate(zip(a, b)):
         assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k
 
