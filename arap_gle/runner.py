@@ -24,6 +24,8 @@ __all__ = ["SceneRun", "run_scene", "cli_run", "add_run_arguments", "default_sce
            "default_output_dir", "resolve_method", "write_ply"]
 
 _FRAME_RE = re.compile(r"^frame_(\d{4,})\.(ply|png)$")
+#: marks report.json as ours: only a folder holding it has files arap-gle may overwrite
+GENERATOR = "arap-gle"
 
 
 def _methods():
@@ -149,7 +151,25 @@ def _check_output(scene: Scene, out, n_frames: int, screenshot: bool) -> Path:
                 f"file of the scene; choose another --out")
     if res in inputs:
         raise SceneError(f"{scene.path}: the output {res} is an input file of the scene")
+    if res.is_dir() and not _written_by_us(res):
+        ours = [p for p in sorted(res.iterdir()) if p.name == "report.json" or _FRAME_RE.match(p.name)]
+        if ours:
+            raise SceneError(
+                f"{scene.path}: refusing to overwrite {ours[0]}: {res} holds files that arap-gle "
+                f"did not write (its report.json is missing or not arap-gle's); choose another --out")
     return out
+
+
+def _written_by_us(folder: Path) -> bool:
+    """Whether ``folder/report.json`` is the report of an earlier ``arap-gle run``."""
+    try:
+        rep = json.loads((folder / "report.json").read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(rep, dict):
+        return False
+    # reports from before the marker existed carry these three keys
+    return rep.get("generator") == GENERATOR or {"scene", "frame_count", "frames"} <= rep.keys()
 
 
 def _remove_stale(out: Path, n_frames: int, screenshot: bool, inputs):
@@ -259,6 +279,7 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
 
     mesh = scene.mesh
     report = {
+        "generator": GENERATOR,
         "scene": str(scene.path),
         "scene_resolved": str(Path(scene.path).resolve()),
         "description": scene.description,

@@ -632,6 +632,25 @@ def test_stale_frames_of_a_longer_run_are_removed(tmp_path):
                                                     "report.json"]
 
 
+def test_files_arap_gle_did_not_write_are_never_overwritten(tmp_path):
+    p = scene_file(tmp_path, MOVE)
+    for name, content in (("report.json", '{"mine": true}\n'), ("frame_0000.ply", "my mesh")):
+        out = tmp_path / f"user_{name}"
+        out.mkdir()
+        (out / name).write_text(content)
+        with pytest.raises(SceneError, match=f"refusing to overwrite .*{name}.*did not write"):
+            run_scene(p, frames=2, out=out, progress=False)
+        assert (out / name).read_text() == content and len(list(out.iterdir())) == 1
+    # a folder of the user's without such names is fine, and then it is ours
+    out = tmp_path / "mixed"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    run = run_scene(p, frames=2, out=out, progress=False)
+    assert run.report["generator"] == "arap-gle"
+    run_scene(p, frames=1, out=out, progress=False)  # rewrites its own report and frames
+    assert sorted(x.name for x in out.iterdir()) == ["frame_0000.ply", "notes.txt", "report.json"]
+
+
 def test_screenshot_png_of_the_view_size(tmp_path):
     import matplotlib.image as mpimg
 
