@@ -247,7 +247,7 @@ class ExactKernel(Kernel):
         (:meth:`PoissonSolver.inverse_block`, no column computed); otherwise from the kept
         columns' rows H (no n×l gather)."""
         H = np.asarray(H, dtype=np.int64)
-        if self.kind == "gradient" and not all(h in self._cols for h in H.tolist()):
+        if self.kind == "gradient" and not self.has_columns(H):
             out = self.solver.inverse_block(H)
             if out is not None:
                 self.blocks_from_factor += 1
