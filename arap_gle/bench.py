@@ -135,7 +135,8 @@ def cli_bench(args) -> int:
         header, table, _ = bench_arap(sizes, args.repeats, not args.no_armadillo)
     else:
         from . import bench_more
-        header, table, _ = getattr(bench_more, f"bench_{args.what}")(sizes, args.repeats, not args.no_armadillo)
+        fn = getattr(bench_more, "bench_" + args.what.replace("-", "_"))
+        header, table, _ = fn(sizes, args.repeats, not args.no_armadillo)
     print(header)
     print()
     print("\n".join(table))

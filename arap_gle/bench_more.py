@@ -181,3 +181,29 @@ def bench_wavelets(sizes=None, repeats=3, armadillo=False):
     for r in rows:
         table.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
     return f"Diffusion wavelet construction, ours vs vitali; {machine()}", table, rows
+
+
+def bench_wavelets_sparse(sizes=None, repeats=3, armadillo=False):
+    """The sparse wavelet construction (solvers.diffusion_wavelets_sparse) on the kNN and
+    mesh operators of Fibonacci spheres, each size in its own process (peak memory is that
+    run's), beside the dense construction (n ≤ 10k) and vitali (n ≤ 2000)."""
+    from solvers.bench_wavelets import bench_sparse
+    rows = bench_sparse(tuple(sizes or (964, 2000, 10000, 40000, 100000)), repeats=repeats,
+                        dense_max=10000, vitali_max=2000)
+    table = ["| n | operator | sparse build | K[:, H] (10 columns) | peak RSS | levels | dims = dense | "
+             "kernel error α=2 / α=4 | dense build | vitali |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def f(v, fmt):
+        return "–" if v is None else format(v, fmt)
+    for r in rows:
+        if "error" in r:
+            table.append(f"| {r['n']} | {r['operator']} | failed: {r['error']} |||||||")
+            continue
+        table.append(
+            f"| {r['n']} | {r['operator']} | {r['sparse_s']:.2f} s | {r['kernel_cols_s']:.2f} s | "
+            f"{r['peak_rss_mb']:.0f} MB | {r['levels']} | {r.get('same_dims', '–')} | "
+            f"{f(r.get('kernel_rel_err_a2'), '.1e')} / {f(r.get('kernel_rel_err_a4'), '.1e')} | "
+            f"{f(r.get('dense_s'), '.1f')} s | {f(r.get('vitali_s'), '.2f')} s |")
+    return (f"Diffusion wavelets, sparse construction (medians of {repeats} up to 20k, one run above); "
+            f"{machine()}"), table, rows

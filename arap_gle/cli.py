@@ -13,7 +13,7 @@ def _parser():
     sub = p.add_subparsers(dest="command")
     add_run_arguments(sub.add_parser("run", help="run a scene (default: the knight)"))
     b = sub.add_parser("bench", help="benchmarks, side by side with the peers in one process")
-    b.add_argument("what", choices=["arap", "eigen", "gle", "editor", "wavelets"])
+    b.add_argument("what", choices=["arap", "eigen", "gle", "editor", "wavelets", "wavelets-sparse"])
     b.add_argument("--sizes", default=None, help="comma-separated icosphere subdivisions or sizes")
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--no-armadillo", action="store_true", help="skip ../shared/meshes/armadillo.obj")

@@ -36,9 +36,25 @@ import scipy.sparse.linalg as spla
 from .cache import disk_load, disk_save, memo
 from .kernels import Kernel
 
-__all__ = ["pointcloud_operator", "mesh_operator", "default_tau", "level_weights", "WaveletKernel", "OPERATORS"]
+__all__ = ["pointcloud_operator", "mesh_operator", "default_tau", "level_weights", "WaveletKernel", "OPERATORS",
+           "CONSTRUCTIONS", "resolve_construction"]
 
 OPERATORS = ("mesh", "pointcloud")
+#: ``"dense"``: :mod:`solvers.diffusion_wavelets` (exact, O(n³)); ``"sparse"``:
+#: :mod:`solvers.diffusion_wavelets_sparse` (same levels, kernels as a matrix function of T,
+#: O(n) memory); ``"auto"``: dense up to :data:`AUTO_DENSE_MAX_N` vertices, sparse above
+CONSTRUCTIONS = ("auto", "dense", "sparse")
+AUTO_DENSE_MAX_N = 3000
+
+
+def resolve_construction(construction, n: int) -> str:
+    """``"dense"`` or ``"sparse"`` for ``construction`` in :data:`CONSTRUCTIONS` on n vertices."""
+    if construction not in CONSTRUCTIONS:
+        raise ValueError(f"unknown wavelet construction {construction!r}; expected one of "
+                         f"{', '.join(map(repr, CONSTRUCTIONS))}")
+    if construction == "auto":
+        return "dense" if n <= AUTO_DENSE_MAX_N else "sparse"
+    return construction
 
 #: bump when the construction or the operators change, so that old disk caches are not read
 _CACHE_VERSION = 1
@@ -200,19 +216,22 @@ def _progress_printer(label):
     return progress
 
 
-def _build_tree(mesh, operator, params, precision, levels, progress):
+def _build_tree(mesh, operator, params, precision, levels, progress, construction="dense"):
     """The wavelet tree for ``mesh`` (memory cache, then disk cache, then build)."""
     from solvers import diffusion_wavelets as dw
+    from solvers import diffusion_wavelets_sparse as dws
 
     key = {"version": _CACHE_VERSION, "mesh": mesh.content_hash, "operator": operator,
-           "params": params, "precision": float(precision), "levels": levels, "localize": True}
+           "params": params, "precision": float(precision), "levels": levels, "localize": True,
+           "construction": construction}
+    tree_cls = dws.SparseWaveletTree if construction == "sparse" else dw.WaveletTree
 
     def make():
         label = f"{operator}, n = {mesh.n}"
         d = disk_load("wavelets", key)
         if d is not None:
             try:
-                tree = dw.WaveletTree.from_dict(d)
+                tree = tree_cls.from_dict(d)
                 if tree.n == mesh.n:
                     if progress:
                         print(f"wavelets ({label}): loaded from the disk cache, "
@@ -223,13 +242,15 @@ def _build_tree(mesh, operator, params, precision, levels, progress):
         t0 = time.perf_counter()
         if progress:
             print(f"wavelets ({label}): building the diffusion wavelet tree "
-                  f"(precision {precision:g}, max levels {levels})", file=sys.stderr, flush=True)
+                  f"(precision {precision:g}, max levels {levels}, {construction} construction)",
+                  file=sys.stderr, flush=True)
         if operator == "mesh":
             T = mesh_operator(mesh, tau=params["tau"])
         else:
             T = pointcloud_operator(mesh.V, k=params["k"], sigma=params["sigma"])
-        tree = dw.diffusion_wavelets(T, precision=precision, max_levels=levels,
-                                     progress=_progress_printer(label) if progress else None)
+        build = dws.diffusion_wavelets_sparse if construction == "sparse" else dw.diffusion_wavelets
+        tree = build(T, precision=precision, max_levels=levels,
+                     progress=_progress_printer(label) if progress else None)
         disk_save("wavelets", key, tree.to_dict())
         if progress:
             print(f"wavelets ({label}): {tree.n_levels} levels, dims {tree.level_dims()}, "
@@ -238,7 +259,7 @@ def _build_tree(mesh, operator, params, precision, levels, progress):
         return tree
 
     mkey = ("wavelet_tree", operator, tuple(sorted((k, v) for k, v in params.items())),
-            float(precision), levels)
+            float(precision), levels, construction)
     return memo(mesh, mkey, make)
 
 
@@ -260,7 +281,10 @@ class WaveletKernel(Kernel):
     ``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` with ``w_j = 1/μ_j`` and ``s = M^{-1/2}`` (or
     ``I``): O(n·n·l) for columns, O(n·n·k) for ``apply(H, a)`` with ``a`` of k columns,
     O(n·l²) for the block. No n×n kernel is formed (the tree itself stores the dense n×n
-    basis: O(n²) memory, O(n³) to build; see :mod:`solvers.diffusion_wavelets`).
+    basis: O(n²) memory, O(n³) to build; see :mod:`solvers.diffusion_wavelets`). With
+    ``construction="sparse"`` nothing n×n is stored: the products go through the sparse
+    tree (``degree`` sparse products with the operator per call, plus O(n·r) for its ~200
+    exact coarse eigenvectors; :mod:`solvers.diffusion_wavelets_sparse`).
 
     The tree is cached in memory per mesh and on disk (``$ARAP_GLE_CACHE``, key: the
     mesh's content hash, the operator and its parameters, ``precision``, ``levels``);
@@ -278,6 +302,14 @@ class WaveletKernel(Kernel):
         ε of the construction (``solvers.diffusion_wavelets``).
     progress : bool
         Print the construction's progress to stderr.
+    construction : {"auto", "dense", "sparse"}
+        ``"dense"``: the exact construction (one dense ``eigh``; O(n²) memory, O(n³) time);
+        ``"sparse"``: :func:`solvers.diffusion_wavelets_sparse.diffusion_wavelets_sparse`,
+        the same levels (sparse inertia) with kernel products as a matrix function of the
+        operator (exact on the coarse levels, a degree-300 Chebyshev series on the bulk:
+        eigenvalues within ~1e-3 of a level threshold get intermediate weights), O(n)
+        memory, and :meth:`basis` only for small n; ``"auto"`` (default): dense up to
+        3000 vertices, sparse above. Part of the cache key.
     k, sigma : point-cloud operator parameters (:func:`pointcloud_operator`).
     tau : mesh operator step (:func:`mesh_operator`).
 
@@ -292,7 +324,7 @@ class WaveletKernel(Kernel):
     """
 
     def __init__(self, mesh, operator="mesh", levels=None, penalty=("alpha", 4.0), precision=1e-6,
-                 progress=True, *, k=10, sigma=None, tau=None, _tree=None):
+                 progress=True, *, k=10, sigma=None, tau=None, construction="auto", _tree=None):
         if operator not in OPERATORS:
             raise ValueError(f"unknown wavelet operator {operator!r}; expected 'mesh' or 'pointcloud'")
         if levels is not None:
@@ -303,6 +335,7 @@ class WaveletKernel(Kernel):
         if not 0.0 < precision < 1.0:
             raise ValueError(f"precision must lie in (0, 1), got {precision!r}")
         self.penalty = _check_penalty(penalty)
+        self.construction = resolve_construction(construction, mesh.n)
         self.mesh, self.n = mesh, mesh.n
         self.operator, self.levels, self.precision = operator, levels, precision
         if operator == "mesh":
@@ -310,7 +343,7 @@ class WaveletKernel(Kernel):
         else:
             self.params = {"k": int(k), "sigma": None if sigma is None else float(sigma)}
         self.tree = _tree if _tree is not None else _build_tree(mesh, operator, self.params, precision,
-                                                                levels, progress)
+                                                                levels, progress, self.construction)
         if self.tree.n != mesh.n:
             raise ValueError(f"wavelet tree has {self.tree.n} functions, mesh has {mesh.n} vertices")
         self.n_levels = self.tree.n_levels
@@ -319,13 +352,18 @@ class WaveletKernel(Kernel):
         #: (n,) diagonal of the scaling s (M^{-1/2}, or ones)
         self.scale = 1.0 / np.sqrt(mesh.mass) if operator == "mesh" else np.ones(mesh.n)
         dims = np.asarray(self.tree.level_dims())
-        self._blocks = [(self.tree.block(b), self.weights[b]) for b in range(dims.size) if dims[b]]
+        #: a sparse tree has no stored blocks: its kernel products go through the tree
+        self._sparse = bool(getattr(self.tree, "sparse", False))
+        self._last = None  # (H, K[:, H]) of a sparse tree
+        self._blocks = [] if self._sparse else [(self.tree.block(b), self.weights[b])
+                                                 for b in range(dims.size) if dims[b]]
 
     # ---------------------------------------------------------------- structure
     def with_penalty(self, penalty):
         """The same tree (no construction, no disk access) with other penalties."""
         return WaveletKernel(self.mesh, self.operator, self.levels, penalty, self.precision,
-                             progress=False, _tree=self.tree, **self.params)
+                             progress=False, construction=self.construction, _tree=self.tree,
+                             **self.params)
 
     @property
     def null_space(self):
@@ -347,14 +385,27 @@ class WaveletKernel(Kernel):
 
     # ---------------------------------------------------------------- protocol
     def columns(self, H) -> np.ndarray:
-        """``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` (``tree.kernel_columns``)."""
+        """``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` (``tree.kernel_columns``).
+
+        A sparse tree evaluates a whole series per call, so its last columns are kept:
+        ``block(H)``, ``columns(H)`` and ``apply(H, ·)`` of one handle set cost one
+        evaluation together."""
         H = np.asarray(H, dtype=np.int64).ravel()
+        if self._sparse and self._last is not None and np.array_equal(self._last[0], H):
+            return self._last[1]
         C = self.tree.kernel_columns(self.weights, H)
-        return self.scale[:, None] * C * self.scale[H][None, :]
+        C = self.scale[:, None] * C * self.scale[H][None, :]
+        if self._sparse:
+            C.flags.writeable = False
+            self._last = (H.copy(), C)
+        return C
 
     def block(self, H) -> np.ndarray:
         """``K[H, H] = s_H (Σ_j w_j B_j[H] B_j[H]ᵀ) s_H``, O(n·l²)."""
         H = np.asarray(H, dtype=np.int64).ravel()
+        if self._sparse:
+            out = self.columns(H)[H]
+            return 0.5 * (out + out.T)
         out = np.zeros((H.size, H.size))
         for Bk, w in self._blocks:
             BH = Bk[H]
@@ -369,6 +420,13 @@ class WaveletKernel(Kernel):
         a = np.asarray(a, dtype=np.float64)
         vec = a.ndim == 1
         a2 = (a[:, None] if vec else a) * self.scale[H][:, None]
+        if self._sparse:
+            from solvers.dense import tall_matmul
+            if self._last is not None and np.array_equal(self._last[0], H):
+                out = tall_matmul(self._last[1], a[:, None] if vec else a)  # kept K[:, H]
+            else:
+                out = self.tree.apply_columns(self.weights, H, a2) * self.scale[:, None]
+            return out[:, 0] if vec else out
         out = np.zeros((self.n, a2.shape[1]))
         for Bk, w in self._blocks:
             out += Bk @ (w * (Bk[H].T @ a2))
@@ -383,7 +441,8 @@ class WaveletKernel(Kernel):
 
     def __repr__(self):
         return (f"WaveletKernel(n={self.n}, operator={self.operator!r}, levels={self.n_levels}, "
-                f"penalty={self.penalty}, dims={self.tree.level_dims()})")
+                f"penalty={self.penalty}, dims={self.tree.level_dims()}, "
+                f"construction={self.construction!r})")
 
 
 def default_tau(mesh) -> float:

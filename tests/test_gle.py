@@ -174,3 +174,15 @@ def test_float32_basis_storage(knight_full):
     assert K2.dtype == np.float32 and np.shares_memory(K2.E, K32.E) and np.shares_memory(K2._Ek, K32.E)
     with pytest.raises(ValueError, match="float64 or float32"):
         SpectralKernel(m, 20, "gradient", eig=(lam, Phi), dtype=np.int32)
+
+
+def test_scene_kernel_table_spectral_dtype():
+    from arap_gle.kernel_spec import make_kernel
+    m = ag.shapes.icosphere(2)
+    K = make_kernel(m, {"type": "spectral", "r": 30, "dtype": "float32"})
+    assert K.E.dtype == np.float32 and K.r == 30
+    assert make_kernel(m, {"type": "spectral", "r": 30}).E.dtype == np.float64
+    with pytest.raises(ValueError, match="dtype must be 'float64' or 'float32'"):
+        make_kernel(m, {"type": "spectral", "r": 30, "dtype": "half"})
+    with pytest.raises(ValueError, match="unknown key 'dtyp'.*did you mean 'dtype'"):
+        make_kernel(m, {"type": "spectral", "r": 30, "dtyp": "float32"})
