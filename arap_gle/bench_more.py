@@ -191,7 +191,7 @@ def bench_wavelets_sparse(sizes=None, repeats=3, armadillo=False):
     rows = bench_sparse(tuple(sizes or (964, 2000, 10000, 40000, 100000)), repeats=repeats,
                         dense_max=10000, vitali_max=2000)
     table = ["| n | operator | sparse build | K[:, H] (10 columns) | peak RSS | levels | dims = dense | "
-             "kernel error α=2 / α=4 | dense build | vitali |",
+             "kernel error α=2 / α=4 | dense build (s) | vitali (s) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(v, fmt):
@@ -204,6 +204,6 @@ def bench_wavelets_sparse(sizes=None, repeats=3, armadillo=False):
             f"| {r['n']} | {r['operator']} | {r['sparse_s']:.2f} s | {r['kernel_cols_s']:.2f} s | "
             f"{r['peak_rss_mb']:.0f} MB | {r['levels']} | {r.get('same_dims', '–')} | "
             f"{f(r.get('kernel_rel_err_a2'), '.1e')} / {f(r.get('kernel_rel_err_a4'), '.1e')} | "
-            f"{f(r.get('dense_s'), '.1f')} s | {f(r.get('vitali_s'), '.2f')} s |")
+            f"{f(r.get('dense_s'), '.1f')} | {f(r.get('vitali_s'), '.2f')} |")
     return (f"Diffusion wavelets, sparse construction (medians of {repeats} up to 20k, one run above); "
             f"{machine()}"), table, rows

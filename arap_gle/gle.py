@@ -124,9 +124,11 @@ class GLEProblem:
         if KH is None and cheaper and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
             KH = self._KH = np.ascontiguousarray(self.kernel.columns(self.H))
         with single_threaded_blas():
+            if KH is None and self.k0 and hasattr(self.kernel, "apply_field"):
+                return self.kernel.apply_field(self.H, a, b)  # one pass over the basis
             f = tall_matmul(KH, a) if KH is not None else self.kernel.apply(self.H, a)
         if self.k0:
-            f = f + self.N @ b
+            f += self.N @ b
         return f
 
 

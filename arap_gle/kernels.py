@@ -63,7 +63,7 @@ class BasisKernel(Kernel):
         BLAS: results then agree with float64 storage to ~1e-6 relative, not to round-off.
     """
 
-    def __init__(self, E, mu, mesh=None, dtype=np.float64):
+    def __init__(self, E, mu, mesh=None, dtype=np.float64, _parent=None):
         dtype = np.dtype(dtype)
         if dtype not in (np.float64, np.float32):
             raise ValueError(f"basis storage must be float64 or float32, got {dtype}")
@@ -76,7 +76,11 @@ class BasisKernel(Kernel):
         self.mesh, self.n = mesh, E.shape[0]
         self.E, self.mu, self.dtype = E, mu, dtype
         zero = mu == 0
-        self._N = np.asarray(E[:, zero], dtype=np.float64)
+        self._zero = zero
+        if _parent is not None and _parent.E is E and np.array_equal(_parent._zero, zero):
+            self._N = _parent._N  # new penalties, same null space: no n×k0 gather
+        else:
+            self._N = np.asarray(E[:, zero], dtype=np.float64)
         keep = np.flatnonzero((~zero) & np.isfinite(mu))
         if keep.size and np.all(np.diff(keep) == 1):
             # the penalised columns are E[:, j0:j0 + rank]: new penalties copy nothing n×r
@@ -97,7 +101,7 @@ class BasisKernel(Kernel):
 
     def with_penalty(self, mu):
         """The same basis with new penalties: no eigen-solve, no kernel columns."""
-        return BasisKernel(self.E, mu, self.mesh, self.dtype)
+        return BasisKernel(self.E, mu, self.mesh, self.dtype, _parent=self)
 
     def _rows(self, H):
         return np.asarray(self._Ek[np.asarray(H, dtype=np.int64)], dtype=np.float64)
@@ -113,6 +117,19 @@ class BasisKernel(Kernel):
     def apply(self, H, a):
         from solvers.dense import tall_matmul
         return tall_matmul(self._base, self._inv[:, None] * (self._rows(H).T @ a), self._j0)
+
+    def apply_field(self, H, a, b):
+        """The GLE field ``K[:, H] a + N b`` in one pass over ``E`` (optional protocol
+        member; :class:`~arap_gle.gle.GLEProblem` uses it when present): the coefficients
+        of the penalised columns are ``diag(1/μ) E_Hᵀ a``, those of the null space ``b``."""
+        from solvers.dense import tall_matmul
+        if self._base is not self.E:  # penalised columns not a range of E: two passes
+            return self.apply(H, a) + self._N @ b
+        a = np.asarray(a, dtype=np.float64)
+        c = np.zeros((self.E.shape[1], a.shape[1]))
+        c[self._j0:self._j0 + self.rank] = self._inv[:, None] * (self._rows(H).T @ a)
+        c[self._zero] = b
+        return tall_matmul(self.E, c)
 
 
 def spectral_penalty(lam, penalty):
@@ -177,7 +194,8 @@ class SpectralKernel(BasisKernel):
     (162, 1)
     """
 
-    def __init__(self, mesh, r, penalty="bilaplacian", eig=None, progress=True, dtype=np.float64):
+    def __init__(self, mesh, r, penalty="bilaplacian", eig=None, progress=True, dtype=np.float64,
+                 _parent=None):
         if eig is None:
             from .eigenbasis import eigenbasis
             eig = eigenbasis(mesh, r, progress=progress)
@@ -186,11 +204,14 @@ class SpectralKernel(BasisKernel):
             raise ValueError(f"SpectralKernel: r = {r} but only {np.asarray(lam).shape[0]} eigenpairs were given")
         lam, Phi = np.asarray(lam)[:r], np.asarray(Phi)[:, :r]
         self.lam, self.r, self.penalty = lam, r, penalty
-        super().__init__(Phi, spectral_penalty(lam, penalty), mesh, dtype)
+        if _parent is not None and Phi.shape == _parent.E.shape:
+            Phi = _parent.E  # the same array object: lets the null space be shared
+        super().__init__(Phi, spectral_penalty(lam, penalty), mesh, dtype, _parent)
 
     def with_penalty(self, penalty):
         """The same eigenpairs with other penalties (no eigen-solve, no copy of Φ)."""
-        return SpectralKernel(self.mesh, self.r, penalty, eig=(self.lam, self.E), dtype=self.dtype)
+        return SpectralKernel(self.mesh, self.r, penalty, eig=(self.lam, self.E), dtype=self.dtype,
+                              _parent=self)
 
 
 class ExactKernel(Kernel):

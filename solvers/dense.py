@@ -4,9 +4,10 @@
 what every re-solve of a basis kernel ends with (``Φ (diag(1/μ) Φ_Hᵀ a)``). BLAS ``gemm``
 is poor at this shape: numpy took 57 ms at 164k × 300 × 3 on this project's 2-core machine,
 where reading the 393 MB of ``E`` once takes 25 ms (``E.sum()``). :func:`tall_matmul`
-reads every row of ``E`` once and forms its m dot products while the row is in L1: 22 ms
-in float64 and 12.5 ms from a float32 copy of ``E`` (accumulated in float64), measured in
-the same run. That is the floor of any re-solve that must touch all of ``E``.
+reads every row of ``E`` once and forms its m dot products while the row is in L1
+(for m = 3 in one pass with three accumulators): 22 ms in float64 and 12 ms from a float32
+copy of ``E`` (summed in float32), against 24 / 12.7 ms for ``E.sum()`` in the same run.
+That is the floor of any re-solve that must touch all of ``E``.
 """
 from __future__ import annotations
 
@@ -20,23 +21,85 @@ __all__ = ["tall_matmul"]
 PARALLEL_MIN = 16_000_000
 
 
-def _kernel(parallel):
-    @numba.njit(parallel=parallel, fastmath=True, cache=True)
-    def run(E, start, Ct, out):
-        n = E.shape[0]
-        m, k = Ct.shape
-        for i in numba.prange(n):
-            row = E[i, start:start + k]
-            for c in range(m):
-                col = Ct[c]
-                s = 0.0
-                for j in range(k):
-                    s += np.float64(row[j]) * col[j]
-                out[i, c] = s
-    return run
+# The column loop runs over the whole row so that LLVM vectorises it (dropped columns get
+# zero coefficients; an offset into the row measured 1.3-1.7x slower). The parallel and
+# serial versions are separate functions on purpose: numba's disk cache keys compiled code
+# by the function's name, so two variants made by one factory would share one (measured:
+# the "parallel" one ran serially).
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def _three_parallel(E, c0, c1, c2, out):
+    n, k = E.shape
+    for i in numba.prange(n):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for j in range(k):
+            p = np.float64(E[i, j])
+            s0 += p * c0[j]
+            s1 += p * c1[j]
+            s2 += p * c2[j]
+        out[i, 0] = s0
+        out[i, 1] = s1
+        out[i, 2] = s2
 
 
-_serial, _parallel = _kernel(False), _kernel(True)
+@numba.njit(fastmath=True, cache=True)
+def _three_serial(E, c0, c1, c2, out):
+    n, k = E.shape
+    for i in range(n):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for j in range(k):
+            p = np.float64(E[i, j])
+            s0 += p * c0[j]
+            s1 += p * c1[j]
+            s2 += p * c2[j]
+        out[i, 0] = s0
+        out[i, 1] = s1
+        out[i, 2] = s2
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def _three_parallel32(E, c0, c1, c2, out):
+    # float32 basis: float32 products and sums (8 lanes instead of 4; 12 vs 14-18 ms at
+    # 164k × 300), relative error ~2e-7 against ~3e-8 with float64 sums
+    n, k = E.shape
+    for i in numba.prange(n):
+        s0 = np.float32(0.0)
+        s1 = np.float32(0.0)
+        s2 = np.float32(0.0)
+        for j in range(k):
+            p = E[i, j]
+            s0 += p * c0[j]
+            s1 += p * c1[j]
+            s2 += p * c2[j]
+        out[i, 0] = s0
+        out[i, 1] = s1
+        out[i, 2] = s2
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def _few_parallel(E, Ct, out):
+    n, k = E.shape
+    for i in numba.prange(n):
+        for c in range(Ct.shape[0]):
+            s = 0.0
+            for j in range(k):
+                s += np.float64(E[i, j]) * Ct[c, j]
+            out[i, c] = s
+
+
+@numba.njit(fastmath=True, cache=True)
+def _few_serial(E, Ct, out):
+    n, k = E.shape
+    for i in range(n):
+        for c in range(Ct.shape[0]):
+            s = 0.0
+            for j in range(k):
+                s += np.float64(E[i, j]) * Ct[c, j]
+            out[i, c] = s
+
 
 
 def tall_matmul(E, C, start: int = 0) -> np.ndarray:
@@ -51,8 +114,9 @@ def tall_matmul(E, C, start: int = 0) -> np.ndarray:
 
     Returns
     -------
-    (n,) or (n, m) float64; every entry is a float64 sum of ``E[i, j] C[j, c]`` (a float32
-    ``E`` is widened entry by entry, not rounded further).
+    (n,) or (n, m) float64: float64 sums of ``E[i, j] C[j, c]``, except for a large float32
+    ``E`` with m = 3 (the interactive path of a float32 basis), summed in float32 (relative
+    error ~2e-7, the order of the float32 storage itself).
 
     Examples
     --------
@@ -70,7 +134,18 @@ def tall_matmul(E, C, start: int = 0) -> np.ndarray:
     if E.dtype not in (np.float64, np.float32) or not E.flags.c_contiguous or C2.shape[1] > 8:
         out = np.asarray(E[:, start:start + k] @ C2, dtype=np.float64)
     else:
+        if start or k != E.shape[1]:  # zero coefficients for the columns not used
+            Cf = np.zeros((E.shape[1], C2.shape[1]))
+            Cf[start:start + k] = C2
+            C2 = Cf
         out = np.empty((E.shape[0], C2.shape[1]))
-        run = _parallel if E.shape[0] * k >= PARALLEL_MIN else _serial
-        run(E, start, np.ascontiguousarray(C2.T), out)
+        par = E.size >= PARALLEL_MIN
+        if C2.shape[1] == 3 and E.dtype == np.float32 and par:
+            c0, c1, c2 = (np.ascontiguousarray(C2[:, i], dtype=np.float32) for i in range(3))
+            _three_parallel32(E, c0, c1, c2, out)
+        elif C2.shape[1] == 3:
+            c0, c1, c2 = (np.ascontiguousarray(C2[:, i]) for i in range(3))
+            (_three_parallel if par else _three_serial)(E, c0, c1, c2, out)
+        else:
+            (_few_parallel if par else _few_serial)(E, np.ascontiguousarray(C2.T), out)
     return out[:, 0] if vec else out

@@ -186,3 +186,35 @@ def test_scene_kernel_table_spectral_dtype():
         make_kernel(m, {"type": "spectral", "r": 30, "dtype": "half"})
     with pytest.raises(ValueError, match="unknown key 'dtyp'.*did you mean 'dtype'"):
         make_kernel(m, {"type": "spectral", "r": 30, "dtyp": "float32"})
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_field_in_one_pass_and_shared_null_space(knight_full, dtype):
+    m, (lam, Phi) = knight_full
+    H, D = _handles(m, 9, 6)
+    K = SpectralKernel(m, 120, "bilaplacian", eig=(lam, Phi), dtype=dtype)
+    a = np.random.default_rng(1).standard_normal((H.size, 3))
+    b = np.random.default_rng(2).standard_normal((K.null_space.shape[1], 3))
+    ref = K.apply(H, a) + K.null_space @ b
+    assert np.abs(K.apply_field(H, a, b) - ref).max() <= 1e-12 * np.abs(ref).max()
+    K2 = K.with_penalty("gradient")
+    assert K2._N is K._N  # same zero pattern: the null space is not gathered again
+    # GLEProblem's re-solve takes the one-pass field and equals the two-pass one
+    prob = ag.GLEProblem(K2, H, gamma=1e-3)
+    a2, b2 = prob.coefficients(D)
+    assert np.abs(prob.solve(D) - (K2.apply(H, a2) + K2.null_space @ b2)).max() <= 1e-12 * m.bbox_diagonal
+
+
+def test_tall_matmul_parallel_paths(monkeypatch):
+    import solvers.dense as dense
+    monkeypatch.setattr(dense, "PARALLEL_MIN", 0)  # the paths large bases take
+    rng = np.random.default_rng(4)
+    E = rng.standard_normal((3000, 64))
+    C = rng.standard_normal((64, 3))
+    ref = E @ C
+    assert np.abs(dense.tall_matmul(E, C) - ref).max() <= 1e-13 * np.abs(ref).max()
+    assert np.abs(dense.tall_matmul(E, C[:, :2]) - ref[:, :2]).max() <= 1e-13 * np.abs(ref).max()
+    E32 = E.astype(np.float32)  # float32 sums: within a few float32 roundings
+    ref32 = E32.astype(np.float64) @ C
+    err = np.abs(dense.tall_matmul(E32, C) - ref32).max() / np.abs(ref32).max()
+    assert 0 < err <= 2e-6
