@@ -9,7 +9,9 @@ bases need, is four members:
   kernels compute ``Φ (diag(1/μ) (Φ_Hᵀ a))`` in O(n·r));
 - ``null_space`` → (n, k0) the unpenalised functions ``N`` (``μ = 0``), empty when none.
 
-Kernels also carry ``n`` and ``mesh`` (``None`` for kernels on a bare basis).
+Kernels also carry ``n`` and ``mesh`` (``None`` for kernels on a bare basis). Optional:
+``apply_field(H, a, b)`` → ``K[:, H] a + N b`` in one pass (basis kernels), which
+:class:`~arap_gle.gle.GLEProblem` uses when a kernel has it.
 """
 from __future__ import annotations
 
