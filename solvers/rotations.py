@@ -184,8 +184,9 @@ if _nb is not None:
     _jacobi_cs = _nb.njit(cache=True)(_jacobi_cs)
     _top2_one_nb = _nb.njit(cache=True)(_top2_one)
 
-    # Serial on purpose: 0.3 ms for 2.6k matrices on one thread, 7.9 ms with numba's
-    # thread pool on a loaded 2-core machine (measured); 41k matrices take about 5 ms.
+    # Small batches serial: 0.3 ms for 2.6k matrices on one thread, 7.9 ms with numba's
+    # thread pool on a loaded 2-core machine (measured). Large ones (PARALLEL_MIN and up)
+    # in parallel; a separate function, since numba's disk cache keys code by name.
     @_nb.njit(cache=True)
     def _batch_nb(X, R, hard, tol, max_iter):
         for i in range(X.shape[0]):
@@ -193,6 +194,17 @@ if _nb is not None:
             if not ok:
                 ok = _top2_one_nb(X[i], R[i])
             hard[i] = not ok
+
+    @_nb.njit(cache=True, parallel=True)
+    def _batch_nb_parallel(X, R, hard, tol, max_iter):
+        for i in _nb.prange(X.shape[0]):
+            ok = _newton_one_nb(X[i], R[i], tol, max_iter)
+            if not ok:
+                ok = _top2_one_nb(X[i], R[i])
+            hard[i] = not ok
+
+#: batches of at least this many matrices use all cores
+PARALLEL_MIN = 20_000
 
 
 def closest_rotations_svd(X: np.ndarray) -> np.ndarray:
@@ -258,7 +270,7 @@ def closest_rotations(X: np.ndarray, *, max_iter: int = 30, tol: float = 1e-14) 
     if _nb is not None:
         R = np.empty((n, 3, 3))
         hard = np.empty(n, dtype=np.bool_)
-        _batch_nb(X, R, hard, tol, max_iter)
+        (_batch_nb_parallel if n >= PARALLEL_MIN else _batch_nb)(X, R, hard, tol, max_iter)
         idx = np.flatnonzero(hard)
         if idx.size:
             R[idx] = closest_rotations_svd(X[idx])

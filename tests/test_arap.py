@@ -112,3 +112,14 @@ def test_arap_bad_init():
         ag.arap(m, H, bc, init=bad)
     with pytest.raises(ValueError, match="energy"):
         ag.arap(m, H, bc, energy="elements")
+
+
+def test_parallel_rotation_fit_is_the_serial_one(monkeypatch):
+    import solvers.rotations as rot
+    rng = np.random.default_rng(7)
+    X = rng.standard_normal((3000, 3, 3))
+    X[::7, :, 2] = 0.0  # rank-2 covariances take the Jacobi fallback
+    serial = closest_rotations(X)
+    monkeypatch.setattr(rot, "PARALLEL_MIN", 0)
+    assert np.array_equal(rot.closest_rotations(X), serial)
+    assert np.abs(serial - closest_rotations_svd(X)).max() < 1e-12
