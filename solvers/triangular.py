@@ -120,7 +120,7 @@ class LowerCholesky:
         self.iperm = np.empty_like(self.perm)
         self.iperm[self.perm] = np.arange(self.n)
         self._ip = L.indptr.astype(np.int64)
-        self._ix = L.indices.astype(np.int64)
+        self._ix = L.indices.astype(np.int32)  # 4 bytes per entry of L: 39 MB less at 164k
         self._dx = np.ascontiguousarray(L.data)
         self.nnz = int(L.nnz)
         self.parent = np.full(self.n, -1, np.int64)
