@@ -27,7 +27,6 @@ from __future__ import annotations
 import re
 import sys
 import tempfile
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -93,11 +92,9 @@ def wavelet_edit(mesh, H, C, operator, alpha, levels=LEVELS, gamma=GAMMA, progre
 
     K = WaveletKernel(mesh, operator, levels=levels, penalty=("alpha", alpha), progress=progress,
                       **params)
-    with warnings.catch_warnings():
-        # at α = 16 the system spans ~17 orders of magnitude; gle_solve then falls back to
-        # least squares (the handles are still met to ~1e-13), which it warns about
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return mesh.V + gle_solve(K, H, C - mesh.V[H], gamma=gamma)
+    # at α = 16, K[H, H] spans ~17 orders of magnitude on the lon-lat sphere: GLEProblem
+    # then solves in coefficient space (handles met to ~1e-15)
+    return mesh.V + gle_solve(K, H, C - mesh.V[H], gamma=gamma)
 
 
 def laplacian_edit(mesh, H, C, gamma=GAMMA):

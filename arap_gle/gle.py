@@ -85,12 +85,56 @@ class GLEProblem:
             ok = np.all(np.isfinite(self._lu[0])) and np.min(np.abs(np.diag(self._lu[0]))) > 1e-13 * max(np.abs(S).max(), 1e-300)
         except (sla.LinAlgError, ValueError):
             ok = False
+        self._factor_map = None
         if not ok:
-            # e.g. hard constraints (γ = 0) on more handles than a truncated basis can fit
-            warnings.warn("GLE system is singular (more independent constraints than the kernel "
-                          "can satisfy, e.g. gamma = 0 with a truncated basis); using least squares",
-                          RuntimeWarning, stacklevel=2)
             self._lu = None
+            factor = getattr(kernel, "block_factor", None)
+            with single_threaded_blas():
+                B = factor(H) if factor is not None else None
+            if B is not None:
+                # ill-conditioned rather than infeasible, e.g. wavelet weights over 17 orders
+                # of magnitude: solve in coefficient space, where cond(B) replaces cond(B Bᵀ)
+                self._factor_map = self._coefficient_space_map(np.asarray(B, dtype=np.float64))
+            else:
+                # e.g. hard constraints (γ = 0) on more handles than a truncated basis can fit
+                warnings.warn("GLE system is singular (more independent constraints than the "
+                              "kernel can satisfy, e.g. gamma = 0 with a truncated basis); using "
+                              "least squares", RuntimeWarning, stacklevel=2)
+
+    def _coefficient_space_map(self, B):
+        """``(Y, Cm)`` with ``y = Y D``, ``c = Cm D`` minimising, per column of ``D``,
+
+            Σ_i w_i ((B y + N_H c)_i − D_i)² + γ ‖y‖²        (hard: min ‖y‖ s.t. B y + N_H c = D),
+
+        the GLE problem with ``c_P = W^{1/2} y`` (``K_HH = B Bᵀ``, ``kernel.block_factor``);
+        the field is ``kernel.apply_factor(y) + N c``. ``c`` is eliminated by the weighted
+        complement ``Z`` of ``range(Ω N_H)``, ``Ω = diag(√(w/γ))`` (``√w`` when γ = 0), and
+        the rest is an SVD of ``G = Zᵀ Ω B``: ``y = V φ(s) Uᵀ Zᵀ Ω D`` with ``φ = s/(s² + 1)``
+        (γ > 0) or ``1/s`` above ``1e-13 s_max`` (γ = 0: minimum norm, least squares when the
+        constraints cannot all be met)."""
+        l, k0 = self.l, self.k0
+        with single_threaded_blas():
+            om = np.sqrt(self.w / self.gamma) if self.gamma > 0 else np.sqrt(self.w)
+            NH = self.N[self.H]
+            Q, R = np.linalg.qr(om[:, None] * NH, mode="complete")
+            Q1, Z, R1 = Q[:, :k0], Q[:, k0:], R[:k0]
+            G = Z.T @ (om[:, None] * B)
+            U, sv, Vt = np.linalg.svd(G, full_matrices=False)
+            if self.gamma > 0:
+                phi = sv / (sv * sv + 1.0)
+            else:
+                big = sv > 1e-13 * max(float(sv.max(initial=0.0)), 1e-300)
+                phi = np.where(big, 1.0 / np.where(big, sv, 1.0), 0.0)
+                if int(big.sum()) < l - k0:
+                    warnings.warn(f"GLE system is singular: the kernel can meet only "
+                                  f"{int(big.sum()) + k0} of the {l} hard handle constraints "
+                                  "(e.g. gamma = 0 with a truncated basis); using least squares",
+                                  RuntimeWarning, stacklevel=3)
+            Y = Vt.T @ (phi[:, None] * (U.T @ (Z.T * om[None, :])))         # q × l
+            Cm = np.zeros((k0, l))
+            if k0:
+                Cm = sla.solve_triangular(R1, Q1.T * om[None, :] @ (np.eye(l) - B @ Y))
+        return Y, Cm
 
     def coefficients(self, D):
         """``(a, b)`` for displacements ``D`` (l, k)."""
@@ -115,6 +159,13 @@ class GLEProblem:
         From the second solve on (an interactive session moving the targets), ``K[:, H]``
         is kept when it fits ``column_budget``: a re-solve then reads n×l numbers instead
         of the kernel's n×r basis (or l sparse solves)."""
+        if self._factor_map is not None:
+            D = np.asarray(D, dtype=np.float64)
+            if D.ndim != 2 or D.shape[0] != self.l:
+                raise HandleError(f"displacements must have shape ({self.l}, k), got {D.shape}")
+            Y, Cm = self._factor_map
+            f = self.kernel.apply_factor(Y @ D)
+            return f + self.N @ (Cm @ D) if self.k0 else f
         a, b = self.coefficients(D)
         self._solves = getattr(self, "_solves", 0) + 1
         KH = getattr(self, "_KH", None)

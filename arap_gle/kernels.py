@@ -10,8 +10,10 @@ bases need, is four members:
 - ``null_space`` → (n, k0) the unpenalised functions ``N`` (``μ = 0``), empty when none.
 
 Kernels also carry ``n`` and ``mesh`` (``None`` for kernels on a bare basis). Optional:
-``apply_field(H, a, b)`` → ``K[:, H] a + N b`` in one pass (basis kernels), which
-:class:`~arap_gle.gle.GLEProblem` uses when a kernel has it.
+``apply_field(H, a, b)`` → ``K[:, H] a + N b`` in one pass (basis kernels), and
+``block_factor(H)`` → ``B`` with ``K[H, H] = B Bᵀ`` (or ``None``) with ``apply_factor(y)``,
+which :class:`~arap_gle.gle.GLEProblem` uses when ``K[H, H]`` is too ill-conditioned to
+factor (a solve in coefficient space).
 """
 from __future__ import annotations
 
@@ -119,6 +121,18 @@ class BasisKernel(Kernel):
     def apply(self, H, a):
         from solvers.dense import tall_matmul
         return tall_matmul(self._base, self._inv[:, None] * (self._rows(H).T @ a), self._j0)
+
+    def block_factor(self, H):
+        """``B`` (l × rank) with ``K[H, H] = B Bᵀ``: ``E_H diag(1/μ)^{1/2}`` (optional protocol
+        member, with :meth:`apply_factor`; GLEProblem solves in coefficient space with them
+        when ``K[H, H]`` is too ill-conditioned to factor)."""
+        return self._rows(H) * np.sqrt(self._inv)[None, :]
+
+    def apply_factor(self, y):
+        """``E diag(1/μ)^{1/2} y`` for coefficients ``y`` (rank × k) of :meth:`block_factor`."""
+        from solvers.dense import tall_matmul
+        return tall_matmul(self._base, np.sqrt(self._inv)[:, None] * np.asarray(y, dtype=np.float64),
+                           self._j0)
 
     def apply_field(self, H, a, b):
         """The GLE field ``K[:, H] a + N b`` in one pass over ``E`` (optional protocol

@@ -433,6 +433,27 @@ class WaveletKernel(Kernel):
         out *= self.scale[:, None]
         return out[:, 0] if vec else out
 
+    def block_factor(self, H) -> np.ndarray:
+        """``B`` (l × n) with ``K[H, H] = B Bᵀ``: ``s_H [√w_1 B_1[H] | … | √w_m B_m[H]]``
+        (dense tree; ``None`` for a sparse one, which has no explicit basis; see
+        :meth:`arap_gle.kernels.BasisKernel.block_factor`)."""
+        if self._sparse:
+            return None
+        H = np.asarray(H, dtype=np.int64).ravel()
+        B = np.hstack([np.sqrt(w) * Bk[H] for Bk, w in self._blocks])
+        return self.scale[H][:, None] * B
+
+    def apply_factor(self, y) -> np.ndarray:
+        """``s Σ_j √w_j B_j y_j`` for coefficients ``y`` (n × k) of :meth:`block_factor`."""
+        y = np.asarray(y, dtype=np.float64)
+        out = np.zeros((self.n, y.shape[1]))
+        off = 0
+        for Bk, w in self._blocks:
+            d = Bk.shape[1]
+            out += Bk @ (np.sqrt(w) * y[off:off + d])
+            off += d
+        return self.scale[:, None] * out
+
     def apply_full(self, Y) -> np.ndarray:
         """``K Y`` for any (n, k) ``Y`` (``tree.apply_kernel``)."""
         Y = np.asarray(Y, dtype=np.float64)

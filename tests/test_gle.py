@@ -218,3 +218,44 @@ def test_tall_matmul_parallel_paths(monkeypatch):
     ref32 = E32.astype(np.float64) @ C
     err = np.abs(dense.tall_matmul(E32, C) - ref32).max() / np.abs(ref32).max()
     assert 0 < err <= 2e-6
+
+
+@pytest.mark.parametrize("gamma", [0.0, 1e-3])
+def test_coefficient_space_solve_equals_the_gle_system(knight_full, gamma):
+    # the fallback for ill-conditioned K[H, H] solves the same problem: forced here on a
+    # well-conditioned one, it must give the LU path's field (spectral: with a null space;
+    # dense wavelets: without)
+    from arap_gle.wavelets import WaveletKernel
+    m, (lam, Phi) = knight_full
+    H, D = _handles(m, 12, 8)
+    w = np.linspace(0.5, 2.0, H.size)
+    for K in (SpectralKernel(m, 150, "bilaplacian", eig=(lam, Phi)),
+              WaveletKernel(m, "mesh", penalty=("alpha", 2), progress=False, construction="dense")):
+        prob = ag.GLEProblem(K, H, gamma=gamma, weights=w)
+        ref = prob.solve(D)
+        B = K.block_factor(H)
+        assert np.abs(B @ B.T - K.block(H)).max() <= 1e-10 * np.abs(K.block(H)).max()
+        prob._factor_map = prob._coefficient_space_map(B)
+        f = prob.solve(D)
+        assert np.abs(f - ref).max() <= 1e-8 * m.bbox_diagonal, type(K).__name__
+        if gamma == 0:
+            assert np.abs(f[H] - D).max() <= 1e-9 * m.bbox_diagonal
+
+
+def test_ill_conditioned_wavelet_system_solved_without_least_squares():
+    # the paper's Fig. 3a: alpha = 16 on the longitude-latitude sphere, 386 hard handles;
+    # weights over ~17 orders of magnitude make LU of K[H, H] fail, coefficient space meets
+    # the handles without a warning
+    import warnings
+
+    from arap_gle.figures import _constraints, _scene
+    from arap_gle.wavelets import WaveletKernel
+    sc = _scene("paper_fig3a")
+    m, (H, C) = sc.mesh, _constraints(sc)
+    K = WaveletKernel(m, "mesh", levels=12, penalty=("alpha", 16), progress=False, construction="dense")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        prob = ag.GLEProblem(K, H)
+        f = prob.solve(C - m.V[H])
+    assert prob._factor_map is not None  # the fallback was taken
+    assert np.all(np.isfinite(f)) and np.abs(f[H] - (C - m.V[H])).max() <= 1e-12 * m.bbox_diagonal
