@@ -95,7 +95,7 @@ class GLEProblem:
                 # ill-conditioned rather than infeasible, e.g. wavelet weights over 17 orders
                 # of magnitude: solve in coefficient space, where cond(B) replaces cond(B Bᵀ)
                 self._factor_map = self._coefficient_space_map(np.asarray(B, dtype=np.float64))
-            else:
+            if self._factor_map is None:
                 # e.g. hard constraints (γ = 0) on more handles than a truncated basis can fit
                 warnings.warn("GLE system is singular (more independent constraints than the "
                               "kernel can satisfy, e.g. gamma = 0 with a truncated basis); using "
@@ -110,8 +110,11 @@ class GLEProblem:
         the field is ``kernel.apply_factor(y) + N c``. ``c`` is eliminated by the weighted
         complement ``Z`` of ``range(Ω N_H)``, ``Ω = diag(√(w/γ))`` (``√w`` when γ = 0), and
         the rest is an SVD of ``G = Zᵀ Ω B``: ``y = V φ(s) Uᵀ Zᵀ Ω D`` with ``φ = s/(s² + 1)``
-        (γ > 0) or ``1/s`` above ``1e-13 s_max`` (γ = 0: minimum norm, least squares when the
-        constraints cannot all be met)."""
+        (γ > 0) or ``1/s`` (γ = 0: the minimum-norm solution). ``None`` when γ = 0 and ``G``
+        has rank below l − k0 at 1e-13 relative: the hard constraints cannot all be met, and
+        a minimum-norm least-squares fit would amplify the tiny singular values (measured on
+        the knight with r = 40: 443 diagonals from the exact kernel against 0.95 for least
+        squares on the GLE system, which truncates at the square root of that level)."""
         l, k0 = self.l, self.k0
         with single_threaded_blas():
             om = np.sqrt(self.w / self.gamma) if self.gamma > 0 else np.sqrt(self.w)
@@ -123,13 +126,9 @@ class GLEProblem:
             if self.gamma > 0:
                 phi = sv / (sv * sv + 1.0)
             else:
-                big = sv > 1e-13 * max(float(sv.max(initial=0.0)), 1e-300)
-                phi = np.where(big, 1.0 / np.where(big, sv, 1.0), 0.0)
-                if int(big.sum()) < l - k0:
-                    warnings.warn(f"GLE system is singular: the kernel can meet only "
-                                  f"{int(big.sum()) + k0} of the {l} hard handle constraints "
-                                  "(e.g. gamma = 0 with a truncated basis); using least squares",
-                                  RuntimeWarning, stacklevel=3)
+                if sv.size < l - k0 or (sv.size and sv.min() <= 1e-13 * sv.max()):
+                    return None  # the hard constraints cannot all be met: least squares
+                phi = 1.0 / sv
             Y = Vt.T @ (phi[:, None] * (U.T @ (Z.T * om[None, :])))         # q × l
             Cm = np.zeros((k0, l))
             if k0:
