@@ -162,24 +162,27 @@ def bench_gle(sizes=None, repeats=7, armadillo=False):
     return f"GLE re-solve, r = 300, l = 50, medians of {repeats}; {machine()}", table, rows
 
 
-def bench_eigen(sizes=None, repeats=1, armadillo=False):
-    from solvers.bench_eigen import bench_eigen as run
-    sizes = sizes or (10242, 40962)
-    rows = run(n_targets=tuple(sizes), r=300, repeats=repeats)
+def _dict_table(rows):
+    """A markdown table of a list of dicts with the same keys (floats to 3 digits)."""
     keys = list(rows[0]) if rows else []
     table = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     for r in rows:
         table.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    return table
+
+
+def bench_eigen(sizes=None, repeats=1, armadillo=False):
+    from solvers.bench_eigen import bench_eigen as run
+    sizes = sizes or (10242, 40962)
+    rows = run(n_targets=tuple(sizes), r=300, repeats=repeats)
+    table = _dict_table(rows)
     return f"300 smallest eigenpairs of A φ = λ M φ; {machine()}", table, rows
 
 
 def bench_wavelets(sizes=None, repeats=3, armadillo=False):
     from solvers.bench_wavelets import bench_wavelets as run
     rows = run(sizes=tuple(sizes or (482, 964, 2000)), repeats=repeats)
-    keys = list(rows[0]) if rows else []
-    table = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    for r in rows:
-        table.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    table = _dict_table(rows)
     return f"Diffusion wavelet construction, ours vs vitali; {machine()}", table, rows
 
 

@@ -81,6 +81,21 @@ _LEVEL_CAP = 128
 # --------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------
+def check_construction_args(precision, max_levels, progress):
+    """``(ε, max_levels)`` validated, shared by both constructions (dense and sparse)."""
+    eps = float(precision)
+    if not 0.0 < eps < 1.0:
+        raise ValueError(f"precision must lie in (0, 1), got {precision!r}")
+    if max_levels is not None:
+        if isinstance(max_levels, bool) or int(max_levels) != max_levels or max_levels < 0:
+            raise ValueError(f"max_levels must be a non-negative integer or None, got "
+                             f"{max_levels!r}")
+        max_levels = int(max_levels)
+    if progress is not None and not callable(progress):
+        raise TypeError("progress must be callable(level, dim) or None")
+    return eps, max_levels
+
+
 def _dense_symmetric(T) -> np.ndarray:
     if sp.issparse(T):
         A = T.toarray()
@@ -340,16 +355,7 @@ def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None
     -------
     WaveletTree with ``level_dims() == [dim W_1, …, dim W_m, dim V_m]``.
     """
-    eps = float(precision)
-    if not 0.0 < eps < 1.0:
-        raise ValueError(f"precision must lie in (0, 1), got {precision!r}")
-    if max_levels is not None:
-        if isinstance(max_levels, bool) or int(max_levels) != max_levels or max_levels < 0:
-            raise ValueError(f"max_levels must be a non-negative integer or None, got "
-                             f"{max_levels!r}")
-        max_levels = int(max_levels)
-    if progress is not None and not callable(progress):
-        raise TypeError("progress must be callable(level, dim) or None")
+    eps, max_levels = check_construction_args(precision, max_levels, progress)
 
     A = _dense_symmetric(T)
     n = A.shape[0]

@@ -94,11 +94,10 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .diffusion_wavelets import _LEVEL_CAP, _SPECTRUM_TOL, _SYMMETRY_TOL, check_construction_args
+
 __all__ = ["SparseWaveletTree", "diffusion_wavelets_sparse", "spectral_counts", "jackson_step_series"]
 
-_SYMMETRY_TOL = 1e-10
-_SPECTRUM_TOL = 1e-8
-_LEVEL_CAP = 128
 #: basis() / block() densify: refused above this many vertices
 BASIS_MAX_N = 5000
 
@@ -232,7 +231,8 @@ class SparseWaveletTree:
     degree for the rest (module docstring). Same interface as
     :class:`solvers.diffusion_wavelets.WaveletTree` for ``level_dims, levels, n_levels,
     kernel_columns, apply_kernel, to_dict/from_dict``, plus ``kernel_block`` and
-    ``apply_columns`` (what ``WaveletKernel`` uses for a sparse tree); :meth:`basis` and
+    ``apply_columns`` (``WaveletKernel`` uses ``kernel_columns`` and ``apply_columns`` for a
+    sparse tree, keeping the last columns so one handle set costs one series); :meth:`basis` and
     :meth:`block` densify (the dense construction's localised basis of the same levels) and
     refuse above :data:`BASIS_MAX_N` vertices.
     """
@@ -482,16 +482,7 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
     -------
     SparseWaveletTree with ``level_dims() == [dim W_1, …, dim W_m, dim V_m]``.
     """
-    eps = float(precision)
-    if not 0.0 < eps < 1.0:
-        raise ValueError(f"precision must lie in (0, 1), got {precision!r}")
-    if max_levels is not None:
-        if isinstance(max_levels, bool) or int(max_levels) != max_levels or max_levels < 0:
-            raise ValueError(f"max_levels must be a non-negative integer or None, got "
-                             f"{max_levels!r}")
-        max_levels = int(max_levels)
-    if progress is not None and not callable(progress):
-        raise TypeError("progress must be callable(level, dim) or None")
+    eps, max_levels = check_construction_args(precision, max_levels, progress)
     if isinstance(degree, bool) or int(degree) != degree or degree < 2:
         raise ValueError(f"degree must be a whole number >= 2, got {degree!r}")
     if isinstance(deflate_max, bool) or int(deflate_max) != deflate_max or deflate_max < 0:
