@@ -21,26 +21,10 @@ from solvers.dense import tall_matmul
 from solvers.threads import single_threaded_blas
 
 from .errors import HandleError
-from .handles import check_weights
+from .handles import check_handle_ids, check_weights
+from .validate import check_gamma
 
 __all__ = ["gle_solve", "GLEProblem"]
-
-
-def _check_H(kernel, handles):
-    H = np.asarray(handles)
-    if H.ndim != 1 or H.size == 0:
-        raise HandleError(f"handles must be a non-empty 1-D array of vertex indices, got shape {H.shape}")
-    if not np.issubdtype(H.dtype, np.integer):
-        if not (np.issubdtype(H.dtype, np.floating) and np.all(np.isfinite(H)) and np.all(H == np.round(H))):
-            raise HandleError(f"handle indices must be integers, got dtype {H.dtype}")
-    H = H.astype(np.int64)
-    bad = np.flatnonzero((H < 0) | (H >= kernel.n))
-    if bad.size:
-        raise HandleError(f"handle index out of range (n = {kernel.n}): handle #{int(bad[0])} is {int(H[bad[0]])}")
-    u, c = np.unique(H, return_counts=True)
-    if np.any(c > 1):
-        raise HandleError(f"vertex {int(u[c > 1][0])} appears twice among the handles")
-    return H
 
 
 class GLEProblem:
@@ -61,10 +45,8 @@ class GLEProblem:
     """
 
     def __init__(self, kernel, handles, gamma=0.0, weights=None, null_space=True):
-        H = _check_H(kernel, handles)
-        gamma = float(gamma)
-        if not (np.isfinite(gamma) and gamma >= 0):
-            raise ValueError(f"gamma must be a finite number >= 0, got {gamma}")
+        H = check_handle_ids(handles, kernel.n)
+        gamma = check_gamma(gamma)
         w = check_weights(weights, H.size)
         self.kernel, self.H, self.gamma, self.w = kernel, H, gamma, w
         N = kernel.null_space if null_space else np.zeros((kernel.n, 0))
@@ -86,16 +68,21 @@ class GLEProblem:
         except (sla.LinAlgError, ValueError):
             ok = False
         self._factor_map = None
+        self._solves, self._KH = 0, None
+        #: how the system is solved: "lu", "coefficient space" (K[H, H] = B Bᵀ too
+        #: ill-conditioned to factor) or "least squares" (constraints that cannot all be met)
+        self.solver = "lu"
         if not ok:
             self._lu = None
-            factor = getattr(kernel, "block_factor", None)
             with single_threaded_blas():
-                B = factor(H) if factor is not None else None
+                B = kernel.block_factor(H)
             if B is not None:
                 # ill-conditioned rather than infeasible, e.g. wavelet weights over 17 orders
                 # of magnitude: solve in coefficient space, where cond(B) replaces cond(B Bᵀ)
                 self._factor_map = self._coefficient_space_map(np.asarray(B, dtype=np.float64))
+            self.solver = "coefficient space"
             if self._factor_map is None:
+                self.solver = "least squares"
                 # e.g. hard constraints (γ = 0) on more handles than a truncated basis can fit
                 warnings.warn("GLE system is singular (more independent constraints than the "
                               "kernel can satisfy, e.g. gamma = 0 with a truncated basis); using "
@@ -149,6 +136,12 @@ class GLEProblem:
                 x = np.linalg.lstsq(self.system, rhs, rcond=None)[0]
         return x[: self.l], x[self.l:]
 
+    @property
+    def least_squares(self) -> bool:
+        """Whether the system is solved by least squares: the hard constraints cannot all be
+        met (e.g. more handles than a truncated basis can fit); a warning said so."""
+        return self.solver == "least squares"
+
     #: memory allowed for keeping ``K[:, H]`` between solves (bytes)
     column_budget = 2**28
 
@@ -166,16 +159,17 @@ class GLEProblem:
             f = self.kernel.apply_factor(Y @ D)
             return f + self.N @ (Cm @ D) if self.k0 else f
         a, b = self.coefficients(D)
-        self._solves = getattr(self, "_solves", 0) + 1
-        KH = getattr(self, "_KH", None)
+        self._solves += 1
+        KH = self._KH
         # worth it only where K[:, H] (n×l) is smaller than what apply reads (n×rank for
         # basis kernels; l solves for exact ones)
-        cheaper = self.l < getattr(self.kernel, "rank", self.kernel.n)
+        rank = self.kernel.rank
+        cheaper = self.l < (self.kernel.n if rank is None else rank)
         if KH is None and cheaper and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
             KH = self._KH = np.ascontiguousarray(self.kernel.columns(self.H))
         with single_threaded_blas():
-            if KH is None and self.k0 and hasattr(self.kernel, "apply_field"):
-                return self.kernel.apply_field(self.H, a, b)  # one pass over the basis
+            if KH is None and self.k0:
+                return self.kernel.apply_field(self.H, a, b)  # basis kernels: one pass
             f = tall_matmul(KH, a) if KH is not None else self.kernel.apply(self.H, a)
         if self.k0:
             f += self.N @ b

@@ -10,7 +10,51 @@ import numpy as np
 
 from .errors import HandleError
 
-__all__ = ["check_handles", "check_weights"]
+__all__ = ["check_handle_ids", "check_handles", "check_weights"]
+
+
+def check_handle_ids(handles, n: int, *, repeats: str = "error") -> np.ndarray:
+    """Validate vertex ids of handles: a non-empty 1-D array of integers in ``0..n-1``.
+
+    Parameters
+    ----------
+    handles : (l,) array_like of int
+    n : int
+        Number of vertices.
+    repeats : {"error", "allow"}
+        Whether a vertex may appear more than once (``check_handles`` then merges equal
+        targets).
+
+    Returns
+    -------
+    H : (l,) int64 array.
+
+    Raises
+    ------
+    HandleError
+        Not 1-D, empty, non-integer, out of range, or (``repeats="error"``) repeated.
+    """
+    H = np.asarray(handles)
+    if H.ndim != 1:
+        raise HandleError(f"handles must be a 1-D array of vertex indices, got shape {H.shape}")
+    if H.size == 0:
+        raise HandleError("no handles: at least one handle vertex is needed")
+    if not np.issubdtype(H.dtype, np.integer):
+        if np.issubdtype(H.dtype, np.floating) and np.all(np.isfinite(H)) and np.all(H == np.round(H)):
+            H = H.astype(np.int64)
+        else:
+            raise HandleError(f"handle indices must be integers, got dtype {H.dtype}")
+    H = H.astype(np.int64)
+    bad = np.flatnonzero((H < 0) | (H >= n))
+    if bad.size:
+        raise HandleError(
+            f"handle index out of range (mesh has {n} vertices): "
+            f"handle #{int(bad[0])} is vertex {int(H[bad[0]])}" + (f" ({bad.size} in all)" if bad.size > 1 else ""))
+    if repeats == "error":
+        u, c = np.unique(H, return_counts=True)
+        if np.any(c > 1):
+            raise HandleError(f"vertex {int(u[c > 1][0])} appears twice among the handles")
+    return H
 
 
 def check_handles(mesh, handles, targets):
@@ -34,22 +78,7 @@ def check_handles(mesh, handles, targets):
         Empty handle set, non-integer or out-of-range indices, targets of the wrong
         shape or not finite, a vertex repeated with conflicting targets.
     """
-    H = np.asarray(handles)
-    if H.ndim != 1:
-        raise HandleError(f"handles must be a 1-D array of vertex indices, got shape {H.shape}")
-    if H.size == 0:
-        raise HandleError("no handles: at least one handle vertex is needed")
-    if not np.issubdtype(H.dtype, np.integer):
-        if np.issubdtype(H.dtype, np.floating) and np.all(np.isfinite(H)) and np.all(H == np.round(H)):
-            H = H.astype(np.int64)
-        else:
-            raise HandleError(f"handle indices must be integers, got dtype {H.dtype}")
-    H = H.astype(np.int64)
-    bad = np.flatnonzero((H < 0) | (H >= mesh.n))
-    if bad.size:
-        raise HandleError(
-            f"handle index out of range (mesh has {mesh.n} vertices): "
-            f"handle #{int(bad[0])} is vertex {int(H[bad[0]])}" + (f" ({bad.size} in all)" if bad.size > 1 else ""))
+    H = check_handle_ids(handles, mesh.n, repeats="allow")
     C = np.asarray(targets)
     if C.shape != (H.size, 3):
         raise HandleError(f"targets must be an array of shape ({H.size}, 3) (one row per handle), "

@@ -15,7 +15,7 @@ try:
 except Exception:  # threadpoolctl is a dependency; without it nothing is limited
     _CTL = None
 
-__all__ = ["single_threaded_blas"]
+__all__ = ["single_threaded_blas", "blas_threads"]
 
 
 def single_threaded_blas():
@@ -23,3 +23,10 @@ def single_threaded_blas():
     if _CTL is None:
         return contextlib.nullcontext()
     return _CTL.limit(limits=1, user_api="blas")
+
+
+def blas_threads(k):
+    """Context manager limiting BLAS to ``k`` threads (``None``: leave as is)."""
+    if _CTL is None or k is None:
+        return contextlib.nullcontext()
+    return _CTL.limit(limits=int(k), user_api="blas")

@@ -59,7 +59,7 @@ FAKE_METHODS = {
 def fake_methods(monkeypatch):
     """Registers the methods "fake" (keys gamma, alpha) and "fake-linear" (gamma) next to
     the real ones; returns :class:`FakeSolver` (``FakeSolver.last.inits`` are the warm starts)."""
-    from arap_gle import methods
+    from arap_gle.methods import registry as methods
 
     real = methods.make_solver
     for name, info in FAKE_METHODS.items():

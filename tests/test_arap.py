@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import arap_gle as ag
-from arap_gle.arap_energy import ArapEnergy
+from arap_gle.methods.arap_energy import ArapEnergy
 from meshdata import knight_frame, mesh
 import solvers.cholesky as chol
 from solvers.rotations import closest_rotations, closest_rotations_svd

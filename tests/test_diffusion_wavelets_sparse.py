@@ -13,7 +13,7 @@ import pytest
 import scipy.sparse as sp
 
 from solvers import diffusion_wavelets_sparse as dws
-from solvers.bench_wavelets import knn_diffusion_operator, sphere_mesh_operator, sphere_points
+from arap_gle.bench.wavelets import knn_diffusion_operator, sphere_mesh_operator, sphere_points
 from solvers.diffusion_wavelets import diffusion_wavelets
 from solvers.diffusion_wavelets_sparse import (SparseWaveletTree, diffusion_wavelets_sparse,
                                                jackson_step_series, spectral_counts)
@@ -49,7 +49,7 @@ def cases():
     ops = {"mesh642": icosphere_operator(3)[0],
            "knn642": knn_diffusion_operator(sphere_points(642)),
            "knn2000": knn_diffusion_operator(sphere_points(2000)),
-           "mesh2000": sphere_mesh_operator(2000)[0]}
+           "mesh2000": sphere_mesh_operator(2000)}
     for name, T in ops.items():
         dense = diffusion_wavelets(T, EPS, localize=False)  # its basis: T's eigenvectors
         o = np.argsort(dense.eigenvalues)
@@ -321,8 +321,8 @@ def test_wavelet_kernel_sparse_construction(tmp_path, monkeypatch):
     monkeypatch.setenv("ARAP_GLE_CACHE", str(tmp_path / "cache"))
     import arap_gle
     from arap_gle import Mesh, gle_solve, shapes
-    from arap_gle.kernel_spec import make_kernel
-    from arap_gle.wavelets import WaveletKernel, resolve_construction
+    from arap_gle.kernels.spec import make_kernel
+    from arap_gle.kernels.wavelets import WaveletKernel, resolve_construction
 
     mesh = shapes.icosphere(3)
     H = np.array([0, 11, 300])
@@ -366,7 +366,7 @@ def test_wavelet_kernel_sparse_construction(tmp_path, monkeypatch):
 def test_sparse_kernel_evaluates_one_series_per_handle_set(tmp_path, monkeypatch):
     monkeypatch.setenv("ARAP_GLE_CACHE", str(tmp_path / "cache"))
     from arap_gle import GLEProblem, shapes
-    from arap_gle.wavelets import WaveletKernel
+    from arap_gle.kernels.wavelets import WaveletKernel
 
     mesh = shapes.icosphere(3)
     K = WaveletKernel(mesh, "mesh", penalty=("alpha", 4), progress=False, construction="sparse")

@@ -177,7 +177,7 @@ def test_float32_basis_storage(knight_full):
 
 
 def test_scene_kernel_table_spectral_dtype():
-    from arap_gle.kernel_spec import make_kernel
+    from arap_gle.kernels.spec import make_kernel
     m = ag.shapes.icosphere(2)
     K = make_kernel(m, {"type": "spectral", "r": 30, "dtype": "float32"})
     assert K.E.dtype == np.float32 and K.r == 30
@@ -225,7 +225,7 @@ def test_coefficient_space_solve_equals_the_gle_system(knight_full, gamma):
     # the fallback for ill-conditioned K[H, H] solves the same problem: forced here on a
     # well-conditioned one, it must give the LU path's field (spectral: with a null space;
     # dense wavelets: without)
-    from arap_gle.wavelets import WaveletKernel
+    from arap_gle.kernels.wavelets import WaveletKernel
     m, (lam, Phi) = knight_full
     H, D = _handles(m, 12, 8)
     w = np.linspace(0.5, 2.0, H.size)
@@ -248,8 +248,8 @@ def test_ill_conditioned_wavelet_system_solved_without_least_squares():
     # the handles without a warning
     import warnings
 
-    from arap_gle.figures import _constraints, _scene
-    from arap_gle.wavelets import WaveletKernel
+    from arap_gle.study.figures import _constraints, _scene
+    from arap_gle.kernels.wavelets import WaveletKernel
     sc = _scene("paper_fig3a")
     m, (H, C) = sc.mesh, _constraints(sc)
     K = WaveletKernel(m, "mesh", levels=12, penalty=("alpha", 16), progress=False, construction="dense")

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 import arap_gle as ag
-from arap_gle.methods import METHODS, make_solver
-from arap_gle.study import truncation_study
+from arap_gle.methods.registry import METHODS, make_solver
+from arap_gle.study.truncation import truncation_study
 from meshdata import knight_frame
 
 

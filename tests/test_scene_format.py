@@ -1,7 +1,6 @@
 """The scene format: predicates, generated meshes, transforms, selections, errors, runner."""
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -9,12 +8,15 @@ import numpy as np
 import pytest
 
 from arap_gle.errors import MeshError, SceneError
-from arap_gle.expr import ALLOWED, Predicate, evaluate_predicate
+from arap_gle.scene.where import ALLOWED, Predicate, evaluate_predicate
 from arap_gle.mesh import load_mesh
-from arap_gle.runner import (cli_run, default_output_dir, default_scene_path, resolve_method,
-                             run_scene, write_ply)
+from arap_gle.cli import main as cli_main
+from arap_gle.mesh.io import write_ply
+from arap_gle.scene.data import default_scene_path
+from arap_gle.scene.output import default_output_dir
+from arap_gle.scene.runner import resolve_method, run_scene
 from arap_gle.scene import load_scene, rotation_matrix
-from arap_gle.shapes import bar, icosphere, uv_sphere
+from arap_gle.mesh.shapes import bar, icosphere, uv_sphere
 from conftest import SCENES, run_cli
 
 pytestmark = pytest.mark.usefixtures("fake_methods")
@@ -524,22 +526,22 @@ def test_cli_reports_scene_errors_without_traceback(tmp_path, case):
 def test_cli_run_in_process_default_out_and_progress(tmp_path, capsys):
     p = scene_file(tmp_path, '[[handle]]\nselect = { ids = [2] }\ntranslate = [0, 0, 1]\n',
                    extra="[frames]\ncount = 2\n", name="walk.toml")
-    ns = argparse.Namespace(scene=str(p), out=None, method=None, frames=None, screenshot=False)
-    assert cli_run(ns) == 0
+    assert cli_main(["run", str(p)]) == 0
     out = tmp_path / "walk_out"
     assert sorted(x.name for x in out.iterdir()) == ["frame_0000.ply", "frame_0001.ply", "report.json"]
     err = capsys.readouterr().err
     assert "frame 1/2" in err and "frame 2/2" in err and "iterations" in err and "residual" in err
     # and an error: exit code 2, message, no traceback
-    ns = argparse.Namespace(scene=str(tmp_path / "none.toml"), out=None, method=None, frames=None,
-                            screenshot=False)
-    assert cli_run(ns) == 2
+    assert cli_main(["run", str(tmp_path / "none.toml")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("arap-gle: error: ") and "no such scene file" in err
 
 
 def test_default_scene_is_the_knight():
-    assert default_scene_path() == SCENES / "knight.toml" and default_scene_path().is_file()
+    """The default scene ships inside the package and is the repository's knight, byte for byte."""
+    p = default_scene_path()
+    assert p.is_file() and p.name == "knight.toml"
+    assert p.read_bytes() == (SCENES / "knight.toml").read_bytes()
 
 
 # ------------------------------------------------------------------------ runner

@@ -84,7 +84,7 @@ def test_max_planck_is_libigl_tutorial_401_deformation_field():
     """The scene's result is V + igl.harmonic(V, F, b, bc - V[b], 2) (NOTES.md section 2)."""
     import igl
 
-    from arap_gle.runner import run_scene
+    from arap_gle.scene.runner import run_scene
     from arap_gle.scene import load_scene
 
     s = load_scene(SCENES / "max_planck.toml")

@@ -6,8 +6,8 @@ import pytest
 
 import arap_gle
 from arap_gle import Mesh, gle_solve, shapes
-from arap_gle.wavelets import (WaveletKernel, default_tau, level_weights, mesh_operator,
-                               pointcloud_operator)
+from arap_gle.kernels.diffusion import default_tau, mesh_operator, pointcloud_operator
+from arap_gle.kernels.wavelets import WaveletKernel, level_weights
 
 
 @pytest.fixture(autouse=True)
@@ -131,6 +131,7 @@ def test_second_construction_loads_from_disk(small, monkeypatch, capsys):
         return real(*a, **k)
 
     monkeypatch.setattr(dw, "diffusion_wavelets", counting)
+    monkeypatch.setenv("ARAP_GLE_PROGRESS", "always")  # progress goes to a TTY only, else
     K1 = WaveletKernel(_fresh(small), "pointcloud", levels=12, progress=True)
     assert len(calls) == 1
     assert "building" in capsys.readouterr().err
@@ -146,7 +147,7 @@ def test_second_construction_loads_from_disk(small, monkeypatch, capsys):
 
 # --------------------------------------------------------------------- the paper's Fig. 1
 def test_fig1_area_fraction_grows_with_alpha():
-    from arap_gle.figures import fig1_area_fractions
+    from arap_gle.study.figures import fig1_area_fractions
 
     alphas = (0, 2, 8, 16)
     fr = fig1_area_fractions(alphas=alphas, progress=False)
@@ -172,7 +173,7 @@ def test_in_gle_solve_and_the_editor(small):
 
 
 def test_through_make_solver(small):
-    from arap_gle.methods import make_solver
+    from arap_gle.methods.registry import make_solver
 
     H = _poles(small)
     C = small.V[H] + [[0, 0, 0], [0, 0, 0.5]]

@@ -21,8 +21,8 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from arap_gle.runner import run_scene  # noqa: E402
-from arap_gle.scene import load_scene  # noqa: E402
+from arap_gle.scene.loader import load_scene  # noqa: E402
+from arap_gle.scene.runner import run_scene  # noqa: E402
 
 SCENES = REPO / "scenes"
 EXPECTED = Path(__file__).resolve().parent / "expected"

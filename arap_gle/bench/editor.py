@@ -1,0 +1,106 @@
+"""``arap-gle bench editor``: the editor (exact gradient kernel) against libigl's
+``arap_solve``: one iteration, a new handle set plus its first solve; and Anderson
+acceleration against plain local/global iterations."""
+from __future__ import annotations
+
+import igl
+import numpy as np
+
+from ..mesh.shapes import icosphere
+from ..methods.editor import Editor
+from ..methods.libigl_arap import libigl_arap_data
+from ..scene.data import shipped_scene
+from ..scene.loader import load_scene
+from .harness import BenchResult, log, markdown_table, median_time, peak_rss_mb
+from .meshes import sparse_handles
+
+__all__ = ["bench_editor", "anderson_table"]
+
+DEFAULT_REPEATS = 5
+
+
+def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=True):
+    """Editor iteration and handle-set change vs libigl; Anderson vs plain iteration counts."""
+    rows = []
+    for s in sizes or (6, 7):
+        m = icosphere(s)
+        H, C = sparse_handles(m, 50)
+        log(f"editor on icosphere {m.n}, l = {H.size}")
+        ed = Editor(m)
+        ed.solve(H, C, iterations=1)
+        # past l/3 iterations the editor keeps K[:, H] (steady state: one solve per iteration)
+        U = ed.solve(H, C, iterations=H.size // 3 + 2).U
+        t1 = median_time(lambda: ed.solve(H, C, iterations=1, init=U), repeats)
+        t6 = median_time(lambda: ed.solve(H, C, iterations=6, init=U), repeats)
+        it_ours = (t6 - t1) / 5
+        data = libigl_arap_data(m, H)
+        st = {"U": U.copy()}
+
+        def it_igl():
+            st["U"] = igl.arap_solve(C, data, st["U"])
+        it_igl()
+        it_lib = median_time(it_igl, repeats)
+        # a new handle set: the other 50 of a shifted selection
+        H2, C2 = sparse_handles(m, 52)
+        H2, C2 = H2[1:-1], C2[1:-1]
+
+        def change_ours():
+            ed.reset()  # cold: no column of the new set is kept
+            ed.solve(H2, C2, iterations=1, init=U)
+        t_change = median_time(change_ours, max(3, repeats // 2))
+
+        def change_igl():
+            d = libigl_arap_data(m, H2)
+            igl.arap_solve(C2, d, U)
+        t_change_igl = median_time(change_igl, max(3, repeats // 2))
+        rows.append({"mesh": f"icosphere {m.n}", "it_ms": 1e3 * it_ours, "igl_it_ms": 1e3 * it_lib,
+                     "it_ratio": it_ours / it_lib, "change_s": t_change, "igl_change_s": t_change_igl,
+                     "speedup": t_change_igl / t_change, "peak_rss_mb": peak_rss_mb()})
+        log(f"  iteration {1e3*it_ours:.1f} ms vs {1e3*it_lib:.1f} ms; new handles + first solve "
+             f"{t_change:.2f} s vs {t_change_igl:.2f} s")
+        m.cache.clear()
+    res = BenchResult(
+        f"Editor (exact gradient kernel, gamma = 0, 50 handles) vs libigl arap_solve, medians of {repeats}",
+        rows, [("mesh", "mesh"), ("it_ms", "editor: 1 iteration", "{:.1f} ms"),
+               ("igl_it_ms", "libigl: 1 iteration", "{:.1f} ms"), ("it_ratio", "ratio", "{:.2f}"),
+               ("change_s", "new handle set + first solve", "{:.2f} s"),
+               ("igl_change_s", "libigl: precompute + 1 iteration", "{:.2f} s"),
+               ("speedup", "speed-up", "{:.1f}×"), ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")])
+    if anderson:
+        res.extra = anderson_table()
+    return res
+
+
+def anderson_table(tol=1e-5) -> str:
+    """Iterations to a relative energy change below ``tol``, plain vs Anderson, from rest:
+    the 90° bend (bar_bend at t = 1) and a 90° twist (bar_twist at t = 0.5; the full 180°
+    twist in one step can turn either way and is decided by round-off), plus the energy
+    each reaches there and after 3000 iterations."""
+    rows = []
+    for name, t, label in (("bar_twist", 0.5, "bar_twist, 90° twist"), ("bar_bend", 1.0, "bar_bend, 90° bend")):
+        sc = load_scene(shipped_scene(name))
+        H, C = sc.handles(), sc.targets(t)
+        res = {}
+        for acc in (None, "anderson"):
+            r = Editor(sc.mesh, accelerate=acc).solve(H, C, iterations=3000, tol=0.0)
+            e = np.array(r.energies)
+            rel = np.abs(np.diff(e)) / np.abs(e[:-1])
+            k = int(np.argmax(rel < tol)) + 1 if np.any(rel < tol) else None
+            res[acc] = (k, e[k] if k else float("nan"), e[-1], e)
+        (pk, pe, pf, pt), (ak, ae, af, at) = res[None], res["anderson"]
+        estar = min(pf, af)  # E*: the lowest energy either reached
+
+        def reach(e):
+            hit = np.flatnonzero(e <= estar * (1 + 1e-5))
+            return int(hit[0]) + 1 if hit.size else None
+        pr, ar = reach(pt), reach(at)
+        ratio = f"{pk / ak:.1f}×" if pk and ak else "-"
+        ratio2 = f"{pr / ar:.1f}×" if pr and ar else "-"
+        rows.append({"edit": label, "it": f"{pk} / {ak}", "ratio": ratio, "e": f"{pe:.8g} / {ae:.8g}",
+                     "reach": f"{pr} / {ar}", "ratio2": ratio2, "final": f"{pf:.10g} / {af:.10g}"})
+        log(f"  {label}: plain {pk}, Anderson {ak}")
+    return markdown_table(rows, [
+        ("edit", "edit (from rest)"), ("it", f"iterations to rel. change < {tol:g}: plain / Anderson"),
+        ("ratio", "ratio"), ("e", "energy there: plain / Anderson"),
+        ("reach", "iterations to E ≤ E*(1 + 1e-5): plain / Anderson"), ("ratio2", "ratio"),
+        ("final", "after 3000 iterations: plain / Anderson")])

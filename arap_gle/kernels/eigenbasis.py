@@ -1,0 +1,67 @@
+"""Laplace–Beltrami eigenbases ``A φ = λ M φ`` (``M``-orthonormal), cached on disk."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..cache import disk_load, disk_save, memo
+from ..progress import progress_bar
+
+__all__ = ["eigenbasis"]
+
+
+def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
+    """The ``r`` smallest generalised eigenpairs of ``A φ = λ M φ``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    r : int
+        Number of pairs, ``1 ≤ r ≤ n``.
+    cache : bool
+        Keep the result on disk (``$ARAP_GLE_CACHE``, default ``~/.cache/arap-gle``),
+        keyed by the mesh's content and ``r``; a later call (any process) is a load. In
+        memory, a basis with more pairs already computed for the same mesh object also
+        serves a smaller ``r``.
+    progress : bool
+        Show a progress bar while solving (on a terminal; see :mod:`arap_gle.progress`).
+
+    Returns
+    -------
+    lam : (r,) ascending eigenvalues (one zero per connected component).
+    Phi : (n, r) eigenvectors, ``Phiᵀ M Phi = I``.
+
+    Raises
+    ------
+    ValueError
+        ``r`` out of range.
+    RuntimeError
+        The eigen-solver did not converge.
+    """
+    from solvers.eigen import smallest_eigenpairs
+
+    r = int(r)
+    if not 1 <= r <= mesh.n:
+        raise ValueError(f"eigenbasis: r must be between 1 and n = {mesh.n} (the number of vertices), got {r}")
+
+    def compute():
+        key = {"mesh": mesh.content_hash, "r": r, "v": 1}
+        if cache:
+            hit = disk_load("eigenbasis", key)
+            if hit is not None and hit["Phi"].shape == (mesh.n, r):
+                return hit["lam"], hit["Phi"]
+        with progress_bar(r, f"eigenbasis of {mesh.name} (n = {mesh.n})", enabled=progress,
+                          unit="pairs") as bar:
+            def report(done, total):
+                bar.total = total
+                bar.update(done - bar.n)
+            lam, Phi = smallest_eigenpairs(mesh.A, mesh.M, r, progress=report)
+        lam, Phi = np.asarray(lam, dtype=np.float64), np.asarray(Phi, dtype=np.float64)
+        if cache:
+            disk_save("eigenbasis", key, {"lam": lam, "Phi": Phi})
+        return lam, Phi
+
+    # in memory: a larger basis already computed for this mesh serves smaller r
+    for k, v in list(mesh.cache.items()):
+        if isinstance(k, tuple) and k[0] == "eigenbasis" and k[1] >= r:
+            return v[0][:r], v[1][:, :r]
+    return memo(mesh, ("eigenbasis", r), compute, limit=2)

@@ -1,0 +1,342 @@
+"""GLE with a diffusion wavelet basis (paper §6–7; NOTES.md §1, §6).
+
+The paper's recipe (§6, steps 1–5) with ``E`` the diffusion wavelet basis of
+Coifman–Maggioni (:mod:`solvers.diffusion_wavelets`):
+
+    R^n = W_1 ⊕ W_2 ⊕ … ⊕ W_m ⊕ V_m,        E = [W_1 | W_2 | … | W_m | V_m],
+
+penalties per level ``μ_k = 1/j^α`` (or ``μ_k = 1/β^j``, β > 1) for a basis function
+``e_k`` of level ``j`` (``V_m`` counts as level ``m``), and the kernel
+
+    K = E diag(1/μ) Eᵀ                               (paper §6: "K = E M Eᵀ").
+
+Two diffusion operators ``T`` (symmetric, spectrum in [0, 1]) are provided:
+
+- ``"pointcloud"`` (:func:`pointcloud_operator`), the paper's: the vertices as a point
+  cloud, Gaussian weights to the k nearest neighbours, symmetrically normalised and made
+  lazy. The tree's basis ``B`` is orthonormal in the Euclidean inner product (the paper's
+  ``M = I``), so ``E = B``; this is what breaks on non-uniform sampling (paper Fig. 3b).
+- ``"mesh"`` (:func:`mesh_operator`, NOTES.md §6): ``T = I − τ M^{-1/2} A M^{-1/2}`` from
+  the cotangent Laplacian ``A = −L`` and the Voronoi mass ``M``. The tree is built in the
+  ``M^{1/2}``-scaled coordinates, and ``E = M^{-1/2} B`` is ``M``-orthonormal
+  (``Eᵀ M E = I``), which is the framework of NOTES.md §1 and independent of the sampling.
+
+The kernel is never formed: with ``w_j = 1/μ`` on level ``j`` and ``s = M^{-1/2}`` (``s = I``
+for the point cloud), ``K[:, H] = s Σ_j w_j B_j (B_j[H])ᵀ s_H`` level by level.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from solvers.dense import tall_matmul
+
+from ..cache import disk_load, disk_save, memo
+from ..progress import note, progress_bar
+from .diffusion import mesh_operator, pointcloud_operator
+from .protocol import Kernel
+
+__all__ = ["level_weights", "WaveletKernel", "OPERATORS",
+           "CONSTRUCTIONS", "resolve_construction"]
+
+OPERATORS = ("mesh", "pointcloud")
+#: ``"dense"``: :mod:`solvers.diffusion_wavelets` (exact, O(n³)); ``"sparse"``:
+#: :mod:`solvers.diffusion_wavelets_sparse` (same levels, kernels as a matrix function of T,
+#: O(n) memory); ``"auto"``: dense up to :data:`AUTO_DENSE_MAX_N` vertices, sparse above
+CONSTRUCTIONS = ("auto", "dense", "sparse")
+AUTO_DENSE_MAX_N = 3000
+
+
+def resolve_construction(construction, n: int) -> str:
+    """``"dense"`` or ``"sparse"`` for ``construction`` in :data:`CONSTRUCTIONS` on n vertices."""
+    if construction not in CONSTRUCTIONS:
+        raise ValueError(f"unknown wavelet construction {construction!r}; expected one of "
+                         f"{', '.join(map(repr, CONSTRUCTIONS))}")
+    if construction == "auto":
+        return "dense" if n <= AUTO_DENSE_MAX_N else "sparse"
+    return construction
+
+#: bump when the construction or the operators change, so that old disk caches are not read
+_CACHE_VERSION = 1
+
+
+# --------------------------------------------------------------------------------------
+# penalties
+# --------------------------------------------------------------------------------------
+def _check_penalty(penalty):
+    if not (isinstance(penalty, (tuple, list)) and len(penalty) == 2 and isinstance(penalty[0], str)):
+        raise ValueError(f"wavelet penalty must be ('alpha', a) or ('beta', b), got {penalty!r}")
+    kind, value = penalty[0], float(penalty[1])
+    if kind == "alpha":
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"alpha must be a number >= 0, got {penalty[1]!r}")
+    elif kind == "beta":
+        if not (np.isfinite(value) and value > 1):
+            raise ValueError(f"beta must be a number > 1, got {penalty[1]!r}")
+    else:
+        raise ValueError(f"unknown wavelet penalty {kind!r}; expected 'alpha' (mu = 1/j^alpha) "
+                         "or 'beta' (mu = 1/beta^j)")
+    return (kind, value)
+
+
+def level_weights(n_levels: int, penalty) -> np.ndarray:
+    """Kernel weights ``1/μ`` per level (paper §6): ``j^α`` or ``β^j`` for ``j = 1..m``,
+    then ``V_m`` with level ``m``'s weight; ``m + 1`` entries.
+
+    >>> level_weights(3, ("alpha", 2)).tolist()
+    [1.0, 4.0, 9.0, 9.0]
+    """
+    kind, value = _check_penalty(penalty)
+    j = np.arange(1, n_levels + 1, dtype=np.float64)
+    w = j**value if kind == "alpha" else value**j
+    return np.append(w, w[-1] if n_levels else 1.0)
+
+
+# --------------------------------------------------------------------------------------
+# the kernel
+# --------------------------------------------------------------------------------------
+def _build_tree(mesh, operator, params, precision, levels, progress, construction="dense"):
+    """The wavelet tree for ``mesh`` (memory cache, then disk cache, then build)."""
+    from solvers import diffusion_wavelets as dw
+    from solvers import diffusion_wavelets_sparse as dws
+
+    key = {"version": _CACHE_VERSION, "mesh": mesh.content_hash, "operator": operator,
+           "params": params, "precision": float(precision), "levels": levels, "localize": True,
+           "construction": construction}
+    tree_cls = dws.SparseWaveletTree if construction == "sparse" else dw.WaveletTree
+
+    def make():
+        label = f"wavelets ({operator}, n = {mesh.n})"
+        d = disk_load("wavelets", key)
+        if d is not None:
+            try:
+                tree = tree_cls.from_dict(d)
+                if tree.n == mesh.n:
+                    note(f"{label}: loaded from the disk cache, {tree.n_levels} levels", progress)
+                    return tree
+            except (KeyError, ValueError):
+                pass
+        t0 = time.perf_counter()
+        if operator == "mesh":
+            T = mesh_operator(mesh, tau=params["tau"])
+        else:
+            T = pointcloud_operator(mesh.V, k=params["k"], sigma=params["sigma"])
+        build = dws.diffusion_wavelets_sparse if construction == "sparse" else dw.diffusion_wavelets
+        with progress_bar(None, f"building {label}, {construction} construction", enabled=progress,
+                          unit="levels") as bar:
+            def report(level, dim):
+                bar.set_postfix_str(f"dim V_{level} = {dim}")
+                bar.update(1)
+            tree = build(T, precision=precision, max_levels=levels, progress=report)
+        disk_save("wavelets", key, tree.to_dict())
+        note(f"{label}: {tree.n_levels} levels, dims {tree.level_dims()}, "
+             f"{time.perf_counter() - t0:.1f} s (saved to the disk cache)", progress)
+        return tree
+
+    mkey = ("wavelet_tree", operator, tuple(sorted((k, v) for k, v in params.items())),
+            float(precision), levels, construction)
+    return memo(mesh, mkey, make)
+
+
+class WaveletKernel(Kernel):
+    """GLE kernel of a diffusion wavelet basis (paper §6): ``K = E diag(1/μ) Eᵀ``.
+
+    ``E`` is the tree's basis ``B`` (``operator="pointcloud"``, Euclidean-orthonormal, the
+    paper's choice) or ``M^{-1/2} B`` (``operator="mesh"``, ``M``-orthonormal), and a basis
+    function of level ``j`` (``V_m`` counts as level ``m``) has penalty
+
+        μ = 1 / j^α      (penalty=("alpha", α), α ≥ 0)   or   μ = 1 / β^j   (("beta", β), β > 1),
+
+    so large α or β prefer the coarse, smooth levels. All ``μ > 0``: the null space is
+    empty and GLE solves the plain system ``(γW + K_HH) a = D``, ``f = K[:, H] a``. With
+    α = 0 the kernel is ``E Eᵀ``: the identity for the point cloud, ``M^{-1}`` for the mesh
+    operator, and an edit moves only the handles.
+
+    Kernel products go through the tree's level structure,
+    ``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` with ``w_j = 1/μ_j`` and ``s = M^{-1/2}`` (or
+    ``I``): O(n·n·l) for columns, O(n·n·k) for ``apply(H, a)`` with ``a`` of k columns,
+    O(n·l²) for the block. No n×n kernel is formed (the tree itself stores the dense n×n
+    basis: O(n²) memory, O(n³) to build; see :mod:`solvers.diffusion_wavelets`). With
+    ``construction="sparse"`` nothing n×n is stored: the products go through the sparse
+    tree (``degree`` sparse products with the operator per call, plus O(n·r) for its ~200
+    exact coarse eigenvectors; :mod:`solvers.diffusion_wavelets_sparse`).
+
+    The tree is cached in memory per mesh and on disk (``$ARAP_GLE_CACHE``, key: the
+    mesh's content hash, the operator and its parameters, ``precision``, ``levels``);
+    :meth:`with_penalty` reuses it.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    operator : {"mesh", "pointcloud"}
+    levels : int, optional
+        Maximum number of levels ``m`` of the construction (paper: 12); ``None`` builds
+        until ``V_m`` holds one function per connected component.
+    penalty : ("alpha", α) or ("beta", β)
+    precision : float
+        ε of the construction (``solvers.diffusion_wavelets``).
+    progress : bool
+        Print the construction's progress to stderr.
+    construction : {"auto", "dense", "sparse"}
+        ``"dense"``: the exact construction (one dense ``eigh``; O(n²) memory, O(n³) time);
+        ``"sparse"``: :func:`solvers.diffusion_wavelets_sparse.diffusion_wavelets_sparse`,
+        the same levels (sparse inertia) with kernel products as a matrix function of the
+        operator (exact on the coarse levels, a degree-300 Chebyshev series on the bulk:
+        eigenvalues within ~1e-3 of a level threshold get intermediate weights), O(n)
+        memory, and :meth:`basis` only for small n; ``"auto"`` (default): dense up to
+        3000 vertices, sparse above. Part of the cache key.
+    k, sigma : point-cloud operator parameters (:func:`pointcloud_operator`).
+    tau : mesh operator step (:func:`mesh_operator`).
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> from arap_gle import WaveletKernel
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> K = WaveletKernel(mesh, "pointcloud", penalty=("alpha", 0), progress=False)
+    >>> bool(np.allclose(K.columns([0, 5]), np.eye(mesh.n)[:, [0, 5]]))
+    True
+    """
+
+    def __init__(self, mesh, operator="mesh", levels=None, penalty=("alpha", 4.0), precision=1e-6,
+                 progress=True, *, k=10, sigma=None, tau=None, construction="auto", _tree=None):
+        if operator not in OPERATORS:
+            raise ValueError(f"unknown wavelet operator {operator!r}; expected 'mesh' or 'pointcloud'")
+        if levels is not None:
+            if isinstance(levels, bool) or int(levels) != levels or levels < 1:
+                raise ValueError(f"levels must be a whole number >= 1 (or None), got {levels!r}")
+            levels = int(levels)
+        precision = float(precision)
+        if not 0.0 < precision < 1.0:
+            raise ValueError(f"precision must lie in (0, 1), got {precision!r}")
+        self.penalty = _check_penalty(penalty)
+        self.construction = resolve_construction(construction, mesh.n)
+        self.mesh, self.n = mesh, mesh.n
+        self.operator, self.levels, self.precision = operator, levels, precision
+        if operator == "mesh":
+            self.params = {"tau": None if tau is None else float(tau)}
+        else:
+            self.params = {"k": int(k), "sigma": None if sigma is None else float(sigma)}
+        self.tree = _tree if _tree is not None else _build_tree(mesh, operator, self.params, precision,
+                                                                levels, progress, self.construction)
+        if self.tree.n != mesh.n:
+            raise ValueError(f"wavelet tree has {self.tree.n} functions, mesh has {mesh.n} vertices")
+        self.n_levels = self.tree.n_levels
+        #: (m + 1,) kernel weights 1/μ of W_1 .. W_m, V_m
+        self.weights = level_weights(self.n_levels, self.penalty)
+        #: (n,) diagonal of the scaling s (M^{-1/2}, or ones)
+        self.scale = 1.0 / np.sqrt(mesh.mass) if operator == "mesh" else np.ones(mesh.n)
+        dims = np.asarray(self.tree.level_dims())
+        #: a sparse tree has no stored blocks: its kernel products go through the tree
+        self._sparse = bool(getattr(self.tree, "sparse", False))
+        self._last = None  # (H, K[:, H]) of a sparse tree
+        self._blocks = [] if self._sparse else [(self.tree.block(b), self.weights[b])
+                                                 for b in range(dims.size) if dims[b]]
+
+    # ---------------------------------------------------------------- structure
+    def with_penalty(self, penalty):
+        """The same tree (no construction, no disk access) with other penalties."""
+        return WaveletKernel(self.mesh, self.operator, self.levels, penalty, self.precision,
+                             progress=False, construction=self.construction, _tree=self.tree,
+                             **self.params)
+
+    @property
+    def null_space(self):
+        """Empty (n, 0): every μ > 0."""
+        return np.zeros((self.n, 0))
+
+    def level_of_columns(self) -> np.ndarray:
+        """(n,) level ``j`` of every column of :meth:`basis` (``V_m`` → ``m``)."""
+        return self.tree.levels()
+
+    @property
+    def mu(self) -> np.ndarray:
+        """(n,) penalty of every column of :meth:`basis`."""
+        return 1.0 / np.repeat(self.weights, self.tree.level_dims())
+
+    def basis(self) -> np.ndarray:
+        """The dense (n, n) basis ``E`` (``M^{-1/2} B`` or ``B``); for tests and plots."""
+        return self.scale[:, None] * self.tree.basis()
+
+    # ---------------------------------------------------------------- protocol
+    def columns(self, H) -> np.ndarray:
+        """``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` (``tree.kernel_columns``).
+
+        A sparse tree evaluates a whole series per call, so its last columns are kept:
+        ``block(H)``, ``columns(H)`` and ``apply(H, ·)`` of one handle set cost one
+        evaluation together."""
+        H = np.asarray(H, dtype=np.int64).ravel()
+        if self._sparse and self._last is not None and np.array_equal(self._last[0], H):
+            return self._last[1]
+        C = self.tree.kernel_columns(self.weights, H)
+        C = self.scale[:, None] * C * self.scale[H][None, :]
+        if self._sparse:
+            C.flags.writeable = False
+            self._last = (H.copy(), C)
+        return C
+
+    def block(self, H) -> np.ndarray:
+        """``K[H, H] = s_H (Σ_j w_j B_j[H] B_j[H]ᵀ) s_H``, O(n·l²)."""
+        H = np.asarray(H, dtype=np.int64).ravel()
+        if self._sparse:
+            out = self.columns(H)[H]
+            return 0.5 * (out + out.T)
+        out = np.zeros((H.size, H.size))
+        for Bk, w in self._blocks:
+            BH = Bk[H]
+            out += w * (BH @ BH.T)
+        sH = self.scale[H]
+        out = sH[:, None] * out * sH[None, :]
+        return 0.5 * (out + out.T)
+
+    def apply(self, H, a) -> np.ndarray:
+        """``K[:, H] a = s Σ_j w_j B_j (B_j[H]ᵀ (s_H a))`` without forming the columns."""
+        H = np.asarray(H, dtype=np.int64).ravel()
+        a = np.asarray(a, dtype=np.float64)
+        vec = a.ndim == 1
+        a2 = (a[:, None] if vec else a) * self.scale[H][:, None]
+        if self._sparse:
+            if self._last is not None and np.array_equal(self._last[0], H):
+                out = tall_matmul(self._last[1], a[:, None] if vec else a)  # kept K[:, H]
+            else:
+                out = self.tree.apply_columns(self.weights, H, a2) * self.scale[:, None]
+            return out[:, 0] if vec else out
+        out = np.zeros((self.n, a2.shape[1]))
+        for Bk, w in self._blocks:
+            out += Bk @ (w * (Bk[H].T @ a2))
+        out *= self.scale[:, None]
+        return out[:, 0] if vec else out
+
+    def block_factor(self, H) -> np.ndarray:
+        """``B`` (l × n) with ``K[H, H] = B Bᵀ``: ``s_H [√w_1 B_1[H] | … | √w_m B_m[H]]``
+        (dense tree; ``None`` for a sparse one, which has no explicit basis; see
+        :meth:`arap_gle.kernels.BasisKernel.block_factor`)."""
+        if self._sparse:
+            return None
+        H = np.asarray(H, dtype=np.int64).ravel()
+        B = np.hstack([np.sqrt(w) * Bk[H] for Bk, w in self._blocks])
+        return self.scale[H][:, None] * B
+
+    def apply_factor(self, y) -> np.ndarray:
+        """``s Σ_j √w_j B_j y_j`` for coefficients ``y`` (n × k) of :meth:`block_factor`."""
+        y = np.asarray(y, dtype=np.float64)
+        out = np.zeros((self.n, y.shape[1]))
+        off = 0
+        for Bk, w in self._blocks:
+            d = Bk.shape[1]
+            out += Bk @ (np.sqrt(w) * y[off:off + d])
+            off += d
+        return self.scale[:, None] * out
+
+    def apply_full(self, Y) -> np.ndarray:
+        """``K Y`` for any (n, k) ``Y`` (``tree.apply_kernel``)."""
+        Y = np.asarray(Y, dtype=np.float64)
+        s = self.scale if Y.ndim == 1 else self.scale[:, None]
+        return s * self.tree.apply_kernel(self.weights, s * Y)
+
+    def __repr__(self):
+        return (f"WaveletKernel(n={self.n}, operator={self.operator!r}, levels={self.n_levels}, "
+                f"penalty={self.penalty}, dims={self.tree.level_dims()}, "
+                f"construction={self.construction!r})")
+
+

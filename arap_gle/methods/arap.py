@@ -1,0 +1,109 @@
+"""Classic as-rigid-as-possible surface modelling (Sorkine & Alexa 2007) with hard
+handle constraints: local rotation fits alternating with the constrained global solve
+``A_ff U_f = b_f(R) − A_fH C`` (NOTES.md §4)."""
+from __future__ import annotations
+
+import numpy as np
+
+from solvers.cholesky import cholesky
+from solvers.local_global import local_global
+
+from .arap_energy import arap_energy
+from ..cache import array_key, memo
+from ..handles import check_handles
+from ..result import EditResult
+
+__all__ = ["arap", "initial_guess", "check_init"]
+
+
+def check_init(mesh, init):
+    """Validate a warm start: (n, 3) finite array, or ``None`` for the rest pose."""
+    if init is None:
+        return mesh.V.copy()
+    U = np.array(init, dtype=np.float64)
+    if U.shape != mesh.V.shape:
+        raise ValueError(f"init must have shape {mesh.V.shape}, got {U.shape}")
+    bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
+    if bad.size:
+        raise ValueError(f"init has non-finite positions at vertex {int(bad[0])}")
+    return U
+
+
+def initial_guess(mesh, H, C, init):
+    """The starting iterate: ``init`` (or the rest pose) with the targets written into the
+    handle positions — libigl's convention, so that the first rotation fit already sees
+    the moved handles (NOTES.md §4)."""
+    U = check_init(mesh, init)
+    U[H] = C
+    return U
+
+
+def free_factor(mesh, H):
+    def make():
+        free = np.setdiff1d(np.arange(mesh.n), H)
+        A = mesh.A
+        return free, cholesky(A[free][:, free]), A[free][:, H].tocsr()
+    return memo(mesh, ("arap_free_factor", array_key(H)), make)
+
+
+def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = 100,
+         tol: float = 0.0, init=None, accelerate=None) -> EditResult:
+    """Classic ARAP with hard constraints.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    handles : (l,) array_like of int
+    targets : (l, 3) array_like of float
+    energy : {"spokes_and_rims", "spokes"}
+    iterations : int
+        Maximum number of local/global iterations.
+    tol : float
+        Stop when the relative change of the ARAP energy is at most ``tol`` (0: run all).
+    init : (n, 3) array_like, optional
+        Warm start (default: the rest pose); handle rows are replaced by the targets.
+    accelerate : None or "anderson"
+        Anderson acceleration of the local/global fixed point (solvers.local_global).
+
+    Returns
+    -------
+    EditResult
+        ``.U``, ``.energies`` (ARAP energy after every iteration), ``.handle_residual``,
+        ``.iterations``, ``.converged``, ``.reason``.
+
+    Notes
+    -----
+    The factorisation of ``A_ff`` is made once per (mesh, handle set) and kept on the
+    mesh, so repeated calls (frames of an animation) only back-substitute.
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> H = np.array([mesh.V[:, 2].argmin(), mesh.V[:, 2].argmax()])
+    >>> res = arap_gle.arap(mesh, H, mesh.V[H] + [[0, 0, 0], [0, 0, 0.5]], iterations=10)
+    >>> res.iterations, bool(res.handle_residual < 1e-12)
+    (10, True)
+    """
+    H, C = check_handles(mesh, handles, targets)
+    mesh.require_pinned(H, "ARAP with hard constraints")
+    E = arap_energy(mesh, energy)
+    free, fac, A_fH = free_factor(mesh, H)
+    fixed_rhs = A_fH @ C
+    U0 = initial_guess(mesh, H, C, init)
+
+    def global_(aux):
+        R, _ = aux
+        U = np.empty_like(U0)
+        U[H] = C
+        if free.size:
+            U[free] = fac(E.rhs(R)[free] - fixed_rhs)
+        return U
+
+    out = local_global(U0, E.local, global_, lambda U, aux: E.value(U, aux[0], aux[1]),
+                       iterations=iterations, tol=tol, accelerate=accelerate)
+    U = out.x
+    return EditResult(U=U, energies=out.energies,
+                      handle_residual=float(np.linalg.norm(U[H] - C, axis=1).max()),
+                      iterations=out.iterations, converged=out.converged, reason=out.reason,
+                      info={"accepted_accelerated_steps": out.accepted} if accelerate else {})

@@ -1,0 +1,125 @@
+"""The built-in methods of the registry (:mod:`arap_gle.methods.registry`): for each, a
+``build(mesh, params)`` that validates ``params`` in place (defaults already filled) and
+returns ``solve(handles, targets, init=None) -> EditResult``."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..gle import GLEProblem
+from ..handles import check_handles
+from ..kernels.spec import make_kernel, normalize
+from ..result import EditResult
+from ..validate import check_accelerate, check_bool, check_choice, check_number
+from .arap import arap
+from .arap_energy import ENERGIES, arap_energy
+from .editor import Editor
+from .libigl_arap import libigl_arap
+from .linear import gradient_editing, naive_laplacian
+
+__all__ = ["BUILTIN"]
+
+
+def _number(p, key, lo=0.0, integer=False):
+    p[key] = check_number(p[key], f"method parameter {key!r}", lo=lo, integer=integer)
+    return p[key]
+
+
+def _iterative(p):
+    """Validate the parameters shared by the ARAP methods (in place)."""
+    _number(p, "iterations", 0, integer=True)
+    _number(p, "tol", 0.0)
+    check_choice(p["energy"], ENERGIES, "method parameter 'energy'")
+    if "accelerate" in p:
+        check_accelerate(p["accelerate"], "method parameter 'accelerate'")
+
+
+def _accelerate(p):
+    return check_accelerate(p.get("accelerate"))
+
+
+def _residual(U, H, C):
+    return float(np.linalg.norm(U[H] - C, axis=1).max())
+
+
+def _direct(mesh, U, H, C):
+    return EditResult(U=U, energies=[arap_energy(mesh, "spokes_and_rims")(U)],
+                      handle_residual=_residual(U, H, C), iterations=1, converged=True,
+                      reason="direct solve (energy: spokes-and-rims ARAP energy of the result)")
+
+
+def _linear(kind):
+    fn = naive_laplacian if kind == "bilaplacian" else gradient_editing
+
+    def build(mesh, p):
+        _number(p, "gamma", 0.0)
+
+        def solve(handles, targets, init=None):
+            H, C = check_handles(mesh, handles, targets)
+            return _direct(mesh, fn(mesh, H, C, gamma=p["gamma"]), H, C)
+        return solve
+    return build
+
+
+def _arap(mesh, p):
+    _iterative(p)
+
+    def solve(handles, targets, init=None):
+        return arap(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
+                    tol=p["tol"], init=init, accelerate=_accelerate(p))
+    return solve
+
+
+def _libigl_arap(mesh, p):
+    _iterative(p)
+
+    def solve(handles, targets, init=None):
+        return libigl_arap(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
+                           tol=p["tol"], init=init)
+    return solve
+
+
+def _gle(mesh, p):
+    p["kernel"] = normalize(p["kernel"])
+    _number(p, "gamma", 0.0)
+    check_bool(p["null_space"], "method parameter 'null_space'")
+    kernel = make_kernel(mesh, p["kernel"])
+    state = {}
+
+    def solve(handles, targets, init=None):
+        H, C = check_handles(mesh, handles, targets)
+        key = H.tobytes()
+        if state.get("key") != key:  # frames with the same handles reuse the factored system
+            state["prob"], state["key"] = GLEProblem(kernel, H, p["gamma"], None, p["null_space"]), key
+        return _direct(mesh, mesh.V + state["prob"].solve(C - mesh.V[H]), H, C)
+    solve.state = {"kernel": kernel}
+    return solve
+
+
+def _arap_gle(mesh, p):
+    _iterative(p)
+    p["kernel"] = normalize(p["kernel"])
+    _number(p, "gamma", 0.0)
+    editor = Editor(mesh, make_kernel(mesh, p["kernel"]), energy=p["energy"], gamma=p["gamma"],
+                    accelerate=_accelerate(p))
+
+    def solve(handles, targets, init=None):
+        return editor.solve(handles, targets, iterations=p["iterations"], tol=p["tol"], init=init)
+    solve.state = {"editor": editor, "kernel": editor.kernel}
+    return solve
+
+
+_ITER = {"energy": "spokes_and_rims", "iterations": 100, "tol": 0.0}
+
+#: name → (build, defaults, description)
+BUILTIN = {
+    "naive-laplacian": (_linear("bilaplacian"), {"gamma": 0.0},
+                        "bi-Laplacian editing of the displacement (hard constraints when gamma = 0)"),
+    "gradient": (_linear("gradient"), {"gamma": 0.0}, "gradient (Poisson) editing of the displacement"),
+    "arap": (_arap, {**_ITER, "accelerate": "none"}, "classic ARAP, hard constraints"),
+    "libigl-arap": (_libigl_arap, dict(_ITER), "libigl's arap_solve (reference)"),
+    "gle": (_gle, {"kernel": {"type": "exact", "penalty": "bilaplacian"}, "gamma": 0.0, "null_space": True},
+            "Generalized Linear Editing with any kernel (paper §5-6)"),
+    "arap-gle": (_arap_gle, {"kernel": {"type": "exact", "penalty": "gradient"}, "gamma": 0.0,
+                             **_ITER, "accelerate": "none", "tol": 1e-6},
+                 "ARAP whose global step is GLE (the editor)"),
+}

@@ -1,0 +1,237 @@
+"""The editor: ARAP local/global iterations whose global step is GLE (NOTES.md §4).
+
+Each iteration
+
+1. fits the rotations ``R`` to the current positions (batched local step);
+2. reconstructs ``u(R)``, the minimiser of ``E(·, R)`` with no handles at all, from one
+   factorisation of the grounded cotangent matrix made once per mesh (``A u = b(R)``);
+3. spreads the handle residual ``D = C − u_H`` with the GLE system of NOTES.md §2:
+   ``U = u + K[:, H] a + N b``.
+
+With the exact gradient kernel and ``γ = 0`` this *is* classic ARAP; any other kernel
+(truncated eigenbasis with any penalties, bi-Laplacian, wavelets, ...) replaces the
+global step, and the iteration then minimises no single energy: the ARAP energy and the
+handle residual are traced at every iteration and a growing energy stops the run.
+
+Handle sets are cheap to change: a new set costs the block ``K[H, H]`` (for the exact
+gradient kernel with CHOLMOD: sparse forward solves along the elimination tree, no kernel
+column) and an l×l factorisation, never an n×n one (``editor.stats``). ``K[:, H]`` is
+computed once a handle set has run long enough to pay for it (:meth:`Editor._keep_columns`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import solvers.cholesky as _chol
+from solvers.local_global import local_global
+from solvers.threads import single_threaded_blas
+
+from .arap import initial_guess
+from .arap_energy import arap_energy
+from ..gle import GLEProblem
+from ..handles import check_handle_ids, check_handles, check_weights
+from ..validate import check_accelerate, check_gamma
+from ..mesh.poisson import poisson_solver
+from ..result import EditResult
+
+__all__ = ["Editor"]
+
+
+class Editor:
+    """Rotation-aware mesh editor with a GLE global step.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    kernel : kernel, optional
+        Any kernel of :mod:`arap_gle.kernels` (or a wavelet / ROI kernel); default
+        ``ExactKernel(mesh, "gradient")``, which makes the editor classic ARAP at γ = 0.
+    energy : {"spokes_and_rims", "spokes"}
+    gamma : float ≥ 0
+        Soft-constraint weight of the GLE step; 0 = hard constraints.
+    accelerate : None or "anderson"
+        Anderson acceleration of the local/global fixed point, energy-safeguarded.
+    null_space : bool
+        Augmented GLE system (default) or the paper's plain one.
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> ed = arap_gle.Editor(mesh)
+    >>> H = np.array([mesh.V[:, 2].argmin(), mesh.V[:, 2].argmax()])
+    >>> res = ed.solve(H, mesh.V[H] + [[0, 0, 0], [0, 0, 0.5]], iterations=20)
+    >>> bool(res.handle_residual < 1e-10), len(res.energies) == res.iterations
+    (True, True)
+    """
+
+    def __init__(self, mesh, kernel=None, energy="spokes_and_rims", gamma=0.0, accelerate=None,
+                 null_space=True):
+        if kernel is None:
+            from ..kernels.exact import ExactKernel
+            kernel = ExactKernel(mesh, "gradient")
+        if getattr(kernel, "n", mesh.n) != mesh.n:
+            raise ValueError(f"kernel is for {kernel.n} vertices, mesh has {mesh.n}")
+        gamma = check_gamma(gamma)
+        accelerate = check_accelerate(accelerate)
+        self.mesh, self.kernel, self.gamma = mesh, kernel, gamma
+        self.accelerate = accelerate
+        self.null_space = bool(null_space)
+        self.energy = arap_energy(mesh, energy)
+        before = _chol.FACTORIZATIONS["count"]
+        self.poisson = poisson_solver(mesh)
+        self._N = mesh.null_space
+        self._MN = mesh.mass[:, None] * self._N
+        self._problem = None
+        self._key = None
+        self._KH = None
+        self._fused = False
+        self._steps = 0
+        #: memory allowed for the kernel columns K[:, H] kept per handle set (bytes)
+        self.column_budget = 2**28
+        #: observable costs: handle sets seen, n×n factorisations made by this editor
+        self.stats = {"handle_sets": 0, "nxn_factorizations": _chol.FACTORIZATIONS["count"] - before,
+                      "gle_factorizations": 0}
+
+    # ---------------------------------------------------------------- handles
+    def reset(self):
+        """Forget the prepared handle set (and the kernel's kept columns, if it keeps any):
+        the next :meth:`solve` starts cold, as for a handle set never seen."""
+        self._problem, self._key, self._KH, self._fused, self._steps = None, None, None, False, 0
+        clear = getattr(self.kernel, "clear_columns", None)
+        if clear is not None:
+            clear()
+
+    def set_handles(self, handles, weights=None):
+        """Prepare the GLE system for a handle set (done by :meth:`solve` when needed)."""
+        H = check_handle_ids(handles, self.kernel.n)
+        w = check_weights(weights, H.size)
+        key = (H.tobytes(), w.tobytes())
+        if key == self._key:
+            return self._problem
+        before = _chol.FACTORIZATIONS["count"]
+        self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
+        self._KH, self._fused, self._steps = None, False, 0
+        self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
+        self.stats["handle_sets"] += 1
+        self.stats["gle_factorizations"] += 1
+        self._key = key
+        return self._problem
+
+    def _keep_columns(self):
+        """Keep ``K[:, H]`` once it pays for itself: exact kernels then apply it as one n×l
+        product instead of solves, and the gradient kernel fuses the reconstruction u(R)
+        with the correction (u_H = K[:, H]ᵀ b, U = K (b + Sᵀa) + N c: one solve per
+        iteration instead of two). Computing the columns costs l back-substitutions (l/3
+        iterations' worth of 3-column solves), so they are made right away only when they
+        are kept already, and otherwise after l/3 iterations on this handle set, which is
+        never more than twice the cheaper of the two choices (a new handle set and its
+        first iterations then need only ``K[H, H]``)."""
+        ker, H = self.kernel, self._problem.H
+        if self._KH is not None or not ker.solves:
+            return
+        if self.mesh.n * H.size * 8 > self.column_budget:
+            return
+        if ker.has_columns(H) or 3 * self._steps >= H.size:
+            self._KH = ker.columns(H)
+            self._fused = ker.gradient_inverse and self.null_space
+
+    # ------------------------------------------------------------------ steps
+    def reconstruct(self, R, like):
+        """``u(R)``: ``A u = b(R)``; its free translation (per component) is set to that of
+        ``like`` so that kernels without unpenalised constants see a stable frame."""
+        u = self.poisson.solve(self.energy.rhs(R), project=True)
+        return u + self._N @ (self._MN.T @ like)
+
+    def solve(self, handles, targets, iterations=100, tol=1e-6, init=None, weights=None) -> EditResult:
+        """Edit: move ``handles`` to ``targets``.
+
+        Parameters
+        ----------
+        handles : (l,) array_like of int
+        targets : (l, 3) array_like of float
+        iterations : int
+            Maximum local/global iterations.
+        tol : float
+            Stop when the relative change of the objective (ARAP energy, plus the
+            soft-constraint term when γ > 0) is at most ``tol``.
+        init : (n, 3), optional
+            Warm start (default rest pose); its handle rows are set to the targets.
+        weights : (l,), optional
+            Handle weights of the soft constraints.
+
+        Returns
+        -------
+        EditResult
+            ``energies`` (ARAP energy per iteration), ``residuals`` (handle residual per
+            iteration), ``converged`` and ``reason`` (also when the energy grew).
+        """
+        H, C = check_handles(self.mesh, handles, targets)
+        if int(iterations) < 0:
+            raise ValueError(f"iterations must be >= 0, got {iterations}")
+        prob = self.set_handles(H, weights)
+        w = prob.w
+        E = self.energy
+        U0 = initial_guess(self.mesh, H, C, init)
+        before = _chol.FACTORIZATIONS["count"]
+
+        N, MN, ps = self._N, self._MN, self.poisson
+
+        def global_(aux):
+            R, _, U = aux
+            self._keep_columns()
+            self._steps += 1
+            KH = self._KH
+            if self._fused:
+                b = E.rhs(R)
+                shift = MN.T @ U  # keep the current translation of every component
+                uH = KH.T @ b + N[H] @ shift
+                a, c = prob.coefficients(C - uH)
+                y = b.copy()
+                np.add.at(y, H, a)
+                return ps.solve(ps.project_rhs(y), project=True) + N @ (shift + c)
+            u = self.reconstruct(R, U)
+            if KH is not None:
+                a, c = prob.coefficients(C - u[H])
+                return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
+            if self.kernel.solves:
+                # exact kernel before its columns pay off: K[:, H] a by solves
+                a, c = prob.coefficients(C - u[H])
+                return u + self.kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
+            return u + prob.solve(C - u[H])
+
+        def local(U):
+            R, S = E.local(U)
+            return R, S, U
+
+        # The GLE step minimises E(U, R) + (c/γ) Σ w_i ‖U_i − C_i‖² for fixed R, where c is
+        # the energy's edge multiplicity (E = c·tr((U − u)ᵀA(U − u)) + const, NOTES.md §4).
+        penalty = (E.c / self.gamma) if self.gamma > 0 else 0.0
+
+        last = {}
+
+        def objective(U, aux):
+            e = E.value(U, aux[0], aux[1])
+            last["arap"] = e
+            if penalty:
+                e += penalty * float(np.sum(w[:, None] * (U[H] - C) ** 2))
+            return e
+
+        def monitor(U, aux):
+            # the loop evaluates the objective of this iterate just before; reuse its ARAP part
+            return (last["arap"], float(np.linalg.norm(U[H] - C, axis=1).max()))
+
+        with single_threaded_blas():
+            out = local_global(U0, local, global_, objective, iterations=int(iterations), tol=float(tol),
+                               accelerate=self.accelerate, monitor=monitor, stop_on_increase=True)
+        self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
+        U = out.x
+        energies = [m[0] for m in out.monitors]
+        residuals = [m[1] for m in out.monitors]
+        info = {"objective": out.energies}
+        if self.accelerate:
+            info["accepted_accelerated_steps"] = out.accepted
+        return EditResult(U=U, energies=energies,
+                          handle_residual=float(np.linalg.norm(U[H] - C, axis=1).max()),
+                          iterations=out.iterations, converged=out.converged, reason=out.reason,
+                          residuals=residuals, info=info)

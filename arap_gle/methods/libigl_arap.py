@@ -1,0 +1,64 @@
+"""libigl's ARAP (``igl.arap_precomputation`` / ``igl.arap_solve``) behind the calling
+convention of :func:`arap_gle.arap`: the reference baseline."""
+from __future__ import annotations
+
+import igl
+import numpy as np
+
+from .arap import initial_guess
+from .arap_energy import arap_energy
+from ..cache import array_key, memo
+from ..handles import check_handles
+from ..result import EditResult
+
+__all__ = ["libigl_arap", "libigl_arap_data"]
+
+_TYPES = {"spokes": "ARAP_ENERGY_TYPE_SPOKES", "spokes_and_rims": "ARAP_ENERGY_TYPE_SPOKES_AND_RIMS"}
+
+
+def libigl_arap_data(mesh, H, energy="spokes_and_rims"):
+    """A fresh ``igl.ARAPData`` precomputed for handle set ``H`` (one iteration per solve call)."""
+    if energy not in _TYPES:
+        raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {tuple(_TYPES)}")
+    data = igl.ARAPData()
+    data.energy = getattr(igl, _TYPES[energy])
+    data.max_iter = 1
+    # libigl wants int64 faces and a 1-D int32 b
+    igl.arap_precomputation(mesh.V, mesh.F.astype(np.int64), 3, np.ascontiguousarray(H, dtype=np.int32), data)
+    return data
+
+
+def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = 100,
+                tol: float = 0.0, init=None) -> EditResult:
+    """libigl's ARAP with the signature and result of :func:`arap_gle.arap`.
+
+    The energies are this project's :class:`~arap_gle.arap_energy.ArapEnergy` evaluated on
+    libigl's iterate after every iteration (libigl reports none). The precomputation is
+    kept on the mesh per (handle set, energy).
+    """
+    H, C = check_handles(mesh, handles, targets)
+    mesh.require_pinned(H, "libigl ARAP")
+    data = memo(mesh, ("libigl_arap", energy, array_key(H)), lambda: libigl_arap_data(mesh, H, energy))
+    E = arap_energy(mesh, energy)
+    U = initial_guess(mesh, H, C, init)  # libigl crashes on an empty initial guess
+    bc = np.ascontiguousarray(C)
+    energies = []
+    prev = E(U)
+    converged = False
+    reason = (f"iteration limit ({iterations}) reached" if tol > 0 else
+              f"ran the requested {iterations} iterations (tol = 0: no convergence test)")
+    k = 0
+    for k in range(1, iterations + 1):
+        U = np.asarray(igl.arap_solve(bc, data, U))
+        e = E(U)
+        energies.append(e)
+        if not np.isfinite(e):
+            reason = f"energy became non-finite at iteration {k}"
+            break
+        if abs(e - prev) <= tol * max(abs(prev), 1e-300):
+            converged, reason = True, f"relative energy change <= tol {tol:g} at iteration {k}"
+            break
+        prev = e
+    return EditResult(U=U, energies=energies,
+                      handle_residual=float(np.linalg.norm(U[H] - C, axis=1).max()),
+                      iterations=k if iterations else 0, converged=converged, reason=reason)

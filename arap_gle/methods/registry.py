@@ -1,0 +1,97 @@
+"""The editing methods by name, as scenes, studies, sweeps and the viewer use them.
+
+``make_solver(mesh, {"name": ..., parameters...})`` returns a :class:`Solver` whose
+``solve(handles, targets, init=None)`` gives an :class:`~arap_gle.result.EditResult`.
+Each method declares the parameters it accepts (``METHODS[name].keys``) and their
+defaults; new methods register themselves with :func:`register`. The built-in methods
+are defined in :mod:`arap_gle.methods.builders`.
+
+Examples
+--------
+>>> from arap_gle import shapes
+>>> from arap_gle.methods.registry import METHODS, make_solver
+>>> sorted(METHODS)[:3]
+['arap', 'arap-gle', 'gle']
+>>> mesh = shapes.icosphere(2)
+>>> s = make_solver(mesh, {"name": "arap", "iterations": 5})
+>>> s.params["iterations"], s.params["accelerate"]
+(5, 'none')
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..validate import suggest
+from . import builders
+
+__all__ = ["METHODS", "MethodSpec", "Solver", "make_solver", "register"]
+
+
+@dataclass
+class MethodSpec:
+    """A registered method: ``build(mesh, params) -> solve(handles, targets, init)``, its
+    parameters' defaults and a one-line description."""
+
+    name: str
+    build: object
+    defaults: dict = field(default_factory=dict)
+    doc: str = ""
+
+    @property
+    def keys(self) -> set:
+        return set(self.defaults) | {"name"}
+
+
+METHODS: dict[str, MethodSpec] = {}
+
+
+def register(name, build, defaults, doc=""):
+    """Register (or replace) the method ``name``."""
+    METHODS[name] = MethodSpec(name, build, dict(defaults), doc)
+
+
+class Solver:
+    """A method bound to a mesh and parameters; keeps what it precomputes between solves.
+
+    ``params`` holds the validated parameters with every default filled (what reports
+    show); ``state`` anything the method exposes (e.g. ``state["editor"]``)."""
+
+    def __init__(self, mesh, spec: MethodSpec, params: dict):
+        self.mesh, self.spec, self.params = mesh, spec, params
+        self._solve = spec.build(mesh, params)
+        self.state = dict(getattr(self._solve, "state", {}))
+
+    @property
+    def name(self):
+        return self.spec.name
+
+    def solve(self, handles, targets, init=None):
+        return self._solve(handles, targets, init)
+
+
+def make_solver(mesh, params: dict) -> Solver:
+    """Bind the method ``params["name"]`` with its parameters (defaults filled) to ``mesh``.
+
+    Raises
+    ------
+    ValueError
+        Unknown method name, unknown parameter (both with the nearest known one), or a
+        bad value.
+    """
+    params = dict(params)
+    name = params.pop("name", None)
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}{suggest(name, METHODS)}; "
+                         f"known methods: {', '.join(sorted(METHODS))}")
+    spec = METHODS[name]
+    unknown = set(params) - spec.keys
+    if unknown:
+        k = sorted(unknown)[0]
+        raise ValueError(f"unknown parameter {k!r} for method {name!r}{suggest(k, spec.keys)}; "
+                         f"accepted: {', '.join(sorted(spec.keys - {'name'}))}")
+    full = {"name": name, **spec.defaults, **params}
+    return Solver(mesh, spec, full)
+
+
+for _name, (_build, _defaults, _doc) in builders.BUILTIN.items():
+    register(_name, _build, _defaults, _doc)

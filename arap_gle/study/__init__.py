@@ -1,0 +1,1 @@
+"""Studies: the truncation study, method comparisons and the paper's figures."""

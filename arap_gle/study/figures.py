@@ -1,0 +1,382 @@
+"""The paper's diffusion wavelet figures (§7, Figs. 1–3), rendered headless, and the
+measurements that go with them.
+
+``arap-gle figure fig1|fig2|fig3|all [--out docs]`` writes ``fig1.png``, ``fig2.png``,
+``fig3.png``; ``arap-gle figure measure`` prints a markdown table
+(:func:`wavelet_measurements`).
+
+Every panel is GLE (:func:`~arap_gle.gle.gle_solve`) with a
+:class:`~arap_gle.wavelets.WaveletKernel` (``m = 12`` levels, penalties ``μ = 1/j^α``) or
+naive cotangent Laplacian editing (:func:`~arap_gle.linear.naive_laplacian`), under the
+constraints of the shipped scenes ``scenes/paper_fig*.toml``. Constraints are hard
+(``γ = 0``): the paper's figures show the handles on their targets (Fig. 2's band squeezed
+to exactly half its radius), and with the paper's literal penalties at α = 16 (``1/μ`` up
+to ``12^16 ≈ 2e17``) a γ of 1e-3, or even 1, gives the same result as 0 to ~1e-13; at
+α = 0 (``K = I``) γ = 1e-3 would only shorten the handle moves by 0.1%.
+
+Fig. 3 adds, next to the paper's ``m = 12``, the mesh operator with ``m`` chosen by the
+paper's own rule (build until ``V_m`` is one-dimensional), and a reference row with the
+constraints of Fig. 3b on the icosphere.
+
+Wavelet panels are red and Laplacian panels green, as in the paper; handle vertices are
+dark dots. Each wavelet panel is shown for both diffusion operators: the paper's
+point-cloud kNN operator and the mesh-native cotangent operator (NOTES.md §6).
+"""
+from __future__ import annotations
+
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..gle import gle_solve
+from ..kernels.wavelets import WaveletKernel
+from ..methods.linear import naive_laplacian
+from ..scene.data import shipped_scene
+from ..scene.loader import load_scene
+from ..tables import markdown_table
+from ..viewer.render import UP_DIRS, init_headless
+
+__all__ = ["figure1", "figure2", "figure3", "wavelet_measurements",
+           "fig1_area_fractions", "fig3_distances", "ALPHAS", "LEVELS", "GAMMA"]
+
+#: the α of the paper's Fig. 1
+ALPHAS = (0, 1, 2, 4, 8, 16)
+#: m, the number of wavelet levels (paper §7)
+LEVELS = 12
+#: α of Figs. 2 and 3
+ALPHA_23 = 16
+#: the GLE soft-constraint weight used in every panel (hard constraints)
+GAMMA = 0.0
+
+OPERATORS = ("pointcloud", "mesh")
+OPERATOR_LABEL = {"pointcloud": "point-cloud kNN\noperator (paper)",
+                  "mesh": "mesh operator\n(cotangent, M-orthonormal)"}
+_SHORT = {"pointcloud": "point cloud", "mesh": "mesh"}
+_RED = (0.86, 0.22, 0.20)
+_GREEN = (0.25, 0.68, 0.30)
+_HANDLE = (0.08, 0.10, 0.25)
+_PANEL = 600
+
+
+
+# --------------------------------------------------------------------------------------
+# scenes and edits
+# --------------------------------------------------------------------------------------
+def _scene(name):
+    return load_scene(shipped_scene(name))
+
+
+def _scene_on_icosphere(name, subdivisions=3):
+    """The scene ``name`` with its ``[mesh]`` table replaced by ``icosphere(subdivisions)``
+    (same handle selections and transforms, evaluated on the icosphere)."""
+    text = shipped_scene(name).read_text()
+    text, k = re.subn(r"\[mesh\][\s\S]*?(?=\n\[)",
+                      f'[mesh]\ngenerate = "icosphere"\nsubdivisions = {int(subdivisions)}\n', text,
+                      count=1)
+    if k != 1:
+        raise ValueError(f"{shipped_scene(name)}: no [mesh] table to replace")
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / f"{name}_icosphere.toml"
+        p.write_text(text)
+        return load_scene(p)
+
+
+def _constraints(scene):
+    H = scene.handles()
+    C = scene.targets(1.0)
+    return H, C
+
+
+def wavelet_edit(mesh, H, C, operator, alpha, levels=LEVELS, gamma=GAMMA, progress=True, **params):
+    """Positions after GLE with a wavelet kernel (``μ = 1/j^α``), handles ``H`` → ``C``."""
+    K = WaveletKernel(mesh, operator, levels=levels, penalty=("alpha", alpha), progress=progress,
+                      **params)
+    # at α = 16, K[H, H] spans ~17 orders of magnitude on the lon-lat sphere: GLEProblem
+    # then solves in coefficient space (handles met to ~1e-15)
+    return mesh.V + gle_solve(K, H, C - mesh.V[H], gamma=gamma)
+
+
+def laplacian_edit(mesh, H, C, gamma=GAMMA):
+    """Naive cotangent Laplacian editing (the paper's green comparison)."""
+    return naive_laplacian(mesh, H, C, gamma=gamma)
+
+
+# --------------------------------------------------------------------------------------
+# rendering
+# --------------------------------------------------------------------------------------
+def _polyscope(size):
+    ps = init_headless(size, size)  # one headless initialisation per process
+    ps.set_ground_plane_mode("none")
+    try:
+        ps.set_SSAA_factor(2)  # anti-aliased silhouettes and edges
+    except Exception:  # pragma: no cover - older polyscope
+        pass
+    return ps
+
+
+def _shot(ps, V, F, color, camera, points=None, point_radius=0.012, edges=True):
+    """One panel as an (h, w, 3) uint8 image."""
+    ps.remove_all_structures()
+    ps.register_surface_mesh("mesh", np.asarray(V, dtype=np.float64), np.asarray(F), color=color,
+                             smooth_shade=True, edge_width=0.5 if edges else 0.0,
+                             edge_color=(0.30, 0.18, 0.16) if color == _RED else (0.15, 0.30, 0.15))
+    if points is not None and len(points):
+        pc = ps.register_point_cloud("handles", np.asarray(points, dtype=np.float64))
+        pc.set_color(_HANDLE)
+        pc.set_radius(point_radius, relative=False)
+    ps.set_up_dir(UP_DIRS[camera.get("up", "z")])
+    ps.look_at(tuple(float(c) for c in camera["eye"]), tuple(float(c) for c in camera["target"]))
+    img = np.asarray(ps.screenshot_to_buffer(transparent_bg=False))
+    ps.remove_all_structures()
+    return img[..., :3].copy()
+
+
+def _crop_common(panels, margin=10):
+    """Crop every panel to the union of the non-background pixels of all of them."""
+    imgs = [img for r in panels for img in r if img is not None]
+    bg = imgs[0][0, 0].astype(int)
+    mask = np.zeros(imgs[0].shape[:2], bool)
+    for img in imgs:
+        mask |= np.abs(img.astype(int) - bg).sum(axis=-1) > 12
+    if not mask.any():
+        return panels
+    ys, xs = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    y0, y1 = max(ys[0] - margin, 0), min(ys[-1] + margin + 1, mask.shape[0])
+    x0, x1 = max(xs[0] - margin, 0), min(xs[-1] + margin + 1, mask.shape[1])
+    return [[None if img is None else img[y0:y1, x0:x1] for img in r] for r in panels]
+
+
+def _tile(panels, titles, row_labels, path, suptitle, col_titles_only=False):
+    """Tile ``panels[r][c]`` (images or None) with matplotlib and write ``path``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    panels = _crop_common(panels)
+    rows, cols = len(panels), max(len(r) for r in panels)
+    h, w = next(img.shape[:2] for r in panels for img in r if img is not None)
+    lines = max(1 + str(t).count("\n") for r in titles for t in r if t)
+    pw = 2.35                          # panel width, inches
+    th = 0.04 + 0.15 * lines           # title height per row
+    ph = pw * h / w + th
+    W, Ht = pw * cols + 0.5, ph * rows + 0.35
+    fig = Figure(figsize=(W, Ht), dpi=min(200.0, 2400.0 / W))
+    FigureCanvasAgg(fig)
+    gs = fig.add_gridspec(rows, cols, left=0.48 / W, right=0.998, top=1 - (0.3 + th) / Ht, bottom=0.005, wspace=0.03, hspace=th / (ph - th))
+    for r in range(rows):
+        for c in range(cols):
+            ax = fig.add_subplot(gs[r, c])
+            ax.set_xticks([])
+            ax.set_yticks([])
+            for s in ax.spines.values():
+                s.set_visible(False)
+            img = panels[r][c] if c < len(panels[r]) else None
+            if img is None:
+                ax.set_axis_off()
+                continue
+            ax.imshow(img)
+            t = titles[r][c]
+            if t:
+                ax.set_title(t, fontsize=8.5, pad=2)
+            if c == 0 and row_labels[r]:
+                ax.set_ylabel(row_labels[r], fontsize=8.5)
+    fig.suptitle(suptitle, fontsize=10)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+# --------------------------------------------------------------------------------------
+# the figures
+# --------------------------------------------------------------------------------------
+def figure1(out="docs", size=_PANEL):
+    """Paper Fig. 1: icosphere (642 vertices), south pole fixed, north pole raised by 1.
+
+    Rows: the two operators; columns: α = 0, 1, 2, 4, 8, 16 (m = 12) and, last, naive
+    cotangent Laplacian editing (green, the same in both rows).
+    """
+    s = _scene("paper_fig1")
+    mesh, (H, C) = s.mesh, _constraints(s)
+    cam = dict(s.camera or {})
+    ps = _polyscope(size)
+    lap = _shot(ps, laplacian_edit(mesh, H, C), mesh.F, _GREEN, cam, C, 0.04)
+    panels, titles, labels = [], [], []
+    for op in OPERATORS:
+        row, trow = [], []
+        for a in ALPHAS:
+            U = wavelet_edit(mesh, H, C, op, a)
+            row.append(_shot(ps, U, mesh.F, _RED, cam, C, 0.04))
+            trow.append(f"α = {a}")
+        row.append(lap)
+        trow.append("Laplacian editing")
+        panels.append(row)
+        titles.append(trow)
+        labels.append(OPERATOR_LABEL[op])
+    return _tile(panels, titles, labels, Path(out) / "fig1.png",
+                 f"Fig. 1: diffusion wavelet GLE (red; m = {LEVELS}, μ = 1/j^α, γ = 0) vs naive "
+                 f"Laplacian editing (green). Icosphere n = {mesh.n}: south pole fixed, north pole +1 in z")
+
+
+def figure2(out="docs", size=_PANEL):
+    """Paper Fig. 2: icosphere, band ``|z| < 0.1`` squeezed to half its radius, caps
+    ``|z| > 0.7`` fixed; m = 12, α = 16, both operators, and Laplacian editing."""
+    s = _scene("paper_fig2")
+    mesh, (H, C) = s.mesh, _constraints(s)
+    cam = dict(s.camera or {})
+    ps = _polyscope(size)
+    row, trow = [], []
+    for op in OPERATORS:
+        row.append(_shot(ps, wavelet_edit(mesh, H, C, op, ALPHA_23), mesh.F, _RED, cam, C))
+        trow.append(f"wavelets, {_SHORT[op]} operator")
+    row.append(_shot(ps, laplacian_edit(mesh, H, C), mesh.F, _GREEN, cam, C))
+    trow.append("Laplacian editing")
+    return _tile([row], [trow], [f"icosphere, n = {mesh.n}"], Path(out) / "fig2.png",
+                 f"Fig. 2: |z| < 0.1 squeezed (x, y → x/2, y/2), |z| > 0.7 fixed; "
+                 f"m = {LEVELS}, α = {ALPHA_23}, γ = 0")
+
+
+def figure3(out="docs", size=_PANEL):
+    """Paper Fig. 3: the longitude–latitude sphere (642 vertices). Row a): the constraints
+    of Fig. 2; row b): the squeezed circle through the poles (``|x| < 0.1``, caps
+    ``|x| > 0.7``); a last row shows b) on the icosphere for reference. Columns: the two
+    operators with m = 12 and α = 16; the mesh operator once more with the paper's rule for
+    m instead of its number (build until ``V_m`` is one-dimensional: 17 levels on this
+    sphere, whose tiny polar triangles make ``τ = 1/λ_max`` small, so that 12 levels stop
+    at too fine a scale); and Laplacian editing."""
+    rows = [("a) lon-lat sphere", _scene("paper_fig3a")),
+            ("b) lon-lat sphere", _scene("paper_fig3b")),
+            ("b) on the icosphere (reference)", _scene_on_icosphere("paper_fig3b"))]
+    ps = _polyscope(size)
+    panels, titles, labels = [], [], []
+    for label, s in rows:
+        mesh, (H, C) = s.mesh, _constraints(s)
+        cam = dict(s.camera or {})
+        row, trow = [], []
+        for op, levels in (("pointcloud", LEVELS), ("mesh", LEVELS), ("mesh", None)):
+            U = wavelet_edit(mesh, H, C, op, ALPHA_23, levels=levels)
+            row.append(_shot(ps, U, mesh.F, _RED, cam, C))
+            m = _n_levels(mesh, op, levels)
+            trow.append(f"wavelets, {_SHORT[op]} op., m = {m}"
+                        + ("" if levels else "\n(until dim V_m = 1)"))
+        row.append(_shot(ps, laplacian_edit(mesh, H, C), mesh.F, _GREEN, cam, C))
+        trow.append("Laplacian editing")
+        panels.append(row)
+        titles.append(trow)
+        labels.append(f"{label}, n = {mesh.n}")
+    return _tile(panels, titles, labels, Path(out) / "fig3.png",
+                 f"Fig. 3: non-uniform (longitude-latitude) sampling; α = {ALPHA_23}, γ = 0")
+
+
+def _n_levels(mesh, operator, levels, **params):
+    return WaveletKernel(mesh, operator, levels=levels, penalty=("alpha", 1), progress=False,
+                         **params).n_levels
+
+
+# --------------------------------------------------------------------------------------
+# measurements
+# --------------------------------------------------------------------------------------
+def fig1_area_fractions(alphas=ALPHAS, threshold=0.01, levels=LEVELS, progress=True):
+    """Fig. 1: the fraction of the sphere's area (Voronoi mass) whose displacement exceeds
+    ``threshold`` × the handle displacement (1), per operator and α, and for Laplacian
+    editing. Returns ``{("pointcloud", α): frac, ("mesh", α): frac, ("laplacian", None): frac}``."""
+    s = _scene("paper_fig1")
+    mesh, (H, C) = s.mesh, _constraints(s)
+    d = float(np.linalg.norm(C - mesh.V[H], axis=1).max())
+    area = mesh.mass.sum()
+
+    def frac(U):
+        return float(mesh.mass[np.linalg.norm(U - mesh.V, axis=1) > threshold * d].sum() / area)
+
+    out = {}
+    for op in OPERATORS:
+        for a in alphas:
+            out[(op, a)] = frac(wavelet_edit(mesh, H, C, op, a, levels=levels, progress=progress))
+    out[("laplacian", None)] = frac(laplacian_edit(mesh, H, C))
+    return out
+
+
+def _surface_distance(U1, F1, U2, F2):
+    """Symmetrised mean (and max) distance between two surfaces: the mean over the
+    vertices of each of the distance to the other surface, averaged over both ways."""
+    import igl
+
+    a = np.sqrt(np.maximum(igl.point_mesh_squared_distance(U1, U2, np.asarray(F2))[0], 0))
+    b = np.sqrt(np.maximum(igl.point_mesh_squared_distance(U2, U1, np.asarray(F1))[0], 0))
+    return 0.5 * (float(a.mean()) + float(b.mean())), max(float(a.max()), float(b.max()))
+
+
+def fig3_distances(progress=True):
+    """Fig. 3: distance between the deformed longitude–latitude sphere and the deformed
+    icosphere under the same constraints (a: the Fig. 2 constraints, b: the circle through
+    the poles), per method. Returns ``{(case, method): (mean, max, levels)}`` where
+    ``levels`` is ``(m on the lon-lat sphere, m on the icosphere)`` (``None`` for the
+    non-wavelet rows).
+
+    Methods: ``rest`` (the undeformed spheres: the discretisation floor), ``laplacian``;
+    wavelets with ``m = 12`` and with ``m`` chosen by the paper's rule (build until ``V_m``
+    is one-dimensional, ``levels=None``), for the point-cloud operator, the mesh operator
+    with its default ``τ = 1/λ_max`` per mesh, and the mesh operator with one ``τ`` for
+    both meshes (the smaller default, the lon-lat sphere's: its tiny polar triangles make
+    its ``λ_max`` ~16 times the icosphere's, which shifts every level by about 4).
+    """
+    from ..kernels.diffusion import default_tau
+
+    cases = {"a": (_scene("paper_fig3a"), _scene("paper_fig2")),
+             "b": (_scene("paper_fig3b"), _scene_on_icosphere("paper_fig3b"))}
+    out = {}
+    for case, (uv, ico) in cases.items():
+        tau = min(default_tau(uv.mesh), default_tau(ico.mesh))
+        for name in ("rest", "laplacian"):
+            edit = (lambda s: s.mesh.V) if name == "rest" else \
+                (lambda s: laplacian_edit(s.mesh, *_constraints(s)))
+            out[(case, name)] = _surface_distance(edit(uv), uv.mesh.F, edit(ico), ico.mesh.F) + (None,)
+        for name, op, params in (("pointcloud", "pointcloud", {}), ("mesh", "mesh", {}),
+                                 ("mesh, common τ", "mesh", {"tau": tau})):
+            for levels in (LEVELS, None):
+                def edit(s):
+                    return wavelet_edit(s.mesh, *_constraints(s), op, ALPHA_23, levels=levels,
+                                        progress=progress, **params)
+                m = tuple(_n_levels(s.mesh, op, levels, **params) for s in (uv, ico))
+                out[(case, name, levels)] = _surface_distance(edit(uv), uv.mesh.F, edit(ico),
+                                                              ico.mesh.F) + (m,)
+    return out
+
+
+def wavelet_measurements(print_table=True, progress=True) -> str:
+    """Both measurements as markdown tables (printed unless ``print_table`` is False)."""
+    fr = fig1_area_fractions(progress=progress)
+    alpha_cols = [(f"a{a}", f"α = {a}", "{:.3f}") for a in ALPHAS]
+    rows1 = [{"method": f"wavelets, {_SHORT[op]} operator", **{f"a{a}": fr[(op, a)] for a in ALPHAS}}
+             for op in OPERATORS]
+    rows1.append({"method": "naive Laplacian editing (no α)",
+                  **{f"a{a}": fr[("laplacian", None)] for a in ALPHAS}})
+    dist = fig3_distances(progress=progress)
+    keys = [("rest", "undeformed spheres (floor)"), ("laplacian", "naive Laplacian editing")]
+    for key, label in (("pointcloud", "wavelets, point-cloud operator"),
+                       ("mesh", "wavelets, mesh operator, τ = 1/λ_max per mesh"),
+                       ("mesh, common τ", "wavelets, mesh operator, common τ")):
+        keys += [((key, LEVELS), f"{label}, m = {LEVELS}"),
+                 ((key, None), f"{label}, m: until dim V_m = 1")]
+    rows3 = []
+    for key, label in keys:
+        k = key if isinstance(key, tuple) else (key,)
+        (am, ax, ma), (bm, bx, mb) = dist[("a",) + k], dist[("b",) + k]
+        ms = "–" if ma is None else (f"{ma[0]}, {ma[1]}" if ma == mb else f"a: {ma}, b: {mb}")
+        rows3.append({"method": label, "m": ms, "am": am, "ax": ax, "bm": bm, "bx": bx})
+    f4 = "{:.4f}"
+    table = "\n".join([
+        f"### Fig. 1: area fraction moving by more than 1% of the handle displacement "
+        f"(icosphere n = 642, m = {LEVELS}, γ = 0)", "",
+        markdown_table(rows1, [("method", "method")] + alpha_cols), "",
+        f"### Fig. 3: distance between the deformed lon-lat sphere and the deformed "
+        f"icosphere, same constraints (α = {ALPHA_23}, γ = 0; unit spheres, n = 642 each)", "",
+        markdown_table(rows3, [("method", "method"), ("m", "m (lon-lat, ico)"), ("am", "a) mean", f4),
+                               ("ax", "a) max", f4), ("bm", "b) mean", f4), ("bx", "b) max", f4)]), "",
+        "mean: average over both meshes' vertices of the distance to the other deformed "
+        "surface (symmetrised); max: the larger one-sided Hausdorff distance."])
+    if print_table:
+        print(table)
+    return table

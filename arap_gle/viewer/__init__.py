@@ -1,0 +1,1 @@
+"""Polyscope: headless screenshots of frames (:mod:`arap_gle.viewer.render`)."""
