@@ -7,39 +7,84 @@ and solves 3 right-hand sides in 10.6 ms, CHOLMOD 0.48 s / 25.8 ms, SuperLU 30 s
 at 164k cholespy 3.3 s / 103 ms, CHOLMOD 2.7 s / 104 ms. Back-substitution is the hot
 path (every ARAP iteration), and cholespy installs from a wheel everywhere, so it comes
 first; CHOLMOD is used when asked for (``backend="cholmod"``); SuperLU is the last resort.
+Which backends are usable is decided in :mod:`solvers.backends`.
+
+Every n×n factorisation is counted (:func:`count_factorizations`, and the older
+:data:`FACTORIZATIONS`), so that tests can check an operation reuses one.
 """
 from __future__ import annotations
+
+import contextlib
+import threading
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["Factor", "cholesky", "available_backends", "FactorizationError"]
+from .backends import available_backends, has_cholmod
 
-#: Counts every factorisation made in this process, by backend; tests read it to check
-#: that an operation reuses a factorisation instead of making a new one.
+__all__ = ["Factor", "cholesky", "available_backends", "FactorizationError",
+           "count_factorizations", "note_factorization", "FactorizationCount"]
+
+#: Counts every n×n factorisation made in this process; tests read it to check that an
+#: operation reuses a factorisation instead of making a new one. Kept for the callers
+#: that read it; new code uses :func:`count_factorizations`.
 FACTORIZATIONS = {"count": 0}
+
+_LOCK = threading.Lock()
+_OPEN = []  # the counters of the count_factorizations blocks now open
 
 
 class FactorizationError(ValueError):
     """The matrix is not (numerically) symmetric positive definite."""
 
 
-def available_backends() -> list[str]:
-    """Names of the backends importable here, fastest first."""
-    out = []
+class FactorizationCount:
+    """Number of n×n factorisations made while a :func:`count_factorizations` block was
+    open (any thread); ``.count``, or the object itself as an int."""
+
+    def __init__(self):
+        self.count = 0
+
+    def __int__(self):
+        return self.count
+
+    __index__ = __int__
+
+    def __repr__(self):
+        return f"FactorizationCount({self.count})"
+
+
+@contextlib.contextmanager
+def count_factorizations():
+    """Count the n×n factorisations (:class:`Factor`, :class:`solvers.triangular.
+    LowerCholesky`) made inside the block; blocks may be nested.
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> with count_factorizations() as c:
+    ...     f = cholesky(sp.identity(3, format="csc"))
+    >>> c.count
+    1
+    """
+    c = FactorizationCount()
+    with _LOCK:
+        _OPEN.append(c)
     try:
-        import cholespy  # noqa: F401
-        out.append("cholespy")
-    except Exception:
-        pass
-    try:
-        import sksparse.cholmod  # noqa: F401
-        out.append("cholmod")
-    except Exception:
-        pass
-    out.append("superlu")
-    return out
+        yield c
+    finally:
+        with _LOCK:
+            _OPEN.remove(c)
+
+
+def note_factorization():
+    """Record one n×n factorisation (in :data:`FACTORIZATIONS` and in every open
+    :func:`count_factorizations` block); called by whoever factors."""
+    with _LOCK:
+        FACTORIZATIONS["count"] += 1
+        for c in _OPEN:
+            c.count += 1
 
 
 class Factor:
@@ -52,8 +97,11 @@ class Factor:
             raise ValueError(f"matrix must be square, got {Q.shape}")
         self.n = Q.shape[0]
         self.backend = backend or available_backends()[0]
-        FACTORIZATIONS["count"] += 1
+        note_factorization()
         if self.backend == "cholmod":
+            if not has_cholmod():
+                raise ImportError("backend 'cholmod' needs scikit-sparse (CHOLMOD), which is "
+                                  "not installed or hidden by ARAP_GLE_NO_CHOLMOD")
             from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky as _chol
             try:
                 self._f = _chol(Q)
