@@ -24,7 +24,8 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.eigen import _blas_threads, smallest_eigenpairs
+from solvers.eigen import smallest_eigenpairs
+from solvers.threads import blas_threads
 
 _SUBDIV = {10 * 4 ** s + 2: s for s in range(0, 9)}  # icosphere vertex counts
 
@@ -116,7 +117,7 @@ def bench_eigen(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh"
             run = {"eigsh": _run_eigsh, "igl": _run_igl}[peer]
             pbest, pout = np.inf, None
             for _ in range(repeats):
-                with _blas_threads(peer_blas_threads):
+                with blas_threads(peer_blas_threads):
                     t = time.perf_counter()
                     pout = run(A, M, k)
                     pbest = min(pbest, time.perf_counter() - t)

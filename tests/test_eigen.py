@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,8 @@ from scipy.sparse.linalg import eigsh
 igl = pytest.importorskip("igl")
 trimesh = pytest.importorskip("trimesh")
 
-from solvers.eigen import _blas_threads, smallest_eigenpairs  # noqa: E402
+from solvers.eigen import smallest_eigenpairs  # noqa: E402
+from solvers.threads import blas_threads  # noqa: E402
 
 MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
@@ -56,14 +56,14 @@ def max_planck():
 
 
 def _lam_max(A, M):
-    with _blas_threads(1):  # multithreaded BLAS crawls on shared cores
+    with blas_threads(1):  # multithreaded BLAS crawls on shared cores
         return float(eigsh(A, k=1, M=M, which="LA", return_eigenvectors=False, tol=1e-6)[0])
 
 
 def _reference(A, M, r):
     """eigsh shift-invert with eigenvectors (the eigenvalues returned without
     eigenvectors are noticeably less accurate)."""
-    with _blas_threads(1):
+    with blas_threads(1):
         lam, _ = eigsh(A, k=r, M=M, sigma=-1e-8, which="LM")
     return np.sort(lam)
 
@@ -183,8 +183,7 @@ def test_bands_match_eigsh_max_planck(max_planck):
 
 def test_bands_without_cholmod(ico2562, monkeypatch):
     """The SuperLU fallback (no scikit-sparse) gives the same eigenvalues."""
-    monkeypatch.setitem(sys.modules, "sksparse", None)
-    monkeypatch.setitem(sys.modules, "sksparse.cholmod", None)
+    monkeypatch.setenv("ARAP_GLE_NO_CHOLMOD", "1")
     A, M = ico2562
     r = 50
     info = {}
