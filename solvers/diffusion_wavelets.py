@@ -71,11 +71,14 @@ import scipy.sparse as sp
 
 __all__ = ["WaveletTree", "diffusion_wavelets", "localize_basis"]
 
-_SYMMETRY_TOL = 1e-10
-_SPECTRUM_TOL = 1e-8
+# shared with solvers.diffusion_wavelets_sparse, which checks T the same way
+#: max |T − Tᵀ| accepted, relative to max |T|
+SYMMETRY_TOL = 1e-10
+#: tolerance of the checks on the bounds of the spectrum of T
+SPECTRUM_TOL = 1e-8
 # After 2^127 squarings every |λ| <= 1 - 1e-16 is far below any precision: a hard cap that
 # the stopping rule below always reaches first.
-_LEVEL_CAP = 128
+LEVEL_CAP = 128
 
 
 # --------------------------------------------------------------------------------------
@@ -110,7 +113,7 @@ def _dense_symmetric(T) -> np.ndarray:
         raise ValueError("T has non-finite entries")
     scale = max(float(np.max(np.abs(A))), 1e-300)
     asym = float(np.max(np.abs(A - A.T)))
-    if asym > _SYMMETRY_TOL * scale:
+    if asym > SYMMETRY_TOL * scale:
         raise ValueError(
             f"T must be symmetric (max |T - T^T| = {asym:.3g}); symmetrise a random walk "
             "D^-1 W as D^-1/2 W D^-1/2 first")
@@ -361,7 +364,7 @@ def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None
     n = A.shape[0]
     lam, Q = _eigh(A)
     del A
-    if lam[-1] > 1.0 + _SPECTRUM_TOL or lam[0] < -1.0 - _SPECTRUM_TOL:
+    if lam[-1] > 1.0 + SPECTRUM_TOL or lam[0] < -1.0 - SPECTRUM_TOL:
         raise ValueError(f"the spectrum of T must lie in [0, 1]; found "
                          f"[{lam[0]:.6g}, {lam[-1]:.6g}]")
     a = np.minimum(np.abs(lam), 1.0)
@@ -374,7 +377,7 @@ def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None
     p = a.copy()
     killed_sets: list[np.ndarray] = []
     j = 0
-    cap = _LEVEL_CAP if max_levels is None else min(max_levels, _LEVEL_CAP)
+    cap = LEVEL_CAP if max_levels is None else min(max_levels, LEVEL_CAP)
     while j < cap:
         keep = p > eps
         if not keep.any():

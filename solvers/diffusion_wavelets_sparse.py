@@ -22,7 +22,8 @@ equivalently ``K = w_1 I + Σ_j (w_{j+1} − w_j) P_{V_j}``). This module builds
 that needs, with sparse factorisations and sparse products only:
 
 1. **Levels** (exact). ``dim V_j = #{λ > θ_j}`` is the inertia of ``T − θ_j I``: one sparse
-   LDLᵀ (CHOLMOD, simplicial, one symbolic analysis for all levels) per level, Sylvester's
+   LDLᵀ (:class:`solvers.ldlt.ShiftedLDLT`: CHOLMOD, simplicial, one symbolic analysis for
+   all levels; SuperLU without pivoting where CHOLMOD is absent) per level, Sylvester's
    law of inertia. The stopping rules are the dense construction's: ``V_m`` holds the
    numerical multiplicity of the eigenvalue 1 (``#{λ > 1 − ε}``, one per connected
    component), ``max_levels``, or the level before one that would keep nothing. So level
@@ -31,7 +32,7 @@ that needs, with sparse factorisations and sparse products only:
 2. **Coarse and finest levels** (exact). The top ``dim V_{j1}`` eigenpairs (the coarse,
    smooth levels, ``dim V_{j1} <= deflate_max``) and the bottom ``#{λ <= θ_{j0}}``
    eigenpairs (the finest levels, when few) are computed by shift-invert Lanczos
-   (``eigsh`` with a CHOLMOD factor of ``σI − T``, ``σ`` outside the spectrum). They are
+   (``eigsh`` with the same LDLᵀ of ``T − σI``, ``σ`` outside the spectrum). They are
    the small levels with the narrowest bands (near λ = 1 the thresholds crowd: ``1 − θ_j
    ≈ 2^{1-j} ln(1/ε)``), which no low-degree polynomial resolves; on them ``g`` is exact.
 3. **The bulk levels** (approximate, converging). On the complement of those eigenvectors
@@ -94,7 +95,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .diffusion_wavelets import _LEVEL_CAP, _SPECTRUM_TOL, _SYMMETRY_TOL, check_construction_args
+from .diffusion_wavelets import LEVEL_CAP, SPECTRUM_TOL, SYMMETRY_TOL, check_construction_args
+from .ldlt import ShiftedLDLT, SingularShift
 
 __all__ = ["SparseWaveletTree", "diffusion_wavelets_sparse", "spectral_counts", "jackson_step_series"]
 
@@ -121,7 +123,7 @@ def _check_T(T) -> sp.csc_matrix:
     scale = max(float(np.max(np.abs(T.data))) if T.nnz else 0.0, 1e-300)
     D = (T - T.T).tocsc()
     asym = float(np.max(np.abs(D.data))) if D.nnz else 0.0
-    if asym > _SYMMETRY_TOL * scale:
+    if asym > SYMMETRY_TOL * scale:
         raise ValueError(
             f"T must be symmetric (max |T - T^T| = {asym:.3g}); symmetrise a random walk "
             "D^-1 W as D^-1/2 W D^-1/2 first")
@@ -131,41 +133,35 @@ def _check_T(T) -> sp.csc_matrix:
 
 
 class _Inertia:
-    """``#{λ(T) > θ}`` by the inertia of ``T − θI`` (sparse LDLᵀ, one symbolic analysis)."""
+    """``#{λ(T) > θ}`` by the inertia of ``T − θI`` (:class:`solvers.ldlt.ShiftedLDLT`: one
+    symbolic analysis for all thresholds), and solves with ``T − σI``."""
 
     def __init__(self, T: sp.csc_matrix):
         self.T = T
         self.n = T.shape[0]
         self.calls = 0
-        try:
-            from sksparse.cholmod import analyze
-        except ImportError:  # pragma: no cover - no CHOLMOD: dense eigenvalues, small n only
-            if self.n > 4000:
-                raise RuntimeError("the sparse wavelet construction needs scikit-sparse "
-                                   "(CHOLMOD) above 4000 vertices") from None
-            self._lam = np.linalg.eigvalsh(T.toarray())
-            self._f = None
-        else:
-            self._f = analyze(T, mode="simplicial", ordering_method="best" if self.n > 20000 else "default")
-            self._lam = None
+        self._ldlt = ShiftedLDLT(T, orderings=("best" if self.n > 20000 else "default",))
 
     def count_above(self, theta: float) -> int:
         self.calls += 1
-        if self._f is None:  # pragma: no cover
-            return int(np.count_nonzero(self._lam > theta))
-        F = self._f.cholesky(self.T, beta=-float(theta))
-        D = F.D()
-        if not np.all(np.isfinite(D)) or np.any(D == 0):
+        try:
+            D = self._ldlt.factorize(theta)[0]
+        except SingularShift:  # a zero pivot stopped the factorisation
+            D = None
+        if D is None or not np.all(np.isfinite(D)) or np.any(D == 0):
             # θ is (numerically) an eigenvalue or the factorisation broke down: nudge it
-            F = self._f.cholesky(self.T, beta=-float(theta) * (1 + 1e-12) - 1e-15)
-            D = F.D()
+            nudged = theta * (1 + 1e-12) + 1e-15
+            try:
+                D = self._ldlt.factorize(nudged)[0]
+            except SingularShift as e:
+                raise RuntimeError(f"no LDLᵀ of T − θI near θ = {theta!r}: {e}") from None
+        # no zero pivot: the positive ones are the eigenvalues above θ
         return int(np.count_nonzero(D > 0))
 
-    def factor(self, beta: float):
-        """CHOLMOD factor of ``T + beta I`` (beta making it definite), or None."""
-        if self._f is None:  # pragma: no cover
-            return None
-        return self._f.cholesky(self.T, beta=float(beta))
+    def solver(self, sigma: float):
+        """``solve(b) = (T − σI)^{-1} b``, for ``σ`` outside the spectrum (``T − σI``
+        definite: stable without pivoting)."""
+        return self._ldlt.factorize(sigma)[1]
 
 
 def spectral_counts(T, thresholds) -> list[int]:
@@ -192,7 +188,7 @@ def jackson_step_series(degree: int, x0s, jumps, base: float) -> np.ndarray:
 
 def _eigs_beyond(T, inertia, r, side, lo, hi):
     """The ``r`` eigenpairs of ``T`` at the top (side=+1) or the bottom (side=-1) of its
-    spectrum, by shift-invert Lanczos with a CHOLMOD factor; (λ ascending, X)."""
+    spectrum, by shift-invert Lanczos with a sparse LDLᵀ factor; (λ ascending, X)."""
     n = T.shape[0]
     if r == 0:
         return np.zeros(0), np.zeros((n, 0))
@@ -202,13 +198,9 @@ def _eigs_beyond(T, inertia, r, side, lo, hi):
         return lam[sel], X[:, sel]
     span = max(hi - lo, 1e-3)
     sigma = hi + 1e-3 * span if side > 0 else lo - 1e-3 * span
-    F = inertia.factor(-sigma)  # T − σI
-    if F is None:  # pragma: no cover
-        op = spla.factorized(sp.csc_matrix(T - sigma * sp.identity(n)))
-        OPinv = spla.LinearOperator((n, n), matvec=op, dtype=np.float64)
-    else:
-        # T − σI: negative definite (top) or positive definite (bottom); CHOLMOD's LDLᵀ is fine
-        OPinv = spla.LinearOperator((n, n), matvec=lambda b: F(b), dtype=np.float64)
+    # T − σI: negative definite (top) or positive definite (bottom); LDLᵀ without pivoting is fine
+    solve = inertia.solver(sigma)
+    OPinv = spla.LinearOperator((n, n), matvec=lambda b: solve(b), dtype=np.float64)
     ncv = min(n - 1, max(2 * r + 1, r + 32))
     lam, X = spla.eigsh(T, k=r, sigma=sigma, which="LM", OPinv=OPinv, ncv=ncv, tol=1e-12,
                         maxiter=50 * n)
@@ -493,14 +485,14 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
     T = _check_T(T)
     n = T.shape[0]
     inertia = _Inertia(T)
-    if inertia.count_above(1.0 + _SPECTRUM_TOL) > 0 or inertia.count_above(-_SPECTRUM_TOL) < n:
+    if inertia.count_above(1.0 + SPECTRUM_TOL) > 0 or inertia.count_above(-SPECTRUM_TOL) < n:
         raise ValueError("the spectrum of T must lie in [0, 1] (checked by the inertia of "
                          "T - I and T)")
     n_top = inertia.count_above(1.0 - eps)
     t_check = time.perf_counter() - t0
 
     # ---- levels: dim V_j = #{λ > θ_j}
-    cap = _LEVEL_CAP if max_levels is None else min(max_levels, _LEVEL_CAP)
+    cap = LEVEL_CAP if max_levels is None else min(max_levels, LEVEL_CAP)
     vdims = [n]
     thresholds = []
     j = 0
@@ -553,7 +545,7 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
     for jj in range(1, m + 1):
         if vdims[jj] == n:
             lb = thresholds[jj - 1]
-    interval = (lb, 1.0 + _SPECTRUM_TOL)
+    interval = (lb, 1.0 + SPECTRUM_TOL)
     edges = (lo, hi)
     t_eigs = time.perf_counter() - t0 - t_check - t_levels
     if stats is not None:
