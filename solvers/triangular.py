@@ -9,8 +9,11 @@ elimination tree of ``L`` (Gilbert's reach: the path from that row to the root),
 instead of ``nnz(L)`` — for a 2-D mesh of 164k vertices ~0.8M multiply-adds against 9.7M
 (measured: path of ~1600 of the 164k columns). Gram blocks of the inverse are then products
 of these sparse vectors: ``(Q^{-1})_{HH} = (L^{-1} P E_H)ᵀ (L^{-1} P E_H)``, with no full
-back-substitution at all. Needs CHOLMOD (scikit-sparse) for ``L``; :func:`lower_cholesky`
-returns ``None`` without it.
+back-substitution at all.
+
+:class:`LowerFactor` does this for any lower-triangular CSC factor ``L`` with its
+permutation; :class:`LowerCholesky` gets them from CHOLMOD (scikit-sparse), and
+:func:`lower_cholesky` returns ``None`` without it.
 """
 from __future__ import annotations
 
@@ -18,9 +21,10 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-from .cholesky import FACTORIZATIONS, FactorizationError
+from .backends import has_cholmod
+from .cholesky import FactorizationError, note_factorization
 
-__all__ = ["LowerCholesky", "lower_cholesky"]
+__all__ = ["LowerFactor", "LowerCholesky", "lower_cholesky"]
 
 
 @numba.njit(cache=True)
@@ -81,12 +85,43 @@ def _forward_dense(indptr, indices, data, X):
                 X[i, c] -= v * X[j, c]
 
 
-class LowerCholesky:
-    """``P Q Pᵀ = L Lᵀ`` with the elimination tree of ``L``; see the module docstring.
+@numba.njit(cache=True)
+def _first_unclosed(indptr, indices, parent, mark):
+    """First column ``j`` whose rows below the diagonal are not all in ``{parent(j)} ∪
+    rows(parent(j))``, or −1 (``mark``: zeros, left as found)."""
+    n = parent.size
+    for j in range(n):
+        p = parent[j]
+        if p < 0:
+            continue
+        for s in range(indptr[p], indptr[p + 1]):
+            mark[indices[s]] = 1
+        bad = False
+        for s in range(indptr[j] + 2, indptr[j + 1]):  # below the first subdiagonal row
+            if mark[indices[s]] == 0:
+                bad = True
+                break
+        for s in range(indptr[p], indptr[p + 1]):
+            mark[indices[s]] = 0
+        if bad:
+            return j
+    return -1
+
+
+class LowerFactor:
+    """``P Q Pᵀ = L Lᵀ`` given ``L`` and ``P``, with the elimination tree of ``L``; see the
+    module docstring.
 
     Parameters
     ----------
-    Q : (n, n) sparse SPD matrix.
+    L : (n, n) sparse lower-triangular matrix (CSC), nonzero diagonal. Its pattern must be
+        that of a Cholesky factor: every column's rows below its first subdiagonal row
+        ``parent(j)`` are rows of column ``parent(j)`` (the elimination tree reaches
+        everything a forward solve touches). A sparse Cholesky factor with its structural
+        zeros stored has it; an exact zero dropped from such a factor can break it, which is
+        checked.
+    perm : (n,) int, ``(P x)[i] = x[perm[i]]``, i.e. ``L Lᵀ = Q[perm][:, perm]``.
+    check : verify the shapes, ``perm`` and the pattern of ``L`` (one pass over it).
 
     Attributes
     ----------
@@ -97,26 +132,27 @@ class LowerCholesky:
     Examples
     --------
     >>> import numpy as np, scipy.sparse as sp
-    >>> Q = sp.diags([[-1.0] * 4, [3.0] * 5, [-1.0] * 4], [-1, 0, 1]).tocsc()
-    >>> lc = lower_cholesky(Q)  # None without CHOLMOD
-    >>> H = np.array([1, 3])
-    >>> lc is None or bool(np.allclose(lc.inverse_block(H), np.linalg.inv(Q.toarray())[np.ix_(H, H)]))
+    >>> Q = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+    >>> perm = np.array([2, 0, 1])
+    >>> L = sp.csc_matrix(np.linalg.cholesky(Q[np.ix_(perm, perm)]))
+    >>> bool(np.allclose(LowerFactor(L, perm).inverse_block([0, 2]),
+    ...                  np.linalg.inv(Q)[np.ix_([0, 2], [0, 2])]))
     True
     """
 
-    def __init__(self, Q):
-        from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
-
-        Q = sp.csc_matrix(Q, dtype=np.float64)
-        FACTORIZATIONS["count"] += 1
-        try:
-            f = cholesky(Q)
-        except CholmodNotPositiveDefiniteError as exc:
-            raise FactorizationError(f"matrix is not positive definite: {exc}") from exc
-        L = f.L().tocsc()
-        L.sort_indices()
-        self.n = Q.shape[0]
-        self.perm = np.asarray(f.P(), dtype=np.int64)
+    def __init__(self, L, perm, check: bool = True):
+        L = sp.csc_matrix(L, dtype=np.float64)
+        if not L.has_sorted_indices:
+            L = L.sorted_indices()  # a copy: the caller's L stays as it was
+        n = L.shape[0]
+        perm = np.asarray(perm, dtype=np.int64).ravel()
+        if check:
+            if L.shape != (n, n):
+                raise ValueError(f"L must be square, got shape {L.shape}")
+            if perm.size != n or not np.array_equal(np.sort(perm), np.arange(n)):
+                raise ValueError(f"perm must be a permutation of 0..{n - 1}")
+        self.n = n
+        self.perm = perm
         self.iperm = np.empty_like(self.perm)
         self.iperm[self.perm] = np.arange(self.n)
         self._ip = L.indptr.astype(np.int64)
@@ -128,6 +164,24 @@ class LowerCholesky:
         self.parent[below] = self._ix[self._ip[:-1][below] + 1]  # first subdiagonal row
         self._mark = np.zeros(self.n, np.int8)
         self._pos = np.zeros(self.n, np.int64)
+        if check:
+            self._check_pattern()
+
+    def _check_pattern(self):
+        """``ValueError`` unless ``L`` is lower triangular (its diagonal first in every
+        sorted column) with the pattern of a Cholesky factor (see the class docstring)."""
+        ip, ix = self._ip, self._ix
+        has = np.diff(ip) > 0
+        if not np.all(has) or np.any(ix[ip[:-1][has]] != np.arange(self.n)[has]):
+            raise ValueError("L must be lower triangular with a stored diagonal")
+        if np.any(self._dx[ip[:-1]] == 0):
+            raise ValueError("L has a zero on its diagonal")
+        j = _first_unclosed(ip, ix, self.parent, self._mark)
+        if j >= 0:
+            raise ValueError(
+                f"column {j} of L has rows outside its elimination-tree parent's column "
+                f"{int(self.parent[j])}: not the pattern of a Cholesky factor (store the "
+                "structural zeros)")
 
     #: right-hand sides solved together (bounds the dense |union of paths| × chunk block)
     chunk = 64
@@ -166,10 +220,45 @@ class LowerCholesky:
         return 0.5 * (G + G.T)
 
 
+class LowerCholesky(LowerFactor):
+    """``P Q Pᵀ = L Lᵀ`` by CHOLMOD (fill-reducing ``P``), as a :class:`LowerFactor`.
+
+    Parameters
+    ----------
+    Q : (n, n) sparse SPD matrix.
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> Q = sp.diags([[-1.0] * 4, [3.0] * 5, [-1.0] * 4], [-1, 0, 1]).tocsc()
+    >>> lc = lower_cholesky(Q)  # None without CHOLMOD
+    >>> H = np.array([1, 3])
+    >>> lc is None or bool(np.allclose(lc.inverse_block(H), np.linalg.inv(Q.toarray())[np.ix_(H, H)]))
+    True
+    """
+
+    def __init__(self, Q):
+        if not has_cholmod():
+            raise ImportError("LowerCholesky needs scikit-sparse (CHOLMOD), which is not "
+                              "installed or hidden by ARAP_GLE_NO_CHOLMOD; see lower_cholesky")
+        from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
+
+        Q = sp.csc_matrix(Q, dtype=np.float64)
+        note_factorization()
+        try:
+            f = cholesky(Q)
+        except CholmodNotPositiveDefiniteError as exc:
+            raise FactorizationError(f"matrix is not positive definite: {exc}") from exc
+        # CHOLMOD's L keeps its structural zeros: the pattern is a Cholesky factor's, and
+        # checking it would cost a pass over nnz(L) for nothing
+        L = f.L().tocsc()
+        L.sort_indices()  # in place: no second copy of L
+        super().__init__(L, f.P(), check=False)
+
+
 def lower_cholesky(Q):
-    """:class:`LowerCholesky` of ``Q``, or ``None`` when CHOLMOD is not installed."""
-    try:
-        import sksparse.cholmod  # noqa: F401
-    except Exception:
+    """:class:`LowerCholesky` of ``Q``, or ``None`` when CHOLMOD is not available
+    (:func:`solvers.backends.has_cholmod`)."""
+    if not has_cholmod():
         return None
     return LowerCholesky(Q)

@@ -6,6 +6,7 @@ import arap_gle as ag
 import solvers.cholesky as chol
 from arap_gle import Editor, ExactKernel, SpectralKernel
 from meshdata import knight_frame, max_planck, mesh
+from solvers.backends import has_cholmod
 
 SCENES = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenes"
 
@@ -67,8 +68,8 @@ def test_changing_handles_needs_no_new_factorisation():
     assert np.abs(r3.U - r2.U).max() <= 1e-9 * m.bbox_diagonal
 
 
+@pytest.mark.skipif(not has_cholmod(), reason="sparse forward solves need CHOLMOD's factor")
 def test_block_from_sparse_forward_solves_equals_the_columns():
-    pytest.importorskip("sksparse.cholmod")
     m, H, _ = knight_frame(0.3)
     K = ExactKernel(m, "gradient")
     B = K.block(H)
