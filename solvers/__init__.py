@@ -1,13 +1,23 @@
 """Numerical building blocks of arap-gle that know nothing about meshes.
 
-- :mod:`solvers.cholesky`: sparse Cholesky factorisations behind one interface.
+- :mod:`solvers.backends`: which factorisation libraries are usable (CHOLMOD detected here).
+- :mod:`solvers.cholesky`: sparse Cholesky factorisations behind one interface, and the
+  count of n×n factorisations.
+- :mod:`solvers.triangular`: a lower Cholesky factor with its elimination tree: forward
+  solves of sparse right-hand sides, blocks of the inverse.
+- :mod:`solvers.ldlt`: Sylvester inertia of ``S − σI`` by sparse LDLᵀ, for many shifts.
+- :mod:`solvers.eigen`: smallest generalised eigenpairs of sparse pencils (a package:
+  dense path, spectrum slicing, block Lanczos, components, checks).
+- :mod:`solvers.diffusion_wavelets`: Coifman–Maggioni diffusion wavelets (exact, dense).
+- :mod:`solvers.diffusion_wavelets_sparse`: the same levels and kernels for large n.
 - :mod:`solvers.rotations`: batched closest rotations (the ARAP local step).
-- :mod:`solvers.eigen`: smallest generalised eigenpairs of sparse pencils.
-- :mod:`solvers.diffusion_wavelets`: Coifman–Maggioni diffusion wavelets.
 - :mod:`solvers.local_global`: the local/global loop with Anderson acceleration.
-- :mod:`solvers.threads`: single-threaded BLAS around many small solves.
+- :mod:`solvers.dense`: tall basis × few vectors at the speed of reading the basis.
+- :mod:`solvers.threads`: BLAS threads (threadpoolctl) around many small solves.
+- :mod:`solvers.bench_eigen`, :mod:`solvers.bench_wavelets`: benchmarks.
 """
-from .cholesky import Factor, available_backends
+from .backends import available_backends, has_cholmod
+from .cholesky import Factor
 from .rotations import closest_rotations
 
-__all__ = ["Factor", "available_backends", "closest_rotations"]
+__all__ = ["Factor", "available_backends", "has_cholmod", "closest_rotations"]
