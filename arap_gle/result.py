@@ -27,6 +27,9 @@ class EditResult:
         Why the iteration stopped, in words.
     residuals : list of float
         Handle residual after every iteration.
+    moves : list of float
+        Largest vertex move between consecutive iterates, relative to the bounding-box
+        diagonal, after every iteration (iterative methods).
     info : dict
         Method-specific extras (e.g. accepted Anderson steps, timing).
     """
@@ -38,6 +41,7 @@ class EditResult:
     converged: bool = False
     reason: str = ""
     residuals: list = field(default_factory=list)
+    moves: list = field(default_factory=list)
     info: dict = field(default_factory=dict)
 
     @property

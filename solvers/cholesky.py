@@ -9,8 +9,8 @@ path (every ARAP iteration), and cholespy installs from a wheel everywhere, so i
 first; CHOLMOD is used when asked for (``backend="cholmod"``); SuperLU is the last resort.
 Which backends are usable is decided in :mod:`solvers.backends`.
 
-Every n×n factorisation is counted (:func:`count_factorizations`, and the older
-:data:`FACTORIZATIONS`), so that tests can check an operation reuses one.
+Every n×n factorisation is counted inside :func:`count_factorizations` blocks, so that
+tests and the editor's ``stats`` can check an operation reuses one.
 """
 from __future__ import annotations
 
@@ -29,7 +29,6 @@ __all__ = ["Factor", "cholesky", "available_backends", "FactorizationError",
 #: Counts every n×n factorisation made in this process; tests read it to check that an
 #: operation reuses a factorisation instead of making a new one. Kept for the callers
 #: that read it; new code uses :func:`count_factorizations`.
-FACTORIZATIONS = {"count": 0}
 
 _LOCK = threading.Lock()
 _OPEN = []  # the counters of the count_factorizations blocks now open
@@ -79,10 +78,9 @@ def count_factorizations():
 
 
 def note_factorization():
-    """Record one n×n factorisation (in :data:`FACTORIZATIONS` and in every open
-    :func:`count_factorizations` block); called by whoever factors."""
+    """Record one n×n factorisation in every open :func:`count_factorizations` block;
+    called by whoever factors."""
     with _LOCK:
-        FACTORIZATIONS["count"] += 1
         for c in _OPEN:
             c.count += 1
 

@@ -1,4 +1,4 @@
-"""The generic local/global loop, with optional Anderson acceleration.
+"""The generic local/global loop, resumable, with optional Anderson acceleration.
 
 The loop knows nothing about meshes. The caller gives
 
@@ -12,14 +12,30 @@ Geometry Optimization and Physics Simulation", Alg. 2): an accelerated iterate i
 only if its energy does not exceed that of the current iterate; otherwise the plain step
 ``G(x)`` is taken and the history is cleared. With a monotone plain step (ARAP with its own
 global step) the energy trace therefore never increases.
+
+Stopping (``criterion``):
+
+- ``"energy"``: the relative change of the objective is at most ``tol`` — for steps that
+  minimise the objective (local and global steps of one energy);
+- ``"moves"``: the largest move of a row of ``x`` between iterates, relative to
+  ``scale``, is at most ``tol`` — for fixed-point maps that minimise no single energy. Such
+  a run also stops (not converged) when the moves grew in each of ``grow_limit``
+  consecutive iterations: the iteration is diverging.
+
+Every run stops on a non-finite iterate or objective, with the reason. :class:`LocalGlobal`
+keeps its state between calls of :meth:`LocalGlobal.step`, so an interactive caller can
+spend a time budget per frame and go on where it left off.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["local_global", "LoopResult"]
+__all__ = ["local_global", "LocalGlobal", "LoopResult", "CRITERIA"]
+
+CRITERIA = ("energy", "moves")
 
 
 @dataclass
@@ -28,6 +44,7 @@ class LoopResult:
     aux: object
     energies: list = field(default_factory=list)
     monitors: list = field(default_factory=list)
+    moves: list = field(default_factory=list)
     iterations: int = 0
     converged: bool = False
     reason: str = ""
@@ -44,107 +61,188 @@ def _anderson_combine(x, g, hist_f, hist_g):
     return (g.ravel() - dG @ theta).reshape(g.shape)
 
 
-def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, accelerate=None,
-                 window=5, monitor=None, stop_on_increase=False, increase_rtol=1e-10,
-                 callback=None) -> LoopResult:
-    """Run local/global iterations from ``x0``.
+def _largest_move(a, b, scale):
+    d = a - b
+    if d.ndim == 1:
+        return float(np.max(np.abs(d), initial=0.0)) / scale
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d), initial=0.0))) / scale
+
+
+class LocalGlobal:
+    """Local/global iterations from ``x0``, advanced by :meth:`step` (module docstring).
 
     Parameters
     ----------
     x0 : ndarray
-        Starting iterate.
+        Starting iterate; rows are points when it is 2-D (moves are row norms).
     local, global_, energy : callables (module docstring).
-    iterations : int
-        Maximum number of global steps.
     tol : float
-        Stop when the relative energy change ``|E_k − E_{k−1}| / max(|E_{k−1}|, tiny)`` is at
-        most ``tol`` (``converged = True``); 0 runs all iterations.
+        Tolerance of ``criterion``; 0 never stops on it.
+    criterion : {"energy", "moves"}
+    scale : float
+        Unit of the moves (e.g. the bounding-box diagonal).
     accelerate : None or "anderson"
     window : int
         Anderson history length ``m``.
     monitor : callable(x, aux) -> object, optional
         A value recorded after every iteration (e.g. the ARAP energy and handle residual).
     stop_on_increase : bool
-        Stop with ``converged = False`` as soon as the energy grows by more than
-        ``increase_rtol`` relative between two iterates (for fixed-point maps that minimise
-        no single energy); the step away from ``x0`` itself is not judged.
-    callback : callable(k, x, E), optional
-
-    Returns
-    -------
-    LoopResult
+        Stop (not converged) as soon as the objective grows by more than
+        ``increase_rtol`` relative between two iterates; the step away from ``x0`` itself
+        is not judged.
+    grow_limit : int
+        With ``criterion="moves"``: stop after this many consecutive growing moves.
     """
-    if accelerate not in (None, "none", "anderson"):
-        raise ValueError(f"unknown acceleration {accelerate!r}; expected None or 'anderson'")
-    x = x0
-    aux = local(x)
-    E = energy(x, aux)
-    res = LoopResult(x=x, aux=aux)
-    hist_f, hist_g = [], []
-    prev_f = prev_g = None
-    res.reason = (f"iteration limit ({iterations}) reached" if tol > 0 else
-                  f"ran the requested {iterations} iterations (tol = 0: no convergence test)")
-    for k in range(iterations):
-        g = global_(aux)
-        if accelerate == "anderson":
-            if not np.all(np.isfinite(g)):
-                res.iterations = k + 1
-                res.converged, res.reason = False, f"iterate became non-finite at iteration {k + 1}"
+
+    def __init__(self, x0, local, global_, energy, *, tol=0.0, criterion="energy", scale=1.0,
+                 accelerate=None, window=5, monitor=None, stop_on_increase=False,
+                 increase_rtol=1e-10, grow_limit=8, callback=None):
+        if accelerate not in (None, "none", "anderson"):
+            raise ValueError(f"unknown acceleration {accelerate!r}; expected None or 'anderson'")
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+        self.local, self.global_, self.energy = local, global_, energy
+        self.tol, self.criterion, self.scale = float(tol), criterion, float(scale) or 1.0
+        self.accelerate = None if accelerate == "none" else accelerate
+        self.window, self.monitor, self.callback = int(window), monitor, callback
+        self.stop_on_increase, self.increase_rtol = stop_on_increase, increase_rtol
+        self.grow_limit = int(grow_limit)
+        aux = local(x0)
+        self.E = energy(x0, aux)
+        self.res = LoopResult(x=x0, aux=aux)
+        self._hist_f, self._hist_g = [], []
+        self._prev_f = self._prev_g = None
+        self._grew = 0
+        self.done = False
+
+    # ---------------------------------------------------------------- state
+    @property
+    def x(self):
+        return self.res.x
+
+    def result(self, limit_reached=True) -> LoopResult:
+        """The result so far; its ``reason`` says why it stopped (or that it has not)."""
+        res = self.res
+        if not self.done and not res.reason:
+            k = res.iterations
+            res.reason = (f"iteration limit ({k}) reached" if self.tol > 0 else
+                          f"ran the requested {k} iterations (tol = 0: no convergence test)") \
+                if limit_reached else f"stopped after {k} iterations (not finished)"
+        return res
+
+    def _stop(self, converged, reason):
+        self.done = True
+        self.res.converged, self.res.reason = converged, reason
+
+    # ----------------------------------------------------------------- step
+    def step(self, iterations=1, seconds=None):
+        """Run up to ``iterations`` more iterations (and at most ``seconds`` of wall time,
+        checked after each); returns the number run. Nothing happens once :attr:`done`."""
+        t0 = time.perf_counter()
+        ran = 0
+        while ran < iterations and not self.done:
+            self._one()
+            ran += 1
+            if seconds is not None and time.perf_counter() - t0 >= seconds:
                 break
+        if not self.done:
+            self.res.reason = ""  # result() words it
+        return ran
+
+    def _one(self):
+        res, x, aux, E = self.res, self.res.x, self.res.aux, self.E
+        k = res.iterations
+        g = self.global_(aux)
+        if not np.all(np.isfinite(g)):
+            res.iterations = k + 1
+            return self._stop(False, f"iterate became non-finite at iteration {k + 1}")
+        if self.accelerate == "anderson":
             f = g - x
-            if prev_f is not None:
-                hist_f.append(f - prev_f)
-                hist_g.append(g - prev_g)
-                if len(hist_f) > window:
-                    hist_f.pop(0)
-                    hist_g.pop(0)
-            prev_f, prev_g = f, g
-            xa = _anderson_combine(x, g, hist_f, hist_g) if hist_f else g
-            aux_a = local(xa)
-            Ea = energy(xa, aux_a)
-            if hist_f and not (Ea <= E):
+            if self._prev_f is not None:
+                self._hist_f.append(f - self._prev_f)
+                self._hist_g.append(g - self._prev_g)
+                if len(self._hist_f) > self.window:
+                    self._hist_f.pop(0)
+                    self._hist_g.pop(0)
+            self._prev_f, self._prev_g = f, g
+            xa = _anderson_combine(x, g, self._hist_f, self._hist_g) if self._hist_f else g
+            aux_a = self.local(xa)
+            Ea = self.energy(xa, aux_a)
+            if self._hist_f and not (Ea <= E):
                 # safeguard: take the plain step and restart the history
-                xa, hist_f, hist_g, prev_f, prev_g = g, [], [], None, None
-                aux_a = local(xa)
-                Ea = energy(xa, aux_a)
-            elif hist_f:
+                xa, self._hist_f, self._hist_g, self._prev_f, self._prev_g = g, [], [], None, None
+                aux_a = self.local(xa)
+                Ea = self.energy(xa, aux_a)
+            elif self._hist_f:
                 res.accepted += 1
             x_new, aux_new, E_new = xa, aux_a, Ea
         else:
             x_new = g
-            if not np.all(np.isfinite(x_new)):
-                res.iterations = k + 1
-                res.converged, res.reason = False, f"iterate became non-finite at iteration {k + 1}"
-                break
-            aux_new = local(x_new)
-            E_new = energy(x_new, aux_new)
+            aux_new = self.local(x_new)
+            E_new = self.energy(x_new, aux_new)
         rel = abs(E_new - E) / max(abs(E), 1e-300)
-        grew = E_new > E + increase_rtol * max(abs(E), 1e-300)
-        E_prev = E
-        x, aux, E = x_new, aux_new, E_new
-        res.energies.append(float(E))
-        if monitor is not None:
-            res.monitors.append(monitor(x, aux))
+        grew = E_new > E + self.increase_rtol * max(abs(E), 1e-300)
+        move = _largest_move(x_new, x, self.scale)
+        prev_move = res.moves[-1] if res.moves else None
+        res.x, res.aux, self.E = x_new, aux_new, E_new
+        res.energies.append(float(E_new))
+        res.moves.append(move)
+        if self.monitor is not None:
+            res.monitors.append(self.monitor(x_new, aux_new))
         res.iterations = k + 1
-        if callback is not None:
-            callback(k, x, E)
-        if not np.isfinite(E):
-            res.converged, res.reason = False, f"energy became non-finite at iteration {k + 1}"
-            break
+        if self.callback is not None:
+            self.callback(k, x_new, E_new)
+        if not np.isfinite(E_new):
+            return self._stop(False, f"energy became non-finite at iteration {k + 1}")
         # the first step leaves the caller's starting point, which need not lie on the
         # method's path; growth is judged from the first iterate on
-        if stop_on_increase and grew and k > 0:
-            res.converged = False
-            res.reason = (f"energy increased at iteration {k + 1} "
-                          f"({E_prev:.6g} -> {E:.6g}): "
-                          "the iteration is not minimising the ARAP energy")
-            break
-        if rel <= tol:
-            res.converged = True
-            res.reason = f"relative energy change {rel:.3g} <= tol {tol:g} at iteration {k + 1}"
-            break
-    else:
-        if iterations == 0:
-            res.reason = "no iterations requested"
-    res.x, res.aux = x, aux
-    return res
+        if self.stop_on_increase and grew and k > 0:
+            return self._stop(False, f"energy increased at iteration {k + 1} ({E:.6g} -> {E_new:.6g}): "
+                                     "the iteration is not minimising the ARAP energy")
+        if self.criterion == "energy":
+            if rel <= self.tol:
+                return self._stop(True, f"relative energy change {rel:.3g} <= tol {self.tol:g} "
+                                        f"at iteration {k + 1}")
+        else:
+            if move <= self.tol:
+                return self._stop(True, f"largest move {move:.3g} <= tol {self.tol:g} (of the "
+                                        f"diagonal) at iteration {k + 1}")
+            self._grew = self._grew + 1 if (prev_move is not None and move > prev_move) else 0
+            if self._grew >= self.grow_limit:
+                first = res.moves[-self.grow_limit - 1]
+                return self._stop(False, f"diverging: the largest move grew for {self._grew} "
+                                         f"iterations in a row ({first:.3g} -> {move:.3g} of the "
+                                         f"diagonal) at iteration {k + 1}")
+
+    def run(self, iterations) -> LoopResult:
+        """Run to ``iterations`` in all (or until stopped) and return the result."""
+        if iterations == 0 and self.res.iterations == 0:
+            self.done = True
+            self.res.reason = "no iterations requested"
+            return self.res
+        self.step(max(0, int(iterations) - self.res.iterations))
+        return self.result()
+
+
+def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, accelerate=None,
+                 window=5, monitor=None, stop_on_increase=False, increase_rtol=1e-10,
+                 callback=None, criterion="energy", scale=1.0) -> LoopResult:
+    """Run local/global iterations from ``x0`` (see :class:`LocalGlobal` for the parameters;
+    ``iterations`` is the maximum number of global steps).
+
+    Examples
+    --------
+    The map ``x ↦ (x + 1) / 2`` (local: pass ``x`` on; global: halve the distance to 1),
+    objective ``(x − 1)²``, stopped when a move falls below 1e-3:
+
+    >>> import numpy as np
+    >>> out = local_global(np.zeros(1), lambda x: x, lambda x: (x + 1) / 2,
+    ...                    lambda x, aux: float((x[0] - 1) ** 2), iterations=50, tol=1e-3,
+    ...                    criterion="moves")
+    >>> out.iterations, out.converged, round(float(out.x[0]), 4)
+    (10, True, 0.999)
+    """
+    return LocalGlobal(x0, local, global_, energy, tol=tol, criterion=criterion, scale=scale,
+                       accelerate=accelerate, window=window, monitor=monitor,
+                       stop_on_increase=stop_on_increase, increase_rtol=increase_rtol,
+                       callback=callback).run(iterations)

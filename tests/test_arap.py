@@ -85,12 +85,13 @@ def test_rotations_batched_match_svd_including_reflections():
 def test_factorisation_made_once_per_handle_set():
     m, H, bc = knight_frame(0.1)
     ag.arap(m, H, bc, iterations=2)
-    before = chol.FACTORIZATIONS["count"]
     _, _, bc2 = knight_frame(0.2)
-    res = ag.arap(m, H, bc2, iterations=3, init=m.V)
-    assert chol.FACTORIZATIONS["count"] == before
-    ag.arap(m, H[:-1], bc2[:-1], iterations=1)
-    assert chol.FACTORIZATIONS["count"] == before + 1
+    with chol.count_factorizations() as made:
+        res = ag.arap(m, H, bc2, iterations=3, init=m.V)
+    assert made.count == 0
+    with chol.count_factorizations() as made:
+        ag.arap(m, H[:-1], bc2[:-1], iterations=1)
+    assert made.count == 1
     assert res.iterations == 3
 
 

@@ -41,7 +41,6 @@ def test_changing_handles_needs_no_new_factorisation():
     m, H, bc = knight_frame(0.3)
     ed = Editor(m)
     ed.solve(H, bc, iterations=5)
-    before = chol.FACTORIZATIONS["count"]
     n_before = ed.stats["nxn_factorizations"]
     cols_before = ed.kernel.columns_computed
     blocks_before = ed.kernel.blocks_from_factor
@@ -49,8 +48,9 @@ def test_changing_handles_needs_no_new_factorisation():
     extra = rng.choice(np.setdiff1d(np.arange(m.n), H), 5, replace=False)
     H2 = np.concatenate([H[::2], extra])                      # remove half, add five
     C2 = np.vstack([bc[::2], m.V[extra] + 0.02])
-    r2 = ed.solve(H2, C2, iterations=10, tol=0)
-    assert chol.FACTORIZATIONS["count"] == before              # no n×n factorisation
+    with chol.count_factorizations() as made:
+        r2 = ed.solve(H2, C2, iterations=10, tol=0)
+    assert made.count == 0                                    # no n×n factorisation
     assert ed.stats["nxn_factorizations"] == n_before
     assert ed.stats["handle_sets"] == 2
     if ed.kernel.blocks_from_factor > blocks_before:

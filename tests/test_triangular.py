@@ -147,14 +147,13 @@ def test_lower_cholesky_is_none_without_cholmod(problem):
 
 def test_count_factorizations_nests():
     Q = grid_laplacian(4, 3)
-    before = chol.FACTORIZATIONS["count"]
     with chol.count_factorizations() as outer:
         chol.cholesky(Q, backend="superlu")
         with chol.count_factorizations() as inner:
             chol.cholesky(Q, backend="superlu")
             chol.Factor(Q, backend="superlu")
         chol.cholesky(Q, backend="superlu")
-    chol.cholesky(Q, backend="superlu")  # after the blocks: counted by neither
-    assert (outer.count, inner.count) == (4, 2) and int(outer) == 4
-    assert chol.FACTORIZATIONS["count"] == before + 5
+    with chol.count_factorizations() as after:
+        chol.cholesky(Q, backend="superlu")  # after the blocks: counted by neither of them
+    assert (outer.count, inner.count, after.count) == (4, 2, 1) and int(outer) == 4
     assert "superlu" in chol.available_backends() and "cholmod" not in chol.available_backends()

@@ -20,7 +20,8 @@ ask the kernel instead of testing its class:
 - ``gradient_inverse``: ``True`` when ``K`` is the pseudo-inverse of the cotangent
   stiffness ``A`` on the complement of ``N`` (the exact gradient kernel); the editor then
   fuses its reconstruction ``u(R)`` with the GLE correction;
-- ``has_columns(H)``: whether ``K[:, H]`` is already kept (no solve needed);
+- ``has_columns(H)``: whether ``K[:, H]`` is already kept (no solve needed), and
+  ``clear_columns()`` to forget the kept ones;
 - ``apply_field(H, a, b)`` → ``K[:, H] a + N b`` (basis kernels: one pass over the basis);
 - ``block_factor(H)`` → ``B`` with ``K[H, H] = B Bᵀ`` (or ``None``), with
   ``apply_factor(y)``; :class:`~arap_gle.gle.GLEProblem` solves in coefficient space with
@@ -84,6 +85,9 @@ class Kernel:
     def has_columns(self, H) -> bool:
         """Whether ``K[:, H]`` is kept already (no solve needed)."""
         return False
+
+    def clear_columns(self) -> None:
+        """Forget kept columns (kernels that keep none: nothing to do)."""
 
     def apply_field(self, H, a, b) -> np.ndarray:
         """The GLE field ``K[:, H] a + N b``."""

@@ -6,14 +6,16 @@ from __future__ import annotations
 import numpy as np
 
 from solvers.cholesky import cholesky
-from solvers.local_global import local_global
+from solvers.local_global import LocalGlobal
 
 from .arap_energy import arap_energy
 from ..cache import array_key, memo
 from ..handles import check_handles
 from ..result import EditResult
+from ..validate import check_accelerate
+from .runs import LoopRun
 
-__all__ = ["arap", "initial_guess", "check_init"]
+__all__ = ["arap", "arap_run", "initial_guess", "check_init", "free_factor"]
 
 
 def check_init(mesh, init):
@@ -85,8 +87,16 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
     >>> res.iterations, bool(res.handle_residual < 1e-12)
     (10, True)
     """
+    return arap_run(mesh, handles, targets, energy, iterations, tol, init, accelerate).run()
+
+
+def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, tol=0.0, init=None,
+             accelerate=None) -> LoopRun:
+    """Classic ARAP as a run in progress (:mod:`arap_gle.methods.runs`): the same as
+    :func:`arap`, advanced by ``step`` until ``iterations``."""
     H, C = check_handles(mesh, handles, targets)
     mesh.require_pinned(H, "ARAP with hard constraints")
+    accelerate = check_accelerate(accelerate)
     E = arap_energy(mesh, energy)
     free, fac, A_fH = free_factor(mesh, H)
     fixed_rhs = A_fH @ C
@@ -100,10 +110,7 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
             U[free] = fac(E.rhs(R)[free] - fixed_rhs)
         return U
 
-    out = local_global(U0, E.local, global_, lambda U, aux: E.value(U, aux[0], aux[1]),
-                       iterations=iterations, tol=tol, accelerate=accelerate)
-    U = out.x
-    return EditResult(U=U, energies=out.energies,
-                      handle_residual=float(np.linalg.norm(U[H] - C, axis=1).max()),
-                      iterations=out.iterations, converged=out.converged, reason=out.reason,
-                      info={"accepted_accelerated_steps": out.accepted} if accelerate else {})
+    loop = LocalGlobal(U0, E.local, global_, lambda U, aux: E.value(U, aux[0], aux[1]), tol=tol,
+                       accelerate=accelerate, scale=mesh.bbox_diagonal)
+    info = (lambda out: {"accepted_accelerated_steps": out.accepted}) if accelerate else None
+    return LoopRun(loop, H, C, iterations, info=info)

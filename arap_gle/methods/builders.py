@@ -1,6 +1,7 @@
 """The built-in methods of the registry (:mod:`arap_gle.methods.registry`): for each, a
 ``build(mesh, params)`` that validates ``params`` in place (defaults already filled) and
-returns ``solve(handles, targets, init=None) -> EditResult``."""
+returns ``begin(handles, targets, init=None)``, which starts an edit and returns a run
+(:mod:`arap_gle.methods.runs`: ``step``, ``run``, ``result``, ``U``, ``done``)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,11 +11,12 @@ from ..handles import check_handles
 from ..kernels.spec import make_kernel, normalize
 from ..result import EditResult
 from ..validate import check_accelerate, check_bool, check_choice, check_number
-from .arap import arap
+from .arap import arap_run, check_init
 from .arap_energy import ENERGIES, arap_energy
 from .editor import Editor
-from .libigl_arap import libigl_arap
+from .libigl_arap import libigl_arap_run
 from .linear import gradient_editing, naive_laplacian
+from .runs import DirectRun
 
 __all__ = ["BUILTIN"]
 
@@ -53,29 +55,30 @@ def _linear(kind):
     def build(mesh, p):
         _number(p, "gamma", 0.0)
 
-        def solve(handles, targets, init=None):
+        def begin(handles, targets, init=None):
             H, C = check_handles(mesh, handles, targets)
-            return _direct(mesh, fn(mesh, H, C, gamma=p["gamma"]), H, C)
-        return solve
+            return DirectRun(lambda: _direct(mesh, fn(mesh, H, C, gamma=p["gamma"]), H, C),
+                             check_init(mesh, init))
+        return begin
     return build
 
 
 def _arap(mesh, p):
     _iterative(p)
 
-    def solve(handles, targets, init=None):
-        return arap(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
-                    tol=p["tol"], init=init, accelerate=_accelerate(p))
-    return solve
+    def begin(handles, targets, init=None):
+        return arap_run(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
+                        tol=p["tol"], init=init, accelerate=_accelerate(p))
+    return begin
 
 
 def _libigl_arap(mesh, p):
     _iterative(p)
 
-    def solve(handles, targets, init=None):
-        return libigl_arap(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
-                           tol=p["tol"], init=init)
-    return solve
+    def begin(handles, targets, init=None):
+        return libigl_arap_run(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
+                               tol=p["tol"], init=init)
+    return begin
 
 
 def _gle(mesh, p):
@@ -85,14 +88,17 @@ def _gle(mesh, p):
     kernel = make_kernel(mesh, p["kernel"])
     state = {}
 
-    def solve(handles, targets, init=None):
-        H, C = check_handles(mesh, handles, targets)
+    def compute(H, C):
         key = H.tobytes()
         if state.get("key") != key:  # frames with the same handles reuse the factored system
             state["prob"], state["key"] = GLEProblem(kernel, H, p["gamma"], None, p["null_space"]), key
         return _direct(mesh, mesh.V + state["prob"].solve(C - mesh.V[H]), H, C)
-    solve.state = {"kernel": kernel}
-    return solve
+
+    def begin(handles, targets, init=None):
+        H, C = check_handles(mesh, handles, targets)
+        return DirectRun(lambda: compute(H, C), check_init(mesh, init))
+    begin.state = {"kernel": kernel}
+    return begin
 
 
 def _arap_gle(mesh, p):
@@ -102,10 +108,10 @@ def _arap_gle(mesh, p):
     editor = Editor(mesh, make_kernel(mesh, p["kernel"]), energy=p["energy"], gamma=p["gamma"],
                     accelerate=_accelerate(p))
 
-    def solve(handles, targets, init=None):
-        return editor.solve(handles, targets, iterations=p["iterations"], tol=p["tol"], init=init)
-    solve.state = {"editor": editor, "kernel": editor.kernel}
-    return solve
+    def begin(handles, targets, init=None):
+        return editor.begin(handles, targets, iterations=p["iterations"], tol=p["tol"], init=init)
+    begin.state = {"editor": editor, "kernel": editor.kernel}
+    return begin
 
 
 _ITER = {"energy": "spokes_and_rims", "iterations": 100, "tol": 0.0}

@@ -20,21 +20,24 @@ computed once a handle set has run long enough to pay for it (:meth:`Editor._kee
 """
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
-import solvers.cholesky as _chol
-from solvers.local_global import local_global
+from solvers.cholesky import count_factorizations
+from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
 from .arap import initial_guess
 from .arap_energy import arap_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
-from ..validate import check_accelerate, check_gamma
+from ..validate import check_accelerate, check_gamma, check_number
+from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
 
-__all__ = ["Editor"]
+__all__ = ["Editor", "EditRun"]
 
 
 class Editor:
@@ -78,8 +81,8 @@ class Editor:
         self.accelerate = accelerate
         self.null_space = bool(null_space)
         self.energy = arap_energy(mesh, energy)
-        before = _chol.FACTORIZATIONS["count"]
-        self.poisson = poisson_solver(mesh)
+        with count_factorizations() as made:
+            self.poisson = poisson_solver(mesh)
         self._N = mesh.null_space
         self._MN = mesh.mass[:, None] * self._N
         self._problem = None
@@ -90,17 +93,14 @@ class Editor:
         #: memory allowed for the kernel columns K[:, H] kept per handle set (bytes)
         self.column_budget = 2**28
         #: observable costs: handle sets seen, n×n factorisations made by this editor
-        self.stats = {"handle_sets": 0, "nxn_factorizations": _chol.FACTORIZATIONS["count"] - before,
-                      "gle_factorizations": 0}
+        self.stats = {"handle_sets": 0, "nxn_factorizations": made.count, "gle_factorizations": 0}
 
     # ---------------------------------------------------------------- handles
     def reset(self):
         """Forget the prepared handle set (and the kernel's kept columns, if it keeps any):
         the next :meth:`solve` starts cold, as for a handle set never seen."""
         self._problem, self._key, self._KH, self._fused, self._steps = None, None, None, False, 0
-        clear = getattr(self.kernel, "clear_columns", None)
-        if clear is not None:
-            clear()
+        self.kernel.clear_columns()
 
     def set_handles(self, handles, weights=None):
         """Prepare the GLE system for a handle set (done by :meth:`solve` when needed)."""
@@ -109,10 +109,10 @@ class Editor:
         key = (H.tobytes(), w.tobytes())
         if key == self._key:
             return self._problem
-        before = _chol.FACTORIZATIONS["count"]
-        self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
+        with count_factorizations() as made:
+            self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
         self._KH, self._fused, self._steps = None, False, 0
-        self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
+        self.stats["nxn_factorizations"] += made.count
         self.stats["handle_sets"] += 1
         self.stats["gle_factorizations"] += 1
         self._key = key
@@ -164,25 +164,44 @@ class Editor:
         -------
         EditResult
             ``energies`` (ARAP energy per iteration), ``residuals`` (handle residual per
-            iteration), ``converged`` and ``reason`` (also when the energy grew).
+            iteration), ``moves`` (largest vertex move per iteration, relative to the
+            bounding-box diagonal), ``converged`` and ``reason`` (also when the energy grew).
         """
-        H, C = check_handles(self.mesh, handles, targets)
-        if int(iterations) < 0:
-            raise ValueError(f"iterations must be >= 0, got {iterations}")
-        prob = self.set_handles(H, weights)
-        w = prob.w
-        E = self.energy
-        U0 = initial_guess(self.mesh, H, C, init)
-        before = _chol.FACTORIZATIONS["count"]
+        return self.begin(handles, targets, iterations=iterations, tol=tol, init=init,
+                          weights=weights).run()
 
-        N, MN, ps = self._N, self._MN, self.poisson
+    def begin(self, handles, targets, iterations=None, tol=1e-6, init=None, weights=None) -> "EditRun":
+        """Start an edit without iterating: an :class:`EditRun` whose ``step`` advances it
+        (by iterations or by a time budget) and ``result`` reports it, up to
+        ``iterations`` in all (``None``: no limit). ``solve`` is ``begin(...).run()``; an
+        interactive caller steps it a little per frame."""
+        if iterations is None:
+            iterations = sys.maxsize
+        check_number(iterations, "iterations", lo=0, integer=True)
+        return EditRun(self, handles, targets, int(iterations), tol, init, weights)
+
+
+class EditRun(LoopRun):
+    """One edit of an :class:`Editor` in progress (made by :meth:`Editor.begin`; the run
+    protocol of :mod:`arap_gle.methods.runs`)."""
+
+    def __init__(self, editor, handles, targets, iterations, tol, init, weights):
+        ed = editor
+        H, C = check_handles(ed.mesh, handles, targets)
+        self.editor, self.H, self.C = ed, H, C
+        prob = ed.set_handles(H, weights)
+        self.problem = prob
+        w = prob.w
+        E = ed.energy
+        U0 = initial_guess(ed.mesh, H, C, init)
+        N, MN, ps = ed._N, ed._MN, ed.poisson
 
         def global_(aux):
             R, _, U = aux
-            self._keep_columns()
-            self._steps += 1
-            KH = self._KH
-            if self._fused:
+            ed._keep_columns()
+            ed._steps += 1
+            KH = ed._KH
+            if ed._fused:
                 b = E.rhs(R)
                 shift = MN.T @ U  # keep the current translation of every component
                 uH = KH.T @ b + N[H] @ shift
@@ -190,14 +209,14 @@ class Editor:
                 y = b.copy()
                 np.add.at(y, H, a)
                 return ps.solve(ps.project_rhs(y), project=True) + N @ (shift + c)
-            u = self.reconstruct(R, U)
+            u = ed.reconstruct(R, U)
             if KH is not None:
                 a, c = prob.coefficients(C - u[H])
                 return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
-            if self.kernel.solves:
+            if ed.kernel.solves:
                 # exact kernel before its columns pay off: K[:, H] a by solves
                 a, c = prob.coefficients(C - u[H])
-                return u + self.kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
+                return u + ed.kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
             return u + prob.solve(C - u[H])
 
         def local(U):
@@ -206,8 +225,7 @@ class Editor:
 
         # The GLE step minimises E(U, R) + (c/γ) Σ w_i ‖U_i − C_i‖² for fixed R, where c is
         # the energy's edge multiplicity (E = c·tr((U − u)ᵀA(U − u)) + const, NOTES.md §4).
-        penalty = (E.c / self.gamma) if self.gamma > 0 else 0.0
-
+        penalty = (E.c / ed.gamma) if ed.gamma > 0 else 0.0
         last = {}
 
         def objective(U, aux):
@@ -221,17 +239,28 @@ class Editor:
             # the loop evaluates the objective of this iterate just before; reuse its ARAP part
             return (last["arap"], float(np.linalg.norm(U[H] - C, axis=1).max()))
 
-        with single_threaded_blas():
-            out = local_global(U0, local, global_, objective, iterations=int(iterations), tol=float(tol),
-                               accelerate=self.accelerate, monitor=monitor, stop_on_increase=True)
-        self.stats["nxn_factorizations"] += _chol.FACTORIZATIONS["count"] - before
-        U = out.x
-        energies = [m[0] for m in out.monitors]
-        residuals = [m[1] for m in out.monitors]
-        info = {"objective": out.energies}
-        if self.accelerate:
-            info["accepted_accelerated_steps"] = out.accepted
-        return EditResult(U=U, energies=energies,
-                          handle_residual=float(np.linalg.norm(U[H] - C, axis=1).max()),
-                          iterations=out.iterations, converged=out.converged, reason=out.reason,
-                          residuals=residuals, info=info)
+        with count_factorizations() as made, single_threaded_blas():
+            loop = LocalGlobal(U0, local, global_, objective, tol=float(tol), accelerate=ed.accelerate,
+                               monitor=monitor, stop_on_increase=True, scale=ed.mesh.bbox_diagonal)
+        ed.stats["nxn_factorizations"] += made.count
+
+        def info(out):
+            d = {"objective": list(out.energies)}
+            if ed.accelerate:
+                d["accepted_accelerated_steps"] = out.accepted
+            return d
+        super().__init__(loop, H, C, iterations, info=info,
+                         energies=lambda out: [m[0] for m in out.monitors],
+                         residuals=lambda out: [m[1] for m in out.monitors])
+
+    def step(self, iterations=1, seconds=None) -> int:
+        with count_factorizations() as made, single_threaded_blas():
+            ran = super().step(iterations, seconds)
+        self.editor.stats["nxn_factorizations"] += made.count
+        return ran
+
+    def run(self) -> EditResult:
+        with count_factorizations() as made, single_threaded_blas():
+            out = super().run()
+        self.editor.stats["nxn_factorizations"] += made.count
+        return out

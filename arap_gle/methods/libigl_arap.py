@@ -5,13 +5,16 @@ from __future__ import annotations
 import igl
 import numpy as np
 
-from .arap import initial_guess
-from .arap_energy import arap_energy
+from solvers.local_global import LocalGlobal
+
 from ..cache import array_key, memo
 from ..handles import check_handles
 from ..result import EditResult
+from .arap import initial_guess
+from .arap_energy import arap_energy
+from .runs import LoopRun
 
-__all__ = ["libigl_arap", "libigl_arap_data"]
+__all__ = ["libigl_arap", "libigl_arap_run", "libigl_arap_data"]
 
 _TYPES = {"spokes": "ARAP_ENERGY_TYPE_SPOKES", "spokes_and_rims": "ARAP_ENERGY_TYPE_SPOKES_AND_RIMS"}
 
@@ -36,29 +39,19 @@ def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterati
     libigl's iterate after every iteration (libigl reports none). The precomputation is
     kept on the mesh per (handle set, energy).
     """
+    return libigl_arap_run(mesh, handles, targets, energy, iterations, tol, init).run()
+
+
+def libigl_arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, tol=0.0,
+                    init=None) -> LoopRun:
+    """:func:`libigl_arap` as a run in progress (:mod:`arap_gle.methods.runs`): each step is
+    one ``igl.arap_solve`` iteration (libigl's local and global step)."""
     H, C = check_handles(mesh, handles, targets)
     mesh.require_pinned(H, "libigl ARAP")
     data = memo(mesh, ("libigl_arap", energy, array_key(H)), lambda: libigl_arap_data(mesh, H, energy))
     E = arap_energy(mesh, energy)
-    U = initial_guess(mesh, H, C, init)  # libigl crashes on an empty initial guess
+    U0 = initial_guess(mesh, H, C, init)  # libigl crashes on an empty initial guess
     bc = np.ascontiguousarray(C)
-    energies = []
-    prev = E(U)
-    converged = False
-    reason = (f"iteration limit ({iterations}) reached" if tol > 0 else
-              f"ran the requested {iterations} iterations (tol = 0: no convergence test)")
-    k = 0
-    for k in range(1, iterations + 1):
-        U = np.asarray(igl.arap_solve(bc, data, U))
-        e = E(U)
-        energies.append(e)
-        if not np.isfinite(e):
-            reason = f"energy became non-finite at iteration {k}"
-            break
-        if abs(e - prev) <= tol * max(abs(prev), 1e-300):
-            converged, reason = True, f"relative energy change <= tol {tol:g} at iteration {k}"
-            break
-        prev = e
-    return EditResult(U=U, energies=energies,
-                      handle_residual=float(np.linalg.norm(U[H] - C, axis=1).max()),
-                      iterations=k if iterations else 0, converged=converged, reason=reason)
+    loop = LocalGlobal(U0, lambda U: U, lambda U: np.asarray(igl.arap_solve(bc, data, U)),
+                       lambda U, aux: E(U), tol=tol, scale=mesh.bbox_diagonal)
+    return LoopRun(loop, H, C, iterations)

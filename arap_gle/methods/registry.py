@@ -29,8 +29,9 @@ __all__ = ["METHODS", "MethodSpec", "Solver", "make_solver", "register"]
 
 @dataclass
 class MethodSpec:
-    """A registered method: ``build(mesh, params) -> solve(handles, targets, init)``, its
-    parameters' defaults and a one-line description."""
+    """A registered method: ``build(mesh, params) -> begin(handles, targets, init)`` (which
+    returns a run, :mod:`arap_gle.methods.runs`), its parameters' defaults and a one-line
+    description."""
 
     name: str
     build: object
@@ -58,15 +59,21 @@ class Solver:
 
     def __init__(self, mesh, spec: MethodSpec, params: dict):
         self.mesh, self.spec, self.params = mesh, spec, params
-        self._solve = spec.build(mesh, params)
-        self.state = dict(getattr(self._solve, "state", {}))
+        self._begin = spec.build(mesh, params)
+        self.state = dict(getattr(self._begin, "state", {}))
 
     @property
     def name(self):
         return self.spec.name
 
+    def begin(self, handles, targets, init=None):
+        """Start an edit: a run (``step``, ``run``, ``result``, ``U``, ``done``) that an
+        interactive caller advances by time budgets."""
+        return self._begin(handles, targets, init)
+
     def solve(self, handles, targets, init=None):
-        return self._solve(handles, targets, init)
+        """The edit run to the method's iteration limit or convergence (an EditResult)."""
+        return self.begin(handles, targets, init).run()
 
 
 def make_solver(mesh, params: dict) -> Solver:

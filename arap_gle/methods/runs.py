@@ -1,0 +1,81 @@
+"""Edits in progress: what every method's ``begin(handles, targets, init)`` returns, so that
+scenes run them to the end and an interactive viewer advances them a little per frame.
+
+A run has ``U`` (the current (n, 3) positions), ``done``, ``step(iterations=1,
+seconds=None)`` (advance; returns the iterations made), ``run()`` (to the method's own
+iteration limit) and ``result()`` (an :class:`~arap_gle.result.EditResult` so far).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from solvers.local_global import LocalGlobal
+
+from ..result import EditResult
+
+__all__ = ["LoopRun", "DirectRun"]
+
+
+class LoopRun:
+    """A run of local/global iterations (:class:`solvers.local_global.LocalGlobal`) up to
+    ``limit`` iterations; ``H``, ``C`` are the handles and targets (for residuals)."""
+
+    def __init__(self, loop: LocalGlobal, H, C, limit, info=None, energies=None, residuals=None):
+        self.loop, self.H, self.C, self.limit = loop, H, C, int(limit)
+        self._info = info or (lambda out: {})
+        self._energies = energies or (lambda out: list(out.energies))
+        self._residuals = residuals or (lambda out: [])
+
+    @property
+    def U(self) -> np.ndarray:
+        return self.loop.x
+
+    @property
+    def done(self) -> bool:
+        return self.loop.done or self.loop.res.iterations >= self.limit
+
+    def step(self, iterations=1, seconds=None) -> int:
+        left = self.limit - self.loop.res.iterations
+        return self.loop.step(min(int(iterations), left), seconds) if left > 0 else 0
+
+    def run(self) -> EditResult:
+        self.loop.run(self.limit)
+        return self.result()
+
+    def result(self) -> EditResult:
+        out = self.loop.result(limit_reached=self.loop.res.iterations >= self.limit)
+        if self.limit == 0 and not out.reason:
+            out.reason = "no iterations requested"
+        U = out.x
+        return EditResult(U=U, energies=self._energies(out),
+                          handle_residual=float(np.linalg.norm(U[self.H] - self.C, axis=1).max()),
+                          iterations=out.iterations, converged=out.converged, reason=out.reason,
+                          residuals=self._residuals(out), moves=list(out.moves), info=self._info(out))
+
+
+class DirectRun:
+    """A run of a direct method: ``compute()`` → EditResult, done in its first step."""
+
+    def __init__(self, compute, U0):
+        self._compute, self._U0, self._res = compute, U0, None
+
+    @property
+    def U(self) -> np.ndarray:
+        return self._U0 if self._res is None else self._res.U
+
+    @property
+    def done(self) -> bool:
+        return self._res is not None
+
+    def step(self, iterations=1, seconds=None) -> int:
+        if self._res is None and iterations > 0:
+            self._res = self._compute()
+            return 1
+        return 0
+
+    def run(self) -> EditResult:
+        self.step()
+        return self._res
+
+    def result(self) -> EditResult:
+        return self.run()
