@@ -24,7 +24,7 @@ from .model import HandleGroup, Scene
 from .selection import SELECT_KINDS, resolve_path, select
 from .transforms import Key
 
-__all__ = ["load_scene", "DEFAULT_METHOD"]
+__all__ = ["load_scene", "DEFAULT_METHOD", "check_matrix", "check_method_table"]
 
 DEFAULT_METHOD = "arap"
 
@@ -89,6 +89,22 @@ def _rotate(value, ctx: Where):
     return (axis / norm, degrees), tab.get("center")
 
 
+def check_matrix(m, ctx: Where) -> np.ndarray:
+    """A ``matrix = ...`` value: a 4×4 (or 3×4) list of rows of finite numbers whose last
+    row (when given) is ``[0, 0, 0, 1]``; returns the 4×4 float64 matrix, or raises the
+    :class:`SceneError` of ``ctx``."""
+    ok = isinstance(m, list) and len(m) in (3, 4) and all(
+        isinstance(r, list) and len(r) == 4 and all(is_number(x) and math.isfinite(x) for x in r)
+        for r in m)
+    if not ok:
+        raise ctx.error("must be a 4x4 (or 3x4) array of numbers, rows of [a, b, c, d]")
+    M = np.eye(4)
+    M[:len(m)] = np.array(m, dtype=np.float64)
+    if len(m) == 4 and not np.allclose(M[3], [0, 0, 0, 1]):
+        raise ctx.error(f"the last row must be [0, 0, 0, 1] (an affine map), got {m[3]}")
+    return M
+
+
 def _transform(tab: dict, ctx: Where, t: float):
     """A Key from a table holding translate / rotate / scale or matrix; plus any center."""
     key = Key(t)
@@ -97,18 +113,7 @@ def _transform(tab: dict, ctx: Where, t: float):
         both = [k for k in ("translate", "rotate", "scale") if k in tab]
         if both:
             raise ctx.error(f"give either matrix or translate/rotate/scale, not matrix and {both[0]}")
-        m = tab["matrix"]
-        mctx = ctx.sub("matrix")
-        ok = isinstance(m, list) and len(m) in (3, 4) and all(
-            isinstance(r, list) and len(r) == 4 and all(is_number(x) and math.isfinite(x) for x in r)
-            for r in m)
-        if not ok:
-            raise mctx.error("must be a 4x4 (or 3x4) array of numbers, rows of [a, b, c, d]")
-        M = np.eye(4)
-        M[:len(m)] = np.array(m, dtype=np.float64)
-        if len(m) == 4 and not np.allclose(M[3], [0, 0, 0, 1]):
-            raise mctx.error(f"the last row must be [0, 0, 0, 1] (an affine map), got {m[3]}")
-        key.matrix = M
+        key.matrix = check_matrix(tab["matrix"], ctx.sub("matrix"))
     if "translate" in tab:
         key.translate = ctx.vec3(tab["translate"], "translate")
     if "scale" in tab:
@@ -191,8 +196,14 @@ def _handle(tab, k: int, ctx: Where, mesh: Mesh, base: Path, inputs: list) -> Ha
 
 
 def _method_table(doc, ctx: Where) -> dict:
-    mctx = ctx.sub("[method]")
-    tab = dict(mctx.table(doc.get("method", {}), "[method]"))
+    return check_method_table(doc.get("method", {}), ctx.sub("[method]"))
+
+
+def check_method_table(table, mctx: Where) -> dict:
+    """A ``[method]`` table: a known ``name`` (default :data:`DEFAULT_METHOD`) and only the
+    parameter names that method accepts; returns a copy with ``name`` set. The values are
+    checked when the solver is made (``make_solver``)."""
+    tab = dict(mctx.table(table, "[method]"))
     name = mctx.string(tab.get("name", DEFAULT_METHOD), "name")
     tab["name"] = name
     registry = METHODS

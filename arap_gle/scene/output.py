@@ -12,8 +12,8 @@ import numpy as np
 
 from ..errors import SceneError
 
-__all__ = ["GENERATOR", "jsonable", "check_output", "written_by_us", "remove_stale", "FRAME_RE",
-           "default_output_dir"]
+__all__ = ["GENERATOR", "jsonable", "check_output", "check_not_input", "written_by_us",
+           "remove_stale", "FRAME_RE", "default_output_dir"]
 
 FRAME_RE = re.compile(r"^frame_(\d{4,})\.(ply|png)$")
 #: marks report.json as ours: only a folder holding it has files arap-gle may overwrite
@@ -81,6 +81,16 @@ def check_output(scene, out, n_frames: int, screenshot: bool) -> Path:
                 f"{scene.path}: refusing to overwrite {ours[0]}: {res} holds files that arap-gle "
                 f"did not write (its report.json is missing or not arap-gle's); choose another --out")
     return out
+
+
+def check_not_input(scene, path, what="file") -> Path:
+    """Refuse to write ``path`` when it is one of the scene's input files (the scene file,
+    its mesh, its ``.dmat`` selections); return it as a Path."""
+    path = Path(path)
+    if path.resolve() in {Path(p).resolve() for p in scene.input_paths}:
+        raise SceneError(f"{scene.path}: refusing to write the {what} {path.resolve()}: it would "
+                         "overwrite an input file of the scene; choose another path")
+    return path
 
 
 def written_by_us(folder: Path) -> bool:

@@ -47,7 +47,8 @@ def init_headless(width, height):
     global _initialized
     import polyscope as ps
 
-    if not _initialized:
+    # polyscope may be up already (the viewer in this process): one polyscope per process
+    if not _initialized and not ps.is_initialized():
         try:
             ps.set_allow_headless_backends(True)
             ps.set_use_prefs_file(False)

@@ -1,0 +1,101 @@
+"""``arap-gle view [SCENE] [--method NAME] [--script ACTIONS.toml] [--screenshot OUT.png]
+[--out DIR] [--budget MS]``: the interactive editor, or a replayed action script."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from ..scene.data import default_scene_path
+from ..scene.loader import load_scene
+
+__all__ = ["add_arguments", "main"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser.add_argument("scene", nargs="?", default=None,
+                        help="scene file (TOML); default: the knight scene shipped with the package")
+    parser.add_argument("--method", default=None,
+                        help="start with this method instead of the scene's (keeps the parameters it accepts)")
+    parser.add_argument("--script", default=None,
+                        help="replay this action script without a window (docs/viewer.md)")
+    parser.add_argument("--screenshot", default=None,
+                        help="with --script: write the final view to this PNG (headless EGL)")
+    parser.add_argument("--out", default=None,
+                        help="with --script: write frame_0000.ply and report.json into this folder")
+    parser.add_argument("--budget", type=float, default=20.0,
+                        help="milliseconds of solving per frame (default 20)")
+    return parser
+
+
+def _scene_and_method(args):
+    from ..scene.runner import resolve_method
+
+    scene = load_scene(args.scene if args.scene is not None else default_scene_path())
+    params, _ = resolve_method(scene, args.method)
+    return scene, params
+
+
+def main(args) -> int:
+    """Exit status as :mod:`arap_gle.cli`: 1 without a display (and no script)."""
+    from ..viewer.app import DEFAULT_BUDGET, NO_DISPLAY_HELP, App, has_display, open_polyscope
+    from ..viewer.session import Session
+
+    if args.budget is None or not args.budget > 0:
+        raise ValueError(f"--budget must be a positive number of milliseconds, got {args.budget}")
+    budget = args.budget / 1e3 if args.budget else DEFAULT_BUDGET
+    if args.script is None:
+        if args.screenshot or args.out:
+            raise ValueError("--screenshot and --out go with --script (a replayed session); "
+                             "in the window, use the panel's buttons")
+        if not has_display():
+            raise RuntimeError(NO_DISPLAY_HELP)
+        scene, params = _scene_and_method(args)
+        session = Session(scene, method=params)
+        try:
+            open_polyscope(headless=False)
+        except RuntimeError as exc:
+            # polyscope's own atexit hook would add a second error; leave without it
+            print(f"arap-gle: error: cannot open a window ({exc}). {NO_DISPLAY_HELP}", file=sys.stderr)
+            sys.stderr.flush()
+            sys.stdout.flush()
+            os._exit(1)
+        App(session, budget=budget).register().show()
+        return 0
+
+    from ..viewer.script import load_script, replay, write_outputs
+
+    actions = load_script(args.script)  # checked before the (maybe slow) scene and solver
+    scene, params = _scene_and_method(args)
+    session = Session(scene, method=params)
+    shown = {}
+
+    def remember(action, value):
+        if action.do == "influence":
+            shown["vertex"] = int(action.args["vertex"])
+
+    records = replay(session, actions, args.script, on_action=remember)
+    res = session.result
+    if res is None:
+        note = "no step in the script: positions are the warm start"
+    else:
+        note = (f"{res.iterations} iterations, {'converged' if res.converged else 'not converged'} "
+                f"({res.reason})")
+    if args.out:
+        files = write_outputs(session, Path(args.out), args.script, records)
+        print(f"wrote {', '.join(str(f) for f in files)}")
+    if args.screenshot:
+        cam = dict(session.camera or {})
+        ps = open_polyscope(True, cam.get("width", 1024), cam.get("height", 768))
+        app = App(session, budget=budget, live=False).register()
+        if "vertex" in shown:
+            app.show_influence(shown["vertex"])
+        ps.frame_tick()
+        path = Path(args.screenshot)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        app.screenshot(path)
+        app.unregister()
+        print(f"wrote {path}")
+    print(f"replayed {len(records)} action(s) of {args.script}: {note}")
+    return 0

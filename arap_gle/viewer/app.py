@@ -1,0 +1,459 @@
+"""``arap-gle view``: the polyscope editor around a :class:`~arap_gle.viewer.session.Session`.
+
+Each frame (polyscope's user callback) reads the transformation gizmo of the selected
+group and hands a change to the session, spends a time budget on the solve
+(:meth:`Session.step`), draws the new positions and the panel (:mod:`arap_gle.viewer.panel`).
+The panel's widgets call this module's plain methods (:meth:`App.select_method`,
+:meth:`App.move_group`, :meth:`App.show_influence`, ...), and so do the tests, so a test
+drives the very code a user does.
+
+Polyscope is imported here only (``arap-gle view`` and the tests need it). One polyscope
+per process: headless runs share :func:`arap_gle.viewer.render.init_headless` with the
+screenshots of ``arap-gle run``.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from ..methods import registry
+from .meshview import MeshView
+from .panel import COLOR_MODES, PanelState, draw_panel
+from .render import GROUP_COLORS, UP_DIRS, default_camera, init_headless
+from .session import Session
+
+__all__ = ["App", "has_display", "open_polyscope", "NO_DISPLAY_HELP", "DEFAULT_BUDGET"]
+
+#: seconds of solving per frame
+DEFAULT_BUDGET = 0.020
+_MESH_COLOR = (0.62, 0.72, 0.90)
+_COMPARE_COLOR = (0.90, 0.75, 0.55)
+_OUTSIDE_COLOR = (0.45, 0.45, 0.48)
+
+NO_DISPLAY_HELP = (
+    "arap-gle view: no display (DISPLAY and WAYLAND_DISPLAY are unset), and the interactive "
+    "viewer needs a window. Run it headless with an action script instead: "
+    "arap-gle view SCENE --script ACTIONS.toml [--screenshot OUT.png] [--out DIR] "
+    "(format: docs/viewer.md); or render frames with arap-gle run SCENE --screenshot")
+
+
+def has_display() -> bool:
+    """Whether a window can be opened at all (an X11 or Wayland display is named)."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def open_polyscope(headless: bool, width=1280, height=720):
+    """Initialise polyscope once per process and return the module.
+
+    Headless: ``openGL3_egl`` through :func:`~arap_gle.viewer.render.init_headless`, frames
+    never skipped (``ignore_limits``: otherwise ``frame_tick`` may skip the callback).
+    Interactive: ``openGL3_glfw`` explicitly (with headless backends allowed, polyscope's
+    automatic choice would fall back to EGL and ``show()`` would never return).
+    """
+    import polyscope as ps
+
+    if headless:
+        init_headless(width, height)
+        ps.set_frame_tick_limit_fps_mode("ignore_limits")
+    elif not ps.is_initialized():
+        ps.set_use_prefs_file(False)
+        ps.set_verbosity(0)
+        ps.set_window_size(int(width), int(height))
+        ps.init("openGL3_glfw")
+        ps.set_ground_plane_mode("none")
+    return ps
+
+
+def _translation(c):
+    T = np.eye(4)
+    T[:3, 3] = c
+    return T
+
+
+def _carry(params: dict, name: str) -> dict:
+    """``params`` for method ``name``: the parameters it accepts are kept (like ``run
+    --method``)."""
+    keys = registry.METHODS[name].keys
+    return {"name": name, **{k: v for k, v in params.items() if k != "name" and k in keys}}
+
+
+class App:
+    """The viewer on a session (module docstring).
+
+    Parameters
+    ----------
+    session : Session
+    budget : float
+        Seconds of solving per frame (split between the two methods while comparing).
+    live : bool
+        Solve and read the gizmo every frame (False: draw the session as it is, for the
+        final screenshot of a script).
+    """
+
+    def __init__(self, session: Session, budget=DEFAULT_BUDGET, live=True):
+        self.session = session
+        self.budget = float(budget)
+        self.live = bool(live)
+        self.methods = list(registry.METHODS)
+        self.selected = session.groups[0].name
+        self.compare = None
+        self.compare_mode = "beside"
+        self.color_mode = "plain"
+        self.picked = None
+        self.playing = False
+        self.play_seconds = 0.5
+        self.message = ""
+        self.frames = 0
+        self.ps = None
+        self._used = {}  # method name → the parameters it last had here
+        self.panel = PanelState(self)
+
+    # ------------------------------------------------------------ set-up
+    def register(self):
+        """Register the mesh, the handle groups, the gizmo and the callback (polyscope must
+        be initialised: :func:`open_polyscope`)."""
+        import polyscope as ps
+
+        self.ps = ps
+        s = self.session
+        self.view = MeshView(ps, "mesh", s.mesh.V, s.mesh.F, _MESH_COLOR)
+        self.view.set_roi(s.roi)
+        self._roi_drawn = s.roi
+        self._clouds = []
+        self._cloud_names = None
+        self.compare_view = None
+        self.gizmo = ps.add_transformation_gizmo("arap-gle: selected group")
+        self._place_gizmo()
+        self._set_camera(s.camera)
+        self._drawn_U = None
+        self._update_roi_colors()
+        self.draw()
+        ps.set_open_imgui_window_for_user_callback(False)  # the panel opens its own window
+        ps.set_user_callback(self.callback)
+        return self
+
+    def unregister(self):
+        """Remove everything this app added to polyscope (tests; polyscope stays up)."""
+        ps = self.ps
+        ps.clear_user_callback()
+        ps.set_open_imgui_window_for_user_callback(True)
+        ps.remove_transformation_gizmo(self.gizmo.get_name())
+        self.view.remove_all()
+        if self.compare_view is not None:
+            self.compare_view.remove_all()
+        for pc, _ in self._clouds:
+            ps.remove_point_cloud(pc.get_name())
+        if ps.has_point_cloud("picked vertex"):
+            ps.remove_point_cloud("picked vertex")
+
+    def _set_camera(self, camera):
+        cam = default_camera(self.session.mesh.V)
+        if camera:
+            cam.update({k: v for k, v in camera.items() if v is not None})
+        self.ps.set_up_dir(UP_DIRS[cam.get("up", "y")])
+        self.ps.look_at(tuple(float(c) for c in cam["eye"]), tuple(float(c) for c in cam["target"]))
+
+    def _register_clouds(self):
+        ps, s = self.ps, self.session
+        names = tuple(g.name for g in s.groups)
+        if names == self._cloud_names:
+            return
+        for pc, _ in self._clouds:
+            ps.remove_point_cloud(pc.get_name())
+        radius = 0.006 * float(s.mesh.bbox_diagonal)
+        self._clouds = []
+        for k, g in enumerate(s.groups):
+            pc = ps.register_point_cloud(f"handle {k}: {g.name}", s.U[g.ids])
+            pc.set_color(GROUP_COLORS[k % len(GROUP_COLORS)])
+            pc.set_radius(radius, relative=False)
+            self._clouds.append((pc, g.ids))
+        self._cloud_names = names
+        if self.selected not in names:
+            self.selected = names[0]
+            self._place_gizmo()
+
+    # ------------------------------------------------------------ gizmo
+    def _group(self, name):
+        return self.session.group(name)
+
+    def _gizmo_pose(self):
+        """Where the gizmo of the selected group belongs: the group's transform applied to a
+        frame at its center, so that ``transform = pose · translate(−center)``."""
+        g = self._group(self.selected)
+        return self.session.group_transform(g.name) @ _translation(g.center)
+
+    def _place_gizmo(self):
+        if getattr(self, "gizmo", None) is None:
+            return
+        self.gizmo.set_transform(self._gizmo_pose())
+        self._gizmo_T = np.array(self.gizmo.get_transform(), dtype=np.float64)
+
+    def _read_gizmo(self):
+        T = np.array(self.gizmo.get_transform(), dtype=np.float64)
+        if not np.array_equal(T, self._gizmo_T):  # the user (or a test) moved it
+            self._gizmo_T = T
+            g = self._group(self.selected)
+            self.move_group(g.name, T @ _translation(-g.center))
+        elif not np.allclose(self._gizmo_pose(), T, atol=1e-6 * self.session.mesh.bbox_diagonal):
+            self._place_gizmo()  # the time or a reset moved the group
+
+    # ------------------------------------------------------------ actions
+    def _try(self, fn, *args):
+        """Run a session action from a widget; a bad value shows in the status line."""
+        try:
+            out = fn(*args)
+            self.message = ""
+            return out
+        except ValueError as exc:
+            self.message = str(exc)
+            return None
+
+    def select_method(self, name: str):
+        """The method dropdown: switch to ``name`` with the parameters it had last in this
+        window, or else keeping the current parameters that it accepts.
+        Raises ``ValueError`` for an unknown name; other errors show in the status line."""
+        if name not in registry.METHODS:
+            raise ValueError(f"unknown method {name!r}; known: {', '.join(self.methods)}")
+        s = self.session
+        self._used[s.params["name"]] = dict(s.params)
+        # back to a method used before: its parameters then; else carry the current ones over
+        self.apply_method(self._used.get(name) or _carry(s.params, name))
+
+    def apply_method(self, params: dict):
+        """The kernel settings' "apply": use the ``[method]`` table ``params``."""
+        self._try(self.session.set_method, params)
+        self.panel.refresh()
+
+    def select_group(self, name: str):
+        """The group dropdown: put the gizmo on group ``name``."""
+        self.selected = self.session.group(name).name
+        self._place_gizmo()
+
+    def move_group(self, name: str, matrix):
+        """A gizmo move: group ``name`` gets the 4×4 transform ``matrix``."""
+        self._try(self.session.set_group_transform, name, matrix)
+
+    def reset_group(self, name: str):
+        self._try(self.session.reset_group, name)
+        self._place_gizmo()
+
+    def set_time(self, t: float):
+        self._try(self.session.set_time, t)
+        self._place_gizmo()
+
+    def play(self, on: bool = True):
+        """Play / pause: step through the scene's frames, each solved until done (or
+        :attr:`play_seconds`)."""
+        self.playing = bool(on)
+        self._frame_started = time.perf_counter()
+        if on:
+            times = self.session.scene.frame_times()
+            if self.session.t >= times[-1]:
+                self.set_time(times[0])
+
+    def _advance_play(self):
+        s = self.session
+        if not (s.done or time.perf_counter() - self._frame_started > self.play_seconds):
+            return
+        times = s.scene.frame_times()
+        later = [t for t in times if t > s.t + 1e-12]
+        if not later:
+            self.playing = False
+            return
+        self.set_time(later[0])
+        self._frame_started = time.perf_counter()
+
+    def set_budget(self, seconds: float):
+        self.budget = max(1e-4, float(seconds))
+
+    def discard(self):
+        """Discard changes: the scene as loaded, at rest (:meth:`Session.discard`)."""
+        self.session.discard()
+        self._place_gizmo()
+        self._update_roi_colors()
+
+    def set_roi(self, **spec):
+        self._try(lambda: self.session.set_roi(**spec))
+        self._update_roi_colors()
+
+    def show_influence(self, vertex: int):
+        """Show ``K[:, vertex]`` of the current method's kernel as a scalar quantity."""
+        w = self.session.influence(vertex)
+        self.picked = int(vertex)
+        lo, hi = float(w.min()), float(w.max())
+        self.view.set_scalar("kernel influence", w, cmap="viridis", vminmax=(lo, hi if hi > lo else lo + 1))
+        self._influence_of = (id(self.session.kernel()), self.picked)
+        pc = self.ps.register_point_cloud("picked vertex", self.session.U[[self.picked]])
+        pc.set_color((1.0, 1.0, 1.0))
+        pc.set_radius(0.012 * float(self.session.mesh.bbox_diagonal), relative=False)
+        self.set_color_mode("influence")
+        return w
+
+    def pick_at(self, xy):
+        """Pick the vertex under screen position ``xy`` (pixels) and show its influence."""
+        r = self.ps.pick(screen_coords=(float(xy[0]), float(xy[1])))
+        v = self.view.vertex_of(r)
+        if v is not None:
+            self.show_influence(v)
+        return v
+
+    def set_color_mode(self, mode: str):
+        """What colours the mesh: ``plain``, ``ROI``, ``influence``, ``distance to compare``."""
+        if mode not in COLOR_MODES:
+            raise ValueError(f"colour mode must be one of {COLOR_MODES}, got {mode!r}")
+        self.color_mode = mode
+        q = {"plain": None, "ROI": "ROI", "influence": "kernel influence",
+             "distance to compare": "distance to compare"}[mode]
+        self.view.enable_only(q if q in self.view.quantities else None)
+
+    def set_compare(self, name, mode="beside"):
+        """Compare with method ``name`` (``None``: stop): a second session following this one,
+        shown beside the first mesh (``"beside"``) or as the distance |U − U'| on it
+        (``"distance"``)."""
+        if mode not in ("beside", "distance"):
+            raise ValueError(f"compare mode must be 'beside' or 'distance', got {mode!r}")
+        if self.compare_view is not None:
+            self.compare_view.remove_all()
+            self.compare_view = None
+        if name is None:
+            self.compare = None
+            self.view.remove("distance to compare")
+            if self.color_mode == "distance to compare":
+                self.set_color_mode("plain")
+            return
+        if name not in registry.METHODS:
+            raise ValueError(f"unknown method {name!r}; known: {', '.join(self.methods)}")
+        s = self.session
+        params = _carry(s.params, name)
+        if self.compare is None or self.compare.params["name"] != name:
+            self.compare = Session(s.scene, method=params, t=s.t)
+        self.compare.follow(s)
+        self.compare_mode = mode
+        if mode == "beside":
+            self.compare_view = MeshView(self.ps, f"compare: {name}", s.mesh.V, s.mesh.F, _COMPARE_COLOR)
+            width = float(np.ptp(s.mesh.V[:, 0]))
+            self.compare_view.set_transform(_translation([1.2 * width, 0.0, 0.0]))
+            self.view.remove("distance to compare")
+            if self.color_mode == "distance to compare":
+                self.set_color_mode("influence" if self.picked is not None else "plain")
+        self._drawn_compare = None
+
+    # ------------------------------------------------------------ per frame
+    def frame(self):
+        """One frame's work without the panel: gizmo → session, solve within the budget, draw."""
+        s = self.session
+        if self.live:
+            self._read_gizmo()
+            if self.playing:
+                self._advance_play()
+            share = self.budget / (2 if self.compare is not None else 1)
+            if not s.done:
+                s.step(seconds=share)
+            if self.compare is not None:
+                self.compare.follow(s)
+                if not self.compare.done:
+                    self.compare.step(seconds=share)
+        self.draw()
+        self.frames += 1
+
+    def draw(self):
+        """Send what changed to polyscope: positions, handle points, compare, ROI."""
+        s = self.session
+        if s.roi is not self._roi_drawn:
+            self.view.set_roi(s.roi)
+            self._roi_drawn = s.roi
+            self._update_roi_colors()
+            self._drawn_U = None
+        self._register_clouds()
+        if s.U is not self._drawn_U:
+            self.view.update(s.U)
+            for pc, ids in self._clouds:
+                pc.update_point_positions(s.U[ids])
+            self._drawn_U = s.U
+        if self.picked is not None and getattr(self, "_influence_of", None) != (id(s.kernel()), self.picked):
+            self.show_influence(self.picked)  # the method (so the kernel) changed
+        c = self.compare
+        prev = getattr(self, "_drawn_compare", None)
+        if c is not None and (prev is None or prev[0] is not c.U or prev[1] is not s.U):
+            if self.compare_view is not None:
+                self.compare_view.update(c.U)
+            else:
+                d = np.linalg.norm(s.U - c.U, axis=1)
+                self.view.set_scalar("distance to compare", d, cmap="reds",
+                                     vminmax=(0.0, max(float(d.max()), 1e-12)))
+                if self.color_mode != "distance to compare":
+                    self.set_color_mode("distance to compare")
+            self._drawn_compare = (c.U, s.U)
+
+    def _update_roi_colors(self):
+        s = self.session
+        if s.roi is None:
+            self.view.remove("ROI")
+            if self.color_mode == "ROI":
+                self.set_color_mode("plain")
+            return
+        rgb = np.tile(np.array(_OUTSIDE_COLOR), (s.mesh.n, 1))
+        rgb[s.roi] = _MESH_COLOR
+        self.view.set_colors("ROI", rgb, enabled=False)
+        self.set_color_mode("ROI")
+
+    def _project(self, X):
+        """Screen pixels (origin top left) of world points ``X`` (k, 3)."""
+        ps = self.ps
+        cp = ps.get_view_camera_parameters()
+        E = np.asarray(cp.get_view_mat(), np.float64)
+        f = 1.0 / np.tan(np.radians(cp.get_fov_vertical_deg()) / 2)
+        a = cp.get_aspect()
+        w, h = ps.get_window_size()
+        Xh = np.c_[X, np.ones(len(X))] @ E.T
+        z = np.maximum(-Xh[:, 2], 1e-9)
+        return np.c_[(f / a * Xh[:, 0] / z + 1) / 2 * w, (1 - f * Xh[:, 1] / z) / 2 * h]
+
+    def callback(self):
+        """Polyscope's user callback: :meth:`frame`, the panel, labels, clicks."""
+        import polyscope.imgui as psim
+
+        self.frame()
+        draw_panel(self)
+        s = self.session
+        dl = psim.GetForegroundDrawList()
+        centers = np.array([s.U[g.ids].mean(axis=0) for g in s.groups])
+        for k, (g, (x, y)) in enumerate(zip(s.groups, self._project(centers))):
+            r, gg, b = GROUP_COLORS[k % len(GROUP_COLORS)]
+            dl.AddText((float(x) + 8, float(y) - 8), psim.IM_COL32(int(255 * r), int(255 * gg), int(255 * b), 255),
+                       g.name)
+        io = psim.GetIO()
+        if psim.IsMouseClicked(0) and not io.WantCaptureMouse:
+            self._press = tuple(io.MousePos)
+        if psim.IsMouseReleased(0) and getattr(self, "_press", None) is not None:
+            x, y = io.MousePos
+            if abs(x - self._press[0]) + abs(y - self._press[1]) < 4:  # a click, not a drag
+                self.pick_at(self._press)
+            self._press = None
+
+    # ------------------------------------------------------------ outputs
+    def camera_table(self) -> dict:
+        """The current view as a scene's ``[view]`` table."""
+        cp = self.ps.get_view_camera_parameters()
+        eye = np.asarray(cp.get_position(), dtype=np.float64)
+        d = float(np.linalg.norm(eye - self.session.mesh.V.mean(axis=0))) or 1.0
+        target = eye + d * np.asarray(cp.get_look_dir(), dtype=np.float64)
+        up = (self.session.camera or {}).get("up", "y")
+        w, h = self.ps.get_window_size()
+        return {"eye": eye.tolist(), "target": target.tolist(), "up": up, "width": int(w), "height": int(h)}
+
+    def save_scene(self, path):
+        """The "save scene" button: the session's scene with the current view."""
+        self.session.camera = self.camera_table()
+        return self._try(self.session.save_scene, path)
+
+    def screenshot(self, path, include_ui=False):
+        """The "screenshot" button: a PNG of the current view."""
+        self.ps.screenshot(str(path), transparent_bg=False, include_UI=bool(include_ui))
+        return path
+
+    def show(self):
+        """Run the interactive window until it is closed."""
+        self.ps.show()

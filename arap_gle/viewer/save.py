@@ -1,0 +1,127 @@
+"""Writing a session's state as a TOML scene (``Session.save_scene``).
+
+The saved scene reproduces what the session solves for:
+
+- ``[mesh]``: the same file (its path relative to the saved file when it lies in the
+  saved file's folder or below, absolute otherwise), or the same generator;
+- one ``[[handle]]`` per group with its exact vertex ids (``select = { ids = [...] }``)
+  and its resolved ``center``;
+- the motion: a group with an override gets the override as its **final keyframe, at the
+  session's time t**: its keys before ``t`` are kept and a ``matrix`` key at ``t``
+  follows, which holds until ``t = 1`` (after the last key a motion holds). A group
+  without override whose motion goes on after ``t`` is cut the same way, with its
+  transform at ``t`` as the final key. So at ``t = 1`` (``run_scene(saved, frames=1)``)
+  every group's targets are the session's, and an animation of the saved scene replays
+  the scene's motion up to ``t`` and then moves (matrices interpolated linearly) to the
+  edited pose;
+- the ROI (:func:`arap_gle.viewer.roi.roi_scene_tables`);
+- ``[method]`` with the resolved parameters, ``[frames]``, ``[view]``.
+
+The file is refused if it is one of the scene's inputs (the scene file itself, its mesh,
+its selections); any other file of that name is replaced.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..scene.output import check_not_input
+from ..scene.transforms import Key
+from . import roi as roi_mod
+
+__all__ = ["scene_document", "write_scene", "saved_keys"]
+
+
+def _plain(v):
+    """TOML-writable values: tuples to lists, numpy to Python; ``None`` entries dropped."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items() if x is not None}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_plain(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)]
+    if isinstance(v, (np.bool_, bool)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    return v
+
+
+def saved_keys(group, t: float, override) -> list:
+    """The keys of ``group`` in the saved scene (module docstring): unchanged when there is
+    no override and no key after ``t``; else the keys before ``t`` and a matrix key at ``t``."""
+    if override is None and not any(k.t > t for k in group.keys):
+        return list(group.keys)
+    M = np.array(override if override is not None else group.transform(t), dtype=np.float64)
+    return [k for k in group.keys if k.t < t] + [Key(t, matrix=M)]
+
+
+def _key_table(k: Key) -> dict:
+    d = {"t": float(k.t)}
+    if k.matrix is not None:
+        d["matrix"] = np.asarray(k.matrix, dtype=np.float64).tolist()
+        return d
+    if k.translate is not None:
+        d["translate"] = np.asarray(k.translate, dtype=np.float64).tolist()
+    if k.rotate is not None:
+        axis, degrees = k.rotate
+        d["rotate"] = {"axis": np.asarray(axis, dtype=np.float64).tolist(), "degrees": float(degrees)}
+    if k.scale is not None:
+        d["scale"] = np.asarray(k.scale, dtype=np.float64).tolist()
+    return d
+
+
+def _mesh_table(source: dict, folder: Path) -> dict:
+    if "path" not in source:
+        return _plain(dict(source))
+    mesh = Path(source["path"]).resolve()
+    try:
+        rel = mesh.relative_to(folder.resolve())
+        return {"path": rel.as_posix()}
+    except ValueError:
+        return {"path": str(mesh)}
+
+
+def scene_document(session, path) -> dict:
+    """The saved scene of ``session`` as a dict (what :func:`write_scene` writes to ``path``)."""
+    path = Path(path)
+    scene = session.scene
+    doc = {}
+    if scene.description:
+        doc["description"] = scene.description
+    doc["mesh"] = _mesh_table(scene.mesh_source, path.parent)
+    handles = []
+    for g in session.groups:
+        tab = {"name": g.name, "select": {"ids": [int(v) for v in g.ids]},
+               "center": np.asarray(g.center, dtype=np.float64).tolist()}
+        keys = saved_keys(g, session.t, session.overrides.get(g.name))
+        if keys:
+            tab["key"] = [_key_table(k) for k in keys]
+        handles.append(tab)
+    extra, top = roi_mod.roi_scene_tables(session.mesh.n, session.roi, {g.name for g in session.groups})
+    doc["handle"] = handles + extra
+    doc.update(top)
+    doc["method"] = _plain(dict(session.params))
+    doc["frames"] = {"count": int(scene.frames)}
+    if session.camera:
+        doc["view"] = _plain(dict(session.camera))
+    return doc
+
+
+def write_scene(session, path) -> Path:
+    """Write the scene of ``session`` to ``path`` (TOML; folders made as needed). Refuses an
+    input file of the session's scene (:class:`~arap_gle.errors.SceneError`)."""
+    import tomli_w
+
+    path = check_not_input(session.scene, path, "saved scene")
+    doc = scene_document(session, path)
+    header = (f"# Saved by arap-gle view from {session.scene.path} at t = {session.t:g}"
+              f"{' with overrides of ' + ', '.join(sorted(session.overrides)) if session.overrides else ''}.\n"
+              "# Overrides are the final keyframe at that t (they hold until t = 1).\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(header + tomli_w.dumps(doc))
+    os.replace(tmp, path)
+    return path

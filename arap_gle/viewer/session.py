@@ -1,0 +1,519 @@
+"""An interactive editing session without any GUI: what ``arap-gle view`` edits, what its
+action scripts replay, and what tests drive.
+
+A :class:`Session` is made from a scene and holds the method parameters (and the one
+solver they make), the time ``t``, per-group transform overrides, added or removed
+handle groups, the region of interest, the current positions ``U`` and the last result.
+Every action validates its input first and raises the scene loader's errors
+(:class:`~arap_gle.errors.SceneError` for scene-like input, with the scene file and the
+action in the message; :class:`~arap_gle.errors.HandleError` for vertex ids;
+``ValueError`` from ``make_solver`` for method parameters); a failed action leaves the
+session as it was.
+
+Solving is incremental: an action that changes the handles or their targets starts a new
+run of the same solver, warm-started from the current positions (for the editor a handle
+set it has seen costs no factorisation), and :meth:`Session.step` advances the current run
+within a time budget, so a viewer calls it once per frame and the solve goes on
+converging while nobody touches anything.
+
+Examples
+--------
+>>> import numpy as np
+>>> from arap_gle.scene.data import shipped_scene
+>>> s = Session(shipped_scene("knight"), method={"name": "arap", "iterations": 5})
+>>> [g.name for g in s.groups]
+['head', 'foot1', 'foot2']
+>>> M = np.eye(4); M[1, 3] = 0.05
+>>> s.set_group_transform("head", M)
+>>> res = s.step()                      # to the method's iteration limit
+>>> res.iterations, bool(res.handle_residual < 1e-12)
+(5, True)
+>>> s.set_group_transform("haed", M)
+Traceback (most recent call last):
+...
+arap_gle.errors.SceneError: ...knight.toml: set_group_transform: unknown group 'haed' (did you mean 'head'?); groups: head, foot1, foot2
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import HandleError, MeshError, SceneError
+from ..handles import check_handle_ids
+from ..methods import registry
+from ..scene.context import Where
+from ..scene.loader import check_matrix, check_method_table, load_scene
+from ..scene.model import HandleGroup, Scene
+from ..scene.selection import select as select_vertices
+from ..validate import check_number, is_number, suggest
+from . import roi as roi_mod
+
+__all__ = ["Session", "equivalent_kernel"]
+
+#: iterations asked of a run when only a time budget (or nothing) limits a step
+_MANY = 1 << 40
+#: solvers kept per session (switching back to recent parameters costs no rebuild)
+_SOLVERS_KEPT = 3
+
+
+def _make_solver(mesh, params: dict, roi):
+    """The one place a session makes a solver. ``roi`` (sorted vertex ids or ``None``) is
+    imposed by extra fixed handles while :data:`arap_gle.viewer.roi.ROI_IN_SOLVER` is false
+    (see :meth:`Session.handles`), so it is not passed on."""
+    return registry.make_solver(mesh, params)
+
+
+def equivalent_kernel(mesh, name: str):
+    """The kernel a method without a kernel object is equivalent to, as
+    :meth:`Session.influence` shows it: classic ``arap``, ``libigl-arap`` and ``gradient``
+    are GLE with the exact gradient kernel (hard constraints), ``naive-laplacian`` with the
+    exact bi-Laplacian kernel. ``None`` for an unknown method."""
+    from ..kernels.exact import ExactKernel
+
+    kind = {"arap": "gradient", "libigl-arap": "gradient", "gradient": "gradient",
+            "naive-laplacian": "bilaplacian"}.get(name)
+    return None if kind is None else ExactKernel(mesh, kind)
+
+
+def _key(params: dict) -> str:
+    return json.dumps(params, sort_keys=True, default=repr)
+
+
+def _affine(M, rest):
+    return rest @ M[:3, :3].T + M[:3, 3]
+
+
+class Session:
+    """An editing session on a scene (module docstring).
+
+    Parameters
+    ----------
+    scene : Scene, or a path to a scene file
+    method : dict, optional
+        A ``[method]`` table to use instead of the scene's.
+    t : float in [0, 1]
+        The time of the scene's handle motion (default 1: what ``run_scene`` solves for
+        one frame).
+
+    Attributes
+    ----------
+    scene : Scene            as loaded (never changed)
+    mesh : Mesh
+    params : dict            the method's parameters, validated, defaults filled
+    solver : Solver          made once per parameters (:func:`make_solver`)
+    t : float
+    groups : list of HandleGroup   the current handle groups (copies of the scene's, plus
+                             added ones)
+    overrides : dict         group name → 4×4 transform replacing its motion
+    roi : (k,) int64 array or None   the free vertices (None: the whole mesh)
+    U : (n, 3) array         current positions
+    result : EditResult or None      the current run's result so far
+    revision : int           grows with every change of handles, targets or method
+    camera : dict or None    the ``[view]`` table written by :meth:`save_scene`
+    """
+
+    def __init__(self, scene, method=None, t=1.0):
+        if not isinstance(scene, Scene):
+            scene = load_scene(scene)
+        self.scene = scene
+        self.mesh = scene.mesh
+        self.camera = dict(scene.camera) if scene.camera else None
+        self.groups = [dataclasses.replace(g, ids=g.ids.copy(), keys=list(g.keys)) for g in scene.groups]
+        self.overrides = {}
+        self.roi = None
+        self._roi_spec = {}
+        self.t = self._check_t(t, self._ctx("Session"))
+        self.U = self.mesh.V.copy()
+        self.result = None
+        self.revision = 0
+        self._solvers = {}
+        self._iter_seconds = None
+        self.stats = {"iterations": 0, "seconds": 0.0, "ms_per_iteration": float("nan"),
+                      "step_seconds": 0.0, "begin_seconds": 0.0}
+        table = scene.method if method is None else method
+        params = self._check_params(table, self._ctx("[method]" if method is None else "Session(method)"))
+        self.solver = self._solver_for(params)
+        self.params = dict(self.solver.params)
+        self._run = None
+        self._restart()
+
+    # ------------------------------------------------------------ helpers
+    def _ctx(self, action) -> Where:
+        return Where(self.scene.path, action)
+
+    def _handle_error(self, ctx, exc):
+        return HandleError(f"{ctx.path}: {ctx.where}: {exc}")
+
+    @staticmethod
+    def _check_t(t, ctx):
+        if not is_number(t) or not math.isfinite(float(t)) or not 0.0 <= float(t) <= 1.0:
+            raise ctx.error(f"time t must be a number in [0, 1], got {t!r}")
+        return float(t)
+
+    def _group_index(self, name, ctx) -> int:
+        names = [g.name for g in self.groups]
+        if not isinstance(name, str):
+            raise ctx.error(f"a group is named by a string, got {name!r}; groups: {', '.join(names)}")
+        if name not in names:
+            raise ctx.error(f"unknown group {name!r}{suggest(name, names)}; groups: {', '.join(names)}")
+        return names.index(name)
+
+    def _check_params(self, table, ctx) -> dict:
+        return check_method_table(table, ctx)
+
+    def _solver_for(self, params, roi=None):
+        """A solver for ``params`` (and the ROI, once solvers take it): kept ones are reused."""
+        key = _key({"params": params, "roi": None if not roi_mod.ROI_IN_SOLVER or roi is None
+                    else roi.tolist()})
+        if key in self._solvers:
+            self._solvers[key] = self._solvers.pop(key)  # most recent last
+            return self._solvers[key]
+        try:
+            solver = _make_solver(self.mesh, params, roi)
+        except ValueError as exc:
+            if isinstance(exc, (SceneError, HandleError, MeshError)):
+                raise
+            raise SceneError(f"{self.scene.path}: [method] \"{params.get('name')}\": {exc}") from exc
+        self._solvers[key] = solver
+        while len(self._solvers) > _SOLVERS_KEPT:
+            self._solvers.pop(next(iter(self._solvers)))
+        return solver
+
+    # ------------------------------------------------------------ current handles
+    def group(self, name) -> HandleGroup:
+        """The current group ``name`` (SceneError with a suggestion if there is none)."""
+        return self.groups[self._group_index(name, self._ctx("group"))]
+
+    def group_transform(self, name) -> np.ndarray:
+        """The 4×4 target transform of group ``name`` now: its override, else its motion at
+        :attr:`t`."""
+        g = self.groups[self._group_index(name, self._ctx("group_transform"))]
+        return self._transform_of(g, self.overrides, self.t)
+
+    @staticmethod
+    def _transform_of(g, overrides, t):
+        M = overrides.get(g.name)
+        return np.array(M, dtype=np.float64) if M is not None else g.transform(t)
+
+    def handles(self) -> np.ndarray:
+        """All constrained vertex ids: the groups' in order, then (while the ROI is imposed by
+        handles) the vertices outside the ROI."""
+        return self._constraints(self.groups, self.overrides, self.t, self.roi)[0]
+
+    def targets(self) -> np.ndarray:
+        """(l, 3) targets of :meth:`handles`."""
+        return self._constraints(self.groups, self.overrides, self.t, self.roi)[1]
+
+    def _constraints(self, groups, overrides, t, roi):
+        V = self.mesh.V
+        H = [g.ids for g in groups]
+        C = [_affine(self._transform_of(g, overrides, t), V[g.ids]) for g in groups]
+        if not roi_mod.ROI_IN_SOLVER:
+            out = roi_mod.fixed_outside(self.mesh.n, roi)
+            H.append(out)
+            C.append(V[out])
+        return np.concatenate(H).astype(np.int64), np.vstack(C)
+
+    # ------------------------------------------------------------ transactions
+    def _apply(self, ctx, **changes):
+        """Begin a run for the state with ``changes`` (groups, overrides, t, roi, solver,
+        U) and commit it only if beginning works; otherwise raise and change nothing."""
+        state = {"groups": self.groups, "overrides": self.overrides, "t": self.t, "roi": self.roi,
+                 "solver": self.solver, "U": self.U, "roi_spec": self._roi_spec}
+        state.update(changes)
+        H, C = self._constraints(state["groups"], state["overrides"], state["t"], state["roi"])
+        t0 = time.perf_counter()
+        try:
+            run = state["solver"].begin(H, C, init=state["U"])
+        except (SceneError, HandleError, MeshError) as exc:
+            raise type(exc)(f"{ctx.path}: {ctx.where}: {exc}") from exc
+        except ValueError as exc:
+            raise SceneError(f"{ctx.path}: {ctx.where}: {exc}") from exc
+        begin = time.perf_counter() - t0
+        self.groups, self.overrides, self.t, self.roi = (state["groups"], state["overrides"],
+                                                          state["t"], state["roi"])
+        self._roi_spec = state["roi_spec"]
+        if state["solver"] is not self.solver:
+            self._iter_seconds = None
+        self.solver, self.U = state["solver"], state["U"]
+        self.params = dict(self.solver.params)
+        self._run, self.result = run, None
+        self.revision += 1
+        self.stats = {"iterations": 0, "seconds": 0.0, "ms_per_iteration": float("nan"),
+                      "step_seconds": 0.0, "begin_seconds": begin}
+
+    def _restart(self):
+        self._apply(self._ctx("Session"))
+
+    # ------------------------------------------------------------ actions
+    def set_method(self, params: dict):
+        """Use the method of the ``[method]`` table ``params`` (a dict with ``name``).
+
+        The solver is made once per parameters (and kept for switching back); the new run
+        starts from the current positions.
+
+        Raises
+        ------
+        SceneError
+            Unknown method or parameter name (with a suggestion), or a bad value (the
+            ``ValueError`` of ``make_solver``, as a SceneError naming the method).
+        """
+        ctx = self._ctx("set_method")
+        table = self._check_params(params, ctx)
+        solver = self._solver_for(table, self.roi)
+        self._apply(ctx, solver=solver)
+
+    def set_time(self, t: float):
+        """Move the scene's handle motion to time ``t`` ∈ [0, 1] (overridden groups keep their
+        override)."""
+        ctx = self._ctx("set_time")
+        self._apply(ctx, t=self._check_t(t, ctx))
+
+    def set_group_transform(self, name: str, matrix):
+        """Replace group ``name``'s target transform by ``matrix`` (4×4 or 3×4, last row
+        ``[0, 0, 0, 1]``; list of rows or array) until :meth:`reset_group`."""
+        ctx = self._ctx("set_group_transform")
+        i = self._group_index(name, ctx)
+        m = np.asarray(matrix).tolist() if isinstance(matrix, np.ndarray) else matrix
+        M = check_matrix(m, ctx.sub("matrix"))
+        self._apply(ctx, overrides={**self.overrides, self.groups[i].name: M})
+
+    def reset_group(self, name: str):
+        """Give group ``name`` its scene motion back (drop its override)."""
+        ctx = self._ctx("reset_group")
+        self._group_index(name, ctx)
+        self._apply(ctx, overrides={k: v for k, v in self.overrides.items() if k != name})
+
+    def add_group(self, vertex_ids=None, name=None, select=None):
+        """Add a handle group that stays at rest until it is given a transform.
+
+        Parameters
+        ----------
+        vertex_ids : sequence of int, optional
+        select : dict, optional
+            Instead of ``vertex_ids``: a ``select`` table of the scene format.
+        name : str, optional
+            Default ``"#k"`` with the first free ``k`` from the group count + 1.
+
+        Returns
+        -------
+        str, the group's name.
+
+        Raises
+        ------
+        HandleError
+            Vertex ids out of range, repeated, or already in a group.
+        SceneError
+            Both or neither of ``vertex_ids`` / ``select``, a bad ``select`` table, a name
+            that is not a string or is taken.
+        """
+        ctx = self._ctx("add_group")
+        if (vertex_ids is None) == (select is None):
+            raise ctx.error("give the vertices either as vertex ids or as a select table (one of them)")
+        if select is not None:
+            ids, desc = select_vertices(select, ctx, self.mesh, Path(self.scene.path).resolve().parent, [])
+        else:
+            try:
+                ids = check_handle_ids(list(vertex_ids) if not isinstance(vertex_ids, np.ndarray)
+                                       else vertex_ids, self.mesh.n)
+            except (HandleError, TypeError) as exc:
+                raise self._handle_error(ctx, exc) from None
+            desc = f"ids ({ids.size})"
+        owner = {int(v): g.name for g in self.groups for v in g.ids}
+        taken = [int(v) for v in ids if int(v) in owner]
+        if taken:
+            raise HandleError(f"{ctx.path}: {ctx.where}: vertex {taken[0]} is already in group "
+                              f"'{owner[taken[0]]}' ({len(taken)} shared vertices)")
+        names = [g.name for g in self.groups]
+        if name is None:
+            k = len(self.groups) + 1
+            while f"#{k}" in names:
+                k += 1
+            name = f"#{k}"
+        elif not isinstance(name, str) or not name:
+            raise ctx.error(f"name must be a non-empty string, got {name!r}")
+        elif name in names:
+            raise ctx.error(f"the name '{name}' is already used by a group")
+        index = max((g.index for g in self.groups), default=0) + 1
+        g = HandleGroup(name=name, index=index, ids=ids, center=self.mesh.V[ids].mean(axis=0),
+                        keys=[], selection=desc)
+        groups = self.groups + [g]
+        roi, spec = self._reresolve_roi(groups, ctx)
+        self._apply(ctx, groups=groups, roi=roi)
+        return name
+
+    def remove_group(self, name: str):
+        """Remove group ``name`` (its vertices become free). The last group cannot go."""
+        ctx = self._ctx("remove_group")
+        i = self._group_index(name, ctx)
+        if len(self.groups) == 1:
+            raise ctx.error(f"cannot remove '{name}': a scene needs at least one handle group")
+        groups = self.groups[:i] + self.groups[i + 1:]
+        roi, _ = self._reresolve_roi(groups, ctx)
+        self._apply(ctx, groups=groups, roi=roi,
+                    overrides={k: v for k, v in self.overrides.items() if k != name})
+
+    def _reresolve_roi(self, groups, ctx):
+        """The ROI for new groups: ``grow`` / ``distance`` follow the handles; explicit
+        vertices keep theirs, plus the new handles."""
+        if not self._roi_spec:
+            return None, {}
+        H = np.concatenate([g.ids for g in groups]).astype(np.int64)
+        roi = roi_mod.resolve_roi(self.mesh, H, ctx, base=Path(self.scene.path).resolve().parent,
+                                  **self._roi_spec)
+        return roi, self._roi_spec
+
+    def set_roi(self, vertices=None, grow=None, distance=None, select=None):
+        """Restrict the edit to a region of interest; vertices outside keep their rest
+        positions. Exactly one of ``vertices`` (ids), ``select`` (a ``select`` table),
+        ``grow`` (rings of edges around the handles), ``distance`` (Euclidean, from the
+        handles); none: no ROI (the whole mesh). The handle vertices always belong to it
+        (:mod:`arap_gle.viewer.roi`). The current positions outside the ROI go back to rest.
+        """
+        ctx = self._ctx("set_roi")
+        spec = {k: v for k, v in (("vertices", vertices), ("grow", grow), ("distance", distance),
+                                  ("select", select)) if v is not None}
+        H = np.concatenate([g.ids for g in self.groups]).astype(np.int64)
+        roi = roi_mod.resolve_roi(self.mesh, H, ctx, base=Path(self.scene.path).resolve().parent, **spec)
+        if roi is not None and isinstance(spec.get("vertices"), np.ndarray):
+            spec["vertices"] = spec["vertices"].tolist()
+        U = self.U.copy()
+        out = roi_mod.fixed_outside(self.mesh.n, roi)
+        U[out] = self.mesh.V[out]
+        solver = self._solver_for(self.params, roi) if roi_mod.ROI_IN_SOLVER else self.solver
+        self._apply(ctx, roi=roi, roi_spec=spec if roi is not None else {}, U=U, solver=solver)
+
+    def discard(self):
+        """Back to the scene as loaded: its groups, no overrides, no ROI, the rest pose (the
+        method and the time stay)."""
+        groups = [dataclasses.replace(g, ids=g.ids.copy(), keys=list(g.keys)) for g in self.scene.groups]
+        solver = self._solver_for(self.params, None) if roi_mod.ROI_IN_SOLVER else self.solver
+        self._apply(self._ctx("discard"), groups=groups, overrides={}, roi=None, roi_spec={},
+                    U=self.mesh.V.copy(), solver=solver)
+
+    def follow(self, other: "Session") -> bool:
+        """Take ``other``'s handles, overrides, time and ROI (same scene), keeping this
+        session's method: a second method compared with the first. Does nothing when
+        ``other`` has not changed since the last call; returns whether it changed."""
+        if getattr(self, "_followed", None) == (id(other), other.revision):
+            return False
+        roi_changed = not np.array_equal(self.roi if self.roi is not None else [],
+                                         other.roi if other.roi is not None else [])
+        solver = self._solver_for(self.params, other.roi) if roi_mod.ROI_IN_SOLVER and roi_changed \
+            else self.solver
+        self._apply(self._ctx("follow"), groups=list(other.groups), overrides=dict(other.overrides),
+                    t=other.t, roi=other.roi, roi_spec=dict(other._roi_spec), solver=solver)
+        self._followed = (id(other), other.revision)
+        return True
+
+    # ------------------------------------------------------------ solving
+    @property
+    def done(self) -> bool:
+        """Whether the current run has finished (converged, stopped, or at its limit)."""
+        return self._run.done
+
+    def step(self, seconds=None, iterations=None):
+        """Advance the current solve, warm-started where it is.
+
+        Parameters
+        ----------
+        seconds : float > 0, optional
+            Time budget: at least one iteration, then only as many as the measured time per
+            iteration predicts to fit (a frame of an interactive viewer).
+        iterations : int >= 0, optional
+            At most this many iterations.
+
+        With neither, the run goes on to its end (the method's iteration limit or
+        convergence), as ``run_scene`` does.
+
+        Returns
+        -------
+        EditResult, the current run's result so far (positions also in :attr:`U`).
+        """
+        ctx = self._ctx("step")
+        if seconds is not None:
+            seconds = check_number(seconds, "seconds", lo=0.0, lo_open=True, error=ctx.error)
+        if iterations is not None:
+            iterations = check_number(iterations, "iterations", lo=0, integer=True, error=ctx.error)
+        run = self._run
+        t0 = time.perf_counter()
+        if not run.done and iterations != 0:
+            n = _MANY if iterations is None else iterations
+            if seconds is not None and self._iter_seconds:
+                n = min(n, max(1, int(seconds / self._iter_seconds)))
+            ran = run.step(iterations=n, seconds=seconds)
+            dt = time.perf_counter() - t0
+            if ran:
+                per = dt / ran
+                self._iter_seconds = per if self._iter_seconds is None else 0.5 * (self._iter_seconds + per)
+                st = self.stats
+                st["iterations"] += ran
+                st["seconds"] += dt
+                st["ms_per_iteration"] = 1e3 * st["seconds"] / st["iterations"]
+            self.U = run.U
+            self.result = None
+        if self.result is None:
+            self.result = run.result()
+            self.U = self.result.U
+        self.stats["step_seconds"] = time.perf_counter() - t0
+        return self.result
+
+    # ------------------------------------------------------------ inspection
+    def kernel(self):
+        """The kernel of the current method: its own (``solver.state["kernel"]``), or the one
+        it is equivalent to (:func:`equivalent_kernel`), made once per session."""
+        ker = self.solver.state.get("kernel")
+        if ker is not None:
+            return ker
+        name = self.params["name"]
+        cache = self.__dict__.setdefault("_equivalent", {})
+        if name not in cache:
+            cache[name] = equivalent_kernel(self.mesh, name)
+        if cache[name] is None:
+            raise SceneError(f"{self.scene.path}: method \"{name}\" has no kernel to show")
+        return cache[name]
+
+    def influence(self, vertex) -> np.ndarray:
+        """The kernel column ``K[:, vertex]`` (an n-vector) of the current method's kernel
+        (:meth:`kernel`; for ``arap``, ``libigl-arap``, ``gradient``: the exact gradient
+        kernel; for ``naive-laplacian``: the exact bi-Laplacian kernel). The last few columns
+        are kept per kernel.
+
+        Raises
+        ------
+        HandleError
+            ``vertex`` not a whole number in ``0..n-1``.
+        """
+        ctx = self._ctx("influence")
+        n = self.mesh.n
+        v = check_number(vertex, "vertex", integer=True, error=lambda m: HandleError(f"{ctx.path}: {ctx.where}: {m}"))
+        if not 0 <= v < n:
+            raise HandleError(f"{ctx.path}: {ctx.where}: vertex {v} out of range (the mesh has {n} "
+                              f"vertices, ids 0..{n - 1})")
+        ker = self.kernel()
+        cache = self.__dict__.setdefault("_influence", {})
+        key = (id(ker), v)
+        if key not in cache:
+            cache[key] = (ker, np.asarray(ker.columns(np.array([v], dtype=np.int64)), dtype=np.float64)[:, 0].copy())
+            while len(cache) > 8:
+                cache.pop(next(iter(cache)))
+        return cache[key][1]
+
+    def save_scene(self, path) -> Path:
+        """Write a TOML scene reproducing this state (:mod:`arap_gle.viewer.save`): every
+        group by its exact ids, overrides as the final keyframe at :attr:`t` (which then
+        holds until ``t = 1``, so ``run_scene(saved, frames=1)`` solves for the targets seen
+        here), the method, frames and view. Never overwrites an input file of the scene."""
+        from .save import write_scene
+
+        return write_scene(self, path)
+
+    def __repr__(self):
+        return (f"Session({str(self.scene.path)!r}, method={self.params['name']!r}, t={self.t:g}, "
+                f"groups={[g.name for g in self.groups]}, overrides={sorted(self.overrides)}, "
+                f"roi={None if self.roi is None else int(self.roi.size)})")

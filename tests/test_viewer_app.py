@@ -1,0 +1,180 @@
+"""The polyscope editor driven headless (openGL3_egl) through several frame_ticks: a gizmo
+moved through polyscope's API, the drawn mesh following the session, the method switched
+by the dropdown's code, a click picking a vertex's kernel influence, the ROI split, and
+non-blank screenshots; then render.py's screenshots in the same process."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from arap_gle.scene.data import shipped_scene
+from arap_gle.viewer import Session
+
+ps = pytest.importorskip("polyscope")
+
+
+@pytest.fixture(scope="module")
+def polyscope():
+    from arap_gle.viewer.app import open_polyscope
+    from arap_gle.viewer.render import RenderError
+
+    try:
+        return open_polyscope(True, 1024, 768)
+    except (RenderError, RuntimeError) as exc:  # no EGL on this machine
+        pytest.skip(f"headless polyscope (openGL3_egl) could not start: {exc}")
+
+
+@pytest.fixture
+def app(polyscope):
+    from arap_gle.viewer.app import App
+
+    s = Session(shipped_scene("knight"), method={"name": "arap-gle", "iterations": 60, "tol": 1e-7})
+    a = App(s, budget=0.02).register()
+    yield a
+    a.unregister()
+
+
+def _ticks(n, app=None):
+    for _ in range(n):
+        ps.frame_tick()
+        if app is not None and app.session.done:
+            break
+
+
+def _sample(app):
+    return np.arange(0, app.session.mesh.n, 7)
+
+
+def _assert_drawn(app, atol=1e-5):
+    ids = _sample(app)
+    np.testing.assert_allclose(app.view.drawn(ids), app.session.U[ids], atol=atol)
+
+
+def _colours(img):
+    return len(np.unique(img.reshape(-1, img.shape[-1]), axis=0))
+
+
+def test_gizmo_drives_the_session_and_the_drawn_mesh(app):
+    s = app.session
+    frames0 = app.frames
+    _ticks(3)
+    assert app.frames == frames0 + 3  # the callback ran every tick
+    _ticks(400, app)
+    assert s.done
+    _assert_drawn(app)
+    before = ps.screenshot_to_buffer(transparent_bg=False)
+    # move the gizmo of the selected group ("head") through polyscope's API
+    assert app.selected == "head"
+    T = np.array(app.gizmo.get_transform(), dtype=np.float64)
+    T[:3, 3] += [0.0, 0.08, 0.0]
+    app.gizmo.set_transform(T)
+    _ticks(1)
+    assert "head" in s.overrides and not s.done
+    M = s.overrides["head"]
+    head = s.group("head")
+    expect = np.array(T, dtype=np.float32).astype(np.float64) @ np.block(
+        [[np.eye(3), -head.center[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]])
+    np.testing.assert_allclose(M, expect, atol=1e-12)
+    _ticks(400, app)
+    assert s.done and s.result.iterations == 60
+    np.testing.assert_allclose(s.U[head.ids], s.mesh.V[head.ids] @ M[:3, :3].T + M[:3, 3], atol=1e-9)
+    _assert_drawn(app)
+    after = ps.screenshot_to_buffer(transparent_bg=False)
+    assert _colours(after) > 10
+    assert (np.abs(after.astype(int) - before.astype(int)).max(axis=-1) > 0).sum() > 100  # it was redrawn
+
+
+def test_method_dropdown_and_status(app):
+    from arap_gle.viewer.panel import status_text
+
+    s = app.session
+    app.select_method("gradient")  # what the dropdown's change calls
+    _ticks(3)
+    assert s.params["name"] == "gradient" and s.done and s.result.converged
+    assert "converged" in status_text(s)
+    _assert_drawn(app)
+    app.select_method("arap-gle")  # kept parameters come back (iterations, tol)
+    assert s.params["iterations"] == 60
+    with pytest.raises(ValueError, match="unknown method"):
+        app.select_method("no-such-method")
+    app.apply_method({"name": "arap-gle", "kernel": {"type": "spectral", "r": 0}})
+    assert "r must be" in app.message and s.params["name"] == "arap-gle"  # shown, nothing changed
+
+
+def test_click_shows_kernel_influence(app):
+    import polyscope.imgui as psim
+
+    _ticks(400, app)  # converged: the mesh stands still under the mouse
+    xy = tuple(float(round(c)) for c in app._project(app.session.U[[100]])[0])  # on the chest
+    expect = ps.pick(screen_coords=xy)
+    assert expect.is_hit and expect.structure_name == "mesh"
+    io = psim.GetIO()
+    io.AddMousePosEvent(*xy)
+    ps.frame_tick()
+    io.AddMouseButtonEvent(0, True)
+    ps.frame_tick()
+    io.AddMouseButtonEvent(0, False)
+    ps.frame_tick()
+    v = expect.structure_data["index"]
+    assert app.picked == v and app.color_mode == "influence"
+    assert app.view.sm.bound_instance.has_quantity_buffer_type("kernel influence", "values")[0]
+    np.testing.assert_allclose(app.view.quantities["kernel influence"][1], app.session.influence(v))
+
+
+def test_compare_roi_discard_and_screenshot(app, tmp_path):
+    s = app.session
+    app.apply_method({"name": "arap", "iterations": 30})
+    app.set_compare("gradient", "distance")
+    _ticks(5)
+    assert app.compare.result is not None and app.color_mode == "distance to compare"
+    app.set_compare("gradient", "beside")
+    _ticks(3)
+    assert app.compare_view is not None
+    ids = np.arange(0, s.mesh.n, 11)
+    np.testing.assert_allclose(app.compare_view.drawn(ids), app.compare.U[ids], atol=1e-5)
+    app.set_compare(None)
+    app.set_roi(grow=4)
+    assert s.roi is not None and app.color_mode == "ROI"
+    _ticks(400, app)
+    out = np.setdiff1d(np.arange(s.mesh.n), s.roi)
+    np.testing.assert_allclose(s.U[out], s.mesh.V[out], atol=1e-12)  # fixed (hard handles)
+    _assert_drawn(app)
+    app.discard()
+    assert s.roi is None and not s.overrides
+    ps.frame_tick()
+    _assert_drawn(app)
+    p = app.screenshot(tmp_path / "view.png", include_ui=True)
+    assert p.stat().st_size > 1000
+    saved = app.save_scene(tmp_path / "saved.toml")
+    assert saved is not None and "[view]" in saved.read_text()
+
+
+def test_roi_split_draws_the_same_mesh(polyscope, monkeypatch):
+    from arap_gle.viewer import meshview
+    from arap_gle.viewer.app import App
+
+    monkeypatch.setattr(meshview, "SPLIT_MIN_VERTICES", 0)  # the knight is small
+    monkeypatch.setattr(meshview, "SPLIT_MAX_FRACTION", 1.0)
+    s = Session(shipped_scene("knight"), method={"name": "arap", "iterations": 20})
+    s.set_roi(grow=3)
+    a = App(s, budget=0.05).register()
+    try:
+        assert a.view.split and a.view.dyn_v.size < s.mesh.n
+        _ticks(30, a)
+        assert s.done
+        _assert_drawn(a)
+        # a pick on either part maps back to the mesh's vertex
+        r = ps.pick(screen_coords=tuple(a._project(s.U[[100]])[0]))
+        v = a.view.vertex_of(r)
+        assert v is not None and 0 <= v < s.mesh.n
+    finally:
+        a.unregister()
+
+
+def test_render_frames_after_the_viewer(polyscope, tmp_path):
+    from arap_gle.mesh.shapes import icosphere
+    from arap_gle.viewer.render import render_frames
+
+    mesh = icosphere(2)
+    paths = render_frames(mesh, [mesh.V, 1.1 * mesh.V], tmp_path)
+    assert all(p.stat().st_size > 1000 for p in paths)
