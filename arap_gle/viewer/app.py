@@ -200,11 +200,13 @@ class App:
             self._place_gizmo()  # the time or a reset moved the group
 
     # ------------------------------------------------------------ actions
-    def _try(self, fn, *args):
-        """Run a session action from a widget; a bad value shows in the status line."""
+    def _try(self, fn, *args, keep_message=False):
+        """Run a session action from a widget; a bad value shows in the status line (which
+        the next successful action clears, unless ``keep_message``: the per-frame solve)."""
         try:
             out = fn(*args)
-            self.message = ""
+            if not keep_message:
+                self.message = ""
             return out
         except ValueError as exc:
             self.message = str(exc)
@@ -296,7 +298,7 @@ class App:
         r = self.ps.pick(screen_coords=(float(xy[0]), float(xy[1])))
         v = self.view.vertex_of(r)
         if v is not None:
-            self.show_influence(v)
+            self._try(self.show_influence, v)
         return v
 
     def set_color_mode(self, mode: str):
@@ -350,11 +352,11 @@ class App:
                 self._advance_play()
             share = self.budget / (2 if self.compare is not None else 1)
             if not s.done:
-                s.step(seconds=share)
+                self._try(s.step, share, keep_message=True)
             if self.compare is not None:
-                self.compare.follow(s)
+                self._try(self.compare.follow, s, keep_message=True)
                 if not self.compare.done:
-                    self.compare.step(seconds=share)
+                    self._try(self.compare.step, share, keep_message=True)
         self.draw()
         self.frames += 1
 
@@ -372,8 +374,13 @@ class App:
             for pc, ids in self._clouds:
                 pc.update_point_positions(s.U[ids])
             self._drawn_U = s.U
-        if self.picked is not None and getattr(self, "_influence_of", None) != (id(s.kernel()), self.picked):
-            self.show_influence(self.picked)  # the method (so the kernel) changed
+        if self.picked is not None:
+            try:
+                shown = (id(s.kernel()), self.picked)
+            except ValueError:  # a method with no kernel to show
+                shown = getattr(self, "_influence_of", None)
+            if shown != getattr(self, "_influence_of", None):
+                self.show_influence(self.picked)  # the method (so the kernel) changed
         c = self.compare
         prev = getattr(self, "_drawn_compare", None)
         if c is not None and (prev is None or prev[0] is not c.U or prev[1] is not s.U):
