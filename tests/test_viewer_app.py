@@ -178,3 +178,18 @@ def test_render_frames_after_the_viewer(polyscope, tmp_path):
     mesh = icosphere(2)
     paths = render_frames(mesh, [mesh.V, 1.1 * mesh.V], tmp_path)
     assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_play_steps_through_the_frames(app):
+    s = app.session
+    app.set_time(0.0)
+    app.play_seconds = 0.0  # next frame at every tick
+    app.play(True)
+    times = []
+    for _ in range(40):
+        ps.frame_tick()
+        times.append(s.t)
+        if not app.playing:
+            break
+    assert not app.playing and s.t == 1.0
+    assert len(set(times)) == s.scene.frames - 1  # every frame after t = 0 was shown

@@ -291,3 +291,14 @@ def test_cli_view_without_display_says_how(tmp_path):
     assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr
     r = _cli("--out", str(tmp_path / "o"), cwd=tmp_path)
     assert r.returncode == 2 and "--script" in r.stderr
+
+
+def test_cli_view_with_an_unusable_display(tmp_path):
+    env_display = {"DISPLAY": ":99"}  # no X server there
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env.update(env_display, PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-m", "arap_gle", "view"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1
+    assert "cannot open a window" in r.stderr and "--script" in r.stderr
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr

@@ -39,7 +39,8 @@ def _scene_and_method(args):
 
 def main(args) -> int:
     """Exit status as :mod:`arap_gle.cli`: 1 without a display (and no script)."""
-    from ..viewer.app import DEFAULT_BUDGET, NO_DISPLAY_HELP, App, has_display, open_polyscope
+    from ..viewer.app import (DEFAULT_BUDGET, HEADLESS_HOWTO, NO_DISPLAY_HELP, App, has_display,
+                              open_polyscope)
     from ..viewer.session import Session
 
     if args.budget is None or not args.budget > 0:
@@ -52,15 +53,17 @@ def main(args) -> int:
         if not has_display():
             raise RuntimeError(NO_DISPLAY_HELP)
         scene, params = _scene_and_method(args)
-        session = Session(scene, method=params)
         try:
             open_polyscope(headless=False)
         except RuntimeError as exc:
             # polyscope's own atexit hook would add a second error; leave without it
-            print(f"arap-gle: error: cannot open a window ({exc}). {NO_DISPLAY_HELP}", file=sys.stderr)
+            where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            print(f"arap-gle: error: cannot open a window on display {where!r} ({exc}). "
+                  f"{HEADLESS_HOWTO}", file=sys.stderr)
             sys.stderr.flush()
             sys.stdout.flush()
             os._exit(1)
+        session = Session(scene, method=params)  # after the window: a failed one costs no solver
         App(session, budget=budget).register().show()
         return 0
 

@@ -24,7 +24,7 @@ from .panel import COLOR_MODES, PanelState, draw_panel
 from .render import GROUP_COLORS, UP_DIRS, default_camera, init_headless
 from .session import Session
 
-__all__ = ["App", "has_display", "open_polyscope", "NO_DISPLAY_HELP", "DEFAULT_BUDGET"]
+__all__ = ["App", "has_display", "open_polyscope", "NO_DISPLAY_HELP", "HEADLESS_HOWTO", "DEFAULT_BUDGET"]
 
 #: seconds of solving per frame
 DEFAULT_BUDGET = 0.020
@@ -32,11 +32,12 @@ _MESH_COLOR = (0.62, 0.72, 0.90)
 _COMPARE_COLOR = (0.90, 0.75, 0.55)
 _OUTSIDE_COLOR = (0.45, 0.45, 0.48)
 
-NO_DISPLAY_HELP = (
-    "arap-gle view: no display (DISPLAY and WAYLAND_DISPLAY are unset), and the interactive "
-    "viewer needs a window. Run it headless with an action script instead: "
+HEADLESS_HOWTO = (
+    "Run it headless with an action script instead: "
     "arap-gle view SCENE --script ACTIONS.toml [--screenshot OUT.png] [--out DIR] "
     "(format: docs/viewer.md); or render frames with arap-gle run SCENE --screenshot")
+NO_DISPLAY_HELP = ("arap-gle view: no display (DISPLAY and WAYLAND_DISPLAY are unset), and the "
+                   "interactive viewer needs a window. " + HEADLESS_HOWTO)
 
 
 def has_display() -> bool:

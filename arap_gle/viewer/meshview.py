@@ -16,7 +16,7 @@ import numpy as np
 __all__ = ["MeshView", "SPLIT_MIN_VERTICES", "SPLIT_MAX_FRACTION"]
 
 #: split only meshes at least this large ...
-SPLIT_MIN_VERTICES = 50_000
+SPLIT_MIN_VERTICES = 20_000
 #: ... whose ROI faces touch at most this fraction of the vertices
 SPLIT_MAX_FRACTION = 0.25
 
