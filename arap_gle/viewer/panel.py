@@ -44,7 +44,7 @@ class PanelState:
     def refresh(self):
         """Pending parameters := the session's (after a method change)."""
         self.pending = copy.deepcopy(self.app.session.params)
-        self._of = self.app.session.params
+        self._of = copy.deepcopy(self.app.session.params)
 
 
 def _combo(label, value, choices):
@@ -97,7 +97,7 @@ def _method_section(psim, app, st):
     if changed and new != name:
         app.select_method(new)
         return
-    if st._of is not s.params:
+    if st._of != s.params:  # the method changed (not just a new run): edit its parameters
         st.refresh()
     p = st.pending
     defaults = registry.METHODS[name].defaults

@@ -53,7 +53,7 @@ from ..scene.selection import select as select_vertices
 from ..validate import check_number, is_number, suggest
 from . import roi as roi_mod
 
-__all__ = ["Session", "equivalent_kernel"]
+__all__ = ["Session", "equivalent_kernel", "EQUIVALENT_KERNELS"]
 
 #: iterations asked of a run when only a time budget (or nothing) limits a step
 _MANY = 1 << 40
@@ -68,15 +68,19 @@ def _make_solver(mesh, params: dict, roi):
     return registry.make_solver(mesh, params)
 
 
+#: method without a kernel object → the exact kernel it is equivalent to (hard constraints)
+EQUIVALENT_KERNELS = {"arap": "gradient", "libigl-arap": "gradient", "gradient": "gradient",
+                      "naive-laplacian": "bilaplacian"}
+
+
 def equivalent_kernel(mesh, name: str):
     """The kernel a method without a kernel object is equivalent to, as
     :meth:`Session.influence` shows it: classic ``arap``, ``libigl-arap`` and ``gradient``
     are GLE with the exact gradient kernel (hard constraints), ``naive-laplacian`` with the
-    exact bi-Laplacian kernel. ``None`` for an unknown method."""
+    exact bi-Laplacian kernel (:data:`EQUIVALENT_KERNELS`). ``None`` for another method."""
     from ..kernels.exact import ExactKernel
 
-    kind = {"arap": "gradient", "libigl-arap": "gradient", "gradient": "gradient",
-            "naive-laplacian": "bilaplacian"}.get(name)
+    kind = EQUIVALENT_KERNELS.get(name)
     return None if kind is None else ExactKernel(mesh, kind)
 
 
@@ -471,12 +475,13 @@ class Session:
         if ker is not None:
             return ker
         name = self.params["name"]
-        cache = self.__dict__.setdefault("_equivalent", {})
-        if name not in cache:
-            cache[name] = equivalent_kernel(self.mesh, name)
-        if cache[name] is None:
+        kind = EQUIVALENT_KERNELS.get(name)
+        if kind is None:
             raise SceneError(f"{self.scene.path}: method \"{name}\" has no kernel to show")
-        return cache[name]
+        cache = self.__dict__.setdefault("_equivalent", {})  # one per kind, kept columns shared
+        if kind not in cache:
+            cache[kind] = equivalent_kernel(self.mesh, name)
+        return cache[kind]
 
     def influence(self, vertex) -> np.ndarray:
         """The kernel column ``K[:, vertex]`` (an n-vector) of the current method's kernel
