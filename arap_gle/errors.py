@@ -7,9 +7,9 @@ offending element: the vertex, the face, the handle, the scene file and table.
 
 
 class MeshError(ValueError):
-    """A mesh is unusable: non-finite coordinates, bad or degenerate faces,
-    non-manifold edges, unreferenced vertices, or a connected component that a
-    method needs pinned but that has no handle."""
+    """A mesh is unusable: an empty or unreadable file, non-finite coordinates, bad or
+    degenerate faces, non-manifold edges or vertices, unreferenced vertices, operators that
+    overflow, or a connected component that a method needs pinned but that has no handle."""
 
 
 class HandleError(ValueError):

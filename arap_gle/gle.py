@@ -24,7 +24,19 @@ from .errors import HandleError
 from .handles import check_handle_ids, check_weights
 from .validate import check_gamma
 
-__all__ = ["gle_solve", "GLEProblem"]
+__all__ = ["gle_solve", "GLEProblem", "check_finite_displacements"]
+
+
+def check_finite_displacements(D, H):
+    """``D`` unchanged if finite; otherwise :class:`HandleError` naming the first handle (its
+    position in ``H`` and its vertex) whose displacement is not finite."""
+    bad = np.flatnonzero(~np.isfinite(D).all(axis=1))
+    if bad.size:
+        k = int(bad[0])
+        v = np.asarray(H).ravel()[k] if np.asarray(H).size > k else "?"
+        raise HandleError(f"displacements must be finite: handle #{k} (vertex {v}) has {D[k].tolist()}"
+                          + (f" ({bad.size} handles in all)" if bad.size > 1 else ""))
+    return D
 
 
 class GLEProblem:
@@ -122,11 +134,16 @@ class GLEProblem:
                 Cm = sla.solve_triangular(R1, Q1.T * om[None, :] @ (np.eye(l) - B @ Y))
         return Y, Cm
 
-    def coefficients(self, D):
-        """``(a, b)`` for displacements ``D`` (l, k)."""
+    def _displacements(self, D):
+        """``D`` as an (l, k) float64 array; HandleError naming the first non-finite row."""
         D = np.asarray(D, dtype=np.float64)
         if D.ndim != 2 or D.shape[0] != self.l:
             raise HandleError(f"displacements must have shape ({self.l}, k), got {D.shape}")
+        return check_finite_displacements(D, self.H)
+
+    def coefficients(self, D):
+        """``(a, b)`` for displacements ``D`` (l, k)."""
+        D = self._displacements(D)
         rhs = np.zeros((self.l + self.k0, D.shape[1]))
         rhs[: self.l] = D
         with single_threaded_blas():  # a small system: threads only cost here
@@ -152,9 +169,7 @@ class GLEProblem:
         is kept when it fits ``column_budget``: a re-solve then reads n×l numbers instead
         of the kernel's n×r basis (or l sparse solves)."""
         if self._factor_map is not None:
-            D = np.asarray(D, dtype=np.float64)
-            if D.ndim != 2 or D.shape[0] != self.l:
-                raise HandleError(f"displacements must have shape ({self.l}, k), got {D.shape}")
+            D = self._displacements(D)
             Y, Cm = self._factor_map
             f = self.kernel.apply_factor(Y @ D)
             return f + self.N @ (Cm @ D) if self.k0 else f
@@ -210,6 +225,5 @@ def gle_solve(kernel, handles, displacements, gamma=0.0, weights=None, null_spac
     H = np.asarray(handles)
     if D.shape != (H.size, 3):
         raise HandleError(f"displacements must have shape ({H.size}, 3), got {D.shape}")
-    if not np.all(np.isfinite(D)):
-        raise HandleError("displacements must be finite")
+    check_finite_displacements(D, H)
     return GLEProblem(kernel, H, gamma, weights, null_space).solve(D)

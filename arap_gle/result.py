@@ -29,6 +29,14 @@ class EditResult:
         Handle residual after every iteration.
     info : dict
         Method-specific extras (e.g. accepted Anderson steps, timing).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from arap_gle import EditResult
+    >>> r = EditResult(U=np.zeros((4, 3)), energies=[3.0, 2.5], iterations=2)
+    >>> r.energy, EditResult(U=np.zeros((4, 3))).energy
+    (2.5, nan)
     """
 
     U: np.ndarray

@@ -52,6 +52,13 @@ class Factor:
             raise ValueError(f"matrix must be square, got {Q.shape}")
         self.n = Q.shape[0]
         self.backend = backend or available_backends()[0]
+        if self.n == 0 and self.backend in ("cholmod", "cholespy", "superlu"):
+            # nothing to factor (e.g. every vertex a handle): the empty solve. The backends
+            # must not see it: cholespy fails with "Failed to resize matrix arrays!" and
+            # corrupts the heap, so that a later call aborts the process.
+            self._f = None
+            self._solve = np.zeros_like
+            return
         FACTORIZATIONS["count"] += 1
         if self.backend == "cholmod":
             from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky as _chol

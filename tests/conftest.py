@@ -74,7 +74,12 @@ def fake_methods(monkeypatch):
     return FakeSolver
 
 
+def run_command(*args, cwd=None, timeout=300):
+    """``python -m arap_gle ARGS`` (any command) in a subprocess."""
+    cmd = [sys.executable, "-m", "arap_gle", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd or REPO, timeout=timeout)
+
+
 def run_cli(*args, cwd=None, timeout=300):
     """``python -m arap_gle run ARGS`` in a subprocess."""
-    cmd = [sys.executable, "-m", "arap_gle", "run", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd or REPO, timeout=timeout)
+    return run_command("run", *args, cwd=cwd, timeout=timeout)

@@ -102,10 +102,10 @@ def test_columns_kept_mid_run_give_the_same_iterates():
         assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k
 
 
-@pytest.mark.parametrize("name, t", [("bar_bend", 1.0), ("bar_twist", 0.5)])
-def test_anderson_reaches_plain_energy_and_never_increases(name, t):
-    # From rest in one step: the 90° bend, and half the twist (90°; the full 180° twist in
-    # one step is ill-posed, it can turn either way and round-off decides).
+def _anderson_and_plain(name, t):
+    """Anderson-accelerated and plain editor runs from rest in one step to ``t``: the 90°
+    bend (t = 1), and half the twist (t = 0.5, 90°; the full 180° twist in one step is
+    ill-posed, it can turn either way and round-off decides)."""
     sc = ag.load_scene(SCENES / f"{name}.toml")
     m, H, C = sc.mesh, sc.handles(), sc.targets(t)
     acc = Editor(m, accelerate="anderson").solve(H, C, iterations=3000, tol=1e-12)
@@ -116,12 +116,49 @@ def test_anderson_reaches_plain_energy_and_never_increases(name, t):
     assert acc.info["accepted_accelerated_steps"] > 0
     assert acc.iterations < plain.iterations
     assert acc.energies[-1] <= plain.energies[-1] * (1 + 1e-9)
-    if plain.converged:     # the bend: plain converges (1026 iterations measured)
-        assert acc.energies[-1] == pytest.approx(plain.energies[-1], rel=1e-6)
-    else:                   # the twist: plain needs far more than 3000 iterations (measured:
-        # 2e-5 above Anderson's energy after 6000); it still approaches Anderson's value
-        gap = np.array(plain.energies) - acc.energies[-1]
-        assert gap[-1] < 1e-3 * acc.energies[-1] and gap[-1] < 0.5 * gap[len(gap) // 4]  # 1.8e-4 measured
+    return acc, plain
+
+
+def test_anderson_on_the_bend_reaches_the_energy_plain_iterations_converge_to():
+    acc, plain = _anderson_and_plain("bar_bend", 1.0)
+    # measured: plain converges after 1023 iterations, Anderson after 119
+    assert plain.converged and 900 < plain.iterations < 1200
+    assert acc.iterations < 200
+    assert acc.energies[-1] == pytest.approx(plain.energies[-1], rel=1e-6)
+
+
+def test_anderson_on_half_the_twist_is_below_where_plain_iterations_stop():
+    acc, plain = _anderson_and_plain("bar_twist", 0.5)
+    # measured: plain needs far more than 3000 iterations (2e-5 above Anderson's energy after
+    # 6000; 1.8e-4 after 3000), Anderson converges after 343; plain still approaches its value
+    assert not plain.converged and plain.iterations == 3000 and "iteration limit" in plain.reason
+    assert acc.iterations < 500
+    gap = np.array(plain.energies) - acc.energies[-1]
+    assert gap[-1] > 0
+    assert gap[-1] < 1e-3 * acc.energies[-1] and gap[-1] < 0.5 * gap[len(gap) // 4]
+
+
+@pytest.mark.parametrize("name, t", [("bar_bend", 1.0), ("knight", 0.3)])
+def test_classic_arap_with_anderson_is_monotone_and_at_most_plain(name, t):
+    """``arap(accelerate="anderson")``: at the same iteration count its energy is at most the
+    plain iterations' (measured after 60: 0.8671 against 0.9693 on the bend, 0.005161 against 0.005246 on the knight), and the
+    safeguard keeps the energy trace from ever increasing."""
+    if name == "knight":
+        m, H, C = knight_frame(t)
+    else:
+        sc = ag.load_scene(SCENES / f"{name}.toml")
+        m, H, C = sc.mesh, sc.handles(), sc.targets(t)
+    k = 60
+    plain = ag.arap(m, H, C, iterations=k)
+    acc = ag.arap(m, H, C, iterations=k, accelerate="anderson")
+    assert acc.iterations == plain.iterations == k == len(acc.energies)
+    assert acc.info["accepted_accelerated_steps"] > 0 and "accepted_accelerated_steps" not in plain.info
+    e = np.array(acc.energies)
+    assert np.all(np.diff(e) <= 1e-12 * abs(e[0]))
+    assert acc.energies[-1] < plain.energies[-1]
+    assert acc.handle_residual == 0.0
+    # Anderson's first step is the plain one (no history yet)
+    assert acc.energies[0] == pytest.approx(plain.energies[0], rel=1e-12)
 
 
 @pytest.mark.parametrize("kernel", ["exact-bilaplacian", "spectral-bilaplacian", "spectral-gradient"])
@@ -200,6 +237,72 @@ def test_soft_step_minimises_the_reported_objective(energy):
     R1, S1 = E.local(r1.U)
     assert r1.info["objective"][0] == pytest.approx(
         E.value(r1.U, R1, S1) + E.c / gamma * np.sum((r1.U[H] - bc) ** 2), rel=1e-12)
+
+
+def test_editor_without_null_space_is_the_papers_plain_system_in_the_global_step():
+    """``Editor(null_space=False)``: the first iteration is u(R) + K[:, H] a with
+    K_HH a = C − u_H (NOTES.md §2, the paper's system), computed here independently: R from
+    the rest pose with the targets written in, u(R) by a grounded sparse solve with the
+    translation of that start, and the plain ``GLEProblem``."""
+    import scipy.sparse.linalg as spla
+
+    m, H, C = knight_frame(0.3)
+    res = Editor(m, null_space=False).solve(H, C, iterations=1, tol=0)
+    E = ag.arap_energy(m, "spokes_and_rims")
+    U0 = m.V.copy()
+    U0[H] = C
+    R, _ = E.local(U0)
+    b = E.rhs(R)
+    z = np.zeros_like(b)
+    z[1:] = spla.spsolve(m.A.tocsc()[1:, 1:], b[1:])  # b sums to zero: ground vertex 0
+    N, MN = m.null_space, m.mass[:, None] * m.null_space
+    u = z - N @ (MN.T @ z) + N @ (MN.T @ U0)
+    K = ExactKernel(m, "gradient")
+    plain = ag.GLEProblem(K, H, 0.0, None, null_space=False)
+    assert plain.k0 == 0
+    ref = u + plain.solve(C - u[H])
+    a = np.linalg.solve(K.block(H), C - u[H])  # and by hand: K_HH a = C − u_H
+    assert np.abs(ref - (u + K.columns(H) @ a)).max() <= 1e-12 * m.bbox_diagonal
+    assert np.abs(res.U - ref).max() <= 1e-12 * m.bbox_diagonal  # 2.8e-15 measured
+    # the default (augmented) system differs where the mesh has unpenalised constants:
+    # measured 0.045 of the diagonal after one iteration, 0.14 after 20, with 3.6x the energy
+    default = Editor(m).solve(H, C, iterations=1, tol=0)
+    assert np.abs(default.U - res.U).max() > 0.01 * m.bbox_diagonal
+    assert max(default.handle_residual, res.handle_residual) < 1e-12  # both hard
+    d20 = Editor(m).solve(H, C, iterations=20, tol=0)
+    p20 = Editor(m, null_space=False).solve(H, C, iterations=20, tol=0)
+    assert p20.energies[-1] > 2 * d20.energies[-1]
+
+
+def test_editor_handle_weights_pull_heavier_handles_closer():
+    """Soft constraints (γ > 0) with weight 10 on the head group: its residual drops about
+    tenfold (measured 5.24e-5 -> 5.29e-6), the other groups' barely change; all-ones weights
+    are the uniform default, and with hard constraints weights change nothing."""
+    from meshdata import selection
+
+    m, H, C = knight_frame(0.3)
+    g = selection("decimated-knight-selection.dmat")[H]
+    w = np.where(g == 0, 10.0, 1.0)
+
+    def per_group(r):
+        return np.array([np.linalg.norm(r.U[H][g == k] - C[g == k], axis=1).max() for k in range(3)])
+
+    ed = Editor(m, gamma=1e-2)
+    uni = ed.solve(H, C, iterations=30, tol=0)
+    heavy = ed.solve(H, C, iterations=30, tol=0, weights=w)
+    ones = ed.solve(H, C, iterations=30, tol=0, weights=np.ones(H.size))
+    ru, rh = per_group(uni), per_group(heavy)
+    assert np.abs(heavy.U - uni.U).max() > 1e-5 * m.bbox_diagonal
+    assert rh[0] < 0.2 * ru[0]
+    assert np.all(np.abs(rh[1:] / ru[1:] - 1) < 0.05)
+    assert np.abs(ones.U - uni.U).max() <= 1e-12 * m.bbox_diagonal
+    hard = Editor(m)
+    assert np.abs(hard.solve(H, C, iterations=10, tol=0, weights=w).U
+                  - hard.solve(H, C, iterations=10, tol=0).U).max() <= 1e-12 * m.bbox_diagonal
+    with pytest.raises(ag.HandleError, match=r"weights must have shape \(73,\)"):
+        ed.solve(H, C, iterations=1, weights=w[:-1])
+    with pytest.raises(ag.HandleError, match="weight #0 is -1.0"):
+        ed.solve(H, C, iterations=1, weights=-w)
 
 
 def test_editor_bad_arguments():

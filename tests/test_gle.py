@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg as sla
 
 import arap_gle as ag
-from arap_gle import ExactKernel, SpectralKernel, gle_solve
+from arap_gle import ExactKernel, GLEProblem, SpectralKernel, gle_solve
 from meshdata import max_planck, mesh
 
 
@@ -259,3 +259,54 @@ def test_ill_conditioned_wavelet_system_solved_without_least_squares():
         f = prob.solve(C - m.V[H])
     assert prob._factor_map is not None  # the fallback was taken
     assert np.all(np.isfinite(f)) and np.abs(f[H] - (C - m.V[H])).max() <= 1e-12 * m.bbox_diagonal
+
+
+# ---------------------------------------------------------------- validation
+GLE_BAD = [
+    # (keyword overrides of gle_solve(K, H, D) / GLEProblem(K, H), exception, words of the message)
+    ({"displacements": np.zeros((2, 2))}, ag.HandleError, ["displacements must have shape (3, 3)", "(2, 2)"]),
+    ({"displacements": [[0, 0, 0], [0, np.nan, 0], [0, 0, 0]]}, ag.HandleError,
+     ["displacements must be finite", "handle #1 (vertex 40)"]),
+    ({"displacements": [[0, 0, 0], [0, 0, 0], [np.inf, 0, 0]]}, ag.HandleError,
+     ["displacements must be finite", "handle #2 (vertex 80)", "inf"]),
+    ({"gamma": -1e-3}, ValueError, ["gamma must be >= 0", "-0.001"]),
+    ({"gamma": np.nan}, ValueError, ["gamma must be a finite number"]),
+    ({"handles": [0, 40, 0]}, ag.HandleError, ["vertex 0 appears twice among the handles"]),
+    ({"handles": [0, 40, 162]}, ag.HandleError, ["out of range (mesh has 162 vertices)", "handle #2 is vertex 162"]),
+    ({"handles": [0, -1, 40]}, ag.HandleError, ["out of range", "handle #1 is vertex -1"]),
+    ({"handles": [[0, 40, 80]]}, ag.HandleError, ["1-D array"]),
+    ({"handles": [0.5, 40, 80]}, ag.HandleError, ["must be integers"]),
+    ({"weights": [1.0, 1.0]}, ag.HandleError, ["weights must have shape (3,) (one per handle)", "(2,)"]),
+    ({"weights": [1.0, 0.0, 1.0]}, ag.HandleError, ["positive and finite", "weight #1 is 0.0"]),
+    ({"weights": [1.0, 1.0, np.inf]}, ag.HandleError, ["positive and finite", "weight #2 is inf"]),
+]
+
+
+@pytest.mark.parametrize("over, exc, words", GLE_BAD, ids=[f"case{i}" for i in range(len(GLE_BAD))])
+def test_gle_solve_and_problem_reject_bad_input_naming_it(over, exc, words):
+    m = ag.shapes.icosphere(2)
+    K = ExactKernel(m, "bilaplacian")
+    args = {"handles": [0, 40, 80], "displacements": np.zeros((3, 3)), "gamma": 1e-3, "weights": None}
+    args.update(over)
+    with pytest.raises(exc) as e:
+        gle_solve(K, **args)
+    for w in words:
+        assert w in str(e.value), str(e.value)
+    # the problem object checks the same things (displacements when solving)
+    with pytest.raises(exc) as e2:
+        GLEProblem(K, args["handles"], args["gamma"], args["weights"]).solve(np.asarray(args["displacements"]))
+    assert str(e2.value) == str(e.value) or "displacements" in over
+
+
+def test_gle_problem_solve_and_coefficients_refuse_non_finite_or_misshapen_displacements():
+    m = ag.shapes.icosphere(2)
+    prob = GLEProblem(ExactKernel(m, "bilaplacian"), [0, 40, 80])
+    D = np.zeros((3, 2))
+    D[1, 1] = np.nan
+    for fn in (prob.solve, prob.coefficients):
+        with pytest.raises(ag.HandleError, match=r"handle #1 \(vertex 40\)"):
+            fn(D)
+        with pytest.raises(ag.HandleError, match=r"shape \(3, k\)"):
+            fn(np.zeros(3))
+    f = prob.solve(np.ones((3, 2)))  # any number of columns; a constant displacement translates
+    assert np.abs(f - 1.0).max() < 1e-10

@@ -23,6 +23,10 @@ def test_tetrahedron_ok():
 
 @pytest.mark.parametrize("V, F, needle", [
     (np.vstack([TET_V[:3], [np.nan, 0, 0]]), TET_F, "non-finite coordinates at vertex 3"),
+    (np.vstack([TET_V[:2], [0, np.inf, 0], TET_V[3]]), TET_F, "non-finite coordinates at vertex 2"),
+    (np.vstack([TET_V[:3], [0, 0, -np.inf]]), TET_F, "non-finite coordinates at vertex 3"),
+    (TET_V, np.vstack([TET_F[:2], [0, -1, 2], TET_F[3]]),
+     "face index out of range (mesh has 4 vertices) at face 2; face 2 is [0, -1, 2]"),
     (TET_V, np.array([[0, 1, 2, 3]]), "non-triangle faces"),
     (TET_V, np.vstack([TET_F[:3], [1, 2, 7]]), "face index out of range (mesh has 4 vertices) at face 3"),
     (np.vstack([TET_V, [2, 0, 0]]), np.vstack([TET_F, [0, 1, 4]]), "degenerate (zero-area) faces: 4"),
@@ -85,3 +89,128 @@ def test_components_and_pinning():
         ag.naive_laplacian(m, [0], [[0, 0, 1.0]])
     with pytest.raises(MeshError, match="component 1"):
         ag.arap(m, [0], [[0, 0, 1.0]], iterations=1)
+
+
+# ------------------------------------------------------- scale, manifold vertices, files
+@pytest.mark.parametrize("scale", [1e154, 1e300, 1e-150, 1e-300])
+def test_validation_is_scale_free(scale):
+    """A valid mesh scaled by any factor that keeps its coordinates finite loads (the
+    degenerate-face test once squared 1e154 to inf and rejected every face), and a
+    degenerate face is still found at that scale."""
+    m = Mesh(TET_V * scale, TET_F)
+    assert m.n == 4
+    V = np.vstack([TET_V, [2, 0, 0]]) * scale
+    with pytest.raises(MeshError, match=r"degenerate \(zero-area\) faces: 4; face 4 is \[0, 1, 4\]"):
+        Mesh(V, np.vstack([TET_F, [0, 1, 4]]))
+
+
+def test_degenerate_test_sees_the_face_not_the_coordinates():
+    """A thin but valid face far from the origin, and one of zero area there."""
+    far = np.array([1e6, 1e6, 1e6])
+    V = np.vstack([TET_V * 1e-3 + far, far + [5e-4, 5e-4, 1e-9]])
+    Mesh(V[:4], TET_F)                               # a 1 mm tetrahedron 1.7 km away
+    V2 = np.vstack([V[:4], V[0] + 0.5 * (V[1] - V[0])])   # midpoint of edge (0, 1)
+    with pytest.raises(MeshError, match="degenerate"):
+        Mesh(V2, np.vstack([TET_F, [0, 4, 1]]))
+
+
+@pytest.mark.parametrize("scale", [1e100, 1e-100])
+def test_operators_and_arap_are_scale_free(scale):
+    """Cotangent weights are scale free, Voronoi areas scale with the square; libigl computes
+    squared areas, which overflow near 1e77, so the operators (and ARAP's weights) are built
+    in a frame scaled by a power of two. ARAP on the scaled mesh is the scaled ARAP."""
+    base = ag.shapes.icosphere(2)
+    m = Mesh(base.V * scale, base.F)
+    assert np.abs(m.L - base.L).max() <= 1e-12 * np.abs(base.L).max()
+    assert np.abs(m.M / scale**2 - base.M).max() <= 1e-12 * base.M.max()
+    H = np.array([0, 5])
+    C = base.V[H] + [[0, 0, 0], [0, 0, 0.3]]
+    for energy in ("spokes_and_rims", "spokes"):
+        a = ag.arap(base, H, C, iterations=5, energy=energy)
+        b = ag.arap(m, H, C * scale, iterations=5, energy=energy)
+        assert np.abs(b.U / scale - a.U).max() < 1e-12
+        assert b.energies[-1] / scale**2 == pytest.approx(a.energies[-1], rel=1e-9)
+
+
+def test_operators_that_overflow_are_an_error_not_nan():
+    m = Mesh(ag.shapes.icosphere(1).V * 1e170, ag.shapes.icosphere(1).F, name="huge")
+    with pytest.raises(MeshError, match=r"huge: the Voronoi areas overflow.*1e\+170.*rescale"):
+        m.M
+
+
+def _bowtie():
+    """Two tetrahedra sharing vertex 0 and nothing else: every edge in two faces, but the
+    faces at vertex 0 form two fans."""
+    V = np.vstack([TET_V, -TET_V[1:]])
+    F = np.vstack([TET_F, np.where(TET_F == 0, 0, TET_F + 3)])
+    return V, F
+
+
+def test_non_manifold_vertex_is_rejected_naming_it():
+    V, F = _bowtie()
+    with pytest.raises(MeshError) as e:
+        Mesh(V, F, name="bowtie")
+    msg = str(e.value)
+    assert "bowtie: non-manifold vertices" in msg and "vertex 0 has 2 fans" in msg
+    assert "faces 0, 1, 2, 4, 5, 6" in msg
+    # an open bowtie (two triangles touching at a corner) too, and a boundary vertex is fine
+    with pytest.raises(MeshError, match="vertex 0 has 2 fans"):
+        Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], [[0, 1, 2], [0, 3, 4]])
+    assert Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], [[0, 1, 2], [1, 3, 2]]).n == 4
+
+
+def test_fan_count_agrees_with_libigl():
+    """libigl's is_vertex_manifold on the bowtie and on every shared mesh (all manifold)."""
+    import igl
+
+    V, F = _bowtie()
+    assert igl.is_vertex_manifold(F.astype(np.int64)).tolist() == [False] + [True] * 6
+    for name in ["decimated-knight.off", "decimated-max.obj", "bumpy.off", "camelhead.off",
+                 "fertility.off", "cheburashka.off"]:
+        m = load_mesh(SHARED / name)        # loads: no vertex with two fans
+        assert igl.is_vertex_manifold(m.F).all(), name
+
+
+EXTENSIONS = [".obj", ".off", ".ply", ".stl"]
+
+
+@pytest.mark.parametrize("ext", EXTENSIONS)
+@pytest.mark.parametrize("content, needle", [
+    (b"", "the file is empty"),
+    (b"\n \n", "the file is empty (only white space)"),
+    (np.random.default_rng(3).bytes(3000), None),
+    (bytes(range(256)) * 4, None),
+])
+def test_empty_and_binary_garbage_files(tmp_path, ext, content, needle):
+    p = tmp_path / f"junk{ext}"
+    p.write_bytes(content)
+    with pytest.raises(MeshError) as e:
+        load_mesh(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}: "), msg
+    if needle:
+        assert needle in msg
+    else:
+        assert {".obj": "not a text OBJ file: binary data", ".off": "not a text OFF file: binary data",
+                ".ply": "Not a ply file", ".stl": "not an STL file"}[ext] in msg, msg
+    assert "charset" not in msg and "module" not in msg
+
+
+def test_text_that_is_no_mesh(tmp_path):
+    for ext in (".obj", ".off"):
+        p = tmp_path / f"words{ext}"
+        p.write_text("hello\nthis is not a mesh\n")
+        with pytest.raises(MeshError, match=str(p)):
+            load_mesh(p)
+
+
+def test_binary_stl_is_recognised_by_its_size(tmp_path):
+    tm = trimesh.creation.icosphere(subdivisions=1)
+    p = tmp_path / "s.stl"
+    tm.export(p)                                  # trimesh writes binary STL
+    data = p.read_bytes()
+    assert not data.startswith(b"solid") and len(data) == 84 + 50 * len(tm.faces)
+    assert load_mesh(p).m == len(tm.faces)
+    (tmp_path / "cut.stl").write_bytes(data[:-10])
+    with pytest.raises(MeshError, match="not an STL file.*84 bytes \\+ 50 per face"):
+        load_mesh(tmp_path / "cut.stl")

@@ -17,7 +17,7 @@ from arap_gle.scene.output import default_output_dir
 from arap_gle.scene.runner import resolve_method, run_scene
 from arap_gle.scene import load_scene, rotation_matrix
 from arap_gle.mesh.shapes import bar, icosphere, uv_sphere
-from conftest import SCENES, run_cli
+from conftest import SCENES, run_cli, run_command
 
 pytestmark = pytest.mark.usefixtures("fake_methods")
 
@@ -679,3 +679,216 @@ def test_cli_runs_a_shipped_scene(tmp_path):
     assert rep["method"]["name"] == "naive-laplacian" and rep["mesh"]["vertices"] == 642
     r = run_cli(str(SCENES / "paper_fig1.toml"), "--out", str(tmp_path / "o"), "--method", "arapp")
     assert r.returncode == 2 and "did you mean 'arap'" in r.stderr and "Traceback" not in r.stderr
+
+
+# ------------------------------------------------------- bad input: dmat, transforms, where
+BAD_DMAT = {
+    "not a number": (b"1 162\n" + b"0\n" * 100 + b"zero\n" + b"0\n" * 61, "value #100 ('zero') is not a number"),
+    "wrong count": (b"1 162\n" + b"0\n" * 161, "header says 1x162 = 162 values, found 161"),
+    "negative size": (b"1 -162\n0\n", "the header says 1 x -162: sizes must not be negative"),
+    "header": (b"one column\n0\n", "the header 'one column' is not two whole numbers"),
+    "empty": (b"", "no 'cols rows' header"),
+    "binary libigl": (b"0 0\n1 162\n" + np.zeros(162).tobytes(), "binary .dmat files are not supported"),
+    "binary garbage": (b"1 162\n" + bytes(range(128, 256)) * 4, "not a text .dmat file"),
+    "infinite": (b"1 162\n" + b"0\n" * 7 + b"inf\n" + b"0\n" * 154, "value #7 is inf, not a finite number"),
+    "two columns": (b"2 162\n" + b"0\n" * 324, "has 2 columns; a selection needs one column"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_DMAT))
+def test_malformed_dmat_names_the_file_and_the_handle(tmp_path, case):
+    content, part = BAD_DMAT[case]
+    (tmp_path / "groups.dmat").write_bytes(content)
+    msg = error_of(tmp_path, ICO + '[[handle]]\nname = "g"\nselect = { dmat = "groups.dmat", group = 0 }\n' + FAKE)
+    assert "[[handle]] 'g' (#1): select.dmat" in msg, msg
+    assert str((tmp_path / "groups.dmat").resolve()) in msg, msg
+    assert part in msg, msg
+
+
+MOVER = '[[handle]]\nname = "fixed"\nselect = { ids = [0] }\n[[handle]]\nname = "arm"\nselect = { ids = [5, 6] }\n'
+NON_FINITE_TRANSFORMS = [
+    ("translate = [inf, 0, 0]", "[[handle]] 'arm' (#2): translate must be three numbers"),
+    ("translate = [0, nan, 0]", "[[handle]] 'arm' (#2): translate must be three numbers"),
+    ("rotate = { axis = [0, 0, 1], degrees = inf }", "'arm' (#2): rotate: degrees must be a finite number, got inf"),
+    ("rotate = { axis = [0, 0, 1], degrees = nan }", "'arm' (#2): rotate: degrees must be a finite number, got nan"),
+    ("rotate = { axis = [0, -inf, 1], degrees = 30 }", "'arm' (#2): rotate: axis must be three numbers"),
+    ("rotate = { axis = [0, 0, 1], degrees = 30, center = [0, inf, 0] }", "'arm' (#2): rotate.center must be three numbers"),
+    ("scale = inf", "'arm' (#2): scale must be a finite number, got inf"),
+    ("scale = -nan", "'arm' (#2): scale must be a finite number, got nan"),
+    ("scale = [1, nan, 1]", "'arm' (#2): scale (three numbers, or one for a uniform scale) must be three numbers"),
+    ("matrix = [[1, 0, 0, inf], [0, 1, 0, 0], [0, 0, 1, 0]]", "'arm' (#2): matrix: row 1, entry 4 is inf"),
+    ("matrix = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, nan]]", "'arm' (#2): matrix: row 4, entry 4 is nan"),
+    ("center = [nan, 0, 0]\nscale = 2", "'arm' (#2): center must be three numbers"),
+    ("[[handle.key]]\nt = nan\ntranslate = [1, 0, 0]", "'arm' (#2): [[handle.key]] #1: t must be a finite number, got nan"),
+    ("[[handle.key]]\nt = inf\ntranslate = [1, 0, 0]", "'arm' (#2): [[handle.key]] #1: t must be a finite number, got inf"),
+    ("[[handle.key]]\nt = 0.5\ntranslate = [1, 0, 0]\n[[handle.key]]\nt = 1\nrotate = { axis = [1, 0, 0], degrees = -inf }",
+     "'arm' (#2): [[handle.key]] #2: rotate: degrees must be a finite number, got -inf"),
+    # finite numbers whose transform overflows
+    ("scale = 1e308\ncenter = [100, 0, 0]", "'arm' (#2): the transform moves vertex 5 to [-inf"),
+    ("[[handle.key]]\nt = 0.5\nmatrix = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1e308, 1e308]]",
+     "'arm' (#2): [[handle.key]] #1 (t = 0.5) moves vertex"),
+]
+
+
+@pytest.mark.parametrize("text, part", NON_FINITE_TRANSFORMS, ids=[f"case{i}" for i in range(len(NON_FINITE_TRANSFORMS))])
+def test_non_finite_transforms_name_the_handle_and_key(tmp_path, text, part):
+    msg = error_of(tmp_path, ICO + MOVER + text + "\n" + FAKE)
+    assert part in msg, msg
+
+
+def test_huge_axis_is_a_direction_not_an_overflow(tmp_path):
+    s = load(tmp_path, '[[handle]]\nselect = { ids = [5] }\n'
+                       'rotate = { axis = [1e300, 1e300, 0], degrees = 90, center = [0, 0, 0] }\n')
+    R = s.groups[0].transform(1.0)[:3, :3]
+    np.testing.assert_allclose(R, rotation_matrix([1, 1, 0], 90), atol=1e-15)
+
+
+NON_FINITE_WHERE = [
+    ("(x + 2)**1e308 > 0", "'(x + 2)**1e308' is not finite at vertex"),
+    ("1/(x-x) > 0", "'1/(x-x)' is not finite at vertex 0"),
+    ("sqrt(-1) > 0", "'sqrt(-1)' is not finite (nan): it does not depend on the vertex"),
+    ("sqrt(z) > 0.5", "'sqrt(z)' is not finite at vertex"),
+    ("x*1e308*10 > 0", "'x*1e308*10' is not finite at vertex"),
+    ("x < 1e400", "the number '1e400' is not finite"),
+]
+
+
+@pytest.mark.parametrize("text, part", NON_FINITE_WHERE)
+def test_where_that_is_not_finite_names_the_predicate_and_vertex(tmp_path, text, part):
+    msg = error_of(tmp_path, ICO + f'[[handle]]\nname = "w"\nselect = {{ where = "{text}" }}\n' + FAKE)
+    assert f"[[handle]] 'w' (#1): select: where = \"{text}\"" in msg, msg
+    assert part in msg, msg
+
+
+def test_where_overflow_message_gives_the_vertex_coordinates():
+    V = np.array([[0.5, 0.0, 0.0], [2.0, 1.0, -1.0], [-3.0, 0.0, 0.0]])
+    with pytest.raises(SceneError) as e:
+        evaluate_predicate("x**1e308 > 0", V)
+    assert str(e.value) == ('where = "x**1e308 > 0": \'x**1e308\' is not finite at vertex 1 '
+                            "(x = 2, y = 1, z = -1): inf; 2 vertices in all; keep every value "
+                            "finite (overflow or an undefined operation)")
+    # finite predicates that only approach the limits still work
+    np.testing.assert_array_equal(evaluate_predicate("x**2 < 1e308", V), [True, True, True])
+    np.testing.assert_array_equal(evaluate_predicate("x > max(x) - 0.1", V), [False, True, False])
+
+
+# ------------------------------------------------------------ every vertex a handle
+ALL = '[[handle]]\nname = "all"\nselect = { where = "x > min(x) - 1" }\nscale = [1.5, 1.0, 0.5]\ntranslate = [0, 0.3, 1]\n'
+
+
+@pytest.mark.parametrize("method", ['name = "arap"\niterations = 5', 'name = "libigl-arap"\niterations = 5',
+                                    'name = "arap-gle"\niterations = 5', 'name = "naive-laplacian"',
+                                    'name = "gradient"', 'name = "gle"',
+                                    'name = "arap-gle"\nkernel = { type = "spectral", r = 20 }'])
+def test_every_vertex_a_hard_handle_gives_the_targets_exactly(tmp_path, method):
+    """Nothing is free: every method returns the targets, bit for bit (an empty free set
+    reached cholespy, which failed with "Failed to resize matrix arrays!" and corrupted the
+    heap, and GLE built a dense n×n system)."""
+    p = scene_file(tmp_path, ALL, method=f"[method]\n{method}\n")
+    run = run_scene(p, progress=False)
+    s = run.scene
+    assert s.handles().size == s.mesh.n
+    U = run.frames_U[-1]
+    C = s.targets(1.0)
+    assert np.array_equal(U[s.handles()], C)
+    fr = run.report["frames"][-1]
+    assert fr["handle_residual"] == 0.0 and np.isfinite(fr["energy"]) and fr["converged"]
+
+
+def test_all_handles_with_soft_constraints_still_solve(tmp_path):
+    """γ > 0 is a real problem even with every vertex a handle (the targets are smoothed)."""
+    p = scene_file(tmp_path, ALL, method='[method]\nname = "naive-laplacian"\ngamma = 0.1\n')
+    run = run_scene(p, progress=False)
+    res = run.report["frames"][-1]["handle_residual"]
+    assert 1e-4 < res < 0.1
+    q = scene_file(tmp_path, ALL, method='[method]\nname = "gle"\ngamma = 0.1\n', name="gle.toml")
+    np.testing.assert_allclose(run_scene(q, progress=False).frames_U[-1], run.frames_U[-1], atol=1e-10)
+
+
+def test_empty_factorisation_is_the_empty_solve():
+    import scipy.sparse as sp
+    from solvers.cholesky import FACTORIZATIONS, available_backends, cholesky
+
+    for backend in available_backends():
+        before = FACTORIZATIONS["count"]
+        f = cholesky(sp.csc_matrix((0, 0)), backend=backend)
+        assert f(np.zeros((0, 3))).shape == (0, 3)
+        assert FACTORIZATIONS["count"] == before  # nothing was factored
+    # and the backend that crashed on it still works afterwards
+    g = cholesky(sp.diags([2.0, 4.0]).tocsc())
+    np.testing.assert_allclose(g(np.array([2.0, 4.0])), [1.0, 1.0])
+
+
+# ------------------------------------------------ exit status 1: output that cannot be written
+def _blocker(tmp_path):
+    """A regular file to put the output under: NotADirectoryError for every user, root too
+    (chmod does not stop root)."""
+    f = tmp_path / "a_file"
+    f.write_text("mine\n")
+    return f
+
+
+def _assert_status_1(r, path):
+    assert r.returncode == 1, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("arap-gle: error: ") and str(path) in last, r.stderr
+    assert "is a file, not a folder" in last or "Not a directory" in last or "No such file" in last, last
+
+
+def test_run_with_unwritable_out_exits_1_before_solving(tmp_path):
+    p = scene_file(tmp_path, MOVE, method='[method]\nname = "arap"\niterations = 3\n')
+    f = _blocker(tmp_path)
+    r = run_cli(str(p), "--out", str(f / "out"))
+    _assert_status_1(r, f / "out")
+    assert "frame 1/1" not in r.stderr  # refused before the work
+    assert f.read_text() == "mine\n"
+
+
+def test_run_whose_output_fails_while_writing_exits_1(tmp_path):
+    """/proc accepts no new folders (for root too): this fails when the frames are written."""
+    p = scene_file(tmp_path, MOVE, method='[method]\nname = "arap"\niterations = 3\n')
+    r = run_cli(str(p), "--out", "/proc/arap_gle_out")
+    _assert_status_1(r, "/proc/arap_gle_out")
+
+
+def test_study_truncation_with_unwritable_out_exits_1(tmp_path):
+    p = scene_file(tmp_path, MOVE, method='[method]\nname = "arap"\n')
+    f = _blocker(tmp_path)
+    r = run_command("study", "truncation", str(p), "--r", "5,10", "--out", str(f / "study"))
+    _assert_status_1(r, f / "study")
+    assert "[study]" not in r.stderr  # nothing was computed
+
+
+def test_figure_with_unwritable_out_exits_1(tmp_path):
+    f = _blocker(tmp_path)
+    r = run_command("figure", "fig1", "--out", str(f / "figs"))
+    _assert_status_1(r, f / "figs")
+
+
+def test_bench_with_unwritable_out_exits_1(tmp_path, monkeypatch, capsys):
+    """In process, with a benchmark that takes no time: refused before it runs when the folder
+    cannot exist; a folder given as the file; and a write that fails after the benchmark."""
+    import types
+
+    import arap_gle.bench.gle as bench_gle
+
+    calls = []
+
+    def tiny(sizes=None, armadillo=True, repeats=1):
+        calls.append(sizes)
+        return types.SimpleNamespace(markdown=lambda: "| a |\n|---|\n| 1 |")
+
+    monkeypatch.setattr(bench_gle, "bench_gle", tiny)
+    f = _blocker(tmp_path)
+    for out in (f / "table.md", tmp_path, tmp_path / "missing" / "table.md"):
+        assert cli_main(["bench", "gle", "--out", str(out)]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith("arap-gle: error: ") and str(out) in err and "Traceback" not in err, err
+    assert calls == []  # refused before the benchmark ran
+    assert cli_main(["bench", "gle", "--out", "/proc/arap_gle_table.md"]) == 1
+    assert calls == [None]
+    assert capsys.readouterr().err.startswith("arap-gle: error: /proc/arap_gle_table.md")
+    assert cli_main(["bench", "gle", "--out", str(tmp_path / "table.md")]) == 0
+    assert (tmp_path / "table.md").read_text() == "| a |\n|---|\n| 1 |\n"
+    assert f.read_text() == "mine\n"

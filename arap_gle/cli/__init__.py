@@ -54,8 +54,16 @@ def main(argv=None) -> int:
         print(f"arap-gle: error: {exc}", file=sys.stderr)
         return 2
     except (OSError, RuntimeError, MemoryError) as exc:
-        print(f"arap-gle: error: {exc}", file=sys.stderr)
+        print(f"arap-gle: error: {_describe(exc)}", file=sys.stderr)
         return 1
+
+
+def _describe(exc) -> str:
+    """``path: reason`` for an OSError with a file name (``[Errno 20] Not a directory:
+    'x/y'`` reads as ``x/y: Not a directory``), the message otherwise."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc) or type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
+from ..outpaths import check_output_file
+
 __all__ = ["add_arguments", "main", "BENCHMARKS"]
 
 #: name → (module under arap_gle.bench, function)
@@ -40,6 +42,8 @@ def main(args) -> int:
         if args.repeats < 1:
             raise ValueError(f"--repeats must be at least 1, got {args.repeats}")
         kwargs["repeats"] = args.repeats
+    if args.out:
+        check_output_file(args.out)  # fail before the benchmark, not after
     text = getattr(mod, fn)(**kwargs).markdown()
     print(text)
     if args.out:

@@ -13,11 +13,13 @@ def add_arguments(p):
 
 
 def main(args) -> int:
+    from ..outpaths import check_output_dir
     from ..study import figures
 
     if args.which == "measure":
         figures.wavelet_measurements()
         return 0
+    check_output_dir(args.out)  # fail before rendering, not after
     makers = {"fig1": figures.figure1, "fig2": figures.figure2, "fig3": figures.figure3}
     for name in (list(makers) if args.which == "all" else [args.which]):
         print(f"wrote {makers[name](args.out)}", file=sys.stderr)

@@ -17,6 +17,7 @@ def add_arguments(p):
 
 
 def main(args) -> int:
+    from ..outpaths import check_output_dir
     from ..scene.loader import load_scene
     from ..validate import check_gamma
 
@@ -35,8 +36,9 @@ def main(args) -> int:
     except ValueError:
         raise ValueError(f"--r must be comma-separated whole numbers, got {args.r!r}") from None
     gamma = check_gamma(scene.method.get("gamma", 0.0))
-    rows = truncation_study(scene.mesh, H, C, ranks, penalty=args.penalty, gamma=gamma)
     out = Path(args.out) if args.out else Path(scene.path).with_name(Path(scene.path).stem + "_truncation")
+    check_output_dir(out)  # fail before the study, not after
+    rows = truncation_study(scene.mesh, H, C, ranks, penalty=args.penalty, gamma=gamma)
     title = f"{Path(scene.path).name}: truncated vs exact {args.penalty} kernel (γ = {gamma:g})"
     csv_path, png = write_truncation(rows, out, title)
     print(f"{scene.mesh.name} (n = {scene.mesh.n}, l = {len(H)} handles), penalty {args.penalty}, gamma {gamma:g}")

@@ -28,6 +28,21 @@ class BasisKernel(Kernel):
         Storage of ``E``. float32 halves memory and re-solve time; every product still
         accumulates in float64 (``apply``, ``block``) except ``columns``, which uses float32
         BLAS: results then agree with float64 storage to ~1e-6 relative, not to round-off.
+
+    Examples
+    --------
+    The full eigenbasis of ``A φ = λ M φ`` with ``μ = λ²`` is the exact bi-Laplacian kernel;
+    the constant (``μ = 0``) is its null space:
+
+    >>> import numpy as np, scipy.linalg as sla, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(1)
+    >>> lam, Phi = sla.eigh(mesh.A.toarray(), mesh.M.toarray())
+    >>> lam[0] = 0.0
+    >>> K = arap_gle.BasisKernel(Phi, lam**2, mesh)
+    >>> K.null_space.shape
+    (42, 1)
+    >>> bool(np.allclose(K.block([0, 7]), arap_gle.ExactKernel(mesh, "bilaplacian").block([0, 7])))
+    True
     """
 
     def __init__(self, E, mu, mesh=None, dtype=np.float64, _parent=None):

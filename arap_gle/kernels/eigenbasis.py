@@ -36,6 +36,14 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
         ``r`` out of range.
     RuntimeError
         The eigen-solver did not converge.
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> lam, Phi = arap_gle.eigenbasis(mesh, 4, cache=False, progress=False)
+    >>> bool(abs(lam[0]) < 1e-9), bool(np.allclose(Phi.T @ (mesh.mass[:, None] * Phi), np.eye(4)))
+    (True, True)
     """
     from solvers.eigen import smallest_eigenpairs
 

@@ -27,6 +27,22 @@ class ExactKernel(Kernel):
     kind : {"gradient", "bilaplacian"}
     max_cached_bytes : int
         Memory for kept columns (default 256 MiB).
+
+    Examples
+    --------
+    GLE with the exact gradient kernel is gradient editing (NOTES.md §2):
+
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> K = arap_gle.ExactKernel(mesh, "gradient")
+    >>> H = np.array([mesh.V[:, 2].argmin(), mesh.V[:, 2].argmax()])
+    >>> D = np.array([[0, 0, 0], [0, 0, 0.5]])
+    >>> U = arap_gle.gradient_editing(mesh, H, mesh.V[H] + D)
+    >>> bool(np.allclose(mesh.V + arap_gle.gle_solve(K, H, D), U))
+    True
+    >>> B = K.block(H)          # K[H, H], no n x n matrix
+    >>> B.shape, bool(np.allclose(B, B.T))
+    ((2, 2), True)
     """
 
     def __init__(self, mesh, kind="gradient", max_cached_bytes=2**28):

@@ -13,7 +13,7 @@ __all__ = ["load_mesh", "write_ply", "read_dmat"]
 
 
 def load_mesh(path) -> Mesh:
-    """Load an OBJ, OFF, PLY or STL file, keeping its vertex order exactly.
+    r"""Load an OBJ, OFF, PLY or STL file, keeping its vertex order exactly.
 
     Vertices are neither merged nor reordered, so selections by index and libigl
     ``.dmat`` files made for the file stay valid. (STL files have no shared vertices:
@@ -30,7 +30,21 @@ def load_mesh(path) -> Mesh:
     Raises
     ------
     MeshError
-        The file is missing, unreadable, holds no triangles, or fails validation.
+        The file is missing, empty, not a mesh of its format (binary garbage), holds no
+        triangles, or fails validation; the message names the file.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from arap_gle.mesh import load_mesh
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     p = Path(d) / "tet.off"
+    ...     _ = p.write_text("OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n"
+    ...                      "3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
+    ...     mesh = load_mesh(p)
+    >>> mesh.n, mesh.m, mesh.name, mesh.F[0].tolist()
+    (4, 4, 'tet.off', [0, 2, 1])
     """
     import trimesh
 
@@ -40,6 +54,7 @@ def load_mesh(path) -> Mesh:
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".obj", ".off", ".ply", ".stl"):
         raise MeshError(f"{path}: unsupported mesh format {ext!r} (use .obj, .off, .ply or .stl)")
+    _check_readable(path, ext)
     try:
         tm = trimesh.load(path, process=False, maintain_order=True, force="mesh")
         if ext == ".stl":
@@ -55,6 +70,47 @@ def load_mesh(path) -> Mesh:
     return Mesh(V, F, name=os.path.basename(path))
 
 
+_TEXT_FORMATS = {".obj": "OBJ", ".off": "OFF"}
+
+
+def _check_readable(path, ext):
+    """MeshError for a file that cannot hold a mesh of its format: empty, binary data in
+    a text format, or an STL that is neither binary STL (its size fixed by the face count
+    in its header) nor text. (trimesh would report these with an unrelated message, such
+    as a missing text-encoding module, or read an empty mesh.)"""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise MeshError(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+    if not data.strip():
+        raise MeshError(f"{path}: the file is empty" + (" (only white space)" if data else ""))
+    if ext == ".stl":
+        if len(data) >= 84:
+            count = int.from_bytes(data[80:84], "little")
+            if len(data) == 84 + 50 * count:
+                return  # binary STL
+        if not data.lstrip().startswith(b"solid"):
+            raise MeshError(
+                f"{path}: not an STL file: neither text STL (starting with 'solid') nor binary "
+                f"STL (84 bytes + 50 per face; {len(data)} bytes, header count "
+                f"{int.from_bytes(data[80:84], 'little') if len(data) >= 84 else 'missing'})")
+        what = "text STL"
+    elif ext in _TEXT_FORMATS:
+        what = f"text {_TEXT_FORMATS[ext]}"
+    else:
+        return  # PLY: text or binary, trimesh checks its header
+    nul = data.find(b"\0")
+    try:
+        data.decode("utf-8")
+        bad = nul
+    except UnicodeDecodeError as exc:
+        bad = exc.start if nul < 0 else min(nul, exc.start)
+    if bad >= 0:
+        raise MeshError(f"{path}: not a {what} file: binary data (byte 0x{data[bad]:02x} at "
+                        f"offset {bad})")
+
+
 def write_ply(path, U, F):
     """Binary little-endian PLY with double coordinates, vertices in the given order.
 
@@ -63,6 +119,20 @@ def write_ply(path, U, F):
     path : str or os.PathLike
     U : (n, 3) array of positions
     F : (m, 3) array of vertex indices
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from arap_gle.mesh import load_mesh, shapes, write_ply
+    >>> mesh = shapes.icosphere(1)
+    >>> U = mesh.V * [1.0, 2.0, 0.5]
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     write_ply(Path(d) / "egg.ply", U, mesh.F)
+    ...     back = load_mesh(Path(d) / "egg.ply")
+    >>> bool(np.array_equal(back.V, U)), bool(np.array_equal(back.F, mesh.F))
+    (True, True)
     """
     U = np.ascontiguousarray(U, dtype="<f8")
     F = np.asarray(F)
@@ -79,8 +149,16 @@ def write_ply(path, U, F):
         fh.write(faces.tobytes())
 
 
+def _is_float(token) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
 def read_dmat(path) -> np.ndarray:
-    """A libigl text ``.dmat`` file (header ``cols rows``, then the values column-major)
+    r"""A libigl text ``.dmat`` file (header ``cols rows``, then the values column-major)
     as a (rows, cols) float64 array.
 
     Raises
@@ -88,13 +166,31 @@ def read_dmat(path) -> np.ndarray:
     ValueError
         Not readable as text, binary ``.dmat``, a value that is not a finite number, or
         a header that does not match the number of values; the message names the file.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from arap_gle.mesh import read_dmat
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     p = Path(d) / "groups.dmat"
+    ...     _ = p.write_text("1 4\n-1\n0\n0\n2\n")    # one column, four rows
+    ...     read_dmat(p).ravel().tolist()
+    [-1.0, 0.0, 0.0, 2.0]
     """
     p = Path(path)
     try:
-        with open(p, "r", encoding="ascii") as fh:
-            tokens = fh.read().split()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{p}: not a text .dmat file (header 'cols rows', then values): {exc}") from None
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot read the .dmat file: {exc.strerror or exc}") from None
+    header = data.partition(b"\n")[0].split()
+    if header == [b"0", b"0"]:  # libigl's binary .dmat: "0 0", then "cols rows" and raw doubles
+        raise ValueError(f"{p}: binary .dmat files are not supported; write it as text")
+    try:
+        tokens = data.decode("ascii").split()
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{p}: not a text .dmat file (header 'cols rows', then values): binary "
+                         f"data (byte 0x{data[exc.start]:02x} at offset {exc.start})") from None
     if len(tokens) < 2:
         raise ValueError(f"{p}: not a text .dmat file: no 'cols rows' header")
     try:
@@ -102,14 +198,13 @@ def read_dmat(path) -> np.ndarray:
     except ValueError:
         raise ValueError(f"{p}: not a text .dmat file: the header {' '.join(tokens[:2])!r} is not "
                          "two whole numbers 'cols rows'") from None
-    if cols == 0 and rows == 0:
-        raise ValueError(f"{p}: binary .dmat files are not supported; write it as text")
     if cols < 0 or rows < 0:
         raise ValueError(f"{p}: the header says {cols} x {rows}: sizes must not be negative")
     try:
-        vals = np.array([float(v) for v in tokens[2:]], dtype=np.float64)
-    except ValueError as exc:
-        raise ValueError(f"{p}: a value is not a number: {exc}") from None
+        vals = np.array(tokens[2:], dtype=np.float64)
+    except ValueError:
+        k = next(i for i, t in enumerate(tokens[2:]) if not _is_float(t))
+        raise ValueError(f"{p}: value #{k} ({tokens[2 + k]!r}) is not a number") from None
     if vals.size != cols * rows:
         raise ValueError(f"{p}: header says {cols}x{rows} = {cols * rows} values, found {vals.size}")
     bad = np.flatnonzero(~np.isfinite(vals))

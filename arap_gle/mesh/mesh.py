@@ -17,7 +17,15 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
 
-__all__ = ["Mesh"]
+__all__ = ["Mesh", "frexp_exponent"]
+
+
+def frexp_exponent(X) -> int:
+    """``e`` with ``max |X| / 2^e`` in [0.5, 1) (0 for an all-zero ``X``): dividing by
+    ``2^e`` is exact and brings coordinates of any size to where squares and fourth powers
+    (libigl's edge lengths and areas) neither overflow nor underflow."""
+    top = float(np.abs(X).max()) if np.size(X) else 0.0
+    return int(np.frexp(top)[1]) if top > 0 else 0
 
 
 def _list(ids, limit=8):
@@ -41,9 +49,12 @@ class Mesh:
     Raises
     ------
     MeshError
-        Non-finite coordinates, faces that are not triangles, indices out of range,
-        degenerate (zero-area) faces, non-manifold edges (shared by more than two
-        faces) or unreferenced vertices; the message names the offending elements.
+        Non-finite coordinates, faces that are not triangles, indices out of range
+        (negative ones too), degenerate (zero-area) faces, non-manifold edges (shared by
+        more than two faces), unreferenced vertices or non-manifold vertices (faces in
+        two fans that share no edge, a "bowtie"); the message names the offending
+        elements. The checks are scale free: a valid mesh stays valid scaled by any
+        power of ten that keeps its coordinates finite.
 
     Examples
     --------
@@ -96,19 +107,27 @@ class Mesh:
         unref = np.setdiff1d(np.arange(n), F.ravel())
         if unref.size:
             raise MeshError(f"{name}: unreferenced vertices (in no face): {_list(unref)}")
+        self._check_manifold_vertices()
         #: Per-mesh store for derived data that is expensive to make (factorisations,
         #: kernel columns); keyed by the caller. Cleared with the mesh.
         self.cache: dict = {}
 
     def _check_degenerate(self):
-        V, F = self.V, self.F
-        e1 = V[F[:, 1]] - V[F[:, 0]]
-        e2 = V[F[:, 2]] - V[F[:, 0]]
+        F = self.F
+        # Zero area relative to the face's own size, so that the test is scale free, and in
+        # a scaled frame, so that it neither overflows (coordinates near 1e154 square to
+        # inf) nor underflows (near 1e-160, to 0). Scaling by powers of two is exact: the
+        # coordinates by the largest one, then every face by its longest edge component.
+        V = np.ldexp(self.V, -frexp_exponent(self.V))
+        P0, P1, P2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        e1, e2, e3 = P1 - P0, P2 - P0, P2 - P1
+        size = np.max(np.abs(np.hstack([e1, e2, e3])), axis=1)
+        exp = np.frexp(np.where(size > 0, size, 1.0))[1][:, None]
+        e1, e2, e3 = np.ldexp(e1, -exp), np.ldexp(e2, -exp), np.ldexp(e3, -exp)
         dbl_area = np.linalg.norm(np.cross(e1, e2), axis=1)
         longest = np.max([np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1),
-                          np.linalg.norm(V[F[:, 2]] - V[F[:, 1]], axis=1)], axis=0)
-        # Zero area relative to the face's own size, so that the test is scale free.
-        bad = np.flatnonzero((dbl_area <= 1e-12 * longest**2) | (longest == 0)
+                          np.linalg.norm(e3, axis=1)], axis=0)
+        bad = np.flatnonzero((dbl_area <= 1e-12 * longest**2) | (size == 0)
                              | (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2]))
         if bad.size:
             f = int(bad[0])
@@ -128,6 +147,37 @@ class Mesh:
             raise MeshError(
                 f"{self.name}: non-manifold edges (shared by more than two faces): "
                 f"{len(bad)} edge(s); edge ({e[0]}, {e[1]}) is shared by faces {_list(faces)}")
+
+    def _check_manifold_vertices(self):
+        """Reject a vertex whose faces form more than one fan (two cones meeting at a point,
+        a "bowtie"): its one rotation would couple pieces that share no edge. Faces around
+        a vertex are in one fan when they are linked through edges at that vertex; with
+        every edge in at most two faces, the fans are the connected components of the
+        corners (face, vertex) linked across those edges."""
+        F, n = self.F, self.n
+        m = F.shape[0]
+        corner_v = F.ravel()                                   # corner 3f + c is at F[f, c]
+        corners = np.arange(3 * m).reshape(m, 3)
+        # every corner touches the two edges (v, next) and (v, prev) of its face
+        key = np.concatenate([corner_v * n + F[:, [1, 2, 0]].ravel(),
+                              corner_v * n + F[:, [2, 0, 1]].ravel()])   # the edge (v, w)
+        node = np.concatenate([corners.ravel(), corners.ravel()])
+        order = np.argsort(key, kind="stable")
+        key, node = key[order], node[order]
+        same = key[1:] == key[:-1]                             # two corners across one edge
+        G = sp.coo_matrix((np.ones(int(same.sum())), (node[:-1][same], node[1:][same])),
+                          shape=(3 * m, 3 * m))
+        _, fan = connected_components(G, directed=False)
+        pairs = np.unique(fan.astype(np.int64) * n + corner_v)  # distinct (fan, vertex) pairs
+        fans = np.bincount(pairs % n, minlength=n)
+        bad = np.flatnonzero(fans > 1)
+        if bad.size:
+            v = int(bad[0])
+            faces = np.flatnonzero((F == v).any(axis=1))
+            raise MeshError(
+                f"{self.name}: non-manifold vertices (their faces form separate fans that share "
+                f"no edge): {_list(bad)}; vertex {v} has {int(fans[v])} fans "
+                f"(faces {_list(faces)}); split it into one vertex per fan")
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -190,10 +240,25 @@ class Mesh:
 
     # -------------------------------------------------------------- operators
     @cached_property
+    def _scale_exponent(self) -> int:
+        """The operators are computed from ``V / 2^e`` (:func:`frexp_exponent`), where
+        libigl's squared and fourth-power edge lengths neither overflow nor underflow (in
+        ``V`` itself they do beyond about 1e±77)."""
+        return frexp_exponent(self.V)
+
+    def _operator_error(self, what) -> MeshError:
+        return MeshError(
+            f"{self.name}: {what} overflow for coordinates this large (largest |coordinate| "
+            f"{float(np.abs(self.V).max()):.3g}); rescale the mesh")
+
+    @cached_property
     def L(self) -> sp.csc_matrix:
         """(n, n) cotangent matrix ``igl.cotmatrix``: negative semi-definite,
-        ``L_ij = ½(cot α_ij + cot β_ij)``."""
-        return igl.cotmatrix(self.V, self.F).tocsc()
+        ``L_ij = ½(cot α_ij + cot β_ij)`` (scale free: computed in the scaled frame)."""
+        L = igl.cotmatrix(np.ldexp(self.V, -self._scale_exponent), self.F).tocsc()
+        if not np.all(np.isfinite(L.data)):
+            raise self._operator_error("the cotangent weights")
+        return L
 
     @cached_property
     def A(self) -> sp.csc_matrix:
@@ -203,7 +268,13 @@ class Mesh:
     @cached_property
     def M(self) -> sp.csc_matrix:
         """(n, n) lumped Voronoi mass matrix ``igl.massmatrix(..., VORONOI)``, diagonal."""
-        return igl.massmatrix(self.V, self.F, igl.MASSMATRIX_TYPE_VORONOI).tocsc()
+        e = self._scale_exponent
+        M = igl.massmatrix(np.ldexp(self.V, -e), self.F, igl.MASSMATRIX_TYPE_VORONOI).tocsc()
+        with np.errstate(over="ignore"):  # reported below
+            M.data = np.ldexp(M.data, 2 * e)  # areas scale with the square
+        if not np.all(np.isfinite(M.data)):
+            raise self._operator_error("the Voronoi areas")
+        return M
 
     @cached_property
     def mass(self) -> np.ndarray:

@@ -2,6 +2,12 @@
 
 Every generator returns a validated, closed (watertight), consistently outward-oriented
 :class:`~arap_gle.mesh.Mesh` with no duplicated vertices.
+
+Examples
+--------
+>>> from arap_gle.mesh import shapes
+>>> shapes.icosphere(2).n, shapes.uv_sphere(5, 8).n, shapes.bar((4, 1, 1), (4, 1, 1)).n
+(162, 34, 20)
 """
 from __future__ import annotations
 

@@ -28,6 +28,7 @@ import scipy.sparse as sp
 from solvers.rotations import closest_rotations
 
 from ..cache import memo
+from ..mesh.mesh import frexp_exponent
 
 __all__ = ["ArapEnergy", "arap_energy", "ENERGIES"]
 
@@ -41,6 +42,17 @@ class ArapEnergy:
     ----------
     mesh : Mesh
     energy : {"spokes", "spokes_and_rims"}
+
+    Examples
+    --------
+    Zero for the rest pose and for any rigid motion of it, positive for a stretch:
+
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> E = arap_gle.arap_energy(mesh, "spokes_and_rims")
+    >>> R = arap_gle.scene.rotation_matrix([1, 2, 3], 40)
+    >>> bool(abs(E(mesh.V @ R.T + [1, 0, 0])) < 1e-12), bool(E(mesh.V * [2, 1, 1]) > 1)
+    (True, True)
     """
 
     def __init__(self, mesh, energy: str = "spokes_and_rims"):
@@ -54,7 +66,9 @@ class ArapEnergy:
             r, j, k, w = L.row[off], L.row[off], L.col[off], L.data[off]
             self.c = 2.0
         else:
-            C = igl.cotmatrix_entries(V, F)  # columns: edges (1,2), (2,0), (0,1)
+            # columns: edges (1,2), (2,0), (0,1); cotangents are scale free: computed from V
+            # scaled by a power of two (exact), which libigl's squares cannot overflow
+            C = igl.cotmatrix_entries(np.ldexp(V, -frexp_exponent(V)), F)
             ej = F[:, [1, 2, 0]]
             ek = F[:, [2, 0, 1]]
             # every (edge, corner) pair of every face: shape (m, 3 edges, 3 corners)

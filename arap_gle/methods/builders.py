@@ -41,10 +41,26 @@ def _residual(U, H, C):
     return float(np.linalg.norm(U[H] - C, axis=1).max())
 
 
-def _direct(mesh, U, H, C):
+def _direct(mesh, U, H, C, reason="direct solve"):
     return EditResult(U=U, energies=[arap_energy(mesh, "spokes_and_rims")(U)],
                       handle_residual=_residual(U, H, C), iterations=1, converged=True,
-                      reason="direct solve (energy: spokes-and-rims ARAP energy of the result)")
+                      reason=f"{reason} (energy: spokes-and-rims ARAP energy of the result)",
+                      residuals=[_residual(U, H, C)])
+
+
+def _targets_when_every_vertex_is_hard(mesh, gamma, solve):
+    """``solve(H, C, init)`` on validated handles, except that with hard constraints (γ = 0)
+    on every vertex nothing is free and the result is the targets, exactly (the GLE system
+    would be n×n and dense for nothing)."""
+    def checked(handles, targets, init=None):
+        H, C = check_handles(mesh, handles, targets)
+        if gamma != 0 or H.size != mesh.n:
+            return solve(H, C, init)
+        U = np.empty_like(mesh.V)
+        U[H] = C
+        return _direct(mesh, U, H, C, "every vertex is a handle with a hard constraint: the "
+                                      "result is the targets, nothing to solve")
+    return checked
 
 
 def _linear(kind):
@@ -85,12 +101,12 @@ def _gle(mesh, p):
     kernel = make_kernel(mesh, p["kernel"])
     state = {}
 
-    def solve(handles, targets, init=None):
-        H, C = check_handles(mesh, handles, targets)
+    def solve(H, C, init=None):
         key = H.tobytes()
         if state.get("key") != key:  # frames with the same handles reuse the factored system
             state["prob"], state["key"] = GLEProblem(kernel, H, p["gamma"], None, p["null_space"]), key
         return _direct(mesh, mesh.V + state["prob"].solve(C - mesh.V[H]), H, C)
+    solve = _targets_when_every_vertex_is_hard(mesh, p["gamma"], solve)
     solve.state = {"kernel": kernel}
     return solve
 
@@ -102,8 +118,9 @@ def _arap_gle(mesh, p):
     editor = Editor(mesh, make_kernel(mesh, p["kernel"]), energy=p["energy"], gamma=p["gamma"],
                     accelerate=_accelerate(p))
 
-    def solve(handles, targets, init=None):
-        return editor.solve(handles, targets, iterations=p["iterations"], tol=p["tol"], init=init)
+    def solve(H, C, init=None):
+        return editor.solve(H, C, iterations=p["iterations"], tol=p["tol"], init=init)
+    solve = _targets_when_every_vertex_is_hard(mesh, p["gamma"], solve)
     solve.state = {"editor": editor, "kernel": editor.kernel}
     return solve
 

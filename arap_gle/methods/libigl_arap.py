@@ -35,6 +35,17 @@ def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterati
     The energies are this project's :class:`~arap_gle.arap_energy.ArapEnergy` evaluated on
     libigl's iterate after every iteration (libigl reports none). The precomputation is
     kept on the mesh per (handle set, energy).
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> H = np.array([mesh.V[:, 2].argmin(), mesh.V[:, 2].argmax()])
+    >>> C = mesh.V[H] + [[0, 0, 0], [0, 0, 0.5]]
+    >>> ref = arap_gle.libigl_arap(mesh, H, C, iterations=10)
+    >>> ours = arap_gle.arap(mesh, H, C, iterations=10)
+    >>> ref.iterations, bool(np.abs(ref.U - ours.U).max() < 1e-3 * mesh.bbox_diagonal)
+    (10, True)
     """
     H, C = check_handles(mesh, handles, targets)
     mesh.require_pinned(H, "libigl ARAP")

@@ -18,6 +18,7 @@ from solvers.cholesky import cholesky
 
 from ..cache import array_key, memo
 from ..handles import check_handles, check_weights
+from ..validate import check_gamma
 
 __all__ = ["naive_laplacian", "gradient_editing", "energy_matrix"]
 
@@ -32,11 +33,19 @@ def energy_matrix(mesh, kind: str) -> sp.csc_matrix:
     raise ValueError(f"unknown energy {kind!r}; expected 'gradient' or 'bilaplacian'")
 
 
-def _solve(mesh, kind, handles, targets, gamma, weights):
+def _edit(mesh, kind, handles, targets, gamma, weights):
+    """The edited positions ``V + f``; with hard constraints the handles are exactly their
+    targets (``V_H + (C − V_H)`` can differ from ``C`` in the last bit)."""
     H, C = check_handles(mesh, handles, targets)
-    gamma = float(gamma)
-    if not (np.isfinite(gamma) and gamma >= 0):
-        raise ValueError(f"gamma must be a finite number >= 0, got {gamma}")
+    gamma = check_gamma(gamma)
+    U = mesh.V + _solve(mesh, kind, H, C, gamma, weights)
+    if gamma == 0.0:
+        U[H] = C
+    return U
+
+
+def _solve(mesh, kind, H, C, gamma, weights):
+    gamma = check_gamma(gamma)
     w = check_weights(weights, H.size)
     mesh.require_pinned(H, "linear editing")
     Q = energy_matrix(mesh, kind)
@@ -90,7 +99,7 @@ def naive_laplacian(mesh, handles, targets, gamma: float = 0.0, weights=None) ->
     >>> bool(np.allclose(U[north], mesh.V[north] + [0, 0, 1]))
     True
     """
-    return mesh.V + _solve(mesh, "bilaplacian", handles, targets, gamma, weights)
+    return _edit(mesh, "bilaplacian", handles, targets, gamma, weights)
 
 
 def gradient_editing(mesh, handles, targets, gamma: float = 0.0, weights=None) -> np.ndarray:
@@ -99,4 +108,4 @@ def gradient_editing(mesh, handles, targets, gamma: float = 0.0, weights=None) -
 
     Parameters and return value as :func:`naive_laplacian`.
     """
-    return mesh.V + _solve(mesh, "gradient", handles, targets, gamma, weights)
+    return _edit(mesh, "gradient", handles, targets, gamma, weights)

@@ -82,11 +82,12 @@ def _rotate(value, ctx: Where):
     if "axis" not in tab or "degrees" not in tab:
         raise rctx.error("needs axis = [x, y, z] and degrees = <number>")
     axis = rctx.vec3(tab["axis"], "axis")
-    norm = float(np.linalg.norm(axis))
-    if norm == 0:
+    top = float(np.abs(axis).max())  # scaled first: the norm of [1e300, 1e300, 0] overflows
+    if top == 0:
         raise rctx.error("axis must not be [0, 0, 0]")
+    axis = axis / top
     degrees = rctx.number(tab["degrees"], "degrees")
-    return (axis / norm, degrees), tab.get("center")
+    return (axis / np.linalg.norm(axis), degrees), tab.get("center")
 
 
 def _transform(tab: dict, ctx: Where, t: float):
@@ -100,10 +101,13 @@ def _transform(tab: dict, ctx: Where, t: float):
         m = tab["matrix"]
         mctx = ctx.sub("matrix")
         ok = isinstance(m, list) and len(m) in (3, 4) and all(
-            isinstance(r, list) and len(r) == 4 and all(is_number(x) and math.isfinite(x) for x in r)
-            for r in m)
+            isinstance(r, list) and len(r) == 4 and all(is_number(x) for x in r) for r in m)
         if not ok:
             raise mctx.error("must be a 4x4 (or 3x4) array of numbers, rows of [a, b, c, d]")
+        for i, row in enumerate(m, start=1):
+            for j, x in enumerate(row, start=1):
+                if not math.isfinite(x):
+                    raise mctx.error(f"row {i}, entry {j} is {x}: every entry must be a finite number")
         M = np.eye(4)
         M[:len(m)] = np.array(m, dtype=np.float64)
         if len(m) == 4 and not np.allclose(M[3], [0, 0, 0, 1]):
@@ -187,7 +191,18 @@ def _handle(tab, k: int, ctx: Where, mesh: Mesh, base: Path, inputs: list) -> Ha
                 raise hctx.error(f"{what} = {v!r} differs from {values[0][0]} = {center_spec!r}; "
                                  "a group has one center")
     center = mesh.V[ids].mean(axis=0) if center_spec == "centroid" else np.array(center_spec)
-    return HandleGroup(name=name, index=k, ids=ids, center=center, keys=keys, selection=desc)
+    group = HandleGroup(name=name, index=k, ids=ids, center=center, keys=keys, selection=desc)
+    # finite numbers can still overflow (scale = 1e308 on a coordinate of 2); between keys
+    # the motion interpolates finite maps, so finite targets at the keys are enough
+    for j, key in enumerate(keys, start=1):
+        with np.errstate(over="ignore", invalid="ignore"):
+            P = group.targets(mesh.V[ids], key.t)
+        bad = np.flatnonzero(~np.isfinite(P).all(axis=1))
+        if bad.size:
+            where = f"[[handle.key]] #{j} (t = {key.t:g})" if "key" in tab else "the transform"
+            raise hctx.error(f"{where} moves vertex {int(ids[bad[0]])} to {P[bad[0]].tolist()}: "
+                             "the targets must be finite (the transform overflows)")
+    return group
 
 
 def _method_table(doc, ctx: Where) -> dict:
@@ -241,6 +256,37 @@ def load_scene(path) -> Scene:
         nearest known one), bad values, a missing mesh or ``.dmat`` (the path as
         resolved), an empty selection, a vertex in two groups. The message starts with
         the file and names the table or handle.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> text = '''
+    ... [mesh]
+    ... generate = "icosphere"
+    ... subdivisions = 1
+    ...
+    ... [[handle]]
+    ... name = "south"
+    ... select = { nearest = [0, 0, -1] }
+    ...
+    ... [[handle]]
+    ... name = "north"
+    ... select = { nearest = [0, 0, 1] }
+    ... translate = [0, 0, 0.5]
+    ...
+    ... [method]
+    ... name = "arap"
+    ... iterations = 10
+    ... '''
+    >>> from arap_gle.scene import load_scene
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     _ = (Path(d) / "lift.toml").write_text(text)
+    ...     scene = load_scene(Path(d) / "lift.toml")
+    >>> scene.mesh.n, [g.name for g in scene.groups], scene.method
+    (42, ['south', 'north'], {'name': 'arap', 'iterations': 10})
+    >>> (scene.targets(1.0) - scene.mesh.V[scene.handles()]).tolist()
+    [[0.0, 0.0, 0.0], [0.0, 0.0, 0.5]]
     """
     path = Path(path)
     ctx = Where(path)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
+from ..outpaths import check_output_dir
 
 __all__ = ["GENERATOR", "jsonable", "check_output", "written_by_us", "remove_stale", "FRAME_RE",
            "default_output_dir"]
@@ -80,6 +81,7 @@ def check_output(scene, out, n_frames: int, screenshot: bool) -> Path:
             raise SceneError(
                 f"{scene.path}: refusing to overwrite {ours[0]}: {res} holds files that arap-gle "
                 f"did not write (its report.json is missing or not arap-gle's); choose another --out")
+    check_output_dir(out)  # an OSError now (e.g. a parent that is a file) rather than after the run
     return out
 
 

@@ -101,6 +101,31 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
     Returns
     -------
     SceneRun
+
+    Examples
+    --------
+    A scene that squeezes a sphere's equator with its caps fixed, run in two frames
+    (t = 0 and 1) into a temporary folder:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from arap_gle.scene import run_scene
+    >>> squeeze = '[mesh]\\ngenerate = "icosphere"\\nsubdivisions = 2\\n' \\
+    ...     '[[handle]]\\nname = "caps"\\nselect = { where = "abs(z) > 0.8" }\\n' \\
+    ...     '[[handle]]\\nname = "band"\\nselect = { where = "abs(z) < 0.1" }\\n' \\
+    ...     'scale = [0.5, 0.5, 1.0]\\n[method]\\nname = "naive-laplacian"\\n'
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     _ = (Path(d) / "squeeze.toml").write_text(squeeze)
+    ...     run = run_scene(Path(d) / "squeeze.toml", frames=2, out=Path(d) / "out", progress=False)
+    ...     written = sorted(p.name for p in run.files)
+    >>> written
+    ['frame_0000.ply', 'frame_0001.ply', 'report.json']
+    >>> [(f["t"], f["iterations"], f["handle_residual"]) for f in run.report["frames"]]
+    [(0.0, 1, 0.0), (1.0, 1, 0.0)]
+    >>> band = run.scene.groups[1].ids
+    >>> bool(np.allclose(run.frames_U[-1][band, :2], 0.5 * run.scene.mesh.V[band, :2]))
+    True
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)

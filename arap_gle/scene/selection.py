@@ -87,9 +87,9 @@ def select(spec, ctx: Where, mesh: Mesh, base: Path, inputs: list):
     if kind == "where":
         try:
             pred = Predicate(value)
-        except SceneError as exc:
+            ids = np.flatnonzero(pred.evaluate(V)).astype(np.int64)
+        except SceneError as exc:  # a bad predicate, or one not finite at some vertex
             raise sctx.error(str(exc)) from None
-        ids = np.flatnonzero(pred.evaluate(V)).astype(np.int64)
         if ids.size == 0:
             lo, hi = V.min(axis=0), V.max(axis=0)
             raise sctx.error(

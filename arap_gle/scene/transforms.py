@@ -13,6 +13,7 @@ __all__ = ["rotation_matrix", "trs_matrix", "Key", "interpolate_keys"]
 def rotation_matrix(axis, degrees) -> np.ndarray:
     """3×3 rotation by ``degrees`` about ``axis`` (right-hand rule; Rodrigues' formula)."""
     a = np.asarray(axis, dtype=np.float64)
+    a = a / np.abs(a).max()  # first, so that the norm cannot overflow or underflow
     a = a / np.linalg.norm(a)
     th = math.radians(degrees)
     K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])

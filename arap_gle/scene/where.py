@@ -16,7 +16,20 @@ Grammar (Python's expression syntax, restricted):
   (so ``x > max(x) - 0.1`` selects the end of a shape).
 
 Types are checked before evaluation: arithmetic and functions take numbers, ``and``/
-``or``/``not`` take booleans, and the whole predicate must be a boolean.
+``or``/``not`` take booleans, and the whole predicate must be a boolean. Every number
+must stay finite: a sub-expression that overflows or is undefined at some vertex
+(``x**1e308``, ``1/(x-x)``, ``sqrt(-1)``) is an error naming it, the first such vertex and its
+coordinates, rather than a comparison with inf or NaN that silently selects the wrong set.
+
+Examples
+--------
+>>> import numpy as np
+>>> from arap_gle.scene.where import evaluate_predicate
+>>> V = np.array([[0.0, 0, -1], [0.5, 0, 0.05], [1.0, 0, 1]])
+>>> evaluate_predicate("abs(z) < 0.1", V).tolist()
+[False, True, False]
+>>> evaluate_predicate("x > max(x) - 0.1", V).tolist()
+[False, False, True]
 """
 from __future__ import annotations
 
@@ -45,6 +58,11 @@ _NUM, _BOOL = "number", "boolean"
 class _Invalid(Exception):
     def __init__(self, message):
         self.message = message
+
+
+class _NotFinite(Exception):
+    def __init__(self, node, value):
+        self.node, self.value = node, value
 
 
 def _describe(node) -> str:
@@ -113,6 +131,8 @@ class Predicate:
             v = node.value
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise self._bad(node)
+            if not np.isfinite(float(v)):
+                raise _Invalid(f"the number '{self._seg(node)}' is not finite")
             return _NUM
         if isinstance(node, ast.Name):
             if node.id in _VARIABLES:
@@ -173,9 +193,30 @@ class Predicate:
         """Evaluate on rest positions ``V`` (n×3); returns an (n,) boolean array."""
         V = np.asarray(V, dtype=np.float64)
         cols = (V[:, 0], V[:, 1], V[:, 2])
-        with np.errstate(all="ignore"):
-            out = self._eval(self._tree, cols)
+        try:
+            with np.errstate(all="ignore"):
+                out = self._eval(self._tree, cols)
+        except _NotFinite as exc:
+            raise SceneError(self._not_finite_message(exc, V)) from None
         return np.broadcast_to(np.asarray(out, dtype=bool), (V.shape[0],)).copy()
+
+    def _not_finite_message(self, exc, V) -> str:
+        value = np.asarray(exc.value)
+        head = f'where = "{self.text}": \'{self._seg(exc.node)}\' is not finite'
+        if value.ndim == 0:
+            return f"{head} ({float(value)}): it does not depend on the vertex"
+        bad = np.flatnonzero(~np.isfinite(value))
+        v = int(bad[0])
+        x, y, z = (float(c) for c in V[v])
+        return (f"{head} at vertex {v} (x = {x:.6g}, y = {y:.6g}, z = {z:.6g}): {float(value[v])}"
+                + (f"; {bad.size} vertices in all" if bad.size > 1 else "")
+                + "; keep every value finite (overflow or an undefined operation)")
+
+    def _number(self, node, value):
+        """``value`` of numeric ``node``, which must be finite at every vertex."""
+        if not np.all(np.isfinite(value)):
+            raise _NotFinite(node, value)
+        return value
 
     def _eval(self, node, cols):
         if isinstance(node, ast.Constant):
@@ -190,7 +231,8 @@ class Predicate:
                 return v
             return np.logical_not(v)
         if isinstance(node, ast.BinOp):
-            return _BINOPS[type(node.op)](self._eval(node.left, cols), self._eval(node.right, cols))
+            return self._number(node, _BINOPS[type(node.op)](self._eval(node.left, cols),
+                                                             self._eval(node.right, cols)))
         if isinstance(node, ast.BoolOp):
             fn = np.logical_and if isinstance(node.op, ast.And) else np.logical_or
             vals = [self._eval(v, cols) for v in node.values]
@@ -213,9 +255,9 @@ class Predicate:
             if name == "abs":
                 return np.abs(args[0])
             if name == "sqrt":
-                return np.sqrt(args[0])
-            if len(args) == 1:  # reduction over all vertices
-                return (np.nanmin if name == "min" else np.nanmax)(args[0])
+                return self._number(node, np.sqrt(args[0]))
+            if len(args) == 1:  # reduction over all vertices (of finite values)
+                return (np.min if name == "min" else np.max)(args[0])
             fn = np.minimum if name == "min" else np.maximum
             out = args[0]
             for a in args[1:]:
