@@ -49,10 +49,10 @@ def _resolve(mod, node):
     return names
 
 
-def _imports(mod):
+def _imports(mod, source=None):
     """(target module, imported name or None, line) of every import in ``mod``, at any
     depth (function-level imports count: a lazy import is still a dependency)."""
-    tree = ast.parse(MODULES[mod].read_text(), filename=str(MODULES[mod]))
+    tree = ast.parse(MODULES[mod].read_text() if source is None else source, filename=str(MODULES[mod]))
     out = []
     for node in ast.walk(tree):
         if isinstance(node, (ast.Import, ast.ImportFrom)):
@@ -88,17 +88,30 @@ def test_importing_any_solvers_module_loads_no_arap_gle():
     assert r.stdout.strip() == "[]", f"importing solvers loaded {r.stdout.strip()}"
 
 
-def test_no_module_imports_another_modules_private_names():
+def _private_imports(m, source=None):
     bad = []
-    for m in MODULES:
-        for t, name, line in _imports(m):
-            if not _project(t) or t == m:
-                continue
-            private_module = any(p.startswith("_") and not p.startswith("__") for p in t.split("."))
-            private_name = name is not None and name.startswith("_") and not name.startswith("__")
-            if private_module or private_name:
-                bad.append(f"{MODULES[m].relative_to(REPO)}:{line} imports {t}{'.' + name if name else ''}")
+    for t, name, line in _imports(m, source):
+        if not _project(t) or t == m:
+            continue
+        private_module = any(p.startswith("_") and not p.startswith("__") for p in t.split("."))
+        private_name = name is not None and name.startswith("_") and not name.startswith("__")
+        if private_module or private_name:
+            bad.append(f"{MODULES[m].relative_to(REPO)}:{line} imports {t}{'.' + name if name else ''}")
+    return bad
+
+
+def test_no_module_imports_another_modules_private_names():
+    bad = [b for m in MODULES for b in _private_imports(m)]
     assert not bad, "\n".join(bad)
+
+
+def test_the_checks_see_subpackages_and_catch_private_imports():
+    assert "solvers.eigen.lanczos" in MODULES and "arap_gle.kernels.exact" in MODULES
+    src = ("from .diffusion_wavelets import _LEVEL_CAP\n"
+           "def f():\n    from solvers.threads import _CTL\n    import solvers._hidden\n")
+    bad = _private_imports("solvers.diffusion_wavelets_sparse", src)
+    assert len(bad) == 3, bad
+    assert not _private_imports("solvers.diffusion_wavelets_sparse", "from .diffusion_wavelets import LEVEL_CAP\n")
 
 
 def test_no_import_cycles():
