@@ -138,7 +138,9 @@ def test_bad_actions_raise_and_change_nothing(knight):
         (SceneError, "did you mean 'head'", lambda: s.set_group_transform("haed", np.eye(4))),
         (SceneError, "last row", lambda: s.set_group_transform("head", [[1, 0, 0, 0]] * 4)),
         (SceneError, "4x4", lambda: s.set_group_transform("head", [[1, 0], [0, 1]])),
-        (SceneError, "4x4", lambda: s.set_group_transform("head", np.full((4, 4), np.nan))),
+        (SceneError, "finite", lambda: s.set_group_transform("head", np.full((4, 4), np.nan))),
+        (HandleError, "non-finite target", lambda: s.set_group_transform(
+            "head", [[1e308] * 4, [1e308] * 4, [1e308] * 4, [0, 0, 0, 1]])),  # overflows
         (SceneError, "did you mean 'foot", lambda: s.reset_group("foot")),
         (SceneError, "unknown group", lambda: s.remove_group("nobody")),
         (HandleError, "out of range", lambda: s.add_group([0, n])),

@@ -89,7 +89,9 @@ def _key(params: dict) -> str:
 
 
 def _affine(M, rest):
-    return rest @ M[:3, :3].T + M[:3, 3]
+    # a finite matrix can still overflow; the targets' check (check_handles) names it
+    with np.errstate(over="ignore", invalid="ignore"):
+        return rest @ M[:3, :3].T + M[:3, 3]
 
 
 class Session:
