@@ -113,15 +113,20 @@ class LocalGlobal:
         self._hist_f, self._hist_g = [], []
         self._prev_f = self._prev_g = None
         self._grew = 0
+        self._pending = None  # an iterate whose local step was deferred
+        self._known = None  # (aux, objective) Anderson already computed for the new iterate
+        self._move = 0.0
         self.done = False
 
     # ---------------------------------------------------------------- state
     @property
     def x(self):
+        """The current iterate (with ``defer_local``, possibly before its local step)."""
         return self.res.x
 
     def result(self, limit_reached=True) -> LoopResult:
         """The result so far; its ``reason`` says why it stopped (or that it has not)."""
+        self._finish_pending()
         res = self.res
         if not self.done and not res.reason:
             k = res.iterations
@@ -130,66 +135,115 @@ class LocalGlobal:
                 if limit_reached else f"stopped after {k} iterations (not finished)"
         return res
 
+    def restart(self):
+        """The caller changed the problem (e.g. new handle targets read by ``global_``):
+        go on from the current iterate and its local step (the last rotations), forget
+        the acceleration history and any stop. The next iteration is then one global step
+        away from new positions, with no local step in between; its objective change is
+        not judged (the previous objective belongs to the old problem)."""
+        self._finish_pending()
+        self.done = False
+        self.res.converged, self.res.reason = False, ""
+        self._hist_f, self._hist_g, self._prev_f, self._prev_g = [], [], None, None
+        self._grew = 0
+        self.E = np.inf
+
     def _stop(self, converged, reason):
         self.done = True
         self.res.converged, self.res.reason = converged, reason
 
     # ----------------------------------------------------------------- step
-    def step(self, iterations=1, seconds=None):
+    def step(self, iterations=1, seconds=None, defer_local=False):
         """Run up to ``iterations`` more iterations (and at most ``seconds`` of wall time,
-        checked after each); returns the number run. Nothing happens once :attr:`done`."""
+        checked after each); returns the number run. Nothing happens once :attr:`done`.
+
+        With ``defer_local`` (no Anderson), the last iteration ends after its global step:
+        :attr:`x` holds the new positions at once, and that iterate's local step, objective
+        and stopping tests run at the start of the next call (or in :meth:`result`), which
+        needs them anyway. An interactive caller shows new positions one local step sooner.
+        """
         t0 = time.perf_counter()
         ran = 0
+        self._finish_pending()
         while ran < iterations and not self.done:
-            self._one()
+            last = ran + 1 >= iterations or (seconds is not None and
+                                            time.perf_counter() - t0 >= seconds)
+            x_new = self._global_half()
             ran += 1
+            if x_new is None:
+                break
+            if defer_local and last and self.accelerate is None:
+                self._pending = x_new
+                break
+            self._local_half(x_new)
             if seconds is not None and time.perf_counter() - t0 >= seconds:
                 break
         if not self.done:
             self.res.reason = ""  # result() words it
         return ran
 
-    def _one(self):
-        res, x, aux, E = self.res, self.res.x, self.res.aux, self.E
+    def _finish_pending(self):
+        if self._pending is not None:
+            x_new, self._pending = self._pending, None
+            self._local_half(x_new)
+
+    def _global_half(self):
+        """The global step (and Anderson's combination); ``None`` when it stopped."""
+        res, x, aux = self.res, self.res.x, self.res.aux
         k = res.iterations
         g = self.global_(aux)
         if not np.all(np.isfinite(g)):
             res.iterations = k + 1
-            return self._stop(False, f"iterate became non-finite at iteration {k + 1}")
-        if self.accelerate == "anderson":
-            f = g - x
-            if self._prev_f is not None:
-                self._hist_f.append(f - self._prev_f)
-                self._hist_g.append(g - self._prev_g)
-                if len(self._hist_f) > self.window:
-                    self._hist_f.pop(0)
-                    self._hist_g.pop(0)
-            self._prev_f, self._prev_g = f, g
-            xa = _anderson_combine(x, g, self._hist_f, self._hist_g) if self._hist_f else g
+            self._stop(False, f"iterate became non-finite at iteration {k + 1}")
+            return None
+        self._move = _largest_move(g, x, self.scale)
+        if self.accelerate != "anderson":
+            res.x = g
+            res.iterations = k + 1
+            return g
+        E = self.E
+        f = g - x
+        if self._prev_f is not None:
+            self._hist_f.append(f - self._prev_f)
+            self._hist_g.append(g - self._prev_g)
+            if len(self._hist_f) > self.window:
+                self._hist_f.pop(0)
+                self._hist_g.pop(0)
+        self._prev_f, self._prev_g = f, g
+        xa = _anderson_combine(x, g, self._hist_f, self._hist_g) if self._hist_f else g
+        aux_a = self.local(xa)
+        Ea = self.energy(xa, aux_a)
+        if self._hist_f and not (Ea <= E):
+            # safeguard: take the plain step and restart the history
+            xa, self._hist_f, self._hist_g, self._prev_f, self._prev_g = g, [], [], None, None
             aux_a = self.local(xa)
             Ea = self.energy(xa, aux_a)
-            if self._hist_f and not (Ea <= E):
-                # safeguard: take the plain step and restart the history
-                xa, self._hist_f, self._hist_g, self._prev_f, self._prev_g = g, [], [], None, None
-                aux_a = self.local(xa)
-                Ea = self.energy(xa, aux_a)
-            elif self._hist_f:
-                res.accepted += 1
-            x_new, aux_new, E_new = xa, aux_a, Ea
+        elif self._hist_f:
+            res.accepted += 1
+        self._move = _largest_move(xa, x, self.scale)
+        res.x = xa
+        self._known = (aux_a, Ea)
+        res.iterations = k + 1
+        return xa
+
+    def _local_half(self, x_new):
+        """The local step of the new iterate, its objective and the stopping tests."""
+        res, E = self.res, self.E
+        k = res.iterations - 1
+        if self._known is not None:
+            (aux_new, E_new), self._known = self._known, None
         else:
-            x_new = g
             aux_new = self.local(x_new)
             E_new = self.energy(x_new, aux_new)
-        rel = abs(E_new - E) / max(abs(E), 1e-300)
-        grew = E_new > E + self.increase_rtol * max(abs(E), 1e-300)
-        move = _largest_move(x_new, x, self.scale)
+        rel = abs(E_new - E) / max(abs(E), 1e-300) if np.isfinite(E) else np.inf
+        grew = np.isfinite(E) and E_new > E + self.increase_rtol * max(abs(E), 1e-300)
+        move = self._move
         prev_move = res.moves[-1] if res.moves else None
-        res.x, res.aux, self.E = x_new, aux_new, E_new
+        res.aux, self.E = aux_new, E_new
         res.energies.append(float(E_new))
         res.moves.append(move)
         if self.monitor is not None:
             res.monitors.append(self.monitor(x_new, aux_new))
-        res.iterations = k + 1
         if self.callback is not None:
             self.callback(k, x_new, E_new)
         if not np.isfinite(E_new):
