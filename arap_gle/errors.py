@@ -19,3 +19,8 @@ class HandleError(ValueError):
 
 class SceneError(ValueError):
     """A scene file is malformed; the message names the file and the table or handle."""
+
+
+class RoiError(ValueError):
+    """A region of interest is malformed: empty, ids out of range or repeated, made for
+    another mesh, or a kernel made for another ROI."""

@@ -9,6 +9,12 @@ its minimiser is ``f = K[:, H] a + N b`` with
 With ``null_space=False`` the paper's own system ``(γW + K_HH) a = D``, ``f = K[:, H] a``
 is solved instead; it forbids the unpenalised functions (for Laplacian kernels: it
 forces a zero-mean displacement) and is kept only to compare with the paper.
+
+A kernel supported on a region of interest (``kernel.roi``, :mod:`arap_gle.kernels.roi`)
+is solved in the ROI's local coordinates: the handles are mapped to local ids (a handle
+outside the ROI is an error naming it), the system is the ROI kernel's, and only
+:meth:`GLEProblem.solve` zero-extends the field to the mesh (:meth:`GLEProblem.solve_local`
+does not).
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from solvers.threads import single_threaded_blas
 
 from .errors import HandleError
 from .handles import check_handle_ids, check_weights
+from .memory import check_memory
 from .validate import check_gamma
 
 __all__ = ["gle_solve", "GLEProblem"]
@@ -42,18 +49,36 @@ class GLEProblem:
     weights : (l,) positive, optional
     null_space : bool
         Use the augmented system (default) or the paper's plain one.
+
+    Attributes
+    ----------
+    handles : the handles as given (mesh ids)
+    roi : the kernel's region of interest, or ``None``
+    kernel, H, N : the kernel, handles and null space the system is made of: for an ROI
+        kernel its local kernel (``kernel.local``), the handles' local ids and the local
+        null space.
     """
 
     def __init__(self, kernel, handles, gamma=0.0, weights=None, null_space=True):
         H = check_handle_ids(handles, kernel.n)
         gamma = check_gamma(gamma)
         w = check_weights(weights, H.size)
+        self.handles, self.outer = H, kernel
+        self.roi = getattr(kernel, "roi", None)
+        if self.roi is not None:
+            H = self.roi.to_local(H)
+            kernel = kernel.local
         self.kernel, self.H, self.gamma, self.w = kernel, H, gamma, w
         N = kernel.null_space if null_space else np.zeros((kernel.n, 0))
         if N.shape[1] and kernel.mesh is not None:
             kernel.mesh.require_pinned(H, "GLE with unpenalised constants")
         self.N = N
         l, k0 = H.size, N.shape[1]
+        # the system, its LU factors and the block: a few (l + k0)² arrays
+        check_memory(8.0 * 4 * (l + k0) ** 2, f"the GLE system of {l} handles ((l + k0)², dense)",
+                     "fix the vertices that never move through a region of interest "
+                     "(roi=ROI.complement(mesh, fixed): the boundary, not handles), or use fewer "
+                     "handles")
         S = np.zeros((l + k0, l + k0))
         with single_threaded_blas():  # small products: OpenBLAS's spinning threads would
             KHH = kernel.block(H)     # then slow the numba products that follow (16 ms vs 0.1)
@@ -146,11 +171,21 @@ class GLEProblem:
     column_budget = 2**28
 
     def solve(self, D):
-        """(n, k) displacement field ``f = K[:, H] a + N b``.
+        """(n, k) displacement field ``f = K[:, H] a + N b`` (zero outside an ROI).
 
         From the second solve on (an interactive session moving the targets), ``K[:, H]``
         is kept when it fits ``column_budget``: a re-solve then reads n×l numbers instead
         of the kernel's n×r basis (or l sparse solves)."""
+        f = self.solve_local(D)
+        if self.roi is None:
+            return f
+        out = np.zeros((self.roi.mesh.n,) + f.shape[1:])
+        out[self.roi.vertices] = f
+        return out
+
+    def solve_local(self, D):
+        """The field of :meth:`solve` on the kernel's own ids: the ROI's local ids for an
+        ROI kernel (|R|, k), the mesh's otherwise."""
         if self._factor_map is not None:
             D = np.asarray(D, dtype=np.float64)
             if D.ndim != 2 or D.shape[0] != self.l:

@@ -73,6 +73,19 @@ def _forward_unit_block(indptr, indices, data, U, pos, start, W):
 
 
 @numba.njit(cache=True)
+def _path_lengths(parent):
+    """Number of nodes on the etree path from every node to its root (itself included);
+    a parent always comes after its child, so one backward pass suffices."""
+    n = parent.size
+    depth = np.ones(n, np.int64)
+    for j in range(n - 1, -1, -1):
+        p = parent[j]
+        if p >= 0:
+            depth[j] = depth[p] + 1
+    return depth
+
+
+@numba.njit(cache=True)
 def _forward_dense(indptr, indices, data, X):
     n, k = X.shape
     for j in range(n):
@@ -164,6 +177,7 @@ class LowerFactor:
         self.parent[below] = self._ix[self._ip[:-1][below] + 1]  # first subdiagonal row
         self._mark = np.zeros(self.n, np.int8)
         self._pos = np.zeros(self.n, np.int64)
+        self._depth = None
         if check:
             self._check_pattern()
 
@@ -186,6 +200,19 @@ class LowerFactor:
     #: right-hand sides solved together (bounds the dense |union of paths| × chunk block)
     chunk = 64
 
+    def path_lengths(self) -> np.ndarray:
+        """(n,) number of columns on the etree path from every column of ``L`` to its root
+        (the nonzeros of ``L^{-1} e_j``, at most), computed once."""
+        if self._depth is None:
+            self._depth = _path_lengths(self.parent)
+        return self._depth
+
+    def forward_unit_nnz(self, rows) -> int:
+        """Upper bound of the nonzeros of :meth:`forward_unit` ``(rows)``: the summed etree
+        path lengths (what its memory grows with)."""
+        rows = np.asarray(rows, dtype=np.int64).ravel()
+        return int(self.path_lengths()[self.iperm[rows]].sum())
+
     def forward_unit(self, rows) -> sp.csc_matrix:
         """``L^{-1} P E_rows`` (n × len(rows), rows of ``L``'s ordering), sparse: column
         ``k`` is supported on the etree path from ``iperm[rows[k]]`` to the root."""
@@ -198,13 +225,16 @@ class LowerFactor:
             W = np.zeros((U.size, start.size))
             _forward_unit_block(self._ip, self._ix, self._dx, U, self._pos, start, W)
             ptr = np.arange(0, (start.size + 1) * U.size, U.size, dtype=np.int64)
-            parts.append(sp.csc_matrix((W.T.ravel(), np.tile(U, start.size), ptr),
-                                       shape=(self.n, start.size)))
+            part = sp.csc_matrix((W.T.ravel(), np.tile(U, start.size), ptr),
+                                 shape=(self.n, start.size))
+            # column k is zero off its own path: drop the rest of the union now (with many
+            # right-hand sides the union is far larger than a path, and keeping it dense
+            # made Y grow as l × |union| instead of Σ path lengths)
+            part.eliminate_zeros()
+            parts.append(part)
         if not parts:
             return sp.csc_matrix((self.n, 0))
-        Y = sp.hstack(parts, format="csc")
-        Y.eliminate_zeros()
-        return Y
+        return sp.hstack(parts, format="csc")
 
     def forward(self, B) -> np.ndarray:
         """``L^{-1} P B`` for a dense (n,) or (n, k) ``B`` (rows of ``L``'s ordering)."""

@@ -5,6 +5,7 @@ import numpy as np
 
 from solvers.dense import tall_matmul
 
+from ..memory import check_memory
 from .protocol import Kernel
 
 __all__ = ["BasisKernel"]
@@ -34,6 +35,13 @@ class BasisKernel(Kernel):
         dtype = np.dtype(dtype)
         if dtype not in (np.float64, np.float32):
             raise ValueError(f"basis storage must be float64 or float32, got {dtype}")
+        if not (isinstance(E, np.ndarray) and E.dtype == dtype and E.flags.c_contiguous):
+            shape = np.shape(E)
+            if len(shape) == 2:
+                check_memory(float(dtype.itemsize) * shape[0] * shape[1],
+                             f"a copy of the {shape[0]} × {shape[1]} basis as {dtype.name}",
+                             "pass the basis as a C-contiguous array of that dtype (no copy), "
+                             "or use fewer basis functions")
         E = np.ascontiguousarray(E, dtype=dtype)
         mu = np.asarray(mu, dtype=np.float64).ravel()
         if E.ndim != 2 or mu.shape != (E.shape[1],):

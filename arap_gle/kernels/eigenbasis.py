@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..cache import disk_load, disk_save, memo
+from ..memory import check_memory
 from ..progress import progress_bar
 
 __all__ = ["eigenbasis"]
@@ -14,7 +15,10 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
 
     Parameters
     ----------
-    mesh : Mesh
+    mesh : Mesh, or a region of interest's domain (:attr:`arap_gle.mesh.roi.ROI.domain`)
+        For an ROI's domain these are the Dirichlet eigenpairs ``A_RR φ = λ M_RR φ`` (no zero
+        eigenvalue unless a component of the ROI touches no fixed vertex), on local ids,
+        cached on disk keyed by the mesh and the ROI's vertices.
     r : int
         Number of pairs, ``1 ≤ r ≤ n``.
     cache : bool
@@ -44,6 +48,10 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
         raise ValueError(f"eigenbasis: r must be between 1 and n = {mesh.n} (the number of vertices), got {r}")
 
     def compute():
+        # the basis, and the eigen-solver's blocks of the same height while it runs
+        check_memory(8.0 * mesh.n * r * 4, f"{r} eigenvectors of {mesh.name} (n = {mesh.n}; n × r)",
+                     "ask for fewer eigenpairs, use the exact kernels (no eigenvectors), or a "
+                     "region of interest")
         key = {"mesh": mesh.content_hash, "r": r, "v": 1}
         if cache:
             hit = disk_load("eigenbasis", key)

@@ -5,10 +5,15 @@ from collections import OrderedDict
 
 import numpy as np
 
-from ..mesh.poisson import poisson_solver
+from ..memory import check_memory
+from ..mesh.poisson import form_solver, poisson_solver
 from .protocol import Kernel
+from .roi import roi_kernel
 
-__all__ = ["ExactKernel"]
+__all__ = ["ExactKernel", "KINDS"]
+
+#: the exact kernels (``"bilaplacian_mesh"``: see :class:`ExactKernel`)
+KINDS = ("gradient", "bilaplacian", "bilaplacian_mesh")
 
 
 class ExactKernel(Kernel):
@@ -24,18 +29,48 @@ class ExactKernel(Kernel):
     Parameters
     ----------
     mesh : Mesh
-    kind : {"gradient", "bilaplacian"}
+    kind : {"gradient", "bilaplacian", "bilaplacian_mesh"}
+        ``"bilaplacian_mesh"`` differs from ``"bilaplacian"`` only on an ROI: the inverse of
+        the whole mesh's bi-Laplacian energy restricted to the ROI, ``(L M⁻¹ L)_RR⁻¹``
+        (one factorisation of that form per ROI), so that GLE at γ = 0 is
+        ``igl.harmonic(..., k=2)`` with the fixed vertices as constraints; on a whole mesh
+        it is the bi-Laplacian kernel.
     max_cached_bytes : int
         Memory for kept columns (default 256 MiB).
+    roi : ROI, optional
+        A region of interest (:class:`~arap_gle.mesh.roi.ROI`): the kernels of the ROI's
+        Dirichlet problem, ``K₁ = A_RR⁻¹`` (gradient) and ``K₁ M_RR K₁`` (bi-Laplacian), zero
+        outside the ROI, from one factorisation of ``A_RR`` per ROI; returned as a
+        :class:`~arap_gle.kernels.roi.RoiKernel` on the mesh's ids. They equal
+        ``Σ φφᵀ/μ`` over the ROI's full Dirichlet eigenbasis (μ = λ, λ²). ``K₁`` at
+        γ = 0 is hard-constrained Dirichlet (gradient) editing with the fixed vertices as
+        constraints; ``K₁ M_RR K₁`` is the inverse of ``A_RR M_RR⁻¹ A_RR``, which is *not*
+        the full mesh's bi-Laplacian energy restricted to the ROI (``(L M⁻¹ L)_RR`` adds
+        ``A_RB M_BB⁻¹ A_BR``, the Laplacian at the boundary ring; see
+        :func:`~arap_gle.methods.linear.naive_laplacian` with ``roi=``, which minimises the
+        full mesh's energy).
     """
 
-    def __init__(self, mesh, kind="gradient", max_cached_bytes=2**28):
-        if kind not in ("gradient", "bilaplacian"):
-            raise ValueError(f"unknown exact kernel {kind!r}; expected 'gradient' or 'bilaplacian'")
+    def __new__(cls, mesh=None, *args, roi=None, **kwargs):
+        k = roi_kernel(cls, mesh, roi, args, kwargs)
+        return k if k is not None else super().__new__(cls)
+
+    def __init__(self, mesh, kind="gradient", max_cached_bytes=2**28, roi=None):
+        if kind not in KINDS:
+            raise ValueError(f"unknown exact kernel {kind!r}; expected one of "
+                             f"{', '.join(map(repr, KINDS))}")
         self.mesh, self.n, self.kind = mesh, mesh.n, kind
         self.solves = True  # apply costs one (two) solves per column
         self.gradient_inverse = kind == "gradient"
         self.solver = poisson_solver(mesh)
+        #: the factorisation K inverts directly (block from forward solves), if any
+        self._inverse_of = self.solver if kind == "gradient" else None
+        if kind == "bilaplacian_mesh":
+            form = getattr(mesh, "bilaplacian_form", None)
+            if form is None:  # a whole mesh: (L M⁻¹ L)⁺ is the bi-Laplacian kernel
+                self.kind = "bilaplacian"
+            else:
+                self._inverse_of = form_solver(mesh, "bilaplacian", lambda: mesh.bilaplacian_form)
         self._cols: OrderedDict[int, np.ndarray] = OrderedDict()
         self._max_cols = max(16, int(max_cached_bytes // (8 * mesh.n)))
         self.columns_computed = 0  # back-substitution batches are observable in tests
@@ -56,6 +91,9 @@ class ExactKernel(Kernel):
 
     def apply_full(self, Y):
         """``K Y`` for any (n, k) ``Y`` (one or two solves per column)."""
+        if self.kind == "bilaplacian_mesh":
+            s = self._inverse_of
+            return s.solve(s.project_rhs(Y))
         s = self.solver
         Z = s.solve(s.project_rhs(Y))
         if self.kind == "bilaplacian":
@@ -67,8 +105,8 @@ class ExactKernel(Kernel):
         (:meth:`PoissonSolver.inverse_block`, no column computed); otherwise from the kept
         columns' rows H (no n×l gather)."""
         H = np.asarray(H, dtype=np.int64)
-        if self.kind == "gradient" and not self.has_columns(H):
-            out = self.solver.inverse_block(H)
+        if self._inverse_of is not None and not self.has_columns(H):
+            out = self._inverse_of.inverse_block(H)
             if out is not None:
                 self.blocks_from_factor += 1
                 return out
@@ -80,6 +118,10 @@ class ExactKernel(Kernel):
     def _ensure(self, H):
         missing = [h for h in dict.fromkeys(H.tolist()) if h not in self._cols]
         if missing:
+            check_memory(40.0 * self.n * len(missing),
+                         f"{len(missing)} columns of the exact kernel on {self.n} vertices (n × l)",
+                         "fix the vertices that never move through a region of interest (they "
+                         "become the boundary, not handles), or use fewer handles")
             Y = np.zeros((self.n, len(missing)))
             Y[missing, np.arange(len(missing))] = 1.0
             Z = np.asfortranarray(self.apply_full(Y))  # contiguous columns to keep

@@ -5,6 +5,7 @@ import numpy as np
 
 from .basis import BasisKernel
 from .eigenbasis import eigenbasis
+from .roi import roi_kernel
 
 __all__ = ["SpectralKernel", "spectral_penalty"]
 
@@ -61,6 +62,13 @@ class SpectralKernel(BasisKernel):
     dtype : numpy.float64 or numpy.float32
         Storage of ``Φ`` (see :class:`BasisKernel`): float32 for interactive penalty
         sliders on large meshes (half the memory, re-solves about twice as fast).
+    roi : ROI, optional
+        A region of interest (:class:`~arap_gle.mesh.roi.ROI`): the basis is the Dirichlet
+        eigenbasis ``A_RR φ = λ M_RR φ`` of the ROI (zero on every fixed vertex; cached like
+        the global one, keyed by the ROI), and the kernel is returned as a
+        :class:`~arap_gle.kernels.roi.RoiKernel` on the mesh's ids (``eig``, if given, is
+        then the ROI's, on local ids). Its components that touch no fixed vertex keep their
+        constants (μ = 0) as the null space.
 
     Examples
     --------
@@ -71,8 +79,12 @@ class SpectralKernel(BasisKernel):
     (162, 1)
     """
 
+    def __new__(cls, mesh=None, *args, roi=None, **kwargs):
+        k = roi_kernel(cls, mesh, roi, args, kwargs)
+        return k if k is not None else super().__new__(cls)
+
     def __init__(self, mesh, r, penalty="bilaplacian", eig=None, progress=True, dtype=np.float64,
-                 _parent=None):
+                 _parent=None, roi=None):
         if eig is None:
             eig = eigenbasis(mesh, r, progress=progress)
         lam, Phi = eig

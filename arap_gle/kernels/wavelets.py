@@ -33,8 +33,10 @@ from solvers.dense import tall_matmul
 
 from ..cache import disk_load, disk_save, memo
 from ..progress import note, progress_bar
+from ..memory import check_memory
 from .diffusion import mesh_operator, pointcloud_operator
 from .protocol import Kernel
+from .roi import roi_kernel
 
 __all__ = ["level_weights", "WaveletKernel", "OPERATORS",
            "CONSTRUCTIONS", "resolve_construction"]
@@ -104,6 +106,11 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
            "params": params, "precision": float(precision), "levels": levels, "localize": True,
            "construction": construction}
     tree_cls = dws.SparseWaveletTree if construction == "sparse" else dw.WaveletTree
+    if construction == "dense":
+        # the dense operator, its eigenvectors and the basis: three n × n arrays
+        check_memory(24.0 * mesh.n * mesh.n,
+                     f"the dense diffusion wavelet tree of {mesh.n} vertices (n × n)",
+                     "use construction = \"sparse\" (O(n) memory), or a region of interest")
 
     def make():
         label = f"wavelets ({operator}, n = {mesh.n})"
@@ -187,6 +194,13 @@ class WaveletKernel(Kernel):
         3000 vertices, sparse above. Part of the cache key.
     k, sigma : point-cloud operator parameters (:func:`pointcloud_operator`).
     tau : mesh operator step (:func:`mesh_operator`).
+    roi : ROI, optional
+        A region of interest (:class:`~arap_gle.mesh.roi.ROI`): the wavelets of the ROI,
+        zero outside it, returned as a :class:`~arap_gle.kernels.roi.RoiKernel` on the
+        mesh's ids. Both operators are restricted to the ROI: the mesh operator is built
+        from ``A_RR`` and ``M_RR`` (Dirichlet boundary: ``T = I − τ M_RR^{-1/2} A_RR
+        M_RR^{-1/2}``, spectrum below 1 on every component that touches a fixed vertex),
+        the point-cloud operator from the ROI's vertices alone.
 
     Examples
     --------
@@ -198,8 +212,13 @@ class WaveletKernel(Kernel):
     True
     """
 
+    def __new__(cls, mesh=None, *args, roi=None, **kwargs):
+        k = roi_kernel(cls, mesh, roi, args, kwargs)
+        return k if k is not None else super().__new__(cls)
+
     def __init__(self, mesh, operator="mesh", levels=None, penalty=("alpha", 4.0), precision=1e-6,
-                 progress=True, *, k=10, sigma=None, tau=None, construction="auto", _tree=None):
+                 progress=True, *, k=10, sigma=None, tau=None, construction="auto", _tree=None,
+                 roi=None):
         if operator not in OPERATORS:
             raise ValueError(f"unknown wavelet operator {operator!r}; expected 'mesh' or 'pointcloud'")
         if levels is not None:

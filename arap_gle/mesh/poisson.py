@@ -5,6 +5,11 @@ is grounded, which makes an SPD system; the solution of
 ``A z = y`` (``y`` summing to zero over every component) is then made ``M``-orthogonal to
 the null space ``N`` (NOTES.md §3). Both the exact GLE kernels and the editor's
 reconstruction ``u(R)`` use the same factorisation.
+
+The "mesh" may be any domain with ``n``, ``A``, ``mass`` and ``null_space``: a region of
+interest's Dirichlet problem (:class:`~arap_gle.mesh.roi.RoiDomain`) has a positive
+definite ``A_RR`` wherever its components touch a fixed vertex, and only its free-floating
+components (the columns of its ``null_space``) are grounded.
 """
 from __future__ import annotations
 
@@ -15,12 +20,14 @@ from solvers.cholesky import cholesky
 from solvers.triangular import lower_cholesky
 
 from ..cache import memo
+from ..memory import check_memory
 
-__all__ = ["PoissonSolver", "poisson_solver"]
+__all__ = ["PoissonSolver", "poisson_solver", "form_solver"]
 
 
 class PoissonSolver:
-    """Factorisation of the grounded ``A`` of one mesh (see module docstring).
+    """Factorisation of the grounded ``A`` of one mesh (see module docstring), or of another
+    form ``matrix`` with the same null space (e.g. an ROI's bi-Laplacian energy).
 
     Grounding adds ``e_g e_gᵀ`` for one vertex ``g`` of every component instead of removing
     its row and column: ``A + Σ e_g e_gᵀ`` is SPD with the same sparsity, and for a
@@ -28,15 +35,17 @@ class PoissonSolver:
     ``z_g = Σ y = 0`` and so solves ``A z = y``. No index gathering per solve.
     """
 
-    def __init__(self, mesh):
+    def __init__(self, mesh, matrix=None):
         self.mesh = mesh
-        labels = mesh.component_labels
-        _, ground = np.unique(labels, return_index=True)  # first vertex of every component
+        A = mesh.A if matrix is None else matrix  # any form with the null space of A
+        self.N = mesh.null_space
+        # the first vertex of every null-space component (for a mesh: of every connected
+        # component; for an ROI: of every component that touches no fixed vertex)
+        ground = np.argmax(self.N != 0, axis=0) if self.N.shape[1] else np.zeros(0, np.int64)
         self.ground = ground
         G = sp.csc_matrix((np.ones(ground.size), (ground, ground)), shape=(mesh.n, mesh.n))
-        self._Q = (mesh.A + G).tocsc()
+        self._Q = (A + G).tocsc()
         self.factor = cholesky(self._Q)
-        self.N = mesh.null_space
         self.MN = mesh.mass[:, None] * self.N
         self._lower = None
 
@@ -44,7 +53,7 @@ class PoissonSolver:
         """``z`` with ``A z = Y`` (``Y`` (n,) or (n, k), zero-sum per component) and, when
         ``project``, ``Nᵀ M z = 0`` (otherwise the translation of ``z`` is unspecified)."""
         Z = self.factor(np.asarray(Y, dtype=np.float64))
-        if project:
+        if project and self.N.shape[1]:
             Z -= self.N @ (self.MN.T @ Z)
         return Z
 
@@ -57,7 +66,8 @@ class PoissonSolver:
                 self._lower = False
                 return None
             # L^{-1} P M N: the null-space part of every projected unit right-hand side
-            self._lower = (lc, lc.forward(self.MN))
+            z = lc.forward(self.MN) if self.MN.shape[1] else np.zeros((self.mesh.n, 0))
+            self._lower = (lc, z)
         return self._lower[0] if self._lower else None
 
     def inverse_block(self, H):
@@ -72,17 +82,38 @@ class PoissonSolver:
             return None
         lc, z = self._lower
         H = np.asarray(H, dtype=np.int64)
+        l = H.size
+        # Y has one etree path per handle (12 bytes per entry), Yᵀ Y at most l² entries as a
+        # sparse product and the dense l × l results
+        check_memory(12.0 * lc.forward_unit_nnz(H) + 12.0 * l * l + 40.0 * l * l,
+                     f"K[H, H] for {l} handles on {self.mesh.n} vertices (elimination-tree forward "
+                     "solves)",
+                     "fix the vertices that never move through a region of interest "
+                     "(roi=ROI.complement(mesh, fixed): they become the boundary, not handles), "
+                     "use fewer handles, or soft constraints (gamma > 0) on a truncated basis")
         Y = lc.forward_unit(H)
+        Gram = (Y.T @ Y).toarray()
+        if self.N.shape[1] == 0:
+            return 0.5 * (Gram + Gram.T)
         NH = self.N[H]
         Yz = np.asarray(Y.T @ z)
-        out = (Y.T @ Y).toarray() - Yz @ NH.T - NH @ Yz.T + NH @ (z.T @ z) @ NH.T
+        out = Gram - Yz @ NH.T - NH @ Yz.T + NH @ (z.T @ z) @ NH.T
         return 0.5 * (out + out.T)
 
     def project_rhs(self, Y):
-        """``(I − M N Nᵀ) Y``: removes the part of ``Y`` that ``A`` cannot produce."""
+        """``(I − M N Nᵀ) Y``: removes the part of ``Y`` that ``A`` cannot produce (nothing
+        when the null space is empty, e.g. a Dirichlet ROI)."""
+        if self.N.shape[1] == 0:
+            return Y
         return Y - self.MN @ (self.N.T @ Y)
 
 
 def poisson_solver(mesh) -> PoissonSolver:
     """The mesh's :class:`PoissonSolver`, made once and kept on the mesh."""
     return memo(mesh, ("poisson_solver",), lambda: PoissonSolver(mesh))
+
+
+def form_solver(mesh, name, matrix):
+    """A :class:`PoissonSolver` of ``matrix`` (a form with the null space of ``mesh.A``),
+    made once per (mesh, ``name``) and kept on the mesh."""
+    return memo(mesh, ("form_solver", name), lambda: PoissonSolver(mesh, matrix()))

@@ -1,6 +1,12 @@
 """Classic as-rigid-as-possible surface modelling (Sorkine & Alexa 2007) with hard
 handle constraints: local rotation fits alternating with the constrained global solve
-``A_ff U_f = b_f(R) − A_fH C`` (NOTES.md §4)."""
+``A_ff U_f = b_f(R) − A_fH C`` (NOTES.md §4).
+
+With a region of interest (``roi=``) the vertices outside it are hard constraints at their
+rest positions, and every iteration costs in proportion to the ROI: the rotations of the
+ROI and its boundary, ``b`` of the ROI and the solve with ``A_ff``, ``f`` = ROI minus
+handles (:mod:`arap_gle.methods.roi_energy`). The result equals classic ARAP with
+``handles ∪ fixed`` as handles, iterate by iterate."""
 from __future__ import annotations
 
 import numpy as np
@@ -11,8 +17,10 @@ from solvers.local_global import LocalGlobal
 from .arap_energy import arap_energy
 from ..cache import array_key, memo
 from ..handles import check_handles
+from ..mesh.roi import resolve_roi
 from ..result import EditResult
 from ..validate import check_accelerate
+from .roi_energy import roi_arap_energy
 from .runs import LoopRun
 
 __all__ = ["arap", "arap_run", "initial_guess", "check_init", "free_factor"]
@@ -41,6 +49,8 @@ def initial_guess(mesh, H, C, init):
 
 
 def free_factor(mesh, H):
+    """``(free, factor of A_ff, A_fH)`` for handle rows ``H`` of ``mesh`` (a mesh, or an
+    ROI's domain with local ids), kept on it per handle set."""
     def make():
         free = np.setdiff1d(np.arange(mesh.n), H)
         A = mesh.A
@@ -49,7 +59,7 @@ def free_factor(mesh, H):
 
 
 def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = 100,
-         tol: float = 0.0, init=None, accelerate=None) -> EditResult:
+         tol: float = 0.0, init=None, accelerate=None, roi=None) -> EditResult:
     """Classic ARAP with hard constraints.
 
     Parameters
@@ -66,6 +76,9 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
         Warm start (default: the rest pose); handle rows are replaced by the targets.
     accelerate : None or "anderson"
         Anderson acceleration of the local/global fixed point (solvers.local_global).
+    roi : ROI, optional
+        Region of interest (module docstring); the handles must lie in it, and ``init``
+        is read on the ROI only.
 
     Returns
     -------
@@ -87,14 +100,17 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
     >>> res.iterations, bool(res.handle_residual < 1e-12)
     (10, True)
     """
-    return arap_run(mesh, handles, targets, energy, iterations, tol, init, accelerate).run()
+    return arap_run(mesh, handles, targets, energy, iterations, tol, init, accelerate, roi).run()
 
 
 def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, tol=0.0, init=None,
-             accelerate=None) -> LoopRun:
+             accelerate=None, roi=None) -> LoopRun:
     """Classic ARAP as a run in progress (:mod:`arap_gle.methods.runs`): the same as
     :func:`arap`, advanced by ``step`` until ``iterations``."""
     H, C = check_handles(mesh, handles, targets)
+    roi = resolve_roi(mesh, roi)
+    if roi is not None:
+        return _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate)
     mesh.require_pinned(H, "ARAP with hard constraints")
     accelerate = check_accelerate(accelerate)
     E = arap_energy(mesh, energy)
@@ -114,3 +130,29 @@ def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, t
                        accelerate=accelerate, scale=mesh.bbox_diagonal)
     info = (lambda out: {"accepted_accelerated_steps": out.accepted}) if accelerate else None
     return LoopRun(loop, H, C, iterations, info=info)
+
+
+def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) -> LoopRun:
+    """:func:`arap_run` on a region of interest: the iterate is the ROI's positions."""
+    h = roi.to_local(H)
+    dom = roi.domain
+    dom.require_pinned(h, "ARAP with hard constraints")
+    accelerate = check_accelerate(accelerate)
+    E = roi_arap_energy(roi, energy)
+    free, fac, A_fH = free_factor(dom, h)
+    fixed_rhs = A_fH @ C
+    x0 = check_init(mesh, init)[roi.vertices]
+    x0[h] = C
+
+    def global_(aux):
+        R, _ = aux
+        x = np.empty_like(x0)
+        x[h] = C
+        if free.size:
+            x[free] = fac(E.rhs(R)[free] - fixed_rhs)
+        return x
+
+    loop = LocalGlobal(x0, E.local, global_, lambda x, aux: E.value(x, aux[0], aux[1]), tol=tol,
+                       accelerate=accelerate, scale=mesh.bbox_diagonal)
+    info = (lambda out: {"accepted_accelerated_steps": out.accepted}) if accelerate else None
+    return LoopRun(loop, h, C, iterations, info=info, expand=E.expand)

@@ -29,9 +29,36 @@ from solvers.rotations import closest_rotations
 
 from ..cache import memo
 
-__all__ = ["ArapEnergy", "arap_energy", "ENERGIES"]
+__all__ = ["ArapEnergy", "arap_energy", "energy_terms", "ENERGIES"]
 
 ENERGIES = ("spokes", "spokes_and_rims")
+
+
+def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
+    """The terms of the energy (module docstring): ``(r, j, k, w, c)`` with one entry per
+    term ``w ‖(u_j − u_k) − R_r (v_j − v_k)‖²`` and the edge multiplicity ``c``.
+
+    ``faces`` (spokes and rims only): the terms of these faces alone (an index array or a
+    slice), so that callers can go through a large mesh in chunks."""
+    if energy not in ENERGIES:
+        raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
+    if energy == "spokes":
+        if faces is not None:
+            raise ValueError("the spokes energy's terms come from L, not from faces")
+        L = sp.coo_matrix(mesh.L)
+        off = L.row != L.col
+        return L.row[off], L.row[off], L.col[off], L.data[off], 2.0
+    F = mesh.F if faces is None else mesh.F[faces]
+    m = F.shape[0]
+    C = igl.cotmatrix_entries(mesh.V, F)  # columns: edges (1,2), (2,0), (0,1)
+    ej = F[:, [1, 2, 0]]
+    ek = F[:, [2, 0, 1]]
+    # every (edge, corner) pair of every face: shape (m, 3 edges, 3 corners)
+    r = np.broadcast_to(F[:, None, :], (m, 3, 3)).ravel()
+    j = np.broadcast_to(ej[:, :, None], (m, 3, 3)).ravel()
+    k = np.broadcast_to(ek[:, :, None], (m, 3, 3)).ravel()
+    w = np.broadcast_to(C[:, :, None], (m, 3, 3)).ravel()
+    return r, j, k, w, 3.0
 
 
 class ArapEnergy:
@@ -47,22 +74,8 @@ class ArapEnergy:
         if energy not in ENERGIES:
             raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
         self.mesh, self.energy = mesh, energy
-        V, F, n = mesh.V, mesh.F, mesh.n
-        if energy == "spokes":
-            L = sp.coo_matrix(mesh.L)
-            off = L.row != L.col
-            r, j, k, w = L.row[off], L.row[off], L.col[off], L.data[off]
-            self.c = 2.0
-        else:
-            C = igl.cotmatrix_entries(V, F)  # columns: edges (1,2), (2,0), (0,1)
-            ej = F[:, [1, 2, 0]]
-            ek = F[:, [2, 0, 1]]
-            # every (edge, corner) pair of every face: shape (m, 3 edges, 3 corners)
-            r = np.broadcast_to(F[:, None, :], (mesh.m, 3, 3)).ravel()
-            j = np.broadcast_to(ej[:, :, None], (mesh.m, 3, 3)).ravel()
-            k = np.broadcast_to(ek[:, :, None], (mesh.m, 3, 3)).ravel()
-            w = np.broadcast_to(C[:, :, None], (mesh.m, 3, 3)).ravel()
-            self.c = 3.0
+        V, n = mesh.V, mesh.n
+        r, j, k, w, self.c = energy_terms(mesh, energy)
         e = V[j] - V[k]
         rows = (np.arange(3)[:, None] * n + r[None, :]).ravel()
         rows = np.concatenate([rows, rows])

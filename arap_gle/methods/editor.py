@@ -17,6 +17,15 @@ Handle sets are cheap to change: a new set costs the block ``K[H, H]`` (for the 
 gradient kernel with CHOLMOD: sparse forward solves along the elimination tree, no kernel
 column) and an l×l factorisation, never an n×n one (``editor.stats``). ``K[:, H]`` is
 computed once a handle set has run long enough to pay for it (:meth:`Editor._keep_columns`).
+
+With a region of interest (``roi=``, :class:`~arap_gle.mesh.roi.ROI`) the editor works
+entirely on the ROI's local ids: the iterate is the ROI's positions (|R| × 3), the rotation
+fit and ``b`` cover the ROI and its boundary (:mod:`arap_gle.methods.roi_energy`),
+``u(R)`` is the Dirichlet solve ``A_RR u = b_R − A_{R,fixed} V_fixed`` and the kernel is the
+ROI's (``kernel.local``); the full n × 3 positions are assembled only in ``result()`` (and
+``run.U``). An iteration then costs in proportion to the ROI, not to the mesh, and the
+vertices outside it stay at rest exactly. With the default kernel (the ROI's exact gradient
+kernel) and γ = 0 this is classic ARAP with ``handles ∪ fixed`` as handles.
 """
 from __future__ import annotations
 
@@ -28,11 +37,14 @@ from solvers.cholesky import count_factorizations
 from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
-from .arap import initial_guess
+from .arap import check_init, initial_guess
 from .arap_energy import arap_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
+from ..kernels.roi import check_kernel_roi
+from ..mesh.roi import resolve_roi
 from ..validate import check_accelerate, check_gamma, check_number
+from .roi_energy import roi_arap_energy
 from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
@@ -56,6 +68,10 @@ class Editor:
         Anderson acceleration of the local/global fixed point, energy-safeguarded.
     null_space : bool
         Augmented GLE system (default) or the paper's plain one.
+    roi : ROI, optional
+        Region of interest (module docstring). The default kernel is then
+        ``ExactKernel(mesh, "gradient", roi=roi)``; a kernel built for another ROI (or for
+        the whole mesh) is a ``ValueError``.
 
     Examples
     --------
@@ -69,22 +85,29 @@ class Editor:
     """
 
     def __init__(self, mesh, kernel=None, energy="spokes_and_rims", gamma=0.0, accelerate=None,
-                 null_space=True):
+                 null_space=True, roi=None):
+        roi = resolve_roi(mesh, roi)
         if kernel is None:
             from ..kernels.exact import ExactKernel
-            kernel = ExactKernel(mesh, "gradient")
+            kernel = ExactKernel(mesh, "gradient", roi=roi)
         if getattr(kernel, "n", mesh.n) != mesh.n:
             raise ValueError(f"kernel is for {kernel.n} vertices, mesh has {mesh.n}")
+        check_kernel_roi(kernel, roi, "the editor")
         gamma = check_gamma(gamma)
         accelerate = check_accelerate(accelerate)
         self.mesh, self.kernel, self.gamma = mesh, kernel, gamma
+        self.roi = roi
+        #: where the iteration runs: the mesh, or the ROI's domain (local ids)
+        self.domain = mesh if roi is None else roi.domain
+        #: the kernel on the domain's ids (the ROI kernel's local one)
+        self.local_kernel = kernel if roi is None else kernel.local
         self.accelerate = accelerate
         self.null_space = bool(null_space)
-        self.energy = arap_energy(mesh, energy)
+        self.energy = arap_energy(mesh, energy) if roi is None else roi_arap_energy(roi, energy)
         with count_factorizations() as made:
-            self.poisson = poisson_solver(mesh)
-        self._N = mesh.null_space
-        self._MN = mesh.mass[:, None] * self._N
+            self.poisson = poisson_solver(self.domain)
+        self._N = self.domain.null_space
+        self._MN = self.domain.mass[:, None] * self._N
         self._problem = None
         self._key = None
         self._KH = None
@@ -100,10 +123,11 @@ class Editor:
         """Forget the prepared handle set (and the kernel's kept columns, if it keeps any):
         the next :meth:`solve` starts cold, as for a handle set never seen."""
         self._problem, self._key, self._KH, self._fused, self._steps = None, None, None, False, 0
-        self.kernel.clear_columns()
+        self.local_kernel.clear_columns()
 
     def set_handles(self, handles, weights=None):
-        """Prepare the GLE system for a handle set (done by :meth:`solve` when needed)."""
+        """Prepare the GLE system for a handle set (mesh ids; done by :meth:`solve` when
+        needed). With an ROI the problem's ``H`` are the handles' local ids."""
         H = check_handle_ids(handles, self.kernel.n)
         w = check_weights(weights, H.size)
         key = (H.tobytes(), w.tobytes())
@@ -127,10 +151,10 @@ class Editor:
         are kept already, and otherwise after l/3 iterations on this handle set, which is
         never more than twice the cheaper of the two choices (a new handle set and its
         first iterations then need only ``K[H, H]``)."""
-        ker, H = self.kernel, self._problem.H
+        ker, H = self.local_kernel, self._problem.H
         if self._KH is not None or not ker.solves:
             return
-        if self.mesh.n * H.size * 8 > self.column_budget:
+        if self.domain.n * H.size * 8 > self.column_budget:
             return
         if ker.has_columns(H) or 3 * self._steps >= H.size:
             self._KH = ker.columns(H)
@@ -138,10 +162,14 @@ class Editor:
 
     # ------------------------------------------------------------------ steps
     def reconstruct(self, R, like):
-        """``u(R)``: ``A u = b(R)``; its free translation (per component) is set to that of
-        ``like`` so that kernels without unpenalised constants see a stable frame."""
+        """``u(R)``: ``A u = b(R)`` (with an ROI the Dirichlet problem
+        ``A_RR u = b_R − A_{R,fixed} V_fixed``, on local ids); its free translation (per
+        component that has one) is set to that of ``like`` so that kernels without
+        unpenalised constants see a stable frame."""
         u = self.poisson.solve(self.energy.rhs(R), project=True)
-        return u + self._N @ (self._MN.T @ like)
+        if self._N.shape[1]:
+            u += self._N @ (self._MN.T @ like)
+        return u
 
     def solve(self, handles, targets, iterations=100, tol=1e-6, init=None, weights=None) -> EditResult:
         """Edit: move ``handles`` to ``targets``.
@@ -193,7 +221,14 @@ class EditRun(LoopRun):
         self.problem = prob
         w = prob.w
         E = ed.energy
-        U0 = initial_guess(ed.mesh, H, C, init)
+        if ed.roi is None:
+            U0 = initial_guess(ed.mesh, H, C, init)
+            expand = None
+        else:
+            H = prob.H  # the handles' local ids: the loop runs on the ROI's positions
+            U0 = check_init(ed.mesh, init)[ed.roi.vertices]
+            U0[H] = C
+            expand = E.expand
         N, MN, ps = ed._N, ed._MN, ed.poisson
 
         def global_(aux):
@@ -208,16 +243,17 @@ class EditRun(LoopRun):
                 a, c = prob.coefficients(C - uH)
                 y = b.copy()
                 np.add.at(y, H, a)
-                return ps.solve(ps.project_rhs(y), project=True) + N @ (shift + c)
+                out = ps.solve(ps.project_rhs(y), project=True)
+                return out + N @ (shift + c) if N.shape[1] else out
             u = ed.reconstruct(R, U)
             if KH is not None:
                 a, c = prob.coefficients(C - u[H])
                 return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
-            if ed.kernel.solves:
+            if ed.local_kernel.solves:
                 # exact kernel before its columns pay off: K[:, H] a by solves
                 a, c = prob.coefficients(C - u[H])
-                return u + ed.kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
-            return u + prob.solve(C - u[H])
+                return u + ed.local_kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
+            return u + prob.solve_local(C - u[H])
 
         def local(U):
             R, S = E.local(U)
@@ -251,7 +287,7 @@ class EditRun(LoopRun):
             return d
         super().__init__(loop, H, C, iterations, info=info,
                          energies=lambda out: [m[0] for m in out.monitors],
-                         residuals=lambda out: [m[1] for m in out.monitors])
+                         residuals=lambda out: [m[1] for m in out.monitors], expand=expand)
 
     def step(self, iterations=1, seconds=None) -> int:
         with count_factorizations() as made, single_threaded_blas():

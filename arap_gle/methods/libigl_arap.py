@@ -9,6 +9,7 @@ from solvers.local_global import LocalGlobal
 
 from ..cache import array_key, memo
 from ..handles import check_handles
+from ..mesh.roi import resolve_roi
 from ..result import EditResult
 from .arap import initial_guess
 from .arap_energy import arap_energy
@@ -32,21 +33,31 @@ def libigl_arap_data(mesh, H, energy="spokes_and_rims"):
 
 
 def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = 100,
-                tol: float = 0.0, init=None) -> EditResult:
+                tol: float = 0.0, init=None, roi=None) -> EditResult:
     """libigl's ARAP with the signature and result of :func:`arap_gle.arap`.
 
     The energies are this project's :class:`~arap_gle.arap_energy.ArapEnergy` evaluated on
     libigl's iterate after every iteration (libigl reports none). The precomputation is
     kept on the mesh per (handle set, energy).
+
+    With a region of interest (``roi=``) libigl gets ``b = handles ∪ fixed`` (the fixed
+    vertices at their rest positions), on the whole mesh: libigl has no ROI, so its cost
+    follows the mesh. The result's handle residual is over the given handles.
     """
-    return libigl_arap_run(mesh, handles, targets, energy, iterations, tol, init).run()
+    return libigl_arap_run(mesh, handles, targets, energy, iterations, tol, init, roi).run()
 
 
 def libigl_arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, tol=0.0,
-                    init=None) -> LoopRun:
+                    init=None, roi=None) -> LoopRun:
     """:func:`libigl_arap` as a run in progress (:mod:`arap_gle.methods.runs`): each step is
     one ``igl.arap_solve`` iteration (libigl's local and global step)."""
     H, C = check_handles(mesh, handles, targets)
+    roi = resolve_roi(mesh, roi)
+    if roi is not None:
+        roi.to_local(H)  # a handle outside the ROI is an error naming it
+        H0, C0 = H, C
+        H = np.concatenate([H, roi.fixed])
+        C = np.vstack([C, mesh.V[roi.fixed]])
     mesh.require_pinned(H, "libigl ARAP")
     data = memo(mesh, ("libigl_arap", energy, array_key(H)), lambda: libigl_arap_data(mesh, H, energy))
     E = arap_energy(mesh, energy)
@@ -54,4 +65,6 @@ def libigl_arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations
     bc = np.ascontiguousarray(C)
     loop = LocalGlobal(U0, lambda U: U, lambda U: np.asarray(igl.arap_solve(bc, data, U)),
                        lambda U, aux: E(U), tol=tol, scale=mesh.bbox_diagonal)
+    if roi is not None:
+        return LoopRun(loop, H0, C0, iterations)
     return LoopRun(loop, H, C, iterations)

@@ -8,6 +8,15 @@ Both minimise, for every coordinate of the displacement ``f = U − V`` separate
 with ``Q = L M⁻¹ L`` (naive Laplacian editing, ∫(Δf)²) or ``Q = A = −L`` (gradient
 editing, ∫|∇f|²). ``γ = 0`` means hard constraints ``f_H = d``, whose solution is libigl's
 ``V + igl.harmonic(V, F, b, bc − V_b, k)`` with ``k = 2`` and ``k = 1``.
+
+With a region of interest (``roi=``, :class:`~arap_gle.mesh.roi.ROI`) the displacement is
+0 on every fixed vertex and the same energy of the *whole mesh* is minimised over the ROI's
+values: ``Q_RR`` = ``A_RR`` (gradient) or ``(L M⁻¹ L)_RR = A_RR M_RR⁻¹ A_RR + A_RB M_BB⁻¹ A_BR``
+(bi-Laplacian; ``B`` the boundary ring), a system of the ROI's size. At γ = 0 this is
+``V + igl.harmonic(V, F, b, bc − V_b, k)`` with ``b`` = handles ∪ fixed vertices.
+The second term is why GLE with the exact ROI bi-Laplacian kernel ``K₁ M_RR K₁``
+(``= (A_RR M_RR⁻¹ A_RR)⁻¹``, the ROI's Dirichlet eigenbasis with μ = λ²) is a different
+method at k = 2: it drops the Laplacian of the boundary ring (:class:`~arap_gle.ExactKernel`).
 """
 from __future__ import annotations
 
@@ -18,8 +27,9 @@ from solvers.cholesky import cholesky
 
 from ..cache import array_key, memo
 from ..handles import check_handles, check_weights
+from ..mesh.roi import resolve_roi
 
-__all__ = ["naive_laplacian", "gradient_editing", "energy_matrix"]
+__all__ = ["naive_laplacian", "gradient_editing", "energy_matrix", "roi_energy_matrix"]
 
 
 def energy_matrix(mesh, kind: str) -> sp.csc_matrix:
@@ -32,15 +42,39 @@ def energy_matrix(mesh, kind: str) -> sp.csc_matrix:
     raise ValueError(f"unknown energy {kind!r}; expected 'gradient' or 'bilaplacian'")
 
 
-def _solve(mesh, kind, handles, targets, gamma, weights):
+def roi_energy_matrix(roi, kind: str) -> sp.csc_matrix:
+    """(|R|, |R|) the whole mesh's quadratic form restricted to the ROI's values (the fixed
+    values being 0): ``A_RR`` (``"gradient"``) or ``(L M⁻¹ L)_RR`` (``"bilaplacian"``), from
+    the ROI's columns of ``A`` only (O(ROI))."""
+    dom = roi.domain
+    if kind == "gradient":
+        return dom.A
+    if kind == "bilaplacian":
+        return dom.bilaplacian_form
+    raise ValueError(f"unknown energy {kind!r}; expected 'gradient' or 'bilaplacian'")
+
+
+def _solve(mesh, kind, handles, targets, gamma, weights, roi=None):
     H, C = check_handles(mesh, handles, targets)
     gamma = float(gamma)
     if not (np.isfinite(gamma) and gamma >= 0):
         raise ValueError(f"gamma must be a finite number >= 0, got {gamma}")
     w = check_weights(weights, H.size)
-    mesh.require_pinned(H, "linear editing")
-    Q = energy_matrix(mesh, kind)
+    roi = resolve_roi(mesh, roi)
     D = C - mesh.V[H]
+    if roi is not None:
+        h = roi.to_local(H)
+        roi.domain.require_pinned(h, "linear editing")
+        f = np.zeros((mesh.n, 3))
+        f[roi.vertices] = _solve_q(roi.domain, roi_energy_matrix(roi, kind), kind, h, D, gamma, w)
+        return f
+    mesh.require_pinned(H, "linear editing")
+    return _solve_q(mesh, energy_matrix(mesh, kind), kind, H, D, gamma, w)
+
+
+def _solve_q(mesh, Q, kind, H, D, gamma, w):
+    """``f`` minimising the energy of the module docstring for the form ``Q`` on ``mesh``
+    (a mesh or an ROI's domain: its factorisations are kept in its own cache)."""
     n = mesh.n
     if gamma == 0.0:
         free = np.setdiff1d(np.arange(n), H)
@@ -61,7 +95,7 @@ def _solve(mesh, kind, handles, targets, gamma, weights):
     return fac(rhs)
 
 
-def naive_laplacian(mesh, handles, targets, gamma: float = 0.0, weights=None) -> np.ndarray:
+def naive_laplacian(mesh, handles, targets, gamma: float = 0.0, weights=None, roi=None) -> np.ndarray:
     """Naive Laplacian editing: bi-Laplacian editing of the displacement (paper §4,
     ``L = Δ²``; NOTES.md §2).
 
@@ -76,6 +110,10 @@ def naive_laplacian(mesh, handles, targets, gamma: float = 0.0, weights=None) ->
         Regularisation weight γ ≥ 0; 0 means hard constraints.
     weights : (l,) array_like of float, optional
         Handle weights ``w_i > 0`` of the soft constraints (ignored when γ = 0).
+    roi : ROI, optional
+        Region of interest: every other vertex keeps its rest position exactly, and the whole
+        mesh's energy is minimised over the ROI's values (module docstring). Handles must
+        lie in the ROI.
 
     Returns
     -------
@@ -90,13 +128,20 @@ def naive_laplacian(mesh, handles, targets, gamma: float = 0.0, weights=None) ->
     >>> bool(np.allclose(U[north], mesh.V[north] + [0, 0, 1]))
     True
     """
-    return mesh.V + _solve(mesh, "bilaplacian", handles, targets, gamma, weights)
+    return _apply(mesh, _solve(mesh, "bilaplacian", handles, targets, gamma, weights, roi), roi)
 
 
-def gradient_editing(mesh, handles, targets, gamma: float = 0.0, weights=None) -> np.ndarray:
+def _apply(mesh, f, roi):
+    U = mesh.V + f
+    if resolve_roi(mesh, roi) is not None:
+        U[roi.fixed] = mesh.V[roi.fixed]  # bit for bit (V + 0.0 is V, but be explicit)
+    return U
+
+
+def gradient_editing(mesh, handles, targets, gamma: float = 0.0, weights=None, roi=None) -> np.ndarray:
     """Gradient (Poisson) editing of the displacement: the same as
     :func:`naive_laplacian` with the Dirichlet energy ``fᵀ A f`` (paper §4, ``L = Δ``).
 
     Parameters and return value as :func:`naive_laplacian`.
     """
-    return mesh.V + _solve(mesh, "gradient", handles, targets, gamma, weights)
+    return _apply(mesh, _solve(mesh, "gradient", handles, targets, gamma, weights, roi), roi)

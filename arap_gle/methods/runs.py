@@ -18,17 +18,24 @@ __all__ = ["LoopRun", "DirectRun"]
 
 class LoopRun:
     """A run of local/global iterations (:class:`solvers.local_global.LocalGlobal`) up to
-    ``limit`` iterations; ``H``, ``C`` are the handles and targets (for residuals)."""
+    ``limit`` iterations; ``H``, ``C`` are the handles and targets (for residuals).
 
-    def __init__(self, loop: LocalGlobal, H, C, limit, info=None, energies=None, residuals=None):
+    ``expand`` maps the loop's iterate to the mesh's (n, 3) positions when the loop runs on
+    fewer rows (a region of interest: the iterate is the ROI's positions); ``H`` are then
+    the handles' rows of the iterate."""
+
+    def __init__(self, loop: LocalGlobal, H, C, limit, info=None, energies=None, residuals=None,
+                 expand=None):
         self.loop, self.H, self.C, self.limit = loop, H, C, int(limit)
         self._info = info or (lambda out: {})
         self._energies = energies or (lambda out: list(out.energies))
         self._residuals = residuals or (lambda out: [])
+        self._expand = expand
 
     @property
     def U(self) -> np.ndarray:
-        return self.loop.x
+        x = self.loop.x
+        return x if self._expand is None else self._expand(x)
 
     @property
     def done(self) -> bool:
@@ -46,9 +53,10 @@ class LoopRun:
         out = self.loop.result(limit_reached=self.loop.res.iterations >= self.limit)
         if self.limit == 0 and not out.reason:
             out.reason = "no iterations requested"
-        U = out.x
+        x = out.x
+        U = x if self._expand is None else self._expand(x)
         return EditResult(U=U, energies=self._energies(out),
-                          handle_residual=float(np.linalg.norm(U[self.H] - self.C, axis=1).max()),
+                          handle_residual=float(np.linalg.norm(x[self.H] - self.C, axis=1).max()),
                           iterations=out.iterations, converged=out.converged, reason=out.reason,
                           residuals=self._residuals(out), moves=list(out.moves), info=self._info(out))
 

@@ -1,0 +1,203 @@
+"""The ARAP energy of an edit confined to a region of interest, at the cost of the ROI.
+
+With ``R`` the ROI, ``B`` its boundary (the fixed vertices adjacent to it) and every
+vertex outside ``R`` at rest, classic ARAP with the fixed vertices as hard constraints
+needs per iteration only
+
+- the rotations of ``R ∪ B`` with their complete covariances: every term of every face
+  around them (for the spokes energy, every edge at them, with the mesh's own ``L``);
+- ``b(R)`` for the rows of ``R``: a vertex of ``R`` only meets rotations of the corners of
+  its faces, which lie in ``R ∪ B``;
+- the Dirichlet global step ``A_RR u_R = b_R − A_{R,fixed} V_fixed``.
+
+A rotation outside ``R ∪ B`` sees only vertices at rest, so its energy term is a constant,
+computed once per ROI (in chunks of faces, so that the 655k-vertex icosphere fits); with it
+:meth:`RoiArapEnergy.value` is the whole mesh's ARAP energy (:class:`ArapEnergy`), not only
+the ROI's part. Everything per iteration is of the size of ``R ∪ B`` and the ring of
+vertices their faces touch ("the sub-mesh"); the iterate is the ROI's positions (|R| × 3).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from solvers.rotations import closest_rotations
+
+from ..cache import memo
+from .arap_energy import ENERGIES, energy_terms
+
+__all__ = ["RoiArapEnergy", "roi_arap_energy"]
+
+#: faces per chunk of the once-per-ROI constant (bounds its temporary memory)
+CHUNK_FACES = 200_000
+
+
+class RoiArapEnergy:
+    """The ARAP energy of an edit on an ROI (module docstring), with the interface of
+    :class:`~arap_gle.methods.arap_energy.ArapEnergy` on the ROI's positions ``x`` (|R| × 3,
+    local ids):
+
+    - ``local(x)`` → ``(R, S)``: rotations and covariances of ``R ∪ B``;
+    - ``rhs(R)`` → (|R|, 3) the right-hand side of the Dirichlet global step,
+      ``b_R − A_{R,fixed} V_fixed``: ``E(·, R)`` over the ROI is minimised by
+      ``A_RR x = rhs(R)``;
+    - ``value(x, R, S)`` → the whole mesh's energy ``E(U, R)`` with ``U`` = ``x`` on the ROI
+      and the rest pose elsewhere (the rotations outside ``R ∪ B`` fitted at rest);
+    - ``c``: the edge multiplicity (2 spokes, 3 spokes and rims), as for the whole mesh.
+
+    Parameters
+    ----------
+    roi : ROI
+    energy : {"spokes", "spokes_and_rims"}
+    """
+
+    def __init__(self, roi, energy: str = "spokes_and_rims"):
+        if energy not in ENERGIES:
+            raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
+        mesh = roi.mesh
+        self.roi, self.mesh, self.energy = roi, mesh, energy
+        R, B = roi.vertices, roi.boundary
+        n = mesh.n
+        inRB = np.zeros(n, bool)
+        inRB[R] = True
+        inRB[B] = True
+        fmask = inRB[mesh.F].any(axis=1)
+        faces = np.flatnonzero(fmask)
+        verts = np.unique(mesh.F[faces])
+        isB = np.zeros(n, bool)
+        isB[B] = True
+        outer = verts[~inRB[verts]]
+        #: sub-mesh vertex ids in mesh ids: R (the ROI's local order), B, the outer ring
+        self.order = np.concatenate([R, B, outer])
+        pos = np.full(n, -1, np.int64)
+        pos[self.order] = np.arange(self.order.size)
+        self.nR, self.nRB, self.nS = R.size, R.size + B.size, self.order.size
+        V = mesh.V
+        if energy == "spokes":
+            # the edges at every vertex of R ∪ B, with the mesh's own weights
+            RB = np.concatenate([R, B])
+            C = sp.coo_matrix(mesh.L[:, RB])  # L symmetric: column r = row r
+            off = C.row != RB[C.col]
+            r, k, w = RB[C.col[off]], C.row[off], C.data[off]
+            j = r
+            self.c = 2.0
+        else:
+            r, j, k, w, self.c = energy_terms(mesh, energy, faces=faces)
+            keep = inRB[r]
+            r, j, k, w = r[keep], j[keep], k[keep], w[keep]
+        r, j, k = pos[r], pos[j], pos[k]
+        e = V[self.order[j]] - V[self.order[k]]
+        nRB, nS = self.nRB, self.nS
+        rows = (np.arange(3)[:, None] * nRB + r[None, :]).ravel()
+        rows = np.concatenate([rows, rows])
+        cols = np.concatenate([np.tile(j, 3), np.tile(k, 3)])
+        vals = (w[None, :] * e.T).ravel()
+        vals = np.concatenate([vals, -vals])
+        self.CSM = sp.csr_matrix((vals, (rows, cols)), shape=(3 * nRB, nS))
+        self.CSMt = self.CSM.T.tocsr()
+        # Σ w ‖u_j − u_k‖² over the terms of R ∪ B, as a quadratic form on the sub-mesh
+        Q = sp.coo_matrix((np.concatenate([w, w, -w, -w]),
+                           (np.concatenate([j, k, j, k]), np.concatenate([j, k, k, j]))),
+                          shape=(nS, nS)).tocsr()
+        self.Q = Q
+        self._const = float(np.sum(w * np.einsum("ij,ij->i", e, e)))
+        #: the energy of every rotation outside R ∪ B (all its vertices at rest): a constant
+        self.outside = _rest_energy_outside(mesh, energy, inRB)
+        self._U = np.array(V[self.order], dtype=np.float64)  # sub-mesh positions, fixed at rest
+        #: A_{R,fixed} V_fixed: the fixed vertices' part of the Dirichlet problem
+        self.fixed_rhs = roi.domain.fixed_values
+
+    # ------------------------------------------------------------------ steps
+    def positions(self, x) -> np.ndarray:
+        """(nS, 3) sub-mesh positions: ``x`` on the ROI, the rest pose on the others."""
+        U = self._U.copy()
+        U[:self.nR] = x
+        return U
+
+    def covariances(self, x) -> np.ndarray:
+        """(3, |R ∪ B|, 3) ``S[a, r, b]`` of every rotation of ``R ∪ B``."""
+        return (self.CSM @ self.positions(x)).reshape(3, self.nRB, 3)
+
+    def fit_rotations(self, S) -> np.ndarray:
+        return closest_rotations(S.transpose(1, 2, 0))
+
+    def local(self, x):
+        """``(R, S)``: the optimal rotations of ``R ∪ B`` for ROI positions ``x``."""
+        S = self.covariances(x)
+        return self.fit_rotations(S), S
+
+    def rhs(self, R) -> np.ndarray:
+        """(|R|, 3) ``b_R(R) − A_{R,fixed} V_fixed`` (class docstring)."""
+        Rt = np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(3 * self.nRB, 3)
+        b = self.CSMt[:self.nR] @ Rt
+        b /= self.c
+        b -= self.fixed_rhs
+        return b
+
+    def value(self, x, R, S=None) -> float:
+        """The whole mesh's ``E(U, R)`` (class docstring)."""
+        U = self.positions(x)
+        if S is None:
+            S = (self.CSM @ U).reshape(3, self.nRB, 3)
+        quad = float(np.sum(U * (self.Q @ U)))
+        cross = float(np.einsum("rba,arb->", R, S))
+        return quad + self._const - 2.0 * cross + self.outside
+
+    def __call__(self, x) -> float:
+        """The rotation-free energy ``min_R E(U, R)``."""
+        R, S = self.local(x)
+        return self.value(x, R, S)
+
+    def expand(self, x) -> np.ndarray:
+        """(n, 3) the whole mesh's positions: ``x`` on the ROI, the rest pose elsewhere."""
+        return self.roi.expand(x)
+
+
+def _rest_energy_outside(mesh, energy, inside) -> float:
+    """``Σ_{r not inside} min_R Σ_{terms of r} w ‖e − R e‖²`` at the rest pose, in chunks.
+
+    With non-negative weights every such term is 0 (the rotation is the identity); with
+    negative cotangent weights (obtuse angles) the fitted rotation need not be, and the term
+    is not 0."""
+    n = mesh.n
+    S = np.zeros((9, n))
+    sq = np.zeros(n)
+    V = mesh.V
+
+    def add(r, j, k, w):
+        keep = ~inside[r]
+        r, j, k, w = r[keep], j[keep], k[keep], w[keep]
+        if r.size == 0:
+            return
+        e = V[j] - V[k]
+        sq[:] += np.bincount(r, weights=w * np.einsum("ij,ij->i", e, e), minlength=n)
+        for a in range(3):
+            for b in range(3):
+                S[3 * a + b] += np.bincount(r, weights=w * e[:, a] * e[:, b], minlength=n)
+
+    if energy == "spokes":
+        L = sp.coo_matrix(mesh.L)
+        off = np.flatnonzero(L.row != L.col)
+        for c0 in range(0, off.size, 9 * CHUNK_FACES):
+            o = off[c0:c0 + 9 * CHUNK_FACES]
+            add(L.row[o], L.row[o], L.col[o], L.data[o])
+    else:
+        F = mesh.F
+        out_faces = np.flatnonzero(~inside[F].all(axis=1))
+        for c0 in range(0, out_faces.size, CHUNK_FACES):
+            f = out_faces[c0:c0 + CHUNK_FACES]
+            r, j, k, w, _ = energy_terms(mesh, energy, faces=f)
+            add(r, j, k, w)
+    rot = np.flatnonzero((~inside) & (np.abs(S).sum(axis=0) > 0))
+    if rot.size == 0:
+        return 0.0
+    Sr = S[:, rot].T.reshape(-1, 3, 3)                       # [r, a, b]
+    Rm = closest_rotations(np.ascontiguousarray(Sr.transpose(0, 2, 1)))  # nearest to S_rᵀ
+    cross = np.einsum("rba,rab->r", Rm, Sr)
+    return float(np.sum(2.0 * sq[rot] - 2.0 * cross))
+
+
+def roi_arap_energy(roi, energy: str = "spokes_and_rims") -> RoiArapEnergy:
+    """The :class:`RoiArapEnergy` of ``roi``, built once per (ROI, energy) and kept on the
+    ROI's domain."""
+    return memo(roi.domain, ("arap_energy", energy), lambda: RoiArapEnergy(roi, energy))
