@@ -3,6 +3,7 @@
 Quick reference (numpy in, numpy out):
 
 - meshes: :class:`Mesh`, :func:`load_mesh`, generators in :mod:`arap_gle.shapes`;
+  regions of interest: :class:`ROI` (every method and kernel takes ``roi=``);
 - baselines: :func:`naive_laplacian`, :func:`gradient_editing`, :func:`arap`, :func:`libigl_arap`;
 - GLE: :class:`SpectralKernel`, :class:`ExactKernel`, :class:`WaveletKernel`,
   :class:`BasisKernel`, :func:`gle_solve`, :func:`eigenbasis`;
@@ -13,8 +14,10 @@ The subpackages: :mod:`arap_gle.mesh`, :mod:`arap_gle.kernels`, :mod:`arap_gle.m
 :mod:`arap_gle.scene`, :mod:`arap_gle.viewer`, :mod:`arap_gle.study`,
 :mod:`arap_gle.bench`, :mod:`arap_gle.cli`.
 """
-from .errors import HandleError, MeshError, SceneError
+from .errors import HandleError, MeshError, RoiError, SceneError
+from .memory import MemoryBudgetError
 from .mesh.mesh import Mesh
+from .mesh.roi import ROI
 from .mesh.io import load_mesh
 from .mesh import shapes
 from .result import EditResult
@@ -35,7 +38,8 @@ from .scene.runner import run_scene
 __version__ = "0.1.0"
 
 __all__ = [
-    "Mesh", "load_mesh", "MeshError", "HandleError", "SceneError", "shapes", "EditResult",
+    "Mesh", "load_mesh", "MeshError", "HandleError", "SceneError", "RoiError", "MemoryBudgetError",
+    "ROI", "shapes", "EditResult",
     "naive_laplacian", "gradient_editing", "arap", "libigl_arap", "ArapEnergy", "arap_energy",
     "SpectralKernel", "ExactKernel", "BasisKernel", "WaveletKernel", "gle_solve", "GLEProblem",
     "eigenbasis", "Editor", "load_scene", "run_scene",

@@ -65,10 +65,10 @@ def fake_methods(monkeypatch):
     for name, info in FAKE_METHODS.items():
         monkeypatch.setitem(methods.METHODS, name, info)
 
-    def make_solver(mesh, params):
+    def make_solver(mesh, params, roi=None):
         if params.get("name") in FAKE_METHODS:
-            return FakeSolver(mesh, params)
-        return real(mesh, params)
+            return FakeSolver(mesh, params)  # ignores the ROI: puts the handles on their targets
+        return real(mesh, params) if roi is None else real(mesh, params, roi=roi)
 
     monkeypatch.setattr(methods, "make_solver", make_solver)
     return FakeSolver

@@ -5,7 +5,7 @@
     r = 100                  # spectral: number of eigenpairs
     dtype = "float64"        # spectral: storage of the eigenbasis, "float64" | "float32"
     penalty = "bilaplacian"  # "gradient" | "bilaplacian" | ["power", k] | [mu_1, ..., mu_r]
-                             # (exact: "gradient" | "bilaplacian";
+                             # (exact: "gradient" | "bilaplacian" | "bilaplacian_mesh";
                              #  wavelets: ["alpha", a] | ["beta", b];
                              #  wavelets also: operator = "mesh" | "pointcloud", levels = 0 (all),
                              #  precision = 1e-6, construction = "auto" | "dense" | "sparse")
@@ -48,22 +48,26 @@ def normalize(table) -> dict:
     return {**allowed, **table}
 
 
-def make_kernel(mesh, table):
-    """Build the kernel a ``[method.kernel]`` table describes (see module docstring)."""
+def make_kernel(mesh, table, roi=None):
+    """Build the kernel a ``[method.kernel]`` table describes (see module docstring), on a
+    region of interest when ``roi`` is given (:mod:`arap_gle.kernels.roi`)."""
     t = normalize(table)
     kind = t["type"]
     if kind == "exact":
-        from .exact import ExactKernel
-        return ExactKernel(mesh, t["penalty"])
+        from .exact import KINDS, ExactKernel
+        check_choice(t["penalty"], KINDS, "[method.kernel]: an exact kernel's penalty")
+        return ExactKernel(mesh, t["penalty"], roi=roi)
     if kind == "spectral":
         from .spectral import SpectralKernel
+        n = mesh.n if roi is None or roi.is_full else roi.n
         try:
-            r = check_number(t["r"], "r", lo=1, hi=mesh.n, integer=True)
+            r = check_number(t["r"], "r", lo=1, hi=n, integer=True)
         except ValueError:
-            raise ValueError(f"[method.kernel]: r must be a whole number between 1 and n = {mesh.n}, "
+            where = "n" if roi is None else "the ROI's size"
+            raise ValueError(f"[method.kernel]: r must be a whole number between 1 and {where} = {n}, "
                              f"got {t['r']!r}") from None
         check_choice(t["dtype"], ("float64", "float32"), "[method.kernel]: dtype")
-        return SpectralKernel(mesh, r, _penalty(t["penalty"]), dtype=t["dtype"])
+        return SpectralKernel(mesh, r, _penalty(t["penalty"]), dtype=t["dtype"], roi=roi)
     from .wavelets import CONSTRUCTIONS, WaveletKernel
     try:
         levels = check_number(t["levels"], "levels", lo=0, hi=128, integer=True)
@@ -73,4 +77,4 @@ def make_kernel(mesh, table):
     check_choice(t["construction"], CONSTRUCTIONS, "[method.kernel]: construction")
     return WaveletKernel(mesh, operator=t["operator"], levels=levels or None,
                          penalty=_penalty(t["penalty"]), precision=float(t["precision"]),
-                         construction=t["construction"])
+                         construction=t["construction"], roi=roi)

@@ -61,13 +61,14 @@ def edge_graph(mesh) -> sp.csr_matrix:
     once per mesh from the faces (not from ``L``, whose cotangent weights can be 0)."""
     def make():
         F = mesh.F
+        n = np.int64(mesh.n)
         I = F[:, [0, 1, 2]].ravel()
         J = F[:, [1, 2, 0]].ravel()
-        E = np.unique(np.sort(np.stack([I, J], axis=1), axis=1), axis=0)
-        w = np.linalg.norm(mesh.V[E[:, 0]] - mesh.V[E[:, 1]], axis=1)
-        G = sp.coo_matrix((np.concatenate([w, w]), (np.concatenate([E[:, 0], E[:, 1]]),
-                                                     np.concatenate([E[:, 1], E[:, 0]]))),
-                          shape=(mesh.n, mesh.n)).tocsr()
+        key = np.unique(np.minimum(I, J) * n + np.maximum(I, J))  # 1-D: far faster than axis=0
+        a, b = key // n, key % n
+        w = np.linalg.norm(mesh.V[a] - mesh.V[b], axis=1)
+        G = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))),
+                          shape=(mesh.n, mesh.n))
         G.sort_indices()
         return G
     return memo(mesh, ("edge_graph",), make)
@@ -169,7 +170,9 @@ class ROI:
         d = float(distance)
         if not (np.isfinite(d) and d >= 0):
             raise RoiError(f"ROI.within: distance must be a finite number >= 0, got {distance!r}")
-        dist = dijkstra(edge_graph(mesh), directed=False, indices=S, limit=d * (1 + 1e-12),
+        # the graph holds both directions of every edge: directed=True spares scipy a
+        # symmetrisation of the whole graph per call
+        dist = dijkstra(edge_graph(mesh), directed=True, indices=S, limit=d * (1 + 1e-12),
                         min_only=True)
         return cls(mesh, np.flatnonzero(dist <= d))
 

@@ -37,11 +37,12 @@ def _triple(value, what, kind):
 def icosphere(subdivisions: int = 3, radius: float = 1.0) -> Mesh:
     """Subdivided icosahedron on the sphere of ``radius`` (``trimesh.creation.icosphere``).
 
-    ``10·4^s + 2`` vertices: 2 subdivisions → 162, 3 → 642, 4 → 2562.
+    ``10·4^s + 2`` vertices: 2 subdivisions → 162, 3 → 642, 4 → 2562, ..., 8 → 655362 (the
+    largest allowed).
     """
     import trimesh
 
-    s = _int(subdivisions, "icosphere subdivisions", 0, 7)
+    s = _int(subdivisions, "icosphere subdivisions", 0, 8)
     r = _positive(radius, "icosphere radius")
     tm = trimesh.creation.icosphere(subdivisions=s, radius=r)
     return Mesh(np.asarray(tm.vertices), np.asarray(tm.faces), name=f"icosphere({s})")

@@ -1,7 +1,8 @@
 """The built-in methods of the registry (:mod:`arap_gle.methods.registry`): for each, a
-``build(mesh, params)`` that validates ``params`` in place (defaults already filled) and
-returns ``begin(handles, targets, init=None)``, which starts an edit and returns a run
-(:mod:`arap_gle.methods.runs`: ``step``, ``run``, ``result``, ``U``, ``done``)."""
+``build(mesh, params, roi=None)`` that validates ``params`` in place (defaults already
+filled) and returns ``begin(handles, targets, init=None)``, which starts an edit and returns
+a run (:mod:`arap_gle.methods.runs`: ``step``, ``run``, ``result``, ``U``, ``done``). With a
+region of interest every method keeps the vertices outside it at rest."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,6 +10,7 @@ import numpy as np
 from ..gle import GLEProblem
 from ..handles import check_handles
 from ..kernels.spec import make_kernel, normalize
+from ..mesh.roi import resolve_roi
 from ..result import EditResult
 from ..validate import check_accelerate, check_bool, check_choice, check_number
 from .arap import arap_run, check_init
@@ -16,6 +18,7 @@ from .arap_energy import ENERGIES, arap_energy
 from .editor import Editor
 from .libigl_arap import libigl_arap_run
 from .linear import gradient_editing, naive_laplacian
+from .roi_energy import roi_arap_energy
 from .runs import DirectRun
 
 __all__ = ["BUILTIN"]
@@ -43,7 +46,12 @@ def _residual(U, H, C):
     return float(np.linalg.norm(U[H] - C, axis=1).max())
 
 
-def _direct(mesh, U, H, C):
+def _direct(mesh, U, H, C, roi=None):
+    if roi is not None:
+        E = roi_arap_energy(roi, "spokes_and_rims")
+        return EditResult(U=U, energies=[E(U[roi.vertices])],
+                          handle_residual=_residual(U, H, C), iterations=1, converged=True,
+                          reason="direct solve (energy: spokes-and-rims ARAP energy of the result)")
     return EditResult(U=U, energies=[arap_energy(mesh, "spokes_and_rims")(U)],
                       handle_residual=_residual(U, H, C), iterations=1, converged=True,
                       reason="direct solve (energy: spokes-and-rims ARAP energy of the result)")
@@ -52,47 +60,54 @@ def _direct(mesh, U, H, C):
 def _linear(kind):
     fn = naive_laplacian if kind == "bilaplacian" else gradient_editing
 
-    def build(mesh, p):
+    def build(mesh, p, roi=None):
         _number(p, "gamma", 0.0)
+        roi = resolve_roi(mesh, roi)
 
         def begin(handles, targets, init=None):
             H, C = check_handles(mesh, handles, targets)
-            return DirectRun(lambda: _direct(mesh, fn(mesh, H, C, gamma=p["gamma"]), H, C),
+            return DirectRun(lambda: _direct(mesh, fn(mesh, H, C, gamma=p["gamma"], roi=roi), H, C, roi),
                              check_init(mesh, init))
         return begin
     return build
 
 
-def _arap(mesh, p):
+def _arap(mesh, p, roi=None):
     _iterative(p)
+    roi = resolve_roi(mesh, roi)
 
     def begin(handles, targets, init=None):
         return arap_run(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
-                        tol=p["tol"], init=init, accelerate=_accelerate(p))
+                        tol=p["tol"], init=init, accelerate=_accelerate(p), roi=roi)
     return begin
 
 
-def _libigl_arap(mesh, p):
+def _libigl_arap(mesh, p, roi=None):
     _iterative(p)
+    roi = resolve_roi(mesh, roi)
 
     def begin(handles, targets, init=None):
         return libigl_arap_run(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
-                               tol=p["tol"], init=init)
+                               tol=p["tol"], init=init, roi=roi)
     return begin
 
 
-def _gle(mesh, p):
+def _gle(mesh, p, roi=None):
     p["kernel"] = normalize(p["kernel"])
     _number(p, "gamma", 0.0)
     check_bool(p["null_space"], "method parameter 'null_space'")
-    kernel = make_kernel(mesh, p["kernel"])
+    roi = resolve_roi(mesh, roi)
+    kernel = make_kernel(mesh, p["kernel"], roi=roi)
     state = {}
 
     def compute(H, C):
         key = H.tobytes()
         if state.get("key") != key:  # frames with the same handles reuse the factored system
             state["prob"], state["key"] = GLEProblem(kernel, H, p["gamma"], None, p["null_space"]), key
-        return _direct(mesh, mesh.V + state["prob"].solve(C - mesh.V[H]), H, C)
+        U = mesh.V + state["prob"].solve(C - mesh.V[H])
+        if roi is not None:
+            U[roi.fixed] = mesh.V[roi.fixed]
+        return _direct(mesh, U, H, C, roi)
 
     def begin(handles, targets, init=None):
         H, C = check_handles(mesh, handles, targets)
@@ -101,12 +116,13 @@ def _gle(mesh, p):
     return begin
 
 
-def _arap_gle(mesh, p):
+def _arap_gle(mesh, p, roi=None):
     _iterative(p)
     p["kernel"] = normalize(p["kernel"])
     _number(p, "gamma", 0.0)
-    editor = Editor(mesh, make_kernel(mesh, p["kernel"]), energy=p["energy"], gamma=p["gamma"],
-                    accelerate=_accelerate(p))
+    roi = resolve_roi(mesh, roi)
+    editor = Editor(mesh, make_kernel(mesh, p["kernel"], roi=roi), energy=p["energy"], gamma=p["gamma"],
+                    accelerate=_accelerate(p), roi=roi)
 
     def begin(handles, targets, init=None):
         return editor.begin(handles, targets, iterations=p["iterations"], tol=p["tol"], init=init)

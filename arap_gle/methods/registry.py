@@ -1,7 +1,10 @@
 """The editing methods by name, as scenes, studies, sweeps and the viewer use them.
 
 ``make_solver(mesh, {"name": ..., parameters...})`` returns a :class:`Solver` whose
-``solve(handles, targets, init=None)`` gives an :class:`~arap_gle.result.EditResult`.
+``solve(handles, targets, init=None)`` gives an :class:`~arap_gle.result.EditResult`;
+``make_solver(mesh, params, roi=roi)`` binds it to a region of interest
+(:class:`~arap_gle.mesh.roi.ROI`; every built-in method takes one, a registered method
+whose ``build`` has no ``roi`` parameter refuses it).
 Each method declares the parameters it accepts (``METHODS[name].keys``) and their
 defaults; new methods register themselves with :func:`register`. The built-in methods
 are defined in :mod:`arap_gle.methods.builders`.
@@ -31,7 +34,7 @@ __all__ = ["METHODS", "MethodSpec", "Solver", "make_solver", "register"]
 class MethodSpec:
     """A registered method: ``build(mesh, params) -> begin(handles, targets, init)`` (which
     returns a run, :mod:`arap_gle.methods.runs`), its parameters' defaults and a one-line
-    description."""
+    description. A ``build`` with a keyword ``roi`` accepts a region of interest."""
 
     name: str
     build: object
@@ -41,6 +44,15 @@ class MethodSpec:
     @property
     def keys(self) -> set:
         return set(self.defaults) | {"name"}
+
+    @property
+    def takes_roi(self) -> bool:
+        """Whether ``build`` accepts ``roi=``."""
+        import inspect
+        try:
+            return "roi" in inspect.signature(self.build).parameters
+        except (TypeError, ValueError):
+            return False
 
 
 METHODS: dict[str, MethodSpec] = {}
@@ -57,9 +69,10 @@ class Solver:
     ``params`` holds the validated parameters with every default filled (what reports
     show); ``state`` anything the method exposes (e.g. ``state["editor"]``)."""
 
-    def __init__(self, mesh, spec: MethodSpec, params: dict):
+    def __init__(self, mesh, spec: MethodSpec, params: dict, roi=None):
         self.mesh, self.spec, self.params = mesh, spec, params
-        self._begin = spec.build(mesh, params)
+        self.roi = roi
+        self._begin = spec.build(mesh, params) if roi is None else spec.build(mesh, params, roi=roi)
         self.state = dict(getattr(self._begin, "state", {}))
 
     @property
@@ -76,14 +89,15 @@ class Solver:
         return self.begin(handles, targets, init).run()
 
 
-def make_solver(mesh, params: dict) -> Solver:
-    """Bind the method ``params["name"]`` with its parameters (defaults filled) to ``mesh``.
+def make_solver(mesh, params: dict, roi=None) -> Solver:
+    """Bind the method ``params["name"]`` with its parameters (defaults filled) to ``mesh``
+    (and to a region of interest ``roi``, when given: the vertices outside it stay at rest).
 
     Raises
     ------
     ValueError
-        Unknown method name, unknown parameter (both with the nearest known one), or a
-        bad value.
+        Unknown method name, unknown parameter (both with the nearest known one), a bad
+        value, or an ROI for a method that takes none.
     """
     params = dict(params)
     name = params.pop("name", None)
@@ -97,7 +111,9 @@ def make_solver(mesh, params: dict) -> Solver:
         raise ValueError(f"unknown parameter {k!r} for method {name!r}{suggest(k, spec.keys)}; "
                          f"accepted: {', '.join(sorted(spec.keys - {'name'}))}")
     full = {"name": name, **spec.defaults, **params}
-    return Solver(mesh, spec, full)
+    if roi is not None and not spec.takes_roi:
+        raise ValueError(f"method {name!r} does not take a region of interest (roi)")
+    return Solver(mesh, spec, full, roi)
 
 
 for _name, (_build, _defaults, _doc) in builders.BUILTIN.items():

@@ -18,6 +18,7 @@ vertices their faces touch ("the sub-mesh"); the iterate is the ROI's positions 
 """
 from __future__ import annotations
 
+import igl
 import numpy as np
 import scipy.sparse as sp
 
@@ -154,47 +155,52 @@ class RoiArapEnergy:
 
 
 def _rest_energy_outside(mesh, energy, inside) -> float:
-    """``Σ_{r not inside} min_R Σ_{terms of r} w ‖e − R e‖²`` at the rest pose, in chunks.
+    """``Σ_{r not inside} min_R Σ_{terms of r} w ‖e − R e‖²`` at the rest pose.
 
-    With non-negative weights every such term is 0 (the rotation is the identity); with
-    negative cotangent weights (obtuse angles) the fitted rotation need not be, and the term
-    is not 0."""
+    A rotation whose terms all have ``w ≥ 0`` has a symmetric positive semi-definite
+    covariance ``Σ w e eᵀ``: its nearest rotation is the identity and its term is 0. Only
+    rotations with a negative cotangent weight (an obtuse angle) can contribute, so only they
+    are fitted; the faces are scanned in chunks for them (O(n) once per ROI, bounded memory).
+    """
     n = mesh.n
-    S = np.zeros((9, n))
-    sq = np.zeros(n)
     V = mesh.V
-
-    def add(r, j, k, w):
-        keep = ~inside[r]
-        r, j, k, w = r[keep], j[keep], k[keep], w[keep]
-        if r.size == 0:
-            return
-        e = V[j] - V[k]
-        sq[:] += np.bincount(r, weights=w * np.einsum("ij,ij->i", e, e), minlength=n)
-        for a in range(3):
-            for b in range(3):
-                S[3 * a + b] += np.bincount(r, weights=w * e[:, a] * e[:, b], minlength=n)
-
+    cand = np.zeros(n, bool)
     if energy == "spokes":
         L = sp.coo_matrix(mesh.L)
-        off = np.flatnonzero(L.row != L.col)
-        for c0 in range(0, off.size, 9 * CHUNK_FACES):
-            o = off[c0:c0 + 9 * CHUNK_FACES]
-            add(L.row[o], L.row[o], L.col[o], L.data[o])
+        neg = (L.data < 0) & (L.row != L.col)
+        cand[L.row[neg]] = True
     else:
         F = mesh.F
-        out_faces = np.flatnonzero(~inside[F].all(axis=1))
-        for c0 in range(0, out_faces.size, CHUNK_FACES):
-            f = out_faces[c0:c0 + CHUNK_FACES]
-            r, j, k, w, _ = energy_terms(mesh, energy, faces=f)
-            add(r, j, k, w)
-    rot = np.flatnonzero((~inside) & (np.abs(S).sum(axis=0) > 0))
+        for c0 in range(0, mesh.m, CHUNK_FACES):
+            f = F[c0:c0 + CHUNK_FACES]
+            bad = (igl.cotmatrix_entries(V, f) < 0).any(axis=1)
+            cand[f[bad].ravel()] = True
+    cand &= ~inside
+    rot = np.flatnonzero(cand)
     if rot.size == 0:
         return 0.0
-    Sr = S[:, rot].T.reshape(-1, 3, 3)                       # [r, a, b]
+    pos = np.full(n, -1, np.int64)
+    pos[rot] = np.arange(rot.size)
+    if energy == "spokes":
+        C = sp.coo_matrix(mesh.L[:, rot])  # L symmetric: column r holds the terms of rotation r
+        off = C.row != rot[C.col]
+        r, j, k, w = rot[C.col[off]], rot[C.col[off]], C.row[off], C.data[off]
+    else:
+        faces = np.flatnonzero(cand[mesh.F].any(axis=1))
+        r, j, k, w, _ = energy_terms(mesh, energy, faces=faces)
+        keep = cand[r]
+        r, j, k, w = r[keep], j[keep], k[keep], w[keep]
+    e = V[j] - V[k]
+    p = pos[r]
+    m = rot.size
+    sq = np.bincount(p, weights=w * np.einsum("ij,ij->i", e, e), minlength=m)
+    Sr = np.empty((m, 3, 3))                                  # [r, a, b] = Σ w e_a e_b
+    for a in range(3):
+        for b in range(3):
+            Sr[:, a, b] = np.bincount(p, weights=w * e[:, a] * e[:, b], minlength=m)
     Rm = closest_rotations(np.ascontiguousarray(Sr.transpose(0, 2, 1)))  # nearest to S_rᵀ
     cross = np.einsum("rba,rab->r", Rm, Sr)
-    return float(np.sum(2.0 * sq[rot] - 2.0 * cross))
+    return float(np.sum(2.0 * sq - 2.0 * cross))
 
 
 def roi_arap_energy(roi, energy: str = "spokes_and_rims") -> RoiArapEnergy:

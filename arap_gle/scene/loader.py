@@ -21,6 +21,7 @@ from ..methods.registry import METHODS
 from ..validate import is_number, suggest
 from .context import Where, known, read_toml
 from .model import HandleGroup, Scene
+from .roi import scene_roi
 from .selection import SELECT_KINDS, resolve_path, select
 from .transforms import Key
 
@@ -28,7 +29,7 @@ __all__ = ["load_scene", "DEFAULT_METHOD"]
 
 DEFAULT_METHOD = "arap"
 
-_TOP_KEYS = ("description", "mesh", "handle", "method", "frames", "view")
+_TOP_KEYS = ("description", "mesh", "handle", "roi", "method", "frames", "view")
 _MESH_KEYS = ("path", "generate")
 _HANDLE_KEYS = ("name", "select", "translate", "rotate", "scale", "matrix", "center", "key")
 _KEY_KEYS = ("t", "translate", "rotate", "scale", "matrix")
@@ -239,8 +240,9 @@ def load_scene(path) -> Scene:
     SceneError
         Any problem with the file: TOML syntax (with the line), unknown keys (with the
         nearest known one), bad values, a missing mesh or ``.dmat`` (the path as
-        resolved), an empty selection, a vertex in two groups. The message starts with
-        the file and names the table or handle.
+        resolved), an empty selection, a vertex in two groups, an empty region of interest
+        or a moving handle outside it. The message starts with the file and names the table
+        or handle.
     """
     path = Path(path)
     ctx = Where(path)
@@ -274,6 +276,7 @@ def load_scene(path) -> Scene:
             raise ctx.error(f"vertex {v} is in two handle groups: {other.label} and {g.label} "
                             f"({int(taken.sum())} shared vertices)")
         owner[g.ids] = i
+    roi, roi_source = scene_roi(doc, ctx, mesh, groups, base, inputs)
 
     method = _method_table(doc, ctx)
 
@@ -285,4 +288,5 @@ def load_scene(path) -> Scene:
         frames = fctx.integer(ftab.get("count", 1), "count", 1, 100000)
     camera = _view_table(doc, ctx)
     return Scene(path=path, mesh=mesh, mesh_source=mesh_source, groups=groups, method=method,
-                 frames=frames, camera=camera, input_paths=inputs, description=description)
+                 frames=frames, camera=camera, input_paths=inputs, description=description,
+                 roi=roi, roi_source=roi_source)

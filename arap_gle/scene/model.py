@@ -74,6 +74,9 @@ class Scene:
     frames : int         ``[frames] count``
     camera : dict|None   the ``[view]`` table (eye, target, up, width, height) if given
     input_paths : list of Path   every file the scene reads (resolved), never overwritten
+    roi : ROI|None       the region of interest (the complement of the unmoving groups, and
+                         the ``[roi]`` table), or None (:mod:`arap_gle.scene.roi`)
+    roi_source : str|None  how the ROI was made, for reports
     """
 
     path: Path
@@ -85,6 +88,8 @@ class Scene:
     camera: dict | None = None
     input_paths: list = field(default_factory=list)
     description: str = ""
+    roi: object = None
+    roi_source: str | None = None
 
     def handles(self) -> np.ndarray:
         """All handle vertex ids, group after group (int64)."""
@@ -102,6 +107,25 @@ class Scene:
             raise HandleError(f"{self.path}: time t must be in [0, 1], got {t!r}")
         V = self.mesh.V
         return np.vstack([g.targets(V[g.ids], float(t)) for g in self.groups])
+
+    @property
+    def solver_groups(self) -> list:
+        """The groups that are the solver's handles: the moving ones when the scene has an
+        ROI (the unmoving ones are its boundary), else all."""
+        if self.roi is None:
+            return list(self.groups)
+        return [g for g in self.groups if g.moving]
+
+    def solver_handles(self) -> np.ndarray:
+        """The handles the solver gets (:attr:`solver_groups`), group after group."""
+        return np.concatenate([g.ids for g in self.solver_groups]).astype(np.int64)
+
+    def solver_targets(self, t: float) -> np.ndarray:
+        """Targets of :meth:`solver_handles` at time ``t``."""
+        if not is_number(t) or not 0.0 <= t <= 1.0:
+            raise HandleError(f"{self.path}: time t must be in [0, 1], got {t!r}")
+        V = self.mesh.V
+        return np.vstack([g.targets(V[g.ids], float(t)) for g in self.solver_groups])
 
     def frame_times(self, count: int | None = None) -> list:
         """Times of the frames: ``[1.0]`` for one frame, else ``k / (count − 1)``."""

@@ -117,19 +117,22 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
     name = params["name"]
     t0 = time.perf_counter()
     try:
-        solver = registry.make_solver(scene.mesh, params)
+        if scene.roi is None:
+            solver = registry.make_solver(scene.mesh, params)
+        else:
+            solver = registry.make_solver(scene.mesh, params, roi=scene.roi)
     except ValueError as exc:
         raise _prefixed(exc, f"{scene.path}: [method] \"{name}\": ") from exc
     setup_seconds = time.perf_counter() - t0
     resolved = dict(getattr(solver, "params", params))
     resolved.setdefault("name", name)
 
-    handles = scene.handles()
+    handles = scene.solver_handles()
     times = scene.frame_times(n_frames)
     frames_U, results, frame_reports = [], [], []
     U_prev = None  # frame 0 starts from the rest pose (the solver's default)
     for k, t in enumerate(times):
-        targets = scene.targets(t)
+        targets = scene.solver_targets(t)
         t1 = time.perf_counter()
         try:
             res = solver.solve(handles, targets,
@@ -175,6 +178,7 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
                    "dropped": dropped},
         "handles": [{"name": g.name, "vertices": int(g.ids.size), "selection": g.selection,
                      "moving": g.moving, "center": g.center.tolist()} for g in scene.groups],
+        **({"roi": {**scene.roi.summary(), "source": scene.roi_source}} if scene.roi is not None else {}),
         "frame_count": n_frames,
         "warm_start": "frame 0 from the rest pose, frame k from frame k-1",
         "setup_seconds": setup_seconds,

@@ -1,0 +1,96 @@
+"""The region of interest of a scene: the ``[roi]`` table and the handle groups that never
+move (scenes/README.md, "Regions of interest").
+
+A handle group that never moves (no transform, no keys, or only identity keys) fixes its
+vertices through the ROI instead of entering the GLE system as handles: the ROI is the
+complement of all unmoving groups, intersected with the region an explicit ``[roi]`` table
+gives, and only the moving groups are handles. With the exact kernels the result is the
+same as with the unmoving groups as hard handles (hard constraints = Dirichlet values);
+the system, ``K[H, H]`` and the factorisation then follow the ROI. A scene with no unmoving
+group and no ``[roi]`` has no ROI (nothing changes), and so does a scene in which no group
+moves (its groups stay handles: there is nothing to edit)::
+
+    [roi]                                   # optional; exactly one of:
+    select = { where = "z > 0.5" }          # any selection kind (ids, dmat, where, nearest, box)
+    # grow = 3                              # k rings of edges around the moving handles
+    # distance = 0.4                        # edge-path (Dijkstra) distance from the moving handles
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import RoiError
+from ..mesh.roi import ROI
+from .context import Where, known
+from .selection import select
+
+__all__ = ["ROI_KEYS", "scene_roi"]
+
+ROI_KEYS = ("select", "grow", "distance")
+
+
+def scene_roi(doc, ctx: Where, mesh, groups, base, inputs):
+    """``(roi, description)`` of a scene (module docstring); ``(None, None)`` for none."""
+    moving = [g for g in groups if g.moving]
+    fixed = [g for g in groups if not g.moving]
+    if "roi" not in doc:
+        if not fixed or not moving:
+            return None, None
+        tab = None
+    else:
+        rctx = ctx.sub("[roi]")
+        tab = rctx.table(doc["roi"], "[roi]")
+        rctx.check_keys(tab, ROI_KEYS, "[roi]")
+        given = [k for k in ROI_KEYS if k in tab]
+        if len(given) != 1:
+            raise rctx.error(f"give exactly one of {known(ROI_KEYS)}"
+                             + (f", not {' and '.join(given)}" if given else ""))
+        if not moving:
+            raise rctx.error("no handle group moves, so there is nothing to edit inside the ROI "
+                             "(give a group a transform or keys)")
+    n = mesh.n
+    inside = np.ones(n, bool)
+    for g in fixed:
+        inside[g.ids] = False
+    parts = []
+    if fixed:
+        parts.append(f"complement of the unmoving groups ({', '.join(g.name for g in fixed)})")
+    seeds = np.concatenate([g.ids for g in moving]) if moving else np.zeros(0, np.int64)
+    if tab is not None:
+        kind = next(k for k in ROI_KEYS if k in tab)
+        rctx = ctx.sub("[roi]")
+        if kind == "select":
+            ids, desc = select(tab["select"], rctx, mesh, base, inputs)
+            region_desc = f"select {desc}"
+        elif kind == "grow":
+            k = rctx.integer(tab["grow"], "grow", 0, 100000)
+            ids = ROI.grow(mesh, seeds, k).vertices
+            region_desc = f"grow = {k} rings around the moving handles"
+        else:
+            d = rctx.number(tab["distance"], "distance")
+            if d < 0:
+                raise rctx.error(f"distance must be >= 0, got {d}")
+            ids = ROI.within(mesh, seeds, d).vertices
+            region_desc = f"distance = {d:g} (along edges) from the moving handles"
+        region = np.zeros(n, bool)
+        region[ids] = True
+        inside &= region
+        parts.append(region_desc)
+        where = rctx.sub(kind, sep=": ")
+    else:
+        where = ctx
+    if not inside.any():
+        raise where.error("empty region of interest: no vertex is both in the ROI and outside "
+                          "every unmoving handle group")
+    for g in moving:
+        out = np.flatnonzero(~inside[g.ids])
+        if out.size:
+            v = int(g.ids[out[0]])
+            raise where.error(f"{g.label}: vertex {v} ({out.size} of the group's {g.ids.size} "
+                              f"vertices) lies outside the region of interest; grow the ROI so "
+                              f"that it holds every moving handle")
+    try:
+        roi = ROI(mesh, np.flatnonzero(inside))
+    except RoiError as exc:  # pragma: no cover - guarded above
+        raise where.error(str(exc)) from None
+    return roi, "; ".join(parts)
