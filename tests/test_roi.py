@@ -468,3 +468,31 @@ def test_forward_solves_store_only_the_paths():
     assert Y.nnz <= lc.forward_unit_nnz(H)
     depth = lc.path_lengths()
     assert depth[lc.parent < 0].max() == 1 and depth.max() > 10
+
+
+def test_many_hard_handles_take_the_elimination_path():
+    """The exact gradient kernel at γ = 0 with many handles eliminates them (one A_ff
+    factorisation) instead of building the l × l system: the same iterates."""
+    m = ag.shapes.icosphere(4)
+    z = m.V[:, 2]
+    cap, top = np.flatnonzero(z < -0.8), np.flatnonzero(z > 0.95)
+    H = np.concatenate([cap, top])
+    C = m.V[H].copy()
+    C[cap.size:] += [0, 0, 0.3]
+    gle = Editor(m)
+    gle.elimination_handles = 10**9
+    a = gle.solve(H, C, iterations=8, tol=0)
+    el = Editor(m)
+    assert H.size >= el.elimination_handles // 4
+    el.elimination_handles = 50
+    b = el.solve(H, C, iterations=8, tol=0)
+    assert el.stats["global_step"] == "elimination" and gle.stats["global_step"] == "lu"
+    assert np.abs(a.U - b.U).max() <= 1e-9 * m.bbox_diagonal
+    assert np.allclose(a.energies, b.energies, rtol=1e-9)
+    # on an ROI too
+    roi = ROI.complement(m, cap)
+    c = Editor(m, roi=roi)
+    c.elimination_handles = 20
+    r = c.solve(top, C[cap.size:], iterations=8, tol=0)
+    assert c.stats["global_step"] == "elimination"
+    assert np.abs(r.U - a.U).max() <= 1e-9 * m.bbox_diagonal

@@ -37,19 +37,20 @@ from solvers.cholesky import count_factorizations
 from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
-from .arap import check_init, initial_guess
+from .arap import check_init, free_factor, initial_guess
 from .arap_energy import arap_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
 from ..kernels.roi import check_kernel_roi
 from ..mesh.roi import resolve_roi
+from ..memory import budget_bytes
 from ..validate import check_accelerate, check_gamma, check_number
 from .roi_energy import roi_arap_energy
 from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
 
-__all__ = ["Editor", "EditRun"]
+__all__ = ["Editor", "EditRun", "Elimination"]
 
 
 class Editor:
@@ -134,13 +135,35 @@ class Editor:
         if key == self._key:
             return self._problem
         with count_factorizations() as made:
-            self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
+            if self._eliminate(H):
+                self._problem = Elimination(self, H, w)
+            else:
+                self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
+                self.stats["gle_factorizations"] += 1
         self._KH, self._fused, self._steps = None, False, 0
         self.stats["nxn_factorizations"] += made.count
         self.stats["handle_sets"] += 1
-        self.stats["gle_factorizations"] += 1
+        self.stats["global_step"] = self._problem.solver
         self._key = key
         return self._problem
+
+    #: from this many hard handles on, the exact gradient kernel's global step is made by
+    #: eliminating the handles (a factorisation of A_ff per handle set, as classic ARAP and
+    #: libigl do) instead of the l × l GLE system: the same step, but O(n) memory and no
+    #: O(l³) dense factorisation (measured at 164k vertices with a 9,686-vertex cap as
+    #: handles: 471 s and 3.8 GB through the GLE system)
+    elimination_handles = 1000
+
+    def _eliminate(self, H) -> bool:
+        """Whether :meth:`set_handles` takes the elimination path (:class:`Elimination`):
+        the exact gradient kernel at γ = 0 with many handles, or with a GLE system that would
+        not fit the memory budget."""
+        if not (self.local_kernel.gradient_inverse and self.gamma == 0 and self.null_space):
+            return False
+        if H.size >= self.elimination_handles:
+            return True
+        l = H.size + self._N.shape[1]
+        return 8.0 * 4 * l * l > budget_bytes()
 
     def _keep_columns(self):
         """Keep ``K[:, H]`` once it pays for itself: exact kernels then apply it as one n×l
@@ -152,7 +175,7 @@ class Editor:
         never more than twice the cheaper of the two choices (a new handle set and its
         first iterations then need only ``K[H, H]``)."""
         ker, H = self.local_kernel, self._problem.H
-        if self._KH is not None or not ker.solves:
+        if self._KH is not None or not ker.solves or self._problem.solver == "elimination":
             return
         if self.domain.n * H.size * 8 > self.column_budget:
             return
@@ -209,6 +232,36 @@ class Editor:
         return EditRun(self, handles, targets, int(iterations), tol, init, weights)
 
 
+class Elimination:
+    """The exact gradient kernel's hard-constrained global step by eliminating the handles:
+    ``A_ff U_f = b_f − A_fH C``, ``U_H = C`` (``f``: the domain's vertices that are not
+    handles), which is what GLE with ``K = A⁺`` at γ = 0 computes (NOTES.md §4), made for
+    many handles (:attr:`Editor.elimination_handles`). One factorisation of ``A_ff`` per
+    handle set, kept on the domain; the members :class:`EditRun` reads of a
+    :class:`~arap_gle.gle.GLEProblem` (``H`` local ids, ``w``, ``solver``)."""
+
+    solver = "elimination"
+
+    def __init__(self, editor, handles, w):
+        roi = editor.roi
+        self.handles = handles
+        self.H = handles if roi is None else roi.to_local(handles)
+        self.w = w
+        dom = editor.domain
+        dom.require_pinned(self.H, "ARAP with hard constraints")
+        self.free, self._fac, self._AfH = free_factor(dom, self.H)
+        self.N = np.zeros((dom.n, 0))
+        self.k0 = 0
+
+    def step(self, b, C):
+        """Positions ``U`` with ``U_H = C`` minimising ``E(·, R)`` for ``A u = b``."""
+        U = np.empty((b.shape[0], 3))
+        U[self.H] = C
+        if self.free.size:
+            U[self.free] = self._fac(b[self.free] - self._AfH @ C)
+        return U
+
+
 class EditRun(LoopRun):
     """One edit of an :class:`Editor` in progress (made by :meth:`Editor.begin`; the run
     protocol of :mod:`arap_gle.methods.runs`)."""
@@ -233,6 +286,8 @@ class EditRun(LoopRun):
 
         def global_(aux):
             R, _, U = aux
+            if prob.solver == "elimination":
+                return prob.step(E.rhs(R), C)
             ed._keep_columns()
             ed._steps += 1
             KH = ed._KH

@@ -96,6 +96,7 @@ class RoiArapEnergy:
         vals = np.concatenate([vals, -vals])
         self.CSM = sp.csr_matrix((vals, (rows, cols)), shape=(3 * nRB, nS))
         self.CSMt = self.CSM.T.tocsr()
+        self._CSMt_R = self.CSMt[:self.nR]  # the rows b needs: the ROI's
         # Σ w ‖u_j − u_k‖² over the terms of R ∪ B, as a quadratic form on the sub-mesh
         Q = sp.coo_matrix((np.concatenate([w, w, -w, -w]),
                            (np.concatenate([j, k, j, k]), np.concatenate([j, k, k, j]))),
@@ -130,7 +131,7 @@ class RoiArapEnergy:
     def rhs(self, R) -> np.ndarray:
         """(|R|, 3) ``b_R(R) − A_{R,fixed} V_fixed`` (class docstring)."""
         Rt = np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(3 * self.nRB, 3)
-        b = self.CSMt[:self.nR] @ Rt
+        b = self._CSMt_R @ Rt
         b /= self.c
         b -= self.fixed_rhs
         return b
