@@ -126,7 +126,8 @@ def test_no_import_cycles():
 
 
 @pytest.mark.parametrize("stem", ["knight", "paper_fig1", "paper_fig2", "paper_fig3a", "paper_fig3b",
-                                  "bar_twist", "bar_bend"])
+                                  "bar_twist", "bar_bend", "butterfly_global", "butterfly_roi",
+                                  "butterfly_wavelets"])
 def test_packaged_scenes_equal_the_repository_ones(stem):
     from arap_gle.scene.data import SHIPPED, shipped_scene
     assert stem in SHIPPED

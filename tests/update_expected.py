@@ -39,6 +39,11 @@ CASES = {
     "bar_twist": {},
     "bar_bend": {},
     "bumpy": {},
+    "butterfly_global": {},
+    "butterfly_roi": {},
+    "butterfly_wavelets": {},
+    "armadillo_arm": {},
+    "icosphere_164k_roi": {},  # ~7 s: the 164k mesh is generated, the edit is on 5k vertices
 }
 
 #: Positions and the handle residual must agree to this fraction of the bounding-box

@@ -45,7 +45,8 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
 
     r = int(r)
     if not 1 <= r <= mesh.n:
-        raise ValueError(f"eigenbasis: r must be between 1 and n = {mesh.n} (the number of vertices), got {r}")
+        raise ValueError(f"eigenbasis of {mesh.name}: r must be between 1 and n = {mesh.n} (the number "
+                         f"of vertices), got {r}")
 
     def compute():
         # the basis, and the eigen-solver's blocks of the same height while it runs

@@ -1,7 +1,7 @@
 """Package data: the scenes the commands use without being given one, so that they work
 after any kind of install, from any folder: the default scene of ``arap-gle run``
-(libigl tutorial 405's knight, with its mesh), the paper's figures (``arap-gle figure``)
-and the bars of the Anderson benchmark. The files are byte-for-byte copies of the
+(libigl tutorial 405's knight, with its mesh), the paper's figures and the butterfly-effect
+figure (``arap-gle figure``) and the bars of the Anderson benchmark. The files are byte-for-byte copies of the
 repository's ``scenes/`` (a test keeps them equal); ``scenes/`` stays the place of all
 scenes."""
 from __future__ import annotations
@@ -13,7 +13,8 @@ __all__ = ["default_scene_path", "shipped_scene", "is_packaged", "SHIPPED", "DEF
 
 DEFAULT_SCENE = "knight.toml"
 #: the scenes shipped inside the package (stems)
-SHIPPED = ("knight", "paper_fig1", "paper_fig2", "paper_fig3a", "paper_fig3b", "bar_twist", "bar_bend")
+SHIPPED = ("knight", "paper_fig1", "paper_fig2", "paper_fig3a", "paper_fig3b", "bar_twist", "bar_bend",
+           "butterfly_global", "butterfly_roi", "butterfly_wavelets")
 
 
 def _root() -> Path:
