@@ -1,4 +1,5 @@
-"""``arap-gle figure fig1|fig2|fig3|all|measure [--out DIR]``: the paper's figures."""
+"""``arap-gle figure fig1|fig2|fig3|roi|all|measure [--out DIR]``: the paper's figures and the
+butterfly effect of regions of interest."""
 from __future__ import annotations
 
 import sys
@@ -7,7 +8,7 @@ __all__ = ["add_arguments", "main"]
 
 
 def add_arguments(p):
-    p.add_argument("which", choices=["fig1", "fig2", "fig3", "all", "measure"])
+    p.add_argument("which", choices=["fig1", "fig2", "fig3", "roi", "all", "measure"])
     p.add_argument("--out", default="docs", help="output folder of the PNG files (default: docs)")
     return p
 
@@ -17,8 +18,11 @@ def main(args) -> int:
 
     if args.which == "measure":
         figures.wavelet_measurements()
+        print()
+        figures.roi_measurements()
         return 0
-    makers = {"fig1": figures.figure1, "fig2": figures.figure2, "fig3": figures.figure3}
+    makers = {"fig1": figures.figure1, "fig2": figures.figure2, "fig3": figures.figure3,
+              "roi": figures.figure_roi}
     for name in (list(makers) if args.which == "all" else [args.which]):
         print(f"wrote {makers[name](args.out)}", file=sys.stderr)
     return 0

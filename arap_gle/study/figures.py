@@ -1,9 +1,14 @@
 """The paper's diffusion wavelet figures (§7, Figs. 1–3), rendered headless, and the
 measurements that go with them.
 
-``arap-gle figure fig1|fig2|fig3|all [--out docs]`` writes ``fig1.png``, ``fig2.png``,
-``fig3.png``; ``arap-gle figure measure`` prints a markdown table
-(:func:`wavelet_measurements`).
+``arap-gle figure fig1|fig2|fig3|roi|all [--out docs]`` writes ``fig1.png``, ``fig2.png``,
+``fig3.png``, ``roi.png``; ``arap-gle figure measure`` prints markdown tables
+(:func:`wavelet_measurements`, :func:`roi_measurements`).
+
+``roi.png`` is the butterfly effect (paper §5 and §7): a small bump on the 642-vertex
+icosphere with the global eigenbasis, with the Dirichlet eigenbasis of a region of interest
+around the bump, and with diffusion wavelets (``scenes/butterfly_*.toml``), coloured by
+displacement on one scale.
 
 Every panel is GLE (:func:`~arap_gle.gle.gle_solve`) with a
 :class:`~arap_gle.wavelets.WaveletKernel` (``m = 12`` levels, penalties ``μ = 1/j^α``) or
@@ -36,11 +41,13 @@ from ..kernels.wavelets import WaveletKernel
 from ..methods.linear import naive_laplacian
 from ..scene.data import shipped_scene
 from ..scene.loader import load_scene
+from ..scene.runner import run_scene
 from ..tables import markdown_table
 from ..viewer.render import UP_DIRS, init_headless
 
-__all__ = ["figure1", "figure2", "figure3", "wavelet_measurements",
-           "fig1_area_fractions", "fig3_distances", "ALPHAS", "LEVELS", "GAMMA"]
+__all__ = ["figure1", "figure2", "figure3", "figure_roi", "wavelet_measurements",
+           "roi_measurements", "butterfly_edits", "fig1_area_fractions", "fig3_distances",
+           "ALPHAS", "LEVELS", "GAMMA", "BUTTERFLY"]
 
 #: the α of the paper's Fig. 1
 ALPHAS = (0, 1, 2, 4, 8, 16)
@@ -377,6 +384,101 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
                                ("ax", "a) max", f4), ("bm", "b) mean", f4), ("bx", "b) max", f4)]), "",
         "mean: average over both meshes' vertices of the distance to the other deformed "
         "surface (symmetrised); max: the larger one-sided Hausdorff distance."])
+    if print_table:
+        print(table)
+    return table
+
+
+# --------------------------------------------------------------------------------------
+# regions of interest: the butterfly effect
+# --------------------------------------------------------------------------------------
+#: the butterfly-effect scenes and their panel titles
+BUTTERFLY = (("butterfly_global", "global eigenbasis, r = 20\n(bi-Laplacian penalties)"),
+             ("butterfly_roi", "ROI Dirichlet eigenbasis, r = 20\n(ROI: within 0.8 of the bump)"),
+             ("butterfly_wavelets", "diffusion wavelets\n(mesh operator, m = 12, α = 4)"))
+
+
+def butterfly_edits():
+    """``[(stem, title, scene, U)]``: the three butterfly scenes solved (their last frame)."""
+    out = []
+    for stem, title in BUTTERFLY:
+        s = _scene(stem)
+        out.append((stem, title, s, run_scene(s, progress=False).frames_U[-1]))
+    return out
+
+
+def _shot_scalar(ps, V, F, values, vmax, camera, points=None, point_radius=0.03):
+    """One panel coloured by ``values`` (0 .. vmax, one colour map for every panel)."""
+    ps.remove_all_structures()
+    sm = ps.register_surface_mesh("mesh", np.asarray(V, dtype=np.float64), np.asarray(F),
+                                  smooth_shade=True, edge_width=0.5, edge_color=(0.2, 0.2, 0.2))
+    sm.add_scalar_quantity("displacement", np.asarray(values, dtype=np.float64), enabled=True,
+                           cmap="viridis", vminmax=(0.0, float(vmax)))
+    if points is not None and len(points):
+        pc = ps.register_point_cloud("handles", np.asarray(points, dtype=np.float64))
+        pc.set_color((0.9, 0.15, 0.15))
+        pc.set_radius(point_radius, relative=False)
+    ps.set_up_dir(UP_DIRS[camera.get("up", "z")])
+    ps.look_at(tuple(float(c) for c in camera["eye"]), tuple(float(c) for c in camera["target"]))
+    img = np.asarray(ps.screenshot_to_buffer(transparent_bg=False))
+    ps.remove_all_structures()
+    return img[..., :3].copy()
+
+
+def figure_roi(out="docs", size=_PANEL):
+    """The butterfly effect: a bump of 0.2 at the north pole of the 642-vertex icosphere with
+    the global eigenbasis (r = 20; the south pole held), the Dirichlet eigenbasis of an ROI
+    around the bump (r = 20), and diffusion wavelets; coloured by the displacement's length
+    (0 .. the bump's 0.2, viridis, the same scale in every panel). Seen from the side."""
+    edits = butterfly_edits()
+    ps = _polyscope(size)
+    vmax = max(float(np.linalg.norm(s.targets(1.0) - s.mesh.V[s.handles()], axis=1).max())
+               for _, _, s, _ in edits)
+    row, trow = [], []
+    for stem, title, s, U in edits:
+        d = np.linalg.norm(U - s.mesh.V, axis=1)
+        H = s.solver_handles()
+        cam = dict(s.camera or {})
+        row.append(_shot_scalar(ps, U, s.mesh.F, d, vmax, cam, U[H]))
+        spread = _spread(s.mesh, U, H)
+        trow.append(f"{title}\nmoves {spread['beyond_90']:.0%} of the bump 90° away")
+    return _tile([row], [trow], ["icosphere, n = 642"], Path(out) / "roi.png",
+                 "The butterfly effect (paper §7): a bump of 0.2 at the north pole; colour = "
+                 "displacement (0 .. 0.2)")
+
+
+def _spread(mesh, U, H, radii=(0.5, 0.8, 1.2, np.pi / 2)):
+    """How far an edit of the unit sphere spreads from its bump at vertex ``H[0]``: the
+    largest displacement beyond each great-circle radius, relative to the bump's, and the
+    area fraction moving by more than 1% of it."""
+    d = np.linalg.norm(U - mesh.V, axis=1)
+    top = mesh.V[H[0]] / np.linalg.norm(mesh.V[H[0]])
+    geo = np.arccos(np.clip(mesh.V @ top / np.linalg.norm(mesh.V, axis=1), -1.0, 1.0))
+    bump = float(d[H[0]])
+    out = {f"beyond_{r:.2f}": float(d[geo > r].max() / bump) for r in radii}
+    out["beyond_90"] = out.pop(f"beyond_{np.pi / 2:.2f}")
+    out["area"] = float(mesh.mass[d > 0.01 * bump].sum() / mesh.mass.sum())
+    return out
+
+
+def roi_measurements(print_table=True) -> str:
+    """How far each butterfly edit spreads (:func:`_spread`), as a markdown table."""
+    rows = []
+    for stem, title, s, U in butterfly_edits():
+        rows.append({"edit": title.replace("\n", " "), "scene": f"`{stem}`",
+                     **_spread(s.mesh, U, s.solver_handles())})
+    pct = "{:.1%}"
+    table = "\n".join([
+        "### Regions of interest: how far a bump of 0.2 at the north pole spreads "
+        "(icosphere n = 642, γ = 0)", "",
+        markdown_table(rows, [("edit", "edit"), ("scene", "scene"),
+                              ("beyond_0.50", "largest move beyond 0.5 rad", pct),
+                              ("beyond_0.80", "beyond 0.8 rad (the ROI's radius)", pct),
+                              ("beyond_1.20", "beyond 1.2 rad", pct),
+                              ("beyond_90", "beyond 90° (southern half)", pct),
+                              ("area", "area moving > 1% of the bump", pct)]), "",
+        "Moves relative to the bump's 0.2; radii are great-circle angles from the bump. The ROI "
+        "is within 0.8 of the bump along edges, so nothing beyond 0.8 rad can move (exactly 0)."])
     if print_table:
         print(table)
     return table
