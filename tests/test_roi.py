@@ -433,26 +433,31 @@ def test_memory_refusals_name_the_size_and_what_to_do():
 
 
 def test_memory_error_exits_with_status_1_not_a_kill(tmp_path):
-    """A fixed cap of 2,500 vertices as hard handles under a 64 MB budget: a clear error
-    from the command line, no traceback; the same cap as the ROI's boundary runs."""
+    """A fixed cap of 2,500 vertices as hard handles under a 64 MB budget: GLE refuses with a
+    clear error on the command line (status 1, no traceback); the editor takes the path that
+    fits (it eliminates the handles); the same cap as the ROI's boundary runs either way."""
     p = tmp_path / "cap.toml"
     base = ('[mesh]\ngenerate = "icosphere"\nsubdivisions = 5\n\n[[handle]]\nname = "cap"\n'
             'select = { where = "z < -0.5" }\n{cap}\n[[handle]]\nname = "top"\n'
-            'select = { where = "z > 0.98" }\ntranslate = [0.0, 0.0, 0.2]\n\n'
-            '[method]\nname = "arap-gle"\niterations = 2\n')
+            'select = { where = "z > 0.98" }\ntranslate = [0.0, 0.0, 0.2]\n\n{method}\n')
+    gle = '[method]\nname = "gle"\nkernel = { type = "exact", penalty = "bilaplacian" }'
+    editor = '[method]\nname = "arap-gle"\niterations = 2'
+    # a zero translation makes the cap a (moving) handle group rather than the ROI's boundary
+    held = "translate = [0.0, 0.0, 0.0]"
     env = {**__import__("os").environ, "ARAP_GLE_MEMORY": "64M", "PYTHONPATH": str(REPO)}
-    # the cap "moves" by an identity scale key of another time: it is a handle group
-    p.write_text(base.replace("{cap}", "[[handle.key]]\nt = 0.5\ntranslate = [0.0, 0.0, 1e-9]\n"
-                                       "[[handle.key]]\nt = 1.0\ntranslate = [0.0, 0.0, 0.0]\n"))
-    r = subprocess.run([sys.executable, "-m", "arap_gle", "run", str(p), "--out", str(tmp_path / "o1"),
-                        "--quiet"], capture_output=True, text=True, env=env, timeout=600)
+
+    def run(cap, method, out):
+        p.write_text(base.replace("{cap}", cap).replace("{method}", method))
+        return subprocess.run([sys.executable, "-m", "arap_gle", "run", str(p), "--out",
+                               str(tmp_path / out), "--quiet"], capture_output=True, text=True,
+                              env=env, timeout=600)
+    r = run(held, gle, "o1")
     assert r.returncode == 1, r.stderr
     assert "arap-gle: error:" in r.stderr and "memory budget of 64.0 MiB" in r.stderr
     assert "region of interest" in r.stderr and "Traceback" not in r.stderr
-    p.write_text(base.replace("{cap}", ""))
-    r = subprocess.run([sys.executable, "-m", "arap_gle", "run", str(p), "--out", str(tmp_path / "o2"),
-                        "--quiet"], capture_output=True, text=True, env=env, timeout=600)
-    assert r.returncode == 0, r.stderr
+    assert run(held, editor, "o2").returncode == 0          # elimination: fits
+    assert run("", gle, "o3").returncode == 0               # the cap as the ROI's boundary
+    assert run("", editor, "o4").returncode == 0
 
 
 def test_forward_solves_store_only_the_paths():

@@ -10,8 +10,9 @@ needs per iteration only
   its faces, which lie in ``R ∪ B``;
 - the Dirichlet global step ``A_RR u_R = b_R − A_{R,fixed} V_fixed``.
 
-A rotation outside ``R ∪ B`` sees only vertices at rest, so its energy term is a constant,
-computed once per ROI (in chunks of faces, so that the 655k-vertex icosphere fits); with it
+A rotation outside ``R ∪ B`` sees only vertices at rest, so its energy term is a constant:
+the rest energy of every rotation is computed once per mesh (:func:`rest_rotation_energies`,
+in chunks of faces, so that the 655k-vertex icosphere fits) and summed outside ``R ∪ B``; with it
 :meth:`RoiArapEnergy.value` is the whole mesh's ARAP energy (:class:`ArapEnergy`), not only
 the ROI's part. Everything per iteration is of the size of ``R ∪ B`` and the ring of
 vertices their faces touch ("the sub-mesh"); the iterate is the ROI's positions (|R| × 3).
@@ -27,7 +28,7 @@ from solvers.rotations import closest_rotations
 from ..cache import memo
 from .arap_energy import ENERGIES, energy_terms
 
-__all__ = ["RoiArapEnergy", "roi_arap_energy"]
+__all__ = ["RoiArapEnergy", "roi_arap_energy", "rest_rotation_energies"]
 
 #: faces per chunk of the once-per-ROI constant (bounds its temporary memory)
 CHUNK_FACES = 200_000
@@ -64,10 +65,9 @@ class RoiArapEnergy:
         inRB[B] = True
         fmask = inRB[mesh.F].any(axis=1)
         faces = np.flatnonzero(fmask)
-        verts = np.unique(mesh.F[faces])
-        isB = np.zeros(n, bool)
-        isB[B] = True
-        outer = verts[~inRB[verts]]
+        used = np.zeros(n, bool)
+        used[mesh.F[faces]] = True
+        outer = np.flatnonzero(used & ~inRB)
         #: sub-mesh vertex ids in mesh ids: R (the ROI's local order), B, the outer ring
         self.order = np.concatenate([R, B, outer])
         pos = np.full(n, -1, np.int64)
@@ -97,17 +97,19 @@ class RoiArapEnergy:
         self.CSM = sp.csr_matrix((vals, (rows, cols)), shape=(3 * nRB, nS))
         self.CSMt = self.CSM.T.tocsr()
         self._CSMt_R = self.CSMt[:self.nR]  # the rows b needs: the ROI's
-        # Σ w ‖u_j − u_k‖² over the terms of R ∪ B, as a quadratic form on the sub-mesh
-        Q = sp.coo_matrix((np.concatenate([w, w, -w, -w]),
-                           (np.concatenate([j, k, j, k]), np.concatenate([j, k, k, j]))),
-                          shape=(nS, nS)).tocsr()
-        self.Q = Q
-        self._const = float(np.sum(w * np.einsum("ij,ij->i", e, e)))
-        #: the energy of every rotation outside R ∪ B (all its vertices at rest): a constant
-        self.outside = _rest_energy_outside(mesh, energy, inRB)
-        self._U = np.array(V[self.order], dtype=np.float64)  # sub-mesh positions, fixed at rest
+        # Σ w ‖u_j − u_k‖² over the terms of R ∪ B: every other term sees only vertices at rest,
+        # so this is c·(xᵀ A_RR x + 2 xᵀ A_{R,fixed} V_fixed) plus a constant, fixed by its value
+        # at rest (Σ w ‖e‖² over these terms)
+        self._A = roi.domain.A
         #: A_{R,fixed} V_fixed: the fixed vertices' part of the Dirichlet problem
         self.fixed_rhs = roi.domain.fixed_values
+        rest_terms = float(np.sum(w * np.einsum("ij,ij->i", e, e)))
+        VR = V[R]
+        self._quad0 = rest_terms - self._quad(VR)
+        #: the energy of every rotation outside R ∪ B (all its vertices at rest): a constant
+        self.outside = float(rest_rotation_energies(mesh, energy)[~inRB].sum())
+        self._const = rest_terms + self._quad0 + self.outside
+        self._U = np.array(V[self.order], dtype=np.float64)  # sub-mesh positions, fixed at rest
 
     # ------------------------------------------------------------------ steps
     def positions(self, x) -> np.ndarray:
@@ -136,14 +138,16 @@ class RoiArapEnergy:
         b -= self.fixed_rhs
         return b
 
+    def _quad(self, x) -> float:
+        """``c (tr(xᵀ A_RR x) + 2 tr(xᵀ A_{R,fixed} V_fixed))``."""
+        return self.c * float(np.sum(x * (self._A @ x)) + 2.0 * np.sum(x * self.fixed_rhs))
+
     def value(self, x, R, S=None) -> float:
         """The whole mesh's ``E(U, R)`` (class docstring)."""
-        U = self.positions(x)
         if S is None:
-            S = (self.CSM @ U).reshape(3, self.nRB, 3)
-        quad = float(np.sum(U * (self.Q @ U)))
+            S = self.covariances(x)
         cross = float(np.einsum("rba,arb->", R, S))
-        return quad + self._const - 2.0 * cross + self.outside
+        return self._quad(x) + self._const - 2.0 * cross
 
     def __call__(self, x) -> float:
         """The rotation-free energy ``min_R E(U, R)``."""
@@ -155,16 +159,21 @@ class RoiArapEnergy:
         return self.roi.expand(x)
 
 
-def _rest_energy_outside(mesh, energy, inside) -> float:
-    """``Σ_{r not inside} min_R Σ_{terms of r} w ‖e − R e‖²`` at the rest pose.
+def rest_rotation_energies(mesh, energy: str = "spokes_and_rims") -> np.ndarray:
+    """(n,) ``min_R Σ_{terms of r} w ‖e − R e‖²`` of every rotation ``r`` at the rest pose,
+    made once per (mesh, energy) and kept on the mesh (like its operators).
 
     A rotation whose terms all have ``w ≥ 0`` has a symmetric positive semi-definite
     covariance ``Σ w e eᵀ``: its nearest rotation is the identity and its term is 0. Only
     rotations with a negative cotangent weight (an obtuse angle) can contribute, so only they
-    are fitted; the faces are scanned in chunks for them (O(n) once per ROI, bounded memory).
-    """
+    are fitted; the faces are scanned in chunks for them (bounded memory at any size)."""
+    return memo(mesh, ("rest_rotation_energies", energy), lambda: _rest_energies(mesh, energy))
+
+
+def _rest_energies(mesh, energy):
     n = mesh.n
     V = mesh.V
+    out = np.zeros(n)
     cand = np.zeros(n, bool)
     if energy == "spokes":
         L = sp.coo_matrix(mesh.L)
@@ -176,10 +185,9 @@ def _rest_energy_outside(mesh, energy, inside) -> float:
             f = F[c0:c0 + CHUNK_FACES]
             bad = (igl.cotmatrix_entries(V, f) < 0).any(axis=1)
             cand[f[bad].ravel()] = True
-    cand &= ~inside
     rot = np.flatnonzero(cand)
     if rot.size == 0:
-        return 0.0
+        return out
     pos = np.full(n, -1, np.int64)
     pos[rot] = np.arange(rot.size)
     if energy == "spokes":
@@ -201,7 +209,8 @@ def _rest_energy_outside(mesh, energy, inside) -> float:
             Sr[:, a, b] = np.bincount(p, weights=w * e[:, a] * e[:, b], minlength=m)
     Rm = closest_rotations(np.ascontiguousarray(Sr.transpose(0, 2, 1)))  # nearest to S_rᵀ
     cross = np.einsum("rba,rab->r", Rm, Sr)
-    return float(np.sum(2.0 * sq - 2.0 * cross))
+    out[rot] = 2.0 * sq - 2.0 * cross
+    return out
 
 
 def roi_arap_energy(roi, energy: str = "spokes_and_rims") -> RoiArapEnergy:
