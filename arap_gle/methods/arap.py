@@ -112,24 +112,8 @@ def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, t
     if roi is not None:
         return _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate)
     mesh.require_pinned(H, "ARAP with hard constraints")
-    accelerate = check_accelerate(accelerate)
-    E = arap_energy(mesh, energy)
-    free, fac, A_fH = free_factor(mesh, H)
-    fixed_rhs = A_fH @ C
-    U0 = initial_guess(mesh, H, C, init)
-
-    def global_(aux):
-        R, _ = aux
-        U = np.empty_like(U0)
-        U[H] = C
-        if free.size:
-            U[free] = fac(E.rhs(R)[free] - fixed_rhs)
-        return U
-
-    loop = LocalGlobal(U0, E.local, global_, lambda U, aux: E.value(U, aux[0], aux[1]), tol=tol,
-                       accelerate=accelerate, scale=mesh.bbox_diagonal)
-    info = (lambda out: {"accepted_accelerated_steps": out.accepted}) if accelerate else None
-    return LoopRun(loop, H, C, iterations, info=info)
+    return _hard_run(mesh, arap_energy(mesh, energy), H, C, initial_guess(mesh, H, C, init),
+                     iterations, tol, accelerate, mesh.bbox_diagonal)
 
 
 def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) -> LoopRun:
@@ -137,22 +121,28 @@ def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) ->
     h = roi.to_local(H)
     dom = roi.domain
     dom.require_pinned(h, "ARAP with hard constraints")
-    accelerate = check_accelerate(accelerate)
     E = roi_arap_energy(roi, energy)
-    free, fac, A_fH = free_factor(dom, h)
-    fixed_rhs = A_fH @ C
     x0 = check_init(mesh, init)[roi.vertices]
     x0[h] = C
+    return _hard_run(dom, E, h, C, x0, iterations, tol, accelerate, mesh.bbox_diagonal, E.expand)
+
+
+def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None) -> LoopRun:
+    """Local/global iterations with rows ``H`` of the iterate held at ``C`` and the others
+    from ``A_ff x_f = rhs_f(R) − A_fH C`` on ``dom`` (a mesh, or an ROI's domain)."""
+    accelerate = check_accelerate(accelerate)
+    free, fac, A_fH = free_factor(dom, H)
+    fixed_rhs = A_fH @ C
 
     def global_(aux):
         R, _ = aux
         x = np.empty_like(x0)
-        x[h] = C
+        x[H] = C
         if free.size:
             x[free] = fac(E.rhs(R)[free] - fixed_rhs)
         return x
 
     loop = LocalGlobal(x0, E.local, global_, lambda x, aux: E.value(x, aux[0], aux[1]), tol=tol,
-                       accelerate=accelerate, scale=mesh.bbox_diagonal)
+                       accelerate=accelerate, scale=scale)
     info = (lambda out: {"accepted_accelerated_steps": out.accepted}) if accelerate else None
-    return LoopRun(loop, h, C, iterations, info=info, expand=E.expand)
+    return LoopRun(loop, H, C, iterations, info=info, expand=expand)

@@ -29,7 +29,7 @@ from solvers.rotations import closest_rotations
 
 from ..cache import memo
 
-__all__ = ["ArapEnergy", "arap_energy", "energy_terms", "ENERGIES"]
+__all__ = ["ArapEnergy", "arap_energy", "energy_terms", "covariance_scatter", "ENERGIES"]
 
 ENERGIES = ("spokes", "spokes_and_rims")
 
@@ -61,6 +61,17 @@ def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
     return r, j, k, w, 3.0
 
 
+def covariance_scatter(r, j, k, w, e, n_rot, n_vert) -> sp.csr_matrix:
+    """The covariance scatter matrix (``3·n_rot × n_vert``, rows ``(a, r)``) of the terms
+    ``(r, j, k, w)`` with rest edges ``e = v_j − v_k``: ``(CSM U)[(a, r), b] = Σ w e_a e'_b``."""
+    rows = (np.arange(3)[:, None] * n_rot + r[None, :]).ravel()
+    rows = np.concatenate([rows, rows])
+    cols = np.concatenate([np.tile(j, 3), np.tile(k, 3)])
+    vals = (w[None, :] * e.T).ravel()
+    vals = np.concatenate([vals, -vals])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(3 * n_rot, n_vert))
+
+
 class ArapEnergy:
     """Precomputed ARAP energy of one mesh (see module docstring).
 
@@ -76,13 +87,7 @@ class ArapEnergy:
         self.mesh, self.energy = mesh, energy
         V, n = mesh.V, mesh.n
         r, j, k, w, self.c = energy_terms(mesh, energy)
-        e = V[j] - V[k]
-        rows = (np.arange(3)[:, None] * n + r[None, :]).ravel()
-        rows = np.concatenate([rows, rows])
-        cols = np.concatenate([np.tile(j, 3), np.tile(k, 3)])
-        vals = (w[None, :] * e.T).ravel()
-        vals = np.concatenate([vals, -vals])
-        self.CSM = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, n))
+        self.CSM = covariance_scatter(r, j, k, w, V[j] - V[k], n, n)
         self.CSMt = self.CSM.T.tocsr()
         self.A = mesh.A
         self._const = self.c * float(np.sum(V * (self.A @ V)))

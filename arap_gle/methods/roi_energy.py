@@ -26,7 +26,7 @@ import scipy.sparse as sp
 from solvers.rotations import closest_rotations
 
 from ..cache import memo
-from .arap_energy import ENERGIES, energy_terms
+from .arap_energy import ENERGIES, covariance_scatter, energy_terms
 
 __all__ = ["RoiArapEnergy", "roi_arap_energy", "rest_rotation_energies"]
 
@@ -88,13 +88,7 @@ class RoiArapEnergy:
             r, j, k, w = r[keep], j[keep], k[keep], w[keep]
         r, j, k = pos[r], pos[j], pos[k]
         e = V[self.order[j]] - V[self.order[k]]
-        nRB, nS = self.nRB, self.nS
-        rows = (np.arange(3)[:, None] * nRB + r[None, :]).ravel()
-        rows = np.concatenate([rows, rows])
-        cols = np.concatenate([np.tile(j, 3), np.tile(k, 3)])
-        vals = (w[None, :] * e.T).ravel()
-        vals = np.concatenate([vals, -vals])
-        self.CSM = sp.csr_matrix((vals, (rows, cols)), shape=(3 * nRB, nS))
+        self.CSM = covariance_scatter(r, j, k, w, e, self.nRB, self.nS)
         self.CSMt = self.CSM.T.tocsr()
         self._CSMt_R = self.CSMt[:self.nR]  # the rows b needs: the ROI's
         # Σ w ‖u_j − u_k‖² over the terms of R ∪ B: every other term sees only vertices at rest,

@@ -130,10 +130,15 @@ def _shot(ps, V, F, color, camera, points=None, point_radius=0.012, edges=True):
     ps.register_surface_mesh("mesh", np.asarray(V, dtype=np.float64), np.asarray(F), color=color,
                              smooth_shade=True, edge_width=0.5 if edges else 0.0,
                              edge_color=(0.30, 0.18, 0.16) if color == _RED else (0.15, 0.30, 0.15))
+    return _points_and_screenshot(ps, points, _HANDLE, point_radius, camera)
+
+
+def _points_and_screenshot(ps, points, color, radius, camera):
+    """Add the handle points, look through ``camera``, take the panel's image."""
     if points is not None and len(points):
         pc = ps.register_point_cloud("handles", np.asarray(points, dtype=np.float64))
-        pc.set_color(_HANDLE)
-        pc.set_radius(point_radius, relative=False)
+        pc.set_color(color)
+        pc.set_radius(radius, relative=False)
     ps.set_up_dir(UP_DIRS[camera.get("up", "z")])
     ps.look_at(tuple(float(c) for c in camera["eye"]), tuple(float(c) for c in camera["target"]))
     img = np.asarray(ps.screenshot_to_buffer(transparent_bg=False))
@@ -414,15 +419,7 @@ def _shot_scalar(ps, V, F, values, vmax, camera, points=None, point_radius=0.03)
                                   smooth_shade=True, edge_width=0.5, edge_color=(0.2, 0.2, 0.2))
     sm.add_scalar_quantity("displacement", np.asarray(values, dtype=np.float64), enabled=True,
                            cmap="viridis", vminmax=(0.0, float(vmax)))
-    if points is not None and len(points):
-        pc = ps.register_point_cloud("handles", np.asarray(points, dtype=np.float64))
-        pc.set_color((0.9, 0.15, 0.15))
-        pc.set_radius(point_radius, relative=False)
-    ps.set_up_dir(UP_DIRS[camera.get("up", "z")])
-    ps.look_at(tuple(float(c) for c in camera["eye"]), tuple(float(c) for c in camera["target"]))
-    img = np.asarray(ps.screenshot_to_buffer(transparent_bg=False))
-    ps.remove_all_structures()
-    return img[..., :3].copy()
+    return _points_and_screenshot(ps, points, (0.9, 0.15, 0.15), point_radius, camera)
 
 
 def figure_roi(out="docs", size=_PANEL):
