@@ -7,6 +7,8 @@
 - :mod:`~arap_gle.kernels.exact`: the untruncated gradient and bi-Laplacian kernels;
 - :mod:`~arap_gle.kernels.diffusion` / :mod:`~arap_gle.kernels.wavelets`: diffusion
   operators and diffusion wavelets (paper §6);
+- :mod:`~arap_gle.kernels.roi`: any of them on a region of interest (``roi=``), served on
+  the mesh's ids;
 - :mod:`~arap_gle.kernels.spec`: kernels from a scene's ``[method.kernel]`` table.
 """
 from .basis import BasisKernel

@@ -27,7 +27,8 @@ ask the kernel instead of testing its class:
   ``apply_factor(y)``; :class:`~arap_gle.gle.GLEProblem` solves in coefficient space with
   them when ``K[H, H]`` is too ill-conditioned to factor;
 - ``roi``: the :class:`~arap_gle.mesh.roi.ROI` the kernel is supported on (``None``: the
-  whole mesh); outside it every column is zero.
+  whole mesh); outside it every column is zero, and ``local`` is the same kernel on the
+  ROI's local ids (:mod:`arap_gle.kernels.roi`), which GLE and the editor work with.
 """
 from __future__ import annotations
 
