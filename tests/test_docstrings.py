@@ -40,7 +40,8 @@ PUBLIC = sorted({
     "arap_gle.kernels.spectral", "arap_gle.kernels.exact", "arap_gle.kernels.basis",
     "arap_gle.kernels.wavelets", "arap_gle.kernels.eigenbasis",
     "arap_gle.scene.loader", "arap_gle.scene.runner", "arap_gle.scene.where",
-    "arap_gle.validate", "arap_gle.tables",
+    "arap_gle.validate", "arap_gle.tables", "arap_gle.mesh.roi", "arap_gle.memory",
+    "arap_gle.viewer.session",
 })
 
 

@@ -90,7 +90,8 @@ def test_every_method_has_a_case():
 
     missing = set(METHODS) - {method(c) for c in CASES}
     assert not missing, f"methods with no regression case: {sorted(missing)}"
-    kernels = {CASES[c]["method"]["kernel"]["type"] for c in CASES if method(c) == "arap-gle"}
+    kernels = {CASES[c]["method"]["kernel"]["type"] for c in CASES
+               if "method" in CASES[c] and method(c) == "arap-gle"}
     assert kernels == {"exact", "spectral", "wavelets"}
     assert any(CASES[c].get("method", {}).get("accelerate") == "anderson" for c in CASES)
 
@@ -152,12 +153,14 @@ def test_editor_with_exact_gradient_kernel_case_is_the_arap_case():
 
 def test_gle_exact_case_is_soft_naive_laplacian_editing():
     """NOTES.md §2: GLE with the exact bi-Laplacian kernel is naive Laplacian editing, here
-    with soft constraints (γ = 1e-3)."""
+    with soft constraints (γ = 1e-3) on the moving pole; the fixed pole is the ROI's
+    boundary (scenes: unmoving groups fix their vertices through the ROI)."""
     import arap_gle as ag
 
     s = _scene("paper_fig1")
+    assert s.roi is not None and s.roi.fixed.size == 1
     gamma = CASES["paper_fig1:gle-exact"]["method"]["gamma"]
-    U = ag.naive_laplacian(s.mesh, s.handles(), s.targets(1.0), gamma=gamma)
+    U = ag.naive_laplacian(s.mesh, s.solver_handles(), s.solver_targets(1.0), gamma=gamma, roi=s.roi)
     stored = load_expected("paper_fig1:gle-exact")
     assert np.abs(U - stored["positions"]).max() <= 1e-9 * s.mesh.bbox_diagonal  # 5.4e-14 measured
     assert stored["residual"] > 1e-4 * s.mesh.bbox_diagonal  # soft: the handles are not met

@@ -72,6 +72,11 @@ CASES = {
     # changes before the stop stay at least 1.1x above tol, the ones at the stop 0.4x, 0.7x)
     "bar_bend:anderson": {"frames": 3, "method": {
         "name": "arap", "iterations": 300, "tol": 1e-8, "accelerate": "anderson"}},
+    "butterfly_global": {},
+    "butterfly_roi": {},
+    "butterfly_wavelets": {},
+    "armadillo_arm": {},
+    "icosphere_164k_roi": {},  # ~7 s: the 164k mesh is generated, the edit is on 5k vertices
 }
 
 #: Positions and the handle residual must agree to this fraction of the bounding-box

@@ -17,6 +17,7 @@ BENCHMARKS = {
     "wavelets": ("wavelets", "bench_wavelets"),
     "wavelets-sparse": ("wavelets", "bench_wavelets_sparse"),
     "viewer": ("viewer", "bench_viewer"),
+    "roi": ("roi", "bench_roi"),
 }
 
 

@@ -30,9 +30,49 @@ from solvers.rotations import closest_rotations
 from ..cache import memo
 from ..mesh.mesh import frexp_exponent
 
-__all__ = ["ArapEnergy", "arap_energy", "ENERGIES"]
+__all__ = ["ArapEnergy", "arap_energy", "energy_terms", "covariance_scatter", "ENERGIES"]
 
 ENERGIES = ("spokes", "spokes_and_rims")
+
+
+def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
+    """The terms of the energy (module docstring): ``(r, j, k, w, c)`` with one entry per
+    term ``w ‖(u_j − u_k) − R_r (v_j − v_k)‖²`` and the edge multiplicity ``c``.
+
+    ``faces`` (spokes and rims only): the terms of these faces alone (an index array or a
+    slice), so that callers can go through a large mesh in chunks."""
+    if energy not in ENERGIES:
+        raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
+    if energy == "spokes":
+        if faces is not None:
+            raise ValueError("the spokes energy's terms come from L, not from faces")
+        L = sp.coo_matrix(mesh.L)
+        off = L.row != L.col
+        return L.row[off], L.row[off], L.col[off], L.data[off], 2.0
+    F = mesh.F if faces is None else mesh.F[faces]
+    m = F.shape[0]
+    # columns: edges (1,2), (2,0), (0,1); cotangents are scale free: computed from V
+    # scaled by a power of two (exact), which libigl's squares cannot overflow
+    C = igl.cotmatrix_entries(np.ldexp(mesh.V, -frexp_exponent(mesh.V)), F)
+    ej = F[:, [1, 2, 0]]
+    ek = F[:, [2, 0, 1]]
+    # every (edge, corner) pair of every face: shape (m, 3 edges, 3 corners)
+    r = np.broadcast_to(F[:, None, :], (m, 3, 3)).ravel()
+    j = np.broadcast_to(ej[:, :, None], (m, 3, 3)).ravel()
+    k = np.broadcast_to(ek[:, :, None], (m, 3, 3)).ravel()
+    w = np.broadcast_to(C[:, :, None], (m, 3, 3)).ravel()
+    return r, j, k, w, 3.0
+
+
+def covariance_scatter(r, j, k, w, e, n_rot, n_vert) -> sp.csr_matrix:
+    """The covariance scatter matrix (``3·n_rot × n_vert``, rows ``(a, r)``) of the terms
+    ``(r, j, k, w)`` with rest edges ``e = v_j − v_k``: ``(CSM U)[(a, r), b] = Σ w e_a e'_b``."""
+    rows = (np.arange(3)[:, None] * n_rot + r[None, :]).ravel()
+    rows = np.concatenate([rows, rows])
+    cols = np.concatenate([np.tile(j, 3), np.tile(k, 3)])
+    vals = (w[None, :] * e.T).ravel()
+    vals = np.concatenate([vals, -vals])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(3 * n_rot, n_vert))
 
 
 class ArapEnergy:
@@ -59,31 +99,9 @@ class ArapEnergy:
         if energy not in ENERGIES:
             raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
         self.mesh, self.energy = mesh, energy
-        V, F, n = mesh.V, mesh.F, mesh.n
-        if energy == "spokes":
-            L = sp.coo_matrix(mesh.L)
-            off = L.row != L.col
-            r, j, k, w = L.row[off], L.row[off], L.col[off], L.data[off]
-            self.c = 2.0
-        else:
-            # columns: edges (1,2), (2,0), (0,1); cotangents are scale free: computed from V
-            # scaled by a power of two (exact), which libigl's squares cannot overflow
-            C = igl.cotmatrix_entries(np.ldexp(V, -frexp_exponent(V)), F)
-            ej = F[:, [1, 2, 0]]
-            ek = F[:, [2, 0, 1]]
-            # every (edge, corner) pair of every face: shape (m, 3 edges, 3 corners)
-            r = np.broadcast_to(F[:, None, :], (mesh.m, 3, 3)).ravel()
-            j = np.broadcast_to(ej[:, :, None], (mesh.m, 3, 3)).ravel()
-            k = np.broadcast_to(ek[:, :, None], (mesh.m, 3, 3)).ravel()
-            w = np.broadcast_to(C[:, :, None], (mesh.m, 3, 3)).ravel()
-            self.c = 3.0
-        e = V[j] - V[k]
-        rows = (np.arange(3)[:, None] * n + r[None, :]).ravel()
-        rows = np.concatenate([rows, rows])
-        cols = np.concatenate([np.tile(j, 3), np.tile(k, 3)])
-        vals = (w[None, :] * e.T).ravel()
-        vals = np.concatenate([vals, -vals])
-        self.CSM = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, n))
+        V, n = mesh.V, mesh.n
+        r, j, k, w, self.c = energy_terms(mesh, energy)
+        self.CSM = covariance_scatter(r, j, k, w, V[j] - V[k], n, n)
         self.CSMt = self.CSM.T.tocsr()
         self.A = mesh.A
         self._const = self.c * float(np.sum(V * (self.A @ V)))

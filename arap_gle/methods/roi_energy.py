@@ -1,0 +1,213 @@
+"""The ARAP energy of an edit confined to a region of interest, at the cost of the ROI.
+
+With ``R`` the ROI, ``B`` its boundary (the fixed vertices adjacent to it) and every
+vertex outside ``R`` at rest, classic ARAP with the fixed vertices as hard constraints
+needs per iteration only
+
+- the rotations of ``R ∪ B`` with their complete covariances: every term of every face
+  around them (for the spokes energy, every edge at them, with the mesh's own ``L``);
+- ``b(R)`` for the rows of ``R``: a vertex of ``R`` only meets rotations of the corners of
+  its faces, which lie in ``R ∪ B``;
+- the Dirichlet global step ``A_RR u_R = b_R − A_{R,fixed} V_fixed``.
+
+A rotation outside ``R ∪ B`` sees only vertices at rest, so its energy term is a constant:
+the rest energy of every rotation is computed once per mesh (:func:`rest_rotation_energies`,
+in chunks of faces, so that the 655k-vertex icosphere fits) and summed outside ``R ∪ B``; with it
+:meth:`RoiArapEnergy.value` is the whole mesh's ARAP energy (:class:`ArapEnergy`), not only
+the ROI's part. Everything per iteration is of the size of ``R ∪ B`` and the ring of
+vertices their faces touch ("the sub-mesh"); the iterate is the ROI's positions (|R| × 3).
+"""
+from __future__ import annotations
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+
+from solvers.rotations import closest_rotations
+
+from ..cache import memo
+from .arap_energy import ENERGIES, covariance_scatter, energy_terms
+
+__all__ = ["RoiArapEnergy", "roi_arap_energy", "rest_rotation_energies"]
+
+#: faces per chunk of the once-per-ROI constant (bounds its temporary memory)
+CHUNK_FACES = 200_000
+
+
+class RoiArapEnergy:
+    """The ARAP energy of an edit on an ROI (module docstring), with the interface of
+    :class:`~arap_gle.methods.arap_energy.ArapEnergy` on the ROI's positions ``x`` (|R| × 3,
+    local ids):
+
+    - ``local(x)`` → ``(R, S)``: rotations and covariances of ``R ∪ B``;
+    - ``rhs(R)`` → (|R|, 3) the right-hand side of the Dirichlet global step,
+      ``b_R − A_{R,fixed} V_fixed``: ``E(·, R)`` over the ROI is minimised by
+      ``A_RR x = rhs(R)``;
+    - ``value(x, R, S)`` → the whole mesh's energy ``E(U, R)`` with ``U`` = ``x`` on the ROI
+      and the rest pose elsewhere (the rotations outside ``R ∪ B`` fitted at rest);
+    - ``c``: the edge multiplicity (2 spokes, 3 spokes and rims), as for the whole mesh.
+
+    Parameters
+    ----------
+    roi : ROI
+    energy : {"spokes", "spokes_and_rims"}
+    """
+
+    def __init__(self, roi, energy: str = "spokes_and_rims"):
+        if energy not in ENERGIES:
+            raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
+        mesh = roi.mesh
+        self.roi, self.mesh, self.energy = roi, mesh, energy
+        R, B = roi.vertices, roi.boundary
+        n = mesh.n
+        inRB = np.zeros(n, bool)
+        inRB[R] = True
+        inRB[B] = True
+        fmask = inRB[mesh.F].any(axis=1)
+        faces = np.flatnonzero(fmask)
+        used = np.zeros(n, bool)
+        used[mesh.F[faces]] = True
+        outer = np.flatnonzero(used & ~inRB)
+        #: sub-mesh vertex ids in mesh ids: R (the ROI's local order), B, the outer ring
+        self.order = np.concatenate([R, B, outer])
+        pos = np.full(n, -1, np.int64)
+        pos[self.order] = np.arange(self.order.size)
+        self.nR, self.nRB, self.nS = R.size, R.size + B.size, self.order.size
+        V = mesh.V
+        if energy == "spokes":
+            # the edges at every vertex of R ∪ B, with the mesh's own weights
+            RB = np.concatenate([R, B])
+            C = sp.coo_matrix(mesh.L[:, RB])  # L symmetric: column r = row r
+            off = C.row != RB[C.col]
+            r, k, w = RB[C.col[off]], C.row[off], C.data[off]
+            j = r
+            self.c = 2.0
+        else:
+            r, j, k, w, self.c = energy_terms(mesh, energy, faces=faces)
+            keep = inRB[r]
+            r, j, k, w = r[keep], j[keep], k[keep], w[keep]
+        r, j, k = pos[r], pos[j], pos[k]
+        e = V[self.order[j]] - V[self.order[k]]
+        self.CSM = covariance_scatter(r, j, k, w, e, self.nRB, self.nS)
+        self.CSMt = self.CSM.T.tocsr()
+        self._CSMt_R = self.CSMt[:self.nR]  # the rows b needs: the ROI's
+        # Σ w ‖u_j − u_k‖² over the terms of R ∪ B: every other term sees only vertices at rest,
+        # so this is c·(xᵀ A_RR x + 2 xᵀ A_{R,fixed} V_fixed) plus a constant, fixed by its value
+        # at rest (Σ w ‖e‖² over these terms)
+        self._A = roi.domain.A
+        #: A_{R,fixed} V_fixed: the fixed vertices' part of the Dirichlet problem
+        self.fixed_rhs = roi.domain.fixed_values
+        rest_terms = float(np.sum(w * np.einsum("ij,ij->i", e, e)))
+        VR = V[R]
+        self._quad0 = rest_terms - self._quad(VR)
+        #: the energy of every rotation outside R ∪ B (all its vertices at rest): a constant
+        self.outside = float(rest_rotation_energies(mesh, energy)[~inRB].sum())
+        self._const = rest_terms + self._quad0 + self.outside
+        self._U = np.array(V[self.order], dtype=np.float64)  # sub-mesh positions, fixed at rest
+
+    # ------------------------------------------------------------------ steps
+    def positions(self, x) -> np.ndarray:
+        """(nS, 3) sub-mesh positions: ``x`` on the ROI, the rest pose on the others."""
+        U = self._U.copy()
+        U[:self.nR] = x
+        return U
+
+    def covariances(self, x) -> np.ndarray:
+        """(3, |R ∪ B|, 3) ``S[a, r, b]`` of every rotation of ``R ∪ B``."""
+        return (self.CSM @ self.positions(x)).reshape(3, self.nRB, 3)
+
+    def fit_rotations(self, S) -> np.ndarray:
+        return closest_rotations(S.transpose(1, 2, 0))
+
+    def local(self, x):
+        """``(R, S)``: the optimal rotations of ``R ∪ B`` for ROI positions ``x``."""
+        S = self.covariances(x)
+        return self.fit_rotations(S), S
+
+    def rhs(self, R) -> np.ndarray:
+        """(|R|, 3) ``b_R(R) − A_{R,fixed} V_fixed`` (class docstring)."""
+        Rt = np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(3 * self.nRB, 3)
+        b = self._CSMt_R @ Rt
+        b /= self.c
+        b -= self.fixed_rhs
+        return b
+
+    def _quad(self, x) -> float:
+        """``c (tr(xᵀ A_RR x) + 2 tr(xᵀ A_{R,fixed} V_fixed))``."""
+        return self.c * float(np.sum(x * (self._A @ x)) + 2.0 * np.sum(x * self.fixed_rhs))
+
+    def value(self, x, R, S=None) -> float:
+        """The whole mesh's ``E(U, R)`` (class docstring)."""
+        if S is None:
+            S = self.covariances(x)
+        cross = float(np.einsum("rba,arb->", R, S))
+        return self._quad(x) + self._const - 2.0 * cross
+
+    def __call__(self, x) -> float:
+        """The rotation-free energy ``min_R E(U, R)``."""
+        R, S = self.local(x)
+        return self.value(x, R, S)
+
+    def expand(self, x) -> np.ndarray:
+        """(n, 3) the whole mesh's positions: ``x`` on the ROI, the rest pose elsewhere."""
+        return self.roi.expand(x)
+
+
+def rest_rotation_energies(mesh, energy: str = "spokes_and_rims") -> np.ndarray:
+    """(n,) ``min_R Σ_{terms of r} w ‖e − R e‖²`` of every rotation ``r`` at the rest pose,
+    made once per (mesh, energy) and kept on the mesh (like its operators).
+
+    A rotation whose terms all have ``w ≥ 0`` has a symmetric positive semi-definite
+    covariance ``Σ w e eᵀ``: its nearest rotation is the identity and its term is 0. Only
+    rotations with a negative cotangent weight (an obtuse angle) can contribute, so only they
+    are fitted; the faces are scanned in chunks for them (bounded memory at any size)."""
+    return memo(mesh, ("rest_rotation_energies", energy), lambda: _rest_energies(mesh, energy))
+
+
+def _rest_energies(mesh, energy):
+    n = mesh.n
+    V = mesh.V
+    out = np.zeros(n)
+    cand = np.zeros(n, bool)
+    if energy == "spokes":
+        L = sp.coo_matrix(mesh.L)
+        neg = (L.data < 0) & (L.row != L.col)
+        cand[L.row[neg]] = True
+    else:
+        F = mesh.F
+        for c0 in range(0, mesh.m, CHUNK_FACES):
+            f = F[c0:c0 + CHUNK_FACES]
+            bad = (igl.cotmatrix_entries(V, f) < 0).any(axis=1)
+            cand[f[bad].ravel()] = True
+    rot = np.flatnonzero(cand)
+    if rot.size == 0:
+        return out
+    pos = np.full(n, -1, np.int64)
+    pos[rot] = np.arange(rot.size)
+    if energy == "spokes":
+        C = sp.coo_matrix(mesh.L[:, rot])  # L symmetric: column r holds the terms of rotation r
+        off = C.row != rot[C.col]
+        r, j, k, w = rot[C.col[off]], rot[C.col[off]], C.row[off], C.data[off]
+    else:
+        faces = np.flatnonzero(cand[mesh.F].any(axis=1))
+        r, j, k, w, _ = energy_terms(mesh, energy, faces=faces)
+        keep = cand[r]
+        r, j, k, w = r[keep], j[keep], k[keep], w[keep]
+    e = V[j] - V[k]
+    p = pos[r]
+    m = rot.size
+    sq = np.bincount(p, weights=w * np.einsum("ij,ij->i", e, e), minlength=m)
+    Sr = np.empty((m, 3, 3))                                  # [r, a, b] = Σ w e_a e_b
+    for a in range(3):
+        for b in range(3):
+            Sr[:, a, b] = np.bincount(p, weights=w * e[:, a] * e[:, b], minlength=m)
+    Rm = closest_rotations(np.ascontiguousarray(Sr.transpose(0, 2, 1)))  # nearest to S_rᵀ
+    cross = np.einsum("rba,rab->r", Rm, Sr)
+    out[rot] = 2.0 * sq - 2.0 * cross
+    return out
+
+
+def roi_arap_energy(roi, energy: str = "spokes_and_rims") -> RoiArapEnergy:
+    """The :class:`RoiArapEnergy` of ``roi``, built once per (ROI, energy) and kept on the
+    ROI's domain."""
+    return memo(roi.domain, ("arap_energy", energy), lambda: RoiArapEnergy(roi, energy))
