@@ -1,14 +1,23 @@
-"""Small keyed caches on a mesh (in memory) and on disk (expensive bases)."""
+"""Small keyed caches on a mesh (in memory) and on disk (expensive bases).
+
+The disk cache is shared by every process of the machine (sweep workers included): a
+file appears whole or not at all (written under a temporary name, then renamed), and
+:func:`disk_cached` builds an entry under a lock so that two processes wanting the same
+basis build it once, the second loading what the first saved.
+"""
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
+import secrets
+import threading
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["memo", "disk_cache_dir", "disk_load", "disk_save", "array_key"]
+__all__ = ["memo", "disk_cache_dir", "disk_load", "disk_save", "disk_lock", "disk_cached", "array_key"]
 
 
 def array_key(*arrays) -> str:
@@ -64,9 +73,74 @@ def disk_load(kind: str, params: dict):
 
 
 def disk_save(kind: str, params: dict, arrays: dict) -> Path:
-    """Save a ``dict`` of arrays atomically (write to a temporary name, then rename)."""
+    """Save a ``dict`` of arrays atomically: written to a temporary file of a unique name
+    (per process and thread) in the cache folder, then renamed over the entry, so that a
+    reader or a concurrent writer never sees a partial file."""
     p = _path(kind, params)
-    tmp = p.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, p)
+    tmp = p.with_name(f"{p.stem}.{os.getpid()}.{threading.get_ident()}.{secrets.token_hex(4)}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
     return p
+
+
+@contextlib.contextmanager
+def disk_lock(kind: str, params: dict):
+    """Hold an exclusive lock on the cache entry ``(kind, params)`` (other processes
+    wait). ``flock`` on ``<entry>.lock``: the kernel releases it when its holder exits or
+    is killed, so a crashed builder leaves no stale lock; the small lock file stays
+    (removing it could let a third process lock a new file while a second holds the old).
+    Without ``fcntl`` (Windows) nothing is locked and concurrent builders only duplicate
+    work (saving stays atomic)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    lock = _path(kind, params).with_suffix(".lock")
+    fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def disk_cached(kind: str, params: dict, build, valid=None) -> dict:
+    """The cached ``dict`` of arrays ``(kind, params)``, built with ``build()`` and saved
+    on a miss. ``valid(arrays) -> bool`` rejects an entry that does not fit (it is then
+    rebuilt). Building happens under :func:`disk_lock`: a process that waited for another
+    one's build loads its result instead of building again.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> calls = []
+    >>> def build():
+    ...     calls.append(1)
+    ...     return {"x": np.arange(3)}
+    >>> key = {"doctest": "disk_cached", "nonce": float(np.random.default_rng().random())}
+    >>> a = disk_cached("doctest", key, build); b = disk_cached("doctest", key, build)
+    >>> len(calls), b["x"].tolist()
+    (1, [0, 1, 2])
+    >>> _path("doctest", key).unlink(); _path("doctest", key).with_suffix(".lock").unlink()
+    """
+    def ok(hit):
+        return hit is not None and (valid is None or valid(hit))
+
+    hit = disk_load(kind, params)
+    if ok(hit):
+        return hit
+    with disk_lock(kind, params):
+        hit = disk_load(kind, params)  # built by another process while this one waited
+        if ok(hit):
+            return hit
+        arrays = build()
+        disk_save(kind, params, arrays)
+        return arrays

@@ -1,4 +1,4 @@
-"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``.
+"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``report``, ``sweep``.
 
 Every command returns its exit status: 0 done, 2 the input is at fault (bad scene, mesh,
 handles, parameters), 1 any other failure (an output folder that cannot be written, a
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import bench, figure, run, study
+from . import bench, figure, report, run, study, sweep
 
 __all__ = ["main", "COMMANDS"]
 
@@ -20,6 +20,8 @@ COMMANDS = {
     "bench": (bench, "benchmarks, side by side with the peers in one process"),
     "study": (study, "measurements the paper leaves open, and method comparisons"),
     "figure": (figure, "render the paper's figures (headless polyscope)"),
+    "report": (report, "an HTML (and markdown) comparison report of methods on scenes, or of a sweep"),
+    "sweep": (sweep, "a grid of scenes x methods x parameters on Dask (docs/sweeps.md)"),
 }
 
 

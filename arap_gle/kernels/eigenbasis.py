@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..cache import disk_load, disk_save, memo
+from ..cache import disk_cached, memo
 from ..progress import progress_bar
 
 __all__ = ["eigenbasis"]
@@ -43,22 +43,23 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
     if not 1 <= r <= mesh.n:
         raise ValueError(f"eigenbasis: r must be between 1 and n = {mesh.n} (the number of vertices), got {r}")
 
-    def compute():
-        key = {"mesh": mesh.content_hash, "r": r, "v": 1}
-        if cache:
-            hit = disk_load("eigenbasis", key)
-            if hit is not None and hit["Phi"].shape == (mesh.n, r):
-                return hit["lam"], hit["Phi"]
+    def solve():
         with progress_bar(r, f"eigenbasis of {mesh.name} (n = {mesh.n})", enabled=progress,
                           unit="pairs") as bar:
             def report(done, total):
                 bar.total = total
                 bar.update(done - bar.n)
             lam, Phi = smallest_eigenpairs(mesh.A, mesh.M, r, progress=report)
-        lam, Phi = np.asarray(lam, dtype=np.float64), np.asarray(Phi, dtype=np.float64)
-        if cache:
-            disk_save("eigenbasis", key, {"lam": lam, "Phi": Phi})
-        return lam, Phi
+        return {"lam": np.asarray(lam, dtype=np.float64), "Phi": np.asarray(Phi, dtype=np.float64)}
+
+    def compute():
+        if not cache:
+            d = solve()
+        else:
+            # under the cache's lock: concurrent processes (sweep workers) build it once
+            d = disk_cached("eigenbasis", {"mesh": mesh.content_hash, "r": r, "v": 1}, solve,
+                            valid=lambda hit: hit["Phi"].shape == (mesh.n, r))
+        return d["lam"], d["Phi"]
 
     # in memory: a larger basis already computed for this mesh serves smaller r
     for k, v in list(mesh.cache.items()):

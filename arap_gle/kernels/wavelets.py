@@ -31,7 +31,7 @@ import time
 import numpy as np
 from solvers.dense import tall_matmul
 
-from ..cache import disk_load, disk_save, memo
+from ..cache import disk_load, disk_lock, disk_save, memo
 from ..progress import note, progress_bar
 from .diffusion import mesh_operator, pointcloud_operator
 from .protocol import Kernel
@@ -105,8 +105,9 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
            "construction": construction}
     tree_cls = dws.SparseWaveletTree if construction == "sparse" else dw.WaveletTree
 
-    def make():
-        label = f"wavelets ({operator}, n = {mesh.n})"
+    label = f"wavelets ({operator}, n = {mesh.n})"
+
+    def load():
         d = disk_load("wavelets", key)
         if d is not None:
             try:
@@ -116,6 +117,18 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
                     return tree
             except (KeyError, ValueError):
                 pass
+        return None
+
+    def make():
+        tree = load()
+        if tree is not None:
+            return tree
+        # under the cache's lock: concurrent processes (sweep workers) build the tree once
+        with disk_lock("wavelets", key):
+            tree = load()  # built by another process while this one waited
+            return tree if tree is not None else build_tree()
+
+    def build_tree():
         t0 = time.perf_counter()
         if operator == "mesh":
             T = mesh_operator(mesh, tau=params["tau"])
