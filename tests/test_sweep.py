@@ -230,7 +230,7 @@ def test_a_scheduler_address_runs_the_same_sweep(sweeps, tmp_path):
     from arap_gle.study.sweep_dask import WORKER_ENV
 
     sweep, outs, base = sweeps
-    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None, env=WORKER_ENV) as cluster:
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0", env=WORKER_ENV) as cluster:
         r = _cli([sweep, "--out", tmp_path / "o", "--scheduler", cluster.scheduler_address], base / "cache1")
         assert r.returncode == 0, r.stderr
         with Client(cluster) as c:  # the client closed; the cluster is still up
@@ -343,3 +343,13 @@ def test_missing_extra_is_one_clear_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed: import fails
     with pytest.raises(RuntimeError, match=r'pip install -e "\.\[sweep\]"'):
         need("distributed")
+
+
+@pytest.mark.parametrize("name", ["arap_gle.study.sweep_spec", "arap_gle.study.metrics", "arap_gle.study.outdir",
+                                  "arap_gle.study.extras", "arap_gle.study.report"])
+def test_docstring_examples_of_the_sweep_and_report_modules(name):
+    import doctest
+    import importlib
+
+    res = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
+    assert res.failed == 0 and res.attempted > 0

@@ -14,6 +14,7 @@ BENCHMARKS = {
     "eigen": ("eigen", "bench_eigen"),
     "wavelets": ("wavelets", "bench_wavelets"),
     "wavelets-sparse": ("wavelets", "bench_wavelets_sparse"),
+    "sweep": ("sweep", "bench_sweep"),
 }
 
 

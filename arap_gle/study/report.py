@@ -33,7 +33,7 @@ else:  # pragma: no cover - Python 3.10 (pyproject: tomli there)
 
 from ..scene.loader import load_scene
 from ..scene.output import GENERATOR, jsonable
-from ..tables import cell, markdown_table
+from ..tables import markdown_table
 from .compare import COMPARE_COLUMNS, COMPARE_METHODS, compare_scene
 from .metrics import REFERENCE, REFERENCE_LABEL, reference_frames, vertex_distance
 from .outdir import atomic_write, claim_output_dir
@@ -178,12 +178,15 @@ def report_sweep(sweep_dir, out=None, progress=True):
     summary = run_summary(df)
     out = claim_output_dir(Path(out) if out else sweep_dir / "report", "report")
     scenes = []
-    files = {p.stem: p for p in (sweep_dir / "scenes").glob("*.npz")}
-    for fp, path in files.items():
+    saved = {}
+    for path in sorted((sweep_dir / "scenes").glob("*.npz")):
         sc = load_scene_file(path)
-        sub = summary[summary["scene_file"] == sc.file]
-        if not len(sub):
+        saved[sc.file] = sc
+    for entry in dict.fromkeys(summary["scene_file"]):  # in the sweep's order
+        if entry not in saved:
             continue
+        sc = saved[entry]
+        sub = summary[summary["scene_file"] == entry]
         mesh = sc.mesh()
         ref = load_reference(sweep_dir, sc)
         ref_U = np.asarray(ref["U"][-1]) if ref and "U" in ref else np.asarray(sc.V)
@@ -365,8 +368,3 @@ def render_markdown(doc, columns) -> str:
     lines += ["", "The data behind every figure and table: [data.json](data.json).", ""]
     return "\n".join(lines)
 
-
-def table_cells(rows, columns):
-    """Rows of formatted cells (as :func:`arap_gle.tables.markdown_table` formats them)."""
-    cols = [(c[0], c[2] if len(c) > 2 else None) for c in columns]
-    return [[cell(r.get(k), f) for k, f in cols] for r in rows]

@@ -101,7 +101,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     if n < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
     cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR,
+                                       dashboard_address=":0", silence_logs=logging.ERROR,
                                        env=dict(WORKER_ENV))
     try:
         client = distributed.Client(cluster)
@@ -172,6 +172,10 @@ def run_sweep(spec, out, workers=None, scheduler=None, client=None, resume=False
     out = _prepare_out(out, spec, resume, overwrite)
     for sc in scenes.values():
         save_scene(out, sc)
+    current = {f"{sc.fingerprint}.npz" for sc in scenes.values()}
+    for p in (out / "scenes").glob("*.npz"):  # a scene edited since an earlier sweep
+        if p.name not in current:
+            p.unlink()
     runs = plan_runs(spec, scenes)
     outcomes = {}
     for r in runs:
