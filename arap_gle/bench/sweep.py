@@ -8,7 +8,8 @@ timing (the disk cache), the workers warmed (imports, numba) and every sweep wri
 a fresh folder. Reported per cluster: the median wall time of a sweep (first task
 submitted to last result), the time inside the tasks summed over the workers, the per-run
 overhead ``(wall · workers − task time) / runs`` (scheduling, transfers, the idle tail),
-and, apart, the round trip of a no-op task.
+and, apart, the round trip of a no-op task and the speed-up of pure-CPU tasks (what two
+cores give on the machine as loaded then: other processes share them).
 """
 from __future__ import annotations
 
@@ -40,6 +41,15 @@ def sweep_toml(scenes, frames=5, step=None) -> str:
 
 
 def _noop(x):
+    return x
+
+
+def _spin(n):
+    """Pure CPU work (no BLAS, no memory traffic): the calibration of what 2 cores give
+    on the machine as loaded at the time."""
+    x = 0
+    for i in range(n):
+        x = (x * 31 + i) % 1000003
     return x
 
 
@@ -105,6 +115,14 @@ def bench_sweep(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
                     times[n].append(res)
                     log(f"repeat {rep + 1}, {n} worker(s): {res.seconds:.2f} s, tasks {res.task_seconds:.2f} s, "
                         f"overhead {1e3 * res.overhead_per_run:.0f} ms/run, {res.failed} failed runs")
+            spin = {1: [], 2: []}
+            for rep in range(max(1, int(repeats))):
+                for n in (1, 2):
+                    t = time.perf_counter()
+                    clusters[n].gather(clusters[n].map(_spin, [2_000_000] * 8, pure=False))
+                    spin[n].append(time.perf_counter() - t)
+            spin_speedup = statistics.median(spin[1]) / statistics.median(spin[2])
+            log(f"calibration: 8 CPU-bound tasks, speed-up {spin_speedup:.2f} on 2 workers")
             client = clusters[1]
             k = 200
             client.gather(client.map(_noop, range(10), pure=False))
@@ -129,7 +147,9 @@ def bench_sweep(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
                      "failed": rs[-1].failed})
     extra = (f"Speed-up on 2 workers: **{med[1] / med[2]:.2f}×** (median of {len(times[1])} sweeps each). "
              f"A no-op task through the scheduler (1 worker): {noop_ms:.2f} ms each in a batch of {k}, "
-             f"{noop_rt_ms:.1f} ms one at a time (submit, wait, result).")
+             f"{noop_rt_ms:.1f} ms one at a time (submit, wait, result). What 2 cores gave at the time: "
+             f"8 pure-CPU tasks (no BLAS, no memory traffic) ran {spin_speedup:.2f}× faster on 2 workers "
+             f"than on 1 (load average {os.getloadavg()[0]:.1f} after the runs).")
     return BenchResult(
         f"Sweep on a local Dask cluster: {n_runs} runs ({', '.join(Path(s).stem for s in scenes)}; spectral r ∈ "
         f"{{20, 100}}{' × step' if step else ''} × γ ∈ {{0, 1e-4}}; 5 frames each), 1 vs 2 single-threaded workers",

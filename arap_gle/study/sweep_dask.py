@@ -200,7 +200,8 @@ def run_sweep(spec, out, workers=None, scheduler=None, client=None, resume=False
                          runs=len(runs))
     if plots:
         from .sweep_plots import write_plots
-        result.files += write_plots(out / "plots", result.table, spec.swept)
+        swept = {k: {r.key for r in runs if k in spec.methods[r.grid - 1].swept} for k in spec.swept}
+        result.files += write_plots(out / "plots", result.table, swept)
     return result
 
 

@@ -8,6 +8,8 @@ Each run (all its frames) is one point per panel:
 - iterations: the sum over the frames;
 - seconds: the run's setup plus all its frames.
 
+Only the runs of the ``[[method]]`` tables that sweep the parameter are drawn.
+
 The x axis has one evenly spaced tick per value of the parameter (sorted), so that 0 and
 1e-4 are as readable as 20 and 300. One line joins the runs that differ only in this
 parameter (same scene, method table and other parameters); with more than 10 lines the
@@ -67,7 +69,10 @@ def _order(values):
 
 def write_plots(folder, df, swept) -> list:
     """Write one PNG per swept parameter (flattened name, e.g. ``kernel.r``); returns the
-    paths. ``df`` is the results table (:func:`arap_gle.study.sweep.results_table`)."""
+    paths. ``df`` is the results table (:func:`arap_gle.study.sweep.results_table`);
+    ``swept`` maps each swept parameter to the run keys of the ``[[method]]`` tables that
+    sweep it (only those runs are drawn: a method that has the parameter at its default
+    would be a lone point), or is a list of parameters (every run that has it)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -81,7 +86,9 @@ def write_plots(folder, df, swept) -> list:
         col = param if param in runs.columns else f"param.{param}"
         if col not in runs.columns:
             continue
-        sub = runs[[_value(v) is not None for v in runs[col]]]
+        keys = swept.get(param) if isinstance(swept, dict) else None
+        sub = runs[[_value(v) is not None and (keys is None or k in keys)
+                    for v, k in zip(runs[col], runs["run_key"])]]
         if not len(sub):
             continue
         xs = _order(list(dict.fromkeys(_value(v) for v in sub[col])))
