@@ -208,10 +208,11 @@ def run_task(scene: SweepScene, params: dict, ref: dict | None, key: str = "") -
         mesh = scene.mesh()
         diag = mesh.bbox_diagonal
         E = energy_of(mesh)
-        error = None
+        error, solver_built = None, False
         t0 = time.perf_counter()
         try:
             solver = make_solver(mesh, params)
+            solver_built = True
         except Exception as exc:
             error = f"{type(exc).__name__}: {exc}"
         setup = time.perf_counter() - t0
@@ -237,7 +238,9 @@ def run_task(scene: SweepScene, params: dict, ref: dict | None, key: str = "") -
                 error = f"frame {len(rows)}: {type(exc).__name__}: {exc}"
     failed_at = len(rows)
     for k in range(failed_at, len(scene.times)):
-        rows.append({"error": error if k == failed_at else f"not run (no warm start): {error}"})
+        # a method that cannot be built fails every frame alike; a failed frame ends the run
+        later = k > failed_at and solver_built
+        rows.append({"error": f"not run (no warm start): {error}" if later else error})
         traces.append({"energies": [], "residuals": []})
     for k, row in enumerate(rows):
         row.update({"frame": k, "t": float(scene.times[k]), "setup_seconds": setup,
