@@ -1,4 +1,4 @@
-"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``report``, ``sweep``.
+"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``, ``report``, ``sweep``.
 
 Every command returns its exit status: 0 done, 2 the input is at fault (bad scene, mesh,
 handles, parameters), 1 any other failure (an output folder that cannot be written, a
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import bench, figure, report, run, study, sweep
+from . import bench, figure, report, run, study, sweep, view
 
 __all__ = ["main", "COMMANDS"]
 
@@ -20,6 +20,7 @@ COMMANDS = {
     "bench": (bench, "benchmarks, side by side with the peers in one process"),
     "study": (study, "measurements the paper leaves open, and method comparisons"),
     "figure": (figure, "render the paper's figures (headless polyscope)"),
+    "view": (view, "interactive editor (polyscope), or a replayed action script (--script)"),
     "report": (report, "an HTML (and markdown) comparison report of methods on scenes, or of a sweep"),
     "sweep": (sweep, "a grid of scenes x methods x parameters on Dask (docs/sweeps.md)"),
 }
@@ -56,8 +57,16 @@ def main(argv=None) -> int:
         print(f"arap-gle: error: {exc}", file=sys.stderr)
         return 2
     except (OSError, RuntimeError, MemoryError) as exc:
-        print(f"arap-gle: error: {exc}", file=sys.stderr)
+        print(f"arap-gle: error: {_describe(exc)}", file=sys.stderr)
         return 1
+
+
+def _describe(exc) -> str:
+    """``path: reason`` for an OSError with a file name (``[Errno 20] Not a directory:
+    'x/y'`` reads as ``x/y: Not a directory``), the message otherwise."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc) or type(exc).__name__
 
 
 if __name__ == "__main__":

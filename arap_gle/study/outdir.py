@@ -27,6 +27,7 @@ import threading
 from pathlib import Path
 
 from ..errors import SceneError
+from ..outpaths import check_output_dir
 from ..scene.output import GENERATOR
 
 __all__ = ["MARKER", "claim_output_dir", "read_marker", "atomic_write"]
@@ -56,13 +57,13 @@ def claim_output_dir(folder, kind: str, inputs=(), **info) -> Path:
     Raises
     ------
     SceneError
-        The folder is a file, holds files but no marker, is another kind's folder, or
-        contains an input.
+        The folder holds files but no marker, is another kind's folder, or contains an input.
+    OSError
+        The folder cannot be created or written (:func:`arap_gle.outpaths.check_output_dir`).
     """
     folder = Path(folder)
+    check_output_dir(folder)  # an OSError now (a parent that is a file, no permission), before the work
     res = folder.resolve()
-    if res.exists() and not res.is_dir():
-        raise SceneError(f"the output {folder} exists and is not a directory")
     for p in inputs:
         p = Path(p).resolve()
         if p == res or res in p.parents:
