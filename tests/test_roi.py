@@ -370,7 +370,7 @@ def test_fixed_groups_as_boundary_equal_fixed_groups_as_hard_handles(tmp_path, m
 def test_fixed_groups_can_stay_handles(tmp_path):
     """``[roi] fixed_groups = "handles"``: the unmoving groups stay GLE handles (the basis
     stays the whole mesh's), and a region given beside it still fixes what lies outside."""
-    m = 'name = "gle"\nkernel = { type = "spectral", r = 20, penalty = "bilaplacian" }'
+    m = 'name = "gle"\nkernel = { type = "spectral", r = 20, penalty = "bilaplacian" }\ngamma = 1e-3'
     s = load_scene(_scene(tmp_path, m, '[roi]\nfixed_groups = "handles"\n'))
     assert s.roi is None and [g.name for g in s.solver_groups] == ["fixed", "moved"]
     with pytest.raises(SceneError, match="'fixed'.*lies outside the region of interest"):

@@ -1,4 +1,4 @@
-"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``.
+"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``, ``report``, ``sweep``.
 
 Every command returns its exit status: 0 done, 2 the input is at fault (bad scene, mesh,
 handles, parameters), 1 any other failure (an output folder that cannot be written, a
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import bench, figure, run, study, view
+from . import bench, figure, report, run, study, sweep, view
 
 __all__ = ["main", "COMMANDS"]
 
@@ -21,6 +21,8 @@ COMMANDS = {
     "study": (study, "measurements the paper leaves open, and method comparisons"),
     "figure": (figure, "render the paper's figures (headless polyscope)"),
     "view": (view, "interactive editor (polyscope), or a replayed action script (--script)"),
+    "report": (report, "an HTML (and markdown) comparison report of methods on scenes, or of a sweep"),
+    "sweep": (sweep, "a grid of scenes x methods x parameters on Dask (docs/sweeps.md)"),
 }
 
 

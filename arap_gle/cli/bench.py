@@ -18,6 +18,7 @@ BENCHMARKS = {
     "wavelets-sparse": ("wavelets", "bench_wavelets_sparse"),
     "viewer": ("viewer", "bench_viewer"),
     "roi": ("roi", "bench_roi"),
+    "sweep": ("sweep", "bench_sweep"),
 }
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..cache import disk_load, disk_save, memo
+from ..cache import disk_cached, memo
 from ..memory import check_memory
 from ..progress import progress_bar
 
@@ -56,26 +56,27 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
         raise ValueError(f"eigenbasis of {mesh.name}: r must be between 1 and n = {mesh.n} (the number "
                          f"of vertices), got {r}")
 
-    def compute():
-        # the basis, and the eigen-solver's blocks of the same height while it runs
-        check_memory(8.0 * mesh.n * r * 4, f"{r} eigenvectors of {mesh.name} (n = {mesh.n}; n × r)",
-                     "ask for fewer eigenpairs, use the exact kernels (no eigenvectors), or a "
-                     "region of interest")
-        key = {"mesh": mesh.content_hash, "r": r, "v": 1}
-        if cache:
-            hit = disk_load("eigenbasis", key)
-            if hit is not None and hit["Phi"].shape == (mesh.n, r):
-                return hit["lam"], hit["Phi"]
+    def solve():
         with progress_bar(r, f"eigenbasis of {mesh.name} (n = {mesh.n})", enabled=progress,
                           unit="pairs") as bar:
             def report(done, total):
                 bar.total = total
                 bar.update(done - bar.n)
             lam, Phi = smallest_eigenpairs(mesh.A, mesh.M, r, progress=report)
-        lam, Phi = np.asarray(lam, dtype=np.float64), np.asarray(Phi, dtype=np.float64)
-        if cache:
-            disk_save("eigenbasis", key, {"lam": lam, "Phi": Phi})
-        return lam, Phi
+        return {"lam": np.asarray(lam, dtype=np.float64), "Phi": np.asarray(Phi, dtype=np.float64)}
+
+    def compute():
+        # the basis, and the eigen-solver's blocks of the same height while it runs
+        check_memory(8.0 * mesh.n * r * 4, f"{r} eigenvectors of {mesh.name} (n = {mesh.n}; n × r)",
+                     "ask for fewer eigenpairs, use the exact kernels (no eigenvectors), or a "
+                     "region of interest")
+        if not cache:
+            d = solve()
+        else:
+            # under the cache's lock: concurrent processes (sweep workers) build it once
+            d = disk_cached("eigenbasis", {"mesh": mesh.content_hash, "r": r, "v": 1}, solve,
+                            valid=lambda hit: hit["Phi"].shape == (mesh.n, r))
+        return d["lam"], d["Phi"]
 
     # in memory: a larger basis already computed for this mesh serves smaller r
     for k, v in list(mesh.cache.items()):
