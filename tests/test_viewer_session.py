@@ -52,6 +52,30 @@ def test_session_equals_run_scene(knight, params):
     assert np.abs(s.U - run.frames_U[0]).max() <= _tol(knight)
 
 
+@pytest.mark.parametrize("params", [
+    {"name": "gle", "kernel": {"type": "spectral", "r": 30, "penalty": "bilaplacian"}, "gamma": 1e-3},
+    {"name": "gle", "kernel": {"type": "exact", "penalty": "bilaplacian"}},
+    {"name": "arap-gle", "iterations": 30, "tol": 0.0},
+], ids=["gle-spectral", "gle-exact-bilaplacian", "arap-gle"])
+def test_session_makes_the_scenes_roi(params):
+    """paper_fig1's fixed south pole is the ROI's boundary in run_scene; the session makes
+    the same ROI (so the same Dirichlet basis for a spectral kernel), and its saved scene
+    reproduces it."""
+    scene = load_scene(shipped_scene("paper_fig1"))
+    assert scene.roi is not None
+    s = Session(scene, method=params)
+    assert np.array_equal(s.roi, scene.roi.vertices)
+    res = s.step()
+    ref = load_scene(shipped_scene("paper_fig1"))
+    ref.method = dict(params)
+    run = run_scene(ref, frames=1, progress=False)
+    assert np.abs(res.U - run.frames_U[0]).max() <= _tol(scene)
+    assert s.params["kernel"]["penalty"] == params.get("kernel", {"penalty": "gradient"})["penalty"]
+    # giving the fixed pole a transform makes it a moving handle: no ROI any more
+    s.set_group_transform("south pole", _shift(0.0))
+    assert s.roi is None
+
+
 def test_set_group_transform_equals_editor_solve(knight):
     s = Session(knight, method=EDITOR)
     M = _shift(0.1) @ s.group_transform("head")

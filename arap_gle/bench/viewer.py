@@ -30,7 +30,6 @@ import numpy as np
 from ..methods.registry import METHODS
 from ..mesh.shapes import icosphere
 from ..scene.model import HandleGroup, Scene
-from ..viewer import roi as roi_mod
 from .harness import BenchResult, log, peak_rss_mb
 from .meshes import sparse_handles
 
@@ -85,9 +84,6 @@ def _skip_reason(params, roi):
     unknown = sorted(set(params) - spec.keys)
     if unknown:
         return f"method parameter {unknown[0]!r} of {params['name']!r} is not known to the registry yet"
-    if roi is not None and not roi_mod.ROI_IN_SOLVER:
-        return ("the solvers do not take an ROI yet (the session would fix every outside "
-                "vertex as a handle)")
     return None
 
 

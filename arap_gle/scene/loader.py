@@ -333,7 +333,7 @@ def load_scene(path) -> Scene:
             raise ctx.error(f"vertex {v} is in two handle groups: {other.label} and {g.label} "
                             f"({int(taken.sum())} shared vertices)")
         owner[g.ids] = i
-    roi, roi_source, fixed_groups = scene_roi(doc, ctx, mesh, groups, base, inputs)
+    roi, roi_source, fixed_groups, roi_spec = scene_roi(doc, ctx, mesh, groups, base, inputs)
 
     method = _method_table(doc, ctx)
 
@@ -346,4 +346,4 @@ def load_scene(path) -> Scene:
     camera = _view_table(doc, ctx)
     return Scene(path=path, mesh=mesh, mesh_source=mesh_source, groups=groups, method=method,
                  frames=frames, camera=camera, input_paths=inputs, description=description,
-                 roi=roi, roi_source=roi_source, fixed_groups=fixed_groups)
+                 roi=roi, roi_source=roi_source, fixed_groups=fixed_groups, roi_spec=roi_spec)

@@ -79,6 +79,7 @@ class Scene:
     roi_source : str|None  how the ROI was made, for reports
     fixed_groups : str   "boundary" (unmoving groups fix their vertices through the ROI)
                          or "handles" (they stay handles; ``[roi] fixed_groups``)
+    roi_spec : dict      the ``[roi]`` region (select / grow / distance), possibly empty
     """
 
     path: Path
@@ -93,6 +94,7 @@ class Scene:
     roi: object = None
     roi_source: str | None = None
     fixed_groups: str = "boundary"
+    roi_spec: dict = field(default_factory=dict)
 
     def handles(self) -> np.ndarray:
         """All handle vertex ids, group after group (int64)."""

@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import RoiError
+from ..errors import HandleError, RoiError
 from ..mesh.roi import ROI
 from .context import Where, known
 from .selection import select
 
-__all__ = ["ROI_KEYS", "FIXED_GROUPS", "scene_roi", "method_on_roi"]
+__all__ = ["ROI_KEYS", "FIXED_GROUPS", "scene_roi", "parse_roi_table", "region_mask", "build_roi",
+           "method_on_roi"]
 
 ROI_KEYS = ("select", "grow", "distance", "fixed_groups")
 _REGION_KEYS = ("select", "grow", "distance")
@@ -49,77 +50,106 @@ def method_on_roi(params: dict, roi) -> dict:
     return {**params, "kernel": {**kernel, "penalty": "bilaplacian_mesh"}}
 
 
-def scene_roi(doc, ctx: Where, mesh, groups, base, inputs):
-    """``(roi, description, fixed_groups)`` of a scene (module docstring); ``roi`` and
-    ``description`` are ``None`` for none; ``fixed_groups`` is what the unmoving groups are
-    (:data:`FIXED_GROUPS`)."""
-    moving = [g for g in groups if g.moving]
-    fixed = [g for g in groups if not g.moving]
-    tab, mode = None, "boundary"
-    if "roi" in doc:
-        rctx = ctx.sub("[roi]")
-        tab = dict(rctx.table(doc["roi"], "[roi]"))
-        rctx.check_keys(tab, ROI_KEYS, "[roi]")
-        mode = tab.pop("fixed_groups", "boundary")
-        if mode not in FIXED_GROUPS:
-            raise rctx.error(f"fixed_groups must be one of {known(FIXED_GROUPS)}, got {mode!r}")
-        if mode == "handles":
-            fixed = []  # unmoving groups stay handles: only the region fixes vertices
-        given = [k for k in _REGION_KEYS if k in tab]
-        if len(given) > 1:
-            raise rctx.error(f"give at most one of {known(_REGION_KEYS)}, not {' and '.join(given)}")
-        if not given:
-            tab = None
-    if tab is None:
-        if not fixed or not moving:
-            return None, None, mode
-    else:
-        if not moving:
-            raise rctx.error("no handle group moves, so there is nothing to edit inside the ROI "
-                             "(give a group a transform or keys)")
+def parse_roi_table(doc, ctx: Where):
+    """``(spec, fixed_groups)`` of a scene's ``[roi]`` table: ``spec`` a dict with at most
+    one of ``select`` / ``grow`` / ``distance`` (empty: no region), ``fixed_groups`` one of
+    :data:`FIXED_GROUPS`. Only the keys are checked here; :func:`build_roi` checks values."""
+    if "roi" not in doc:
+        return {}, "boundary"
+    rctx = ctx.sub("[roi]")
+    tab = dict(rctx.table(doc["roi"], "[roi]"))
+    rctx.check_keys(tab, ROI_KEYS, "[roi]")
+    mode = tab.pop("fixed_groups", "boundary")
+    if mode not in FIXED_GROUPS:
+        raise rctx.error(f"fixed_groups must be one of {known(FIXED_GROUPS)}, got {mode!r}")
+    given = [k for k in _REGION_KEYS if k in tab]
+    if len(given) > 1:
+        raise rctx.error(f"give at most one of {known(_REGION_KEYS)}, not {' and '.join(given)}")
+    return tab, mode
+
+
+def region_mask(spec: dict, ctx: Where, mesh, seeds, base, inputs):
+    """``(mask, description)`` of a region ``spec`` (:func:`parse_roi_table`; also
+    ``vertices = [ids]``), or ``(None, None)`` for an empty spec. ``grow`` and ``distance``
+    are around ``seeds`` (the moving handles)."""
+    if not spec:
+        return None, None
+    kind, value = next(iter(spec.items()))
+    kctx = ctx.sub(kind, sep=": ") if ctx.where else ctx.sub(f"[roi]: {kind}")
     n = mesh.n
-    inside = np.ones(n, bool)
+    mask = np.zeros(n, bool)
+    if kind == "select":
+        ids, desc = select(value, ctx, mesh, base, inputs)
+        desc = f"select {desc}"
+    elif kind == "vertices":
+        try:
+            ids = ROI(mesh, value).vertices
+        except (RoiError, ValueError) as exc:  # vertex ids: a HandleError, as for handles
+            raise HandleError(f"{kctx.path}: {kctx.where}: {exc}") from None
+        desc = f"vertices ({ids.size})"
+    elif kind == "grow":
+        k = ctx.integer(value, "grow", 0, 100000)
+        ids = ROI.grow(mesh, seeds, k).vertices
+        desc = f"grow = {k} rings around the moving handles"
+    elif kind == "distance":
+        d = ctx.number(value, "distance")
+        if d < 0:
+            raise ctx.error(f"distance must be >= 0, got {d}")
+        ids = ROI.within(mesh, seeds, d).vertices
+        desc = f"distance = {d:g} (along edges) from the moving handles"
+    else:  # pragma: no cover - parse_roi_table / the session check the kind
+        raise ctx.error(f"unknown region kind {kind!r} (known: {known(_REGION_KEYS + ('vertices',))})")
+    mask[ids] = True
+    return mask, desc
+
+
+def build_roi(mesh, groups, moving, spec: dict, mode: str, ctx: Where, base, inputs):
+    """``(roi, description)``: the ROI of handle groups (``moving[i]`` whether group ``i``
+    moves), a region ``spec`` and ``mode`` (module docstring); ``(None, None)`` when nothing
+    is fixed. Raises the scene's errors naming the group or key."""
+    movers = [g for g, m in zip(groups, moving) if m]
+    fixed = [g for g, m in zip(groups, moving) if not m] if mode == "boundary" else []
+    if spec and not movers:
+        raise ctx.sub("[roi]").error("no handle group moves, so there is nothing to edit inside the "
+                                     "ROI (give a group a transform or keys)")
+    if not spec and (not fixed or not movers):
+        return None, None
+    inside = np.ones(mesh.n, bool)
+    parts = []
     for g in fixed:
         inside[g.ids] = False
-    parts = []
     if fixed:
         parts.append(f"complement of the unmoving groups ({', '.join(g.name for g in fixed)})")
-    seeds = np.concatenate([g.ids for g in moving]) if moving else np.zeros(0, np.int64)
-    if tab is not None:
-        kind = next(k for k in _REGION_KEYS if k in tab)
-        rctx = ctx.sub("[roi]")
-        if kind == "select":
-            ids, desc = select(tab["select"], rctx, mesh, base, inputs)
-            region_desc = f"select {desc}"
-        elif kind == "grow":
-            k = rctx.integer(tab["grow"], "grow", 0, 100000)
-            ids = ROI.grow(mesh, seeds, k).vertices
-            region_desc = f"grow = {k} rings around the moving handles"
-        else:
-            d = rctx.number(tab["distance"], "distance")
-            if d < 0:
-                raise rctx.error(f"distance must be >= 0, got {d}")
-            ids = ROI.within(mesh, seeds, d).vertices
-            region_desc = f"distance = {d:g} (along edges) from the moving handles"
-        region = np.zeros(n, bool)
-        region[ids] = True
-        inside &= region
-        parts.append(region_desc)
-        where = rctx.sub(kind, sep=": ")
-    else:
-        where = ctx
+    seeds = np.concatenate([g.ids for g in movers]) if movers else np.zeros(0, np.int64)
+    where = ctx
+    mask, desc = region_mask(spec, ctx.sub("[roi]") if spec else ctx, mesh, seeds, base, inputs)
+    if mask is not None:
+        inside &= mask
+        parts.append(desc)
+        where = ctx.sub("[roi]").sub(next(iter(spec)), sep=": ")
     if not inside.any():
         raise where.error("empty region of interest: no vertex is both in the ROI and outside "
                           "every unmoving handle group")
-    for g in (moving if mode == "boundary" else groups):
+    for g in (movers if mode == "boundary" else groups):
         out = np.flatnonzero(~inside[g.ids])
         if out.size:
             v = int(g.ids[out[0]])
             raise where.error(f"{g.label}: vertex {v} ({out.size} of the group's {g.ids.size} "
                               f"vertices) lies outside the region of interest; grow the ROI so "
                               f"that it holds every handle")
+    if inside.all():
+        return None, None
     try:
         roi = ROI(mesh, np.flatnonzero(inside))
     except RoiError as exc:  # pragma: no cover - guarded above
         raise where.error(str(exc)) from None
-    return roi, "; ".join(parts), mode
+    return roi, "; ".join(parts)
+
+
+def scene_roi(doc, ctx: Where, mesh, groups, base, inputs):
+    """``(roi, description, fixed_groups, spec)`` of a scene (module docstring); ``roi`` and
+    ``description`` are ``None`` for none; ``fixed_groups`` is what the unmoving groups are
+    (:data:`FIXED_GROUPS`), ``spec`` the ``[roi]`` region (for sessions that recompute it)."""
+    spec, mode = parse_roi_table(doc, ctx)
+    roi, desc = build_roi(mesh, groups, [g.moving for g in groups], spec, mode, ctx, base, inputs)
+    return roi, desc, mode, spec

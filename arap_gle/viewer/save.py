@@ -14,7 +14,7 @@ The saved scene reproduces what the session solves for:
   every group's targets are the session's, and an animation of the saved scene replays
   the scene's motion up to ``t`` and then moves (matrices interpolated linearly) to the
   edited pose;
-- the ROI (:func:`arap_gle.viewer.roi.roi_scene_tables`);
+- the ROI as an ``[roi]`` table (:func:`arap_gle.viewer.roi.roi_scene_tables`);
 - ``[method]`` with the resolved parameters, ``[frames]``, ``[view]``.
 
 The file is refused if it is one of the scene's inputs (the scene file itself, its mesh,
@@ -29,7 +29,7 @@ import numpy as np
 
 from ..scene.output import check_not_input
 from ..scene.transforms import Key
-from . import roi as roi_mod
+from .roi import roi_scene_tables
 
 __all__ = ["scene_document", "write_scene", "saved_keys"]
 
@@ -100,9 +100,8 @@ def scene_document(session, path) -> dict:
         if keys:
             tab["key"] = [_key_table(k) for k in keys]
         handles.append(tab)
-    extra, top = roi_mod.roi_scene_tables(session.mesh.n, session.roi, {g.name for g in session.groups})
-    doc["handle"] = handles + extra
-    doc.update(top)
+    doc["handle"] = handles
+    doc.update(roi_scene_tables(session.roi, session.fixed_groups))
     doc["method"] = _plain(dict(session.params))
     doc["frames"] = {"count": int(scene.frames)}
     if session.camera:

@@ -49,9 +49,9 @@ from ..methods import registry
 from ..scene.context import Where
 from ..scene.loader import check_matrix, check_method_table, load_scene
 from ..scene.model import HandleGroup, Scene
+from ..scene.roi import build_roi, method_on_roi
 from ..scene.selection import select as select_vertices
 from ..validate import check_number, is_number, suggest
-from . import roi as roi_mod
 
 __all__ = ["Session", "equivalent_kernel", "EQUIVALENT_KERNELS"]
 
@@ -61,11 +61,16 @@ _MANY = 1 << 40
 _SOLVERS_KEPT = 3
 
 
+#: the kinds of region :meth:`Session.set_roi` takes (one at a time)
+ROI_KINDS = ("vertices", "select", "grow", "distance")
+
+
 def _make_solver(mesh, params: dict, roi):
-    """The one place a session makes a solver. ``roi`` (sorted vertex ids or ``None``) is
-    imposed by extra fixed handles while :data:`arap_gle.viewer.roi.ROI_IN_SOLVER` is false
-    (see :meth:`Session.handles`), so it is not passed on."""
-    return registry.make_solver(mesh, params)
+    """The one place a session makes a solver: on the ROI (an :class:`~arap_gle.mesh.roi.ROI`
+    or ``None``) as ``run_scene`` does (:func:`arap_gle.scene.roi.method_on_roi`)."""
+    if roi is None:
+        return registry.make_solver(mesh, params)
+    return registry.make_solver(mesh, method_on_roi(params, roi), roi=roi)
 
 
 #: method without a kernel object → the exact kernel it is equivalent to (hard constraints)
@@ -86,6 +91,21 @@ def equivalent_kernel(mesh, name: str):
 
 def _key(params: dict) -> str:
     return json.dumps(params, sort_keys=True, default=repr)
+
+
+def _as_given(resolved: dict, table: dict) -> dict:
+    """The solver's resolved parameters (defaults filled) in the terms of the table the user
+    gave: on an ROI an exact ``"bilaplacian"`` kernel runs as ``"bilaplacian_mesh"``
+    (:func:`arap_gle.scene.roi.method_on_roi`), and the session keeps saying what was asked."""
+    out = dict(resolved)
+    given, ran = table.get("kernel"), resolved.get("kernel")
+    if isinstance(given, dict) and isinstance(ran, dict) and given.get("penalty") != ran.get("penalty"):
+        out["kernel"] = {**ran, "penalty": given.get("penalty")}
+    return out
+
+
+def _roi_key(roi):
+    return None if roi is None else roi.key
 
 
 def _affine(M, rest):
@@ -116,7 +136,11 @@ class Session:
     groups : list of HandleGroup   the current handle groups (copies of the scene's, plus
                              added ones)
     overrides : dict         group name → 4×4 transform replacing its motion
-    roi : (k,) int64 array or None   the free vertices (None: the whole mesh)
+    roi : (k,) int64 array or None   the free vertices (None: the whole mesh), from the
+                             groups that do not move (unless the scene keeps them handles,
+                             ``[roi] fixed_groups = "handles"``) and the region
+                             (:meth:`set_roi`, or the scene's ``[roi]``), as ``run_scene``
+                             makes it
     U : (n, 3) array         current positions
     result : EditResult or None      the current run's result so far
     revision : int           grows with every change of handles, targets or method
@@ -131,8 +155,10 @@ class Session:
         self.camera = dict(scene.camera) if scene.camera else None
         self.groups = [dataclasses.replace(g, ids=g.ids.copy(), keys=list(g.keys)) for g in scene.groups]
         self.overrides = {}
-        self.roi = None
-        self._roi_spec = {}
+        self.fixed_groups = scene.fixed_groups
+        self._roi_spec = dict(scene.roi_spec)
+        self._roi_obj = self._roi_for(self.groups, self.overrides, self._roi_spec, self._ctx("Session"))
+        self.roi = None if self._roi_obj is None else self._roi_obj.vertices
         self.t = self._check_t(t, self._ctx("Session"))
         self.U = self.mesh.V.copy()
         self.result = None
@@ -143,8 +169,8 @@ class Session:
                       "step_seconds": 0.0, "begin_seconds": 0.0}
         table = scene.method if method is None else method
         params = self._check_params(table, self._ctx("[method]" if method is None else "Session(method)"))
-        self.solver = self._solver_for(params)
-        self.params = dict(self.solver.params)
+        self.solver = self._solver_for(params, self._roi_obj)
+        self.params = _as_given(self.solver.params, params)
         self._run = None
         self._restart()
 
@@ -173,9 +199,8 @@ class Session:
         return check_method_table(table, ctx)
 
     def _solver_for(self, params, roi=None):
-        """A solver for ``params`` (and the ROI, once solvers take it): kept ones are reused."""
-        key = _key({"params": params, "roi": None if not roi_mod.ROI_IN_SOLVER or roi is None
-                    else roi.tolist()})
+        """A solver for ``params`` on ``roi`` (an ROI or ``None``): kept ones are reused."""
+        key = _key({"params": params, "roi": _roi_key(roi)})
         if key in self._solvers:
             self._solvers[key] = self._solvers.pop(key)  # most recent last
             return self._solvers[key]
@@ -207,32 +232,50 @@ class Session:
         return np.array(M, dtype=np.float64) if M is not None else g.transform(t)
 
     def handles(self) -> np.ndarray:
-        """All constrained vertex ids: the groups' in order, then (while the ROI is imposed by
-        handles) the vertices outside the ROI."""
-        return self._constraints(self.groups, self.overrides, self.t, self.roi)[0]
+        """The solver's handle vertex ids: the groups' in order (with an ROI whose boundary
+        are the unmoving groups, the moving groups only)."""
+        return self._constraints(self.groups, self.overrides, self.t, self._roi_obj)[0]
 
     def targets(self) -> np.ndarray:
         """(l, 3) targets of :meth:`handles`."""
-        return self._constraints(self.groups, self.overrides, self.t, self.roi)[1]
+        return self._constraints(self.groups, self.overrides, self.t, self._roi_obj)[1]
+
+    @staticmethod
+    def _moving(groups, overrides):
+        """Whether each group moves: its scene motion, or an override."""
+        return [g.moving or g.name in overrides for g in groups]
 
     def _constraints(self, groups, overrides, t, roi):
         V = self.mesh.V
+        if roi is not None and self.fixed_groups == "boundary":
+            groups = [g for g, m in zip(groups, self._moving(groups, overrides)) if m]
         H = [g.ids for g in groups]
         C = [_affine(self._transform_of(g, overrides, t), V[g.ids]) for g in groups]
-        if not roi_mod.ROI_IN_SOLVER:
-            out = roi_mod.fixed_outside(self.mesh.n, roi)
-            H.append(out)
-            C.append(V[out])
         return np.concatenate(H).astype(np.int64), np.vstack(C)
+
+    def _roi_for(self, groups, overrides, spec, ctx):
+        """The ROI of these groups and region ``spec`` (:func:`arap_gle.scene.roi.build_roi`)."""
+        roi, _ = build_roi(self.mesh, groups, self._moving(groups, overrides), spec, self.fixed_groups,
+                           ctx, Path(self.scene.path).resolve().parent, [])
+        return roi
 
     # ------------------------------------------------------------ transactions
     def _apply(self, ctx, **changes):
         """Begin a run for the state with ``changes`` (groups, overrides, t, roi, solver,
         U) and commit it only if beginning works; otherwise raise and change nothing."""
-        state = {"groups": self.groups, "overrides": self.overrides, "t": self.t, "roi": self.roi,
-                 "solver": self.solver, "U": self.U, "roi_spec": self._roi_spec}
+        state = {"groups": self.groups, "overrides": self.overrides, "t": self.t,
+                 "solver": self.solver, "U": self.U, "roi_spec": self._roi_spec, "params": self.params}
         state.update(changes)
-        H, C = self._constraints(state["groups"], state["overrides"], state["t"], state["roi"])
+        roi = self._roi_obj
+        if any(k in changes for k in ("groups", "overrides", "roi_spec")):
+            roi = self._roi_for(state["groups"], state["overrides"], state["roi_spec"], ctx)
+        if "solver" not in changes and _roi_key(roi) != _roi_key(self._roi_obj):
+            state["solver"] = self._solver_for(state["params"], roi)  # the ROI's bases
+        if roi is not None and _roi_key(roi) != _roi_key(self._roi_obj):
+            U = np.array(state["U"], dtype=np.float64, copy=True)
+            U[roi.fixed] = self.mesh.V[roi.fixed]  # outside the ROI: the rest pose
+            state["U"] = U
+        H, C = self._constraints(state["groups"], state["overrides"], state["t"], roi)
         t0 = time.perf_counter()
         try:
             run = state["solver"].begin(H, C, init=state["U"])
@@ -241,13 +284,13 @@ class Session:
         except ValueError as exc:
             raise SceneError(f"{ctx.path}: {ctx.where}: {exc}") from exc
         begin = time.perf_counter() - t0
-        self.groups, self.overrides, self.t, self.roi = (state["groups"], state["overrides"],
-                                                          state["t"], state["roi"])
-        self._roi_spec = state["roi_spec"]
+        self.groups, self.overrides, self.t = state["groups"], state["overrides"], state["t"]
+        self._roi_obj, self._roi_spec = roi, state["roi_spec"]
+        self.roi = None if roi is None else roi.vertices
         if state["solver"] is not self.solver:
             self._iter_seconds = None
         self.solver, self.U = state["solver"], state["U"]
-        self.params = dict(self.solver.params)
+        self.params = _as_given(self.solver.params, state["params"])
         self._run, self.result = run, None
         self.revision += 1
         self.stats = {"iterations": 0, "seconds": 0.0, "ms_per_iteration": float("nan"),
@@ -271,8 +314,8 @@ class Session:
         """
         ctx = self._ctx("set_method")
         table = self._check_params(params, ctx)
-        solver = self._solver_for(table, self.roi)
-        self._apply(ctx, solver=solver)
+        solver = self._solver_for(table, self._roi_obj)
+        self._apply(ctx, solver=solver, params=table)
 
     def set_time(self, t: float):
         """Move the scene's handle motion to time ``t`` ∈ [0, 1] (overridden groups keep their
@@ -348,9 +391,7 @@ class Session:
         index = max((g.index for g in self.groups), default=0) + 1
         g = HandleGroup(name=name, index=index, ids=ids, center=self.mesh.V[ids].mean(axis=0),
                         keys=[], selection=desc)
-        groups = self.groups + [g]
-        roi, spec = self._reresolve_roi(groups, ctx)
-        self._apply(ctx, groups=groups, roi=roi)
+        self._apply(ctx, groups=self.groups + [g])
         return name
 
     def remove_group(self, name: str):
@@ -360,47 +401,37 @@ class Session:
         if len(self.groups) == 1:
             raise ctx.error(f"cannot remove '{name}': a scene needs at least one handle group")
         groups = self.groups[:i] + self.groups[i + 1:]
-        roi, _ = self._reresolve_roi(groups, ctx)
-        self._apply(ctx, groups=groups, roi=roi,
-                    overrides={k: v for k, v in self.overrides.items() if k != name})
-
-    def _reresolve_roi(self, groups, ctx):
-        """The ROI for new groups: ``grow`` / ``distance`` follow the handles; explicit
-        vertices keep theirs, plus the new handles."""
-        if not self._roi_spec:
-            return None, {}
-        H = np.concatenate([g.ids for g in groups]).astype(np.int64)
-        roi = roi_mod.resolve_roi(self.mesh, H, ctx, base=Path(self.scene.path).resolve().parent,
-                                  **self._roi_spec)
-        return roi, self._roi_spec
+        self._apply(ctx, groups=groups, overrides={k: v for k, v in self.overrides.items() if k != name})
 
     def set_roi(self, vertices=None, grow=None, distance=None, select=None):
         """Restrict the edit to a region of interest; vertices outside keep their rest
-        positions. Exactly one of ``vertices`` (ids), ``select`` (a ``select`` table),
-        ``grow`` (rings of edges around the handles), ``distance`` (Euclidean, from the
-        handles); none: no ROI (the whole mesh). The handle vertices always belong to it
-        (:mod:`arap_gle.viewer.roi`). The current positions outside the ROI go back to rest.
+        positions. At most one of ``vertices`` (ids), ``select`` (a ``select`` table),
+        ``grow`` (rings of edges around the moving handles), ``distance`` (along edges,
+        from the moving handles): the scene's ``[roi]`` kinds; none: no region (the groups
+        that do not move still fix their vertices, as in a scene). The ROI is made as
+        ``run_scene`` makes it (:func:`arap_gle.scene.roi.build_roi`), so the solver gets
+        the ROI's own bases; the current positions outside it go back to rest.
+
+        Raises
+        ------
+        SceneError
+            Two kinds at once, a bad value or selection, an empty ROI, a handle outside it.
         """
         ctx = self._ctx("set_roi")
         spec = {k: v for k, v in (("vertices", vertices), ("grow", grow), ("distance", distance),
                                   ("select", select)) if v is not None}
-        H = np.concatenate([g.ids for g in self.groups]).astype(np.int64)
-        roi = roi_mod.resolve_roi(self.mesh, H, ctx, base=Path(self.scene.path).resolve().parent, **spec)
-        if roi is not None and isinstance(spec.get("vertices"), np.ndarray):
+        if len(spec) > 1:
+            raise ctx.error(f"give one ROI kind, not {' and '.join(spec)} (kinds: {', '.join(ROI_KINDS)})")
+        if isinstance(spec.get("vertices"), np.ndarray):
             spec["vertices"] = spec["vertices"].tolist()
-        U = self.U.copy()
-        out = roi_mod.fixed_outside(self.mesh.n, roi)
-        U[out] = self.mesh.V[out]
-        solver = self._solver_for(self.params, roi) if roi_mod.ROI_IN_SOLVER else self.solver
-        self._apply(ctx, roi=roi, roi_spec=spec if roi is not None else {}, U=U, solver=solver)
+        self._apply(ctx, roi_spec=spec)
 
     def discard(self):
-        """Back to the scene as loaded: its groups, no overrides, no ROI, the rest pose (the
+        """Back to the scene as loaded: its groups, no overrides, its ROI, the rest pose (the
         method and the time stay)."""
         groups = [dataclasses.replace(g, ids=g.ids.copy(), keys=list(g.keys)) for g in self.scene.groups]
-        solver = self._solver_for(self.params, None) if roi_mod.ROI_IN_SOLVER else self.solver
-        self._apply(self._ctx("discard"), groups=groups, overrides={}, roi=None, roi_spec={},
-                    U=self.mesh.V.copy(), solver=solver)
+        self._apply(self._ctx("discard"), groups=groups, overrides={}, roi_spec=dict(self.scene.roi_spec),
+                    U=self.mesh.V.copy())
 
     def follow(self, other: "Session") -> bool:
         """Take ``other``'s handles, overrides, time and ROI (same scene), keeping this
@@ -408,12 +439,8 @@ class Session:
         ``other`` has not changed since the last call; returns whether it changed."""
         if getattr(self, "_followed", None) == (id(other), other.revision):
             return False
-        roi_changed = not np.array_equal(self.roi if self.roi is not None else [],
-                                         other.roi if other.roi is not None else [])
-        solver = self._solver_for(self.params, other.roi) if roi_mod.ROI_IN_SOLVER and roi_changed \
-            else self.solver
         self._apply(self._ctx("follow"), groups=list(other.groups), overrides=dict(other.overrides),
-                    t=other.t, roi=other.roi, roi_spec=dict(other._roi_spec), solver=solver)
+                    t=other.t, roi_spec=dict(other._roi_spec))
         self._followed = (id(other), other.revision)
         return True
 
