@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RenderError", "render_frames", "default_camera", "init_headless", "GROUP_COLORS", "UP_DIRS"]
+__all__ = ["RenderError", "render_frames", "default_camera", "init_headless", "save_screenshot", "GROUP_COLORS",
+           "UP_DIRS"]
 
 #: Colours of handle groups, in order (repeats after the last).
 GROUP_COLORS = [
@@ -119,11 +120,16 @@ def render_frames(mesh, frames_U, out_dir, groups=(), camera=None, names=None) -
         sm.update_vertex_positions(U)
         for pc, ids in clouds:
             pc.update_point_positions(U[ids])
-        path = out_dir / (names[i] if names else f"frame_{i:04d}.png")
-        try:
-            ps.screenshot(str(path), transparent_bg=False)
-        except Exception as exc:
-            raise RenderError(f"could not write screenshot {path}: {exc}") from exc
-        written.append(path)
+        written.append(save_screenshot(ps, out_dir / (names[i] if names else f"frame_{i:04d}.png")))
     ps.remove_all_structures()
     return written
+
+
+def save_screenshot(ps, path) -> Path:
+    """Write polyscope's current view to ``path`` (PNG, opaque); :class:`RenderError` when
+    it cannot be written."""
+    try:
+        ps.screenshot(str(path), transparent_bg=False)
+    except Exception as exc:  # polyscope raises its own types
+        raise RenderError(f"could not write screenshot {path}: {exc}") from exc
+    return Path(path)

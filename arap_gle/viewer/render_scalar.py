@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .render import RenderError, UP_DIRS, default_camera, init_headless
+from .render import UP_DIRS, default_camera, init_headless, save_screenshot
 
 __all__ = ["render_scalar", "colorbar_png", "tile_size", "CMAP"]
 
@@ -78,12 +78,7 @@ def render_scalar(mesh, frames_U, values, out_dir, names, vmax, camera=None, gro
                 pc.set_radius(0.004 * float(mesh.bbox_diagonal), relative=False)
             else:
                 pc.update_point_positions(U[ids])
-        path = out_dir / name
-        try:
-            ps.screenshot(str(path), transparent_bg=False)
-        except Exception as exc:
-            raise RenderError(f"could not write screenshot {path}: {exc}") from exc
-        written.append(path)
+        written.append(save_screenshot(ps, out_dir / name))
     ps.remove_all_structures()
     return written
 
