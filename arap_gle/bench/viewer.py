@@ -60,12 +60,16 @@ def sphere_scene(subdivisions, params):
 
 def sphere_roi_scene(subdivisions, params, roi_vertices=5000):
     """The top group of :func:`sphere_scene` alone, and an ROI of the ``roi_vertices``
-    vertices nearest its centre (the rest fixed)."""
+    vertices nearest its centre and the group's own (the rest fixed)."""
+    from scipy.spatial import cKDTree
+
     scene, _ = sphere_scene(subdivisions, params)
     top = scene.groups[1]
     top.index = 1
     scene.groups = [top]
-    return scene, {"select": {"nearest": top.center.tolist(), "count": int(roi_vertices)}}
+    _, near = cKDTree(scene.mesh.V).query(top.center, k=int(roi_vertices))
+    ids = np.union1d(near, top.ids)  # a moving handle must lie in the ROI
+    return scene, {"vertices": ids.tolist()}
 
 
 #: (label, builder(params) -> (Scene, ROI spec or None), method parameters)
@@ -101,12 +105,15 @@ def _case(label, scene, roi, repeats, budget):
 
     t0 = time.perf_counter()
     session = Session(scene)
+    top = session.group("top")
+    base = session.group_transform("top")
+    # the group the user drags moves from now on (an override), so the groups that do not
+    # move are the ROI's boundary, as in a scene (arap_gle.scene.roi)
+    session.set_group_transform(top.name, base)
     if roi:
         session.set_roi(**roi)
     setup = time.perf_counter() - t0
     H = session.handles()
-    top = session.group("top")
-    base = session.group_transform("top")
     diag = float(session.mesh.bbox_diagonal)
     ker = session.solver.state.get("kernel")
 
