@@ -280,3 +280,27 @@ def test_unknown_method_raises(ico642):
     A, M = ico642
     with pytest.raises(ValueError, match="method"):
         smallest_eigenpairs(A, M, 5, method="lanczos")
+
+
+@pytest.mark.parametrize("method", ["dense", "bands"])
+def test_inputs_are_not_modified(method):
+    """The solver drops explicit zeros and duplicates from a copy: the caller's matrices keep
+    their arrays. (It once did so in place: an ROI's A lost its explicit zeros under another
+    matrix sharing its arrays, and a later slice of that one corrupted the heap.)"""
+    n = 2500 if method == "bands" else 60
+    main = 2.0 * np.ones(n)
+    off = -np.ones(n - 1)
+    off[::7] = 0.0                              # explicit zeros in the stored pattern
+    i = np.arange(n - 1)
+    rows = np.concatenate([np.arange(n), i, i + 1])
+    cols = np.concatenate([np.arange(n), i + 1, i])
+    A = sp.csc_matrix((np.concatenate([main, off, off]), (rows, cols)), shape=(n, n))
+    assert np.count_nonzero(A.data == 0) > 0
+    M = sp.eye(n, format="csc")
+    before = [x.copy() for x in (A.data, A.indices, A.indptr, M.data, M.indices, M.indptr)]
+    ids = [id(x) for x in (A.data, A.indices, A.indptr)]
+    lam, _ = smallest_eigenpairs(A, M, 5, method=method)
+    after = (A.data, A.indices, A.indptr, M.data, M.indices, M.indptr)
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    assert [id(x) for x in (A.data, A.indices, A.indptr)] == ids
+    assert np.all(np.diff(lam) >= 0)

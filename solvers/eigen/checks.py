@@ -13,9 +13,14 @@ ZERO_TOL = 1e-12
 
 
 def as_csc(X, name):
-    """``X`` (sparse or dense, square) as a float64 CSC matrix without duplicates or zeros."""
+    """``X`` (sparse or dense, square) as a float64 CSC matrix without duplicates or zeros;
+    never ``X`` itself (the caller's matrix keeps its pattern)."""
     if sp.issparse(X):
-        X = sp.csc_matrix(X, dtype=np.float64)
+        # a copy: sum_duplicates / eliminate_zeros work in place, and a CSC input would
+        # otherwise share its arrays with the result. Dropping the caller's explicit zeros
+        # changed an ROI's A under the scatter positions computed for its pattern, and the
+        # next scatter wrote past the end of A.data (heap corruption, an abort later).
+        X = sp.csc_matrix(X, dtype=np.float64, copy=True)
     else:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2:
