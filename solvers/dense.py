@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["tall_matmul"]
+__all__ = ["tall_matmul", "tall_tmatmul"]
 
 #: below this many entries of E the serial loop wins: waking the second thread can cost a
 #: scheduler tick (4–16 ms measured when the other core is busy), more than a 41k × 300 pass
@@ -148,4 +148,49 @@ def tall_matmul(E, C, start: int = 0) -> np.ndarray:
             (_three_parallel if par else _three_serial)(E, c0, c1, c2, out)
         else:
             (_few_parallel if par else _few_serial)(E, np.ascontiguousarray(C2.T), out)
+    return out[:, 0] if vec else out
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def _t_parallel(E, Y, out, chunks):
+    # out[c] = E[rows of chunk c]ᵀ Y[rows of chunk c]: one private k×m sum per chunk (no
+    # races), added up after
+    n, k = E.shape
+    m = Y.shape[1]
+    size = (n + chunks - 1) // chunks
+    for c in numba.prange(chunks):
+        lo = c * size
+        hi = min(n, lo + size)
+        for i in range(lo, hi):
+            for j in range(k):
+                p = np.float64(E[i, j])
+                for q in range(m):
+                    out[c, j, q] += p * Y[i, q]
+
+
+def tall_tmatmul(E, Y) -> np.ndarray:
+    """``Eᵀ Y`` in float64 for a tall ``E`` (n×k, float64 or float32) and a thin ``Y`` (n×m,
+    m ≤ 8): one pass over ``E``, float64 sums, no float64 copy of a float32 ``E`` (which
+    ``E.T @ Y`` would make). The transpose of :func:`tall_matmul`; the subspace step's
+    ``Bᵀ b`` (:mod:`solvers.subspace`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> E = np.arange(12.0).reshape(4, 3)
+    >>> tall_tmatmul(E, np.ones((4, 1))).ravel().tolist()
+    [18.0, 22.0, 26.0]
+    """
+    Y = np.asarray(Y, dtype=np.float64)
+    vec = Y.ndim == 1
+    Y2 = np.ascontiguousarray(Y[:, None] if vec else Y)
+    if E.ndim != 2 or Y2.shape[0] != E.shape[0]:
+        raise ValueError(f"Eᵀ Y needs E (n, k) and Y (n, m); got {E.shape} and {Y.shape}")
+    if E.dtype not in (np.float64, np.float32) or not E.flags.c_contiguous or Y2.shape[1] > 8:
+        out = np.asarray(E.T @ Y2.astype(E.dtype, copy=False), dtype=np.float64)
+    else:
+        chunks = max(1, min(numba.get_num_threads() * 4, E.shape[0] // 2048))
+        part = np.zeros((chunks, E.shape[1], Y2.shape[1]))
+        _t_parallel(E, Y2, part, chunks)
+        out = part.sum(axis=0)
     return out[:, 0] if vec else out

@@ -1,0 +1,213 @@
+"""Quadratic minimisation over a subspace ``x = x0 + B c`` with point constraints.
+
+The problem, for a fixed symmetric positive semidefinite ``A`` (n×n, sparse), a diagonal
+mass ``M`` and a right-hand side ``b`` (n×m) that changes every call::
+
+    min_c  xᵀ A x − 2 xᵀ b            x = x0 + B c
+    hard:  x_H = C                    (B_H c = C − x0_H)
+    soft:  + (1/γ) Σ_i w_i ‖x_i − C_i‖²,  i ∈ H
+
+``B = [B_1 | B_2 | ...]`` is given in blocks (n × k_j, float64 or float32) that are
+never copied or concatenated. :class:`Subspace` forms the Gram matrices ``G = BᵀAB`` and
+``W = BᵀMB`` once (a subspace extended by more blocks reuses those of its first blocks),
+and removes the directions of ``B`` that are numerically dependent: with ``W``'s
+eigen-decomposition (after scaling every column to unit M-norm) the directions whose
+eigenvalue is below ``rank_tol`` times the largest are dropped, and
+``T = D V Λ^{-1/2}`` maps coordinates ``y`` of the M-orthonormal basis ``B T`` to ``c``.
+:class:`SubspaceProblem` then solves per call a k×k problem (k the subspace size): the
+null-space method for the hard constraints (an SVD of ``(B T)_H`` once per handle set; the
+part of the constraints outside the subspace is met in least squares), the normal
+equations for the soft ones. Per call, only ``Bᵀ b`` and ``B c`` touch n: O(n·k).
+
+Nothing here knows about meshes; :mod:`arap_gle.methods.subspace` builds the blocks.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from .dense import tall_matmul, tall_tmatmul
+
+__all__ = ["Subspace", "SubspaceProblem"]
+
+
+def _gram_cross(F, Y):
+    """``Fᵀ Y`` (float64) for a block ``F`` and a wide float64 ``Y``: float32 blocks in
+    float32 BLAS (no float64 copy of ``F``)."""
+    if F.dtype == np.float32:
+        return np.asarray(F.T @ Y.astype(np.float32), dtype=np.float64)
+    return F.T @ Y
+
+
+class Subspace:
+    """The span of the blocks ``B = [B_1 | ...]`` with its Gram matrices (module docstring).
+
+    Parameters
+    ----------
+    blocks : list of (n, k_j) arrays (float64 or float32; kept, not copied)
+    A : (n, n) sparse symmetric positive semidefinite
+    mass : (n,) diagonal of ``M`` (> 0)
+    parent : Subspace, optional
+        A subspace of the same ``A`` and ``mass`` whose blocks are the first ones of
+        ``blocks``: its Gram matrices are reused, only those of the new blocks are formed
+        (O(n·k·k_new) instead of O(n·k²)).
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> n = 6
+    >>> A = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tocsc()
+    >>> S = Subspace([np.eye(n)[:, :3], np.eye(n)[:, :3]], A, np.ones(n))   # a repeated block
+    >>> S.k, S.rank
+    (6, 3)
+    """
+
+    def __init__(self, blocks, A, mass, parent=None, rank_tol=None):
+        self.blocks = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
+                       for b in blocks]
+        self.A, self.mass = A, np.asarray(mass, dtype=np.float64)
+        self.n = self.mass.size
+        sizes = [b.shape[1] for b in self.blocks]
+        for b in self.blocks:
+            if b.ndim != 2 or b.shape[0] != self.n:
+                raise ValueError(f"subspace block of shape {b.shape}; expected ({self.n}, k)")
+        self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self.k = int(self.offsets[-1])
+        self.dtype = np.float32 if any(b.dtype == np.float32 for b in self.blocks) else np.float64
+        #: eigenvalues of the scaled mass Gram below this fraction of the largest are dropped
+        self.rank_tol = float(rank_tol if rank_tol is not None else
+                              (1e-5 if self.dtype == np.float32 else 1e-10))
+        k = self.k
+        G = np.empty((k, k))
+        W = np.empty((k, k))
+        start = 0
+        if parent is not None:
+            p = len(parent.blocks)
+            if len(self.blocks) < p or any(a is not b for a, b in zip(parent.blocks, self.blocks)):
+                raise ValueError("parent's blocks must be the first blocks of this subspace")
+            start = parent.k
+            G[:start, :start], W[:start, :start] = parent.G, parent.W
+            first = p
+        else:
+            first = 0
+        # Gram of the new blocks with every block (the old ones included)
+        for jn in range(first, len(self.blocks)):
+            X = self.blocks[jn]
+            X64 = np.asarray(X, dtype=np.float64)
+            AX = np.asarray(A @ X64)
+            MX = self.mass[:, None] * X64
+            Y = np.hstack([AX, MX])
+            a, b = self.offsets[jn], self.offsets[jn + 1]
+            for jo in range(jn + 1):
+                Fo = self.blocks[jo]
+                P = _gram_cross(Fo, Y)
+                c, d = self.offsets[jo], self.offsets[jo + 1]
+                G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
+                G[a:b, c:d], W[a:b, c:d] = G[c:d, a:b].T, W[c:d, a:b].T
+        self.G = 0.5 * (G + G.T)
+        self.W = 0.5 * (W + W.T)
+        # M-orthonormal coordinates: W = D⁻¹ (V Λ Vᵀ) D⁻¹ after unit-norm scaling
+        dw = np.sqrt(np.maximum(np.diag(self.W), 0.0))
+        if np.any(dw == 0):
+            j = int(np.flatnonzero(dw == 0)[0])
+            raise ValueError(f"subspace column {j} is zero")
+        Ws = self.W / np.outer(dw, dw)
+        lam, V = np.linalg.eigh(0.5 * (Ws + Ws.T))
+        keep = lam > self.rank_tol * lam[-1]
+        #: (k, rank): c = T y for coordinates y of the M-orthonormal basis B T
+        self.T = (V[:, keep] / np.sqrt(lam[keep])[None, :]) / dw[:, None]
+        self.rank = int(keep.sum())
+        #: the stiffness in those coordinates, (B T)ᵀ A (B T)
+        Gt = self.T.T @ self.G @ self.T
+        self.Gt = 0.5 * (Gt + Gt.T)
+
+    def rows(self, H) -> np.ndarray:
+        """(l, k) float64 rows ``B_H``."""
+        H = np.asarray(H, dtype=np.int64)
+        return np.hstack([np.asarray(b[H], dtype=np.float64) for b in self.blocks])
+
+    def project(self, Y) -> np.ndarray:
+        """(k, m) ``Bᵀ Y``: one pass over every block."""
+        return np.vstack([tall_tmatmul(b, Y) for b in self.blocks])
+
+    def expand(self, c) -> np.ndarray:
+        """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block."""
+        c = np.asarray(c, dtype=np.float64)
+        out = None
+        for j, b in enumerate(self.blocks):
+            part = tall_matmul(b, c[self.offsets[j]:self.offsets[j + 1]])
+            out = part if out is None else out + part
+        return out
+
+
+class SubspaceProblem:
+    """The constrained k×k problem of the module docstring for one handle set.
+
+    Parameters
+    ----------
+    subspace : Subspace
+    H : (l,) handle rows; w : (l,) weights of the soft constraints; gamma : 0 (hard) or > 0
+    x0 : (n, m) the offset of ``x = x0 + B c``
+
+    Attributes
+    ----------
+    constraint_rank : rank of ``(B T)_H``: with ``l`` hard handles and rank ``l`` they are
+        met exactly, otherwise in least squares.
+    """
+
+    def __init__(self, subspace: Subspace, H, w, gamma, x0):
+        S = self.S = subspace
+        self.H = np.asarray(H, dtype=np.int64)
+        self.w = np.asarray(w, dtype=np.float64)
+        self.gamma = float(gamma)
+        self.x0 = np.asarray(x0, dtype=np.float64)
+        self.x0H = self.x0[self.H]
+        #: Bᵀ A x0 (the fixed part of the linear term)
+        self.BtAx0 = S.project(np.asarray(S.A @ self.x0))
+        BH = S.rows(self.H) @ S.T               # (l, rank)
+        self.BH = BH
+        Gt = S.Gt
+        if self.gamma > 0:
+            Hs = Gt + (BH.T * (self.w / self.gamma)) @ BH
+            self._chol = sla.cho_factor(0.5 * (Hs + Hs.T))
+            self.constraint_rank = int(np.linalg.matrix_rank(BH)) if BH.size else 0
+            return
+        U, s, Vt = np.linalg.svd(BH, full_matrices=True) if BH.size else (
+            np.zeros((0, 0)), np.zeros(0), np.eye(S.rank))
+        tol = s[0] * max(BH.shape) * np.finfo(float).eps * 1e3 if s.size else 0.0
+        r = int(np.sum(s > tol))
+        self.constraint_rank = r
+        self._Ur, self._sr, self._Vr = U[:, :r], s[:r], Vt[:r].T
+        Z = Vt[r:].T                               # (rank, rank − r): B_H Z = 0
+        self._Z = Z
+        Gz = Z.T @ Gt @ Z
+        Gz = 0.5 * (Gz + Gz.T)
+        self._GtZ = Gt @ Z
+        try:
+            self._chol = sla.cho_factor(Gz) if Gz.size else None
+            self._pinv = None
+        except np.linalg.LinAlgError:
+            # a direction of the subspace the constraints leave free and A does not see (a
+            # constant on a component without handles): the minimum-norm minimiser
+            self._chol, self._pinv = None, np.linalg.pinv(Gz, rcond=1e-12, hermitian=True)
+
+    def solve(self, b, C) -> np.ndarray:
+        """(k, m) coefficients ``c`` of the minimiser for right-hand side ``b`` (n, m) and
+        targets ``C`` (l, m)."""
+        S = self.S
+        g = S.T.T @ (S.project(b) - self.BtAx0)    # (rank, m)
+        D = np.asarray(C, dtype=np.float64) - self.x0H
+        if self.gamma > 0:
+            y = sla.cho_solve(self._chol, g + self.BH.T @ ((self.w / self.gamma)[:, None] * D))
+            return S.T @ y
+        yp = self._Vr @ ((self._Ur.T @ D) / self._sr[:, None]) if self._sr.size else \
+            np.zeros((S.rank, D.shape[1]))
+        if self._Z.shape[1]:
+            rhs = self._Z.T @ g - self._GtZ.T @ yp
+            z = sla.cho_solve(self._chol, rhs) if self._chol is not None else self._pinv @ rhs
+            yp = yp + self._Z @ z
+        return S.T @ yp
+
+    def positions(self, b, C) -> np.ndarray:
+        """(n, m) ``x = x0 + B c`` of the minimiser."""
+        return self.x0 + self.S.expand(self.solve(b, C))
