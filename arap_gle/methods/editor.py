@@ -18,6 +18,19 @@ gradient kernel with CHOLMOD: sparse forward solves along the elimination tree, 
 column) and an l×l factorisation, never an n×n one (``editor.stats``). ``K[:, H]`` is
 computed once a handle set has run long enough to pay for it (:meth:`Editor._keep_columns`).
 
+Two global steps (``step=``):
+
+- ``"correction"`` (default): 2.–3. above. With the exact gradient kernel it minimises the
+  ARAP energy (plus the soft-constraint penalty when γ > 0) and the run stops on the
+  energy tolerance; with any other kernel the fixed-point map minimises no single energy,
+  so the run stops when the largest vertex move between iterates falls below ``tol`` (of
+  the bounding-box diagonal), or, not converged, when the moves grew for several
+  iterations in a row (diverging) or an iterate became non-finite.
+- ``"subspace"``: the ARAP energy minimised over ``U = V + B c``, ``B`` the kernel's basis
+  plus lifted and handle functions (:mod:`arap_gle.methods.subspace`, NOTES.md §4b): no
+  n×n solve per iteration, O(n·k); local and global steps minimise the same energy, which
+  therefore never increases, and the run stops on the energy tolerance.
+
 With a region of interest (``roi=``, :class:`~arap_gle.mesh.roi.ROI`) the editor works
 entirely on the ROI's local ids: the iterate is the ROI's positions (|R| × 3), the rotation
 fit and ``b`` cover the ROI and its boundary (:mod:`arap_gle.methods.roi_energy`),
@@ -44,13 +57,17 @@ from ..handles import check_handle_ids, check_handles, check_weights
 from ..kernels.roi import check_kernel_roi
 from ..mesh.roi import resolve_roi
 from ..memory import budget_bytes
-from ..validate import check_accelerate, check_gamma, check_number
+from ..validate import check_accelerate, check_choice, check_gamma, check_number
 from .roi_energy import roi_arap_energy
+from .subspace import HANDLE_FUNCTIONS, SubspaceBuilder
 from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
 
-__all__ = ["Editor", "EditRun", "Elimination"]
+__all__ = ["Editor", "EditRun", "Elimination", "STEPS"]
+
+#: the editor's global steps (module docstring)
+STEPS = ("correction", "subspace")
 
 
 class Editor:
@@ -73,6 +90,17 @@ class Editor:
         Region of interest (module docstring). The default kernel is then
         ``ExactKernel(mesh, "gradient", roi=roi)``; a kernel built for another ROI (or for
         the whole mesh) is a ``ValueError``.
+    step : {"correction", "subspace"}
+        The global step (module docstring). ``"subspace"`` needs a kernel with a basis
+        (default ``SpectralKernel(mesh, min(100, n), "gradient", roi=roi)``).
+    lifted : int ≥ 0
+        Subspace step: basis functions lifted to ``φ·(x, y, z)`` (default 30).
+    handle_functions : tuple
+        Subspace step: handle functions per handle set, a subset of ``("columns",
+        "skinning")`` (default both).
+    subspace_rank : int, optional
+        Subspace step: basis functions taken from the kernel (default: all of a basis
+        kernel's; 300 of smallest penalty for wavelets).
 
     Examples
     --------
@@ -86,9 +114,15 @@ class Editor:
     """
 
     def __init__(self, mesh, kernel=None, energy="spokes_and_rims", gamma=0.0, accelerate=None,
-                 null_space=True, roi=None):
+                 null_space=True, roi=None, step="correction", lifted=30,
+                 handle_functions=HANDLE_FUNCTIONS, subspace_rank=None):
         roi = resolve_roi(mesh, roi)
-        if kernel is None:
+        step = check_choice(step, STEPS, "step")
+        if kernel is None and step == "subspace":
+            from ..kernels.spectral import SpectralKernel
+            kernel = SpectralKernel(mesh, min(100, mesh.n if roi is None else roi.n), "gradient",
+                                    roi=roi)
+        elif kernel is None:
             from ..kernels.exact import ExactKernel
             kernel = ExactKernel(mesh, "gradient", roi=roi)
         if getattr(kernel, "n", mesh.n) != mesh.n:
@@ -107,6 +141,17 @@ class Editor:
         self.energy = arap_energy(mesh, energy) if roi is None else roi_arap_energy(roi, energy)
         with count_factorizations() as made:
             self.poisson = poisson_solver(self.domain)
+        self.step = step
+        self.subspace = None
+        if step == "subspace":
+            lifted = check_number(lifted, "lifted", lo=0, integer=True)
+            if isinstance(handle_functions, str):
+                handle_functions = (handle_functions,)
+            #: the handle-independent part of the subspace (basis, lifted functions)
+            self.subspace = SubspaceBuilder(self.domain, self.local_kernel, self.poisson,
+                                            lifted=int(lifted),
+                                            handle_functions=tuple(handle_functions),
+                                            rank=subspace_rank)
         self._N = self.domain.null_space
         self._MN = self.domain.mass[:, None] * self._N
         self._problem = None
@@ -118,6 +163,14 @@ class Editor:
         self.column_budget = 2**28
         #: observable costs: handle sets seen, n×n factorisations made by this editor
         self.stats = {"handle_sets": 0, "nxn_factorizations": made.count, "gle_factorizations": 0}
+
+    @property
+    def minimizes(self) -> bool:
+        """Whether the global step minimises the ARAP energy (plus the soft-constraint
+        penalty) for fixed rotations: the subspace step, and the correction step with the
+        exact gradient kernel. Such runs stop on the energy tolerance; the others on the
+        vertex moves (module docstring)."""
+        return self.step == "subspace" or bool(self.local_kernel.gradient_inverse and self.null_space)
 
     # ---------------------------------------------------------------- handles
     def reset(self):
@@ -135,7 +188,11 @@ class Editor:
         if key == self._key:
             return self._problem
         with count_factorizations() as made:
-            if self._eliminate(H):
+            if self.step == "subspace":
+                h = H if self.roi is None else self.roi.to_local(H)
+                self._problem = self.subspace.step(h, w, self.gamma)
+                self._problem.handles = H
+            elif self._eliminate(H):
                 self._problem = Elimination(self, H, w)
             else:
                 self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
@@ -175,7 +232,7 @@ class Editor:
         never more than twice the cheaper of the two choices (a new handle set and its
         first iterations then need only ``K[H, H]``)."""
         ker, H = self.local_kernel, self._problem.H
-        if self._KH is not None or not ker.solves or self._problem.solver == "elimination":
+        if self._KH is not None or not ker.solves or self._problem.solver in ("elimination", "subspace"):
             return
         if self.domain.n * H.size * 8 > self.column_budget:
             return
@@ -286,7 +343,7 @@ class EditRun(LoopRun):
 
         def global_(aux):
             R, _, U = aux
-            if prob.solver == "elimination":
+            if prob.solver in ("elimination", "subspace"):
                 return prob.step(E.rhs(R), C)
             ed._keep_columns()
             ed._steps += 1
@@ -332,7 +389,8 @@ class EditRun(LoopRun):
 
         with count_factorizations() as made, single_threaded_blas():
             loop = LocalGlobal(U0, local, global_, objective, tol=float(tol), accelerate=ed.accelerate,
-                               monitor=monitor, stop_on_increase=True, scale=ed.mesh.bbox_diagonal)
+                               monitor=monitor, criterion="energy" if ed.minimizes else "moves",
+                               stop_on_increase=False, scale=ed.mesh.bbox_diagonal)
         ed.stats["nxn_factorizations"] += made.count
 
         def info(out):
