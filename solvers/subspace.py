@@ -31,12 +31,18 @@ from .dense import tall_matmul, tall_tmatmul
 __all__ = ["Subspace", "SubspaceProblem"]
 
 
-def _gram_cross(F, Y):
-    """``Fᵀ Y`` (float64) for a block ``F`` and a wide float64 ``Y``: float32 blocks in
-    float32 BLAS (no float64 copy of ``F``)."""
-    if F.dtype == np.float32:
-        return np.asarray(F.T @ Y.astype(np.float32), dtype=np.float64)
-    return F.T @ Y
+def _gram_cross(F, Y, rows=16384):
+    """``Fᵀ Y`` in float64 for a block ``F`` and a wide float64 ``Y``. A float32 block is
+    upcast a slab of rows at a time (no n × k float64 copy): the Gram matrices are then
+    those of the stored float32 functions to float64 round-off, so dependent directions
+    are recognised as sharply as with float64 storage (float32 BLAS Gram matrices carry
+    ~1e-6 relative noise, which hid near-dependences and changed the subspace)."""
+    if F.dtype == np.float64:
+        return F.T @ Y
+    out = np.zeros((F.shape[1], Y.shape[1]))
+    for a in range(0, F.shape[0], rows):
+        out += np.asarray(F[a:a + rows], dtype=np.float64).T @ Y[a:a + rows]
+    return out
 
 
 class Subspace:
@@ -75,8 +81,7 @@ class Subspace:
         self.k = int(self.offsets[-1])
         self.dtype = np.float32 if any(b.dtype == np.float32 for b in self.blocks) else np.float64
         #: eigenvalues of the scaled mass Gram below this fraction of the largest are dropped
-        self.rank_tol = float(rank_tol if rank_tol is not None else
-                              (1e-5 if self.dtype == np.float32 else 1e-10))
+        self.rank_tol = float(1e-10 if rank_tol is None else rank_tol)
         k = self.k
         G = np.empty((k, k))
         W = np.empty((k, k))

@@ -15,7 +15,8 @@ from ..result import EditResult
 from ..validate import check_accelerate, check_bool, check_choice, check_number
 from .arap import arap_run, check_init
 from .arap_energy import ENERGIES, arap_energy
-from .editor import Editor
+from .editor import STEPS, Editor
+from .subspace import HANDLE_FUNCTIONS
 from .libigl_arap import libigl_arap_run
 from .linear import gradient_editing, naive_laplacian
 from .roi_energy import roi_arap_energy
@@ -137,8 +138,20 @@ def _arap_gle(mesh, p, roi=None):
     p["kernel"] = normalize(p["kernel"])
     _number(p, "gamma", 0.0)
     roi = resolve_roi(mesh, roi)
+    check_choice(p["step"], STEPS, "method parameter 'step'")
+    _number(p, "lifted", 0, integer=True)
+    hf = p["handle_functions"]
+    if isinstance(hf, str):
+        hf = [hf]
+    if not isinstance(hf, (list, tuple)):
+        raise ValueError(f"method parameter 'handle_functions' must be a list, a subset of "
+                         f"{list(HANDLE_FUNCTIONS)}, got {hf!r}")
+    for f in hf:
+        check_choice(f, HANDLE_FUNCTIONS, "method parameter 'handle_functions' entry")
+    p["handle_functions"] = list(hf)
     editor = Editor(mesh, make_kernel(mesh, p["kernel"], roi=roi), energy=p["energy"], gamma=p["gamma"],
-                    accelerate=_accelerate(p), roi=roi)
+                    accelerate=_accelerate(p), roi=roi, step=p["step"], lifted=int(p["lifted"]),
+                    handle_functions=tuple(hf))
 
     def begin(H, C, init=None):
         return editor.begin(H, C, iterations=p["iterations"], tol=p["tol"], init=init)
@@ -159,6 +172,7 @@ BUILTIN = {
     "gle": (_gle, {"kernel": {"type": "exact", "penalty": "bilaplacian"}, "gamma": 0.0, "null_space": True},
             "Generalized Linear Editing with any kernel (paper §5-6)"),
     "arap-gle": (_arap_gle, {"kernel": {"type": "exact", "penalty": "gradient"}, "gamma": 0.0,
-                             **_ITER, "accelerate": "none", "tol": 1e-6},
+                             **_ITER, "accelerate": "none", "tol": 1e-6, "step": "correction",
+                             "lifted": 30, "handle_functions": list(HANDLE_FUNCTIONS)},
                  "ARAP whose global step is GLE (the editor)"),
 }
