@@ -168,6 +168,17 @@ def _t_parallel(E, Y, out, chunks):
                     out[c, j, q] += p * Y[i, q]
 
 
+@numba.njit(fastmath=True, cache=True)
+def _t_serial(E, Y, out):
+    n, k = E.shape
+    m = Y.shape[1]
+    for i in range(n):
+        for j in range(k):
+            p = np.float64(E[i, j])
+            for q in range(m):
+                out[j, q] += p * Y[i, q]
+
+
 def tall_tmatmul(E, Y) -> np.ndarray:
     """``Eᵀ Y`` in float64 for a tall ``E`` (n×k, float64 or float32) and a thin ``Y`` (n×m,
     m ≤ 8): one pass over ``E``, float64 sums, no float64 copy of a float32 ``E`` (which
@@ -188,6 +199,9 @@ def tall_tmatmul(E, Y) -> np.ndarray:
         raise ValueError(f"Eᵀ Y needs E (n, k) and Y (n, m); got {E.shape} and {Y.shape}")
     if E.dtype not in (np.float64, np.float32) or not E.flags.c_contiguous or Y2.shape[1] > 8:
         out = np.asarray(E.T @ Y2.astype(E.dtype, copy=False), dtype=np.float64)
+    elif E.size < PARALLEL_MIN:
+        out = np.zeros((E.shape[1], Y2.shape[1]))
+        _t_serial(E, Y2, out)
     else:
         chunks = max(1, min(numba.get_num_threads() * 4, E.shape[0] // 2048))
         part = np.zeros((chunks, E.shape[1], Y2.shape[1]))

@@ -20,7 +20,8 @@ Stopping (``criterion``):
 - ``"moves"``: the largest move of a row of ``x`` between iterates, relative to
   ``scale``, is at most ``tol`` — for fixed-point maps that minimise no single energy. Such
   a run also stops (not converged) when the moves grew in each of ``grow_limit``
-  consecutive iterations: the iteration is diverging.
+  consecutive iterations, or when one move exceeds ``max_move`` (after the first
+  iteration, which leaves the caller's starting point): the iteration is diverging.
 
 Every run stops on a non-finite iterate or objective, with the reason. :class:`LocalGlobal`
 keeps its state between calls of :meth:`LocalGlobal.step`, so an interactive caller can
@@ -92,11 +93,14 @@ class LocalGlobal:
         is not judged.
     grow_limit : int
         With ``criterion="moves"``: stop after this many consecutive growing moves.
+    max_move : float
+        With ``criterion="moves"``: stop when a move (relative to ``scale``) exceeds this
+        after the first iteration (default: no limit).
     """
 
     def __init__(self, x0, local, global_, energy, *, tol=0.0, criterion="energy", scale=1.0,
                  accelerate=None, window=5, monitor=None, stop_on_increase=False,
-                 increase_rtol=1e-10, grow_limit=8, callback=None):
+                 increase_rtol=1e-10, grow_limit=8, max_move=np.inf, callback=None):
         if accelerate not in (None, "none", "anderson"):
             raise ValueError(f"unknown acceleration {accelerate!r}; expected None or 'anderson'")
         if criterion not in CRITERIA:
@@ -107,6 +111,7 @@ class LocalGlobal:
         self.window, self.monitor, self.callback = int(window), monitor, callback
         self.stop_on_increase, self.increase_rtol = stop_on_increase, increase_rtol
         self.grow_limit = int(grow_limit)
+        self.max_move = float(max_move)
         aux = local(x0)
         self.E = energy(x0, aux)
         self.res = LoopResult(x=x0, aux=aux)
@@ -261,6 +266,9 @@ class LocalGlobal:
             if move <= self.tol:
                 return self._stop(True, f"largest move {move:.3g} <= tol {self.tol:g} (of the "
                                         f"diagonal) at iteration {k + 1}")
+            if k > 0 and move > self.max_move:
+                return self._stop(False, f"diverging: the largest move was {move:.3g} (of the "
+                                         f"diagonal; limit {self.max_move:g}) at iteration {k + 1}")
             self._grew = self._grew + 1 if (prev_move is not None and move > prev_move) else 0
             if self._grew >= self.grow_limit:
                 first = res.moves[-self.grow_limit - 1]

@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse as sp
 
 from .dense import tall_matmul, tall_tmatmul
+from .threads import single_threaded_blas
 
 __all__ = ["Subspace", "SubspaceProblem"]
 
@@ -57,6 +59,11 @@ class Subspace:
         A subspace of the same ``A`` and ``mass`` whose blocks are the first ones of
         ``blocks``: its Gram matrices are reused, only those of the new blocks are formed
         (O(n·k·k_new) instead of O(n·k²)).
+    stiffness : dict, optional
+        ``{j: (S, P, Q)}``: ``A B_j = S − P Qᵀ`` known in advance (``S`` sparse n × k_j,
+        ``P`` n × p, ``Q`` k_j × p), e.g. for columns of ``A⁺`` (``A A⁺ e_h = e_h −
+        M N N_hᵀ``): the stiffness Gram of that block then costs O(nnz(S)·k + n·k·p), not
+        a dense n × k × k_j product.
 
     Examples
     --------
@@ -68,7 +75,7 @@ class Subspace:
     (6, 3)
     """
 
-    def __init__(self, blocks, A, mass, parent=None, rank_tol=None):
+    def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None):
         self.blocks = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
                        for b in blocks]
         self.A, self.mass = A, np.asarray(mass, dtype=np.float64)
@@ -96,18 +103,26 @@ class Subspace:
         else:
             first = 0
         # Gram of the new blocks with every block (the old ones included)
+        stiffness = stiffness or {}
         for jn in range(first, len(self.blocks)):
             X = self.blocks[jn]
-            X64 = np.asarray(X, dtype=np.float64)
-            AX = np.asarray(A @ X64)
-            MX = self.mass[:, None] * X64
-            Y = np.hstack([AX, MX])
             a, b = self.offsets[jn], self.offsets[jn + 1]
+            known = stiffness.get(jn)
+            X64 = np.asarray(X, dtype=np.float64)
+            MX = self.mass[:, None] * X64
+            Y = MX if known is not None else np.hstack([np.asarray(A @ X64), MX])
             for jo in range(jn + 1):
                 Fo = self.blocks[jo]
-                P = _gram_cross(Fo, Y)
                 c, d = self.offsets[jo], self.offsets[jo + 1]
-                G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
+                P = _gram_cross(Fo, Y)
+                if known is None:
+                    G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
+                else:
+                    Sk, Pk, Qk = known
+                    FtS = np.asarray((Sk.T @ Fo).T, dtype=np.float64) if sp.issparse(Sk) else \
+                        _gram_cross(Fo, np.asarray(Sk, dtype=np.float64))
+                    G[c:d, a:b] = FtS - (_gram_cross(Fo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
+                    W[c:d, a:b] = P
                 G[a:b, c:d], W[a:b, c:d] = G[c:d, a:b].T, W[c:d, a:b].T
         self.G = 0.5 * (G + G.T)
         self.W = 0.5 * (W + W.T)
@@ -117,7 +132,10 @@ class Subspace:
             j = int(np.flatnonzero(dw == 0)[0])
             raise ValueError(f"subspace column {j} is zero")
         Ws = self.W / np.outer(dw, dw)
-        lam, V = np.linalg.eigh(0.5 * (Ws + Ws.T))
+        # k × k work on one BLAS thread: OpenBLAS threads at this size cost more than they
+        # give, and seconds when the other core is busy (measured: 4 s for a 439² eigh)
+        with single_threaded_blas():
+            lam, V = np.linalg.eigh(0.5 * (Ws + Ws.T))
         keep = lam > self.rank_tol * lam[-1]
         #: (k, rank): c = T y for coordinates y of the M-orthonormal basis B T
         self.T = (V[:, keep] / np.sqrt(lam[keep])[None, :]) / dw[:, None]
@@ -171,14 +189,17 @@ class SubspaceProblem:
         self.BtAx0 = S.project(np.asarray(S.A @ self.x0))
         BH = S.rows(self.H) @ S.T               # (l, rank)
         self.BH = BH
-        Gt = S.Gt
+        with single_threaded_blas():
+            self._factor(S.Gt, BH)
+
+    def _factor(self, Gt, BH):
         if self.gamma > 0:
             Hs = Gt + (BH.T * (self.w / self.gamma)) @ BH
             self._chol = sla.cho_factor(0.5 * (Hs + Hs.T))
             self.constraint_rank = int(np.linalg.matrix_rank(BH)) if BH.size else 0
             return
         U, s, Vt = np.linalg.svd(BH, full_matrices=True) if BH.size else (
-            np.zeros((0, 0)), np.zeros(0), np.eye(S.rank))
+            np.zeros((0, 0)), np.zeros(0), np.eye(Gt.shape[0]))
         tol = s[0] * max(BH.shape) * np.finfo(float).eps * 1e3 if s.size else 0.0
         r = int(np.sum(s > tol))
         self.constraint_rank = r

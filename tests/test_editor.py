@@ -172,7 +172,7 @@ def test_other_kernels_finite_with_trace(kernel):
     assert len(res.energies) == res.iterations == len(res.residuals)
     assert res.reason
     if not res.converged:
-        assert "increased" in res.reason or "limit" in res.reason
+        assert "diverging" in res.reason or "limit" in res.reason
 
 
 def test_divergence_is_reported_not_hidden():
@@ -183,7 +183,7 @@ def test_divergence_is_reported_not_hidden():
     with pytest.warns(RuntimeWarning, match="singular"):
         res = Editor(m, K).solve(H, bc, iterations=100, tol=1e-8)
     assert not res.converged
-    assert "energy increased at iteration" in res.reason
+    assert res.reason.startswith("diverging: the largest move was"), res.reason
     assert res.iterations < 100
     assert np.isfinite(res.U).all()
 

@@ -1,6 +1,7 @@
 """``arap-gle bench editor``: the editor (exact gradient kernel) against libigl's
-``arap_solve``: one iteration, a new handle set plus its first solve; and Anderson
-acceleration against plain local/global iterations."""
+``arap_solve``: one iteration, a new handle set plus its first solve; the subspace step
+(r = 300 eigenvectors + lifted + handle functions, float32 and float64) against the same
+libigl run; and Anderson acceleration against plain local/global iterations."""
 from __future__ import annotations
 
 import igl
@@ -19,9 +20,11 @@ __all__ = ["bench_editor", "anderson_table"]
 DEFAULT_REPEATS = 5
 
 
-def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=True):
-    """Editor iteration and handle-set change vs libigl; Anderson vs plain iteration counts."""
-    rows = []
+def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=True,
+                 subspace=True):
+    """Editor iteration and handle-set change vs libigl; the subspace step; Anderson vs
+    plain iteration counts."""
+    rows, sub_rows = [], []
     for s in sizes or (6, 7):
         m = icosphere(s)
         H, C = sparse_handles(m, 50)
@@ -58,6 +61,10 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
                      "speedup": t_change_igl / t_change, "peak_rss_mb": peak_rss_mb()})
         log(f"  iteration {1e3*it_ours:.1f} ms vs {1e3*it_lib:.1f} ms; new handles + first solve "
              f"{t_change:.2f} s vs {t_change_igl:.2f} s")
+        del ed
+        if subspace:
+            for dtype in (np.float32, np.float64):
+                sub_rows.append(_subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats))
         m.cache.clear()
     res = BenchResult(
         f"Editor (exact gradient kernel, gamma = 0, 50 handles) vs libigl arap_solve, medians of {repeats}",
@@ -66,9 +73,63 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
                ("change_s", "new handle set + first solve", "{:.2f} s"),
                ("igl_change_s", "libigl: precompute + 1 iteration", "{:.2f} s"),
                ("speedup", "speed-up", "{:.1f}×"), ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")])
+    extra = []
+    if sub_rows:
+        extra.append(
+            f"Subspace step (r = {SUBSPACE_R} eigenvectors, gradient penalty; lifted = 30; handle "
+            f"columns; 50 point handles), against the libigl runs above, medians of {repeats}; "
+            "setup = a new handle set + its first iteration (the basis and its Gram matrices "
+            "are per editor)\n\n" + markdown_table(sub_rows, [
+                ("mesh", "mesh"), ("dtype", "basis"), ("k", "subspace size k"),
+                ("it_ms", "1 iteration", "{:.1f} ms"), ("igl_it_ms", "libigl: 1 iteration", "{:.1f} ms"),
+                ("it_ratio", "ratio", "{:.2f}"), ("setup_s", "new handle set + first iteration", "{:.3f} s"),
+                ("igl_change_s", "libigl: precompute + 1 iteration", "{:.2f} s"),
+                ("speedup", "speed-up", "{:.1f}×"), ("diff", "max |U32 − U64| / diag", "{}"),
+                ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")]))
     if anderson:
-        res.extra = anderson_table()
+        extra.append(anderson_table())
+    if extra:
+        res.extra = "\n\n".join(extra)
     return res
+
+
+#: eigenvectors of the subspace benchmark
+SUBSPACE_R = 300
+
+
+def _subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats):
+    """One subspace row: iteration and handle-set change, each timed beside libigl's."""
+    from ..kernels.spectral import SpectralKernel
+    K = SpectralKernel(m, SUBSPACE_R, "gradient", dtype=dtype, progress=False)
+    ed = Editor(m, K, step="subspace")
+    U1 = ed.solve(H, C, iterations=3, init=U).U  # the fixed Gram matrices, numba compiled
+    t1 = median_time(lambda: ed.solve(H, C, iterations=1, init=U1), repeats)
+    t6 = median_time(lambda: ed.solve(H, C, iterations=6, init=U1), repeats)
+    it = (t6 - t1) / 5
+    it_lib = median_time(it_igl, repeats)
+
+    def change():
+        ed.reset()
+        ed.solve(H2, C2, iterations=1, init=U1)
+    t_change = median_time(change, max(3, repeats // 2))
+    t_igl = median_time(change_igl, max(3, repeats // 2))
+    k = ed._problem.size
+    out = ed.solve(H, C, iterations=20, init=U, tol=0).U
+    row = {"mesh": f"icosphere {m.n}", "dtype": np.dtype(dtype).name, "k": k, "it_ms": 1e3 * it,
+           "igl_it_ms": 1e3 * it_lib, "it_ratio": it / it_lib, "setup_s": t_change,
+           "igl_change_s": t_igl, "speedup": t_igl / t_change, "peak_rss_mb": peak_rss_mb(),
+           "diff": "-", "_U": out}
+    log(f"  subspace {row['dtype']}: k = {k}, iteration {1e3*it:.1f} ms vs {1e3*it_lib:.1f} ms; "
+        f"new handle set {t_change:.3f} s vs {t_igl:.2f} s")
+    _subspace_row.last = getattr(_subspace_row, "last", {})
+    prev = _subspace_row.last.get(m.n)
+    if prev is not None:
+        d = float(np.abs(prev - out).max()) / m.bbox_diagonal
+        row["diff"] = f"{d:.1e}"
+        log(f"  float32 vs float64 after 20 iterations: {d:.2e} of the diagonal")
+    _subspace_row.last[m.n] = out
+    row.pop("_U")
+    return row
 
 
 def anderson_table(tol=1e-5) -> str:

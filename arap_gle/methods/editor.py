@@ -164,6 +164,10 @@ class Editor:
         #: observable costs: handle sets seen, n×n factorisations made by this editor
         self.stats = {"handle_sets": 0, "nxn_factorizations": made.count, "gle_factorizations": 0}
 
+    #: a run whose global step minimises no energy stops as diverging when a vertex moves
+    #: more than this many bounding-box diagonals in one iteration (after the first)
+    max_move = 1.0
+
     @property
     def minimizes(self) -> bool:
         """Whether the global step minimises the ARAP energy (plus the soft-constraint
@@ -390,7 +394,8 @@ class EditRun(LoopRun):
         with count_factorizations() as made, single_threaded_blas():
             loop = LocalGlobal(U0, local, global_, objective, tol=float(tol), accelerate=ed.accelerate,
                                monitor=monitor, criterion="energy" if ed.minimizes else "moves",
-                               stop_on_increase=False, scale=ed.mesh.bbox_diagonal)
+                               stop_on_increase=False, scale=ed.mesh.bbox_diagonal,
+                               max_move=ed.max_move)
         ed.stats["nxn_factorizations"] += made.count
 
         def info(out):

@@ -23,7 +23,8 @@ vanishes outside the ROI because the ROI's vertices are all the rows there are):
 - **handle functions**, made once per handle set: ``"columns"``, the exact gradient
   kernel's columns ``K[:, H] = A⁺ e_h`` (harmonic bumps at the handles: with them the
   constraints are always satisfiable and well conditioned, so hard handles are met to
-  round-off); ``"skinning"``, per handle group (connected handles) its harmonic weight
+  round-off); ``"skinning"``, per handle group (connected handles, two vertices or more:
+  a single vertex prescribes no rotation) its harmonic weight
   ``w_g`` (1 on the group, 0 on the other handles, harmonic elsewhere, from the same
   columns) times ``(x, y, z)``: the linear-blend-skinning subspace of Jacobson et al. 2012
   ("Fast automatic skinning transformations"), which moves each group's neighbourhood
@@ -142,25 +143,37 @@ class SubspaceBuilder:
                                    rank_tol=self.rank_tol)
         return self._fixed
 
-    def handle_blocks(self, H) -> list:
-        """The handle functions of :attr:`handle_functions` for the handle rows ``H``."""
+    def handle_blocks(self, H):
+        """The handle functions of :attr:`handle_functions` for the handle rows ``H``, and
+        what is known of their stiffness (:class:`solvers.subspace.Subspace`)."""
         dom, ps = self.domain, self.poisson
         n, l = dom.n, H.size
         if not self.handle_functions or l == 0:
-            return []
+            return [], {}
         check_memory(8.0 * n * l * 2, f"the handle functions of {l} handles on {n} vertices",
                      "use fewer handles, or handle_functions=() (the basis alone)")
         E = np.zeros((n, l))
         E[H, np.arange(l)] = 1.0
         KH = ps.solve(ps.project_rhs(E), project=True)     # K[:, H] of the exact gradient kernel
-        out = []
+        out, known = [], {}
+        base = len(self._blocks)
         if "columns" in self.handle_functions:
+            # A K[:, H] = (I − M N Nᵀ) E_H: the stiffness Gram needs no n × l product
+            EH = sp.csc_matrix((np.ones(l), (H, np.arange(l))), shape=(n, l))
+            N = dom.null_space
+            known[base] = (EH, dom.mass[:, None] * N, N[H])
             out.append(np.ascontiguousarray(KH, dtype=self.dtype))
-        if "skinning" in self.handle_functions:
-            labels = handle_groups(dom.A, H)
-            g = int(labels.max()) + 1
+        labels = handle_groups(dom.A, H)
+        sizes = np.bincount(labels)
+        if "skinning" in self.handle_functions and np.any(sizes >= 2):
+            # groups of one vertex prescribe no rotation: their column is their skinning
+            # weight's translation part already, and w·(x, y, z) would add three columns
+            # per handle (150 for 50 point handles) for little
+            keep = sizes[labels] >= 2
+            lab = np.unique(labels[keep], return_inverse=True)[1]
+            g = int(lab.max()) + 1
             Ind = np.zeros((l, g))
-            Ind[np.arange(l), labels] = 1.0
+            Ind[np.flatnonzero(keep), lab] = 1.0
             # harmonic interpolation of the indicators: KH a + N b with
             # [K_HH N_H; N_Hᵀ 0] [a; b] = [Ind; 0] (GLE with the exact gradient kernel)
             N = dom.null_space
@@ -177,14 +190,15 @@ class SubspaceBuilder:
             for a in range(3):
                 Sk[:, a * g:(a + 1) * g] = Wg * self._X[:, a:a + 1]
             out.append(Sk)
-        return out
+        return out, known
 
     def step(self, H, w, gamma) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids)."""
         H = np.asarray(H, dtype=np.int64)
         fixed = self.fixed
-        blocks = fixed.blocks + self.handle_blocks(H)
-        S = Subspace(blocks, self.domain.A, self.domain.mass, parent=fixed, rank_tol=self.rank_tol)
+        extra, known = self.handle_blocks(H)
+        S = Subspace(fixed.blocks + extra, self.domain.A, self.domain.mass, parent=fixed,
+                     rank_tol=self.rank_tol, stiffness=known)
         return SubspaceStep(S, H, w, gamma, self.domain.V)
 
 
