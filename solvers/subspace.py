@@ -30,7 +30,15 @@ import scipy.sparse as sp
 from .dense import tall_matmul, tall_tmatmul
 from .threads import single_threaded_blas
 
-__all__ = ["Subspace", "SubspaceProblem"]
+__all__ = ["Subspace", "SubspaceProblem", "RANK_TOL"]
+
+#: directions of the unit-scaled mass Gram below this fraction of its largest eigenvalue are
+#: dropped: functions whose part outside the rest of the span is below 1e-4 of their norm.
+#: Measured (icosphere 2562, r = 300 + 90 lifted + 50 handle columns, 20 iterations):
+#: 1e-10 kept 413 directions and float32 storage moved the result by 1.4e-6 of the
+#: diagonal (the extra directions are float32 noise); 1e-8 kept 358, float32 within 4e-9,
+#: and the energy 0.02 % higher
+RANK_TOL = 1e-8
 
 
 def _gram_cross(F, Y, rows=16384):
@@ -88,7 +96,7 @@ class Subspace:
         self.k = int(self.offsets[-1])
         self.dtype = np.float32 if any(b.dtype == np.float32 for b in self.blocks) else np.float64
         #: eigenvalues of the scaled mass Gram below this fraction of the largest are dropped
-        self.rank_tol = float(1e-10 if rank_tol is None else rank_tol)
+        self.rank_tol = float(RANK_TOL if rank_tol is None else rank_tol)
         k = self.k
         G = np.empty((k, k))
         W = np.empty((k, k))
