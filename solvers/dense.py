@@ -20,6 +20,10 @@ __all__ = ["tall_matmul", "tall_tmatmul"]
 #: scheduler tick (4–16 ms measured when the other core is busy), more than a 41k × 300 pass
 PARALLEL_MIN = 16_000_000
 
+#: rows per partial sum of :func:`tall_tmatmul` (fixed, so that results are the same for
+#: any number of threads)
+T_SLAB = 4096
+
 
 # The column loop runs over the whole row so that LLVM vectorises it (dropped columns get
 # zero coefficients; an offset into the row measured 1.3-1.7x slower). The parallel and
@@ -152,7 +156,7 @@ def tall_matmul(E, C, start: int = 0) -> np.ndarray:
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True)
-def _t_parallel(E, Y, out, chunks):
+def _t_parallel(E, Y, out, chunks):  # noqa: D401
     # out[c] = E[rows of chunk c]ᵀ Y[rows of chunk c]: one private k×m sum per chunk (no
     # races), added up after
     n, k = E.shape
@@ -203,7 +207,9 @@ def tall_tmatmul(E, Y) -> np.ndarray:
         out = np.zeros((E.shape[1], Y2.shape[1]))
         _t_serial(E, Y2, out)
     else:
-        chunks = max(1, min(numba.get_num_threads() * 4, E.shape[0] // 2048))
+        # slabs of a fixed height, summed in order: the result does not depend on the
+        # number of threads
+        chunks = max(1, -(-E.shape[0] // T_SLAB))
         part = np.zeros((chunks, E.shape[1], Y2.shape[1]))
         _t_parallel(E, Y2, part, chunks)
         out = part.sum(axis=0)

@@ -23,6 +23,9 @@ Nothing here knows about meshes; :mod:`arap_gle.methods.subspace` builds the blo
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -31,6 +34,8 @@ from .dense import tall_matmul, tall_tmatmul
 from .threads import single_threaded_blas
 
 __all__ = ["Subspace", "SubspaceProblem", "RANK_TOL"]
+
+_POOL = max(1, min(4, os.cpu_count() or 1))
 
 #: directions of the unit-scaled mass Gram below this fraction of its largest eigenvalue are
 #: dropped: functions whose part outside the rest of the span is below 1e-4 of their norm.
@@ -41,17 +46,36 @@ __all__ = ["Subspace", "SubspaceProblem", "RANK_TOL"]
 RANK_TOL = 1e-8
 
 
-def _gram_cross(F, Y, rows=16384):
-    """``Fᵀ Y`` in float64 for a block ``F`` and a wide float64 ``Y``. A float32 block is
-    upcast a slab of rows at a time (no n × k float64 copy): the Gram matrices are then
-    those of the stored float32 functions to float64 round-off, so dependent directions
-    are recognised as sharply as with float64 storage (float32 BLAS Gram matrices carry
-    ~1e-6 relative noise, which hid near-dependences and changed the subspace)."""
-    if F.dtype == np.float64:
-        return F.T @ Y
-    out = np.zeros((F.shape[1], Y.shape[1]))
-    for a in range(0, F.shape[0], rows):
-        out += np.asarray(F[a:a + rows], dtype=np.float64).T @ Y[a:a + rows]
+#: rows per slab of the Gram products (fixed: the sums do not depend on the thread count)
+GRAM_SLAB = 8192
+
+
+def _gram_cross(F, Y):
+    """``Fᵀ Y`` in float64 for a block ``F`` (n × k, float64 or float32) and a wide float64
+    ``Y``: slabs of :data:`GRAM_SLAB` rows, each a one-thread BLAS product (a float32 slab
+    upcast first: no n × k float64 copy), run on a pool of threads and summed in slab
+    order. The result is then the same whatever the number of threads (a multi-threaded
+    gemm's is not: 1e-12 relative differences, which iterations carry into the results
+    that regression tests and reports compare), and the Gram matrices of float32 functions
+    are exact to float64 round-off (float32 BLAS Gram matrices carry ~1e-6 relative noise,
+    which hid near-dependences and changed the subspace)."""
+    n = F.shape[0]
+    starts = range(0, n, GRAM_SLAB)
+
+    def part(a):
+        Fa = F[a:a + GRAM_SLAB]
+        if Fa.dtype != np.float64:
+            Fa = Fa.astype(np.float64)
+        return Fa.T @ Y[a:a + GRAM_SLAB]
+
+    with single_threaded_blas():
+        if n <= GRAM_SLAB:
+            return part(0)
+        with ThreadPoolExecutor(max_workers=_POOL) as ex:
+            parts = list(ex.map(part, starts))
+    out = parts[0]
+    for p in parts[1:]:
+        out += p
     return out
 
 
@@ -144,12 +168,12 @@ class Subspace:
         # give, and seconds when the other core is busy (measured: 4 s for a 439² eigh)
         with single_threaded_blas():
             lam, V = np.linalg.eigh(0.5 * (Ws + Ws.T))
-        keep = lam > self.rank_tol * lam[-1]
-        #: (k, rank): c = T y for coordinates y of the M-orthonormal basis B T
-        self.T = (V[:, keep] / np.sqrt(lam[keep])[None, :]) / dw[:, None]
-        self.rank = int(keep.sum())
-        #: the stiffness in those coordinates, (B T)ᵀ A (B T)
-        Gt = self.T.T @ self.G @ self.T
+            keep = lam > self.rank_tol * lam[-1]
+            #: (k, rank): c = T y for coordinates y of the M-orthonormal basis B T
+            self.T = (V[:, keep] / np.sqrt(lam[keep])[None, :]) / dw[:, None]
+            self.rank = int(keep.sum())
+            #: the stiffness in those coordinates, (B T)ᵀ A (B T)
+            Gt = self.T.T @ self.G @ self.T
         self.Gt = 0.5 * (Gt + Gt.T)
 
     def rows(self, H) -> np.ndarray:
@@ -195,9 +219,9 @@ class SubspaceProblem:
         self.x0H = self.x0[self.H]
         #: Bᵀ A x0 (the fixed part of the linear term)
         self.BtAx0 = S.project(np.asarray(S.A @ self.x0))
-        BH = S.rows(self.H) @ S.T               # (l, rank)
-        self.BH = BH
-        with single_threaded_blas():
+        with single_threaded_blas():  # small products: the same result for any thread count
+            BH = S.rows(self.H) @ S.T               # (l, rank)
+            self.BH = BH
             self._factor(S.Gt, BH)
 
     def _factor(self, Gt, BH):

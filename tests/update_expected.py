@@ -66,6 +66,10 @@ CASES = {
     "paper_fig1:arap-gle-wavelets": {"method": {
         "name": "arap-gle", "kernel": {"type": "wavelets", "operator": "mesh", "penalty": ["alpha", 4.0]},
         "iterations": 30, "tol": 1e-6}},
+    # the subspace step: r = 100 eigenvectors + lifted + handle functions, energy tolerance
+    "knight:arap-gle-subspace": {"frames": 3, "method": {
+        "name": "arap-gle", "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"},
+        "step": "subspace", "iterations": 100, "tol": 1e-8}},
     "knight:libigl-arap": {"frames": 3, "method": {"name": "libigl-arap", "iterations": 100}},
     # Anderson-accelerated classic ARAP until converged: the stored iteration count is the
     # acceleration's (tol = 1e-8 stops frames 1 and 2 at 116 and 63 iterations; the relative

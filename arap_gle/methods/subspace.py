@@ -45,6 +45,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from solvers.subspace import Subspace, SubspaceProblem
+from solvers.threads import single_threaded_blas
 
 from ..memory import check_memory
 
@@ -195,11 +196,14 @@ class SubspaceBuilder:
     def step(self, H, w, gamma) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids)."""
         H = np.asarray(H, dtype=np.int64)
-        fixed = self.fixed
-        extra, known = self.handle_blocks(H)
-        S = Subspace(fixed.blocks + extra, self.domain.A, self.domain.mass, parent=fixed,
-                     rank_tol=self.rank_tol, stiffness=known)
-        return SubspaceStep(S, H, w, gamma, self.domain.V)
+        # one BLAS thread (the Gram products run their own pool of one-thread slabs): the
+        # subspace, and so every result, is the same whatever the thread count
+        with single_threaded_blas():
+            fixed = self.fixed
+            extra, known = self.handle_blocks(H)
+            S = Subspace(fixed.blocks + extra, self.domain.A, self.domain.mass, parent=fixed,
+                         rank_tol=self.rank_tol, stiffness=known)
+            return SubspaceStep(S, H, w, gamma, self.domain.V)
 
 
 class SubspaceStep:

@@ -30,6 +30,9 @@ COMPARE_METHODS = [
                                                 "kernel": {"type": "spectral", "r": 100, "penalty": "bilaplacian"}}),
     ("ARAP-GLE spectral r=100 gradient, γ=1e-4", {"name": "arap-gle", "iterations": 200, "tol": 1e-6, "gamma": 1e-4,
                                             "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"}}),
+    ("ARAP-GLE subspace step, spectral r=100", {"name": "arap-gle", "iterations": 200, "tol": 1e-6,
+                                                "step": "subspace", "accelerate": "anderson",
+                                                "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"}}),
 ]
 
 
