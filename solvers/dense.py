@@ -155,32 +155,30 @@ def tall_matmul(E, C, start: int = 0) -> np.ndarray:
     return out[:, 0] if vec else out
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True)
-def _t_parallel(E, Y, out, chunks):  # noqa: D401
-    # out[c] = E[rows of chunk c]ᵀ Y[rows of chunk c]: one private k×m sum per chunk (no
-    # races), added up after
-    n, k = E.shape
+@numba.njit(fastmath=True, cache=True)
+def _t_rows(E, Y, lo, hi, outT):
+    # outT[q, :] += E[i, :] * Y[i, q]: contiguous in j, so LLVM vectorises the row
+    k = E.shape[1]
     m = Y.shape[1]
+    for i in range(lo, hi):
+        for q in range(m):
+            y = Y[i, q]
+            for j in range(k):
+                outT[q, j] += np.float64(E[i, j]) * y
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def _t_parallel(E, Y, out, chunks):
+    # one private m × k sum per slab of rows (no races), added up after in slab order
+    n = E.shape[0]
     size = (n + chunks - 1) // chunks
     for c in numba.prange(chunks):
-        lo = c * size
-        hi = min(n, lo + size)
-        for i in range(lo, hi):
-            for j in range(k):
-                p = np.float64(E[i, j])
-                for q in range(m):
-                    out[c, j, q] += p * Y[i, q]
+        _t_rows(E, Y, c * size, min(n, (c + 1) * size), out[c])
 
 
 @numba.njit(fastmath=True, cache=True)
-def _t_serial(E, Y, out):
-    n, k = E.shape
-    m = Y.shape[1]
-    for i in range(n):
-        for j in range(k):
-            p = np.float64(E[i, j])
-            for q in range(m):
-                out[j, q] += p * Y[i, q]
+def _t_serial(E, Y, outT):
+    _t_rows(E, Y, 0, E.shape[0], outT)
 
 
 def tall_tmatmul(E, Y) -> np.ndarray:
@@ -204,13 +202,14 @@ def tall_tmatmul(E, Y) -> np.ndarray:
     if E.dtype not in (np.float64, np.float32) or not E.flags.c_contiguous or Y2.shape[1] > 8:
         out = np.asarray(E.T @ Y2.astype(E.dtype, copy=False), dtype=np.float64)
     elif E.size < PARALLEL_MIN:
-        out = np.zeros((E.shape[1], Y2.shape[1]))
-        _t_serial(E, Y2, out)
+        outT = np.zeros((Y2.shape[1], E.shape[1]))
+        _t_serial(E, Y2, outT)
+        out = outT.T
     else:
         # slabs of a fixed height, summed in order: the result does not depend on the
         # number of threads
         chunks = max(1, -(-E.shape[0] // T_SLAB))
-        part = np.zeros((chunks, E.shape[1], Y2.shape[1]))
+        part = np.zeros((chunks, Y2.shape[1], E.shape[1]))
         _t_parallel(E, Y2, part, chunks)
-        out = part.sum(axis=0)
+        out = part.sum(axis=0).T
     return out[:, 0] if vec else out
