@@ -75,7 +75,9 @@ def sphere_roi_scene(subdivisions, params, roi_vertices=5000):
 #: (label, builder(params) -> (Scene, ROI spec or None), method parameters)
 CASES = [
     ("41k, exact-gradient editor (columns kept)", lambda p: sphere_scene(6, p), {"name": "arap-gle"}),
-    ("41k, subspace step", lambda p: sphere_scene(6, p), {"name": "arap-gle", "step": "subspace"}),
+    ("41k, subspace step (r = 300, float32)", lambda p: sphere_scene(6, p),
+     {"name": "arap-gle", "step": "subspace",
+      "kernel": {"type": "spectral", "r": 300, "penalty": "gradient", "dtype": "float32"}}),
     ("164k, exact-gradient editor (columns kept)", lambda p: sphere_scene(7, p), {"name": "arap-gle"}),
     ("164k, ROI of ~5k vertices", lambda p: sphere_roi_scene(7, p), {"name": "arap-gle"}),
 ]
