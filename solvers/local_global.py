@@ -135,15 +135,23 @@ class LocalGlobal:
                 if limit_reached else f"stopped after {k} iterations (not finished)"
         return res
 
-    def restart(self):
+    def restart(self, new_trace=False):
         """The caller changed the problem (e.g. new handle targets read by ``global_``):
         go on from the current iterate and its local step (the last rotations), forget
         the acceleration history and any stop. The next iteration is then one global step
         away from new positions, with no local step in between; its objective change is
-        not judged (the previous objective belongs to the old problem)."""
+        not judged (the previous objective belongs to the old problem).
+
+        With ``new_trace`` the result's traces (energies, monitors, moves, iterations,
+        accepted steps) also start afresh: the loop then reads as one begun at the current
+        iterate with its rotations, and an iteration limit counts from here."""
         self._finish_pending()
         self.done = False
         self.res.converged, self.res.reason = False, ""
+        if new_trace:
+            res = self.res
+            res.energies, res.monitors, res.moves = [], [], []
+            res.iterations, res.accepted = 0, 0
         self._hist_f, self._hist_g, self._prev_f, self._prev_g = [], [], None, None
         self._grew = 0
         self.E = np.inf

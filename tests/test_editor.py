@@ -314,3 +314,153 @@ def test_editor_bad_arguments():
         Editor(m, accelerate="nesterov")
     with pytest.raises(ag.HandleError):
         Editor(m).solve([0, 99999], m.V[[0, 0]])
+
+
+# ---------------------------------------------------------------- new targets, deferred local step
+def _two_targets(frac=0.3):
+    m, H, bc = knight_frame(frac)
+    _, _, bc2 = knight_frame(frac + 0.2)
+    return m, H, bc, bc2
+
+
+def _sphere():
+    """icosphere(2) with three handles and two sets of targets for them."""
+    m = ag.shapes.icosphere(2)
+    H = np.array([m.V[:, 2].argmin(), m.V[:, 2].argmax(), m.V[:, 0].argmax()])
+    return (m, H, m.V[H] + [[0, 0, 0], [0, 0, 0.4], [0.1, 0.2, 0]],
+            m.V[H] + [[0, 0, 0], [0.2, 0, 0.5], [0.1, 0.3, 0.1]])
+
+
+# Plain iterations converge linearly and their energy stalls (relative change exactly 0)
+# while the positions still move by ~1e-8 of the diagonal, so they are compared after a
+# fixed 180 iterations (before any stall: about 2e-9 apart there); Anderson's converge.
+@pytest.mark.parametrize("accelerate,iterations,tol", [(None, 180, 0.0), ("anderson", 500, 0.0)],
+                         ids=["plain", "anderson"])
+def test_retarget_reaches_what_a_fresh_warm_begin_reaches(accelerate, iterations, tol):
+    """A converged run given new targets goes on to the same positions as a new run begun
+    from the positions it had then (the same minimum), with no new handle set prepared."""
+    m, H, bc, bc2 = _sphere()
+    ed = Editor(m, accelerate=accelerate)
+    run = ed.begin(H, bc, iterations=iterations, tol=tol)
+    run.run()
+    assert run.done
+    U1 = run.U.copy()
+    sets = ed.stats["handle_sets"]
+    run.retarget(bc2)
+    assert not run.done and run.retargets == 1
+    assert ed.stats["handle_sets"] == sets
+    out = run.run()
+    ref = Editor(m, accelerate=accelerate).begin(H, bc2, iterations=iterations, tol=tol, init=U1).run()
+    if accelerate is None:
+        assert out.iterations == ref.iterations == iterations  # no stall: the comparison holds
+    tol = 1e-8 * m.bbox_diagonal
+    assert np.abs(out.U - ref.U).max() <= tol
+    assert np.abs(out.U - U1).max() > 1e3 * tol  # it moved: the new targets were used
+    # the traces, residuals and limit count from the retarget, to the new targets
+    assert out.iterations == len(out.energies) == len(out.residuals) <= iterations
+    assert out.handle_residual < 1e-10 * m.bbox_diagonal and max(out.residuals[1:]) < 1e-10
+    np.testing.assert_allclose(out.U[H], bc2, atol=1e-10 * m.bbox_diagonal)
+    assert out.energies[-1] == pytest.approx(ref.energies[-1], rel=1e-8)
+
+
+def test_retarget_counts_the_limit_from_the_retarget():
+    m, H, bc, bc2 = _two_targets()
+    run = Editor(m).begin(H, bc, iterations=5, tol=0)
+    assert run.run().iterations == 5 and run.done
+    run.retarget(bc2)
+    assert not run.done
+    out = run.run()
+    assert out.iterations == 5 and run.done and "the requested 5 iterations" in out.reason
+    # within one step of the new targets' first global step, the handles are on them
+    np.testing.assert_allclose(out.U[H], bc2, atol=1e-10 * m.bbox_diagonal)
+
+
+def test_retarget_with_an_roi_matches_a_fresh_begin():
+    from arap_gle.mesh.roi import ROI
+
+    m, H, bc, bc2 = _sphere()
+    roi = ROI.grow(m, H[1:], 3)
+    H, bc, bc2 = H[1:], bc[1:], bc2[1:]  # the moving handles; the rest of the sphere is fixed
+    ed = Editor(m, roi=roi, accelerate="anderson")
+    run = ed.begin(H, bc, iterations=500, tol=0)
+    run.run()
+    U1 = run.U.copy()
+    run.retarget(bc2, handles=H)
+    out = run.run()
+    ref = Editor(m, roi=roi, accelerate="anderson").begin(H, bc2, iterations=500, tol=0, init=U1).run()
+    assert np.abs(out.U - ref.U).max() <= 1e-8 * m.bbox_diagonal
+    assert np.abs(out.U - U1).max() > 1e-4 * m.bbox_diagonal
+    assert np.array_equal(out.U[roi.fixed], m.V[roi.fixed])
+    np.testing.assert_allclose(out.U[H], bc2, atol=1e-10 * m.bbox_diagonal)
+
+
+def test_retarget_bad_targets_raise_and_change_nothing():
+    m, H, bc, bc2 = _two_targets()
+    ed = Editor(m)
+    run = ed.begin(H, bc, iterations=50, tol=0)
+    run.step(3)
+    U, it = run.U.copy(), run.iterations
+    l = H.size
+    bad = [
+        (rf"shape \({l}, 3\).*got shape \({l - 1}, 3\)", lambda: run.retarget(bc2[:-1])),
+        (rf"shape \({l}, 3\).*got shape \({l}, 2\)", lambda: run.retarget(bc2[:, :2])),
+        ("non-finite target for handle #2", lambda: run.retarget(np.where(np.arange(l)[:, None] == 2, np.inf, bc2))),
+        ("keeps the run's handle set", lambda: run.retarget(bc2[::-1], handles=H[::-1])),
+        ("keeps the run's handle weights", lambda: run.retarget(bc2, weights=np.full(l, 2.0))),
+    ]
+    for match, fn in bad:
+        with pytest.raises(ag.HandleError, match=match):
+            fn()
+        assert run.iterations == it and np.array_equal(run.U, U) and run.retargets == 0
+        assert np.array_equal(run.C, bc)
+    assert run.same_handles(H) and not run.same_handles(H[::-1]) and not run.same_handles(H[:-1])
+    # once the editor prepares another handle set, this run cannot take new targets
+    ed.set_handles(H[:-1])
+    assert not run.same_handles(H)
+    with pytest.raises(ValueError, match="another handle set"):
+        run.retarget(bc2)
+
+
+def test_defer_local_shows_positions_sooner_and_ends_where_plain_steps_do():
+    m, H, bc, _ = _two_targets()
+    ed = Editor(m)
+    plain = ed.begin(H, bc, iterations=30, tol=0)
+    lazy = ed.begin(H, bc, iterations=30, tol=0)
+    assert lazy.defers_local
+    calls = {"local": 0}
+    inner = lazy.loop.local
+
+    def counted(U):
+        calls["local"] += 1
+        return inner(U)
+    lazy.loop.local = counted
+    for k in range(30):
+        plain.step(1)
+        before = calls["local"]
+        lazy.step(1, defer_local=True)
+        assert calls["local"] == before + (1 if k else 0)  # only the previous iterate's local step
+        # the positions of this iteration are there before its local step
+        assert np.abs(lazy.U - plain.U).max() <= 1e-12 * m.bbox_diagonal, k
+    a, b = plain.result(), lazy.result()
+    assert b.iterations == a.iterations == 30 and len(b.energies) == 30
+    assert np.abs(a.U - b.U).max() <= 1e-12 * m.bbox_diagonal
+    # (the runs share the editor, which keeps K[:, H] at another iteration of each: rounding)
+    np.testing.assert_allclose(b.energies, a.energies, rtol=1e-10)
+    # run() after deferred steps: the same final result as plain steps to the end
+    c = ed.begin(H, bc, iterations=30, tol=0)
+    c.step(7, defer_local=True)
+    assert np.abs(c.run().U - a.U).max() <= 1e-12 * m.bbox_diagonal
+
+
+def test_defer_local_then_retarget_makes_the_deferred_step_first():
+    m, H, bc, bc2 = _two_targets()
+    ed = Editor(m)
+    a = ed.begin(H, bc, iterations=40, tol=0)
+    b = ed.begin(H, bc, iterations=40, tol=0)
+    a.step(4)
+    b.step(4, defer_local=True)
+    a.retarget(bc2)
+    b.retarget(bc2)
+    ra, rb = a.run(), b.run()
+    assert ra.iterations == rb.iterations == 40
+    assert np.abs(ra.U - rb.U).max() <= 1e-12 * m.bbox_diagonal

@@ -344,9 +344,9 @@ class EditRun(LoopRun):
                          energies=lambda out: [m[0] for m in out.monitors],
                          residuals=lambda out: [m[1] for m in out.monitors], expand=expand)
 
-    def step(self, iterations=1, seconds=None) -> int:
+    def step(self, iterations=1, seconds=None, defer_local=False) -> int:
         with count_factorizations() as made, single_threaded_blas():
-            ran = super().step(iterations, seconds)
+            ran = super().step(iterations, seconds, defer_local=defer_local)
         self.editor.stats["nxn_factorizations"] += made.count
         return ran
 
@@ -355,3 +355,103 @@ class EditRun(LoopRun):
             out = super().run()
         self.editor.stats["nxn_factorizations"] += made.count
         return out
+
+    # ------------------------------------------------------------ new targets
+    #: how many times :meth:`retarget` gave this run new targets
+    retargets = 0
+
+    @property
+    def defers_local(self) -> bool:
+        """Whether ``step(defer_local=True)`` defers the last local step (not with Anderson
+        acceleration, whose accelerated iterate needs its local step at once)."""
+        return self.editor.accelerate is None
+
+    def mesh_handles(self) -> np.ndarray:
+        """The run's handles as mesh vertex ids (validated, repeats merged; :attr:`H` are the
+        iterate's rows, which with an ROI are local ids)."""
+        roi = self.editor.roi
+        return self.H if roi is None else roi.vertices[self.H]
+
+    def same_handles(self, handles, weights=None) -> bool:
+        """Whether :meth:`retarget` applies to ``handles`` (mesh ids, as given to
+        :meth:`Editor.begin`) with ``weights`` (``None``: this run's): the same handle set
+        and weights, and the editor still holds this run's prepared system (it prepares one
+        handle set at a time; after another one, begin a new run)."""
+        try:
+            H = check_handle_ids(handles, self.editor.mesh.n, repeats="allow")
+        except ValueError:
+            return False
+        # repeats merged in order of first appearance, as check_handles does
+        _, first = np.unique(H, return_index=True)
+        H = H[np.sort(first)]
+        mine = self.mesh_handles()
+        if H.shape != mine.shape or not np.array_equal(H, mine):
+            return False
+        if weights is not None:
+            w = np.asarray(weights, dtype=np.float64)
+            if w.shape != self.problem.w.shape or not np.array_equal(w, self.problem.w):
+                return False
+        return self.editor._problem is self.problem
+
+    def retarget(self, targets, handles=None, weights=None) -> None:
+        """Move the run's handles to new ``targets`` and go on from the current iterate.
+
+        The same handle set (and weights) is kept, so nothing is factored or prepared; the
+        loop restarts (:meth:`solvers.local_global.LocalGlobal.restart`): it keeps the
+        current positions and their last rotations (a deferred local step is made first,
+        for the old targets), forgets the Anderson history and any stop, and the next
+        iteration's global step moves the handles to the new targets. A finished run goes on
+        again: its result's traces (energies, residuals to the new targets, moves) and
+        ``iterations`` start afresh, and the iteration limit counts from here, as for a run
+        begun at the current positions (which would first make their local step and set the
+        handles to the targets; here the first global step does). :attr:`retargets` counts
+        the calls.
+
+        Parameters
+        ----------
+        targets : (l, 3) array_like of float
+            One row per handle of the run (:meth:`mesh_handles`'s order), or per entry of
+            ``handles`` when given.
+        handles : (l,) array_like of int, optional
+            The handles as given to :meth:`Editor.begin` (repeats allowed, as there); they
+            must be this run's.
+        weights : (l,) array_like, optional
+            Must be this run's (default: they are).
+
+        Raises
+        ------
+        HandleError
+            Targets of the wrong shape (the message names the expected and the given
+            shape), not numbers or not finite; handles or weights other than the run's.
+        ValueError
+            The editor has prepared another handle set since this run began.
+
+        Nothing changes when it raises.
+        """
+        from ..errors import HandleError
+
+        mesh = self.editor.mesh
+        mine = self.mesh_handles()
+        if handles is None:
+            _, C = check_handles(mesh, mine, targets)
+        else:
+            H, C = check_handles(mesh, handles, targets)
+            if H.shape != mine.shape or not np.array_equal(H, mine):
+                raise HandleError(f"retarget keeps the run's handle set ({mine.size} handles); "
+                                  f"these handles differ (begin a new run for them)")
+        if weights is not None:
+            w = check_weights(weights, mine.size)
+            if not np.array_equal(w, self.problem.w):
+                raise HandleError("retarget keeps the run's handle weights; these differ (begin a "
+                                  "new run for them)")
+        if self.editor._problem is not self.problem:
+            raise ValueError("the editor has prepared another handle set since this run began: "
+                             "begin a new run (retarget changes only the targets)")
+        with single_threaded_blas():
+            # first finishes a deferred local step (for the old targets); the traces and the
+            # iteration count then start afresh, so the limit counts from here
+            self.loop.restart(new_trace=True)
+        # The global step, objective, monitor and result() all read this one array (the run's
+        # own copy made by check_handles): updated in place, they see the new targets.
+        self.C[...] = C
+        self.retargets += 1

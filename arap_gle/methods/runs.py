@@ -4,6 +4,9 @@ scenes run them to the end and an interactive viewer advances them a little per 
 A run has ``U`` (the current (n, 3) positions), ``done``, ``step(iterations=1,
 seconds=None)`` (advance; returns the iterations made), ``run()`` (to the method's own
 iteration limit) and ``result()`` (an :class:`~arap_gle.result.EditResult` so far).
+Local/global runs (:class:`LoopRun`) also take ``step(..., defer_local=True)``; the editor's
+(:class:`~arap_gle.methods.editor.EditRun`) also ``retarget(targets)``: new targets for the
+same handles, the run going on warm.
 """
 from __future__ import annotations
 
@@ -41,9 +44,22 @@ class LoopRun:
     def done(self) -> bool:
         return self.loop.done or self.loop.res.iterations >= self.limit
 
-    def step(self, iterations=1, seconds=None) -> int:
+    @property
+    def iterations(self) -> int:
+        """The iterations made so far."""
+        return self.loop.res.iterations
+
+    def step(self, iterations=1, seconds=None, defer_local=False) -> int:
+        """Advance by up to ``iterations`` (and about ``seconds``); returns the iterations
+        made. ``defer_local``: the last one ends after its global step, so :attr:`U` holds
+        the new positions one local step sooner; that local step (and the iterate's
+        objective and stopping tests) runs at the start of the next ``step`` or in
+        :meth:`result` (:meth:`solvers.local_global.LocalGlobal.step`; no effect with
+        Anderson acceleration)."""
         left = self.limit - self.loop.res.iterations
-        return self.loop.step(min(int(iterations), left), seconds) if left > 0 else 0
+        if left <= 0:
+            return 0
+        return self.loop.step(min(int(iterations), left), seconds, defer_local=bool(defer_local))
 
     def run(self) -> EditResult:
         self.loop.run(self.limit)
