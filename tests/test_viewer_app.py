@@ -167,6 +167,15 @@ def test_roi_split_draws_the_same_mesh(polyscope, monkeypatch):
         r = ps.pick(screen_coords=tuple(a._project(s.U[[100]])[0]))
         v = a.view.vertex_of(r)
         assert v is not None and 0 <= v < s.mesh.n
+        # new targets for a group that moves already: the same ROI, so the mesh is not
+        # registered again (only the ROI part's positions are updated)
+        sm, roi = a.view.sm, s.roi
+        M = np.eye(4)
+        M[1, 3] = 0.03
+        s.set_group_transform("head", M @ s.group_transform("head"))
+        _ticks(30, a)
+        assert s.roi is roi and a.view.sm is sm and s.done
+        _assert_drawn(a)
     finally:
         a.unregister()
 

@@ -328,3 +328,109 @@ def test_cli_view_with_an_unusable_display(tmp_path):
     assert r.returncode == 1
     assert "cannot open a window" in r.stderr and "--script" in r.stderr
     assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr
+
+
+# ---------------------------------------------------------------- new targets for the same run
+def test_same_handles_new_transform_retargets_the_run(knight):
+    """A transform or time change that moves only the targets of the same handles gives the
+    editor's current run the new targets (EditRun.retarget) instead of a new run: the same
+    positions as retargeting an editor run by hand; other changes and methods begin anew."""
+    s = Session(knight, method=EDITOR)
+    ed = s.solver.state["editor"]
+    s.step(iterations=3)
+    sets, run = ed.stats["handle_sets"], s._run
+    M = _shift(0.1) @ s.group_transform("head")
+    s.set_group_transform("head", M)
+    assert s.stats["retargeted"] and s._run is run and run.retargets == 1
+    assert ed.stats["handle_sets"] == sets
+    res = s.step()
+    assert res.iterations <= EDITOR["iterations"]  # counted from the new targets
+    # by hand: the same run, the same targets
+    H = knight.handles()
+    C0, C1 = knight.targets(1.0), knight.targets(1.0)
+    head = knight.groups[0]
+    C1[:head.ids.size] = knight.mesh.V[head.ids] @ M[:3, :3].T + M[:3, 3]
+    ref = Editor(knight.mesh).begin(H, C0, iterations=40, tol=1e-7)
+    ref.step(3)
+    ref.retarget(C1)
+    out = ref.run()
+    assert res.iterations == out.iterations
+    assert np.abs(s.U - out.U).max() <= _tol(knight)
+    np.testing.assert_allclose(s.U[head.ids], C1[:head.ids.size], atol=1e-12)
+    # a converged run goes on with the time's targets too
+    assert s.done
+    s.set_time(0.5)
+    assert s.stats["retargeted"] and not s.done and s._run is run
+    # a new handle set, a method switch: new runs
+    s.step(iterations=2)
+    s.add_group([int(np.setdiff1d(np.arange(knight.mesh.n), H)[0])])
+    assert not s.stats["retargeted"] and s._run is not run
+    s.step(iterations=2)
+    s.set_method({**EDITOR, "iterations": 41})
+    assert not s.stats["retargeted"]
+
+
+def test_methods_without_retarget_begin_anew(knight):
+    for params in (ARAP, {"name": "gradient"}):
+        s = Session(knight, method=params)
+        s.step(iterations=2)
+        run = s._run
+        s.set_group_transform("head", _shift(0.05) @ s.group_transform("head"))
+        assert not s.stats["retargeted"] and s._run is not run
+
+
+def test_bad_targets_for_a_retarget_change_nothing(knight):
+    s = Session(knight, method=EDITOR)
+    s.step(iterations=3)
+    before, it = _state(s), s._run.iterations
+    with pytest.raises(HandleError, match="non-finite target") as info:
+        s.set_group_transform("head", [[1e308] * 4, [1e308] * 4, [1e308] * 4, [0, 0, 0, 1]])
+    assert str(knight.path) in str(info.value)
+    _same(before, _state(s))
+    assert s._run.iterations == it and s._run.retargets == 0
+    assert s.step(iterations=1).iterations == 4  # the run goes on
+
+
+def test_an_unchanged_roi_is_kept_across_target_changes():
+    """Moving a group that already moves keeps the ROI object (the viewer then does not
+    register its mesh again); a change of which groups move makes the ROI anew."""
+    scene = load_scene(shipped_scene("paper_fig1"))
+    s = Session(scene, method={"name": "arap-gle", "iterations": 10})
+    roi = s.roi
+    moving = [g.name for g in s.groups if g.moving]
+    s.step(iterations=2)
+    s.set_group_transform(moving[0], _shift(0.01) @ s.group_transform(moving[0]))
+    assert s.roi is roi and s.stats["retargeted"]
+    s.set_time(0.5)
+    assert s.roi is roi
+    fixed = [g.name for g in s.groups if not g.moving]
+    s.set_group_transform(fixed[0], _shift(0.0))  # the fixed pole moves: no ROI any more
+    assert s.roi is None and not s.stats["retargeted"]
+
+
+def test_deferred_local_step_positions_and_final_result(knight):
+    """step(defer_local=True) shows the iteration's positions before its local step (the
+    same as a plain step's), makes the result when asked, and a run ended from deferred
+    steps equals one ended from plain ones."""
+    a = Session(knight, method=EDITOR)
+    b = Session(knight, method=EDITOR)
+    for k in range(4):
+        ra = a.step(iterations=1)
+        rb = b.step(iterations=1, defer_local=True)
+        assert rb is None and ra.iterations == k + 1
+        assert np.abs(a.U - b.U).max() <= _tol(knight)
+    assert b.result.iterations == 4  # made when asked (the deferred local step with it)
+    assert np.abs(b.result.U - a.U).max() <= _tol(knight)
+    a.step(iterations=1)
+    assert b.step(iterations=1, defer_local=True) is None  # left deferred: new targets come
+    M = _shift(0.05) @ a.group_transform("head")
+    a.set_group_transform("head", M)
+    b.set_group_transform("head", M)
+    ra, rb = a.step(), b.step()
+    assert rb is not None and ra.iterations == rb.iterations
+    assert np.abs(a.U - b.U).max() <= _tol(knight)
+    # methods whose runs cannot defer step as usual
+    c = Session(knight, method=ARAP)
+    assert c.step(iterations=2, defer_local=True).iterations == 2
+    with pytest.raises(SceneError, match="defer_local"):
+        c.step(defer_local="yes")

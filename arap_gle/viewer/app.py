@@ -352,12 +352,14 @@ class App:
             if self.playing:
                 self._advance_play()
             share = self.budget / (2 if self.compare is not None else 1)
+            # defer_local (seconds, iterations, defer_local): the editor's new positions are
+            # drawn one local step sooner (Session.step)
             if not s.done:
-                self._try(s.step, share, keep_message=True)
+                self._try(s.step, share, None, True, keep_message=True)
             if self.compare is not None:
                 self._try(self.compare.follow, s, keep_message=True)
                 if not self.compare.done:
-                    self._try(self.compare.step, share, keep_message=True)
+                    self._try(self.compare.step, share, None, True, keep_message=True)
         self.draw()
         self.frames += 1
 

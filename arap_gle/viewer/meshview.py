@@ -7,7 +7,10 @@ go stale). With an ROI the vertices outside it never move, so the split register
 faces without an ROI vertex once as a static mesh and the faces touching the ROI as a
 small dynamic mesh, and a frame updates only the latter (0.2 ms for a 5k ROI; the same
 picture with flat shading). Quantities are drawn on both parts; picks on either map back
-to the mesh's vertex ids.
+to the mesh's vertex ids. Positions go to polyscope as float64 C-contiguous arrays: float32
+or Fortran-ordered ones were no faster at 41k (measured, polyscope 2.6.1). Registering is
+what costs (a whole mesh and its quantities): :meth:`MeshView.set_roi` runs only when the
+session's ROI object changes, which a gizmo move of a group that moves already does not do.
 """
 from __future__ import annotations
 

@@ -14,7 +14,13 @@ Solving is incremental: an action that changes the handles or their targets star
 run of the same solver, warm-started from the current positions (for the editor a handle
 set it has seen costs no factorisation), and :meth:`Session.step` advances the current run
 within a time budget, so a viewer calls it once per frame and the solve goes on
-converging while nobody touches anything.
+converging while nobody touches anything. When only the targets move (a group's transform
+or the time changes, the same handle vertices, the same solver and ROI) and the run can take
+new targets (the editor's :meth:`~arap_gle.methods.editor.EditRun.retarget`), the current run
+goes on with them instead of a new one (``stats["retargeted"]``): no new start, no new local
+step of the positions. A viewer's per-frame step asks for ``defer_local``: the editor's run
+(without Anderson acceleration) then ends the frame's last iteration after its global step,
+and its local step is made when the run goes on or its result is asked for.
 
 Examples
 --------
@@ -161,12 +167,12 @@ class Session:
         self.roi = None if self._roi_obj is None else self._roi_obj.vertices
         self.t = self._check_t(t, self._ctx("Session"))
         self.U = self.mesh.V.copy()
-        self.result = None
+        self._result, self._result_due = None, False
         self.revision = 0
         self._solvers = {}
         self._iter_seconds = None
         self.stats = {"iterations": 0, "seconds": 0.0, "ms_per_iteration": float("nan"),
-                      "step_seconds": 0.0, "begin_seconds": 0.0}
+                      "step_seconds": 0.0, "begin_seconds": 0.0, "retargeted": False}
         table = scene.method if method is None else method
         params = self._check_params(table, self._ctx("[method]" if method is None else "Session(method)"))
         self.solver = self._solver_for(params, self._roi_obj)
@@ -262,13 +268,21 @@ class Session:
     # ------------------------------------------------------------ transactions
     def _apply(self, ctx, **changes):
         """Begin a run for the state with ``changes`` (groups, overrides, t, roi, solver,
-        U) and commit it only if beginning works; otherwise raise and change nothing."""
+        U) and commit it only if beginning works; otherwise raise and change nothing. When
+        only the targets change and the current run can take them (:meth:`_retargets`), it
+        goes on with them instead."""
         state = {"groups": self.groups, "overrides": self.overrides, "t": self.t,
                  "solver": self.solver, "U": self.U, "roi_spec": self._roi_spec, "params": self.params}
         state.update(changes)
         roi = self._roi_obj
-        if any(k in changes for k in ("groups", "overrides", "roi_spec")):
+        # the ROI depends on the groups, the region and which groups move (the names with an
+        # override, beside the scene's motion), not on the transforms' values
+        same_movers = ("groups" not in changes and "roi_spec" not in changes
+                       and set(state["overrides"]) == set(self.overrides))
+        if any(k in changes for k in ("groups", "overrides", "roi_spec")) and not same_movers:
             roi = self._roi_for(state["groups"], state["overrides"], state["roi_spec"], ctx)
+            if _roi_key(roi) == _roi_key(self._roi_obj):
+                roi = self._roi_obj  # the same region: keep its object (and what is drawn of it)
         if "solver" not in changes and _roi_key(roi) != _roi_key(self._roi_obj):
             state["solver"] = self._solver_for(state["params"], roi)  # the ROI's bases
         if roi is not None and _roi_key(roi) != _roi_key(self._roi_obj):
@@ -277,8 +291,13 @@ class Session:
             state["U"] = U
         H, C = self._constraints(state["groups"], state["overrides"], state["t"], roi)
         t0 = time.perf_counter()
+        retarget = self._retargets(changes, state, roi, H)
         try:
-            run = state["solver"].begin(H, C, init=state["U"])
+            if retarget:
+                run = self._run
+                run.retarget(C, handles=H)  # validates first: raises with the run unchanged
+            else:
+                run = state["solver"].begin(H, C, init=state["U"])
         except (SceneError, HandleError, MeshError) as exc:
             raise type(exc)(f"{ctx.path}: {ctx.where}: {exc}") from exc
         except ValueError as exc:
@@ -291,10 +310,27 @@ class Session:
             self._iter_seconds = None
         self.solver, self.U = state["solver"], state["U"]
         self.params = _as_given(self.solver.params, state["params"])
-        self._run, self.result = run, None
+        self._run, self._result, self._result_due = run, None, False
         self.revision += 1
         self.stats = {"iterations": 0, "seconds": 0.0, "ms_per_iteration": float("nan"),
-                      "step_seconds": 0.0, "begin_seconds": begin}
+                      "step_seconds": 0.0, "begin_seconds": begin, "retargeted": retarget}
+
+    def _retargets(self, changes, state, roi, H) -> bool:
+        """Whether the change to ``state`` moves only the targets of the current run's
+        handles (same solver, ROI and positions) and the run can take new targets
+        (a ``retarget`` method; the editor's run, :meth:`EditRun.same_handles
+        <arap_gle.methods.editor.EditRun.same_handles>`); other runs (direct methods, classic
+        ARAP) begin anew. A run begun but never stepped begins anew too: a new run starts
+        from the positions with the handles at their new targets, as a solve does."""
+        run = self._run
+        if run is None or "solver" in changes or "U" in changes or state["solver"] is not self.solver:
+            return False
+        if not (getattr(run, "iterations", 0) or getattr(run, "retargets", 0)):
+            return False
+        if roi is not self._roi_obj or not hasattr(run, "retarget"):
+            return False
+        same = getattr(run, "same_handles", None)
+        return bool(same is not None and same(H))
 
     def _restart(self):
         self._apply(self._ctx("Session"))
@@ -450,7 +486,17 @@ class Session:
         """Whether the current run has finished (converged, stopped, or at its limit)."""
         return self._run.done
 
-    def step(self, seconds=None, iterations=None):
+    @property
+    def result(self):
+        """The current run's result so far (an EditResult), ``None`` before its first step.
+        After a step with ``defer_local`` it is made when first asked for (which makes the
+        deferred local step)."""
+        if self._result_due:
+            self._result_due = False
+            self._result = self._run.result()
+        return self._result
+
+    def step(self, seconds=None, iterations=None, defer_local=False):
         """Advance the current solve, warm-started where it is.
 
         Parameters
@@ -461,25 +507,40 @@ class Session:
         iterations : int >= 0, optional
             At most this many iterations.
 
-        With neither, the run goes on to its end (the method's iteration limit or
-        convergence), as ``run_scene`` does.
+        defer_local : bool
+            For a viewer's frame: a run that can (the editor's without Anderson acceleration,
+            ``run.defers_local``) ends the last iteration after its global step, so that
+            :attr:`U` holds the new positions one local step sooner; the deferred local step
+            is made when the run goes on (the next step or new targets) or :attr:`result` is
+            read. Other runs step as usual.
+
+        With neither ``seconds`` nor ``iterations``, the run goes on to its end (the method's
+        iteration limit or convergence), as ``run_scene`` does.
 
         Returns
         -------
-        EditResult, the current run's result so far (positions also in :attr:`U`).
+        EditResult, the current run's result so far (positions also in :attr:`U`); ``None``
+        when the step deferred a local step (the result is then made when :attr:`result` is
+        read).
         """
         ctx = self._ctx("step")
         if seconds is not None:
             seconds = check_number(seconds, "seconds", lo=0.0, lo_open=True, error=ctx.error)
         if iterations is not None:
             iterations = check_number(iterations, "iterations", lo=0, integer=True, error=ctx.error)
+        if not isinstance(defer_local, (bool, np.bool_)):
+            raise ctx.error(f"defer_local must be true or false, got {defer_local!r}")
         run = self._run
+        defer = bool(defer_local) and bool(getattr(run, "defers_local", False))
         t0 = time.perf_counter()
         if not run.done and iterations != 0:
             n = _MANY if iterations is None else iterations
             if seconds is not None and self._iter_seconds:
                 n = min(n, max(1, int(seconds / self._iter_seconds)))
-            ran = run.step(iterations=n, seconds=seconds)
+            if defer:
+                ran = run.step(iterations=n, seconds=seconds, defer_local=True)
+            else:
+                ran = run.step(iterations=n, seconds=seconds)
             dt = time.perf_counter() - t0
             if ran:
                 per = dt / ran
@@ -489,12 +550,15 @@ class Session:
                 st["seconds"] += dt
                 st["ms_per_iteration"] = 1e3 * st["seconds"] / st["iterations"]
             self.U = run.U
-            self.result = None
-        if self.result is None:
-            self.result = run.result()
-            self.U = self.result.U
+            self._result, self._result_due = None, defer
+            if defer:
+                self.stats["step_seconds"] = time.perf_counter() - t0
+                return None
+        if self._result is None or self._result_due:
+            self._result, self._result_due = run.result(), False
+            self.U = self._result.U
         self.stats["step_seconds"] = time.perf_counter() - t0
-        return self.result
+        return self._result
 
     # ------------------------------------------------------------ inspection
     def kernel(self):
