@@ -5,13 +5,19 @@ For each case a session is built and warmed up (the editor has used the handle s
 enough to keep ``K[:, H]``), the mesh is registered in a headless polyscope (openGL3_egl,
 1280 × 720, flat shading), and each sample is one gizmo move of the "top" group:
 
-1. the session takes the new transform (a new run warm-started from the current positions:
-   ``set_group_transform``);
-2. one frame's solve within the budget (``step(seconds=budget)``: at least one iteration);
+1. the session takes the new transform (``set_group_transform``: the editor's run goes on
+   with the new targets, ``EditRun.retarget``, which first makes the local step the previous
+   frame deferred; a method whose runs cannot take new targets begins a new run,
+   warm-started from the current positions);
+2. one frame's solve within the budget (``step(seconds=budget, defer_local=True)``, as the
+   viewer's frame: at least one iteration, the last one's local step deferred);
 3. the polyscope update of the positions (``update_vertex_positions``, of the ROI part only
-   when the mesh view splits).
+   when the mesh view splits);
+4. the local step the solve deferred, made when the result is read (the viewer's panel reads
+   it in the same callback, before polyscope renders the frame).
 
-latency = 1 + 2 + 3. Reported beside it: each part, the iterations made, the time per
+latency = 1 + 2 + 3 + 4 (with the step deferred, the drawn positions are ready after 3, but
+the frame is rendered after 4). Reported beside it: each part, the iterations made, the time per
 iteration, and one full ``frame_tick`` right after (the render, which on a software
 rasteriser dominates a frame but is not part of the latency target).
 
@@ -99,7 +105,7 @@ def _gl_finish():
     return fn
 
 
-def _case(label, scene, roi, repeats, budget):
+def _case(label, scene, roi, repeats, budget, defer_local=True):
     from ..viewer.app import App, open_polyscope
     from ..viewer.session import Session
 
@@ -139,15 +145,19 @@ def _case(label, scene, roi, repeats, budget):
     finish = _gl_finish()
     ps.frame_tick()
     finish()
-    parts = {"handle": [], "solve": [], "update": [], "latency": [], "frame": [], "iterations": []}
+    parts = {"handle": [], "solve": [], "update": [], "deferred": [], "latency": [], "frame": [],
+             "iterations": []}
+    retargeted = []
     for k in range(repeats + 1):
         t0 = time.perf_counter()
         move(k)
         t1 = time.perf_counter()
-        res = session.step(seconds=budget)
+        session.step(seconds=budget, defer_local=defer_local)
         t2 = time.perf_counter()
         app.draw()
         t3 = time.perf_counter()
+        session.result  # as the panel does before the render: makes the deferred local step
+        t3b = time.perf_counter()
         ps.frame_tick()
         finish()
         t4 = time.perf_counter()
@@ -156,27 +166,33 @@ def _case(label, scene, roi, repeats, budget):
         parts["handle"].append(t1 - t0)
         parts["solve"].append(t2 - t1)
         parts["update"].append(t3 - t2)
-        parts["latency"].append(t3 - t0)
-        parts["frame"].append(t4 - t3)
+        parts["deferred"].append(t3b - t3)
+        parts["latency"].append(t3b - t0)
+        parts["frame"].append(t4 - t3b)
         parts["iterations"].append(session.stats["iterations"])
+        retargeted.append(bool(session.stats.get("retargeted")))
     med = {k: statistics.median(v) for k, v in parts.items()}
     app.unregister()
     row = {"case": label, "vertices": session.mesh.n, "handles": int(H.size),
            "roi": "-" if session.roi is None else int(session.roi.size),
            "split": "yes" if app.view.split else "no", "kept": "yes" if kept() else "no",
+           "targets_by": "retarget" if all(retargeted) else ("begin" if not any(retargeted) else "both"),
            "setup_s": setup, "warm_s": warm, "iterations": med["iterations"],
-           "ms_it": 1e3 * med["solve"] / max(med["iterations"], 1),
+           "ms_it": 1e3 * (med["solve"] + med["deferred"]) / max(med["iterations"], 1),
            "handle_ms": 1e3 * med["handle"], "solve_ms": 1e3 * med["solve"],
-           "update_ms": 1e3 * med["update"], "latency_ms": 1e3 * med["latency"],
+           "update_ms": 1e3 * med["update"], "deferred_ms": 1e3 * med["deferred"],
+           "latency_ms": 1e3 * med["latency"],
            "frame_ms": 1e3 * med["frame"], "peak_rss_mb": peak_rss_mb()}
     session.mesh.cache.clear()
     return row
 
 
-def bench_viewer(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, budget=BUDGET, cases=None):
+def bench_viewer(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, budget=BUDGET, cases=None,
+                 defer_local=True):
     """The latency table (module docstring). ``sizes``: keep only the cases whose label
     starts with one of these vertex counts in thousands (e.g. ``(41,)``) or icosphere
-    subdivisions (6 → 41k, 7 → 164k)."""
+    subdivisions (6 → 41k, 7 → 164k). ``defer_local=False``: the frame's solve makes its
+    last local step at once (for comparison)."""
     wanted = None
     if sizes:
         wanted = {f"{ {6: 41, 7: 164}.get(s, s)}k" for s in sizes}
@@ -192,25 +208,29 @@ def bench_viewer(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, budget=BU
             notes.append(note)
             continue
         log(f"{label}: {params}")
-        row = _case(label, scene, roi, repeats, budget)
-        log(f"  latency {row['latency_ms']:.1f} ms = handling {row['handle_ms']:.1f} + solve "
-            f"{row['solve_ms']:.1f} ({row['iterations']:.0f} it) + update {row['update_ms']:.1f}; "
-            f"frame_tick {row['frame_ms']:.1f} ms")
+        row = _case(label, scene, roi, repeats, budget, defer_local)
+        log(f"  latency {row['latency_ms']:.1f} ms = new targets {row['handle_ms']:.1f} + solve "
+            f"{row['solve_ms']:.1f} ({row['iterations']:.0f} it) + update {row['update_ms']:.1f} + "
+            f"deferred local step {row['deferred_ms']:.1f}; frame_tick {row['frame_ms']:.1f} ms")
         rows.append(row)
     res = BenchResult(
         f"Viewer: gizmo move → new positions drawn, budget {1e3 * budget:.0f} ms/frame, medians of "
         f"{repeats} moves (headless polyscope openGL3_egl, {_SIZE[0]}×{_SIZE[1]}, flat shading)",
         rows, [("case", "case"), ("vertices", "vertices"), ("handles", "handles"), ("roi", "ROI"),
                ("kept", "K[:, H] kept"), ("split", "ROI split"),
-               ("handle_ms", "new targets (begin)", "{:.1f} ms"),
+               ("targets_by", "new targets by"), ("handle_ms", "new targets", "{:.1f} ms"),
                ("solve_ms", "solve in budget", "{:.1f} ms"), ("iterations", "iterations", "{:.0f}"),
                ("ms_it", "per iteration", "{:.1f} ms"), ("update_ms", "polyscope update", "{:.2f} ms"),
+               ("deferred_ms", "deferred local step", "{:.1f} ms"),
                ("latency_ms", "latency", "{:.1f} ms"), ("frame_ms", "frame_tick (render)", "{:.1f} ms"),
                ("setup_s", "setup", "{:.1f} s"), ("warm_s", "warm-up", "{:.1f} s"),
                ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")])
     res.notes = notes + [
-        "latency = new targets (Session.set_group_transform: a run begun warm) + one frame's "
-        "solve (Session.step(seconds=budget): at least one iteration) + update_vertex_positions; "
+        "latency = new targets (Session.set_group_transform: the run retargeted, or begun warm) "
+        f"+ one frame's solve (Session.step(seconds=budget, defer_local={defer_local}): at least one "
+        f"iteration{', its last local step deferred' if defer_local else ''}) + "
+        "update_vertex_positions + the deferred local step, if any (made when the result is read, "
+        "as the panel does before the render); "
         "frame_tick is the render after it (software rasteriser here: llvmpipe)",
         "targets: 33 ms at 41k (exact-gradient editor with K[:, H] kept; subspace step), "
         "100 ms at 164k with an ROI of about 5k vertices"]
