@@ -1,5 +1,6 @@
-"""``arap-gle study truncation SCENE [--r ...] [--penalty ...] [--out DIR]`` and
-``arap-gle study compare SCENE...``."""
+"""``arap-gle study truncation SCENE [--r ...] [--penalty ...] [--out DIR]``,
+``arap-gle study compare SCENE...`` and
+``arap-gle study rotation [SCENE ...] [--r 20,100,300] [--iterations N] [--out DIR]``."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,9 +9,12 @@ __all__ = ["add_arguments", "main"]
 
 
 def add_arguments(p):
-    p.add_argument("what", choices=["truncation", "compare"])
-    p.add_argument("scene", nargs="+", help="scene file(s); truncation takes one")
-    p.add_argument("--r", default="10,20,40,80,160,320", help="comma-separated truncation ranks")
+    p.add_argument("what", choices=["truncation", "compare", "rotation"])
+    p.add_argument("scene", nargs="*", help="scene file(s); truncation takes one; rotation: scene files "
+                   "or names of scenes/*.toml (default: knight bar_twist bar_bend bumpy paper_fig1 armadillo_arm)")
+    p.add_argument("--r", default=None, help="comma-separated truncation ranks (truncation: default "
+                   "10,20,40,80,160,320; rotation: 20,100,300)")
+    p.add_argument("--iterations", type=int, default=300, help="rotation: iterations per run (default 300)")
     p.add_argument("--penalty", default="bilaplacian", choices=["bilaplacian", "gradient"])
     p.add_argument("--out", default=None, help="output directory for the table and plot")
     return p
@@ -21,6 +25,10 @@ def main(args) -> int:
     from ..scene.loader import load_scene
     from ..validate import check_gamma
 
+    if args.what != "rotation" and not args.scene:
+        raise ValueError(f"study {args.what} needs at least one scene")
+    if args.what == "rotation":
+        return _rotation(args)
     if args.what == "compare":
         from ..study.compare import compare, compare_table
         print(compare_table(compare(args.scene)))
@@ -31,10 +39,7 @@ def main(args) -> int:
         raise ValueError("study truncation takes one scene")
     scene = load_scene(args.scene[0])
     H, C = scene.handles(), scene.targets(1.0)
-    try:
-        ranks = [int(x) for x in str(args.r).split(",") if x.strip()]
-    except ValueError:
-        raise ValueError(f"--r must be comma-separated whole numbers, got {args.r!r}") from None
+    ranks = _ranks(args.r, "10,20,40,80,160,320")
     gamma = check_gamma(scene.method.get("gamma", 0.0))
     out = Path(args.out) if args.out else Path(scene.path).with_name(Path(scene.path).stem + "_truncation")
     check_output_dir(out)  # fail before the study, not after
@@ -44,4 +49,30 @@ def main(args) -> int:
     print(f"{scene.mesh.name} (n = {scene.mesh.n}, l = {len(H)} handles), penalty {args.penalty}, gamma {gamma:g}")
     print(truncation_table(rows))
     print(f"wrote {csv_path} and {png}")
+    return 0
+
+
+def _ranks(text, default):
+    text = default if text is None else text
+    try:
+        return [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--r must be comma-separated whole numbers, got {text!r}") from None
+
+
+def _rotation(args) -> int:
+    from ..study.rotation import ROTATION_SCENES, rotation_study, rotation_table, scene_path
+    from ..study.outdir import claim_output_dir
+
+    ranks = _ranks(args.r, "20,100,300")
+    if not ranks or min(ranks) < 1:
+        raise ValueError(f"--r must be whole numbers >= 1, got {args.r!r}")
+    if args.iterations < 1:
+        raise ValueError(f"--iterations must be at least 1, got {args.iterations}")
+    scenes = [str(scene_path(s)) for s in (args.scene or ROTATION_SCENES)]  # fail before the study
+    out = Path(args.out) if args.out else Path("rotation_study")
+    claim_output_dir(out, "study-rotation", inputs=scenes)
+    rows = rotation_study(scenes, ranks=ranks, iterations=args.iterations, out=out)
+    print(rotation_table(rows))
+    print(f"wrote {out / 'rotation.md'}, {out / 'rotation.json'} and {out}/trace_*.png")
     return 0
