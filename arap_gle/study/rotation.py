@@ -37,6 +37,7 @@ from ..scene.loader import load_scene
 from ..tables import markdown_table
 
 __all__ = ["ROTATION_SCENES", "ROTATION_COLUMNS", "rotation_study", "rotation_scene", "rotation_table",
+           "handle_ablation", "ablation_table", "ABLATION", "ABLATION_COLUMNS",
            "write_rotation", "scene_path", "scene_frames"]
 
 #: the scenes of issue 12, item 4 (names of ``scenes/*.toml``)
@@ -288,3 +289,55 @@ def _json_default(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
     return str(x)
+
+
+#: the handle-function ablation of docs/rotation.md: every subset, without and with lifted functions
+ABLATION = [(hf, lifted) for hf in ((), ("columns",), ("skinning",), ("columns", "skinning"))
+            for lifted in (0, 30)]
+
+
+def handle_ablation(scenes=("knight", "bar_bend"), r=100, iterations=300, tol=1e-7, progress=True):
+    """Subspace step (Anderson) with the spectral gradient basis of rank ``r`` and every
+    :data:`ABLATION` choice of handle functions and lifted functions, against classic
+    ARAP (t = 1 from rest). Rows: scene, handle_functions, lifted, ratio, dist, handle,
+    iterations, rank (of the subspace), constraint_rank (of the l hard handles), l, seconds."""
+    rows = []
+    for s in scenes:
+        sc = load_scene(scene_path(s))
+        m, roi, H, C = sc.mesh, sc.roi, sc.solver_handles(), sc.solver_targets(1.0)
+        E, diag = arap_energy(m, "spokes_and_rims"), m.bbox_diagonal
+        ref = Editor(m, accelerate="anderson", roi=roi).solve(H, C, iterations=5000, tol=1e-12)
+        Eref = float(E(ref.U))
+        K = SpectralKernel(m, min(r, m.n if roi is None else roi.n), "gradient", roi=roi, progress=False)
+        for hf, lifted in ABLATION:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                t0 = time.perf_counter()
+                ed = Editor(m, K, step="subspace", accelerate="anderson", roi=roi, handle_functions=hf,
+                            lifted=lifted)
+                res = ed.solve(H, C, iterations=iterations, tol=tol)
+                secs = time.perf_counter() - t0
+            sub = ed.set_handles(H).problem
+            rows.append({"scene": Path(sc.path).stem, "handle_functions": "+".join(hf) or "none",
+                         "lifted": lifted, "ratio": float(E(res.U)) / Eref,
+                         "dist": float(np.linalg.norm(res.U - ref.U, axis=1).max() / diag),
+                         "handle": res.handle_residual / diag, "iterations": res.iterations,
+                         "rank": int(sub.S.rank), "constraint_rank": int(sub.constraint_rank), "l": int(H.size),
+                         "seconds": secs, "reason": res.reason})
+            if progress:
+                sys.stderr.write(f"[ablation] {rows[-1]['scene']} {rows[-1]['handle_functions']} lifted "
+                                 f"{lifted}: ratio {rows[-1]['ratio']:.4g}\n")
+    return rows
+
+
+#: the columns of :func:`ablation_table`
+ABLATION_COLUMNS = [
+    ("scene", "scene"), ("handle_functions", "handle functions"), ("lifted", "lifted"),
+    ("ratio", "E / E_ARAP", "{:.4g}"), ("dist", "max dist. / diag", "{:.2e}"),
+    ("handle", "handle res. / diag", "{:.1e}"), ("iterations", "iterations"), ("rank", "subspace rank"),
+    ("constraint_rank", "constraint rank"), ("l", "handles"), ("seconds", "s", "{:.1f}")]
+
+
+def ablation_table(rows) -> str:
+    """The markdown table of :func:`handle_ablation` rows."""
+    return markdown_table(rows, ABLATION_COLUMNS)
