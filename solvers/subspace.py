@@ -45,6 +45,25 @@ _POOL = max(1, min(4, os.cpu_count() or 1))
 #: and the energy 0.02 % higher
 RANK_TOL = 1e-8
 
+#: the tolerance of protected blocks (functions whose part outside the rest is 1e-7)
+PROTECT_TOL = 1e-14
+
+
+def _orthonormal_coordinates(W, d, tol):
+    """(k, r) ``T`` with ``Tᵀ W T = I`` for a PSD Gram ``W`` (k × k) of columns of norms
+    ``d``: eigenvectors of the unit-scaled Gram, those below ``tol`` times the largest
+    eigenvalue dropped."""
+    k = W.shape[0]
+    if k == 0:
+        return np.zeros((0, 0))
+    d = np.where(d > 0, d, 1.0)
+    Ws = W / np.outer(d, d)
+    lam, V = np.linalg.eigh(0.5 * (Ws + Ws.T))
+    if lam[-1] <= 0:
+        return np.zeros((k, 0))
+    keep = lam > tol * lam[-1]
+    return (V[:, keep] / np.sqrt(lam[keep])[None, :]) / d[:, None]
+
 
 #: rows per slab of the Gram products (fixed: the sums do not depend on the thread count)
 GRAM_SLAB = 8192
@@ -96,6 +115,13 @@ class Subspace:
         ``P`` n × p, ``Q`` k_j × p), e.g. for columns of ``A⁺`` (``A A⁺ e_h = e_h −
         M N N_hᵀ``): the stiffness Gram of that block then costs O(nnz(S)·k + n·k·p), not
         a dense n × k × k_j product.
+    protect : iterable of block indices, optional
+        Blocks whose columns are dropped only when dependent to :data:`PROTECT_TOL` (the
+        handle functions, which hard constraints need whole: 2,019 packed handles on the
+        armadillo's hand have nearly dependent columns, and truncating them at
+        ``rank_tol`` left the constraints satisfiable only in least squares); the other
+        columns are made M-orthogonal to them before their own truncation. Store such
+        blocks in float64.
 
     Examples
     --------
@@ -107,7 +133,7 @@ class Subspace:
     (6, 3)
     """
 
-    def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None):
+    def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None, protect=None):
         self.blocks = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
                        for b in blocks]
         self.A, self.mass = A, np.asarray(mass, dtype=np.float64)
@@ -158,20 +184,34 @@ class Subspace:
                 G[a:b, c:d], W[a:b, c:d] = G[c:d, a:b].T, W[c:d, a:b].T
         self.G = 0.5 * (G + G.T)
         self.W = 0.5 * (W + W.T)
-        # M-orthonormal coordinates: W = D⁻¹ (V Λ Vᵀ) D⁻¹ after unit-norm scaling
         dw = np.sqrt(np.maximum(np.diag(self.W), 0.0))
         if np.any(dw == 0):
             j = int(np.flatnonzero(dw == 0)[0])
             raise ValueError(f"subspace column {j} is zero")
-        Ws = self.W / np.outer(dw, dw)
+        # protected columns first (kept down to PROTECT_TOL), then the others with the part
+        # in the protected span removed (their M-Gram is the Schur complement), truncated at
+        # rank_tol
+        prot = np.zeros(k, dtype=bool)
+        for j in (protect or ()):
+            prot[self.offsets[j]:self.offsets[j + 1]] = True
+        P, O = np.flatnonzero(prot), np.flatnonzero(~prot)
         # k × k work on one BLAS thread: OpenBLAS threads at this size cost more than they
         # give, and seconds when the other core is busy (measured: 4 s for a 439² eigh)
         with single_threaded_blas():
-            lam, V = np.linalg.eigh(0.5 * (Ws + Ws.T))
-            keep = lam > self.rank_tol * lam[-1]
+            TP = _orthonormal_coordinates(self.W[np.ix_(P, P)], dw[P], PROTECT_TOL)
+            # coefficients of the other columns minus their M-projection on the protected span
+            Q = np.zeros((k, O.size))
+            Q[O, np.arange(O.size)] = 1.0
+            if TP.shape[1]:
+                Q[P] -= TP @ (TP.T @ self.W[np.ix_(P, O)])
+            WO = Q.T @ self.W @ Q
+            TO = _orthonormal_coordinates(WO, dw[O], self.rank_tol)
+            T = np.zeros((k, TP.shape[1] + TO.shape[1]))
+            T[P, :TP.shape[1]] = TP
+            T[:, TP.shape[1]:] = Q @ TO
             #: (k, rank): c = T y for coordinates y of the M-orthonormal basis B T
-            self.T = (V[:, keep] / np.sqrt(lam[keep])[None, :]) / dw[:, None]
-            self.rank = int(keep.sum())
+            self.T = T
+            self.rank = T.shape[1]
             #: the stiffness in those coordinates, (B T)ᵀ A (B T)
             Gt = self.T.T @ self.G @ self.T
         self.Gt = 0.5 * (Gt + Gt.T)

@@ -145,12 +145,13 @@ class SubspaceBuilder:
         return self._fixed
 
     def handle_blocks(self, H):
-        """The handle functions of :attr:`handle_functions` for the handle rows ``H``, and
-        what is known of their stiffness (:class:`solvers.subspace.Subspace`)."""
+        """The handle functions of :attr:`handle_functions` for the handle rows ``H``, what
+        is known of their stiffness, and the blocks to protect from truncation (the
+        columns; :class:`solvers.subspace.Subspace`)."""
         dom, ps = self.domain, self.poisson
         n, l = dom.n, H.size
         if not self.handle_functions or l == 0:
-            return [], {}
+            return [], {}, ()
         check_memory(8.0 * n * l * 2, f"the handle functions of {l} handles on {n} vertices",
                      "use fewer handles, or handle_functions=() (the basis alone)")
         E = np.zeros((n, l))
@@ -163,7 +164,9 @@ class SubspaceBuilder:
             EH = sp.csc_matrix((np.ones(l), (H, np.arange(l))), shape=(n, l))
             N = dom.null_space
             known[base] = (EH, dom.mass[:, None] * N, N[H])
-            out.append(np.ascontiguousarray(KH, dtype=self.dtype))
+            # float64 whatever the basis: packed handles have nearly dependent columns, whose
+            # differences float32 would not resolve
+            out.append(np.ascontiguousarray(KH, dtype=np.float64))
         labels = handle_groups(dom.A, H)
         sizes = np.bincount(labels)
         if "skinning" in self.handle_functions and np.any(sizes >= 2):
@@ -191,7 +194,7 @@ class SubspaceBuilder:
             for a in range(3):
                 Sk[:, a * g:(a + 1) * g] = Wg * self._X[:, a:a + 1]
             out.append(Sk)
-        return out, known
+        return out, known, ((base,) if "columns" in self.handle_functions else ())
 
     def step(self, H, w, gamma) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids)."""
@@ -200,9 +203,10 @@ class SubspaceBuilder:
         # subspace, and so every result, is the same whatever the thread count
         with single_threaded_blas():
             fixed = self.fixed
-            extra, known = self.handle_blocks(H)
+            extra, known, protect = self.handle_blocks(H)
             S = Subspace(fixed.blocks + extra, self.domain.A, self.domain.mass, parent=fixed,
-                         rank_tol=self.rank_tol, stiffness=known)
+                         rank_tol=self.rank_tol, stiffness=known,
+                         protect=protect)
             return SubspaceStep(S, H, w, gamma, self.domain.V)
 
 
