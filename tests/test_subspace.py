@@ -245,3 +245,21 @@ def test_scene_step_and_report(tmp_path):
     s = make_solver(m, {"name": "arap-gle", "step": "subspace", "iterations": 5,
                         "kernel": {"type": "spectral", "r": 30, "penalty": "gradient"}})
     assert s.params["step"] == "subspace" and s.state["editor"].step == "subspace"
+
+
+def test_packed_handles_keep_their_columns():
+    """The armadillo's hand: 2,019 packed handles whose exact-kernel columns are nearly
+    dependent. Truncating them with the other functions (rank tolerance 1e-8) left the
+    constraints satisfiable only in least squares (handles 1e-5 of the diagonal, energy
+    1e3–1e10× ARAP's); protected, every handle is met."""
+    sc = load_scene(REPO / "scenes" / "armadillo_arm.toml")
+    m, roi = sc.mesh, sc.roi
+    H, C = sc.solver_handles(), sc.solver_targets(1.0)
+    assert H.size > 2000 and roi is not None
+    K = SpectralKernel(m, 20, "gradient", roi=roi, progress=False)
+    ed = Editor(m, K, roi=roi, step="subspace")
+    res = ed.solve(H, C, iterations=5, tol=0)
+    assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+    assert ed._problem.problem.constraint_rank == H.size
+    e = np.array(res.energies)
+    assert np.all(np.diff(e) <= 1e-11 * abs(e[0]))
