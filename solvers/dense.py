@@ -20,6 +20,11 @@ __all__ = ["tall_matmul", "tall_tmatmul"]
 #: scheduler tick (4–16 ms measured when the other core is busy), more than a 41k × 300 pass
 PARALLEL_MIN = 16_000_000
 
+#: from this many entries of E :func:`tall_tmatmul` runs on all threads (its slabs make
+#: waking them cheaper than for :func:`tall_matmul`: 164k × 90 float32 measured 5.3 ms
+#: serial, 3.2 ms on 2 cores, quiet machine)
+T_PARALLEL_MIN = 4_000_000
+
 #: rows per partial sum of :func:`tall_tmatmul` (fixed, so that results are the same for
 #: any number of threads)
 T_SLAB = 4096
@@ -201,7 +206,7 @@ def tall_tmatmul(E, Y) -> np.ndarray:
         raise ValueError(f"Eᵀ Y needs E (n, k) and Y (n, m); got {E.shape} and {Y.shape}")
     if E.dtype not in (np.float64, np.float32) or not E.flags.c_contiguous or Y2.shape[1] > 8:
         out = np.asarray(E.T @ Y2.astype(E.dtype, copy=False), dtype=np.float64)
-    elif E.size < PARALLEL_MIN:
+    elif E.size < T_PARALLEL_MIN:
         outT = np.zeros((Y2.shape[1], E.shape[1]))
         _t_serial(E, Y2, outT)
         out = outT.T

@@ -115,6 +115,10 @@ class Subspace:
         ``P`` n × p, ``Q`` k_j × p), e.g. for columns of ``A⁺`` (``A A⁺ e_h = e_h −
         M N N_hᵀ``): the stiffness Gram of that block then costs O(nnz(S)·k + n·k·p), not
         a dense n × k × k_j product.
+    mass_known : dict, optional
+        ``{(i, j): B_iᵀ M B_j}`` known in advance for a block ``j`` with known stiffness
+        (e.g. an M-orthonormal eigenbasis against columns of ``A⁺``:
+        ``Φᵀ M A⁺ e_h = φ(h)/λ``), so that the n × k_i × k_j product is skipped.
     protect : iterable of block indices, optional
         Blocks whose columns are dropped only when dependent to :data:`PROTECT_TOL` (the
         handle functions, which hard constraints need whole: 2,019 packed handles on the
@@ -133,7 +137,8 @@ class Subspace:
     (6, 3)
     """
 
-    def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None, protect=None):
+    def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None, protect=None,
+                 mass_known=None):
         self.blocks = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
                        for b in blocks]
         self.A, self.mass = A, np.asarray(mass, dtype=np.float64)
@@ -162,6 +167,7 @@ class Subspace:
             first = 0
         # Gram of the new blocks with every block (the old ones included)
         stiffness = stiffness or {}
+        mass_known = mass_known or {}
         for jn in range(first, len(self.blocks)):
             X = self.blocks[jn]
             a, b = self.offsets[jn], self.offsets[jn + 1]
@@ -172,7 +178,12 @@ class Subspace:
             for jo in range(jn + 1):
                 Fo = self.blocks[jo]
                 c, d = self.offsets[jo], self.offsets[jo + 1]
-                P = _gram_cross(Fo, Y)
+                given = mass_known.get((jo, jn))
+                if given is not None and known is not None:
+                    W[c:d, a:b] = given
+                    P = None
+                else:
+                    P = _gram_cross(Fo, Y)
                 if known is None:
                     G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
                 else:
@@ -180,7 +191,8 @@ class Subspace:
                     FtS = np.asarray((Sk.T @ Fo).T, dtype=np.float64) if sp.issparse(Sk) else \
                         _gram_cross(Fo, np.asarray(Sk, dtype=np.float64))
                     G[c:d, a:b] = FtS - (_gram_cross(Fo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
-                    W[c:d, a:b] = P
+                    if P is not None:
+                        W[c:d, a:b] = P
                 G[a:b, c:d], W[a:b, c:d] = G[c:d, a:b].T, W[c:d, a:b].T
         self.G = 0.5 * (G + G.T)
         self.W = 0.5 * (W + W.T)

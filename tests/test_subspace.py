@@ -263,3 +263,19 @@ def test_packed_handles_keep_their_columns():
     assert ed._problem.problem.constraint_rank == H.size
     e = np.array(res.energies)
     assert np.all(np.diff(e) <= 1e-11 * abs(e[0]))
+
+
+def test_eigenbasis_mass_gram_identity():
+    """Φᵀ M K[:, H] = diag(1/λ) Φ_Hᵀ (0 for λ = 0), which the builder uses instead of the
+    n × r × l product: the Gram matrices agree with the computed ones."""
+    m = mesh("bumpy.off")
+    H, _ = _edit(m, 7, 11)
+    from arap_gle.mesh.poisson import poisson_solver
+    K = SpectralKernel(m, 60, "gradient", progress=False)
+    fast = SubspaceBuilder(m, K, poisson_solver(m), lifted=5)
+    slow = SubspaceBuilder(m, K, poisson_solver(m), lifted=5)
+    slow._inv_lam = None
+    a, b = fast.step(H, np.ones(H.size), 0.0), slow.step(H, np.ones(H.size), 0.0)
+    Wa, Wb = a.subspace.W, b.subspace.W
+    assert np.abs(Wa - Wb).max() <= 1e-9 * np.abs(Wb).max()
+    assert np.abs(a.subspace.G - b.subspace.G).max() <= 1e-9 * np.abs(b.subspace.G).max()

@@ -112,6 +112,14 @@ class SubspaceBuilder:
         self.domain, self.kernel, self.poisson = domain, kernel, poisson
         self.handle_functions = tuple(handle_functions)
         Phi = kernel_basis(kernel, rank)
+        lam = getattr(kernel, "lam", None)
+        #: 1/λ of the basis when it is the kernel's eigenbasis (A φ = λ M φ, M-orthonormal;
+        #: 0 for λ = 0): then Φᵀ M K[:, H] = diag(1/λ) Φ_Hᵀ needs no n × r × l product
+        self._inv_lam = None
+        if lam is not None and getattr(kernel, "E", None) is Phi and np.shape(lam) == (Phi.shape[1],):
+            lam = np.asarray(lam, dtype=np.float64)
+            zero = lam <= 1e-9 * max(float(lam.max(initial=0.0)), 1e-300)
+            self._inv_lam = np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, lam))
         self.dtype = Phi.dtype
         n = domain.n
         q = min(int(lifted), Phi.shape[1])
@@ -157,13 +165,15 @@ class SubspaceBuilder:
         E = np.zeros((n, l))
         E[H, np.arange(l)] = 1.0
         KH = ps.solve(ps.project_rhs(E), project=True)     # K[:, H] of the exact gradient kernel
-        out, known = [], {}
+        out, known, mass = [], {}, {}
         base = len(self._blocks)
         if "columns" in self.handle_functions:
             # A K[:, H] = (I − M N Nᵀ) E_H: the stiffness Gram needs no n × l product
             EH = sp.csc_matrix((np.ones(l), (H, np.arange(l))), shape=(n, l))
             N = dom.null_space
             known[base] = (EH, dom.mass[:, None] * N, N[H])
+            if self._inv_lam is not None:
+                mass[(0, base)] = (np.asarray(self._blocks[0][H], dtype=np.float64) * self._inv_lam).T
             # float64 whatever the basis: packed handles have nearly dependent columns, whose
             # differences float32 would not resolve
             out.append(np.ascontiguousarray(KH, dtype=np.float64))
@@ -194,7 +204,8 @@ class SubspaceBuilder:
             for a in range(3):
                 Sk[:, a * g:(a + 1) * g] = Wg * self._X[:, a:a + 1]
             out.append(Sk)
-        return out, known, ((base,) if "columns" in self.handle_functions else ())
+        return out, {"stiffness": known, "mass_known": mass}, \
+            ((base,) if "columns" in self.handle_functions else ())
 
     def step(self, H, w, gamma) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids)."""
@@ -205,8 +216,7 @@ class SubspaceBuilder:
             fixed = self.fixed
             extra, known, protect = self.handle_blocks(H)
             S = Subspace(fixed.blocks + extra, self.domain.A, self.domain.mass, parent=fixed,
-                         rank_tol=self.rank_tol, stiffness=known,
-                         protect=protect)
+                         rank_tol=self.rank_tol, protect=protect, **known)
             return SubspaceStep(S, H, w, gamma, self.domain.V)
 
 
