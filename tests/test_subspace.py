@@ -279,3 +279,17 @@ def test_eigenbasis_mass_gram_identity():
     Wa, Wb = a.subspace.W, b.subspace.W
     assert np.abs(Wa - Wb).max() <= 1e-9 * np.abs(Wb).max()
     assert np.abs(a.subspace.G - b.subspace.G).max() <= 1e-9 * np.abs(b.subspace.G).max()
+
+
+def test_subspace_matrices_are_estimated_before_they_are_made():
+    from arap_gle.memory import MemoryBudgetError, set_budget
+    m = mesh("bumpy.off")
+    H, C = _edit(m, 40, 12)
+    ed = Editor(m, SpectralKernel(m, 50, "gradient", progress=False), step="subspace")
+    old = set_budget("1MB")
+    try:
+        with pytest.raises(MemoryBudgetError, match=r"subspace step's \d+ × \d+ matrices"):
+            ed.solve(H, C, iterations=2)
+    finally:
+        set_budget(old)
+    assert ed.solve(H, C, iterations=2).handle_residual <= 1e-10 * m.bbox_diagonal

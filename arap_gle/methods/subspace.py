@@ -212,6 +212,14 @@ class SubspaceBuilder:
         H = np.asarray(H, dtype=np.int64)
         # one BLAS thread (the Gram products run their own pool of one-thread slabs): the
         # subspace, and so every result, is the same whatever the thread count
+        k = sum(b.shape[1] for b in self._blocks) + H.size * (
+            ("columns" in self.handle_functions) + 3 * ("skinning" in self.handle_functions))
+        # the k × k Gram matrices, their eigen-decomposition and the constraint SVD (about
+        # eight dense k × k arrays); O(k³) time, so thousands of handles cost seconds
+        check_memory(8.0 * 8 * k * k, f"the subspace step's {k} × {k} matrices ({H.size} handles, "
+                     f"{k - H.size} other functions)",
+                     "use fewer handles (a group that moves rigidly needs few), fix the vertices "
+                     "that never move through a region of interest, or step='correction'")
         with single_threaded_blas():
             fixed = self.fixed
             extra, known, protect = self.handle_blocks(H)
