@@ -74,7 +74,8 @@ def kernel_basis(kernel, rank=None) -> np.ndarray:
         return np.ascontiguousarray(kernel.basis()[:, order])
     raise ValueError(f"step='subspace' needs a kernel with a basis (SpectralKernel, BasisKernel, "
                      f"WaveletKernel); {type(kernel).__name__} has none: use step='correction' "
-                     "or a spectral kernel, e.g. SpectralKernel(mesh, 100, 'gradient')")
+                     "or a spectral kernel, e.g. SpectralKernel(mesh, 100, 'gradient') (in a "
+                     "scene: [method.kernel] type = \"spectral\", r = 100)")
 
 
 def handle_groups(A, H) -> np.ndarray:
