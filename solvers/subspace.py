@@ -255,6 +255,9 @@ class SubspaceProblem:
     subspace : Subspace
     H : (l,) handle rows; w : (l,) weights of the soft constraints; gamma : 0 (hard) or > 0
     x0 : (n, m) the offset of ``x = x0 + B c``
+    BtAx0 : (k, m), optional
+        ``Bᵀ A x0`` when the caller has it (a subspace extending a kept one: only the new
+        blocks' rows need a pass over n)
 
     Attributes
     ----------
@@ -262,15 +265,18 @@ class SubspaceProblem:
         met exactly, otherwise in least squares.
     """
 
-    def __init__(self, subspace: Subspace, H, w, gamma, x0):
+    def __init__(self, subspace: Subspace, H, w, gamma, x0, BtAx0=None):
         S = self.S = subspace
         self.H = np.asarray(H, dtype=np.int64)
         self.w = np.asarray(w, dtype=np.float64)
         self.gamma = float(gamma)
         self.x0 = np.asarray(x0, dtype=np.float64)
         self.x0H = self.x0[self.H]
-        #: Bᵀ A x0 (the fixed part of the linear term)
-        self.BtAx0 = S.project(np.asarray(S.A @ self.x0))
+        #: Bᵀ A x0 (the fixed part of the linear term; given when the caller keeps it)
+        self.BtAx0 = S.project(np.asarray(S.A @ self.x0)) if BtAx0 is None else \
+            np.asarray(BtAx0, dtype=np.float64)
+        if self.BtAx0.shape != (S.k, self.x0.shape[1]):
+            raise ValueError(f"BtAx0 of shape {self.BtAx0.shape}; expected ({S.k}, {self.x0.shape[1]})")
         with single_threaded_blas():  # small products: the same result for any thread count
             BH = S.rows(self.H) @ S.T               # (l, rank)
             self.BH = BH

@@ -237,14 +237,29 @@ def test_diverging_correction_stops_with_its_reason():
 
 
 def test_scene_step_and_report(tmp_path):
+    """A scene's [method] takes step (and the subspace parameters); report.json shows them,
+    and its last frame is the editor's result for the same targets."""
+    from arap_gle.scene.runner import run_scene
     toml = (REPO / "scenes" / "knight.toml").read_text()
-    assert "[method]" in toml
-    sc = load_scene(REPO / "scenes" / "knight.toml")
+    assert '[method]\nname = "arap"\niterations = 100\n' in toml
+    toml = toml.replace('[method]\nname = "arap"\niterations = 100\n',
+                        '[method]\nname = "arap-gle"\nstep = "subspace"\nlifted = 10\n'
+                        'iterations = 20\ntol = 0.0\n'
+                        '[method.kernel]\ntype = "spectral"\nr = 30\npenalty = "gradient"\n')
+    (tmp_path / "meshes").symlink_to(REPO / "scenes" / "meshes")
+    path = tmp_path / "knight_subspace.toml"
+    path.write_text(toml)
+    run = run_scene(path, frames=1, out=tmp_path / "out", progress=False)
+    sc = load_scene(path)
+    params = run.report["method"]["parameters"]
+    assert params["step"] == "subspace" and params["lifted"] == 10
+    assert params["handle_functions"] == ["columns", "skinning"]
+    report = __import__("json").loads((tmp_path / "out" / "report.json").read_text())
+    assert report["method"]["parameters"]["step"] == "subspace"
     m = sc.mesh
-    from arap_gle.methods.registry import make_solver
-    s = make_solver(m, {"name": "arap-gle", "step": "subspace", "iterations": 5,
-                        "kernel": {"type": "spectral", "r": 30, "penalty": "gradient"}})
-    assert s.params["step"] == "subspace" and s.state["editor"].step == "subspace"
+    ref = Editor(m, SpectralKernel(m, 30, "gradient", progress=False), step="subspace",
+                 lifted=10).solve(sc.solver_handles(), sc.solver_targets(1.0), iterations=20, tol=0)
+    assert np.abs(run.frames_U[-1] - ref.U).max() <= 1e-9 * m.bbox_diagonal
 
 
 def test_packed_handles_keep_their_columns():

@@ -11,6 +11,7 @@ from ..mesh.shapes import icosphere
 from ..methods.editor import Editor
 from ..methods.libigl_arap import libigl_arap_data
 from ..scene.data import shipped_scene
+from ..errors import SceneError
 from ..scene.loader import load_scene
 from .harness import BenchResult, log, markdown_table, median_time, peak_rss_mb
 from .meshes import sparse_handles
@@ -66,6 +67,11 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
             for dtype in (np.float32, np.float64):
                 sub_rows.append(_subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats))
         m.cache.clear()
+    if subspace and armadillo:
+        try:
+            sub_rows.append(_subspace_scene_row("armadillo_arm", repeats))
+        except (FileNotFoundError, SceneError) as exc:  # not a repository checkout, no ../shared
+            log(f"subspace on armadillo_arm skipped: {exc}")
     res = BenchResult(
         f"Editor (exact gradient kernel, gamma = 0, 50 handles) vs libigl arap_solve, medians of {repeats}",
         rows, [("mesh", "mesh"), ("it_ms", "editor: 1 iteration", "{:.1f} ms"),
@@ -77,9 +83,10 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
     if sub_rows:
         extra.append(
             f"Subspace step (r = {SUBSPACE_R} eigenvectors, gradient penalty; lifted = 30; handle "
-            f"columns; 50 point handles), against the libigl runs above, medians of {repeats}; "
-            "setup = a new handle set + its first iteration (the basis and its Gram matrices "
-            "are per editor)\n\n" + markdown_table(sub_rows, [
+            f"columns; icospheres: 50 point handles, against the libigl runs above; the armadillo "
+            "arm scene: its 5,234-vertex ROI and 2,019 packed handles, against libigl with b = "
+            f"handles ∪ fixed on the whole mesh), medians of {repeats}; setup = a new handle set "
+            "+ its first iteration (the basis and its Gram matrices are per editor)\n\n" + markdown_table(sub_rows, [
                 ("mesh", "mesh"), ("dtype", "basis"), ("k", "subspace size k"),
                 ("it_ms", "1 iteration", "{:.1f} ms"), ("igl_it_ms", "libigl: 1 iteration", "{:.1f} ms"),
                 ("it_ratio", "ratio", "{:.2f}"), ("setup_s", "new handle set + first iteration", "{:.3f} s"),
@@ -95,6 +102,49 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
 
 #: eigenvectors of the subspace benchmark
 SUBSPACE_R = 300
+
+
+def _subspace_scene_row(name, repeats):
+    """The hard case: a shipped scene's ROI and its many handles (the armadillo's arm: 2,019
+    handles packed in the hand), the subspace step against libigl on the whole mesh with
+    ``b = handles ∪ fixed``."""
+    from ..kernels.spectral import SpectralKernel
+    from ..study.rotation import scene_path
+    sc = load_scene(scene_path(name))  # the repository's scenes/ (its mesh is in ../shared)
+    m, roi = sc.mesh, sc.roi
+    H, C = sc.solver_handles(), sc.solver_targets(1.0)
+    log(f"subspace on {name}: {m.n} vertices, ROI {roi.n}, {H.size} handles")
+    K = SpectralKernel(m, min(SUBSPACE_R, roi.n), "gradient", roi=roi, progress=False)
+    ed = Editor(m, K, roi=roi, step="subspace")
+    U = ed.solve(H, C, iterations=3).U
+    t1 = median_time(lambda: ed.solve(H, C, iterations=1, init=U), repeats)
+    t6 = median_time(lambda: ed.solve(H, C, iterations=6, init=U), repeats)
+    it = (t6 - t1) / 5
+
+    def change():
+        ed.reset()
+        ed.solve(H, C, iterations=1, init=U)
+    t_change = median_time(change, max(3, repeats // 2))
+    b = np.concatenate([H, roi.fixed])
+    bc = np.vstack([C, m.V[roi.fixed]])
+    data = libigl_arap_data(m, b)
+    st = {"U": U.copy()}
+
+    def it_igl():
+        st["U"] = igl.arap_solve(bc, data, st["U"])
+    it_igl()
+    it_lib = median_time(it_igl, repeats)
+
+    def change_igl():
+        igl.arap_solve(bc, libigl_arap_data(m, b), U)
+    t_igl = median_time(change_igl, max(3, repeats // 2))
+    row = {"mesh": f"{name} ({m.n}, ROI {roi.n}, {H.size} handles)", "dtype": "float64",
+           "k": ed._problem.size, "it_ms": 1e3 * it, "igl_it_ms": 1e3 * it_lib,
+           "it_ratio": it / it_lib, "setup_s": t_change, "igl_change_s": t_igl,
+           "speedup": t_igl / t_change, "diff": "-", "peak_rss_mb": peak_rss_mb()}
+    log(f"  k = {row['k']}, iteration {1e3*it:.1f} ms vs {1e3*it_lib:.1f} ms; new handle set "
+        f"{t_change:.3f} s vs {t_igl:.2f} s")
+    return row
 
 
 def _subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats):

@@ -44,6 +44,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from solvers.dense import tall_tmatmul
 from solvers.subspace import Subspace, SubspaceProblem
 from solvers.threads import single_threaded_blas
 
@@ -142,6 +143,7 @@ class SubspaceBuilder:
         self.lifted = q
         self._X = X
         self._fixed = None
+        self._FtAV = None  # Bᵀ A V of the fixed blocks, made with the first handle set
         self._blocks = blocks
         self.rank_tol = rank_tol
 
@@ -153,10 +155,11 @@ class SubspaceBuilder:
                                    rank_tol=self.rank_tol)
         return self._fixed
 
-    def handle_blocks(self, H):
+    def handle_blocks(self, H, labels=None):
         """The handle functions of :attr:`handle_functions` for the handle rows ``H``, what
         is known of their stiffness, and the blocks to protect from truncation (the
-        columns; :class:`solvers.subspace.Subspace`)."""
+        columns; :class:`solvers.subspace.Subspace`). ``labels``: :func:`handle_groups` of
+        ``H`` when already known."""
         dom, ps = self.domain, self.poisson
         n, l = dom.n, H.size
         if not self.handle_functions or l == 0:
@@ -178,7 +181,8 @@ class SubspaceBuilder:
             # float64 whatever the basis: packed handles have nearly dependent columns, whose
             # differences float32 would not resolve
             out.append(np.ascontiguousarray(KH, dtype=np.float64))
-        labels = handle_groups(dom.A, H)
+        if labels is None:
+            labels = handle_groups(dom.A, H)
         sizes = np.bincount(labels)
         if "skinning" in self.handle_functions and np.any(sizes >= 2):
             # groups of one vertex prescribe no rotation: their column is their skinning
@@ -211,22 +215,30 @@ class SubspaceBuilder:
     def step(self, H, w, gamma) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids)."""
         H = np.asarray(H, dtype=np.int64)
-        # one BLAS thread (the Gram products run their own pool of one-thread slabs): the
-        # subspace, and so every result, is the same whatever the thread count
-        k = sum(b.shape[1] for b in self._blocks) + H.size * (
-            ("columns" in self.handle_functions) + 3 * ("skinning" in self.handle_functions))
+        labels = handle_groups(self.domain.A, H)
+        sizes = np.bincount(labels) if H.size else np.zeros(0, np.int64)
+        k = sum(b.shape[1] for b in self._blocks) + (
+            H.size * ("columns" in self.handle_functions)
+            + 3 * int(np.sum(sizes >= 2)) * ("skinning" in self.handle_functions))
         # the k × k Gram matrices, their eigen-decomposition and the constraint SVD (about
         # eight dense k × k arrays); O(k³) time, so thousands of handles cost seconds
         check_memory(8.0 * 8 * k * k, f"the subspace step's {k} × {k} matrices ({H.size} handles, "
                      f"{k - H.size} other functions)",
                      "use fewer handles (a group that moves rigidly needs few), fix the vertices "
                      "that never move through a region of interest, or step='correction'")
+        # one BLAS thread (the Gram products run their own pool of one-thread slabs): the
+        # subspace, and so every result, is the same whatever the thread count
         with single_threaded_blas():
             fixed = self.fixed
-            extra, known, protect = self.handle_blocks(H)
+            extra, known, protect = self.handle_blocks(H, labels)
             S = Subspace(fixed.blocks + extra, self.domain.A, self.domain.mass, parent=fixed,
                          rank_tol=self.rank_tol, protect=protect, **known)
-            return SubspaceStep(S, H, w, gamma, self.domain.V)
+            # Bᵀ A V: the fixed blocks' rows are kept, only the handle functions' are new
+            if self._FtAV is None:
+                self._AV = np.asarray(self.domain.A @ np.asarray(self.domain.V, dtype=np.float64))
+                self._FtAV = fixed.project(self._AV)
+            BtAV = np.vstack([self._FtAV] + [tall_tmatmul(b, self._AV) for b in extra])
+            return SubspaceStep(S, H, w, gamma, self.domain.V, BtAV)
 
 
 class SubspaceStep:
@@ -235,10 +247,11 @@ class SubspaceStep:
 
     solver = "subspace"
 
-    def __init__(self, subspace, H, w, gamma, V):
+    def __init__(self, subspace, H, w, gamma, V, BtAV=None):
         self.subspace = subspace
         self.H, self.w = H, w
-        self.problem = SubspaceProblem(subspace, H, w, gamma, np.asarray(V, dtype=np.float64))
+        self.problem = SubspaceProblem(subspace, H, w, gamma, np.asarray(V, dtype=np.float64),
+                                       BtAx0=BtAV)
         self.N = np.zeros((subspace.n, 0))
         self.k0 = 0
 
