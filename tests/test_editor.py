@@ -353,8 +353,16 @@ def test_retarget_reaches_what_a_fresh_warm_begin_reaches(accelerate, iterations
     ref = Editor(m, accelerate=accelerate).begin(H, bc2, iterations=iterations, tol=tol, init=U1).run()
     if accelerate is None:
         assert out.iterations == ref.iterations == iterations  # no stall: the comparison holds
-    tol = 1e-8 * m.bbox_diagonal
-    assert np.abs(out.U - ref.U).max() <= tol
+        tol = 1e-8 * m.bbox_diagonal
+        assert np.abs(out.U - ref.U).max() <= tol
+    else:
+        # Anderson's runs stop where the energy stalls (relative change exactly 0), which
+        # fixes the positions only to about √ε of the diagonal (E is quadratic at its
+        # minimum), at a point that depends on the path: both are compared with the minimum
+        # itself (plain iterations from there until they stall too)
+        tol = 1e-7 * m.bbox_diagonal
+        true = Editor(m).begin(H, bc2, iterations=3000, tol=0.0, init=ref.U).run().U
+        assert np.abs(out.U - true).max() <= tol and np.abs(ref.U - true).max() <= tol
     assert np.abs(out.U - U1).max() > 1e3 * tol  # it moved: the new targets were used
     # the traces, residuals and limit count from the retarget, to the new targets
     assert out.iterations == len(out.energies) == len(out.residuals) <= iterations

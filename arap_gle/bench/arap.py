@@ -5,9 +5,11 @@ import igl
 import numpy as np
 
 from ..methods.arap import free_factor
+from solvers.rotations import closest_rotations
+
 from ..methods.arap_energy import ArapEnergy
 from ..methods.libigl_arap import libigl_arap_data
-from .harness import BenchResult, log, median_time, peak_rss_mb
+from .harness import BenchResult, log, markdown_table, median_time, peak_rss_mb
 from .meshes import bench_meshes, sphere_handles
 
 __all__ = ["bench_arap"]
@@ -17,7 +19,7 @@ DEFAULT_REPEATS = 5
 
 def bench_arap(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
     """One ARAP iteration and the precompute, ours vs libigl (spokes and rims)."""
-    rows = []
+    rows, local_rows = [], []
     for label, m in bench_meshes(sizes, armadillo):
         H, C = sphere_handles(m)
         log(f"{label}: {H.size} handles")
@@ -60,11 +62,49 @@ def bench_arap(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
                      "iter_ratio": t_it / t_it_igl, "ours_pre_s": t_pre, "igl_pre_s": t_pre_igl,
                      "pre_ratio": t_pre / t_pre_igl, "peak_rss_mb": peak_rss_mb()})
         log(f"  iteration {1e3*t_it:.1f} ms vs libigl {1e3*t_it_igl:.1f} ms; precompute {t_pre:.2f} s vs {t_pre_igl:.2f} s")
+        local_rows.append(_local_step_row(label, m, E, state["U"], rep))
         m.cache.clear()
-    return BenchResult(
+    res = BenchResult(
         f"ARAP (spokes and rims): one iteration and the precompute, ours vs libigl; medians of "
         f"{repeats} runs", rows,
         [("mesh", "mesh"), ("ours_iter_ms", "ours: 1 iteration", "{:.1f} ms"),
          ("igl_iter_ms", "libigl: 1 iteration", "{:.1f} ms"), ("iter_ratio", "ratio", "{:.2f}"),
          ("ours_pre_s", "ours: precompute", "{:.2f} s"), ("igl_pre_s", "libigl: precompute", "{:.2f} s"),
          ("pre_ratio", "ratio", "{:.2f}"), ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")])
+    res.extra = (
+        "The local step and b(R) of one iteration (spokes and rims, at an iterate of the run "
+        "above): before, scipy's sparse products with the covariance scatter matrix and the "
+        "polar Newton iteration; now, one fused pass per rotation (covariance + quaternion "
+        f"fit) and one gather per vertex (solvers/local_step.py); medians of {repeats}\n\n"
+        + markdown_table(local_rows, [
+            ("mesh", "mesh"), ("old_fit_ms", "before: covariances + rotations", "{:.1f} ms"),
+            ("new_fit_ms", "fused", "{:.1f} ms"), ("old_rhs_ms", "before: b(R)", "{:.1f} ms"),
+            ("new_rhs_ms", "gather", "{:.1f} ms"), ("old_value_ms", "before: energy", "{:.1f} ms"),
+            ("new_value_ms", "now", "{:.1f} ms"), ("speedup", "speed-up (sum)", "{:.1f}×"),
+            ("diff", "max |R_new − R_old|", "{:.1e}")]))
+    return res
+
+
+def _local_step_row(label, m, E, U, repeats):
+    """The local step before and after the fused kernels, on the same iterate."""
+    CSM, CSMt, A, n = E.CSM, E.CSM.T.tocsr(), E._A, m.n
+
+    def old_fit():
+        S = (CSM @ U).reshape(3, n, 3)
+        return closest_rotations(S.transpose(1, 2, 0), method="polar"), S
+
+    R_old, S_old = old_fit()
+    R_new, S_new = E.local(U)
+    t = {"old_fit": median_time(old_fit, repeats), "new_fit": median_time(lambda: E.local(U), repeats),
+         "old_rhs": median_time(lambda: (CSMt @ np.ascontiguousarray(
+             R_old.transpose(2, 0, 1)).reshape(3 * n, 3)) / E.c, repeats),
+         "new_rhs": median_time(lambda: E.rhs(R_new), repeats),
+         "old_value": median_time(lambda: float(np.sum(U * (A @ U)))
+                                  + float(np.einsum("rba,arb->", R_old, S_old)), repeats),
+         "new_value": median_time(lambda: E.value(U, R_new, S_new), repeats)}
+    row = {"mesh": label, **{f"{k}_ms": 1e3 * v for k, v in t.items()},
+           "speedup": sum(t[k] for k in t if k.startswith("old")) / sum(t[k] for k in t if k.startswith("new")),
+           "diff": float(np.abs(R_new - R_old).max())}
+    log(f"  local step {row['old_fit_ms']:.1f} → {row['new_fit_ms']:.1f} ms, b(R) {row['old_rhs_ms']:.1f} → "
+        f"{row['new_rhs_ms']:.1f} ms, energy {row['old_value_ms']:.1f} → {row['new_value_ms']:.1f} ms")
+    return row

@@ -25,6 +25,7 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
+from solvers.local_step import LocalStep, csr_quadratic
 from solvers.rotations import closest_rotations
 
 from ..cache import memo
@@ -102,13 +103,16 @@ class ArapEnergy:
         V, n = mesh.V, mesh.n
         r, j, k, w, self.c = energy_terms(mesh, energy)
         self.CSM = covariance_scatter(r, j, k, w, V[j] - V[k], n, n)
-        self.CSMt = self.CSM.T.tocsr()
+        #: the fused local step: covariances + rotations in one pass, b(R) in another
+        self.local_step = LocalStep(self.CSM, n)
         self.A = mesh.A
+        self._A = sp.csr_matrix(self.A)
         self._const = self.c * float(np.sum(V * (self.A @ V)))
 
     def covariances(self, U) -> np.ndarray:
-        """(3, n, 3) ``S[a, r, b]``: the covariance ``S_r = Σ w e e'ᵀ`` of every vertex."""
-        return (self.CSM @ U).reshape(3, self.mesh.n, 3)
+        """(3, n, 3) ``S[a, r, b]``: the covariance ``S_r = Σ w e e'ᵀ`` of every vertex
+        (a view of the (n, 3, 3) array of the ``S_rᵀ``)."""
+        return self.local_step.covariances(U).transpose(2, 0, 1)
 
     def fit_rotations(self, S) -> np.ndarray:
         """Local step: (n, 3, 3) rotations ``R_r`` maximising ``tr(R_r S_r)``
@@ -116,21 +120,23 @@ class ArapEnergy:
         return closest_rotations(S.transpose(1, 2, 0))
 
     def local(self, U):
-        """``(R, S)``: the optimal rotations for positions ``U`` and the covariances."""
-        S = self.covariances(U)
-        return self.fit_rotations(S), S
+        """``(R, S)``: the optimal rotations for positions ``U`` and the covariances
+        (one fused pass, :class:`solvers.local_step.LocalStep`)."""
+        R, X = self.local_step.fit(U)
+        return R, X.transpose(2, 0, 1)
 
     def rhs(self, R) -> np.ndarray:
         """(n, 3) ``b(R)``: ``E(·, R)`` is minimised by ``A u = b``."""
-        Rt = np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(3 * self.mesh.n, 3)
-        return (self.CSMt @ Rt) / self.c
+        b = self.local_step.rhs(R)
+        b /= self.c
+        return b
 
     def value(self, U, R, S=None) -> float:
         """``E(U, R)`` (module docstring); ``S`` = ``covariances(U)`` when already known."""
         if S is None:
             S = self.covariances(U)
-        quad = float(np.sum(U * (self.A @ U)))
-        cross = float(np.einsum("rba,arb->", R, S))
+        quad = csr_quadratic(self._A, U)
+        cross = cross_term(R, S)
         # Not clamped at 0: with negative cotangent weights (obtuse angles) E can be
         # negative, e.g. the spokes energy of the rest knight is -0.29; rounding also
         # leaves about -1e-13 at a rest pose whose true value is 0.
@@ -140,6 +146,15 @@ class ArapEnergy:
         """The rotation-free ARAP energy ``min_R E(U, R)``."""
         R, S = self.local(U)
         return self.value(U, R, S)
+
+
+def cross_term(R, S) -> float:
+    """``Σ_r tr(R_r S_r)`` for rotations ``R`` (n, 3, 3) and covariances ``S`` (3, n, 3);
+    one contiguous pass when ``S`` is the transposed view :meth:`ArapEnergy.local` returns."""
+    X = S.transpose(1, 2, 0)  # X_r = S_rᵀ: tr(R_r S_r) = Σ R_r ∘ X_r
+    if X.flags.c_contiguous and R.flags.c_contiguous:
+        return float(np.einsum("i,i->", R.reshape(-1), X.reshape(-1)))
+    return float(np.einsum("rba,arb->", R, S))
 
 
 def arap_energy(mesh, energy: str = "spokes_and_rims") -> ArapEnergy:

@@ -23,10 +23,11 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
+from solvers.local_step import LocalStep, csr_quadratic
 from solvers.rotations import closest_rotations
 
 from ..cache import memo
-from .arap_energy import ENERGIES, covariance_scatter, energy_terms
+from .arap_energy import ENERGIES, covariance_scatter, cross_term, energy_terms
 
 __all__ = ["RoiArapEnergy", "roi_arap_energy", "rest_rotation_energies"]
 
@@ -89,12 +90,12 @@ class RoiArapEnergy:
         r, j, k = pos[r], pos[j], pos[k]
         e = V[self.order[j]] - V[self.order[k]]
         self.CSM = covariance_scatter(r, j, k, w, e, self.nRB, self.nS)
-        self.CSMt = self.CSM.T.tocsr()
-        self._CSMt_R = self.CSMt[:self.nR]  # the rows b needs: the ROI's
+        # fused local step; b(R) is needed on the ROI's rows only
+        self.local_step = LocalStep(self.CSM, self.nRB, rhs_rows=self.nR)
         # Σ w ‖u_j − u_k‖² over the terms of R ∪ B: every other term sees only vertices at rest,
         # so this is c·(xᵀ A_RR x + 2 xᵀ A_{R,fixed} V_fixed) plus a constant, fixed by its value
         # at rest (Σ w ‖e‖² over these terms)
-        self._A = roi.domain.A
+        self._A = sp.csr_matrix(roi.domain.A)
         #: A_{R,fixed} V_fixed: the fixed vertices' part of the Dirichlet problem
         self.fixed_rhs = roi.domain.fixed_values
         rest_terms = float(np.sum(w * np.einsum("ij,ij->i", e, e)))
@@ -113,34 +114,33 @@ class RoiArapEnergy:
         return U
 
     def covariances(self, x) -> np.ndarray:
-        """(3, |R ∪ B|, 3) ``S[a, r, b]`` of every rotation of ``R ∪ B``."""
-        return (self.CSM @ self.positions(x)).reshape(3, self.nRB, 3)
+        """(3, |R ∪ B|, 3) ``S[a, r, b]`` of every rotation of ``R ∪ B`` (a transposed view)."""
+        return self.local_step.covariances(self.positions(x)).transpose(2, 0, 1)
 
     def fit_rotations(self, S) -> np.ndarray:
         return closest_rotations(S.transpose(1, 2, 0))
 
     def local(self, x):
         """``(R, S)``: the optimal rotations of ``R ∪ B`` for ROI positions ``x``."""
-        S = self.covariances(x)
-        return self.fit_rotations(S), S
+        R, X = self.local_step.fit(self.positions(x))
+        return R, X.transpose(2, 0, 1)
 
     def rhs(self, R) -> np.ndarray:
         """(|R|, 3) ``b_R(R) − A_{R,fixed} V_fixed`` (class docstring)."""
-        Rt = np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(3 * self.nRB, 3)
-        b = self._CSMt_R @ Rt
+        b = self.local_step.rhs(R)
         b /= self.c
         b -= self.fixed_rhs
         return b
 
     def _quad(self, x) -> float:
         """``c (tr(xᵀ A_RR x) + 2 tr(xᵀ A_{R,fixed} V_fixed))``."""
-        return self.c * float(np.sum(x * (self._A @ x)) + 2.0 * np.sum(x * self.fixed_rhs))
+        return self.c * (csr_quadratic(self._A, x) + 2.0 * float(np.sum(x * self.fixed_rhs)))
 
     def value(self, x, R, S=None) -> float:
         """The whole mesh's ``E(U, R)`` (class docstring)."""
         if S is None:
             S = self.covariances(x)
-        cross = float(np.einsum("rba,arb->", R, S))
+        cross = cross_term(R, S)
         return self._quad(x) + self._const - 2.0 * cross
 
     def __call__(self, x) -> float:

@@ -1,0 +1,255 @@
+"""The local step of ARAP-type energies, fused: covariances, closest rotations and the
+right-hand side of the global step, each one pass over a compressed term list.
+
+The energies this serves (ARAP with spokes, with spokes and rims, on a whole mesh or a
+region of interest) all read
+
+    E(U, R) = q(U) + const − 2 Σ_r tr(R_r S_r(U)),     S_r(U) = Σ_j c_rj U_jᵀ,
+
+with one 3-vector ``c_rj`` for each rotation ``r`` and vertex ``j`` it sees: the rows
+``(a, r)`` of a covariance scatter matrix ``CSM`` (``3·n_rot × n_vert``, ``S[a, r, b] =
+(CSM U)[(a, r), b]``) regrouped by rotation. Written that way, one rotation's covariance
+is one short loop over its vertices, the rotation is fitted while the covariance is still in
+registers, and ``CSMᵀ R̃`` (the global step's ``b(R)``, up to the energy's multiplicity) is
+one gather per vertex over the rotations that see it: ``b_j = Σ_r R_r c_rj``. Compared with
+``CSM @ U``, ``closest_rotations`` and ``CSMᵀ @ R̃`` through scipy (three passes, two
+re-layouts, single-threaded sparse products with three columns), this is 5–8× faster at
+164k vertices (``arap-gle bench arap``, its local-step table).
+
+Every output row is computed by one thread from its own inputs in a fixed order, so the
+results do not depend on the number of threads.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .rotation_kernels import NUMBA as _nb, rotation_one
+from .rotations import PARALLEL_MIN, closest_rotations, closest_rotations_svd
+
+__all__ = ["LocalStep", "csr_quadratic"]
+
+DEFAULT_TOL, DEFAULT_MAX_ITER = 1e-14, 30
+
+
+def _regroup(CSM, n_rot):
+    """``(indptr, indices, coef)``: the rows ``(a, r)`` of ``CSM`` regrouped by rotation,
+    one 3-vector ``coef[p] = c_rj`` per (rotation, vertex) pair that any of the three
+    rows holds (sorted by rotation, then vertex)."""
+    C = sp.coo_matrix(CSM)
+    n_vert = C.shape[1]
+    if C.shape[0] != 3 * n_rot:
+        raise ValueError(f"CSM has {C.shape[0]} rows; expected 3·n_rot = {3 * n_rot}")
+    a, r = np.divmod(C.row.astype(np.int64), n_rot)
+    key = r * n_vert + C.col.astype(np.int64)
+    keys, inv = np.unique(key, return_inverse=True)
+    coef = np.zeros((keys.size, 3))
+    np.add.at(coef, (inv, a), C.data)  # duplicates of one entry (unsummed COO) add up
+    rr, cols = np.divmod(keys, n_vert)
+    indptr = np.zeros(n_rot + 1, np.int64)
+    np.cumsum(np.bincount(rr, minlength=n_rot), out=indptr[1:])
+    return indptr, cols.astype(np.int64), coef, rr.astype(np.int64)
+
+
+class LocalStep:
+    """Fused local step of ``E(U, R)`` (module docstring) for a covariance scatter matrix.
+
+    Parameters
+    ----------
+    CSM : (3·n_rot, n_vert) sparse matrix
+        Rows ``(a, r)`` (``a``-major): ``S[a, r, b] = (CSM @ U)[a·n_rot + r, b]``.
+    n_rot : int
+        Number of rotations.
+    rhs_rows : int, optional
+        ``rhs`` returns the first ``rhs_rows`` vertices only (an ROI's own vertices, when
+        the sub-mesh's other vertices are fixed); default all ``n_vert``.
+
+    Examples
+    --------
+    One rotation seeing two vertices; a rotated copy of its rest edges gives that rotation:
+
+    >>> import numpy as np, scipy.sparse as sp
+    >>> e = np.array([[1.0, 0, 0], [0, 1.0, 0]])        # rest edges v_j − v_0
+    >>> rows = np.repeat(np.arange(3), 3)
+    >>> cols = np.tile([0, 1, 2], 3)
+    >>> vals = np.stack([-e.sum(0), e[0], e[1]], axis=1).ravel()  # c_r0 = −Σe, c_rj = e_j
+    >>> step = LocalStep(sp.csr_matrix((vals, (rows, cols)), shape=(3, 3)), 1)
+    >>> c, s = np.cos(0.4), np.sin(0.4)
+    >>> Q = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    >>> V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> R, X = step.fit(V @ Q.T)
+    >>> bool(np.allclose(R[0], Q))
+    True
+    """
+
+    def __init__(self, CSM, n_rot: int, rhs_rows: int | None = None):
+        self.n_rot = int(n_rot)
+        self.n_vert = int(CSM.shape[1])
+        self.rhs_rows = self.n_vert if rhs_rows is None else int(rhs_rows)
+        indptr, cols, coef, rots = _regroup(CSM, self.n_rot)
+        self._rows = (indptr, cols, coef)
+        # the same pairs grouped by vertex, for b_j = Σ_r R_r c_rj (first rhs_rows vertices)
+        order = np.lexsort((rots, cols))
+        tcols = cols[order]
+        keep = tcols < self.rhs_rows
+        order = order[keep]
+        tptr = np.zeros(self.rhs_rows + 1, np.int64)
+        np.cumsum(np.bincount(tcols[keep], minlength=self.rhs_rows), out=tptr[1:])
+        self._cols = (tptr, rots[order], np.ascontiguousarray(coef[order]))
+        self.nnz = cols.size
+        if _nb is None:  # without numba: the same products through scipy
+            self._CSM = sp.csr_matrix(CSM)
+            self._CSMt = self._CSM.T.tocsr()[:self.rhs_rows]
+
+    # ------------------------------------------------------------------ public
+    def covariances(self, U) -> np.ndarray:
+        """(n_rot, 3, 3) ``X_r = S_rᵀ = Σ_j U_j c_rjᵀ`` for positions ``U`` (n_vert, 3)."""
+        U = self._positions(U)
+        X = np.empty((self.n_rot, 3, 3))
+        if _nb is None:
+            X[:] = (self._CSM @ U).reshape(3, self.n_rot, 3).transpose(1, 2, 0)
+            return X
+        R = np.empty((self.n_rot, 3, 3))
+        hard = np.empty(self.n_rot, np.bool_)
+        self._kernel("fit")(*self._rows, U, X, R, hard, DEFAULT_TOL, DEFAULT_MAX_ITER, False)
+        return X
+
+    def fit(self, U, tol: float = DEFAULT_TOL, max_iter: int = DEFAULT_MAX_ITER):
+        """``(R, X)``: rotations ``R_r`` (n_rot, 3, 3) maximising ``tr(R_r S_r)`` — the
+        rotation nearest to ``X_r = S_rᵀ`` (:func:`solvers.rotations.closest_rotations`:
+        scaled Newton, then a Jacobi fit, then the SVD) — and the covariances ``X``."""
+        if _nb is None:
+            X = self.covariances(U)
+            return closest_rotations(X, tol=tol, max_iter=max_iter), X
+        U = self._positions(U)
+        X = np.empty((self.n_rot, 3, 3))
+        R = np.empty((self.n_rot, 3, 3))
+        hard = np.empty(self.n_rot, np.bool_)
+        self._kernel("fit")(*self._rows, U, X, R, hard, float(tol), int(max_iter), True)
+        idx = np.flatnonzero(hard)
+        if idx.size:
+            R[idx] = closest_rotations_svd(X[idx])
+        return R, X
+
+    def rhs(self, R) -> np.ndarray:
+        """(rhs_rows, 3) ``CSMᵀ R̃``: ``b_j = Σ_r R_r c_rj``, ``R`` (n_rot, 3, 3)."""
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        if R.shape != (self.n_rot, 3, 3):
+            raise ValueError(f"R has shape {R.shape}; expected ({self.n_rot}, 3, 3)")
+        if _nb is None:
+            return self._CSMt @ np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(-1, 3)
+        b = np.empty((self.rhs_rows, 3))
+        self._kernel("rhs", self.rhs_rows)(*self._cols, R, b)
+        return b
+
+    # ------------------------------------------------------------------ internals
+    def _positions(self, U):
+        U = np.ascontiguousarray(U, dtype=np.float64)
+        if U.shape != (self.n_vert, 3):
+            raise ValueError(f"U has shape {U.shape}; expected ({self.n_vert}, 3)")
+        return U
+
+    def _kernel(self, name, size=None):
+        size = self.n_rot if size is None else size
+        return _PAR[name] if size >= PARALLEL_MIN else _SER[name]
+
+
+def csr_quadratic(A, U) -> float:
+    """``Σ_b U[:, b]ᵀ A U[:, b]`` = ``tr(UᵀAU)`` for a CSR matrix ``A`` (n × n) and ``U``
+    (n, 3): one pass over ``A`` (rows in parallel for large ``n``), the row terms summed in
+    a fixed order (the value does not depend on the number of threads)."""
+    A = A if sp.isspmatrix_csr(A) or isinstance(A, sp.csr_array) else sp.csr_matrix(A)
+    U = np.ascontiguousarray(U, dtype=np.float64)
+    if _nb is None:
+        return float(np.sum(U * (A @ U)))
+    rows = np.empty(A.shape[0])
+    f = _quad_par if A.shape[0] >= PARALLEL_MIN else _quad_ser
+    f(A.indptr, A.indices, A.data, U, rows)
+    return float(np.sum(rows))
+
+
+# ---------------------------------------------------------------------- kernels
+def _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
+    x00 = x01 = x02 = x10 = x11 = x12 = x20 = x21 = x22 = 0.0
+    for p in range(indptr[r], indptr[r + 1]):
+        j = indices[p]
+        u0, u1, u2 = U[j, 0], U[j, 1], U[j, 2]
+        c0, c1, c2 = coef[p, 0], coef[p, 1], coef[p, 2]
+        x00 += u0 * c0
+        x01 += u0 * c1
+        x02 += u0 * c2
+        x10 += u1 * c0
+        x11 += u1 * c1
+        x12 += u1 * c2
+        x20 += u2 * c0
+        x21 += u2 * c1
+        x22 += u2 * c2
+    Xr = X[r]
+    Xr[0, 0], Xr[0, 1], Xr[0, 2] = x00, x01, x02
+    Xr[1, 0], Xr[1, 1], Xr[1, 2] = x10, x11, x12
+    Xr[2, 0], Xr[2, 1], Xr[2, 2] = x20, x21, x22
+    if rotations:
+        hard[r] = not rotation_one(Xr, R[r], tol, max_iter)
+
+
+def _rhs_row(j, indptr, rots, coef, R, b):
+    b0 = b1 = b2 = 0.0
+    for p in range(indptr[j], indptr[j + 1]):
+        Rr = R[rots[p]]
+        c0, c1, c2 = coef[p, 0], coef[p, 1], coef[p, 2]
+        b0 += Rr[0, 0] * c0 + Rr[0, 1] * c1 + Rr[0, 2] * c2
+        b1 += Rr[1, 0] * c0 + Rr[1, 1] * c1 + Rr[1, 2] * c2
+        b2 += Rr[2, 0] * c0 + Rr[2, 1] * c1 + Rr[2, 2] * c2
+    b[j, 0], b[j, 1], b[j, 2] = b0, b1, b2
+
+
+def _quad_row(i, indptr, indices, data, U, out):
+    a0 = a1 = a2 = 0.0
+    for p in range(indptr[i], indptr[i + 1]):
+        k = indices[p]
+        d = data[p]
+        a0 += d * U[k, 0]
+        a1 += d * U[k, 1]
+        a2 += d * U[k, 2]
+    out[i] = U[i, 0] * a0 + U[i, 1] * a1 + U[i, 2] * a2
+
+
+if _nb is not None:
+
+    _fit_row = _nb.njit(cache=True, inline="always")(_fit_row)
+    _rhs_row = _nb.njit(cache=True, inline="always")(_rhs_row)
+    _quad_row = _nb.njit(cache=True, inline="always")(_quad_row)
+
+    # serial and parallel loops are separate functions: numba's disk cache keys code by name
+    @_nb.njit(cache=True)
+    def _fit_ser(indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
+        for r in range(indptr.size - 1):
+            _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations)
+
+    @_nb.njit(cache=True, parallel=True)
+    def _fit_par(indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
+        for r in _nb.prange(indptr.size - 1):
+            _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations)
+
+    @_nb.njit(cache=True)
+    def _rhs_ser(indptr, rots, coef, R, b):
+        for j in range(indptr.size - 1):
+            _rhs_row(j, indptr, rots, coef, R, b)
+
+    @_nb.njit(cache=True, parallel=True)
+    def _rhs_par(indptr, rots, coef, R, b):
+        for j in _nb.prange(indptr.size - 1):
+            _rhs_row(j, indptr, rots, coef, R, b)
+
+    @_nb.njit(cache=True)
+    def _quad_ser(indptr, indices, data, U, out):
+        for i in range(indptr.size - 1):
+            _quad_row(i, indptr, indices, data, U, out)
+
+    @_nb.njit(cache=True, parallel=True)
+    def _quad_par(indptr, indices, data, U, out):
+        for i in _nb.prange(indptr.size - 1):
+            _quad_row(i, indptr, indices, data, U, out)
+
+    _SER = {"fit": _fit_ser, "rhs": _rhs_ser}
+    _PAR = {"fit": _fit_par, "rhs": _rhs_par}
