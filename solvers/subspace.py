@@ -69,6 +69,16 @@ def _orthonormal_coordinates(W, d, tol):
 GRAM_SLAB = 8192
 
 
+def _sparse_cross(F, S) -> np.ndarray:
+    """(k, m) float64 ``Fᵀ S`` for a dense ``F`` (n, k) and a sparse ``S`` (n, m) with few
+    rows in use (``A K[:, H]`` is ``E_H`` up to the null space): only those rows of ``F``
+    are read, in float64 (``S.T @ F`` would first copy all of a float32 ``F`` to float64:
+    0.7 s of a 1.2 s handle-set change at 164k × 300)."""
+    S = sp.csr_matrix(S)
+    used = np.flatnonzero(np.diff(S.indptr))
+    return np.asarray(S[used].T @ np.asarray(F[used], dtype=np.float64)).T
+
+
 def _gram_cross(F, Y):
     """``Fᵀ Y`` in float64 for a block ``F`` (n × k, float64 or float32) and a wide float64
     ``Y``: slabs of :data:`GRAM_SLAB` rows, each a one-thread BLAS product (a float32 slab
@@ -188,7 +198,7 @@ class Subspace:
                     G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
                 else:
                     Sk, Pk, Qk = known
-                    FtS = np.asarray((Sk.T @ Fo).T, dtype=np.float64) if sp.issparse(Sk) else \
+                    FtS = _sparse_cross(Fo, Sk) if sp.issparse(Sk) else \
                         _gram_cross(Fo, np.asarray(Sk, dtype=np.float64))
                     G[c:d, a:b] = FtS - (_gram_cross(Fo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
                     if P is not None:
