@@ -25,11 +25,18 @@ import numpy as np
 import scipy.sparse as sp
 
 from .rotation_kernels import NUMBA as _nb, rotation_one
-from .rotations import PARALLEL_MIN, closest_rotations, closest_rotations_svd
+from .rotations import closest_rotations, closest_rotations_svd
 
 __all__ = ["LocalStep", "csr_quadratic"]
 
 DEFAULT_TOL, DEFAULT_MAX_ITER = 1e-14, 30
+
+#: passes over at least this many rows use all cores. Lower than the batched fit's
+#: (solvers.rotations.PARALLEL_MIN): a fused pass does more per row. Measured (2 cores,
+#: covariances + rotations): 2,562 rows 0.50 → 0.34 ms, 10,242 rows 2.1–2.8 → 1.2–1.3 ms
+#: with the other core idle; with another process spinning on it the medians still drop
+#: (0.56 → 0.30, 2.0–2.4 → 1.2–1.5 ms) but one call in ten waits 4–8 ms for a time slice.
+PARALLEL_MIN = 4096
 
 
 def _regroup(CSM, n_rot):

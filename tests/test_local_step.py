@@ -62,6 +62,7 @@ def test_parallel_kernels_equal_the_serial_ones(monkeypatch):
     E = ArapEnergy(m)
     U = _deformed(m, 3)
     step = LocalStep(E.CSM, m.n)
+    monkeypatch.setattr(ls, "PARALLEL_MIN", 10 ** 9)
     R1, X1 = step.fit(U)
     b1, q1 = step.rhs(R1), csr_quadratic(sp.csr_matrix(m.A), U)
     monkeypatch.setattr(ls, "PARALLEL_MIN", 0)
