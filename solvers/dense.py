@@ -111,7 +111,7 @@ def _few_serial(E, Ct, out):
 
 
 
-def tall_matmul(E, C, start: int = 0) -> np.ndarray:
+def tall_matmul(E, C, start: int = 0, parallel: bool | None = None) -> np.ndarray:
     """``E[:, start:start + k] @ C`` in float64 for a tall ``E`` and a thin ``C`` (k×m).
 
     Parameters
@@ -120,6 +120,9 @@ def tall_matmul(E, C, start: int = 0) -> np.ndarray:
         ``start`` rather than a column slice, which numba compiles without vector code)
     C : (k,) or (k, m) array, converted to float64; ``start + k <= K``
     start : first column of ``E`` used
+    parallel : run on all threads; ``None`` (default): when ``E`` has at least
+        :data:`PARALLEL_MIN` entries. A caller making several products in a row (the blocks
+        of a subspace) decides for all of them at once.
 
     Returns
     -------
@@ -148,8 +151,8 @@ def tall_matmul(E, C, start: int = 0) -> np.ndarray:
             Cf[start:start + k] = C2
             C2 = Cf
         out = np.empty((E.shape[0], C2.shape[1]))
-        par = E.size >= PARALLEL_MIN
-        if C2.shape[1] == 3 and E.dtype == np.float32 and par:
+        par = E.size >= PARALLEL_MIN if parallel is None else bool(parallel)
+        if C2.shape[1] == 3 and E.dtype == np.float32 and E.size >= PARALLEL_MIN and par:
             c0, c1, c2 = (np.ascontiguousarray(C2[:, i], dtype=np.float32) for i in range(3))
             _three_parallel32(E, c0, c1, c2, out)
         elif C2.shape[1] == 3:

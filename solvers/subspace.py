@@ -30,7 +30,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .dense import tall_matmul, tall_tmatmul
+from .dense import PARALLEL_MIN, tall_matmul, tall_tmatmul
 from .threads import single_threaded_blas
 
 __all__ = ["Subspace", "SubspaceProblem", "RANK_TOL"]
@@ -251,8 +251,11 @@ class Subspace:
         """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block."""
         c = np.asarray(c, dtype=np.float64)
         out = None
+        # all blocks on all threads when they are large together (164k × 441: the three
+        # small blocks took 11 ms serial of a 22 ms expansion)
+        par = True if self.n * self.k >= PARALLEL_MIN else None
         for j, b in enumerate(self.blocks):
-            part = tall_matmul(b, c[self.offsets[j]:self.offsets[j + 1]])
+            part = tall_matmul(b, c[self.offsets[j]:self.offsets[j + 1]], parallel=par)
             out = part if out is None else out + part
         return out
 
