@@ -189,11 +189,13 @@ def _t_serial(E, Y, outT):
     _t_rows(E, Y, 0, E.shape[0], outT)
 
 
-def tall_tmatmul(E, Y) -> np.ndarray:
+def tall_tmatmul(E, Y, parallel: bool | None = None) -> np.ndarray:
     """``Eᵀ Y`` in float64 for a tall ``E`` (n×k, float64 or float32) and a thin ``Y`` (n×m,
     m ≤ 8): one pass over ``E``, float64 sums, no float64 copy of a float32 ``E`` (which
     ``E.T @ Y`` would make). The transpose of :func:`tall_matmul`; the subspace step's
-    ``Bᵀ b`` (:mod:`solvers.subspace`).
+    ``Bᵀ b`` (:mod:`solvers.subspace`). ``parallel``: on all threads (in slabs, so the
+    result is the same either way); ``None``: when ``E`` has at least :data:`T_PARALLEL_MIN`
+    entries.
 
     Examples
     --------
@@ -209,7 +211,7 @@ def tall_tmatmul(E, Y) -> np.ndarray:
         raise ValueError(f"Eᵀ Y needs E (n, k) and Y (n, m); got {E.shape} and {Y.shape}")
     if E.dtype not in (np.float64, np.float32) or not E.flags.c_contiguous or Y2.shape[1] > 8:
         out = np.asarray(E.T @ Y2.astype(E.dtype, copy=False), dtype=np.float64)
-    elif E.size < T_PARALLEL_MIN:
+    elif not (E.size >= T_PARALLEL_MIN if parallel is None else parallel):
         outT = np.zeros((Y2.shape[1], E.shape[1]))
         _t_serial(E, Y2, outT)
         out = outT.T

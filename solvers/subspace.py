@@ -30,7 +30,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .dense import PARALLEL_MIN, tall_matmul, tall_tmatmul
+from .dense import PARALLEL_MIN, T_PARALLEL_MIN, tall_matmul, tall_tmatmul
 from .threads import single_threaded_blas
 
 __all__ = ["Subspace", "SubspaceProblem", "RANK_TOL"]
@@ -245,7 +245,9 @@ class Subspace:
 
     def project(self, Y) -> np.ndarray:
         """(k, m) ``Bᵀ Y``: one pass over every block."""
-        return np.vstack([tall_tmatmul(b, Y) for b in self.blocks])
+        # all blocks on all threads when they are large together (as for expand)
+        par = True if self.n * self.k >= T_PARALLEL_MIN else None
+        return np.vstack([tall_tmatmul(b, Y, parallel=par) for b in self.blocks])
 
     def expand(self, c) -> np.ndarray:
         """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block."""
