@@ -16,6 +16,7 @@
 - :mod:`solvers.threads`: BLAS threads (threadpoolctl) around many small solves.
 - :mod:`solvers.bench_eigen`, :mod:`solvers.bench_wavelets`: benchmarks.
 """
+from . import threads as _threads  # noqa: F401  (first: sets the OpenMP spin count)
 from .backends import available_backends, has_cholmod
 from .cholesky import Factor
 from .rotations import closest_rotations

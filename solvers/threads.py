@@ -9,6 +9,15 @@ tall-skinny products, runs with :func:`blas_threads` ``(1)`` by default.
 from __future__ import annotations
 
 import contextlib
+import os
+
+# numba's parallel loops run on libgomp (its "omp" threading layer). One solver step makes
+# several parallel passes with Python code between them, and with this machine's default the
+# workers went to sleep in between, so that every pass paid a wake-up: the 41k viewer's
+# subspace frame after a 50 ms idle measured 23.2 ms, 14.7 ms with the spin count below (the
+# value libgomp documents as its default), 22.3 ms on one thread. libgomp reads it once, when
+# numba first runs a parallel loop, so it is set on import, unless the user set it.
+os.environ.setdefault("GOMP_SPINCOUNT", "300000")
 
 # numpy and scipy.linalg each bring their own OpenBLAS (numpy's scipy_openblas64_,
 # SciPy's scipy_openblas): import both before the controller looks for the loaded
