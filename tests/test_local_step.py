@@ -137,3 +137,20 @@ def test_ill_separated_matrices_leave_the_quaternion_fit():
     R = closest_rotations(X)
     assert np.abs(R - closest_rotations_svd(X)).max() < 1e-9
     assert np.abs(R - rot.closest_rotations(X, method="polar")).max() < 1e-9
+
+
+def test_openmp_spin_count_is_set_unless_the_user_did():
+    """numba's parallel passes need their workers awake between passes (solvers/threads.py):
+    importing solvers sets libgomp's spin count before any parallel loop runs, and keeps a
+    value the user set."""
+    import os
+    import subprocess
+    import sys
+    code = "import os, solvers; print(os.environ['GOMP_SPINCOUNT'])"
+    env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "300000"
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "GOMP_SPINCOUNT": "7"},
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "7"
