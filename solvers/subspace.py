@@ -200,7 +200,7 @@ class Subspace:
                     Sk, Pk, Qk = known
                     FtS = _sparse_cross(Fo, Sk) if sp.issparse(Sk) else \
                         _gram_cross(Fo, np.asarray(Sk, dtype=np.float64))
-                    G[c:d, a:b] = FtS - (_gram_cross(Fo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
+                    G[c:d, a:b] = FtS - (self._cross(parent, jo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
                     if P is not None:
                         W[c:d, a:b] = P
                 G[a:b, c:d], W[a:b, c:d] = G[c:d, a:b].T, W[c:d, a:b].T
@@ -237,6 +237,18 @@ class Subspace:
             #: the stiffness in those coordinates, (B T)ᵀ A (B T)
             Gt = self.T.T @ self.G @ self.T
         self.Gt = 0.5 * (Gt + Gt.T)
+
+    def _cross(self, parent, j, P) -> np.ndarray:
+        """``F_jᵀ P`` for block ``j``; kept on ``parent`` for its own blocks, so that a
+        matrix passed again (the same array, e.g. ``M N`` of every handle set's known
+        stiffness) costs no pass over them."""
+        if parent is None or j >= len(parent.blocks):
+            return _gram_cross(self.blocks[j], P)
+        memo = parent.__dict__.setdefault("_cross_memo", {})
+        hit = memo.get((j, id(P)))
+        if hit is None or hit[0] is not P:
+            hit = memo[(j, id(P))] = (P, _gram_cross(self.blocks[j], P))
+        return hit[1]
 
     def rows(self, H) -> np.ndarray:
         """(l, k) float64 rows ``B_H``."""

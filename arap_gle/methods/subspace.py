@@ -144,6 +144,7 @@ class SubspaceBuilder:
         self._X = X
         self._fixed = None
         self._FtAV = None  # Bᵀ A V of the fixed blocks, made with the first handle set
+        self._MN = None    # M N, made with the first handle set (Subspace keeps Fᵀ M N)
         self._blocks = blocks
         self.rank_tol = rank_tol
 
@@ -166,16 +167,21 @@ class SubspaceBuilder:
             return [], {}, ()
         check_memory(8.0 * n * l * 2, f"the handle functions of {l} handles on {n} vertices",
                      "use fewer handles, or handle_functions=() (the basis alone)")
-        E = np.zeros((n, l))
-        E[H, np.arange(l)] = 1.0
-        KH = ps.solve(ps.project_rhs(E), project=True)     # K[:, H] of the exact gradient kernel
+        # (I − M N Nᵀ) E_H built directly (Nᵀ E_H = N_Hᵀ): one n × l pass instead of three
+        N = dom.null_space
+        Y = -(ps.MN @ N[H].T) if N.shape[1] else np.zeros((n, l))
+        Y[H, np.arange(l)] += 1.0
+        KH = ps.solve(Y, project=True)                     # K[:, H] of the exact gradient kernel
+        del Y
         out, known, mass = [], {}, {}
         base = len(self._blocks)
         if "columns" in self.handle_functions:
             # A K[:, H] = (I − M N Nᵀ) E_H: the stiffness Gram needs no n × l product
             EH = sp.csc_matrix((np.ones(l), (H, np.arange(l))), shape=(n, l))
             N = dom.null_space
-            known[base] = (EH, dom.mass[:, None] * N, N[H])
+            if self._MN is None:  # the same array for every handle set: its products are kept
+                self._MN = dom.mass[:, None] * N
+            known[base] = (EH, self._MN, N[H])
             if self._inv_lam is not None:
                 mass[(0, base)] = (np.asarray(self._blocks[0][H], dtype=np.float64) * self._inv_lam).T
             # float64 whatever the basis: packed handles have nearly dependent columns, whose
