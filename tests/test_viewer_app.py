@@ -68,8 +68,12 @@ def test_gizmo_drives_the_session_and_the_drawn_mesh(app):
     T = np.array(app.gizmo.get_transform(), dtype=np.float64)
     T[:3, 3] += [0.0, 0.08, 0.0]
     app.gizmo.set_transform(T)
+    # a frame of the smallest budget: its iteration or few cannot finish the 60 (with 20 ms
+    # the whole solve of this 500-vertex knight fits in one frame)
+    app.set_budget(1e-4)
     _ticks(1)
     assert "head" in s.overrides and not s.done
+    app.set_budget(0.02)
     M = s.overrides["head"]
     head = s.group("head")
     expect = np.array(T, dtype=np.float32).astype(np.float64) @ np.block(
