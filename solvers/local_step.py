@@ -13,8 +13,9 @@ is one short loop over its vertices, the rotation is fitted while the covariance
 registers, and ``CSMᵀ R̃`` (the global step's ``b(R)``, up to the energy's multiplicity) is
 one gather per vertex over the rotations that see it: ``b_j = Σ_r R_r c_rj``. Compared with
 ``CSM @ U``, ``closest_rotations`` and ``CSMᵀ @ R̃`` through scipy (three passes, two
-re-layouts, single-threaded sparse products with three columns), this is 5–8× faster at
-164k vertices (``arap-gle bench arap``, its local-step table).
+re-layouts, single-threaded sparse products with three columns), covariances + rotations
+are 3.3× faster at 164k vertices and the local step, ``b(R)`` and the energy together 2.8×
+(``arap-gle bench arap``, its local-step table).
 
 Every output row is computed by one thread from its own inputs in a fixed order, so the
 results do not depend on the number of threads.
@@ -40,18 +41,31 @@ PARALLEL_MIN = 4096
 
 
 def _regroup(CSM, n_rot):
-    """``(indptr, indices, coef)``: the rows ``(a, r)`` of ``CSM`` regrouped by rotation,
-    one 3-vector ``coef[p] = c_rj`` per (rotation, vertex) pair that any of the three
-    rows holds (sorted by rotation, then vertex)."""
-    C = sp.coo_matrix(CSM)
-    n_vert = C.shape[1]
-    if C.shape[0] != 3 * n_rot:
-        raise ValueError(f"CSM has {C.shape[0]} rows; expected 3·n_rot = {3 * n_rot}")
+    """``(indptr, indices, coef, rotations)``: the rows ``(a, r)`` of ``CSM`` regrouped by
+    rotation, one 3-vector ``coef[p] = c_rj`` per (rotation, vertex) pair that any of the
+    three rows holds (sorted by rotation, then vertex), and the rotation of every pair."""
+    if CSM.shape[0] != 3 * n_rot:
+        raise ValueError(f"CSM has {CSM.shape[0]} rows; expected 3·n_rot = {3 * n_rot}")
+    n_vert = CSM.shape[1]
+    X = sp.csr_matrix(CSM, copy=True)
+    X.sum_duplicates()  # canonical: sorted, unique column indices in every row
+    blocks = [slice(X.indptr[a * n_rot], X.indptr[(a + 1) * n_rot]) for a in range(3)]
+    ptr = [X.indptr[a * n_rot:(a + 1) * n_rot + 1] - X.indptr[a * n_rot] for a in range(3)]
+    if all(np.array_equal(ptr[0], p) for p in ptr[1:]) and \
+            all(np.array_equal(X.indices[blocks[0]], X.indices[b]) for b in blocks[1:]):
+        # the three row blocks share one pattern (covariance_scatter stores every term for
+        # every a, zeros included): a stack of their values, no sort (0.6 s → 0.05 s at 164k)
+        indptr = ptr[0].astype(np.int64)
+        cols = X.indices[blocks[0]].astype(np.int64)
+        coef = np.stack([X.data[b] for b in blocks], axis=1)
+        rots = np.repeat(np.arange(n_rot, dtype=np.int64), np.diff(indptr))
+        return indptr, cols, coef, rots
+    C = X.tocoo()
     a, r = np.divmod(C.row.astype(np.int64), n_rot)
     key = r * n_vert + C.col.astype(np.int64)
     keys, inv = np.unique(key, return_inverse=True)
     coef = np.zeros((keys.size, 3))
-    np.add.at(coef, (inv, a), C.data)  # duplicates of one entry (unsummed COO) add up
+    coef[inv, a] = C.data  # summed: every (a, r, j) once
     rr, cols = np.divmod(keys, n_vert)
     indptr = np.zeros(n_rot + 1, np.int64)
     np.cumsum(np.bincount(rr, minlength=n_rot), out=indptr[1:])

@@ -154,3 +154,23 @@ def test_openmp_spin_count_is_set_unless_the_user_did():
     out = subprocess.run([sys.executable, "-c", code], env={**env, "GOMP_SPINCOUNT": "7"},
                          capture_output=True, text=True, check=True).stdout.strip()
     assert out == "7"
+
+
+def test_row_blocks_with_different_patterns():
+    """A scatter matrix whose three row blocks do not share a pattern (zeros dropped from
+    one) takes the general regrouping and gives the same products."""
+    m = mesh("decimated-knight.off")
+    E = ArapEnergy(m)
+    CSM = sp.csr_matrix(E.CSM, copy=True)
+    lo, hi = CSM.indptr[m.n], CSM.indptr[2 * m.n]
+    CSM.data[lo:hi:5] = 0.0
+    CSM.eliminate_zeros()
+    step = LocalStep(CSM, m.n)
+    assert step.nnz == E.local_step.nnz  # the union of the patterns: the same pairs
+    U = _deformed(m, 9)
+    R, X = step.fit(U)
+    S_ref = (CSM @ U).reshape(3, m.n, 3)
+    assert np.abs(X - S_ref.transpose(1, 2, 0)).max() <= 1e-13 * np.abs(S_ref).max()
+    Rt = np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(3 * m.n, 3)
+    b_ref = CSM.T @ Rt
+    assert np.abs(step.rhs(R) - b_ref).max() <= 1e-13 * np.abs(b_ref).max()
