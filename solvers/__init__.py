@@ -11,9 +11,14 @@
 - :mod:`solvers.diffusion_wavelets`: Coifman–Maggioni diffusion wavelets (exact, dense).
 - :mod:`solvers.diffusion_wavelets_sparse`: the same levels and kernels for large n.
 - :mod:`solvers.rotations`: batched closest rotations (the ARAP local step).
+- :mod:`solvers.rotation_kernels`: the per-matrix kernels behind it (quaternion, polar
+  Newton, Jacobi).
+- :mod:`solvers.local_step`: the fused local step (covariances + rotations, ``b(R)``) of a
+  covariance scatter matrix.
 - :mod:`solvers.local_global`: the local/global loop with Anderson acceleration.
 - :mod:`solvers.dense`: tall basis × few vectors at the speed of reading the basis.
-- :mod:`solvers.threads`: BLAS threads (threadpoolctl) around many small solves.
+- :mod:`solvers.threads`: BLAS threads (threadpoolctl) around many small solves, and
+  the OpenMP spin count of numba's parallel loops.
 - :mod:`solvers.bench_eigen`, :mod:`solvers.bench_wavelets`: benchmarks.
 """
 from . import threads as _threads  # noqa: F401  (first: sets the OpenMP spin count)

@@ -60,23 +60,14 @@ def _quat_one(X, out):
     fro2 = (x00 * x00 + x01 * x01 + x02 * x02 + x10 * x10 + x11 * x11 + x12 * x12
             + x20 * x20 + x21 * x21 + x22 * x22)
     c2 = -2.0 * fro2
-    detx = _det3(x00, x01, x02, x10, x11, x12, x20, x21, x22)
-    c1 = -8.0 * detx
+    c1 = -8.0 * _det3(x00, x01, x02, x10, x11, x12, x20, x21, x22)
     # det N by Laplace expansion along the first two rows (products of 2×2 minors)
     m01, m02, m03 = a * b - e * e, a * h - f * e, a * i - g * e
     m12, m13, m23 = e * h - f * b, e * i - g * b, f * i - g * h
     n01, n02, n03 = f * i - h * g, f * j - c * g, f * d - j * g
     n12, n13, n23 = h * j - c * i, h * d - j * i, c * d - j * j
     c0 = m01 * n23 - m02 * n13 + m03 * n12 + m12 * n03 - m13 * n02 + m23 * n01
-    # start above λ = σ₁ + σ₂ ± σ₃: σ₁ + σ₂ ≤ √2‖X‖ and σ₃ = |det X|/(σ₁σ₂) ≤ √3 |det X| / ‖adj X‖
-    # (σ₁σ₂ is the largest of the three products whose squares sum to ‖adj X‖²); tight for
-    # the flat covariances of smooth surfaces (det ≈ 0, σ₁ ≈ σ₂), where √3‖X‖ is 22% high
-    adj2 = ((x11 * x22 - x12 * x21) ** 2 + (x12 * x20 - x10 * x22) ** 2 + (x10 * x21 - x11 * x20) ** 2
-            + (x02 * x21 - x01 * x22) ** 2 + (x00 * x22 - x02 * x20) ** 2 + (x01 * x20 - x00 * x21) ** 2
-            + (x01 * x12 - x02 * x11) ** 2 + (x02 * x10 - x00 * x12) ** 2 + (x00 * x11 - x01 * x10) ** 2)
     lam = np.sqrt(3.0 * fro2)
-    if adj2 > 0.0:
-        lam = min(lam, np.sqrt(2.0 * fro2) + np.sqrt(3.0 / adj2) * abs(detx))
     for _ in range(50):
         l2 = lam * lam
         p = (l2 + c2) * l2 + c1 * lam + c0

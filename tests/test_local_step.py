@@ -134,6 +134,11 @@ def test_ill_separated_matrices_leave_the_quaternion_fit():
     Q1 = closest_rotations_svd(rng.standard_normal((300, 3, 3)))
     Q2 = closest_rotations_svd(rng.standard_normal((300, 3, 3)))
     X = Q1 @ np.diag([2.0, 1e-3, 1e-4]) @ Q2
+    from solvers import rotation_kernels as rk
+    out = np.empty((3, 3))
+    assert not any(rk._quat_one(x, out) for x in X)   # all of them leave the quaternion fit
+    Y = Q1 @ np.diag([2.0, 1.0, 0.5]) @ Q2
+    assert all(rk._quat_one(y, out) for y in Y)       # well separated ones stay
     R = closest_rotations(X)
     assert np.abs(R - closest_rotations_svd(X)).max() < 1e-9
     assert np.abs(R - rot.closest_rotations(X, method="polar")).max() < 1e-9

@@ -34,15 +34,8 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
         ed.solve(H, C, iterations=1)
         # past l/3 iterations the editor keeps K[:, H] (steady state: one solve per iteration)
         U = ed.solve(H, C, iterations=H.size // 3 + 2).U
-        t1 = median_time(lambda: ed.solve(H, C, iterations=1, init=U), repeats)
-        t6 = median_time(lambda: ed.solve(H, C, iterations=6, init=U), repeats)
-        it_ours = (t6 - t1) / 5
-        data = libigl_arap_data(m, H)
-        st = {"U": U.copy()}
-
-        def it_igl():
-            st["U"] = igl.arap_solve(C, data, st["U"])
-        it_igl()
+        it_ours = _iteration(ed, H, C, U, repeats)
+        it_igl = _igl_iteration(C, libigl_arap_data(m, H), U)
         it_lib = median_time(it_igl, repeats)
         # a new handle set: the other 50 of a shifted selection
         H2, C2 = sparse_handles(m, 52)
@@ -64,8 +57,10 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
              f"{t_change:.2f} s vs {t_change_igl:.2f} s")
         del ed
         if subspace:
+            ref = None
             for dtype in (np.float32, np.float64):
-                sub_rows.append(_subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats))
+                row, ref = _subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats, ref)
+                sub_rows.append(row)
         m.cache.clear()
     if subspace and armadillo:
         try:
@@ -104,6 +99,25 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
 SUBSPACE_R = 300
 
 
+def _iteration(ed, H, C, U, repeats):
+    """Seconds per editor iteration from ``U``: the median of 6-iteration solves minus the
+    median of 1-iteration ones, over 5 (the set-up of a run cancels)."""
+    t1 = median_time(lambda: ed.solve(H, C, iterations=1, init=U), repeats)
+    t6 = median_time(lambda: ed.solve(H, C, iterations=6, init=U), repeats)
+    return (t6 - t1) / 5
+
+
+def _igl_iteration(C, data, U):
+    """One libigl ``arap_solve`` iteration per call, warm-started from the previous one (run
+    once here so that its first, colder call is not timed)."""
+    st = {"U": np.array(U, dtype=np.float64)}
+
+    def it():
+        st["U"] = igl.arap_solve(C, data, st["U"])
+    it()
+    return it
+
+
 def _subspace_scene_row(name, repeats):
     """The hard case: a shipped scene's ROI and its many handles (the armadillo's arm: 2,019
     handles packed in the hand), the subspace step against libigl on the whole mesh with
@@ -117,9 +131,7 @@ def _subspace_scene_row(name, repeats):
     K = SpectralKernel(m, min(SUBSPACE_R, roi.n), "gradient", roi=roi, progress=False)
     ed = Editor(m, K, roi=roi, step="subspace")
     U = ed.solve(H, C, iterations=3).U
-    t1 = median_time(lambda: ed.solve(H, C, iterations=1, init=U), repeats)
-    t6 = median_time(lambda: ed.solve(H, C, iterations=6, init=U), repeats)
-    it = (t6 - t1) / 5
+    it = _iteration(ed, H, C, U, repeats)
 
     def change():
         ed.reset()
@@ -127,13 +139,7 @@ def _subspace_scene_row(name, repeats):
     t_change = median_time(change, max(3, repeats // 2))
     b = np.concatenate([H, roi.fixed])
     bc = np.vstack([C, m.V[roi.fixed]])
-    data = libigl_arap_data(m, b)
-    st = {"U": U.copy()}
-
-    def it_igl():
-        st["U"] = igl.arap_solve(bc, data, st["U"])
-    it_igl()
-    it_lib = median_time(it_igl, repeats)
+    it_lib = median_time(_igl_iteration(bc, libigl_arap_data(m, b), U), repeats)
 
     def change_igl():
         igl.arap_solve(bc, libigl_arap_data(m, b), U)
@@ -147,15 +153,14 @@ def _subspace_scene_row(name, repeats):
     return row
 
 
-def _subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats):
-    """One subspace row: iteration and handle-set change, each timed beside libigl's."""
+def _subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats, ref=None):
+    """One subspace row: iteration and handle-set change, each timed beside libigl's; and
+    the positions after 20 iterations, compared with ``ref`` (another dtype's) when given."""
     from ..kernels.spectral import SpectralKernel
     K = SpectralKernel(m, SUBSPACE_R, "gradient", dtype=dtype, progress=False)
     ed = Editor(m, K, step="subspace")
     U1 = ed.solve(H, C, iterations=3, init=U).U  # the fixed Gram matrices, numba compiled
-    t1 = median_time(lambda: ed.solve(H, C, iterations=1, init=U1), repeats)
-    t6 = median_time(lambda: ed.solve(H, C, iterations=6, init=U1), repeats)
-    it = (t6 - t1) / 5
+    it = _iteration(ed, H, C, U1, repeats)
     it_lib = median_time(it_igl, repeats)
 
     def change():
@@ -168,18 +173,14 @@ def _subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats):
     row = {"mesh": f"icosphere {m.n}", "dtype": np.dtype(dtype).name, "k": k, "it_ms": 1e3 * it,
            "igl_it_ms": 1e3 * it_lib, "it_ratio": it / it_lib, "setup_s": t_change,
            "igl_change_s": t_igl, "speedup": t_igl / t_change, "peak_rss_mb": peak_rss_mb(),
-           "diff": "-", "_U": out}
+           "diff": "-"}
     log(f"  subspace {row['dtype']}: k = {k}, iteration {1e3*it:.1f} ms vs {1e3*it_lib:.1f} ms; "
         f"new handle set {t_change:.3f} s vs {t_igl:.2f} s")
-    _subspace_row.last = getattr(_subspace_row, "last", {})
-    prev = _subspace_row.last.get(m.n)
-    if prev is not None:
-        d = float(np.abs(prev - out).max()) / m.bbox_diagonal
+    if ref is not None:
+        d = float(np.abs(ref - out).max()) / m.bbox_diagonal
         row["diff"] = f"{d:.1e}"
         log(f"  float32 vs float64 after 20 iterations: {d:.2e} of the diagonal")
-    _subspace_row.last[m.n] = out
-    row.pop("_U")
-    return row
+    return row, out
 
 
 def anderson_table(tol=1e-5) -> str:
