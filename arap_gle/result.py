@@ -5,7 +5,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["EditResult"]
+__all__ = ["EditResult", "STOPS", "FAILED_STOPS", "CONVERGED_STOPS"]
+
+#: Why a solve ended (``EditResult.stop``), one word each:
+#: ``"energy"`` / ``"moves"``: converged (relative energy change / largest move below ``tol``);
+#: ``"direct"``: a one-shot linear solve (nothing to converge);
+#: ``"no-tolerance"``: ran the requested iterations with ``tol = 0`` (no convergence test);
+#: ``"iterations"``: the iteration budget ran out before ``tol`` was met (not converged);
+#: ``"diverging"``: stopped because the energy kept growing (the result is the best iterate);
+#: ``"non-finite"``: an iterate or the energy became inf/NaN (the result is the best iterate);
+#: ``"none"``: no iterations were requested (the result is the start).
+STOPS = ("energy", "moves", "direct", "no-tolerance", "iterations", "diverging", "non-finite", "none")
+#: the stops of a solve that failed: its shape must not be reported as a result
+FAILED_STOPS = ("diverging", "non-finite")
+#: the stops of a solve that met its criterion
+CONVERGED_STOPS = ("energy", "moves", "direct")
 
 
 @dataclass
@@ -24,7 +38,9 @@ class EditResult:
     converged : bool
         Whether the stopping criterion (``tol``) was met.
     reason : str
-        Why the iteration stopped, in words.
+        Why the iteration stopped, in words (for people; code reads ``stop``).
+    stop : str
+        Why it stopped, one of :data:`STOPS` (``""`` while a run is still going).
     residuals : list of float
         Handle residual after every iteration.
     moves : list of float
@@ -48,9 +64,15 @@ class EditResult:
     iterations: int = 0
     converged: bool = False
     reason: str = ""
+    stop: str = ""
     residuals: list = field(default_factory=list)
     moves: list = field(default_factory=list)
     info: dict = field(default_factory=dict)
+
+    @property
+    def failed(self) -> bool:
+        """The solve diverged or went non-finite (``stop`` in :data:`FAILED_STOPS`)."""
+        return self.stop in FAILED_STOPS
 
     @property
     def energy(self) -> float:
