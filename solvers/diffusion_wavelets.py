@@ -40,7 +40,7 @@ per level, the full-rank early levels included, by a single O(n^3) eigendecompos
 it gives the *ideal* subspaces that the Gram–Schmidt construction approximates at
 precision ε: ``W_j`` is exactly the spectral band above. (On the same kNN operator the two
 trees have the same number of levels, level dims within a few functions, and subspaces
-that agree to ~99% of the energy at the densest band and to within 1e-5 elsewhere, on a
+that agree to ~97% of the energy at the densest band and to within 1e-4 elsewhere, on a
 482-point sphere.)
 
 Locality. Eigenvectors are global. With ``localize=True`` (default) every level's basis is

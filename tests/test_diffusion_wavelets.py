@@ -9,79 +9,48 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
+from arap_gle.bench.wavelets import sphere_points
+from arap_gle.kernels import diffusion
+from arap_gle.mesh.mesh import Mesh
+from arap_gle.mesh.shapes import icosphere
 from solvers.diffusion_wavelets import WaveletTree, diffusion_wavelets, localize_basis
 
 EPS = 1e-6
 
 
 # ------------------------------------------------------------------------------------
-# operators
+# operators: the library's (arap_gle.kernels.diffusion), on icospheres and Fibonacci spheres
 # ------------------------------------------------------------------------------------
-def icosphere(subdivisions):
-    import trimesh
-
-    m = trimesh.creation.icosphere(subdivisions=subdivisions)
-    return np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64)
-
-
-def mesh_operator(V, F):
-    """T = I - τ M^-1/2 A M^-1/2 (A = -cotmatrix, Voronoi mass), τ = 1/λ_max: spectrum [0, 1].
+def mesh_operator(mesh):
+    """T = I - τ M^-1/2 A M^-1/2 (cotangent A, Voronoi mass), τ = 1/λ_max: spectrum [0, 1].
 
     Returns (T sparse, mass diagonal)."""
-    import igl
-
-    L = igl.cotmatrix(V, F)
-    M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
-    mass = np.asarray(M.diagonal()).ravel()
-    s = sp.diags(1.0 / np.sqrt(mass))
-    S = (s @ (-L) @ s).tocsr()
-    S = 0.5 * (S + S.T)
-    lmax = np.linalg.eigvalsh(S.toarray())[-1]
-    T = (sp.eye(V.shape[0]) - S / lmax).tocsr()
-    return T, mass
+    return diffusion.mesh_operator(mesh), mesh.mass
 
 
-def fibonacci_sphere(n):
-    i = np.arange(n) + 0.5
-    phi = np.arccos(1.0 - 2.0 * i / n)
-    theta = np.pi * (1.0 + 5.0 ** 0.5) * i
-    return np.c_[np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)]
-
-
-def knn_operator(X, k=10):
-    """Gaussian kNN operator, symmetrised, D^-1/2 W D^-1/2, made lazy: (I + P)/2."""
-    n = X.shape[0]
-    d, idx = cKDTree(X).query(X, k + 1)
-    d, idx = d[:, 1:], idx[:, 1:]
-    sigma2 = np.median(d ** 2)
-    W = sp.csr_matrix((np.exp(-d.ravel() ** 2 / sigma2), (np.repeat(np.arange(n), k), idx.ravel())),
-                      shape=(n, n))
-    W = W.maximum(W.T)
-    deg = np.asarray(W.sum(axis=1)).ravel()
-    Dh = sp.diags(1.0 / np.sqrt(deg))
-    P = Dh @ W @ Dh
-    return ((sp.eye(n) + P) * 0.5).tocsr()
+def knn_operator(n):
+    """The paper's Gaussian kNN operator (k = 10) on the n-point Fibonacci sphere."""
+    return diffusion.pointcloud_operator(sphere_points(n))
 
 
 @pytest.fixture(scope="module")
 def sphere642():
-    V, F = icosphere(3)
-    assert V.shape[0] == 642
-    T, mass = mesh_operator(V, F)
+    mesh = icosphere(3)
+    assert mesh.n == 642
+    T, mass = mesh_operator(mesh)
     return T, mass, diffusion_wavelets(T, EPS)
 
 
 @pytest.fixture(scope="module")
 def knn2000():
-    T = knn_operator(fibonacci_sphere(2000))
+    T = knn_operator(2000)
     return T, diffusion_wavelets(T, EPS)
 
 
 @pytest.fixture(scope="module")
 def knn800():
-    T = knn_operator(fibonacci_sphere(800))
+    T = knn_operator(800)
     return T, diffusion_wavelets(T, EPS)
 
 
@@ -175,12 +144,11 @@ def test_last_level_is_the_top_eigenvector_one_component(sphere642):
 
 
 def test_last_level_one_function_per_component():
-    V1, F1 = icosphere(2)
-    V2, F2 = icosphere(3)
-    T1, m1 = mesh_operator(V1, F1)
-    T2, m2 = mesh_operator(0.5 * V2 + 3.0, F2)
+    s2, s3 = icosphere(2), icosphere(3)
+    T1, m1 = mesh_operator(s2)
+    T2, m2 = mesh_operator(Mesh(0.5 * s3.V + 3.0, s3.F))
     T = sp.block_diag([T1, T2]).tocsr()
-    n1 = V1.shape[0]
+    n1 = s2.n
     tree = diffusion_wavelets(T, EPS)
     assert tree.level_dims()[-1] == 2
     Vm = tree.scaling(tree.n_levels)
@@ -231,13 +199,13 @@ def test_wavelets_are_spectrally_localised(which):
     function of every non-empty level must have all but 1e-9 of its energy in its band
     (measured: all but 3e-15 on both operators; the slack only covers an eigenvalue lying
     within rounding of a band edge). A Gram–Schmidt construction at precision ε (vitali)
-    would not pass this: its subspaces match ours to ~99% at the densest band, see
+    would not pass this: its subspaces match ours to ~97% at the densest band, see
     test_agrees_with_vitali.
     """
     if which == "mesh162":
-        T, _ = mesh_operator(*icosphere(2))
+        T, _ = mesh_operator(icosphere(2))
     else:
-        T = knn_operator(fibonacci_sphere(400))
+        T = knn_operator(400)
     tree = diffusion_wavelets(T, EPS)
     energies = _band_energies(tree, T, EPS)
     assert len(energies) >= 4
@@ -247,7 +215,7 @@ def test_wavelets_are_spectrally_localised(which):
 
 def test_band_test_detects_a_wrong_level_assignment():
     """The band check above fails for a basis whose levels are shifted by one."""
-    T = knn_operator(fibonacci_sphere(400))
+    T = knn_operator(400)
     tree = diffusion_wavelets(T, EPS, localize=False)
     # the same columns, labelled with the brief-style numbering (one level lower)
     dims = tree.level_dims()
@@ -349,7 +317,7 @@ def test_to_dict_round_trip(tmp_path, sphere642):
 
 
 def test_dense_input_and_validation():
-    T = knn_operator(fibonacci_sphere(200))
+    T = knn_operator(200)
     a = diffusion_wavelets(T, EPS)
     b = diffusion_wavelets(T.toarray(), EPS)
     assert a.level_dims() == b.level_dims()
@@ -374,7 +342,7 @@ def test_agrees_with_vitali():
     """Same operator, same precision: vitali's Gram–Schmidt tree has the same number of
     levels, level dims within a few functions, and approximately the same subspaces."""
     vitali = pytest.importorskip("vitali")
-    T = knn_operator(fibonacci_sphere(482))
+    T = knn_operator(482)
     ours = diffusion_wavelets(T, EPS)
     theirs = vitali.diffusion_wavelets(T, levels=64, precision=EPS, stop_fcns=1)
     vd = theirs.scaling_dimensions()
@@ -385,4 +353,4 @@ def test_agrees_with_vitali():
         Phi = ours.scaling(s.level)
         X = np.asarray(s.ext_basis)
         captured = np.mean(np.sum((Phi.T @ X) ** 2, axis=0))
-        assert captured > 0.97, (s.level, captured)  # measured >= 0.987
+        assert captured > 0.97, (s.level, captured)  # measured >= 0.9727 (library kNN operator)

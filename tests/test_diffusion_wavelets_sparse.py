@@ -13,7 +13,9 @@ import pytest
 import scipy.sparse as sp
 
 from solvers import diffusion_wavelets_sparse as dws
-from arap_gle.bench.wavelets import knn_diffusion_operator, sphere_mesh_operator, sphere_points
+from arap_gle.bench.wavelets import sphere_mesh_operator, sphere_points
+from arap_gle.kernels.diffusion import mesh_operator, pointcloud_operator
+from arap_gle.mesh.shapes import icosphere
 from solvers.diffusion_wavelets import diffusion_wavelets
 from solvers.diffusion_wavelets_sparse import (SparseWaveletTree, diffusion_wavelets_sparse,
                                                jackson_step_series, spectral_counts)
@@ -22,18 +24,9 @@ EPS = 1e-6
 
 
 def icosphere_operator(subdivisions):
-    import igl
-    import trimesh
-
-    m = trimesh.creation.icosphere(subdivisions=subdivisions)
-    V, F = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
-    L = igl.cotmatrix(V, F)
-    mass = np.asarray(igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI).diagonal()).ravel()
-    s = sp.diags(1.0 / np.sqrt(mass))
-    S = (s @ (-L) @ s).tocsr()
-    S = 0.5 * (S + S.T)
-    lmax = np.linalg.eigvalsh(S.toarray())[-1]
-    return (sp.eye(V.shape[0]) - S / lmax).tocsr(), mass
+    """The library's mesh operator on an icosphere, and its Voronoi mass."""
+    mesh = icosphere(subdivisions)
+    return mesh_operator(mesh), mesh.mass
 
 
 def _weights(m, alpha):
@@ -47,8 +40,8 @@ def cases():
     """name -> (T, sparse tree, dense tree, eigenvalues, eigenvectors)."""
     out = {}
     ops = {"mesh642": icosphere_operator(3)[0],
-           "knn642": knn_diffusion_operator(sphere_points(642)),
-           "knn2000": knn_diffusion_operator(sphere_points(2000)),
+           "knn642": pointcloud_operator(sphere_points(642)),
+           "knn2000": pointcloud_operator(sphere_points(2000)),
            "mesh2000": sphere_mesh_operator(2000)}
     for name, T in ops.items():
         dense = diffusion_wavelets(T, EPS, localize=False)  # its basis: T's eigenvectors
@@ -280,7 +273,7 @@ def test_basis_refused_for_large_n(cases, monkeypatch):
 
 
 def test_validation():
-    T = knn_diffusion_operator(sphere_points(200))
+    T = pointcloud_operator(sphere_points(200))
     a = diffusion_wavelets_sparse(T, EPS)
     b = diffusion_wavelets_sparse(T.toarray(), EPS)
     assert a.level_dims() == b.level_dims()

@@ -6,10 +6,12 @@ For each size ``n`` we build ONE operator and hand the SAME scipy CSR matrix to 
 
 * points: ``n`` points of the Fibonacci (golden-spiral) sphere, a quasi-uniform,
   icosphere-like sampling with exactly ``n`` points (482, 964 are not icosphere counts);
-* operator: the paper's point-cloud diffusion (§6): Gaussian weights
-  ``exp(-d²/σ²)`` to the ``k = 10`` nearest neighbours (σ² = median squared neighbour
-  distance), symmetrised ``W = max(W, Wᵀ)``, normalised ``P = D^-1/2 W D^-1/2`` and made
-  lazy, ``T = (I + P)/2`` (symmetric, spectrum in [0, 1]).
+* operator: the library's point-cloud diffusion, the paper's (§6;
+  :func:`arap_gle.kernels.diffusion.pointcloud_operator`, what ``WaveletKernel`` builds
+  with ``operator="pointcloud"``): Gaussian weights ``exp(-d²/σ²)`` to the ``k = 10``
+  nearest neighbours (σ the median neighbour distance), symmetrised ``W = max(W, Wᵀ)``,
+  normalised ``P = D^-1/2 W D^-1/2`` and made lazy, ``T = (I + P)/2`` (symmetric,
+  spectrum in [0, 1]).
   ``vitali.diffusion_wavelets`` takes an operator (dense or scipy sparse), not points, so
   no parameter matching is needed;
 * both at ``precision = 1e-6``, both run to the end (ours: one function per component;
@@ -58,16 +60,15 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
 from solvers.diffusion_wavelets import diffusion_wavelets
 from solvers.diffusion_wavelets_sparse import diffusion_wavelets_sparse
 
-from ..kernels.diffusion import mesh_operator
+from ..kernels.diffusion import mesh_operator, pointcloud_operator
 from ..mesh.mesh import Mesh
 from .harness import BenchResult, log, markdown_table
 
-__all__ = ["bench_wavelets", "bench_wavelets_sparse", "sphere_points", "knn_diffusion_operator"]
+__all__ = ["bench_wavelets", "bench_wavelets_sparse", "sphere_points", "sphere_mesh_operator"]
 
 DEFAULT_REPEATS = 3
 
@@ -78,21 +79,6 @@ def sphere_points(n: int) -> np.ndarray:
     phi = np.arccos(1.0 - 2.0 * i / n)
     theta = np.pi * (1.0 + 5.0 ** 0.5) * i
     return np.c_[np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)]
-
-
-def knn_diffusion_operator(X: np.ndarray, k: int = 10) -> sp.csr_matrix:
-    """Symmetric lazy Gaussian kNN diffusion ``(I + D^-1/2 W D^-1/2)/2`` (CSR, spectrum [0,1])."""
-    X = np.asarray(X, dtype=float)
-    n = X.shape[0]
-    d, idx = cKDTree(X).query(X, k + 1)
-    d, idx = d[:, 1:], idx[:, 1:]
-    sigma2 = float(np.median(d ** 2))
-    W = sp.csr_matrix((np.exp(-d.ravel() ** 2 / sigma2),
-                       (np.repeat(np.arange(n), k), idx.ravel())), shape=(n, n))
-    W = W.maximum(W.T)
-    deg = np.asarray(W.sum(axis=1)).ravel()
-    Dh = sp.diags(1.0 / np.sqrt(deg))
-    return ((sp.eye(n) + Dh @ W @ Dh) * 0.5).tocsr()
 
 
 def _time(fn, repeats, budget=None):
@@ -120,7 +106,7 @@ def wavelet_rows(sizes=(482, 964, 2000), repeats=3, *, precision=1e-6, k=10,
     rows = []
     for n in sizes:
         n = int(n)
-        T = knn_diffusion_operator(sphere_points(n), k=k)
+        T = pointcloud_operator(sphere_points(n), k=k)
         row = {"n": n, "nnz": int(T.nnz), "load1": round(os.getloadavg()[0], 2),
                "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
         t, runs, tree = _time(lambda: diffusion_wavelets(T, precision), repeats)
@@ -171,7 +157,7 @@ def sphere_mesh_operator(n: int):
 
 def _operator(n, which, k=10):
     if which == "knn":
-        return knn_diffusion_operator(sphere_points(n), k=k)
+        return pointcloud_operator(sphere_points(n), k=k)
     return sphere_mesh_operator(n)
 
 
