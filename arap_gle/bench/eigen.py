@@ -16,15 +16,13 @@ Usage::
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from solvers.eigen import smallest_eigenpairs
 from solvers.threads import blas_threads
 
 from ..mesh.shapes import icosphere
-from .harness import BenchResult, log
+from .harness import BenchResult, log, timed
 
 __all__ = ["bench_eigen", "icosphere_matrices"]
 
@@ -82,7 +80,7 @@ def eigen_rows(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh",
     environment says; ours always uses its default, one thread).  igl's
     Spectra does not use BLAS.
 
-    Every dict: ``n, r, solver, seconds`` (best of ``repeats``), ``ratio``
+    Every dict: ``n, r, solver, seconds`` (median of ``repeats``), ``ratio``
     (peer seconds / our seconds, for peers), ``max_rel_diff`` and
     ``max_abs_diff_zero`` (eigenvalues vs ours), ``residual``
     (max ||A phi - lam M phi|| / (lam_max ||M phi||)) and, for ours, ``info``.
@@ -93,37 +91,37 @@ def eigen_rows(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh",
         n = A.shape[0]
         k = min(r, n)
         info = {}
-        best, out = np.inf, None
-        for _ in range(repeats):
-            info = {}
-            t = time.perf_counter()
-            out = smallest_eigenpairs(A, M, k, info=info)
-            best = min(best, time.perf_counter() - t)
-        lam, Phi = out
-        ours = dict(n=n, r=k, solver="ours", seconds=best, residual=_residual(A, M, lam, Phi),
+
+        def ours_run():
+            info.clear()
+            return smallest_eigenpairs(A, M, k, info=info)
+        t = timed(ours_run, repeats)
+        ours_s = t.seconds
+        lam, Phi = t.value
+        ours = dict(n=n, r=k, solver="ours", seconds=ours_s, residual=_residual(A, M, lam, Phi),
                     info=info, method=("bands" if info else "dense"))
         rows.append(ours)
         if verbose:
-            log(f"n={n:6d} r={k}  ours   {best:8.2f} s  ({ours['method']}; residual "
+            log(f"n={n:6d} r={k}  ours   {ours_s:8.2f} s  ({ours['method']}; residual "
                   f"{ours['residual']:.1e}; {info.get('bands', '-')} bands, "
                 f"{info.get('factorizations', '-')} factorisations, {info.get('solves', '-')} solves)")
         for peer in peers:
             run = {"eigsh": _run_eigsh, "igl": _run_igl}[peer]
-            pbest, pout = np.inf, None
-            for _ in range(repeats):
+
+            def peer_run():
                 with blas_threads(peer_blas_threads):
-                    t = time.perf_counter()
-                    pout = run(A, M, k)
-                    pbest = min(pbest, time.perf_counter() - t)
-            plam, pPhi = pout
+                    return run(A, M, k)
+            t = timed(peer_run, repeats)
+            peer_s = t.seconds
+            plam, pPhi = t.value
             rel, absz = _rel_diff(lam, plam)
-            row = dict(n=n, r=k, solver=peer, seconds=pbest, ratio=pbest / best,
+            row = dict(n=n, r=k, solver=peer, seconds=peer_s, ratio=peer_s / ours_s,
                        blas_threads=peer_blas_threads,
                        max_rel_diff=rel, max_abs_diff_zero=absz,
                        residual=_residual(A, M, plam, pPhi))
             rows.append(row)
             if verbose:
-                log(f"n={n:6d} r={k}  {peer:6s} {pbest:8.2f} s  ratio {pbest / best:6.2f}x  "
+                log(f"n={n:6d} r={k}  {peer:6s} {peer_s:8.2f} s  ratio {peer_s / ours_s:6.2f}x  "
                       f"max rel diff {rel:.1e}  zero-eig abs diff {absz:.1e}  residual "
                     f"{row['residual']:.1e}")
     return rows
@@ -132,6 +130,6 @@ def eigen_rows(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh",
 def bench_eigen(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
     """300 smallest pairs on icospheres of ``sizes`` vertices (default 10242, 40962)."""
     rows = eigen_rows(n_targets=tuple(sizes or (10242, 40962)), r=300, repeats=repeats)
-    return BenchResult(f"300 smallest eigenpairs of A φ = λ M φ (best of {repeats})", rows, [
+    return BenchResult(f"300 smallest eigenpairs of A φ = λ M φ (median of {repeats})", rows, [
         ("n", "n"), ("solver", "solver"), ("seconds", "seconds", "{:.2f}"), ("ratio", "peer / ours", "{:.2f}×"),
         ("max_rel_diff", "max rel. eigenvalue difference", "{:.1e}"), ("residual", "residual", "{:.1e}")])

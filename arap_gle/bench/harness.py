@@ -1,8 +1,11 @@
-"""The benchmark harness: median timer, machine and backend description, peak memory,
-the result every benchmark returns, and the one table builder (:mod:`arap_gle.tables`).
+"""The benchmark harness: the timers, machine and backend description, peak memory, the
+result every benchmark returns, and the one table builder (:mod:`arap_gle.tables`).
 
-Machines are noisy: every number is the median of several runs, and a ratio ours/peer is
-taken between medians of the same run. No test asserts a timing.
+Every benchmark times through here: :func:`timed` / :func:`median_time` for a call
+repeated, :class:`Stopwatch` for a section that runs once (a set-up) or for the parts of
+one loop (a viewer frame), with :func:`median` over the laps. Machines are noisy: every
+repeated number is the median of its runs (never the best), and a ratio ours/peer is taken
+between medians of the same run. No test asserts a timing.
 """
 from __future__ import annotations
 
@@ -18,18 +21,92 @@ import numpy as np
 
 from ..tables import markdown_table
 
-__all__ = ["median_time", "log", "machine", "backends", "peak_rss_mb", "BenchResult",
+__all__ = ["Timing", "timed", "median_time", "median", "Stopwatch", "log", "machine", "backends", "peak_rss_mb", "BenchResult",
            "markdown_table"]
 
 
-def median_time(fn, repeats: int) -> float:
-    """Median wall time of ``repeats`` calls of ``fn()`` (seconds)."""
-    ts = []
+@dataclass
+class Timing:
+    """What :func:`timed` measured: the median ``seconds`` of ``runs`` calls, every call's
+    time (``times``) and what the last call returned (``value``)."""
+
+    seconds: float
+    runs: int
+    times: list
+    value: object = None
+
+
+def timed(fn, repeats: int = 1, *, budget: float | None = None) -> Timing:
+    """Call ``fn()`` ``repeats`` times (at least once) and take the median wall time.
+
+    Parameters
+    ----------
+    fn : callable with no arguments
+    repeats : int
+        Calls at most.
+    budget : float, optional
+        Stop repeating once the calls so far took this many seconds together (a slow peer
+        then gets fewer runs; ``Timing.runs`` says how many).
+
+    Examples
+    --------
+    >>> t = timed(lambda: sum(range(100)), 3)
+    >>> t.runs, t.value
+    (3, 4950)
+    """
+    times, value = [], None
     for _ in range(max(1, int(repeats))):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
+        sw = Stopwatch()
+        value = fn()
+        times.append(sw.lap())
+        if budget is not None and sum(times) > budget:
+            break
+    return Timing(statistics.median(times), len(times), times, value)
+
+
+def median_time(fn, repeats: int) -> float:
+    """Median wall time of ``repeats`` calls of ``fn()`` (seconds; :func:`timed`)."""
+    return timed(fn, repeats).seconds
+
+
+def median(values) -> float:
+    """The median of the laps of a loop (``statistics.median``), as every timing here."""
+    return float(statistics.median(values))
+
+
+class Stopwatch:
+    """Wall time (``time.perf_counter``) of a section that runs once, or of the parts of
+    a loop: started when made; :meth:`lap` gives the seconds since the start or the last
+    lap; as a context manager, ``seconds`` is the time of the block.
+
+    Examples
+    --------
+    >>> with Stopwatch() as sw:
+    ...     _ = sum(range(1000))
+    >>> sw.seconds >= 0.0
+    True
+    """
+
+    def __init__(self):
+        self.start = self._last = time.perf_counter()
+        self.seconds = 0.0
+
+    def lap(self) -> float:
+        """Seconds since the start or the previous lap."""
+        now = time.perf_counter()
+        dt, self._last = now - self._last, now
+        return dt
+
+    def elapsed(self) -> float:
+        """Seconds since the start."""
+        return time.perf_counter() - self.start
+
+    def __enter__(self) -> "Stopwatch":
+        self.start = self._last = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.seconds = self.elapsed()
 
 
 def log(msg: str) -> None:

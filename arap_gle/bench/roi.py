@@ -33,12 +33,11 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from .harness import BenchResult, log, markdown_table, median_time, peak_rss_mb
+from .harness import BenchResult, Stopwatch, log, markdown_table, median, median_time, peak_rss_mb
 
 __all__ = ["bench_roi", "case"]
 
@@ -119,11 +118,11 @@ def _case_change(subdivisions, repeats):
     H1, C1 = _cap_edit(m, 0)
     H2, C2 = _cap_edit(m, 2)
     log(f"roi change: icosphere {m.n}, cap {cap.size}, 40 moving handles")
-    t = time.perf_counter()
-    roi = ROI.complement(m, cap)
-    ed = Editor(m, roi=roi)
-    U = ed.solve(H1, C1, iterations=1).U
-    setup = time.perf_counter() - t
+    with Stopwatch() as sw:
+        roi = ROI.complement(m, cap)
+        ed = Editor(m, roi=roi)
+        U = ed.solve(H1, C1, iterations=1).U
+    setup = sw.seconds
     U = ed.solve(H1, C1, iterations=5, init=U).U
 
     def change():
@@ -217,14 +216,13 @@ def _iteration_pair(m, roi, H, C, sm, used, repeats):
     runs = eds.begin(pos[H], C, tol=0.0)
     runs.step(H.size // 3 + 3)
     a, b = [], []
-    for _ in range(6 * repeats):
-        t = time.perf_counter()
+    for _ in range(6 * repeats):  # alternated, so that both see the same machine load
+        sw = Stopwatch()
         run.step(1)
-        a.append(time.perf_counter() - t)
-        t = time.perf_counter()
+        a.append(sw.lap())
         runs.step(1)
-        b.append(time.perf_counter() - t)
-    return float(np.median(a)), float(np.median(b))
+        b.append(sw.lap())
+    return median(a), median(b)
 
 
 def _case_local(which, repeats):
@@ -273,20 +271,19 @@ def _case_big(repeats):
     from ..methods.editor import Editor
 
     log("roi big: icosphere, 8 subdivisions (655,362 vertices), a 5,000-vertex ROI")
-    t0 = time.perf_counter()
+    sw = Stopwatch()
     m = icosphere(8)
-    t_load = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    t_load = sw.lap()
     _mesh_operators(m)
-    t_ops = time.perf_counter() - t1
+    t_ops = sw.lap()
     seed = int(m.V[:, 2].argmax())
     d, H, C, ROI = _local_edit(m, seed, 5000, 0.02)  # the distance (a user gives one): untimed
-    t2 = time.perf_counter()
     from ..kernels.eigenbasis import eigenbasis
-    roi = ROI.within(m, [seed], d)
-    ed = Editor(m, roi=roi)
-    eigenbasis(roi.domain, 100, cache=False, progress=False)
-    t_setup = time.perf_counter() - t2
+    with Stopwatch() as sw:
+        roi = ROI.within(m, [seed], d)
+        ed = Editor(m, roi=roi)
+        eigenbasis(roi.domain, 100, cache=False, progress=False)
+    t_setup = sw.seconds
     total = t_load + t_ops + t_setup
     peak_setup = peak_rss_mb()
     sm, used = _cutout(m, roi.vertices, seed)

@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import json
 import os
-import statistics
 import tempfile
-import time
 from pathlib import Path
 
-from .harness import BenchResult, log
+from .harness import BenchResult, Stopwatch, log, median
 
 __all__ = ["bench_sweep", "sweep_toml"]
 
@@ -99,12 +97,12 @@ def bench_sweep(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
         stack = []
         try:
             for n in (1, 2):
-                t = time.perf_counter()
-                ctx = dask_client(workers=n)
-                client = ctx.__enter__()
-                stack.append(ctx)
-                client.run(_warm)
-                startup[n] = time.perf_counter() - t
+                with Stopwatch() as sw:
+                    ctx = dask_client(workers=n)
+                    client = ctx.__enter__()
+                    stack.append(ctx)
+                    client.run(_warm)
+                startup[n] = sw.seconds
                 clusters[n] = client
                 log(f"{n} worker(s): cluster started and warmed in {startup[n]:.1f} s")
             times = {1: [], 2: []}
@@ -118,31 +116,31 @@ def bench_sweep(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
             spin = {1: [], 2: []}
             for rep in range(max(1, int(repeats))):
                 for n in (1, 2):
-                    t = time.perf_counter()
-                    clusters[n].gather(clusters[n].map(_spin, [2_000_000] * 8, pure=False))
-                    spin[n].append(time.perf_counter() - t)
-            spin_speedup = statistics.median(spin[1]) / statistics.median(spin[2])
+                    with Stopwatch() as sw:
+                        clusters[n].gather(clusters[n].map(_spin, [2_000_000] * 8, pure=False))
+                    spin[n].append(sw.seconds)
+            spin_speedup = median(spin[1]) / median(spin[2])
             log(f"calibration: 8 CPU-bound tasks, speed-up {spin_speedup:.2f} on 2 workers")
             client = clusters[1]
             k = 200
             client.gather(client.map(_noop, range(10), pure=False))
-            t = time.perf_counter()
-            client.gather(client.map(_noop, range(k), pure=False))
-            noop_ms = 1e3 * (time.perf_counter() - t) / k
-            t = time.perf_counter()
-            for i in range(50):
-                client.submit(_noop, i, pure=False).result()
-            noop_rt_ms = 1e3 * (time.perf_counter() - t) / 50
+            with Stopwatch() as sw:
+                client.gather(client.map(_noop, range(k), pure=False))
+            noop_ms = 1e3 * sw.seconds / k
+            with Stopwatch() as sw:
+                for i in range(50):
+                    client.submit(_noop, i, pure=False).result()
+            noop_rt_ms = 1e3 * sw.seconds / 50
         finally:
             for ctx in reversed(stack):
                 ctx.__exit__(None, None, None)
     rows = []
-    med = {n: statistics.median(r.seconds for r in times[n]) for n in (1, 2)}
+    med = {n: median([r.seconds for r in times[n]]) for n in (1, 2)}
     for n in (1, 2):
         rs = times[n]
         rows.append({"workers": n, "runs": n_runs, "wall_s": med[n],
-                     "task_s": statistics.median(r.task_seconds for r in rs),
-                     "overhead_ms": 1e3 * statistics.median(r.overhead_per_run for r in rs),
+                     "task_s": median([r.task_seconds for r in rs]),
+                     "overhead_ms": 1e3 * median([r.overhead_per_run for r in rs]),
                      "speedup": med[1] / med[n], "startup_s": startup[n],
                      "failed": rs[-1].failed})
     extra = (f"Speed-up on 2 workers: **{med[1] / med[2]:.2f}×** (median of {len(times[1])} sweeps each). "

@@ -27,8 +27,6 @@ not know yet (or an ROI the solvers cannot take yet) is skipped with a note.
 from __future__ import annotations
 
 import ctypes
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +34,7 @@ import numpy as np
 from ..methods.registry import METHODS
 from ..mesh.shapes import icosphere
 from ..scene.model import HandleGroup, Scene
-from .harness import BenchResult, log, peak_rss_mb
+from .harness import BenchResult, Stopwatch, log, median, peak_rss_mb
 from .meshes import sparse_handles
 
 __all__ = ["bench_viewer", "CASES", "sphere_scene", "sphere_roi_scene"]
@@ -111,7 +109,7 @@ def _case(label, scene, roi, repeats, budget, defer_local=True):
     from ..viewer.app import App, open_polyscope
     from ..viewer.session import Session
 
-    t0 = time.perf_counter()
+    sw = Stopwatch()
     session = Session(scene)
     top = session.group("top")
     base = session.group_transform("top")
@@ -120,7 +118,7 @@ def _case(label, scene, roi, repeats, budget, defer_local=True):
     session.set_group_transform(top.name, base)
     if roi:
         session.set_roi(**roi)
-    setup = time.perf_counter() - t0
+    setup = sw.lap()
     H = session.handles()
     diag = float(session.mesh.bbox_diagonal)
     ker = session.solver.state.get("kernel")
@@ -135,13 +133,13 @@ def _case(label, scene, roi, repeats, budget, defer_local=True):
 
     # warm: moves of a few iterations until the editor keeps K[:, H] (l/3 iterations on
     # this handle set), as a user's first drags do
-    t0 = time.perf_counter()
+    sw = Stopwatch()
     for k in range(2 * H.size):
         if kept() or (ker is None and k >= 3):
             break
         move(k)
         session.step(iterations=3)
-    warm = time.perf_counter() - t0
+    warm = sw.lap()
     ps = open_polyscope(True, *_SIZE)
     app = App(session, budget=budget, live=False).register()
     finish = _gl_finish()
@@ -151,29 +149,30 @@ def _case(label, scene, roi, repeats, budget, defer_local=True):
              "iterations": []}
     retargeted = []
     for k in range(repeats + 1):
-        t0 = time.perf_counter()
+        sw = Stopwatch()
         move(k)
-        t1 = time.perf_counter()
+        handle = sw.lap()
         session.step(seconds=budget, defer_local=defer_local)
-        t2 = time.perf_counter()
+        solve = sw.lap()
         app.draw()
-        t3 = time.perf_counter()
+        update = sw.lap()
         session.result  # as the panel does before the render: makes the deferred local step
-        t3b = time.perf_counter()
+        deferred = sw.lap()
+        latency = handle + solve + update + deferred
         ps.frame_tick()
         finish()
-        t4 = time.perf_counter()
+        frame = sw.lap()
         if k == 0:
             continue  # the first move after registration
-        parts["handle"].append(t1 - t0)
-        parts["solve"].append(t2 - t1)
-        parts["update"].append(t3 - t2)
-        parts["deferred"].append(t3b - t3)
-        parts["latency"].append(t3b - t0)
-        parts["frame"].append(t4 - t3b)
+        parts["handle"].append(handle)
+        parts["solve"].append(solve)
+        parts["update"].append(update)
+        parts["deferred"].append(deferred)
+        parts["latency"].append(latency)
+        parts["frame"].append(frame)
         parts["iterations"].append(session.stats["iterations"])
         retargeted.append(bool(session.stats.get("retargeted")))
-    med = {k: statistics.median(v) for k, v in parts.items()}
+    med = {k: median(v) for k, v in parts.items()}
     app.unregister()
     row = {"case": label, "vertices": session.mesh.n, "handles": int(H.size),
            "roi": "-" if session.roi is None else int(session.roi.size),

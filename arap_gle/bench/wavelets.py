@@ -55,8 +55,6 @@ vitali runs up to ``--vitali-max`` (default 2000) vertices on the kNN operator.
 from __future__ import annotations
 
 import os
-import statistics
-import time
 
 import numpy as np
 import scipy.sparse as sp
@@ -66,7 +64,7 @@ from solvers.diffusion_wavelets_sparse import diffusion_wavelets_sparse
 
 from ..kernels.diffusion import mesh_operator, pointcloud_operator
 from ..mesh.mesh import Mesh
-from .harness import BenchResult, log, markdown_table
+from .harness import BenchResult, log, timed
 
 __all__ = ["bench_wavelets", "bench_wavelets_sparse", "sphere_points", "sphere_mesh_operator"]
 
@@ -82,14 +80,9 @@ def sphere_points(n: int) -> np.ndarray:
 
 
 def _time(fn, repeats, budget=None):
-    times, out = [], None
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-        if budget is not None and sum(times) > budget:
-            break
-    return statistics.median(times), len(times), out
+    """``(median seconds, runs, last value)`` of :func:`arap_gle.bench.harness.timed`."""
+    t = timed(fn, repeats, budget=budget)
+    return t.seconds, t.runs, t.value
 
 
 def wavelet_rows(sizes=(482, 964, 2000), repeats=3, *, precision=1e-6, k=10,
