@@ -69,7 +69,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-__all__ = ["WaveletTree", "diffusion_wavelets", "localize_basis"]
+__all__ = ["LevelTree", "WaveletTree", "diffusion_wavelets", "localize_basis", "wavelet_levels"]
 
 # shared with solvers.diffusion_wavelets_sparse, which checks T the same way
 #: max |T − Tᵀ| accepted, relative to max |T|
@@ -168,9 +168,106 @@ def localize_basis(Q: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
+# levels, shared by both constructions
+# --------------------------------------------------------------------------------------
+def wavelet_levels(count_above: Callable[[float], int], n: int, eps: float, n_top: int,
+                   max_levels: int | None,
+                   progress: Callable[[int, int], None] | None = None):
+    """The level loop of both constructions (dense and sparse): ``(θ, dims V)``.
+
+    Level ``j`` keeps the directions with ``λ > θ_j = ε^(1/2^(j-1))`` (``T^(2^(j-1))``
+    above ε; module docstring), so ``dim V_j = count_above(θ_j)``. The loop stops before a
+    level that would keep nothing, after the level at which ``dim V_j <= n_top`` (the
+    numerical multiplicity of the eigenvalue 1: ``T_j`` is then a projector), or after
+    ``max_levels`` (and :data:`LEVEL_CAP`) levels.
+
+    Parameters
+    ----------
+    count_above : callable ``θ -> #{λ(T) > θ}`` (by the eigenvalues, or by inertia)
+    n : int, the dimension (``dim V_0``)
+    eps : float, the precision ε
+    n_top : int, ``#{λ > 1 − ε}``
+    max_levels : int or None
+    progress : optional ``progress(j, dim V_j)`` after every level
+
+    Returns
+    -------
+    thresholds : list of m floats, ``θ_1..θ_m``
+    vdims : list of m + 1 ints, ``dim V_0 = n, dim V_1, …, dim V_m``
+
+    Examples
+    --------
+    >>> lam = np.array([0.0, 0.5, 0.9, 1.0])
+    >>> th, vd = wavelet_levels(lambda t: int(np.sum(lam > t)), 4, 1e-6, 1, None)
+    >>> vd
+    [4, 3, 3, 3, 3, 3, 2, 2, 2, 1]
+    """
+    cap = LEVEL_CAP if max_levels is None else min(max_levels, LEVEL_CAP)
+    thresholds, vdims = [], [int(n)]
+    while len(thresholds) < cap:
+        th = eps ** (0.5 ** len(thresholds))          # θ_{j+1}
+        d = int(count_above(th))
+        if d == 0:
+            break  # T_j kills all of V_j: V_j is the coarsest space
+        thresholds.append(th)
+        vdims.append(d)
+        if progress is not None:
+            progress(len(thresholds), d)
+        if d <= n_top:
+            break  # T_j is numerically a projector onto the top eigenspace
+    return thresholds, vdims
+
+
+class LevelTree:
+    """What both wavelet trees share: the level structure ``R^n = W_1 ⊕ … ⊕ W_m ⊕ V_m``
+    from the level dims, and the per-level kernel weights.
+
+    Sets ``n``, ``n_levels`` (``m``) and the block offsets of the columns ``W_1, …, W_m,
+    V_m``; :class:`WaveletTree` and
+    :class:`solvers.diffusion_wavelets_sparse.SparseWaveletTree` build on it.
+    """
+
+    def _set_levels(self, level_dims, n: int) -> None:
+        dims = np.asarray(level_dims, dtype=np.int64).ravel()
+        if dims.size < 1 or np.any(dims < 0) or int(dims.sum()) != n:
+            raise ValueError(f"level dims {dims.tolist()} must be >= 0 and sum to n = {n}")
+        self._dims = dims
+        self._off = np.concatenate([[0], np.cumsum(dims)]).astype(np.int64)
+        self.n = int(n)
+        self.n_levels = int(dims.size - 1)
+
+    def level_dims(self) -> list[int]:
+        """``[dim W_1, …, dim W_m, dim V_m]`` (sums to n; empty levels give 0)."""
+        return [int(d) for d in self._dims]
+
+    def levels(self) -> np.ndarray:
+        """Level of every basis column: ``W_j -> j`` (1-based), ``V_m -> m``."""
+        lv = np.repeat(np.arange(1, self.n_levels + 2, dtype=np.int64), self._dims)
+        lv[lv == self.n_levels + 1] = self.n_levels
+        return lv
+
+    def scaling_dims(self) -> list[int]:
+        """``[dim V_0, …, dim V_m]``."""
+        return [self.n - int(self._off[j]) for j in range(self.n_levels + 1)]
+
+    def _block_weights(self, weights_per_level) -> np.ndarray:
+        """The weight of every block ``W_1, …, W_m, V_m`` from ``m`` per-level weights
+        (``V_m`` shares level m's) or ``m + 1``."""
+        w = np.asarray(weights_per_level, dtype=np.float64).ravel()
+        m = self.n_levels
+        if w.size == m + 1:
+            return w
+        if w.size == m and m > 0:
+            return np.append(w, w[-1])  # V_m is level m
+        raise ValueError(
+            f"weights_per_level needs {m} entries (levels 1..m, V_m shares level m's "
+            f"weight) or {m + 1} (the last one for V_m), got {w.size}")
+
+
+# --------------------------------------------------------------------------------------
 # the tree
 # --------------------------------------------------------------------------------------
-class WaveletTree:
+class WaveletTree(LevelTree):
     """Diffusion wavelet basis ``R^n = W_1 ⊕ … ⊕ W_m ⊕ V_m`` (see the module docstring).
 
     The basis is stored as one dense n×n matrix (Fortran order, so every level's block is
@@ -192,18 +289,12 @@ class WaveletTree:
     def __init__(self, basis: np.ndarray, level_dims: Sequence[int], precision: float,
                  localized: bool, eigenvalues: np.ndarray | None = None):
         B = np.asfortranarray(np.asarray(basis, dtype=np.float64))
-        dims = np.asarray(level_dims, dtype=np.int64).ravel()
         n = B.shape[0]
         if B.ndim != 2 or B.shape[1] != n:
             raise ValueError(f"basis must be n×n, got {B.shape}")
-        if dims.size < 1 or np.any(dims < 0) or int(dims.sum()) != n:
-            raise ValueError(f"level dims {dims.tolist()} must be >= 0 and sum to n = {n}")
+        self._set_levels(level_dims, n)
         self._B = B
         self._B.flags.writeable = False
-        self._dims = dims
-        self._off = np.concatenate([[0], np.cumsum(dims)]).astype(np.int64)
-        self.n = int(n)
-        self.n_levels = int(dims.size - 1)
         self.precision = float(precision)
         self.localized = bool(localized)
         if eigenvalues is None:
@@ -211,17 +302,7 @@ class WaveletTree:
         self.eigenvalues = np.asarray(eigenvalues, dtype=np.float64).ravel()
         self._scaling_cache: dict[int, np.ndarray] = {}
 
-    # ---- structure -----------------------------------------------------------------
-    def level_dims(self) -> list[int]:
-        """``[dim W_1, …, dim W_m, dim V_m]`` (sums to n; empty levels give 0)."""
-        return [int(d) for d in self._dims]
-
-    def levels(self) -> np.ndarray:
-        """Level of every basis column: ``W_j -> j`` (1-based), ``V_m -> m``."""
-        lv = np.repeat(np.arange(1, self.n_levels + 2, dtype=np.int64), self._dims)
-        lv[lv == self.n_levels + 1] = self.n_levels
-        return lv
-
+    # ---- structure (level_dims, levels, scaling_dims: LevelTree) -----------------------
     def basis(self) -> np.ndarray:
         """The n×n orthonormal basis, columns ``W_1, …, W_m, V_m`` (read-only view)."""
         return self._B
@@ -259,17 +340,6 @@ class WaveletTree:
         return self._scaling_cache[j]
 
     # ---- kernels ---------------------------------------------------------------------
-    def _block_weights(self, weights_per_level) -> np.ndarray:
-        w = np.asarray(weights_per_level, dtype=np.float64).ravel()
-        m = self.n_levels
-        if w.size == m + 1:
-            return w
-        if w.size == m and m > 0:
-            return np.append(w, w[-1])  # V_m is level m
-        raise ValueError(
-            f"weights_per_level needs {m} entries (levels 1..m, V_m shares level m's "
-            f"weight) or {m + 1} (the last one for V_m), got {w.size}")
-
     def apply_kernel(self, weights_per_level, Y: np.ndarray) -> np.ndarray:
         """``B diag(w) Bᵀ Y`` with ``w`` constant on every level, level by level.
 
@@ -370,32 +440,14 @@ def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None
     a = np.minimum(np.abs(lam), 1.0)
     # numerical multiplicity of the eigenvalue 1: one per connected component
     n_top = int(np.count_nonzero(a > 1.0 - eps))
-
-    # Level loop in the eigen coordinates: T_j = diag(p) on the surviving indices. It only
-    # decides which eigen-directions make up every level; the bases are built below.
-    alive = np.arange(n)
-    p = a.copy()
-    killed_sets: list[np.ndarray] = []
-    j = 0
-    cap = LEVEL_CAP if max_levels is None else min(max_levels, LEVEL_CAP)
-    while j < cap:
-        keep = p > eps
-        if not keep.any():
-            break  # T_j kills all of V_j: V_j is the coarsest space
-        if keep.all():
-            killed = alive[:0]  # full numerical rank: W_{j+1} empty, just square again
-        else:
-            killed = alive[~keep]
-            alive = alive[keep]
-            p = p[keep]
-        killed_sets.append(killed)
-        j += 1
-        if alive.size <= n_top:
-            break  # T_j is numerically a projector onto the top eigenspace
-        p = p * p
-    m = j
-
-    groups = killed_sets + [alive]  # W_1, ..., W_m, V_m
+    # the levels only decide which eigen-directions make up every level (dim V_j = #{a >
+    # θ_j}); the bases are built below
+    thresholds, vdims = wavelet_levels(lambda th: int(np.count_nonzero(a > th)), n, eps, n_top,
+                                       max_levels)
+    m = len(thresholds)
+    bounds = [-np.inf] + thresholds
+    groups = [np.flatnonzero((a > bounds[k]) & (a <= bounds[k + 1])) for k in range(m)]
+    groups.append(np.flatnonzero(a > bounds[m]))  # W_1, ..., W_m, V_m
     dims = [int(g.size) for g in groups]
     B = np.empty((n, n), order="F")
     ev = np.empty(n)

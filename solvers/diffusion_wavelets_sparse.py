@@ -95,7 +95,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .diffusion_wavelets import LEVEL_CAP, SPECTRUM_TOL, SYMMETRY_TOL, check_construction_args
+from .diffusion_wavelets import (SPECTRUM_TOL, SYMMETRY_TOL, LevelTree, check_construction_args,
+                                 wavelet_levels)
 from .ldlt import ShiftedLDLT, SingularShift
 
 __all__ = ["SparseWaveletTree", "diffusion_wavelets_sparse", "spectral_counts", "jackson_step_series"]
@@ -215,7 +216,7 @@ def _eigs_beyond(T, inertia, r, side, lo, hi):
 # --------------------------------------------------------------------------------------
 # the tree
 # --------------------------------------------------------------------------------------
-class SparseWaveletTree:
+class SparseWaveletTree(LevelTree):
     """Levels ``R^n = W_1 ⊕ … ⊕ W_m ⊕ V_m`` of the dense construction, kernels as ``g(T)``.
 
     Holds ``T`` (sparse), the level thresholds, the exact eigenpairs of the coarse top
@@ -235,12 +236,7 @@ class SparseWaveletTree:
     def __init__(self, T, level_dims, precision, thresholds, lam_top, X_top, lam_bot, X_bot,
                  interval, degree, max_levels=None, info=None, edges=None):
         self.T = sp.csr_matrix(T)
-        self.n = int(self.T.shape[0])
-        self._dims = np.asarray(level_dims, dtype=np.int64).ravel()
-        if self._dims.size < 1 or np.any(self._dims < 0) or int(self._dims.sum()) != self.n:
-            raise ValueError(f"level dims {self._dims.tolist()} must be >= 0 and sum to n = {self.n}")
-        self._off = np.concatenate([[0], np.cumsum(self._dims)]).astype(np.int64)
-        self.n_levels = int(self._dims.size - 1)
+        self._set_levels(level_dims, int(self.T.shape[0]))
         self.precision = float(precision)
         self.thresholds = np.asarray(thresholds, dtype=np.float64).ravel()   # θ_1..θ_m
         if self.thresholds.size != self.n_levels:
@@ -269,38 +265,13 @@ class SparseWaveletTree:
                                     for rho in rank_from_top_b], dtype=np.int64)
         self._dense = None
 
-    # ---- structure -----------------------------------------------------------------
-    def level_dims(self) -> list[int]:
-        """``[dim W_1, …, dim W_m, dim V_m]`` (sums to n; empty levels give 0)."""
-        return [int(d) for d in self._dims]
-
-    def levels(self) -> np.ndarray:
-        """Level of every basis column: ``W_j -> j`` (1-based), ``V_m -> m``."""
-        lv = np.repeat(np.arange(1, self.n_levels + 2, dtype=np.int64), self._dims)
-        lv[lv == self.n_levels + 1] = self.n_levels
-        return lv
-
-    def scaling_dims(self) -> list[int]:
-        """``[dim V_0, …, dim V_m]``."""
-        return [self.n - int(self._off[j]) for j in range(self.n_levels + 1)]
-
+    # ---- structure (level_dims, levels, scaling_dims: LevelTree) -----------------------
     def memory_bytes(self) -> int:
         T = self.T
         return int(T.data.nbytes + T.indices.nbytes + T.indptr.nbytes + self.X_top.nbytes
                    + self.X_bot.nbytes)
 
     # ---- kernels ---------------------------------------------------------------------
-    def _block_weights(self, weights_per_level) -> np.ndarray:
-        w = np.asarray(weights_per_level, dtype=np.float64).ravel()
-        m = self.n_levels
-        if w.size == m + 1:
-            return w
-        if w.size == m and m > 0:
-            return np.append(w, w[-1])
-        raise ValueError(
-            f"weights_per_level needs {m} entries (levels 1..m, V_m shares level m's "
-            f"weight) or {m + 1} (the last one for V_m), got {w.size}")
-
     def _series(self, w):
         lo, hi = self.interval
         elo, ehi = self.edges
@@ -491,24 +462,9 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
     n_top = inertia.count_above(1.0 - eps)
     t_check = time.perf_counter() - t0
 
-    # ---- levels: dim V_j = #{λ > θ_j}
-    cap = LEVEL_CAP if max_levels is None else min(max_levels, LEVEL_CAP)
-    vdims = [n]
-    thresholds = []
-    j = 0
-    while j < cap:
-        th = eps ** (0.5 ** j)          # θ_{j+1}
-        d = inertia.count_above(th)
-        if d == 0:
-            break
-        thresholds.append(th)
-        vdims.append(d)
-        j += 1
-        if progress is not None:
-            progress(j, d)
-        if d <= n_top:
-            break
-    m = j
+    # ---- levels: dim V_j = #{λ > θ_j}, by inertia
+    thresholds, vdims = wavelet_levels(inertia.count_above, n, eps, n_top, max_levels, progress)
+    m = len(thresholds)
     dims = [vdims[k] - vdims[k + 1] for k in range(m)] + [vdims[m]]
     t_levels = time.perf_counter() - t0 - t_check
 
