@@ -250,6 +250,15 @@ class LevelTree:
         """``[dim V_0, …, dim V_m]``."""
         return [self.n - int(self._off[j]) for j in range(self.n_levels + 1)]
 
+    def _columns_of(self, Y):
+        """``(Y as n × l float64, whether Y was a vector)``; checks its rows."""
+        Y = np.asarray(Y, dtype=np.float64)
+        vec = Y.ndim == 1
+        Y2 = Y[:, None] if vec else Y
+        if Y2.ndim != 2 or Y2.shape[0] != self.n:
+            raise ValueError(f"Y must have {self.n} rows, got shape {Y.shape}")
+        return Y2, vec
+
     def _block_weights(self, weights_per_level) -> np.ndarray:
         """The weight of every block ``W_1, …, W_m, V_m`` from ``m`` per-level weights
         (``V_m`` shares level m's) or ``m + 1``."""
@@ -349,11 +358,7 @@ class WaveletTree(LevelTree):
         over the non-empty levels with non-zero weight; ``Y`` is (n,) or n×l. O(n·n_w·l)
         where n_w is the number of columns with non-zero weight; nothing n×n is formed.
         """
-        Y = np.asarray(Y, dtype=np.float64)
-        vec = Y.ndim == 1
-        Y2 = Y[:, None] if vec else Y
-        if Y2.ndim != 2 or Y2.shape[0] != self.n:
-            raise ValueError(f"Y must have {self.n} rows, got shape {Y.shape}")
+        Y2, vec = self._columns_of(Y)
         w = self._block_weights(weights_per_level)
         out = np.zeros((self.n, Y2.shape[1]))
         for k in range(self.n_levels + 1):

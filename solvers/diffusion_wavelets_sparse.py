@@ -315,11 +315,7 @@ class SparseWaveletTree(LevelTree):
 
     def apply_kernel(self, weights_per_level, Y) -> np.ndarray:
         """``K Y`` for (n,) or n × l ``Y``: ``degree`` sparse products plus O(n·r·l)."""
-        Y = np.asarray(Y, dtype=np.float64)
-        vec = Y.ndim == 1
-        Y2 = Y[:, None] if vec else Y
-        if Y2.ndim != 2 or Y2.shape[0] != self.n:
-            raise ValueError(f"Y must have {self.n} rows, got shape {Y.shape}")
+        Y2, vec = self._columns_of(Y)
         w = self._block_weights(weights_per_level)
         wt, wb = self._deflated_parts(w)
         Ct = self.X_top.T @ Y2
