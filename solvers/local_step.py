@@ -22,11 +22,12 @@ results do not depend on the number of threads.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
-from .rotation_kernels import NUMBA as _nb, rotation_one
-from .rotations import closest_rotations, closest_rotations_svd
+from .rotation_kernels import rotation_one
+from .rotations import closest_rotations_svd
 
 __all__ = ["LocalStep", "csr_quadratic"]
 
@@ -118,18 +119,12 @@ class LocalStep:
         np.cumsum(np.bincount(tcols[keep], minlength=self.rhs_rows), out=tptr[1:])
         self._cols = (tptr, rots[order], np.ascontiguousarray(coef[order]))
         self.nnz = cols.size
-        if _nb is None:  # without numba: the same products through scipy
-            self._CSM = sp.csr_matrix(CSM)
-            self._CSMt = self._CSM.T.tocsr()[:self.rhs_rows]
 
     # ------------------------------------------------------------------ public
     def covariances(self, U) -> np.ndarray:
         """(n_rot, 3, 3) ``X_r = S_rᵀ = Σ_j U_j c_rjᵀ`` for positions ``U`` (n_vert, 3)."""
         U = self._positions(U)
         X = np.empty((self.n_rot, 3, 3))
-        if _nb is None:
-            X[:] = (self._CSM @ U).reshape(3, self.n_rot, 3).transpose(1, 2, 0)
-            return X
         R = np.empty((self.n_rot, 3, 3))
         hard = np.empty(self.n_rot, np.bool_)
         self._kernel("fit")(*self._rows, U, X, R, hard, DEFAULT_TOL, DEFAULT_MAX_ITER, False)
@@ -137,11 +132,10 @@ class LocalStep:
 
     def fit(self, U, tol: float = DEFAULT_TOL, max_iter: int = DEFAULT_MAX_ITER):
         """``(R, X)``: rotations ``R_r`` (n_rot, 3, 3) maximising ``tr(R_r S_r)`` — the
-        rotation nearest to ``X_r = S_rᵀ`` (:func:`solvers.rotations.closest_rotations`:
-        scaled Newton, then a Jacobi fit, then the SVD) — and the covariances ``X``."""
-        if _nb is None:
-            X = self.covariances(U)
-            return closest_rotations(X, tol=tol, max_iter=max_iter), X
+        rotation nearest to ``X_r = S_rᵀ``, fitted as :func:`solvers.rotations.closest_rotations`
+        does: Horn's quaternion method, the scaled polar Newton iteration where its top
+        eigenvalue is not well separated, a Jacobi fit where that fails (``det X ≤ 0``, ill
+        conditioned), the SVD for rank ≤ 1 — and the covariances ``X``."""
         U = self._positions(U)
         X = np.empty((self.n_rot, 3, 3))
         R = np.empty((self.n_rot, 3, 3))
@@ -157,8 +151,6 @@ class LocalStep:
         R = np.ascontiguousarray(R, dtype=np.float64)
         if R.shape != (self.n_rot, 3, 3):
             raise ValueError(f"R has shape {R.shape}; expected ({self.n_rot}, 3, 3)")
-        if _nb is None:
-            return self._CSMt @ np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(-1, 3)
         b = np.empty((self.rhs_rows, 3))
         self._kernel("rhs", self.rhs_rows)(*self._cols, R, b)
         return b
@@ -181,8 +173,6 @@ def csr_quadratic(A, U) -> float:
     a fixed order (the value does not depend on the number of threads)."""
     A = A if sp.isspmatrix_csr(A) or isinstance(A, sp.csr_array) else sp.csr_matrix(A)
     U = np.ascontiguousarray(U, dtype=np.float64)
-    if _nb is None:
-        return float(np.sum(U * (A @ U)))
     rows = np.empty(A.shape[0])
     f = _quad_par if A.shape[0] >= PARALLEL_MIN else _quad_ser
     f(A.indptr, A.indices, A.data, U, rows)
@@ -190,6 +180,7 @@ def csr_quadratic(A, U) -> float:
 
 
 # ---------------------------------------------------------------------- kernels
+@numba.njit(cache=True, inline="always")
 def _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
     x00 = x01 = x02 = x10 = x11 = x12 = x20 = x21 = x22 = 0.0
     for p in range(indptr[r], indptr[r + 1]):
@@ -213,6 +204,7 @@ def _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
         hard[r] = not rotation_one(Xr, R[r], tol, max_iter)
 
 
+@numba.njit(cache=True, inline="always")
 def _rhs_row(j, indptr, rots, coef, R, b):
     b0 = b1 = b2 = 0.0
     for p in range(indptr[j], indptr[j + 1]):
@@ -224,6 +216,7 @@ def _rhs_row(j, indptr, rots, coef, R, b):
     b[j, 0], b[j, 1], b[j, 2] = b0, b1, b2
 
 
+@numba.njit(cache=True, inline="always")
 def _quad_row(i, indptr, indices, data, U, out):
     a0 = a1 = a2 = 0.0
     for p in range(indptr[i], indptr[i + 1]):
@@ -235,42 +228,42 @@ def _quad_row(i, indptr, indices, data, U, out):
     out[i] = U[i, 0] * a0 + U[i, 1] * a1 + U[i, 2] * a2
 
 
-if _nb is not None:
+# serial and parallel loops are separate functions: numba's disk cache keys code by name
+@numba.njit(cache=True)
+def _fit_ser(indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
+    for r in range(indptr.size - 1):
+        _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations)
 
-    _fit_row = _nb.njit(cache=True, inline="always")(_fit_row)
-    _rhs_row = _nb.njit(cache=True, inline="always")(_rhs_row)
-    _quad_row = _nb.njit(cache=True, inline="always")(_quad_row)
 
-    # serial and parallel loops are separate functions: numba's disk cache keys code by name
-    @_nb.njit(cache=True)
-    def _fit_ser(indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
-        for r in range(indptr.size - 1):
-            _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations)
+@numba.njit(cache=True, parallel=True)
+def _fit_par(indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
+    for r in numba.prange(indptr.size - 1):
+        _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations)
 
-    @_nb.njit(cache=True, parallel=True)
-    def _fit_par(indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations):
-        for r in _nb.prange(indptr.size - 1):
-            _fit_row(r, indptr, indices, coef, U, X, R, hard, tol, max_iter, rotations)
 
-    @_nb.njit(cache=True)
-    def _rhs_ser(indptr, rots, coef, R, b):
-        for j in range(indptr.size - 1):
-            _rhs_row(j, indptr, rots, coef, R, b)
+@numba.njit(cache=True)
+def _rhs_ser(indptr, rots, coef, R, b):
+    for j in range(indptr.size - 1):
+        _rhs_row(j, indptr, rots, coef, R, b)
 
-    @_nb.njit(cache=True, parallel=True)
-    def _rhs_par(indptr, rots, coef, R, b):
-        for j in _nb.prange(indptr.size - 1):
-            _rhs_row(j, indptr, rots, coef, R, b)
 
-    @_nb.njit(cache=True)
-    def _quad_ser(indptr, indices, data, U, out):
-        for i in range(indptr.size - 1):
-            _quad_row(i, indptr, indices, data, U, out)
+@numba.njit(cache=True, parallel=True)
+def _rhs_par(indptr, rots, coef, R, b):
+    for j in numba.prange(indptr.size - 1):
+        _rhs_row(j, indptr, rots, coef, R, b)
 
-    @_nb.njit(cache=True, parallel=True)
-    def _quad_par(indptr, indices, data, U, out):
-        for i in _nb.prange(indptr.size - 1):
-            _quad_row(i, indptr, indices, data, U, out)
 
-    _SER = {"fit": _fit_ser, "rhs": _rhs_ser}
-    _PAR = {"fit": _fit_par, "rhs": _rhs_par}
+@numba.njit(cache=True)
+def _quad_ser(indptr, indices, data, U, out):
+    for i in range(indptr.size - 1):
+        _quad_row(i, indptr, indices, data, U, out)
+
+
+@numba.njit(cache=True, parallel=True)
+def _quad_par(indptr, indices, data, U, out):
+    for i in numba.prange(indptr.size - 1):
+        _quad_row(i, indptr, indices, data, U, out)
+
+
+_SER = {"fit": _fit_ser, "rhs": _rhs_ser}
+_PAR = {"fit": _fit_par, "rhs": _rhs_par}

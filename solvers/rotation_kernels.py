@@ -1,28 +1,23 @@
 """Scalar kernels of the batched closest-rotation fit (:mod:`solvers.rotations`): one 3×3
-matrix at a time, scalars only (no allocation inside numba's parallel loops). Plain Python
-here; :mod:`solvers.rotations` compiles them with numba when it is installed."""
+matrix at a time, scalars only (no allocation inside numba's parallel loops), compiled with
+numba (a dependency)."""
 from __future__ import annotations
 
+import numba
 import numpy as np
-
-try:
-    import numba as _nb
-except Exception:  # numba is optional (solvers.rotations has a numpy path)
-    _nb = None
-
-#: numba when it is installed, else None (the kernels then run as plain Python)
-NUMBA = _nb
 
 #: relative gap below which the quaternion method hands a matrix to the polar iteration
 #: (measured on 20,000 Gaussian matrices: 1.3% handed over, the rest within 5.7e-14 of the SVD)
 QUAT_GAP = 0.1
 
 
+@numba.njit(cache=True, inline="always")
 def _det3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
     return (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
             + a02 * (a10 * a21 - a11 * a20))
 
 
+@numba.njit(cache=True)
 def _quat_one(X, out):
     """Nearest rotation to one 3×3 ``X`` by Horn's quaternion method (written to ``out``).
 
@@ -164,7 +159,7 @@ def _quat_one(X, out):
     return True
 
 
-
+@numba.njit(cache=True)
 def _newton_one(X, out, tol, max_iter):
     """Scaled Newton polar iteration on one 3×3 ``X`` (written to ``out``); returns False
     when the matrix needs the SVD (det ≤ 0, ill-conditioned, not converged)."""
@@ -216,6 +211,7 @@ def _newton_one(X, out, tol, max_iter):
     return False
 
 
+@numba.njit(cache=True)
 def _jacobi_cs(app, aqq, apq):
     theta = (aqq - app) / (2.0 * apq)
     t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
@@ -223,6 +219,7 @@ def _jacobi_cs(app, aqq, apq):
     return c, t * c, t
 
 
+@numba.njit(cache=True)
 def _top2_one(X, out):
     """Nearest rotation from the two leading right singular vectors (Jacobi on XᵀX):
     ``R = u₁v₁ᵀ + u₂v₂ᵀ + (u₁×u₂)(v₁×v₂)ᵀ``, which equals ``U diag(1, 1, det UVᵀ) Vᵀ`` and
@@ -318,8 +315,7 @@ def _top2_one(X, out):
     return True
 
 
-
-
+@numba.njit(cache=True)
 def rotation_one(X, out, tol, max_iter, quaternion=True):
     """Nearest rotation to one 3×3 ``X``: quaternion (unless ``quaternion`` is False), else
     polar Newton, else the Jacobi fit; False when only the SVD can decide (rank ≤ 1)."""
@@ -328,13 +324,3 @@ def rotation_one(X, out, tol, max_iter, quaternion=True):
     if _newton_one(X, out, tol, max_iter):
         return True
     return _top2_one(X, out)
-
-
-if _nb is not None:
-    # rebound in this module, so that the kernels calling each other call compiled code
-    _det3 = _nb.njit(cache=True, inline="always")(_det3)
-    _quat_one = _nb.njit(cache=True)(_quat_one)
-    _newton_one = _nb.njit(cache=True)(_newton_one)
-    _jacobi_cs = _nb.njit(cache=True)(_jacobi_cs)
-    _top2_one = _nb.njit(cache=True)(_top2_one)
-    rotation_one = _nb.njit(cache=True)(rotation_one)
