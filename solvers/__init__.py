@@ -16,10 +16,13 @@
 - :mod:`solvers.local_step`: the fused local step (covariances + rotations, ``b(R)``) of a
   covariance scatter matrix.
 - :mod:`solvers.local_global`: the local/global loop with Anderson acceleration.
+- :mod:`solvers.subspace`: the constrained quadratic over a subspace given in blocks (the
+  editor's subspace step).
 - :mod:`solvers.dense`: tall basis × few vectors at the speed of reading the basis.
 - :mod:`solvers.threads`: BLAS threads (threadpoolctl) around many small solves, and
   the OpenMP spin count of numba's parallel loops.
-- :mod:`solvers.bench_eigen`, :mod:`solvers.bench_wavelets`: benchmarks.
+
+The benchmarks of these are in :mod:`arap_gle.bench` (``arap-gle bench ...``).
 """
 from . import threads as _threads  # noqa: F401  (first: sets the OpenMP spin count)
 from .backends import available_backends, has_cholmod

@@ -2,12 +2,12 @@
 
 ``E @ C`` with ``E`` n×k (n ≫ k, e.g. 164k × 300 eigenvectors) and ``C`` k×m, m ≤ 8, is
 what every re-solve of a basis kernel ends with (``Φ (diag(1/μ) Φ_Hᵀ a)``). BLAS ``gemm``
-is poor at this shape: numpy took 57 ms at 164k × 300 × 3 on this project's 2-core machine,
-where reading the 393 MB of ``E`` once takes 25 ms (``E.sum()``). :func:`tall_matmul`
+is poor at this shape: it takes about twice as long as reading ``E`` once. :func:`tall_matmul`
 reads every row of ``E`` once and forms its m dot products while the row is in L1
-(for m = 3 in one pass with three accumulators): 22 ms in float64 and 12 ms from a float32
-copy of ``E`` (summed in float32), against 24 / 12.7 ms for ``E.sum()`` in the same run.
-That is the floor of any re-solve that must touch all of ``E``.
+(for m = 3 in one pass with three accumulators), as fast as ``E.sum()`` reads it, in
+float64 or from a float32 copy of ``E`` (summed in float32). That is the floor of any
+re-solve that must touch all of ``E``. The measurements behind this and the thresholds
+below: ``docs/results/gle.md``, "Thresholds in the code".
 """
 from __future__ import annotations
 
@@ -17,12 +17,11 @@ import numpy as np
 __all__ = ["tall_matmul", "tall_tmatmul"]
 
 #: below this many entries of E the serial loop wins: waking the second thread can cost a
-#: scheduler tick (4–16 ms measured when the other core is busy), more than a 41k × 300 pass
+#: scheduler tick when the other core is busy, more than a 41k × 300 pass
 PARALLEL_MIN = 16_000_000
 
 #: from this many entries of E :func:`tall_tmatmul` runs on all threads (its slabs make
-#: waking them cheaper than for :func:`tall_matmul`: 164k × 90 float32 measured 5.3 ms
-#: serial, 3.2 ms on 2 cores, quiet machine)
+#: waking them cheaper than for :func:`tall_matmul`)
 T_PARALLEL_MIN = 4_000_000
 
 #: rows per partial sum of :func:`tall_tmatmul` (fixed, so that results are the same for
@@ -31,10 +30,10 @@ T_SLAB = 4096
 
 
 # The column loop runs over the whole row so that LLVM vectorises it (dropped columns get
-# zero coefficients; an offset into the row measured 1.3-1.7x slower). The parallel and
-# serial versions are separate functions on purpose: numba's disk cache keys compiled code
-# by the function's name, so two variants made by one factory would share one (measured:
-# the "parallel" one ran serially).
+# zero coefficients; an offset into the row is slower). The parallel and serial versions
+# are separate functions on purpose: numba's disk cache keys compiled code by the
+# function's name, so two variants made by one factory would share one (the "parallel" one
+# then ran serially).
 @numba.njit(parallel=True, fastmath=True, cache=True)
 def _three_parallel(E, c0, c1, c2, out):
     n, k = E.shape
@@ -71,8 +70,8 @@ def _three_serial(E, c0, c1, c2, out):
 
 @numba.njit(parallel=True, fastmath=True, cache=True)
 def _three_parallel32(E, c0, c1, c2, out):
-    # float32 basis: float32 products and sums (8 lanes instead of 4; 12 vs 14-18 ms at
-    # 164k × 300), relative error ~2e-7 against ~3e-8 with float64 sums
+    # float32 basis: float32 products and sums (8 lanes instead of 4), relative error ~2e-7
+    # against ~3e-8 with float64 sums
     n, k = E.shape
     for i in numba.prange(n):
         s0 = np.float32(0.0)

@@ -13,9 +13,9 @@ is one short loop over its vertices, the rotation is fitted while the covariance
 registers, and ``CSMᵀ R̃`` (the global step's ``b(R)``, up to the energy's multiplicity) is
 one gather per vertex over the rotations that see it: ``b_j = Σ_r R_r c_rj``. Compared with
 ``CSM @ U``, ``closest_rotations`` and ``CSMᵀ @ R̃`` through scipy (three passes, two
-re-layouts, single-threaded sparse products with three columns), covariances + rotations
-are 3.3× faster at 164k vertices and the local step, ``b(R)`` and the energy together 2.8×
-(``arap-gle bench arap``, its local-step table).
+re-layouts, single-threaded sparse products with three columns) this is several times
+faster on large meshes (``arap-gle bench arap``, its local-step table in
+``docs/results/arap.md``; the thresholds below: its "Thresholds in the code").
 
 Every output row is computed by one thread from its own inputs in a fixed order, so the
 results do not depend on the number of threads.
@@ -34,10 +34,8 @@ __all__ = ["LocalStep", "csr_quadratic"]
 DEFAULT_TOL, DEFAULT_MAX_ITER = 1e-14, 30
 
 #: passes over at least this many rows use all cores. Lower than the batched fit's
-#: (solvers.rotations.PARALLEL_MIN): a fused pass does more per row. Measured (2 cores,
-#: covariances + rotations): 2,562 rows 0.50 → 0.34 ms, 10,242 rows 2.1–2.8 → 1.2–1.3 ms
-#: with the other core idle; with another process spinning on it the medians still drop
-#: (0.56 → 0.30, 2.0–2.4 → 1.2–1.5 ms) but one call in ten waits 4–8 ms for a time slice.
+#: (solvers.rotations.PARALLEL_MIN): a fused pass does more per row. Below it, waiting
+#: for a time slice of a busy second core costs more than the second core gives.
 PARALLEL_MIN = 4096
 
 
@@ -55,7 +53,8 @@ def _regroup(CSM, n_rot):
     if all(np.array_equal(ptr[0], p) for p in ptr[1:]) and \
             all(np.array_equal(X.indices[blocks[0]], X.indices[b]) for b in blocks[1:]):
         # the three row blocks share one pattern (covariance_scatter stores every term for
-        # every a, zeros included): a stack of their values, no sort (0.6 s → 0.05 s at 164k)
+        # every a, zeros included): a stack of their values, no sort (the general path's
+        # sort dominated the set-up of large meshes)
         indptr = ptr[0].astype(np.int64)
         cols = X.indices[blocks[0]].astype(np.int64)
         coef = np.stack([X.data[b] for b in blocks], axis=1)
