@@ -72,8 +72,8 @@ GRAM_SLAB = 8192
 def _sparse_cross(F, S) -> np.ndarray:
     """(k, m) float64 ``Fᵀ S`` for a dense ``F`` (n, k) and a sparse ``S`` (n, m) with few
     rows in use (``A K[:, H]`` is ``E_H`` up to the null space): only those rows of ``F``
-    are read, in float64 (``S.T @ F`` would first copy all of a float32 ``F`` to float64:
-    0.7 s of a 1.2 s handle-set change at 164k × 300)."""
+    are read, in float64 (``S.T @ F`` would first copy all of a float32 ``F`` to float64,
+    most of a large handle-set change: docs/results/editor.md, "Thresholds in the code")."""
     S = sp.csr_matrix(S)
     used = np.flatnonzero(np.diff(S.indptr))
     return np.asarray(S[used].T @ np.asarray(F[used], dtype=np.float64)).T
@@ -218,7 +218,7 @@ class Subspace:
             prot[self.offsets[j]:self.offsets[j + 1]] = True
         P, O = np.flatnonzero(prot), np.flatnonzero(~prot)
         # k × k work on one BLAS thread: OpenBLAS threads at this size cost more than they
-        # give, and seconds when the other core is busy (measured: 4 s for a 439² eigh)
+        # give, and seconds when the other core is busy (docs/results/editor.md)
         with single_threaded_blas():
             TP = _orthonormal_coordinates(self.W[np.ix_(P, P)], dw[P], PROTECT_TOL)
             # coefficients of the other columns minus their M-projection on the protected span
@@ -265,8 +265,8 @@ class Subspace:
         """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block."""
         c = np.asarray(c, dtype=np.float64)
         out = None
-        # all blocks on all threads when they are large together (164k × 441: the three
-        # small blocks took 11 ms serial of a 22 ms expansion)
+        # all blocks on all threads when they are large together (serial, the small blocks
+        # took half of a large expansion: docs/results/editor.md)
         par = True if self.n * self.k >= PARALLEL_MIN else None
         for j, b in enumerate(self.blocks):
             part = tall_matmul(b, c[self.offsets[j]:self.offsets[j + 1]], parallel=par)
