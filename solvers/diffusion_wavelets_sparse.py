@@ -48,30 +48,17 @@ that needs, with sparse factorisations and sparse products only:
    weight is its level's to < 7e-3 relative. Raising ``degree`` converges to the dense
    kernel (everything deflated, ``deflate_max >= n``, is the dense kernel to round-off).
 
-Measured (``python -m solvers.bench_wavelets --sparse``, shared 2-core machine, one BLAS
-thread; kernel error = ``max|K_sparse[:,H] − K_dense[:,H]| / max|K_dense[:,H]|``, α = 4,
-10 handles, against :mod:`solvers.diffusion_wavelets`)::
-
-         n  operator  build s  K[:,H] s  peak RSS  levels = dense  kernel error
-       964  kNN        0.19     0.02      143 MB    yes             2.9e-3   (vitali 4.3 s)
-       964  mesh       0.17     0.02      143 MB    yes             2.2e-3
-      2000  kNN        0.61     0.05      156 MB    yes             1.9e-3   (vitali 71 s)
-      2000  mesh       0.64     0.04      159 MB    yes             3.2e-3
-     10000  kNN        2.5      0.24      210 MB    yes             2.8e-3   (dense 270 s)
-     10000  mesh       3.2      0.18      234 MB    yes             2.2e-2   (dense 245 s)
-     40000  kNN       16        1.1       368 MB
-     40000  mesh      23        1.0       428 MB
-    100000  kNN       74        2.7       821 MB
-    100000  mesh     119        2.3      1133 MB
-
-(the mesh operator on the convex hull of the Fibonacci sphere; the dense construction is
-2.0 s at 2000.) The kernel error is that of the eigenvectors nearest a threshold: on the
+Measured: ``arap-gle bench wavelets-sparse`` (``docs/results/wavelets.md``: build time,
+``K[:, H]`` time, peak memory and the kernel error ``max|K_sparse[:,H] − K_dense[:,H]| /
+max|K_dense[:,H]|`` against :mod:`solvers.diffusion_wavelets`, 964 to 100k vertices, kNN
+and mesh operators). The kernel error is that of the eigenvectors nearest a threshold: on the
 10^4 mesh it comes from a few near-degenerate eigenvalues 2e-4 .. 2e-3 from θ_4, θ_6, θ_7
 and θ_9 (weight errors 10–30% on those functions, every other weight exact to <1e-3);
 their level in the dense tree is itself decided by perturbations of that size, and a
 higher ``degree`` reduces it only slowly (1.4e-2 at degree 3000). The function of T is
-exact otherwise: the error has no part off T's eigenbasis diagonal (< 1e-10). Most of the time above 10^4 is the shift-invert
-Lanczos for the ~150–200 exact coarse eigenpairs and the ~20 sparse LDLᵀ factorisations.
+exact otherwise: the error has no part off T's eigenbasis diagonal (< 1e-10). Most of the
+time above 10^4 is the shift-invert Lanczos for the ~150–200 exact coarse eigenpairs and the
+~20 sparse LDLᵀ factorisations.
 
 ``K[:, H]`` thus costs ``degree`` sparse products with ``|H|`` columns plus O(n·r·|H|):
 O(degree · nnz(T) · |H|), linear in n. The construction (1–2) is O(levels) sparse
