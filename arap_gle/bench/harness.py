@@ -24,6 +24,9 @@ from ..tables import markdown_table
 __all__ = ["Timing", "timed", "median_time", "median", "Stopwatch", "log", "machine", "backends", "peak_rss_mb", "BenchResult",
            "markdown_table"]
 
+#: the clock of every timing here (a module attribute, so that a test can script it)
+_clock = time.perf_counter
+
 
 @dataclass
 class Timing:
@@ -88,21 +91,20 @@ class Stopwatch:
     """
 
     def __init__(self):
-        self.start = self._last = time.perf_counter()
+        self.start = self._last = _clock()
         self.seconds = 0.0
 
     def lap(self) -> float:
         """Seconds since the start or the previous lap."""
-        now = time.perf_counter()
+        now = _clock()
         dt, self._last = now - self._last, now
         return dt
 
     def elapsed(self) -> float:
         """Seconds since the start."""
-        return time.perf_counter() - self.start
+        return _clock() - self.start
 
-    def __enter__(self) -> "Stopwatch":
-        self.start = self._last = time.perf_counter()
+    def __enter__(self) -> "Stopwatch":  # started when made
         return self
 
     def __exit__(self, *exc) -> None:
