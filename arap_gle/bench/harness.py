@@ -21,8 +21,8 @@ import numpy as np
 
 from ..tables import markdown_table
 
-__all__ = ["Timing", "timed", "median_time", "median", "Stopwatch", "log", "machine", "backends", "peak_rss_mb", "BenchResult",
-           "markdown_table"]
+__all__ = ["Timing", "timed", "median_time", "median", "Stopwatch", "log", "machine",
+           "backends", "peak_rss_mb", "BenchResult", "markdown_table"]
 
 #: the clock of every timing here (a module attribute, so that a test can script it)
 _clock = time.perf_counter
