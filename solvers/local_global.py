@@ -23,7 +23,11 @@ Stopping (``criterion``):
   consecutive iterations, or when one move exceeds ``max_move`` (after the first
   iteration, which leaves the caller's starting point): the iteration is diverging.
 
-Every run stops on a non-finite iterate or objective, with the reason. :class:`LocalGlobal`
+Every run stops on a non-finite iterate or objective, with the reason. A run that stops as
+diverging or non-finite hands back its **best iterate** (the lowest objective seen, the
+start itself when every step made it worse), never the diverged one; the traces keep every
+iteration. Why a run ended is also one word, ``LoopResult.stop`` (:data:`STOPS`, the
+vocabulary of :class:`arap_gle.result.EditResult`). :class:`LocalGlobal`
 keeps its state between calls of :meth:`LocalGlobal.step`, so an interactive caller can
 spend a time budget per frame and go on where it left off.
 """
@@ -34,9 +38,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["local_global", "LocalGlobal", "LoopResult", "CRITERIA"]
+__all__ = ["local_global", "LocalGlobal", "LoopResult", "CRITERIA", "STOPS", "check_iterations"]
 
 CRITERIA = ("energy", "moves")
+
+#: why a loop ended (``LoopResult.stop``; ``""`` while it has not): converged on the
+#: ``"energy"`` or ``"moves"`` criterion; ``"no-tolerance"``: ran the iterations asked with
+#: ``tol = 0``; ``"iterations"``: the limit came before ``tol``; ``"diverging"`` /
+#: ``"non-finite"``: stopped, the result is the best iterate; ``"none"``: no iterations asked
+STOPS = ("energy", "moves", "no-tolerance", "iterations", "diverging", "non-finite", "none")
 
 
 @dataclass
@@ -49,7 +59,11 @@ class LoopResult:
     iterations: int = 0
     converged: bool = False
     reason: str = ""
+    stop: str = ""  # one of STOPS ("" while running)
     accepted: int = 0  # accelerated steps kept
+    #: the iteration whose iterate ``x`` is after a failed stop (0: the start); ``None``
+    #: when ``x`` is the last iterate
+    best_iteration: int | None = None
 
 
 def _anderson_combine(x, g, hist_f, hist_g):
@@ -121,6 +135,9 @@ class LocalGlobal:
         self._pending = None  # an iterate whose local step was deferred
         self._known = None  # (aux, objective) Anderson already computed for the new iterate
         self._move = 0.0
+        # the lowest objective so far: (iterate, its aux, objective, iteration); a failed
+        # stop hands it back
+        self._best = (x0, aux, self.E if np.isfinite(self.E) else np.inf, 0)
         self.done = False
 
     # ---------------------------------------------------------------- state
@@ -138,6 +155,8 @@ class LocalGlobal:
             res.reason = (f"iteration limit ({k}) reached" if self.tol > 0 else
                           f"ran the requested {k} iterations (tol = 0: no convergence test)") \
                 if limit_reached else f"stopped after {k} iterations (not finished)"
+        if not self.done:
+            res.stop = ("iterations" if self.tol > 0 else "no-tolerance") if limit_reached else ""
         return res
 
     def restart(self, new_trace=False):
@@ -152,7 +171,8 @@ class LocalGlobal:
         iterate with its rotations, and an iteration limit counts from here."""
         self._finish_pending()
         self.done = False
-        self.res.converged, self.res.reason = False, ""
+        self.res.converged, self.res.reason, self.res.stop = False, "", ""
+        self.res.best_iteration = None
         if new_trace:
             res = self.res
             res.energies, res.monitors, res.moves = [], [], []
@@ -160,10 +180,21 @@ class LocalGlobal:
         self._hist_f, self._hist_g, self._prev_f, self._prev_g = [], [], None, None
         self._grew = 0
         self.E = np.inf
+        # the objective of the new problem at the current iterate is not known: any
+        # finite iterate of the new problem is better, the current one the fallback
+        self._best = (self.res.x, self.res.aux, np.inf, self.res.iterations)
 
-    def _stop(self, converged, reason):
+    def _stop(self, stop, reason):
+        """End the run with ``stop`` (one of :data:`STOPS`); a failed stop (diverging,
+        non-finite) puts the best iterate back as the result."""
         self.done = True
-        self.res.converged, self.res.reason = converged, reason
+        res = self.res
+        res.converged, res.reason, res.stop = stop in ("energy", "moves"), reason, stop
+        if stop in ("diverging", "non-finite"):
+            res.x, res.aux, _, res.best_iteration = self._best
+            res.reason = (f"{reason}; the result is the best iterate ("
+                          + ("the start" if res.best_iteration == 0 else
+                             f"iteration {res.best_iteration}") + ")")
 
     # ----------------------------------------------------------------- step
     def step(self, iterations=1, seconds=None, defer_local=False):
@@ -207,7 +238,7 @@ class LocalGlobal:
         g = self.global_(aux)
         if not np.all(np.isfinite(g)):
             res.iterations = k + 1
-            self._stop(False, f"iterate became non-finite at iteration {k + 1}")
+            self._stop("non-finite", f"iterate became non-finite at iteration {k + 1}")
             return None
         self._move = _largest_move(g, x, self.scale)
         if self.accelerate != "anderson":
@@ -253,6 +284,8 @@ class LocalGlobal:
         move = self._move
         prev_move = res.moves[-1] if res.moves else None
         res.aux, self.E = aux_new, E_new
+        if E_new < self._best[2]:  # NaN compares False
+            self._best = (x_new, aux_new, E_new, k + 1)
         res.energies.append(float(E_new))
         res.moves.append(move)
         if self.monitor is not None:
@@ -260,38 +293,49 @@ class LocalGlobal:
         if self.callback is not None:
             self.callback(k, x_new, E_new)
         if not np.isfinite(E_new):
-            return self._stop(False, f"energy became non-finite at iteration {k + 1}")
+            return self._stop("non-finite", f"energy became non-finite at iteration {k + 1}")
         # the first step leaves the caller's starting point, which need not lie on the
         # method's path; growth is judged from the first iterate on
         if self.stop_on_increase and grew and k > 0:
-            return self._stop(False, f"energy increased at iteration {k + 1} ({E:.6g} -> {E_new:.6g}): "
+            return self._stop("diverging", f"energy increased at iteration {k + 1} ({E:.6g} -> {E_new:.6g}): "
                                      "the iteration is not minimising the ARAP energy")
         if self.criterion == "energy":
             if rel <= self.tol:
-                return self._stop(True, f"relative energy change {rel:.3g} <= tol {self.tol:g} "
+                return self._stop("energy", f"relative energy change {rel:.3g} <= tol {self.tol:g} "
                                         f"at iteration {k + 1}")
         else:
             if move <= self.tol:
-                return self._stop(True, f"largest move {move:.3g} <= tol {self.tol:g} (of the "
+                return self._stop("moves", f"largest move {move:.3g} <= tol {self.tol:g} (of the "
                                         f"diagonal) at iteration {k + 1}")
             if k > 0 and move > self.max_move:
-                return self._stop(False, f"diverging: the largest move was {move:.3g} (of the "
+                return self._stop("diverging", f"diverging: the largest move was {move:.3g} (of the "
                                          f"diagonal; limit {self.max_move:g}) at iteration {k + 1}")
             self._grew = self._grew + 1 if (prev_move is not None and move > prev_move) else 0
             if self._grew >= self.grow_limit:
                 first = res.moves[-self.grow_limit - 1]
-                return self._stop(False, f"diverging: the largest move grew for {self._grew} "
+                return self._stop("diverging", f"diverging: the largest move grew for {self._grew} "
                                          f"iterations in a row ({first:.3g} -> {move:.3g} of the "
                                          f"diagonal) at iteration {k + 1}")
 
     def run(self, iterations) -> LoopResult:
-        """Run to ``iterations`` in all (or until stopped) and return the result."""
+        """Run to ``iterations`` in all (or until stopped) and return the result;
+        ``ValueError`` for a negative count."""
+        iterations = check_iterations(iterations)
         if iterations == 0 and self.res.iterations == 0:
             self.done = True
-            self.res.reason = "no iterations requested"
+            self.res.reason, self.res.stop = "no iterations requested", "none"
             return self.res
         self.step(max(0, int(iterations) - self.res.iterations))
         return self.result()
+
+
+def check_iterations(iterations, what="iterations") -> int:
+    """``iterations`` as an int ≥ 0; ``ValueError`` naming ``what`` otherwise (a negative
+    count is a mistake, not "none")."""
+    if isinstance(iterations, (bool, np.bool_)) or not isinstance(iterations, (int, np.integer, float, np.floating)) \
+            or not float(iterations).is_integer() or iterations < 0:
+        raise ValueError(f"{what} must be an integer >= 0, got {iterations!r}")
+    return int(iterations)
 
 
 def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, accelerate=None,
@@ -312,6 +356,7 @@ def local_global(x0, local, global_, energy, *, iterations=100, tol=0.0, acceler
     >>> out.iterations, out.converged, round(float(out.x[0]), 4)
     (10, True, 0.999)
     """
+    check_iterations(iterations)
     return LocalGlobal(x0, local, global_, energy, tol=tol, criterion=criterion, scale=scale,
                        accelerate=accelerate, window=window, monitor=monitor,
                        stop_on_increase=stop_on_increase, increase_rtol=increase_rtol,

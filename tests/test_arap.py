@@ -15,7 +15,7 @@ from solvers.rotations import closest_rotations, closest_rotations_svd
 @pytest.mark.parametrize("energy", ["spokes_and_rims", "spokes"])
 def test_arap_matches_libigl_on_knight(energy):
     m, H, bc = knight_frame(0.3)
-    ours = ag.arap(m, H, bc, energy=energy, iterations=100)
+    ours = ag.arap(m, H, bc, energy=energy, iterations=100, tol=0, accelerate=None)  # libigl's iterations
     ref = ag.libigl_arap(m, H, bc, energy=energy, iterations=100)
     d = np.linalg.norm(ours.U - ref.U, axis=1).max() / m.bbox_diagonal
     assert d <= 1e-3  # measured 3.2e-5 (spokes and rims), 6.3e-5 (spokes)

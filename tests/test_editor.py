@@ -25,12 +25,12 @@ def _iterates(fn, k):
 @pytest.mark.parametrize("scene", ["knight", "max_planck"])
 def test_exact_gradient_kernel_is_classic_arap_iterate_by_iterate(scene, energy):
     m, H, bc = knight_frame(0.3) if scene == "knight" else max_planck()
-    ed = Editor(m, energy=energy)
-    a = _iterates(lambda U: ag.arap(m, H, bc, energy=energy, iterations=1, init=U).U, 20)
+    ed = Editor(m, energy=energy, accelerate=None)
+    a = _iterates(lambda U: ag.arap(m, H, bc, energy=energy, iterations=1, init=U, accelerate=None).U, 20)
     b = _iterates(lambda U: ed.solve(H, bc, iterations=1, tol=0, init=U).U, 20)
     for k, (ua, ub) in enumerate(zip(a, b)):
         assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k
-    full_a = ag.arap(m, H, bc, energy=energy, iterations=20)
+    full_a = ag.arap(m, H, bc, energy=energy, iterations=20, tol=0, accelerate=None)
     full_b = ed.solve(H, bc, iterations=20, tol=0)
     assert np.abs(full_a.U - full_b.U).max() <= 1e-9 * m.bbox_diagonal
     assert np.allclose(full_a.energies, full_b.energies, rtol=1e-9, atol=1e-12 * abs(full_a.energies[0]))
@@ -53,10 +53,13 @@ def test_changing_handles_needs_no_new_factorisation():
     assert made.count == 0                                    # no n×n factorisation
     assert ed.stats["nxn_factorizations"] == n_before
     assert ed.stats["handle_sets"] == 2
-    if ed.kernel.blocks_from_factor > blocks_before:
+    # the environment decides which path is taken, and the test expects that one
+    if has_cholmod():
         # K[H2, H2] from sparse forward solves, and 10 iterations < l/3: no column at all
+        assert ed.kernel.blocks_from_factor == blocks_before + 1
         assert ed.kernel.columns_computed == cols_before
     else:  # no CHOLMOD: the block comes from columns, only the new vertices' are computed
+        assert ed.kernel.blocks_from_factor == blocks_before == 0
         assert ed.kernel.columns_computed - cols_before == 5
     fresh = Editor(ag.Mesh(m.V, m.F)).solve(H2, C2, iterations=10, tol=0)
     assert np.abs(r2.U - fresh.U).max() <= 1e-9 * m.bbox_diagonal
@@ -91,13 +94,14 @@ def test_columns_kept_mid_run_give_the_same_iterates():
     m, H, bc = knight_frame(0.3)
     H, bc = H[::12], bc[::12]
     assert H.size == 7
-    ed = Editor(m)
-    a = _iterates(lambda U: ag.arap(m, H, bc, iterations=1, init=U).U, 6)
+    ed = Editor(m, accelerate=None)
+    a = _iterates(lambda U: ag.arap(m, H, bc, iterations=1, init=U, accelerate=None).U, 6)
     b = []
     for k in range(6):
         b.append(ed.solve(H, bc, iterations=1, tol=0, init=b[-1] if b else None).U)
         # without CHOLMOD the block itself computes the columns: kept from the start
-        first = 3 if ed.kernel.blocks_from_factor else 0
+        first = 3 if has_cholmod() else 0
+        assert ed.kernel.blocks_from_factor == (1 if has_cholmod() else 0)
         assert (ed._KH is not None) == (k >= first), k
     for k, (ua, ub) in enumerate(zip(a, b)):
         assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k
@@ -110,7 +114,7 @@ def _anderson_and_plain(name, t):
     sc = ag.load_scene(SCENES / f"{name}.toml")
     m, H, C = sc.mesh, sc.handles(), sc.targets(t)
     acc = Editor(m, accelerate="anderson").solve(H, C, iterations=3000, tol=1e-12)
-    plain = Editor(m).solve(H, C, iterations=3000, tol=1e-12)
+    plain = Editor(m, accelerate=None).solve(H, C, iterations=3000, tol=1e-12)
     assert acc.converged
     e = np.array(acc.energies)
     assert np.all(np.diff(e) <= 1e-12 * e[0])
@@ -150,8 +154,8 @@ def test_classic_arap_with_anderson_is_monotone_and_at_most_plain(name, t):
         sc = ag.load_scene(SCENES / f"{name}.toml")
         m, H, C = sc.mesh, sc.handles(), sc.targets(t)
     k = 60
-    plain = ag.arap(m, H, C, iterations=k)
-    acc = ag.arap(m, H, C, iterations=k, accelerate="anderson")
+    plain = ag.arap(m, H, C, iterations=k, tol=0, accelerate=None)
+    acc = ag.arap(m, H, C, iterations=k, tol=0, accelerate="anderson")
     assert acc.iterations == plain.iterations == k == len(acc.energies)
     assert acc.info["accepted_accelerated_steps"] > 0 and "accepted_accelerated_steps" not in plain.info
     e = np.array(acc.energies)
@@ -167,12 +171,16 @@ def test_other_kernels_finite_with_trace(kernel):
     m, H, bc = knight_frame(0.3)
     kind, pen = kernel.split("-")
     K = ExactKernel(m, pen) if kind == "exact" else SpectralKernel(m, 120, pen, progress=False)
-    res = Editor(m, K).solve(H, bc, iterations=30, tol=1e-6)
+    ed = Editor(m, K)
+    res = ed.solve(H, bc, iterations=30, tol=1e-6)
+    # step="auto": the truncated bases minimise over their span, the exact bi-Laplacian
+    # kernel corrects; none of them reaches tol in 30 iterations (measured; the budget is
+    # small on purpose): the stop says so, and the result is the last iterate
+    assert ed.step == ("correction" if kind == "exact" else "subspace")
     assert np.isfinite(res.U).all()
-    assert len(res.energies) == res.iterations == len(res.residuals)
-    assert res.reason
-    if not res.converged:
-        assert "diverging" in res.reason or "limit" in res.reason
+    assert len(res.energies) == res.iterations == len(res.residuals) == 30
+    assert res.stop == "iterations" and not res.converged and not res.failed
+    assert res.reason == "iteration limit (30) reached"
 
 
 def test_divergence_is_reported_not_hidden():
@@ -181,11 +189,20 @@ def test_divergence_is_reported_not_hidden():
     m, H, bc = knight_frame(0.6)
     K = SpectralKernel(m, 20, "bilaplacian", progress=False)
     with pytest.warns(RuntimeWarning, match="singular"):
-        res = Editor(m, K).solve(H, bc, iterations=100, tol=1e-8)
-    assert not res.converged
+        res = Editor(m, K, step="correction", accelerate=None).solve(H, bc, iterations=100, tol=1e-8)
+    assert not res.converged and res.failed and res.stop == "diverging"
     assert res.reason.startswith("diverging: the largest move was"), res.reason
     assert res.iterations < 100
     assert np.isfinite(res.U).all()
+    # the result is the best iterate: the lowest objective of the run, not the diverged one
+    # (here the start, the rest pose with the targets written in: every step made it worse)
+    assert res.info["best_iteration"] == 0 and "the best iterate (the start)" in res.reason
+    start = m.V.copy()
+    start[H] = bc
+    assert np.array_equal(res.U, start)
+    E = ag.arap_energy(m, "spokes_and_rims")
+    assert E(start) < min(res.energies) and res.energies[-1] > 1e3 * E(start)
+    assert res.handle_residual == 0.0
 
 
 def test_every_kernel_runs_every_scene(tmp_path):
@@ -288,7 +305,7 @@ def test_editor_handle_weights_pull_heavier_handles_closer():
     def per_group(r):
         return np.array([np.linalg.norm(r.U[H][g == k] - C[g == k], axis=1).max() for k in range(3)])
 
-    ed = Editor(m, gamma=1e-2)
+    ed = Editor(m, gamma=1e-2, accelerate=None)
     uni = ed.solve(H, C, iterations=30, tol=0)
     heavy = ed.solve(H, C, iterations=30, tol=0, weights=w)
     ones = ed.solve(H, C, iterations=30, tol=0, weights=np.ones(H.size))
@@ -431,7 +448,7 @@ def test_retarget_bad_targets_raise_and_change_nothing():
 
 def test_defer_local_shows_positions_sooner_and_ends_where_plain_steps_do():
     m, H, bc, _ = _two_targets()
-    ed = Editor(m)
+    ed = Editor(m, accelerate=None)
     plain = ed.begin(H, bc, iterations=30, tol=0)
     lazy = ed.begin(H, bc, iterations=30, tol=0)
     assert lazy.defers_local
@@ -462,7 +479,7 @@ def test_defer_local_shows_positions_sooner_and_ends_where_plain_steps_do():
 
 def test_defer_local_then_retarget_makes_the_deferred_step_first():
     m, H, bc, bc2 = _two_targets()
-    ed = Editor(m)
+    ed = Editor(m, accelerate=None)
     a = ed.begin(H, bc, iterations=40, tol=0)
     b = ed.begin(H, bc, iterations=40, tol=0)
     a.step(4)

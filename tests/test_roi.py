@@ -128,8 +128,8 @@ def test_component_with_neither_fixed_vertex_nor_handle_is_named():
     assert np.allclose(U[k:] - m.V[k:], [0.2, 0, 0])          # one handle: a rigid translation
     f = gle_solve(ExactKernel(m, roi=roi), H2, C2 - m.V[H2])
     assert np.abs(m.V + f - U).max() < 1e-12
-    res = Editor(m, roi=roi).solve(H2, C2, iterations=30, tol=0)
-    ref = ag.arap(m, *_with_fixed(m, roi, H2, C2), iterations=30)
+    res = Editor(m, roi=roi, accelerate=None).solve(H2, C2, iterations=30, tol=0)
+    ref = ag.arap(m, *_with_fixed(m, roi, H2, C2), iterations=30, tol=0, accelerate=None)
     assert np.abs(res.U - ref.U).max() < 1e-9 * m.bbox_diagonal
 
 
@@ -221,7 +221,7 @@ def test_dirichlet_eigenbasis(name):
     assert lam[0] > 1e-6 * lam[-1]           # Dirichlet: no zero eigenvalue
     assert np.abs(Phi.T @ (dom.mass[:, None] * Phi) - np.eye(12)).max() < 1e-10
     K = SpectralKernel(m, 12, "gradient", roi=roi, progress=False)
-    assert K.null_space.shape == (m.n, 0) and np.array_equal(K.lam, lam)
+    assert K.null_space.shape == (m.n, 0) and np.array_equal(K.basis_eigenvalues, lam)
     assert np.all(K.local.basis[:, 0] != 0)
 
 
@@ -261,17 +261,18 @@ def test_editor_with_roi_is_classic_arap_with_fixed_handles_iterate_by_iterate(n
     else:
         m, roi, H, C = _edit(name)
     b, bc = _with_fixed(m, roi, H, C)
-    a = _iterates(arap_run(m, b, bc, energy=energy, iterations=20), 20)
-    r = _iterates(arap_run(m, H, C, energy=energy, iterations=20, roi=roi), 20)
-    ed = Editor(m, roi=roi, energy=energy)
+    plain = {"tol": 0, "accelerate": None}  # iterate by iterate: plain iterations
+    a = _iterates(arap_run(m, b, bc, energy=energy, iterations=20, **plain), 20)
+    r = _iterates(arap_run(m, H, C, energy=energy, iterations=20, roi=roi, **plain), 20)
+    ed = Editor(m, roi=roi, energy=energy, accelerate=None)
     e = _iterates(ed.begin(H, C, iterations=20, tol=0), 20)
     tol = 1e-9 * m.bbox_diagonal
     for k in range(20):
         assert np.abs(a[k] - r[k]).max() <= tol, ("arap roi", k)
         assert np.abs(a[k] - e[k]).max() <= tol, ("editor roi", k)
-    full = ag.arap(m, b, bc, energy=energy, iterations=20)
+    full = ag.arap(m, b, bc, energy=energy, iterations=20, **plain)
     ours = ed.solve(H, C, iterations=20, tol=0)
-    ours_arap = ag.arap(m, H, C, energy=energy, iterations=20, roi=roi)
+    ours_arap = ag.arap(m, H, C, energy=energy, iterations=20, roi=roi, **plain)
     scale = abs(full.energies[0])
     assert np.allclose(ours.energies, full.energies, rtol=1e-9, atol=1e-12 * scale)
     assert np.allclose(ours_arap.energies, full.energies, rtol=1e-9, atol=1e-12 * scale)
@@ -283,7 +284,7 @@ def test_editor_with_roi_is_classic_arap_with_fixed_handles_iterate_by_iterate(n
 def test_editor_with_roi_matches_libigl_with_fixed_handles_on_the_knight(energy):
     m, H, C = knight_frame(0.3)
     roi = ROI.grow(m, H, 5)
-    ours = Editor(m, roi=roi, energy=energy).solve(H, C, iterations=100, tol=0)
+    ours = Editor(m, roi=roi, energy=energy, accelerate=None).solve(H, C, iterations=100, tol=0)
     ref = ag.libigl_arap(m, H, C, energy=energy, iterations=100, roi=roi)
     b, bc = _with_fixed(m, roi, H, C)
     ref2 = ag.libigl_arap(m, b, bc, energy=energy, iterations=100)

@@ -43,8 +43,8 @@ def test_full_eigenbasis_is_classic_arap_iterate_by_iterate(name, energy):
 def test_correction_with_exact_gradient_kernel_is_classic_arap():
     m = mesh("decimated-knight.off")
     H, C = _edit(m, 5, 2)
-    ed = Editor(m).solve(H, C, iterations=30, tol=0)
-    ref = ag.arap(m, H, C, iterations=30)
+    ed = Editor(m, accelerate=None).solve(H, C, iterations=30, tol=0)
+    ref = ag.arap(m, H, C, iterations=30, tol=0, accelerate=None)
     assert np.abs(ed.U - ref.U).max() <= 1e-9 * m.bbox_diagonal
     assert Editor(m).step == "correction" and Editor(m).minimizes
 
@@ -142,7 +142,7 @@ def test_subspace_needs_a_basis():
     m = mesh("decimated-knight.off")
     with pytest.raises(ValueError, match="step='subspace' needs a kernel with a basis"):
         Editor(m, ExactKernel(m), step="subspace")
-    with pytest.raises(ValueError, match="step must be 'correction' or 'subspace'"):
+    with pytest.raises(ValueError, match="step must be one of 'auto', 'correction', 'subspace'.*did you mean 'subspace'"):
         Editor(m, step="subspce")
     with pytest.raises(ValueError, match="unknown handle functions"):
         Editor(m, SpectralKernel(m, 10, progress=False), step="subspace", handle_functions=("bones",))
@@ -209,7 +209,7 @@ def test_truncated_correction_stops_on_moves_not_on_an_energy_increase():
     m = mesh("bumpy.off")
     H, C = _edit(m, 6, 10, scale=0.01)
     K = SpectralKernel(m, 100, "gradient", progress=False)
-    ed = Editor(m, K)
+    ed = Editor(m, K, step="correction", accelerate=None)  # (the default is the subspace step)
     assert not ed.minimizes
     res = ed.solve(H, C, iterations=500, tol=1e-7)
     assert res.converged and res.reason.startswith("largest move"), res.reason
@@ -224,9 +224,9 @@ def test_diverging_correction_stops_with_its_reason():
     because its moves keep growing, with no NaN in the output."""
     m = mesh("bumpy.off")
     H, C = _edit(m, 6, 10, scale=0.05)
-    res = Editor(m, SpectralKernel(m, 100, "gradient", progress=False)).solve(H, C, iterations=500,
-                                                                             tol=1e-7)
-    assert not res.converged
+    res = Editor(m, SpectralKernel(m, 100, "gradient", progress=False), step="correction",
+                 accelerate=None).solve(H, C, iterations=500, tol=1e-7)
+    assert not res.converged and res.stop == "diverging"
     assert res.reason.startswith("diverging: the largest move grew for 8 iterations"), res.reason
     assert np.all(np.diff(res.moves[-9:]) > 0)
     assert np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.energies))

@@ -94,6 +94,19 @@ class BasisKernel(Kernel):
         """(n, k) the basis ``E`` (all columns, penalised or not), as stored."""
         return self.E
 
+    has_basis = True
+
+    @property
+    def truncated(self) -> bool:
+        """Fewer basis functions than vertices (protocol capability)."""
+        return self.E.shape[1] < self.n
+
+    def basis_functions(self, rank=None) -> np.ndarray:
+        """(n, r) ``E`` (its first ``rank`` columns when given), as stored: the protocol's
+        basis capability (the columns in the order given, an eigenbasis's by increasing λ)."""
+        E = self.E
+        return E if rank is None or rank >= E.shape[1] else E[:, :int(rank)]
+
     def with_penalty(self, mu):
         """The same basis with new penalties: no eigen-solve, no kernel columns."""
         return BasisKernel(self.E, mu, self.mesh, self.dtype, _parent=self)

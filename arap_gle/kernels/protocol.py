@@ -26,6 +26,15 @@ ask the kernel instead of testing its class:
 - ``block_factor(H)`` → ``B`` with ``K[H, H] = B Bᵀ`` (or ``None``), with
   ``apply_factor(y)``; :class:`~arap_gle.gle.GLEProblem` solves in coefficient space with
   them when ``K[H, H]`` is too ill-conditioned to factor;
+- ``has_basis``: ``True`` when the kernel hands over basis functions for the editor's
+  subspace step (NOTES.md §4b): ``basis_functions(rank=None)`` → (n, r) the functions in
+  order of increasing penalty (the first ``rank`` when given), and ``basis_eigenvalues``:
+  their eigenvalues ``λ`` (``A φ = λ M φ``, M-orthonormal φ) when they are the mesh's
+  eigenbasis, else ``None``;
+- ``truncated``: ``True`` when the kernel is not an exact inverse (a truncated eigenbasis,
+  any explicit basis of fewer than n functions, diffusion wavelets, whose level
+  penalties weight the basis): the editor's correction step then minimises no energy, so
+  its ``step="auto"`` takes the subspace step;
 - ``roi``: the :class:`~arap_gle.mesh.roi.ROI` the kernel is supported on (``None``: the
   whole mesh); outside it every column is zero, and ``local`` is the same kernel on the
   ROI's local ids (:mod:`arap_gle.kernels.roi`), which GLE and the editor work with.
@@ -36,7 +45,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["KernelProtocol", "Kernel"]
+__all__ = ["KernelProtocol", "Kernel", "is_kernel"]
 
 
 @runtime_checkable
@@ -55,6 +64,16 @@ class KernelProtocol(Protocol):
     def apply(self, H, a) -> np.ndarray: ...
 
 
+def is_kernel(obj) -> bool:
+    """Whether ``obj`` serves the required members of the protocol (:class:`KernelProtocol`).
+
+    >>> import arap_gle
+    >>> is_kernel(arap_gle.ExactKernel(arap_gle.shapes.icosphere(1))), is_kernel(object())
+    (True, False)
+    """
+    return isinstance(obj, KernelProtocol)
+
+
 class Kernel:
     """Base class: ``block`` and ``apply`` from ``columns``, and the optional capabilities
     with their defaults (module docstring)."""
@@ -68,6 +87,12 @@ class Kernel:
     solves = False
     #: ``K`` is the pseudo-inverse of the cotangent stiffness (exact gradient kernel)
     gradient_inverse = False
+    #: the kernel hands over basis functions (:meth:`basis_functions`)
+    has_basis = False
+    #: not an exact inverse: the editor's correction step with it minimises no energy
+    truncated = False
+    #: eigenvalues of :meth:`basis_functions` when they are the mesh's eigenbasis
+    basis_eigenvalues = None
 
     @property
     def null_space(self) -> np.ndarray:
@@ -99,6 +124,10 @@ class Kernel:
     def block_factor(self, H):
         """``B`` with ``K[H, H] = B Bᵀ``, or ``None`` when the kernel has none."""
         return None
+
+    def basis_functions(self, rank=None) -> np.ndarray:
+        """(n, r) the kernel's basis functions, increasing penalty first (``has_basis``)."""
+        raise ValueError(f"{type(self).__name__} has no basis")
 
     def apply_factor(self, y) -> np.ndarray:  # pragma: no cover - only with block_factor
         raise NotImplementedError(f"{type(self).__name__} has no block factor")

@@ -54,8 +54,11 @@ class RoiKernel(Kernel):
     roi : :class:`~arap_gle.mesh.roi.ROI`
     mesh : the mesh; ``n`` its number of vertices
 
-    Other attributes of the local kernel (``lam``, ``r``, ``kind``, ``tree``, ``weights``,
-    ...) are read through; :meth:`with_penalty` returns an ``RoiKernel`` again.
+    It serves what the kernel protocol (:mod:`arap_gle.kernels.protocol`) names, the
+    optional capabilities included (``rank``, ``solves``, ``gradient_inverse``,
+    ``has_basis``, ``truncated``, ``basis_eigenvalues``, ``basis_functions``, ...), and
+    nothing else: a class-specific attribute of the local kernel (``lam``, ``tree``, ...) is
+    read on :attr:`local`. :meth:`with_penalty` returns an ``RoiKernel`` again.
     """
 
     def __init__(self, local, roi):
@@ -66,13 +69,14 @@ class RoiKernel(Kernel):
         self.rank = local.rank
         self.solves = local.solves
         self.gradient_inverse = local.gradient_inverse
+        self.has_basis = local.has_basis
+        self.truncated = local.truncated
         self._N = None
 
-    def __getattr__(self, name):
-        # only for attributes not found normally: read them through from the local kernel
-        if name in ("local", "roi", "__setstate__") or name.startswith("__"):
-            raise AttributeError(name)
-        return getattr(self.local, name)
+    @property
+    def basis_eigenvalues(self):
+        """The local kernel's (the ROI's Dirichlet eigenvalues of a spectral kernel)."""
+        return self.local.basis_eigenvalues
 
     # ---------------------------------------------------------------- mapping
     def _h(self, H):
@@ -117,6 +121,14 @@ class RoiKernel(Kernel):
 
     def block_factor(self, H):
         return self.local.block_factor(self._h(H))
+
+    def basis_functions(self, rank=None) -> np.ndarray:
+        """(n, r) the local kernel's basis functions, zero outside the ROI."""
+        B = self.local.basis_functions(rank)
+        check_memory(8.0 * self.n * B.shape[1], f"{B.shape[1]} basis functions on {self.n} vertices "
+                     "(zero-extended from the ROI)",
+                     "work in the ROI's local coordinates (kernel.local.basis_functions)")
+        return self._expand(B)
 
     def apply_factor(self, y) -> np.ndarray:
         return self._expand(self.local.apply_factor(y))

@@ -96,6 +96,11 @@ class SpectralKernel(BasisKernel):
             Phi = _parent.E  # the same array object: lets the null space be shared
         super().__init__(Phi, spectral_penalty(lam, penalty), mesh, dtype, _parent)
 
+    @property
+    def basis_eigenvalues(self) -> np.ndarray:
+        """(r,) ``λ`` of the eigenbasis (protocol capability)."""
+        return np.asarray(self.lam, dtype=np.float64)
+
     def with_penalty(self, penalty):
         """The same eigenpairs with other penalties (no eigen-solve, no copy of Φ)."""
         return SpectralKernel(self.mesh, self.r, penalty, eig=(self.lam, self.E), dtype=self.dtype,

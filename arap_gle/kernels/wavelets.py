@@ -290,6 +290,24 @@ class WaveletKernel(Kernel):
         """The dense (n, n) basis ``E`` (``M^{-1/2} B`` or ``B``); for tests and plots."""
         return self.scale[:, None] * self.tree.basis()
 
+    #: protocol capabilities: the basis is handed over (the functions of smallest
+    #: penalty), and the level penalties make the correction step minimise no energy
+    has_basis = True
+    truncated = True
+    #: basis functions :meth:`basis_functions` hands over by default
+    default_rank = 300
+
+    def basis_functions(self, rank=None) -> np.ndarray:
+        """(n, r) the ``rank`` basis functions of smallest penalty (default
+        :attr:`default_rank`; the coarsest levels, whose span is that of the top
+        eigenvectors of the diffusion operator), for the editor's subspace step. Needs the
+        dense n × n basis (checked against the memory budget)."""
+        r = min(self.n, int(rank or self.default_rank))
+        check_memory(8.0 * self.n * self.n, f"the dense wavelet basis of {self.n} vertices "
+                     "(n × n) for the subspace step", "use a spectral kernel for the subspace step")
+        order = np.argsort(np.asarray(self.mu), kind="stable")[:r]
+        return np.ascontiguousarray(self.basis()[:, order])
+
     # ---------------------------------------------------------------- protocol
     def columns(self, H) -> np.ndarray:
         """``K[:, H] = s Σ_j w_j B_j B_j[H]ᵀ s_H`` (``tree.kernel_columns``).

@@ -6,13 +6,19 @@ With a region of interest (``roi=``) the vertices outside it are hard constraint
 rest positions, and every iteration costs in proportion to the ROI: the rotations of the
 ROI and its boundary, ``b`` of the ROI and the solve with ``A_ff``, ``f`` = ROI minus
 handles (:mod:`arap_gle.methods.roi_energy`). The result equals classic ARAP with
-``handles ∪ fixed`` as handles, iterate by iterate."""
+``handles ∪ fixed`` as handles, iterate by iterate.
+
+Converged by default: the iterations are Anderson-accelerated (energy-safeguarded,
+:mod:`solvers.local_global`) and stop when the relative energy change is at most
+:data:`ARAP_TOL`, within :data:`ARAP_ITERATIONS` (``accelerate=None`` runs plain iterations,
+as libigl does: the iterate-by-iterate comparisons with libigl use them). A run that stops
+as non-finite returns its best iterate, ``result.stop`` saying why."""
 from __future__ import annotations
 
 import numpy as np
 
 from solvers.cholesky import cholesky
-from solvers.local_global import LocalGlobal
+from solvers.local_global import LocalGlobal, check_iterations
 
 from .arap_energy import arap_energy
 from ..cache import array_key, memo
@@ -23,7 +29,14 @@ from ..validate import check_accelerate
 from .roi_energy import roi_arap_energy
 from .runs import LoopRun
 
-__all__ = ["arap", "arap_run", "initial_guess", "check_init", "free_factor"]
+__all__ = ["arap", "arap_run", "initial_guess", "check_init", "free_factor", "ARAP_TOL",
+           "ARAP_ITERATIONS"]
+
+#: classic ARAP's default tolerance on the relative energy change
+ARAP_TOL = 1e-8
+#: classic ARAP's default iteration budget (Anderson-accelerated; measured on the shipped
+#: scenes: at most 182 iterations per frame to ARAP_TOL, on the bar's twist)
+ARAP_ITERATIONS = 500
 
 
 def check_init(mesh, init):
@@ -58,8 +71,8 @@ def free_factor(mesh, H):
     return memo(mesh, ("arap_free_factor", array_key(H)), make)
 
 
-def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = 100,
-         tol: float = 0.0, init=None, accelerate=None, roi=None) -> EditResult:
+def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = ARAP_ITERATIONS,
+         tol: float = ARAP_TOL, init=None, accelerate="anderson", roi=None) -> EditResult:
     """Classic ARAP with hard constraints.
 
     Parameters
@@ -68,14 +81,17 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
     handles : (l,) array_like of int
     targets : (l, 3) array_like of float
     energy : {"spokes_and_rims", "spokes"}
-    iterations : int
-        Maximum number of local/global iterations.
+    iterations : int ≥ 0
+        Maximum number of local/global iterations (default :data:`ARAP_ITERATIONS`); a
+        negative count is a ``ValueError``.
     tol : float
-        Stop when the relative change of the ARAP energy is at most ``tol`` (0: run all).
+        Stop when the relative change of the ARAP energy is at most ``tol`` (default
+        :data:`ARAP_TOL`; 0: run all, ``stop = "no-tolerance"``).
     init : (n, 3) array_like, optional
         Warm start (default: the rest pose); handle rows are replaced by the targets.
-    accelerate : None or "anderson"
-        Anderson acceleration of the local/global fixed point (solvers.local_global).
+    accelerate : "anderson" (default) or None
+        Anderson acceleration of the local/global fixed point (solvers.local_global);
+        ``None`` (or ``"none"``) runs plain iterations.
     roi : ROI, optional
         Region of interest (module docstring); the handles must lie in it, and ``init``
         is read on the ROI only.
@@ -84,7 +100,7 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
     -------
     EditResult
         ``.U``, ``.energies`` (ARAP energy after every iteration), ``.handle_residual``,
-        ``.iterations``, ``.converged``, ``.reason``.
+        ``.iterations``, ``.converged``, ``.stop`` (why it ended), ``.reason`` (in words).
 
     Notes
     -----
@@ -96,17 +112,20 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
     >>> import numpy as np, arap_gle
     >>> mesh = arap_gle.shapes.icosphere(2)
     >>> H = np.array([mesh.V[:, 2].argmin(), mesh.V[:, 2].argmax()])
-    >>> res = arap_gle.arap(mesh, H, mesh.V[H] + [[0, 0, 0], [0, 0, 0.5]], iterations=10)
-    >>> res.iterations, bool(res.handle_residual < 1e-12)
-    (10, True)
+    >>> res = arap_gle.arap(mesh, H, mesh.V[H] + [[0, 0, 0], [0, 0, 0.5]])
+    >>> res.stop, bool(res.handle_residual < 1e-12)
+    ('energy', True)
+    >>> arap_gle.arap(mesh, H, mesh.V[H] + 0.1, iterations=3, tol=0, accelerate=None).stop
+    'no-tolerance'
     """
     return arap_run(mesh, handles, targets, energy, iterations, tol, init, accelerate, roi).run()
 
 
-def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, tol=0.0, init=None,
-             accelerate=None, roi=None) -> LoopRun:
+def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=ARAP_ITERATIONS,
+             tol=ARAP_TOL, init=None, accelerate="anderson", roi=None) -> LoopRun:
     """Classic ARAP as a run in progress (:mod:`arap_gle.methods.runs`): the same as
     :func:`arap`, advanced by ``step`` until ``iterations``."""
+    check_iterations(iterations)
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
     if roi is not None:

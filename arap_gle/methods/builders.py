@@ -13,7 +13,7 @@ from ..kernels.spec import make_kernel, normalize
 from ..mesh.roi import resolve_roi
 from ..result import EditResult
 from ..validate import check_accelerate, check_bool, check_choice, check_number
-from .arap import arap_run, check_init
+from .arap import ARAP_ITERATIONS, ARAP_TOL, arap_run, check_init
 from .arap_energy import ENERGIES, arap_energy
 from .editor import STEPS, Editor
 from .subspace import HANDLE_FUNCTIONS
@@ -47,15 +47,24 @@ def _residual(U, H, C):
     return float(np.linalg.norm(U[H] - C, axis=1).max())
 
 
-def _direct(mesh, U, H, C, reason="direct solve", roi=None):
-    """The result of a direct solve, with the (spokes-and-rims) ARAP energy of ``U`` (of
-    the whole mesh, also with an ROI, where only the ROI's terms are evaluated)."""
+def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None):
+    """The result of a direct solve (``stop = "direct"``), with the (spokes-and-rims) ARAP
+    energy of ``U`` (of the whole mesh, also with an ROI, where only the ROI's terms are
+    evaluated). A solve whose ``U`` is not finite is not handed back: the result is then
+    ``start`` (the warm start or the rest pose) with ``stop = "non-finite"``."""
+    if not np.all(np.isfinite(U)):
+        U0 = mesh.V.copy() if start is None else np.array(start, dtype=np.float64)
+        bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
+        return EditResult(U=U0, energies=[], handle_residual=_residual(U0, H, C), iterations=1,
+                          converged=False, stop="non-finite",
+                          reason=f"{reason}: the solution is not finite (vertex {bad} first); "
+                                 "the result is the start")
     E = arap_energy(mesh, "spokes_and_rims")(U) if roi is None else \
         roi_arap_energy(roi, "spokes_and_rims")(U[roi.vertices])
     res = _residual(U, H, C)
     return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
                       reason=f"{reason} (energy: spokes-and-rims ARAP energy of the result)",
-                      residuals=[res])
+                      stop="direct", residuals=[res])
 
 
 def _targets_when_every_vertex_is_hard(mesh, gamma, begin):
@@ -83,8 +92,9 @@ def _linear(kind):
 
         def begin(handles, targets, init=None):
             H, C = check_handles(mesh, handles, targets)
-            return DirectRun(lambda: _direct(mesh, fn(mesh, H, C, gamma=p["gamma"], roi=roi), H, C, roi=roi),
-                             check_init(mesh, init))
+            U0 = check_init(mesh, init)
+            return DirectRun(lambda: _direct(mesh, fn(mesh, H, C, gamma=p["gamma"], roi=roi), H, C,
+                                             roi=roi, start=U0), U0)
         return begin
     return build
 
@@ -117,17 +127,18 @@ def _gle(mesh, p, roi=None):
     kernel = make_kernel(mesh, p["kernel"], roi=roi)
     state = {}
 
-    def compute(H, C):
+    def compute(H, C, U0):
         key = H.tobytes()
         if state.get("key") != key:  # frames with the same handles reuse the factored system
             state["prob"], state["key"] = GLEProblem(kernel, H, p["gamma"], None, p["null_space"]), key
         U = mesh.V + state["prob"].solve(C - mesh.V[H])
         if roi is not None:
             U[roi.fixed] = mesh.V[roi.fixed]
-        return _direct(mesh, U, H, C, roi=roi)
+        return _direct(mesh, U, H, C, roi=roi, start=U0)
 
     def begin(H, C, init=None):
-        return DirectRun(lambda: compute(H, C), check_init(mesh, init))
+        U0 = check_init(mesh, init)
+        return DirectRun(lambda: compute(H, C, U0), U0)
     begin = _targets_when_every_vertex_is_hard(mesh, p["gamma"], begin)
     begin.state = {"kernel": kernel}
     return begin
@@ -167,12 +178,13 @@ BUILTIN = {
     "naive-laplacian": (_linear("bilaplacian"), {"gamma": 0.0},
                         "bi-Laplacian editing of the displacement (hard constraints when gamma = 0)"),
     "gradient": (_linear("gradient"), {"gamma": 0.0}, "gradient (Poisson) editing of the displacement"),
-    "arap": (_arap, {**_ITER, "accelerate": "none"}, "classic ARAP, hard constraints"),
+    "arap": (_arap, {**_ITER, "iterations": ARAP_ITERATIONS, "tol": ARAP_TOL, "accelerate": "anderson"},
+             "classic ARAP, hard constraints (Anderson-accelerated to tol by default)"),
     "libigl-arap": (_libigl_arap, dict(_ITER), "libigl's arap_solve (reference)"),
     "gle": (_gle, {"kernel": {"type": "exact", "penalty": "bilaplacian"}, "gamma": 0.0, "null_space": True},
             "Generalized Linear Editing with any kernel (paper §5-6)"),
     "arap-gle": (_arap_gle, {"kernel": {"type": "exact", "penalty": "gradient"}, "gamma": 0.0,
-                             **_ITER, "accelerate": "none", "tol": 1e-6, "step": "correction",
+                             **_ITER, "accelerate": "anderson", "tol": 1e-6, "step": "auto",
                              "lifted": 30, "handle_functions": list(HANDLE_FUNCTIONS)},
                  "ARAP whose global step is GLE (the editor)"),
 }

@@ -18,9 +18,11 @@ gradient kernel with CHOLMOD: sparse forward solves along the elimination tree, 
 column) and an l×l factorisation, never an n×n one (``editor.stats``). ``K[:, H]`` is
 computed once a handle set has run long enough to pay for it (:meth:`Editor._keep_columns`).
 
-Two global steps (``step=``):
+Two global steps (``step=``; the default ``"auto"`` takes the subspace step for a
+truncated kernel, ``kernel.truncated``: an eigenbasis of fewer than n functions, any
+explicit basis of fewer, diffusion wavelets; and the correction step for the exact kernels):
 
-- ``"correction"`` (default): 2.–3. above. With the exact gradient kernel it minimises the
+- ``"correction"``: 2.–3. above. With the exact gradient kernel it minimises the
   ARAP energy (plus the soft-constraint penalty when γ > 0) and the run stops on the
   energy tolerance; with any other kernel the fixed-point map minimises no single energy,
   so the run stops when the largest vertex move between iterates falls below ``tol`` (of
@@ -30,6 +32,12 @@ Two global steps (``step=``):
   plus lifted and handle functions (:mod:`arap_gle.methods.subspace`, NOTES.md §4b): no
   n×n solve per iteration, O(n·k); local and global steps minimise the same energy, which
   therefore never increases, and the run stops on the energy tolerance.
+
+The iterations are Anderson-accelerated by default (``accelerate="anderson"``, with the
+energy safeguard of :mod:`solvers.local_global`; ``accelerate=None`` runs plain
+iterations). A run never hands back a diverged shape: one that stops as diverging or
+non-finite returns its best iterate (the lowest objective, the start when every step made
+it worse) with ``result.stop`` saying why (``result.failed``).
 
 With a region of interest (``roi=``, :class:`~arap_gle.mesh.roi.ROI`) the editor works
 entirely on the ROI's local ids: the iterate is the ROI's positions (|R| × 3), the rotation
@@ -54,6 +62,7 @@ from .arap import check_init, free_factor, initial_guess
 from .arap_energy import arap_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
+from ..kernels.protocol import is_kernel
 from ..kernels.roi import check_kernel_roi
 from ..mesh.roi import resolve_roi
 from ..memory import budget_bytes
@@ -64,10 +73,26 @@ from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
 
-__all__ = ["Editor", "EditRun", "Elimination", "STEPS"]
+__all__ = ["Editor", "EditRun", "Elimination", "STEPS", "resolve_step"]
 
-#: the editor's global steps (module docstring)
-STEPS = ("correction", "subspace")
+#: the editor's global steps (module docstring); ``"auto"`` picks one for the kernel
+STEPS = ("auto", "correction", "subspace")
+
+
+def resolve_step(step, kernel) -> str:
+    """``"correction"`` or ``"subspace"`` for ``step`` (one of :data:`STEPS`) and a kernel
+    (``None``: the default exact gradient kernel): ``"auto"`` is the subspace step for a
+    truncated kernel (``kernel.truncated``), the correction step otherwise.
+
+    >>> import arap_gle
+    >>> m = arap_gle.shapes.icosphere(1)
+    >>> resolve_step("auto", arap_gle.SpectralKernel(m, 10, progress=False)), resolve_step("auto", None)
+    ('subspace', 'correction')
+    """
+    step = check_choice(step, STEPS, "step")
+    if step != "auto":
+        return step
+    return "subspace" if kernel is not None and kernel.truncated else "correction"
 
 
 class Editor:
@@ -82,17 +107,20 @@ class Editor:
     energy : {"spokes_and_rims", "spokes"}
     gamma : float ≥ 0
         Soft-constraint weight of the GLE step; 0 = hard constraints.
-    accelerate : None or "anderson"
-        Anderson acceleration of the local/global fixed point, energy-safeguarded.
+    accelerate : "anderson" (default) or None
+        Anderson acceleration of the local/global fixed point, energy-safeguarded;
+        ``None`` (or ``"none"``) runs plain iterations.
     null_space : bool
         Augmented GLE system (default) or the paper's plain one.
     roi : ROI, optional
         Region of interest (module docstring). The default kernel is then
         ``ExactKernel(mesh, "gradient", roi=roi)``; a kernel built for another ROI (or for
         the whole mesh) is a ``ValueError``.
-    step : {"correction", "subspace"}
-        The global step (module docstring). ``"subspace"`` needs a kernel with a basis
-        (default ``SpectralKernel(mesh, min(100, n), "gradient", roi=roi)``).
+    step : {"auto", "correction", "subspace"}
+        The global step (module docstring; :func:`resolve_step`): ``"auto"`` (default) is
+        ``"subspace"`` for a truncated kernel and ``"correction"`` for an exact one.
+        ``"subspace"`` needs a kernel with a basis (``kernel.has_basis``; default
+        ``SpectralKernel(mesh, min(100, n), "gradient", roi=roi)``).
     lifted : int ≥ 0
         Subspace step: basis functions lifted to ``φ·(x, y, z)`` (default 30).
     handle_functions : tuple
@@ -113,11 +141,14 @@ class Editor:
     (True, True)
     """
 
-    def __init__(self, mesh, kernel=None, energy="spokes_and_rims", gamma=0.0, accelerate=None,
-                 null_space=True, roi=None, step="correction", lifted=30,
+    def __init__(self, mesh, kernel=None, energy="spokes_and_rims", gamma=0.0, accelerate="anderson",
+                 null_space=True, roi=None, step="auto", lifted=30,
                  handle_functions=HANDLE_FUNCTIONS, subspace_rank=None):
         roi = resolve_roi(mesh, roi)
-        step = check_choice(step, STEPS, "step")
+        if kernel is not None and not is_kernel(kernel):
+            raise TypeError(f"kernel must serve the kernel protocol (arap_gle.kernels.protocol: "
+                            f"n, null_space, columns, block, apply), got {type(kernel).__name__}")
+        step = resolve_step(step, kernel)
         if kernel is None and step == "subspace":
             from ..kernels.spectral import SpectralKernel
             kernel = SpectralKernel(mesh, min(100, mesh.n if roi is None else roi.n), "gradient",

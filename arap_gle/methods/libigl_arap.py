@@ -5,7 +5,7 @@ from __future__ import annotations
 import igl
 import numpy as np
 
-from solvers.local_global import LocalGlobal
+from solvers.local_global import LocalGlobal, check_iterations
 
 from ..cache import array_key, memo
 from ..handles import check_handles
@@ -62,6 +62,7 @@ def libigl_arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations
                     init=None, roi=None) -> LoopRun:
     """:func:`libigl_arap` as a run in progress (:mod:`arap_gle.methods.runs`): each step is
     one ``igl.arap_solve`` iteration (libigl's local and global step)."""
+    check_iterations(iterations)
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
     if roi is not None:

@@ -18,7 +18,7 @@ Examples
 >>> mesh = shapes.icosphere(2)
 >>> s = make_solver(mesh, {"name": "arap", "iterations": 5})
 >>> s.params["iterations"], s.params["accelerate"]
-(5, 'none')
+(5, 'anderson')
 """
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from solvers.local_global import LocalGlobal
+from solvers.local_global import LocalGlobal, check_iterations
 
 from ..result import EditResult
 
@@ -29,7 +29,8 @@ class LoopRun:
 
     def __init__(self, loop: LocalGlobal, H, C, limit, info=None, energies=None, residuals=None,
                  expand=None):
-        self.loop, self.H, self.C, self.limit = loop, H, C, int(limit)
+        self.loop, self.H, self.C = loop, H, C
+        self.limit = check_iterations(limit)
         self._info = info or (lambda out: {})
         self._energies = energies or (lambda out: list(out.energies))
         self._residuals = residuals or (lambda out: [])
@@ -67,14 +68,19 @@ class LoopRun:
 
     def result(self) -> EditResult:
         out = self.loop.result(limit_reached=self.loop.res.iterations >= self.limit)
-        if self.limit == 0 and not out.reason:
-            out.reason = "no iterations requested"
+        if out.iterations == 0 and not self.loop.done and self.limit == 0:
+            out.reason, out.stop = "no iterations requested", "none"
         x = out.x
         U = x if self._expand is None else self._expand(x)
+        info = self._info(out)
+        if out.best_iteration is not None:
+            # a failed stop: U is this iterate, the traces go on to where it stopped
+            info = {**info, "best_iteration": out.best_iteration}
         return EditResult(U=U, energies=self._energies(out),
-                          handle_residual=float(np.linalg.norm(x[self.H] - self.C, axis=1).max()),
+                          handle_residual=float(np.linalg.norm(x[self.H] - self.C, axis=1).max(initial=0.0)),
                           iterations=out.iterations, converged=out.converged, reason=out.reason,
-                          residuals=self._residuals(out), moves=list(out.moves), info=self._info(out))
+                          stop=out.stop, residuals=self._residuals(out), moves=list(out.moves),
+                          info=info)
 
 
 class DirectRun:

@@ -11,9 +11,10 @@ classic ARAP's. Per iteration only ``Bᵀ b`` and ``B c`` touch n: O(n·k), no n
 The columns of ``B`` (the domain's ids: the mesh, or an ROI's vertices, where every column
 vanishes outside the ROI because the ROI's vertices are all the rows there are):
 
-- **the kernel's basis** (``basis``): a basis kernel's ``E`` (Laplace–Beltrami or ROI
-  Dirichlet eigenvectors, any :class:`~arap_gle.kernels.basis.BasisKernel`), or for a
-  diffusion wavelet kernel its ``rank`` functions of smallest penalty (the coarsest levels;
+- **the kernel's basis** (the protocol's ``kernel.basis_functions(rank)``): a basis
+  kernel's ``E`` (Laplace–Beltrami or ROI Dirichlet eigenvectors, any
+  :class:`~arap_gle.kernels.basis.BasisKernel`), or for a diffusion wavelet kernel its
+  ``rank`` functions of smallest penalty (the coarsest levels;
   their span is that of the top eigenvectors of the diffusion operator T, i.e. of the
   lowest Laplace–Beltrami ones for the mesh-native operator: they add nothing an
   eigenbasis of the same size does not have);
@@ -55,24 +56,14 @@ __all__ = ["HANDLE_FUNCTIONS", "SubspaceBuilder", "SubspaceStep", "kernel_basis"
 
 HANDLE_FUNCTIONS = ("columns", "skinning")
 
-#: basis functions taken from a kernel without an explicit basis (diffusion wavelets)
-DEFAULT_WAVELET_RANK = 300
-
-
 def kernel_basis(kernel, rank=None) -> np.ndarray:
-    """(n, r) the basis functions of a kernel (on its own ids) for the subspace step:
-    a basis kernel's ``E`` (the first ``rank`` columns when given), a wavelet kernel's
-    ``rank`` functions of smallest penalty (default 300); ``ValueError`` for kernels
-    without a basis (the exact kernels)."""
-    E = getattr(kernel, "E", None)
-    if isinstance(E, np.ndarray) and E.ndim == 2:
-        return E if rank is None or rank >= E.shape[1] else E[:, :int(rank)]
-    if hasattr(kernel, "tree") and hasattr(kernel, "mu"):
-        r = min(kernel.n, int(rank or DEFAULT_WAVELET_RANK))
-        check_memory(8.0 * kernel.n * kernel.n, f"the dense wavelet basis of {kernel.n} vertices "
-                     "(n × n) for the subspace step", "use a spectral kernel for the subspace step")
-        order = np.argsort(np.asarray(kernel.mu), kind="stable")[:r]
-        return np.ascontiguousarray(kernel.basis()[:, order])
+    """(n, r) the basis functions of a kernel (on its own ids) for the subspace step: the
+    kernel protocol's ``basis_functions(rank)`` (a basis kernel's ``E``, its first ``rank``
+    columns when given; a wavelet kernel's ``rank`` functions of smallest penalty, default
+    300); ``ValueError`` for kernels without a basis (``has_basis`` false: the exact
+    kernels)."""
+    if getattr(kernel, "has_basis", False):
+        return kernel.basis_functions(rank)
     raise ValueError(f"step='subspace' needs a kernel with a basis (SpectralKernel, BasisKernel, "
                      f"WaveletKernel); {type(kernel).__name__} has none: use step='correction' "
                      "or a spectral kernel, e.g. SpectralKernel(mesh, 100, 'gradient') (in a "
@@ -114,12 +105,12 @@ class SubspaceBuilder:
         self.domain, self.kernel, self.poisson = domain, kernel, poisson
         self.handle_functions = tuple(handle_functions)
         Phi = kernel_basis(kernel, rank)
-        lam = getattr(kernel, "lam", None)
+        lam = kernel.basis_eigenvalues
         #: 1/λ of the basis when it is the kernel's eigenbasis (A φ = λ M φ, M-orthonormal;
         #: 0 for λ = 0): then Φᵀ M K[:, H] = diag(1/λ) Φ_Hᵀ needs no n × r × l product
         self._inv_lam = None
-        if lam is not None and getattr(kernel, "E", None) is Phi and np.shape(lam) == (Phi.shape[1],):
-            lam = np.asarray(lam, dtype=np.float64)
+        if lam is not None and np.shape(lam)[0] >= Phi.shape[1]:
+            lam = np.asarray(lam, dtype=np.float64)[:Phi.shape[1]]
             zero = lam <= 1e-9 * max(float(lam.max(initial=0.0)), 1e-300)
             self._inv_lam = np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, lam))
         self.dtype = Phi.dtype
