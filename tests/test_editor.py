@@ -102,7 +102,7 @@ def test_columns_kept_mid_run_give_the_same_iterates():
         # without CHOLMOD the block itself computes the columns: kept from the start
         first = 3 if has_cholmod() else 0
         assert ed.kernel.blocks_from_factor == (1 if has_cholmod() else 0)
-        assert (ed._KH is not None) == (k >= first), k
+        assert ed.global_step.columns_kept == (k >= first), k
     for k, (ua, ub) in enumerate(zip(a, b)):
         assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k
 

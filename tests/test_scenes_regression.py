@@ -119,33 +119,42 @@ def test_gradient_case_is_libigl_harmonic_k1():
 
 @pytest.mark.parametrize("stem", ["bar_bend", "bumpy"])
 def test_arap_scenes_agree_with_libigl_arap(stem):
-    """libigl's arap_solve, same frames, iterations and warm starts: near 1e-3 of the diagonal
-    and the energies within 0.5% (NOTES.md §4; measured 4.4e-5 / 1.5e-5 on bar_bend, 5.9e-6 /
-    1.9e-8 on bumpy)."""
+    """libigl's arap_solve and this project's plain iterations (``accelerate = "none"``,
+    ``tol = 0``), same frames, iterations and warm starts: near 1e-3 of the diagonal and the
+    energies within 0.5% (NOTES.md §4; measured 4.4e-5 / 1.5e-5 on bar_bend, 5.9e-6 / 1.9e-8
+    on bumpy with 50 and 100 iterations); the scene's own (converged, Anderson-accelerated)
+    result, stored, is at or below both energies."""
     from arap_gle.scene.runner import run_scene
 
     s = _scene(stem)
     assert s.method["name"] == "arap"
     old = load_expected(stem)
-    run = run_scene(s, method="libigl-arap", frames=CASES[stem].get("frames"), progress=False)
-    assert run.report["method"]["parameters"]["iterations"] == old["iterations"]
-    last = run.report["frames"][-1]
-    assert last["iterations"] == old["iterations"] and last["handle_residual"] == 0.0
-    d = np.linalg.norm(run.frames_U[-1] - old["positions"], axis=1).max() / old["diagonal"]
+    its = 50 if stem == "bar_bend" else 100
+    frames = CASES[stem].get("frames")
+    s.method = {"name": "arap", "iterations": its, "tol": 0.0, "accelerate": "none"}
+    plain = run_scene(s, frames=frames, progress=False)
+    s.method = {"name": "libigl-arap", "iterations": its}
+    run = run_scene(s, frames=frames, progress=False)
+    last, mine = run.report["frames"][-1], plain.report["frames"][-1]
+    assert last["iterations"] == mine["iterations"] == its and last["handle_residual"] == 0.0
+    d = np.linalg.norm(run.frames_U[-1] - plain.frames_U[-1], axis=1).max() / old["diagonal"]
     assert d <= 1e-3
-    assert last["energy"] == pytest.approx(old["energy"], rel=5e-3)
+    assert last["energy"] == pytest.approx(mine["energy"], rel=5e-3)
+    assert old["energy"] <= min(last["energy"], mine["energy"]) * (1 + 1e-9)
 
 
-def test_knight_libigl_case_agrees_with_the_arap_case():
-    a, b = load_expected("knight:libigl-arap"), load_expected("knight")
+def test_knight_libigl_case_agrees_with_the_plain_arap_case():
+    a, b = load_expected("knight:libigl-arap"), load_expected("knight:arap-plain")
     assert a["iterations"] == b["iterations"] == 100
     assert np.linalg.norm(a["positions"] - b["positions"], axis=1).max() <= 1e-3 * a["diagonal"]  # 4.7e-5
     assert a["energy"] == pytest.approx(b["energy"], rel=5e-3)
+    # the scene's default (Anderson, to tol) goes further down than 100 plain iterations
+    assert load_expected("knight")["energy"] < b["energy"]
 
 
 def test_editor_with_exact_gradient_kernel_case_is_the_arap_case():
     """NOTES.md §4: with the exact gradient kernel and γ = 0 the editor is classic ARAP."""
-    a, b = load_expected("knight:arap-gle-exact"), load_expected("knight")
+    a, b = load_expected("knight:arap-gle-exact"), load_expected("knight:arap-plain")
     assert np.abs(a["positions"] - b["positions"]).max() <= 1e-9 * a["diagonal"]  # 1.3e-13 measured
     assert a["energy"] == pytest.approx(b["energy"], rel=1e-9)
     assert a["iterations"] == b["iterations"]
@@ -167,12 +176,13 @@ def test_gle_exact_case_is_soft_naive_laplacian_editing():
 
 
 def test_anderson_case_converged_below_plain_energy():
-    """Anderson run to tol = 1e-8 ends at or below the energy of the plain scene (50
-    iterations per frame) over the same 3 frames, with the handles exact."""
+    """Anderson run to tol = 1e-8 ends at or below the energy of plain iterations (50 per
+    frame, ``accelerate = "none"``) over the same 3 frames, with the handles exact."""
     from arap_gle.scene.runner import run_scene
 
     acc = load_expected("bar_bend:anderson")
     s = _scene("bar_bend")
+    s.method = {"name": "arap", "iterations": 50, "tol": 0.0, "accelerate": "none"}
     plain = run_scene(s, frames=CASES["bar_bend:anderson"]["frames"], progress=False)
     assert acc["iterations"] < CASES["bar_bend:anderson"]["method"]["iterations"]  # converged
     assert acc["energy"] <= plain.report["frames"][-1]["energy"]

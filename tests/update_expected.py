@@ -54,26 +54,33 @@ CASES = {
     "knight:gle-spectral": {"frames": 1, "method": {
         "name": "gle", "kernel": {"type": "spectral", "r": 40, "penalty": "bilaplacian"},
         "gamma": 1e-3}},
-    # the editor: with the exact gradient kernel it is classic ARAP (tol = 0: iterate by
-    # iterate the same as the "knight" case); a truncated gradient basis with soft handles;
-    # diffusion wavelets of the mesh operator on the small sphere
+    # plain iterations (no acceleration, tol = 0: every frame runs its 100 iterations), as
+    # libigl's arap_solve makes them: the iterate-by-iterate references
+    "knight:arap-plain": {"frames": 3, "method": {
+        "name": "arap", "iterations": 100, "tol": 0.0, "accelerate": "none"}},
+    # the editor: with the exact gradient kernel it is classic ARAP (plain, tol = 0: iterate
+    # by iterate the same as the "knight:arap-plain" case); a truncated gradient basis with
+    # soft handles (step "auto": the subspace step); diffusion wavelets of the mesh operator
+    # on the small sphere (also the subspace step by default)
     "knight:arap-gle-exact": {"frames": 3, "method": {
         "name": "arap-gle", "kernel": {"type": "exact", "penalty": "gradient"}, "iterations": 100,
-        "tol": 0.0}},
+        "tol": 0.0, "accelerate": "none"}},
     "knight:arap-gle-spectral": {"frames": 3, "method": {
         "name": "arap-gle", "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"},
-        "gamma": 1e-4, "iterations": 100, "tol": 1e-6}},
+        "gamma": 1e-4, "iterations": 200, "tol": 1e-6}},
     "paper_fig1:arap-gle-wavelets": {"method": {
         "name": "arap-gle", "kernel": {"type": "wavelets", "operator": "mesh", "penalty": ["alpha", 4.0]},
         "iterations": 30, "tol": 1e-6}},
     # the subspace step: r = 100 eigenvectors + lifted + handle functions, energy tolerance
+    # (Anderson-accelerated by default: frames 1-3 converge after 10, 50, 130 iterations)
     "knight:arap-gle-subspace": {"frames": 3, "method": {
         "name": "arap-gle", "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"},
-        "step": "subspace", "iterations": 100, "tol": 1e-8}},
+        "step": "subspace", "iterations": 200, "tol": 1e-8}},
     "knight:libigl-arap": {"frames": 3, "method": {"name": "libigl-arap", "iterations": 100}},
-    # Anderson-accelerated classic ARAP until converged: the stored iteration count is the
-    # acceleration's (tol = 1e-8 stops frames 1 and 2 at 116 and 63 iterations; the relative
-    # changes before the stop stay at least 1.1x above tol, the ones at the stop 0.4x, 0.7x)
+    # Anderson-accelerated classic ARAP until converged (the default of the "arap" method,
+    # spelled out): the stored iteration count is the acceleration's (tol = 1e-8 stops
+    # frames 1 and 2 at 116 and 63 iterations; the relative changes before the stop stay at
+    # least 1.1x above tol, the ones at the stop 0.4x, 0.7x)
     "bar_bend:anderson": {"frames": 3, "method": {
         "name": "arap", "iterations": 300, "tol": 1e-8, "accelerate": "anderson"}},
     "butterfly_global": {},

@@ -16,7 +16,14 @@ handle residual are traced at every iteration and a growing energy stops the run
 Handle sets are cheap to change: a new set costs the block ``K[H, H]`` (for the exact
 gradient kernel with CHOLMOD: sparse forward solves along the elimination tree, no kernel
 column) and an l×l factorisation, never an n×n one (``editor.stats``). ``K[:, H]`` is
-computed once a handle set has run long enough to pay for it (:meth:`Editor._keep_columns`).
+computed once a handle set has run long enough to pay for it (:class:`CorrectionStep`).
+
+Every global step serves one interface (:class:`GlobalStep`): made once per handle set by
+:meth:`Editor.set_handles`, ``step(b, C, U)`` → the new positions from the right-hand side
+``b = b(R)`` of the current rotations, the targets ``C`` and the current iterate ``U``.
+:class:`EditRun` calls it and nothing else: :class:`CorrectionStep` (the GLE correction,
+keeping the kernel columns once they pay), :class:`Elimination` (the exact gradient
+kernel with many handles) and :class:`~arap_gle.methods.subspace.SubspaceStep`.
 
 Two global steps (``step=``; the default ``"auto"`` takes the subspace step for a
 truncated kernel, ``kernel.truncated``: an eigenbasis of fewer than n functions, any
@@ -51,6 +58,7 @@ kernel) and γ = 0 this is classic ARAP with ``handles ∪ fixed`` as handles.
 from __future__ import annotations
 
 import sys
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -73,7 +81,8 @@ from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
 
-__all__ = ["Editor", "EditRun", "Elimination", "STEPS", "resolve_step"]
+__all__ = ["Editor", "EditRun", "GlobalStep", "CorrectionStep", "Elimination", "STEPS",
+           "resolve_step"]
 
 #: the editor's global steps (module docstring); ``"auto"`` picks one for the kernel
 STEPS = ("auto", "correction", "subspace")
@@ -185,11 +194,8 @@ class Editor:
                                             rank=subspace_rank)
         self._N = self.domain.null_space
         self._MN = self.domain.mass[:, None] * self._N
-        self._problem = None
+        self._problem = None  # the global step of the prepared handle set
         self._key = None
-        self._KH = None
-        self._fused = False
-        self._steps = 0
         #: memory allowed for the kernel columns K[:, H] kept per handle set (bytes)
         self.column_budget = 2**28
         #: observable costs: handle sets seen, n×n factorisations made by this editor
@@ -211,12 +217,18 @@ class Editor:
     def reset(self):
         """Forget the prepared handle set (and the kernel's kept columns, if it keeps any):
         the next :meth:`solve` starts cold, as for a handle set never seen."""
-        self._problem, self._key, self._KH, self._fused, self._steps = None, None, None, False, 0
+        self._problem, self._key = None, None
         self.local_kernel.clear_columns()
 
-    def set_handles(self, handles, weights=None):
-        """Prepare the GLE system for a handle set (mesh ids; done by :meth:`solve` when
-        needed). With an ROI the problem's ``H`` are the handles' local ids."""
+    @property
+    def global_step(self) -> "GlobalStep | None":
+        """The global step of the prepared handle set (:meth:`set_handles`), or ``None``."""
+        return self._problem
+
+    def set_handles(self, handles, weights=None) -> "GlobalStep":
+        """Prepare the global step (:class:`GlobalStep`) for a handle set (mesh ids; done by
+        :meth:`solve` when needed) and return it. With an ROI its ``H`` are the handles'
+        local ids."""
         H = check_handle_ids(handles, self.kernel.n)
         w = check_weights(weights, H.size)
         key = (H.tobytes(), w.tobytes())
@@ -225,17 +237,18 @@ class Editor:
         with count_factorizations() as made:
             if self.step == "subspace":
                 h = H if self.roi is None else self.roi.to_local(H)
-                self._problem = self.subspace.step(h, w, self.gamma)
-                self._problem.handles = H
+                self._problem = self.subspace.step(h, w, self.gamma, handles=H)
             elif self._eliminate(H):
                 self._problem = Elimination(self, H, w)
             else:
-                self._problem = GLEProblem(self.kernel, H, self.gamma, w, self.null_space)
+                self._problem = CorrectionStep(
+                    GLEProblem(self.kernel, H, self.gamma, w, self.null_space), self.poisson,
+                    self._N, self._MN, fuse=bool(self.local_kernel.gradient_inverse and self.null_space),
+                    column_budget=self.column_budget)
                 self.stats["gle_factorizations"] += 1
-        self._KH, self._fused, self._steps = None, False, 0
         self.stats["nxn_factorizations"] += made.count
         self.stats["handle_sets"] += 1
-        self.stats["global_step"] = self._problem.solver
+        self.stats["global_step"] = self._problem.name
         self._key = key
         return self._problem
 
@@ -256,24 +269,6 @@ class Editor:
             return True
         l = H.size + self._N.shape[1]
         return 8.0 * 4 * l * l > budget_bytes()
-
-    def _keep_columns(self):
-        """Keep ``K[:, H]`` once it pays for itself: exact kernels then apply it as one n×l
-        product instead of solves, and the gradient kernel fuses the reconstruction u(R)
-        with the correction (u_H = K[:, H]ᵀ b, U = K (b + Sᵀa) + N c: one solve per
-        iteration instead of two). Computing the columns costs l back-substitutions (l/3
-        iterations' worth of 3-column solves), so they are made right away only when they
-        are kept already, and otherwise after l/3 iterations on this handle set, which is
-        never more than twice the cheaper of the two choices (a new handle set and its
-        first iterations then need only ``K[H, H]``)."""
-        ker, H = self.local_kernel, self._problem.H
-        if self._KH is not None or not ker.solves or self._problem.solver in ("elimination", "subspace"):
-            return
-        if self.domain.n * H.size * 8 > self.column_budget:
-            return
-        if ker.has_columns(H) or 3 * self._steps >= H.size:
-            self._KH = ker.columns(H)
-            self._fused = ker.gradient_inverse and self.null_space
 
     # ------------------------------------------------------------------ steps
     def reconstruct(self, R, like):
@@ -324,15 +319,103 @@ class Editor:
         return EditRun(self, handles, targets, int(iterations), tol, init, weights)
 
 
+@runtime_checkable
+class GlobalStep(Protocol):
+    """The editor's global step for one handle set (module docstring).
+
+    Attributes
+    ----------
+    name : str
+        What it solves with (``editor.stats["global_step"]``): ``"elimination"``,
+        ``"subspace"``, or the GLE system's solver (``"lu"``, ``"coefficient space"``,
+        ``"least squares"``).
+    handles : (l,) mesh ids of the handles; H : (l,) their rows of the iterate (local ids
+        with an ROI); w : (l,) their weights
+    """
+
+    name: str
+    handles: np.ndarray
+    H: np.ndarray
+    w: np.ndarray
+
+    def step(self, b, C, U) -> np.ndarray:
+        """(m, 3) new positions for the right-hand side ``b`` (m, 3) of the current
+        rotations (``A u = b``), the targets ``C`` (l, 3) and the current iterate ``U``."""
+
+
+class CorrectionStep:
+    """The correction global step (module docstring, 2.–3.) for one handle set: ``u(R)``
+    from the domain's Poisson factorisation, then the GLE correction ``K[:, H] a + N c`` of
+    the handle residual ``C − u_H`` with ``problem`` (a :class:`~arap_gle.gle.GLEProblem`).
+
+    ``K[:, H]`` is kept once it pays for itself: exact kernels then apply it as one n×l
+    product instead of solves, and the gradient kernel (``fuse``) fuses the reconstruction
+    with the correction (``u_H = K[:, H]ᵀ b``, ``U = K (b + Sᵀa) + N c``: one solve per
+    iteration instead of two). Computing the columns costs l back-substitutions (l/3
+    iterations' worth of 3-column solves), so they are made right away only when they are
+    kept already, and otherwise after l/3 iterations on this handle set, which is never
+    more than twice the cheaper of the two choices (a new handle set and its first
+    iterations then need only ``K[H, H]``). Columns larger than ``column_budget`` bytes
+    are never kept.
+    """
+
+    def __init__(self, problem, poisson, N, MN, fuse=False, column_budget=2**28):
+        self.problem = problem
+        self.name = problem.solver
+        self.handles, self.H, self.w = problem.handles, problem.H, problem.w
+        self.kernel = problem.kernel  # the kernel on the iterate's ids
+        self._ps, self._N, self._MN = poisson, N, MN
+        self._fuse, self._budget = bool(fuse), column_budget
+        self._KH, self._fused, self._steps = None, False, 0
+
+    @property
+    def columns_kept(self) -> bool:
+        """Whether ``K[:, H]`` is kept (from now on every step uses it)."""
+        return self._KH is not None
+
+    def _keep_columns(self):
+        ker, H = self.kernel, self.H
+        if self._KH is not None or not ker.solves or ker.n * H.size * 8 > self._budget:
+            return
+        if ker.has_columns(H) or 3 * self._steps >= H.size:
+            self._KH = ker.columns(H)
+            self._fused = self._fuse
+
+    def step(self, b, C, U) -> np.ndarray:
+        self._keep_columns()
+        self._steps += 1
+        prob, H, N, ps, KH = self.problem, self.H, self._N, self._ps, self._KH
+        if self._fused:
+            shift = self._MN.T @ U  # keep the current translation of every component
+            uH = KH.T @ b + N[H] @ shift
+            a, c = prob.coefficients(C - uH)
+            y = b.copy()
+            np.add.at(y, H, a)
+            out = ps.solve(ps.project_rhs(y), project=True)
+            return out + N @ (shift + c) if N.shape[1] else out
+        # u(R), its free translation (per component that has one) that of U, so that kernels
+        # without unpenalised constants see a stable frame (Editor.reconstruct)
+        u = ps.solve(b, project=True)
+        if N.shape[1]:
+            u += N @ (self._MN.T @ U)
+        if KH is not None:
+            a, c = prob.coefficients(C - u[H])
+            return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
+        if self.kernel.solves:
+            # exact kernel before its columns pay off: K[:, H] a by solves
+            a, c = prob.coefficients(C - u[H])
+            return u + self.kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
+        return u + prob.solve_local(C - u[H])
+
+
 class Elimination:
     """The exact gradient kernel's hard-constrained global step by eliminating the handles:
     ``A_ff U_f = b_f − A_fH C``, ``U_H = C`` (``f``: the domain's vertices that are not
     handles), which is what GLE with ``K = A⁺`` at γ = 0 computes (NOTES.md §4), made for
     many handles (:attr:`Editor.elimination_handles`). One factorisation of ``A_ff`` per
-    handle set, kept on the domain; the members :class:`EditRun` reads of a
-    :class:`~arap_gle.gle.GLEProblem` (``H`` local ids, ``w``, ``solver``)."""
+    handle set, kept on the domain; a :class:`GlobalStep`."""
 
-    solver = "elimination"
+    name = "elimination"
 
     def __init__(self, editor, handles, w):
         roi = editor.roi
@@ -342,11 +425,10 @@ class Elimination:
         dom = editor.domain
         dom.require_pinned(self.H, "ARAP with hard constraints")
         self.free, self._fac, self._AfH = free_factor(dom, self.H)
-        self.N = np.zeros((dom.n, 0))
-        self.k0 = 0
 
-    def step(self, b, C):
-        """Positions ``U`` with ``U_H = C`` minimising ``E(·, R)`` for ``A u = b``."""
+    def step(self, b, C, U=None):
+        """Positions with rows ``H`` at ``C`` minimising ``E(·, R)`` for ``A u = b`` (the
+        current iterate ``U`` plays no role)."""
         U = np.empty((b.shape[0], 3))
         U[self.H] = C
         if self.free.size:
@@ -374,33 +456,10 @@ class EditRun(LoopRun):
             U0 = check_init(ed.mesh, init)[ed.roi.vertices]
             U0[H] = C
             expand = E.expand
-        N, MN, ps = ed._N, ed._MN, ed.poisson
 
         def global_(aux):
             R, _, U = aux
-            if prob.solver in ("elimination", "subspace"):
-                return prob.step(E.rhs(R), C)
-            ed._keep_columns()
-            ed._steps += 1
-            KH = ed._KH
-            if ed._fused:
-                b = E.rhs(R)
-                shift = MN.T @ U  # keep the current translation of every component
-                uH = KH.T @ b + N[H] @ shift
-                a, c = prob.coefficients(C - uH)
-                y = b.copy()
-                np.add.at(y, H, a)
-                out = ps.solve(ps.project_rhs(y), project=True)
-                return out + N @ (shift + c) if N.shape[1] else out
-            u = ed.reconstruct(R, U)
-            if KH is not None:
-                a, c = prob.coefficients(C - u[H])
-                return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
-            if ed.local_kernel.solves:
-                # exact kernel before its columns pay off: K[:, H] a by solves
-                a, c = prob.coefficients(C - u[H])
-                return u + ed.local_kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
-            return u + prob.solve_local(C - u[H])
+            return prob.step(E.rhs(R), C, U)
 
         def local(U):
             R, S = E.local(U)

@@ -209,8 +209,9 @@ class SubspaceBuilder:
         return out, {"stiffness": known, "mass_known": mass}, \
             ((base,) if "columns" in self.handle_functions else ())
 
-    def step(self, H, w, gamma) -> "SubspaceStep":
-        """The global step for handle rows ``H`` (the domain's ids)."""
+    def step(self, H, w, gamma, handles=None) -> "SubspaceStep":
+        """The global step for handle rows ``H`` (the domain's ids; ``handles``: the same
+        handles' mesh ids, default ``H``)."""
         H = np.asarray(H, dtype=np.int64)
         labels = handle_groups(self.domain.A, H)
         sizes = np.bincount(labels) if H.size else np.zeros(0, np.int64)
@@ -235,27 +236,29 @@ class SubspaceBuilder:
                 self._AV = np.asarray(self.domain.A @ np.asarray(self.domain.V, dtype=np.float64))
                 self._FtAV = fixed.project(self._AV)
             BtAV = np.vstack([self._FtAV] + [tall_tmatmul(b, self._AV) for b in extra])
-            return SubspaceStep(S, H, w, gamma, self.domain.V, BtAV)
+            return SubspaceStep(S, H, w, gamma, self.domain.V, BtAV,
+                                handles=H if handles is None else handles)
 
 
 class SubspaceStep:
-    """One handle set's subspace global step: ``step(b, C)`` → positions (n, 3); the
-    members the editor reads of a GLE problem (``H``, ``w``, ``solver``)."""
+    """One handle set's subspace global step: ``step(b, C, U)`` → positions (n, 3), the
+    editor's :class:`~arap_gle.methods.editor.GlobalStep` (``H`` rows of the iterate,
+    ``handles`` their mesh ids, ``w``, ``name``)."""
 
-    solver = "subspace"
+    name = "subspace"
 
-    def __init__(self, subspace, H, w, gamma, V, BtAV=None):
+    def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None):
         self.subspace = subspace
         self.H, self.w = H, w
+        self.handles = H if handles is None else handles
         self.problem = SubspaceProblem(subspace, H, w, gamma, np.asarray(V, dtype=np.float64),
                                        BtAx0=BtAV)
-        self.N = np.zeros((subspace.n, 0))
-        self.k0 = 0
 
     @property
     def size(self) -> int:
         """Functions in the subspace after dropping dependent ones."""
         return self.subspace.rank
 
-    def step(self, b, C) -> np.ndarray:
+    def step(self, b, C, U=None) -> np.ndarray:
+        """The minimiser over the subspace for ``b`` and ``C`` (``U`` plays no role)."""
         return self.problem.positions(b, C)
