@@ -112,6 +112,25 @@ def test_editor_non_finite_step_returns_the_best_iterate(monkeypatch):
     assert np.abs(res.U - ref.U).max() <= 1e-12 * m.bbox_diagonal
 
 
+def test_classic_arap_non_finite_step_returns_the_best_iterate(monkeypatch):
+    m, H, C = knight_frame(0.3)
+    E = ag.arap_energy(m, "spokes_and_rims")  # the instance arap() uses (kept per mesh)
+    real = E.rhs
+    calls = {"n": 0}
+
+    def rhs(R):
+        calls["n"] += 1
+        out = real(R)
+        return out * np.nan if calls["n"] == 5 else out
+    monkeypatch.setattr(E, "rhs", rhs)
+    res = _seen(ag.arap(m, H, C, iterations=50, tol=0, accelerate=None))
+    monkeypatch.undo()
+    assert res.stop == "non-finite" and res.failed and res.iterations == 5
+    assert res.info["best_iteration"] == 4 and np.isfinite(res.U).all()
+    ref = ag.arap(m, H, C, iterations=4, tol=0, accelerate=None)
+    assert np.array_equal(res.U, ref.U) and res.handle_residual == 0.0
+
+
 def test_direct_methods_stop_direct_and_no_nan_result():
     m, H, C = knight_frame(0.3)
     for params in ({"name": "naive-laplacian"}, {"name": "gradient", "gamma": 1e-3},
