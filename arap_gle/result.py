@@ -29,7 +29,10 @@ class EditResult:
     Attributes
     ----------
     U : (n, 3) ndarray
-        Deformed positions.
+        Deformed positions. After a failed stop (``failed``: diverging, non-finite) the best
+        iterate of the run (the lowest objective; the start when every step made it worse:
+        ``info["best_iteration"]``, 0 for the start), never the diverged one; the traces
+        (``energies``, ``residuals``, ``moves``) still record every iteration.
     energies : list of float
         ARAP energy ``min_R E(U, R)`` after every iteration (one value for linear methods).
     handle_residual : float

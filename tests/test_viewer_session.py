@@ -92,7 +92,7 @@ def test_set_group_transform_equals_editor_solve(knight):
 
 
 def test_step_budget_continues_the_run(knight):
-    s = Session(knight, method={"name": "arap", "iterations": 400})
+    s = Session(knight, method={"name": "arap", "iterations": 400, "tol": 0.0, "accelerate": "none"})
     first = s.step(seconds=1e-4).iterations
     assert 1 <= first < 400
     again = s.step(iterations=5).iterations
@@ -412,8 +412,9 @@ def test_deferred_local_step_positions_and_final_result(knight):
     """step(defer_local=True) shows the iteration's positions before its local step (the
     same as a plain step's), makes the result when asked, and a run ended from deferred
     steps equals one ended from plain ones."""
-    a = Session(knight, method=EDITOR)
-    b = Session(knight, method=EDITOR)
+    plain = {**EDITOR, "accelerate": "none"}  # Anderson's runs cannot defer (checked below)
+    a = Session(knight, method=plain)
+    b = Session(knight, method=plain)
     for k in range(4):
         ra = a.step(iterations=1)
         rb = b.step(iterations=1, defer_local=True)

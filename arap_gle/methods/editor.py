@@ -288,11 +288,13 @@ class Editor:
         ----------
         handles : (l,) array_like of int
         targets : (l, 3) array_like of float
-        iterations : int
-            Maximum local/global iterations.
+        iterations : int ≥ 0
+            Maximum local/global iterations (a negative count is a ``ValueError``).
         tol : float
             Stop when the relative change of the objective (ARAP energy, plus the
-            soft-constraint term when γ > 0) is at most ``tol``.
+            soft-constraint term when γ > 0) is at most ``tol`` (for a global step that
+            minimises no energy, :attr:`minimizes` false: the largest vertex move, of the
+            bounding-box diagonal).
         init : (n, 3), optional
             Warm start (default rest pose); its handle rows are set to the targets.
         weights : (l,), optional
@@ -303,7 +305,9 @@ class Editor:
         EditResult
             ``energies`` (ARAP energy per iteration), ``residuals`` (handle residual per
             iteration), ``moves`` (largest vertex move per iteration, relative to the
-            bounding-box diagonal), ``converged`` and ``reason`` (also when the energy grew).
+            bounding-box diagonal), ``stop`` (why it ended, :data:`arap_gle.result.STOPS`),
+            ``converged``, ``failed`` and ``reason`` (in words). A failed run's ``U`` is its
+            best iterate (module docstring).
         """
         return self.begin(handles, targets, iterations=iterations, tol=tol, init=init,
                           weights=weights).run()
