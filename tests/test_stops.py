@@ -222,7 +222,7 @@ def test_editor_defaults_are_anderson_and_auto():
     assert Editor(m, accelerate="none").accelerate is None
 
 
-def test_step_auto_follows_the_kernel():
+def test_step_auto_follows_the_kernel(monkeypatch):
     from arap_gle.methods.editor import resolve_step
 
     m = ag.shapes.icosphere(1)
@@ -240,6 +240,11 @@ def test_step_auto_follows_the_kernel():
         assert resolve_step("correction", K) == "correction"
     with pytest.raises(ValueError, match="step"):
         Editor(m, step="sideways")
+    # a wavelet kernel whose dense basis does not fit the memory budget hands over none:
+    # "auto" is then its correction step (not an error)
+    W = cases["wavelets"][0]
+    monkeypatch.setattr("arap_gle.kernels.wavelets.budget_bytes", lambda: 8 * m.n * m.n - 1)
+    assert not W.has_basis and resolve_step("auto", W) == "correction"
 
 
 # ------------------------------------------------------------------ the kernel protocol

@@ -24,7 +24,8 @@ from arap_gle.errors import SceneError  # noqa: E402
 from arap_gle.study.sweep import RESOURCE_COLUMNS  # noqa: E402
 from arap_gle.study.sweep_spec import load_sweep  # noqa: E402
 
-# slow runs (classic ARAP, tol = 0: every iteration) so that a test can interrupt the sweep
+# slow runs (classic ARAP, plain iterations, tol = 0: every iteration) so that a test can
+# interrupt the sweep
 SWEEP = """\
 scenes = ["{knight}"]
 frames = 2
@@ -40,6 +41,7 @@ name = "naive-laplacian"
 [[method]]
 name = "arap"
 tol = 0.0
+accelerate = "none"
 iterations = [300, 301, 302, 303, 304, 305, 306, 307]
 """
 N_RUNS = 4 + 1 + 1 + 8

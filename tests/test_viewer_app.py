@@ -28,7 +28,8 @@ def polyscope():
 def app(polyscope):
     from arap_gle.viewer.app import App
 
-    s = Session(shipped_scene("knight"), method={"name": "arap-gle", "iterations": 60, "tol": 1e-7})
+    s = Session(shipped_scene("knight"), method={"name": "arap-gle", "iterations": 60, "tol": 1e-7,
+                                                 "accelerate": "none"})
     a = App(s, budget=0.02).register()
     yield a
     a.unregister()

@@ -30,10 +30,11 @@ import time
 
 import numpy as np
 from solvers.dense import tall_matmul
+from solvers.diffusion_wavelets_sparse import BASIS_MAX_N
 
 from ..cache import disk_load, disk_lock, disk_save, memo
 from ..progress import note, progress_bar
-from ..memory import check_memory
+from ..memory import budget_bytes, check_memory
 from .diffusion import mesh_operator, pointcloud_operator
 from .protocol import Kernel
 from .roi import roi_kernel
@@ -290,10 +291,15 @@ class WaveletKernel(Kernel):
         """The dense (n, n) basis ``E`` (``M^{-1/2} B`` or ``B``); for tests and plots."""
         return self.scale[:, None] * self.tree.basis()
 
-    #: protocol capabilities: the basis is handed over (the functions of smallest
-    #: penalty), and the level penalties make the correction step minimise no energy
-    has_basis = True
+    #: protocol capability: the level penalties make the correction step minimise no energy
     truncated = True
+
+    @property
+    def has_basis(self) -> bool:
+        """Protocol capability: the basis functions can be handed over, which needs the dense
+        n × n basis (within the memory budget; a sparse tree forms it only up to
+        :data:`solvers.diffusion_wavelets_sparse.BASIS_MAX_N` vertices)."""
+        return 8.0 * self.n * self.n <= budget_bytes() and (not self._sparse or self.n <= BASIS_MAX_N)
     #: basis functions :meth:`basis_functions` hands over by default
     default_rank = 300
 

@@ -91,7 +91,9 @@ STEPS = ("auto", "correction", "subspace")
 def resolve_step(step, kernel) -> str:
     """``"correction"`` or ``"subspace"`` for ``step`` (one of :data:`STEPS`) and a kernel
     (``None``: the default exact gradient kernel): ``"auto"`` is the subspace step for a
-    truncated kernel (``kernel.truncated``), the correction step otherwise.
+    truncated kernel that hands over its basis (``kernel.truncated`` and
+    ``kernel.has_basis``), the correction step otherwise (the exact kernels; a wavelet
+    kernel too large for its dense basis).
 
     >>> import arap_gle
     >>> m = arap_gle.shapes.icosphere(1)
@@ -101,7 +103,7 @@ def resolve_step(step, kernel) -> str:
     step = check_choice(step, STEPS, "step")
     if step != "auto":
         return step
-    return "subspace" if kernel is not None and kernel.truncated else "correction"
+    return "subspace" if kernel is not None and kernel.truncated and kernel.has_basis else "correction"
 
 
 class Editor:
