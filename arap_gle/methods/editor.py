@@ -550,7 +550,7 @@ class EditRun(LoopRun):
             w = np.asarray(weights, dtype=np.float64)
             if w.shape != self.problem.w.shape or not np.array_equal(w, self.problem.w):
                 return False
-        return self.editor._problem is self.problem
+        return self.editor.global_step is self.problem
 
     def retarget(self, targets, handles=None, weights=None) -> None:
         """Move the run's handles to new ``targets`` and go on from the current iterate.
@@ -603,7 +603,7 @@ class EditRun(LoopRun):
             if not np.array_equal(w, self.problem.w):
                 raise HandleError("retarget keeps the run's handle weights; these differ (begin a "
                                   "new run for them)")
-        if self.editor._problem is not self.problem:
+        if self.editor.global_step is not self.problem:
             raise ValueError("the editor has prepared another handle set since this run began: "
                              "begin a new run (retarget changes only the targets)")
         with single_threaded_blas():
