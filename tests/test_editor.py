@@ -136,7 +136,7 @@ def test_anderson_on_half_the_twist_is_below_where_plain_iterations_stop():
     acc, plain = _anderson_and_plain("bar_twist", 0.5)
     # measured: plain needs far more than 3000 iterations (2e-5 above Anderson's energy after
     # 6000; 1.8e-4 after 3000), Anderson converges after 343; plain still approaches its value
-    assert not plain.converged and plain.iterations == 3000 and "iteration limit" in plain.reason
+    assert not plain.converged and plain.iterations == 3000 and plain.stop == "iterations"
     assert acc.iterations < 500
     gap = np.array(plain.energies) - acc.energies[-1]
     assert gap[-1] > 0
@@ -395,7 +395,7 @@ def test_retarget_counts_the_limit_from_the_retarget():
     run.retarget(bc2)
     assert not run.done
     out = run.run()
-    assert out.iterations == 5 and run.done and "the requested 5 iterations" in out.reason
+    assert out.iterations == 5 and run.done and out.stop == "no-tolerance"
     # within one step of the new targets' first global step, the handles are on them
     np.testing.assert_allclose(out.U[H], bc2, atol=1e-10 * m.bbox_diagonal)
 
