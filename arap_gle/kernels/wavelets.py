@@ -30,10 +30,11 @@ import time
 
 import numpy as np
 from solvers.dense import tall_matmul
+from solvers.diffusion_wavelets_sparse import BASIS_MAX_N
 
 from ..cache import disk_load, disk_lock, disk_save, memo
 from ..progress import note, progress_bar
-from ..memory import check_memory
+from ..memory import budget_bytes, check_memory
 from .diffusion import mesh_operator, pointcloud_operator
 from .protocol import Kernel
 from .roi import roi_kernel
@@ -289,6 +290,29 @@ class WaveletKernel(Kernel):
     def basis(self) -> np.ndarray:
         """The dense (n, n) basis ``E`` (``M^{-1/2} B`` or ``B``); for tests and plots."""
         return self.scale[:, None] * self.tree.basis()
+
+    #: protocol capability: the level penalties make the correction step minimise no energy
+    truncated = True
+
+    @property
+    def has_basis(self) -> bool:
+        """Protocol capability: the basis functions can be handed over, which needs the dense
+        n × n basis (within the memory budget; a sparse tree forms it only up to
+        :data:`solvers.diffusion_wavelets_sparse.BASIS_MAX_N` vertices)."""
+        return 8.0 * self.n * self.n <= budget_bytes() and (not self._sparse or self.n <= BASIS_MAX_N)
+    #: basis functions :meth:`basis_functions` hands over by default
+    default_rank = 300
+
+    def basis_functions(self, rank=None) -> np.ndarray:
+        """(n, r) the ``rank`` basis functions of smallest penalty (default
+        :attr:`default_rank`; the coarsest levels, whose span is that of the top
+        eigenvectors of the diffusion operator), for the editor's subspace step. Needs the
+        dense n × n basis (checked against the memory budget)."""
+        r = min(self.n, int(rank or self.default_rank))
+        check_memory(8.0 * self.n * self.n, f"the dense wavelet basis of {self.n} vertices "
+                     "(n × n) for the subspace step", "use a spectral kernel for the subspace step")
+        order = np.argsort(np.asarray(self.mu), kind="stable")[:r]
+        return np.ascontiguousarray(self.basis()[:, order])
 
     # ---------------------------------------------------------------- protocol
     def columns(self, H) -> np.ndarray:
