@@ -24,3 +24,13 @@ class SceneError(ValueError):
 class RoiError(ValueError):
     """A region of interest is malformed: empty, ids out of range or repeated, made for
     another mesh, or a kernel made for another ROI."""
+
+
+class OutputError(ValueError):
+    """An output path the user gave cannot be written (a file where a folder is needed, a
+    folder that does not accept new files, an unsupported image format, a folder holding
+    files arap-gle did not write); found before the work starts. ``path`` is the path."""
+
+    def __init__(self, message, path=None):
+        super().__init__(message)
+        self.path = None if path is None else str(path)

@@ -13,7 +13,7 @@ from arap_gle.mesh import load_mesh
 from arap_gle.cli import main as cli_main
 from arap_gle.mesh.io import write_ply
 from arap_gle.scene.data import default_scene_path
-from arap_gle.scene.output import default_output_dir
+from arap_gle.outpaths import default_output_dir
 from arap_gle.scene.runner import resolve_method, run_scene
 from arap_gle.scene import load_scene, rotation_matrix
 from arap_gle.mesh.shapes import bar, icosphere, uv_sphere
@@ -528,7 +528,8 @@ def test_cli_run_in_process_default_out_and_progress(tmp_path, capsys):
                    extra="[frames]\ncount = 2\n", name="walk.toml")
     assert cli_main(["run", str(p)]) == 0
     out = tmp_path / "walk_out"
-    assert sorted(x.name for x in out.iterdir()) == ["frame_0000.ply", "frame_0001.ply", "report.json"]
+    assert sorted(x.name for x in out.iterdir()) == [".arap-gle.json", "frame_0000.ply", "frame_0001.ply",
+                                                    "report.json"]
     err = capsys.readouterr().err
     assert "frame 1/2" in err and "frame 2/2" in err and "iterations" in err and "residual" in err
     # and an error: exit code 2, message, no traceback
@@ -630,8 +631,8 @@ def test_stale_frames_of_a_longer_run_are_removed(tmp_path):
     (out / "notes.txt").write_text("mine")
     (out / "frame_0001.png").write_bytes(b"old picture")
     run_scene(p, frames=2, out=out, progress=False)
-    assert sorted(x.name for x in out.iterdir()) == ["frame_0000.ply", "frame_0001.ply", "notes.txt",
-                                                    "report.json"]
+    assert sorted(x.name for x in out.iterdir()) == [".arap-gle.json", "frame_0000.ply", "frame_0001.ply",
+                                                    "notes.txt", "report.json"]
 
 
 def test_files_arap_gle_did_not_write_are_never_overwritten(tmp_path):
@@ -650,7 +651,8 @@ def test_files_arap_gle_did_not_write_are_never_overwritten(tmp_path):
     run = run_scene(p, frames=2, out=out, progress=False)
     assert run.report["generator"] == "arap-gle"
     run_scene(p, frames=1, out=out, progress=False)  # rewrites its own report and frames
-    assert sorted(x.name for x in out.iterdir()) == ["frame_0000.ply", "notes.txt", "report.json"]
+    assert sorted(x.name for x in out.iterdir()) == [".arap-gle.json", "frame_0000.ply", "notes.txt",
+                                                    "report.json"]
 
 
 def test_screenshot_png_of_the_view_size(tmp_path):
@@ -819,7 +821,8 @@ def test_empty_factorisation_is_the_empty_solve():
     np.testing.assert_allclose(g(np.array([2.0, 4.0])), [1.0, 1.0])
 
 
-# ------------------------------------------------ exit status 1: output that cannot be written
+# ------------------------------------------------ exit status 2: an output path that cannot be written
+# (the user's path, found before the work; a write that fails midway is the environment: 1)
 def _blocker(tmp_path):
     """A regular file to put the output under: NotADirectoryError for every user, root too
     (chmod does not stop root)."""
@@ -828,67 +831,78 @@ def _blocker(tmp_path):
     return f
 
 
-def _assert_status_1(r, path):
-    assert r.returncode == 1, (r.returncode, r.stderr)
+def _assert_status_2(r, path):
+    assert r.returncode == 2, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr, r.stderr
     last = r.stderr.strip().splitlines()[-1]
     assert last.startswith("arap-gle: error: ") and str(path) in last, r.stderr
-    assert "is a file, not a folder" in last or "Not a directory" in last or "No such file" in last, last
+    assert "is a file, not a folder" in last or "does not accept new files" in last, last
 
 
-def test_run_with_unwritable_out_exits_1_before_solving(tmp_path):
+def test_run_with_unwritable_out_exits_2_before_solving(tmp_path):
     p = scene_file(tmp_path, MOVE, method='[method]\nname = "arap"\niterations = 3\n')
     f = _blocker(tmp_path)
     r = run_cli(str(p), "--out", str(f / "out"))
-    _assert_status_1(r, f / "out")
+    _assert_status_2(r, f / "out")
     assert "frame 1/1" not in r.stderr  # refused before the work
     assert f.read_text() == "mine\n"
 
 
-def test_run_whose_output_fails_while_writing_exits_1(tmp_path):
-    """/proc accepts no new folders (for root too): this fails when the frames are written."""
+def test_run_into_a_folder_that_takes_no_files_exits_2_before_solving(tmp_path):
+    """/proc looks writable (os.access says so for root) but takes no new folders: the probe
+    finds it before the solve."""
     p = scene_file(tmp_path, MOVE, method='[method]\nname = "arap"\niterations = 3\n')
     r = run_cli(str(p), "--out", "/proc/arap_gle_out")
-    _assert_status_1(r, "/proc/arap_gle_out")
+    _assert_status_2(r, "/proc/arap_gle_out")
+    assert "frame 1/1" not in r.stderr
 
 
-def test_study_truncation_with_unwritable_out_exits_1(tmp_path):
+def test_study_truncation_with_unwritable_out_exits_2(tmp_path):
     p = scene_file(tmp_path, MOVE, method='[method]\nname = "arap"\n')
     f = _blocker(tmp_path)
     r = run_command("study", "truncation", str(p), "--r", "5,10", "--out", str(f / "study"))
-    _assert_status_1(r, f / "study")
+    _assert_status_2(r, f / "study")
     assert "[study]" not in r.stderr  # nothing was computed
 
 
-def test_figure_with_unwritable_out_exits_1(tmp_path):
+def test_figure_with_unwritable_out_exits_2(tmp_path):
     f = _blocker(tmp_path)
     r = run_command("figure", "fig1", "--out", str(f / "figs"))
-    _assert_status_1(r, f / "figs")
+    _assert_status_2(r, f / "figs")
 
 
-def test_bench_with_unwritable_out_exits_1(tmp_path, monkeypatch, capsys):
-    """In process, with a benchmark that takes no time: refused before it runs when the folder
-    cannot exist; a folder given as the file; and a write that fails after the benchmark."""
+def test_bench_with_unwritable_out_exits_2_and_a_failed_write_1(tmp_path, monkeypatch, capsys):
+    """In process, with a benchmark that takes no time: refused (2) before it runs when the
+    file cannot be written (a file in the way, a folder given as the file, a missing folder,
+    /proc); a write that fails after the benchmark (its folder removed meanwhile) is 1."""
+    import shutil
     import types
 
     import arap_gle.bench.gle as bench_gle
 
-    calls = []
+    calls, remove = [], []
 
     def tiny(sizes=None, armadillo=True, repeats=1):
         calls.append(sizes)
+        for d in remove:
+            shutil.rmtree(d)
         return types.SimpleNamespace(markdown=lambda: "| a |\n|---|\n| 1 |")
 
     monkeypatch.setattr(bench_gle, "bench_gle", tiny)
     f = _blocker(tmp_path)
-    for out in (f / "table.md", tmp_path, tmp_path / "missing" / "table.md"):
-        assert cli_main(["bench", "gle", "--out", str(out)]) == 1
+    for out in (f / "table.md", tmp_path, tmp_path / "missing" / "table.md", "/proc/arap_gle_table.md"):
+        assert cli_main(["bench", "gle", "--out", str(out)]) == 2
         err = capsys.readouterr().err
         assert err.startswith("arap-gle: error: ") and str(out) in err and "Traceback" not in err, err
     assert calls == []  # refused before the benchmark ran
-    assert cli_main(["bench", "gle", "--out", "/proc/arap_gle_table.md"]) == 1
+    gone = tmp_path / "gone"
+    gone.mkdir()
+    remove.append(gone)
+    assert cli_main(["bench", "gle", "--out", str(gone / "table.md")]) == 1
     assert calls == [None]
-    assert capsys.readouterr().err.startswith("arap-gle: error: /proc/arap_gle_table.md")
+    err = capsys.readouterr().err
+    assert err.startswith(f"arap-gle: error: {gone / 'table.md'}") and "Traceback" not in err, err
+    remove.clear()
     assert cli_main(["bench", "gle", "--out", str(tmp_path / "table.md")]) == 0
     assert (tmp_path / "table.md").read_text() == "| a |\n|---|\n| 1 |\n"
     assert f.read_text() == "mine\n"

@@ -345,7 +345,7 @@ def test_missing_extra_is_one_clear_error(monkeypatch):
         need("distributed")
 
 
-@pytest.mark.parametrize("name", ["arap_gle.study.sweep_spec", "arap_gle.study.metrics", "arap_gle.study.outdir",
+@pytest.mark.parametrize("name", ["arap_gle.study.sweep_spec", "arap_gle.study.metrics", "arap_gle.outpaths",
                                   "arap_gle.study.extras", "arap_gle.study.report"])
 def test_docstring_examples_of_the_sweep_and_report_modules(name):
     import doctest

@@ -16,7 +16,7 @@ ps = pytest.importorskip("polyscope")
 @pytest.fixture(scope="module")
 def polyscope():
     from arap_gle.viewer.app import open_polyscope
-    from arap_gle.viewer.render import RenderError
+    from arap_gle.render.frames import RenderError
 
     try:
         return open_polyscope(True, 1024, 768)
@@ -186,7 +186,7 @@ def test_roi_split_draws_the_same_mesh(polyscope, monkeypatch):
 
 def test_render_frames_after_the_viewer(polyscope, tmp_path):
     from arap_gle.mesh.shapes import icosphere
-    from arap_gle.viewer.render import render_frames
+    from arap_gle.render.frames import render_frames
 
     mesh = icosphere(2)
     paths = render_frames(mesh, [mesh.V, 1.1 * mesh.V], tmp_path)

@@ -1,9 +1,11 @@
 """The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``, ``report``, ``sweep``.
 
-Every command returns its exit status: 0 done, 2 the input is at fault (bad scene, mesh,
-handles, parameters), 1 any other failure (an output folder that cannot be written, a
-solver that did not converge, memory refused), 130 interrupted. Errors print one line
-``arap-gle: error: ...`` on stderr, never a traceback.
+Every command returns its exit status, by one rule: 0 done; 2 the user's input, options or
+paths are at fault (a bad scene, mesh, handles, parameters, an option out of range, an output
+path that cannot be written or an unsupported image format: all found before the work
+starts); 1 the environment or a solve failed (no display or EGL, memory refused, a write
+that failed midway, a frame that diverged or did not converge); 130 interrupted. Errors print
+one line ``arap-gle: error: ...`` on stderr, never a traceback.
 """
 from __future__ import annotations
 
@@ -32,7 +34,11 @@ def _parser():
     p.add_argument("--quiet", action="store_true", help="no progress bars or progress lines")
     sub = p.add_subparsers(dest="command")
     for name, (mod, help_) in COMMANDS.items():
-        mod.add_arguments(sub.add_parser(name, help=help_, description=help_))
+        sp = sub.add_parser(name, help=help_, description=help_)
+        # also after the command; SUPPRESS: absent here, it leaves the global flag as it is
+        sp.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS,
+                        help="no progress bars or progress lines (as arap-gle --quiet)")
+        mod.add_arguments(sp)
     return p
 
 
@@ -45,9 +51,8 @@ def main(argv=None) -> int:
     if args.command is None:
         p.print_help()
         return 2
-    if getattr(args, "quiet", False):
-        from ..progress import set_quiet
-        set_quiet(True)
+    from ..progress import set_quiet
+    set_quiet(bool(getattr(args, "quiet", False)))  # this command's, not an earlier main()'s
     try:
         return COMMANDS[args.command][0].main(args)
     except KeyboardInterrupt:

@@ -15,7 +15,6 @@ def add_arguments(p):
     p.add_argument("--out", default=None,
                    help="output folder (index.html, report.md, data.json, images); required for "
                         "scenes, default DIR/report for --sweep")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
 
@@ -23,7 +22,7 @@ def main(args) -> int:
     from ..progress import is_quiet
     from ..study.report import parse_method, report_scenes, report_sweep
 
-    progress = not (args.quiet or is_quiet())
+    progress = not is_quiet()
     if args.sweep is not None:
         if args.scene or args.methods:
             raise ValueError("report --sweep DIR takes no scenes or --methods (the sweep has them)")

@@ -1,4 +1,9 @@
-"""``arap-gle run [SCENE] [--out DIR] [--method NAME] [--frames N] [--screenshot] [--quiet]``."""
+"""``arap-gle run [SCENE] [--out DIR] [--method NAME] [--frames N] [--screenshot] [--keep-going]``.
+
+Exit status 0 when every frame converged (or ran without a tolerance); 1 when a frame failed
+(diverging or non-finite: not written, and the frames after it not solved unless
+``--keep-going``) or ran out of iterations before its tolerance (written); 2 for the
+user's input, options or paths (:mod:`arap_gle.cli`)."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +11,7 @@ from pathlib import Path
 
 from ..scene.data import default_scene_path
 from ..scene.loader import load_scene
-from ..scene.output import default_output_dir
+from ..outpaths import default_output_dir
 from ..scene.runner import run_scene
 
 __all__ = ["add_arguments", "main"]
@@ -25,18 +30,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="number of frames instead of the scene's [frames] count")
     parser.add_argument("--screenshot", action="store_true",
                         help="also write frame_NNNN.png (polyscope, headless EGL)")
-    parser.add_argument("--quiet", action="store_true", help="no per-frame progress lines")
+    parser.add_argument("--keep-going", action="store_true",
+                        help="after a failed frame (diverging, non-finite: not written), solve and "
+                             "write the frames after it")
     return parser
 
 
 def main(args) -> int:
     """Run the scene; the exit status follows :mod:`arap_gle.cli` (errors propagate)."""
+    import sys
+
+    if args.frames is not None and args.frames < 1:
+        raise ValueError(f"--frames must be at least 1, got {args.frames}")
     scene = load_scene(args.scene if args.scene is not None else default_scene_path())
     out = Path(args.out) if args.out else default_output_dir(scene)
     run = run_scene(scene, method=args.method, frames=args.frames, out=out,
-                    screenshot=bool(args.screenshot), progress=not args.quiet)
+                    screenshot=bool(args.screenshot), keep_going=bool(args.keep_going))
     frames = run.report["frames"]
-    bad = sum(1 for f in frames if not f["converged"] and "tol = 0" not in f.get("reason", ""))
-    note = f"; {bad} of {len(frames)} frames did not converge" if bad else ""
-    print(f"wrote {len(frames)} frame(s) and report.json to {run.out}{note}")
-    return 0
+    n = run.report["frame_count"]
+    written = sum(1 for f in frames if "file" in f)
+    print(f"wrote {written} of {n} frame(s) and report.json to {run.out}")
+    for k in run.failed:
+        f = frames[k]
+        print(f"arap-gle: error: frame {k + 1}/{n} (t = {f['t']:.4g}) failed ({f['stop']}: "
+              f"{f['reason']}); it was not written", file=sys.stderr)
+    if run.failed and len(frames) < n:
+        print(f"arap-gle: error: frames {len(frames) + 1}..{n} were not solved (--keep-going solves "
+              f"them from the failed frame's best iterate)", file=sys.stderr)
+    if run.not_converged:
+        print(f"arap-gle: error: {len(run.not_converged)} of {n} frame(s) did not converge within "
+              f"the iteration budget (written; report.json has each frame's stop)", file=sys.stderr)
+    return run.exit_status

@@ -62,7 +62,7 @@ def _ranks(text, default):
 
 def _rotation(args) -> int:
     from ..study.rotation import ROTATION_SCENES, rotation_study, rotation_table, scene_path
-    from ..study.outdir import claim_output_dir
+    from ..outpaths import claim_output_dir
 
     ranks = _ranks(args.r, "20,100,300")
     if not ranks or min(ranks) < 1:

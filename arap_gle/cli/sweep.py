@@ -23,7 +23,6 @@ def add_arguments(p):
     p.add_argument("--overwrite", action="store_true",
                    help="start over in a folder that holds an earlier sweep")
     p.add_argument("--no-plots", action="store_true", help="do not write plots/<param>.png")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
@@ -36,7 +35,7 @@ def main(args) -> int:
     out = Path(args.out) if args.out else spec.path.parent / f"{spec.path.stem}_out"
     for w in spec.warnings:
         print(f"arap-gle: warning: {w}", file=sys.stderr)
-    quiet = args.quiet or is_quiet()
+    quiet = is_quiet()
     try:
         res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                         overwrite=args.overwrite, progress=not quiet, plots=not args.no_plots)

@@ -20,7 +20,8 @@ __all__ = ["Where", "known", "read_toml"]
 
 
 def known(choices) -> str:
-    return ", ".join(choices)
+    """The choices as a list for an error message, each once, in their order."""
+    return ", ".join(dict.fromkeys(choices))
 
 
 class Where:
@@ -72,8 +73,34 @@ def read_toml(path, what="file", error=SceneError) -> dict:
         raise error(f"{path}: no such {what} (resolved: {path.resolve()})")
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            doc = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: TOML syntax error: {exc}") from None
     except UnicodeDecodeError as exc:
         raise error(f"{path}: not UTF-8 text: {exc}") from None
+    except RecursionError:
+        # tomllib parses nested arrays and inline tables recursively
+        raise error(f"{path}: TOML nested too deeply (arrays or inline tables inside one another "
+                    f"beyond what the parser can hold; no {what} needs more than a few levels)") from None
+    depth = _depth(doc)
+    if depth > MAX_DEPTH:
+        raise error(f"{path}: TOML nested more than {MAX_DEPTH} levels deep (tables and arrays inside "
+                    f"one another); a {what} needs a few")
+    return doc
+
+
+#: the deepest nesting of tables and arrays a TOML input may have (the formats need < 10)
+MAX_DEPTH = 64
+
+
+def _depth(doc) -> int:
+    """The nesting depth of tables and arrays in ``doc``, without recursion."""
+    deepest, todo = 0, [(doc, 1)]
+    while todo:
+        v, d = todo.pop()
+        deepest = max(deepest, d)
+        if d > MAX_DEPTH:
+            break
+        items = v.values() if isinstance(v, dict) else v
+        todo.extend((x, d + 1) for x in items if isinstance(x, (dict, list)))
+    return deepest

@@ -13,15 +13,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import HandleError, MeshError, SceneError
+from ..errors import SceneError
 from ..mesh.io import write_ply
 from ..methods import registry
+from ..outpaths import GENERATOR, check_output, default_output_dir, jsonable, mark_run_dir, remove_stale
+from ..progress import is_quiet
 from ..validate import suggest
 from .data import default_scene_path
 from .loader import load_scene
 from .model import Scene
-from .roi import method_on_roi
-from .output import GENERATOR, check_output, default_output_dir, jsonable, remove_stale
+from .solve import frame_status, laplacian_of, prefixed, scene_solver, solve_frames
 
 __all__ = ["SceneRun", "run_scene", "resolve_method", "default_scene_path", "default_output_dir"]
 
@@ -33,11 +34,14 @@ class SceneRun:
     Attributes
     ----------
     scene : Scene
-    frames_U : list of (n, 3) arrays, the deformed positions of every frame
-    results : list, the solver's result object of every frame
+    frames_U : list of (n, 3) arrays, the positions of every frame solved (a failed frame's
+               is its solver's best iterate, never written)
+    results : list, the solver's result object of every frame solved
     report : dict, the content of ``report.json``
     out : Path or None, where the files went
     files : list of Path, every file written
+    failed : list of int, the frames whose result failed (diverging, non-finite)
+    not_converged : list of int, the frames that ran out of iterations before the tolerance
     """
 
     scene: Scene
@@ -46,6 +50,13 @@ class SceneRun:
     report: dict
     out: Path | None = None
     files: list = field(default_factory=list)
+    failed: list = field(default_factory=list)
+    not_converged: list = field(default_factory=list)
+
+    @property
+    def exit_status(self) -> int:
+        """What ``arap-gle run`` exits with: 1 when a frame failed or did not converge, else 0."""
+        return 1 if (self.failed or self.not_converged) else 0
 
 
 def resolve_method(scene: Scene, method: str | None = None):
@@ -71,15 +82,17 @@ def resolve_method(scene: Scene, method: str | None = None):
     return {"name": method, **keep}, dropped
 
 
-def _prefixed(exc: ValueError, prefix: str) -> ValueError:
-    cls = type(exc) if isinstance(exc, (SceneError, MeshError, HandleError)) else SceneError
-    msg = str(exc)
-    new = cls(msg if msg.startswith(prefix) else f"{prefix}{msg}")
-    return new
+def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progress=None,
+              keep_going=False) -> SceneRun:
+    """Solve every frame of a scene, warm-starting each from the previous one
+    (:func:`arap_gle.scene.solve.solve_frames`, with the scene's solver
+    :func:`~arap_gle.scene.solve.scene_solver`).
 
-
-def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progress=True) -> SceneRun:
-    """Solve every frame of a scene, warm-starting each from the previous one.
+    A frame whose result failed (``stop`` diverging or non-finite) is not written and ends
+    the run, unless ``keep_going`` (then the next frame starts from the failed frame's best
+    iterate and the others are written); a frame that ran out of iterations is written and
+    recorded as not converged. ``report.json`` records both (``failed_frames``,
+    ``not_converged_frames``; every frame's ``stop``).
 
     Parameters
     ----------
@@ -96,8 +109,11 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
         overwrite one of the scene's input files.
     screenshot : bool
         Also write ``frame_0000.png`` ... with polyscope (needs ``out``).
-    progress : bool
-        One line per frame on stderr.
+    progress : bool, optional
+        One line per frame on stderr (default: unless ``--quiet``,
+        :func:`arap_gle.progress.is_quiet`).
+    keep_going : bool
+        Solve and write the frames after a failed one.
 
     Returns
     -------
@@ -138,37 +154,31 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
         raise SceneError(f"{scene.path}: screenshots need an output directory (out)")
     if out is not None:
         out = check_output(scene, out, n_frames, screenshot)
+    if progress is None:
+        progress = not is_quiet()
+    if screenshot:
+        from ..render.frames import init_headless
+
+        init_headless(64, 48)  # no EGL: a RenderError now, not after the solve
 
     params, dropped = resolve_method(scene, method)
     name = params["name"]
     t0 = time.perf_counter()
-    try:
-        if scene.roi is None:
-            solver = registry.make_solver(scene.mesh, params)
-        else:
-            solver = registry.make_solver(scene.mesh, method_on_roi(params, scene.roi), roi=scene.roi)
-    except ValueError as exc:
-        raise _prefixed(exc, f"{scene.path}: [method] \"{name}\": ") from exc
+    solver = scene_solver(scene, params)
     setup_seconds = time.perf_counter() - t0
     resolved = dict(getattr(solver, "params", params))
     resolved.setdefault("name", name)
 
+    mesh = scene.mesh
+    laplacian = laplacian_of(mesh)
     handles = scene.solver_handles()
     times = scene.frame_times(n_frames)
-    frames_U, results, frame_reports = [], [], []
-    U_prev = None  # frame 0 starts from the rest pose (the solver's default)
-    for k, t in enumerate(times):
-        targets = scene.solver_targets(t)
-        t1 = time.perf_counter()
-        try:
-            res = solver.solve(handles, targets,
-                               init=None if U_prev is None else U_prev.copy())
-        except ValueError as exc:
-            raise _prefixed(exc, f"{scene.path}: frame {k + 1}/{n_frames} (t = {t:.4g}, "
-                                 f"method \"{name}\"): ") from exc
-        secs = time.perf_counter() - t1
-        U = np.array(res.U, dtype=np.float64, copy=True)
+    frame_reports = []
+
+    def on_frame(k, res, secs):
+        t = times[k]
         energies = [float(e) for e in (getattr(res, "energies", None) or [])]
+        status = frame_status(res)
         fr = {
             "frame": k, "t": t,
             "iterations": int(getattr(res, "iterations", 0)),
@@ -176,28 +186,48 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
             "energy": energies[-1] if energies else None,
             "handle_residual": float(getattr(res, "handle_residual", float("nan"))),
             "converged": bool(getattr(res, "converged", False)),
+            "stop": str(getattr(res, "stop", "")),
+            "status": status,
+            "failed": status == "failed",
             "reason": str(getattr(res, "reason", "")),
+            "laplacian": laplacian,
             "seconds": secs,
         }
-        frames_U.append(U)
-        results.append(res)
         frame_reports.append(fr)
-        U_prev = U
         if progress:
             e = f"{fr['energy']:.6g}" if fr["energy"] is not None else "-"
+            note = {"ok": "", "not-converged": f" (not converged: {fr['reason']})",
+                    "failed": f" (FAILED, {fr['stop']}: {fr['reason']}; not written)"}[status]
             print(f"frame {k + 1}/{n_frames} t={t:.3f}: {fr['iterations']} iterations, "
-                  f"energy {e}, residual {fr['handle_residual']:.3g}, {secs:.2f} s"
-                  f"{'' if fr['converged'] or 'tol = 0' in fr['reason'] else ' (not converged: ' + fr['reason'] + ')'}",
+                  f"energy {e}, residual {fr['handle_residual']:.3g}, {secs:.2f} s{note}",
                   file=sys.stderr, flush=True)
 
-    mesh = scene.mesh
+    targets = []
+    for k, t in enumerate(times):
+        try:
+            targets.append(scene.solver_targets(t))
+        except ValueError as exc:
+            raise prefixed(exc, f"{scene.path}: frame {k + 1}/{n_frames} (t = {t:.4g}): ") from exc
+    try:
+        solved = solve_frames(solver, handles, targets, on_frame, stop_on_failure=not keep_going)
+    except ValueError as exc:
+        k = len(frame_reports)
+        raise prefixed(exc, f"{scene.path}: frame {k + 1}/{n_frames} (t = {times[k]:.4g}, "
+                            f"method \"{name}\"): ") from exc
+    k_done = len(solved)
+    results = [res for res, _ in solved]
+    frames_U = [np.array(res.U, dtype=np.float64, copy=True) for res in results]
+    failed = [k for k, fr in enumerate(frame_reports) if fr["failed"]]
+    not_converged = [k for k, fr in enumerate(frame_reports) if fr["status"] == "not-converged"]
+
     report = {
         "generator": GENERATOR,
         "scene": str(scene.path),
         "scene_resolved": str(Path(scene.path).resolve()),
         "description": scene.description,
         "mesh": {"name": mesh.name, "vertices": int(mesh.n), "faces": int(mesh.m),
-                 "bbox_diagonal": float(mesh.bbox_diagonal), "source": scene.mesh_source},
+                 "bbox_diagonal": float(mesh.bbox_diagonal), "laplacian": laplacian,
+                 "source": scene.mesh_source},
         "method": {"name": name, "parameters": resolved,
                    "scene_method": scene.method.get("name"),
                    "overridden": name != scene.method.get("name"),
@@ -206,29 +236,36 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
                      "moving": g.moving, "center": g.center.tolist()} for g in scene.groups],
         **({"roi": {**scene.roi.summary(), "source": scene.roi_source}} if scene.roi is not None else {}),
         "frame_count": n_frames,
+        "frames_solved": k_done,
+        "failed_frames": failed,
+        "not_converged_frames": not_converged,
+        "keep_going": bool(keep_going),
         "warm_start": "frame 0 from the rest pose, frame k from frame k-1",
         "setup_seconds": setup_seconds,
         "frames": frame_reports,
     }
-    run = SceneRun(scene=scene, frames_U=frames_U, results=results, report=report, out=out)
+    run = SceneRun(scene=scene, frames_U=frames_U, results=results, report=report, out=out,
+                   failed=failed, not_converged=not_converged)
     if out is not None:
+        written = [k for k in range(k_done) if k not in failed]
         out.mkdir(parents=True, exist_ok=True)
-        remove_stale(out, n_frames, screenshot, scene.input_paths)
-        for k, U in enumerate(frames_U):
+        remove_stale(out, n_frames, screenshot, scene.input_paths, written=written)
+        for k in written:
             p = out / f"frame_{k:04d}.ply"
-            write_ply(p, U, mesh.F)
+            write_ply(p, frames_U[k], mesh.F)
             frame_reports[k]["file"] = p.name
             run.files.append(p)
-        if screenshot:
-            from ..viewer.render import render_frames
+        if screenshot and written:
+            from ..render.frames import render_frames
 
-            pngs = render_frames(mesh, frames_U, out, scene.groups, camera=scene.camera)
-            for k, p in enumerate(pngs):
+            pngs = render_frames(mesh, [frames_U[k] for k in written], out, scene.groups,
+                                 camera=scene.camera, names=[f"frame_{k:04d}.png" for k in written])
+            for k, p in zip(written, pngs):
                 frame_reports[k]["screenshot"] = p.name
             run.files.extend(pngs)
         rp = out / "report.json"
         rp.write_text(json.dumps(jsonable(report), indent=1) + "\n")
+        mark_run_dir(out)
         run.files.append(rp)
-    report_json = jsonable(report)
-    run.report = report_json
+    run.report = jsonable(report)
     return run

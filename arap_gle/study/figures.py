@@ -43,7 +43,7 @@ from ..scene.data import shipped_scene
 from ..scene.loader import load_scene
 from ..scene.runner import run_scene
 from ..tables import markdown_table
-from ..viewer.render import UP_DIRS, init_headless
+from ..render.frames import UP_DIRS, init_headless
 
 __all__ = ["figure1", "figure2", "figure3", "figure_roi", "wavelet_measurements",
            "roi_measurements", "butterfly_edits", "fig1_area_fractions", "fig3_distances",

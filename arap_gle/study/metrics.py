@@ -1,5 +1,6 @@
-"""What reports and sweeps measure: the reference (classic ARAP converged with Anderson),
-warm-started frame sequences, distances relative to the bounding-box diagonal, energy
+"""What reports and sweeps measure: the reference (classic ARAP converged with Anderson, on
+the scene's region of interest), warm-started frame sequences (the one frame loop,
+:func:`arap_gle.scene.solve.solve_frames`), distances relative to the bounding-box diagonal, energy
 relative to the reference, and the peak memory of a run.
 
 Examples
@@ -18,15 +19,13 @@ Examples
 from __future__ import annotations
 
 import math
-import time
-import warnings
 
 import numpy as np
 
 from ..methods.arap_energy import arap_energy
-from ..methods.registry import make_solver
+from ..scene.solve import scene_solver, solve_frames, solver_for
 
-__all__ = ["REFERENCE", "REFERENCE_LABEL", "solve_frames", "vertex_distance", "relative_energy", "energy_of",
+__all__ = ["REFERENCE", "REFERENCE_LABEL", "solve_frames", "scene_reference", "vertex_distance", "relative_energy", "energy_of",
            "reference_frames", "PeakMemory", "ENERGY"]
 
 #: The reference every distance and relative energy is measured against: classic ARAP
@@ -42,46 +41,23 @@ ENERGY = "spokes_and_rims"
 _ENERGY_FLOOR = 1e-9
 
 
-def solve_frames(solver, handles, targets, on_frame=None):
-    """Solve a sequence of frames, each warm-started from the previous result (frame 0 from
-    the rest pose), as :func:`arap_gle.scene.run_scene` does.
-
-    Parameters
-    ----------
-    solver : Solver (:func:`arap_gle.methods.registry.make_solver`)
-    handles : (l,) int array
-    targets : list of (l, 3) arrays, one per frame
-    on_frame : callable ``(k, result, seconds)``, optional, called after every frame
-
-    Returns
-    -------
-    list of ``(EditResult, seconds)``; a frame that raises ends the sequence (the
-    exception propagates after ``on_frame`` was called for the frames before it).
-    """
-    out, U = [], None
-    for k, C in enumerate(targets):
-        t = time.perf_counter()
-        with warnings.catch_warnings():
-            # Anderson / slow-convergence warnings: the result's reason says it
-            warnings.simplefilter("ignore", RuntimeWarning)
-            res = solver.solve(handles, C, init=None if U is None else U.copy())
-        secs = time.perf_counter() - t
-        out.append((res, secs))
-        if on_frame is not None:
-            on_frame(k, res, secs)
-        U = np.asarray(res.U, dtype=np.float64)
-    return out
-
-
-def reference_frames(mesh, handles, targets, params=None):
+def reference_frames(mesh, handles, targets, params=None, roi=None):
     """The reference of every frame: :data:`REFERENCE` (or ``params``) over the warm-started
-    sequence of ``targets``.
+    sequence of ``targets``, on the region of interest ``roi`` when given (a scene's
+    reference is on the scene's ROI: :func:`scene_reference`).
 
     Returns
     -------
     list of ``(EditResult, seconds)``, one per frame.
     """
-    return solve_frames(make_solver(mesh, dict(params or REFERENCE)), handles, targets)
+    return solve_frames(solver_for(mesh, dict(params or REFERENCE), roi), handles, targets)
+
+
+def scene_reference(scene, times=(1.0,)):
+    """The reference of a scene's frames at ``times``: :data:`REFERENCE` with the scene's
+    solver handles and targets on its ROI (:func:`arap_gle.scene.solve.scene_solver`)."""
+    return solve_frames(scene_solver(scene, REFERENCE), scene.solver_handles(),
+                        [scene.solver_targets(t) for t in times])
 
 
 def vertex_distance(mesh, U, U_ref) -> np.ndarray:

@@ -13,7 +13,8 @@ out)`` reads a finished sweep; both write into ``out``:
   scene (``colorbar.png``), and ``traces.png``, energy and handle residual per iteration.
 
 The table of a scenes report is ``study compare``'s (:func:`~arap_gle.study.compare.compare_scene`,
-same numbers; its distance column is from classic ARAP as run by ``study compare``).
+same numbers); its distance column and the images measure against the same converged
+reference, and the page says which.
 """
 from __future__ import annotations
 
@@ -31,12 +32,12 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 (pyproject: tomli there)
     import tomli as tomllib
 
+from ..outpaths import GENERATOR, atomic_write, claim_output_dir, jsonable
 from ..scene.loader import load_scene
-from ..scene.output import GENERATOR, jsonable
+from ..scene.solve import laplacian_of
 from ..tables import markdown_table
 from .compare import COMPARE_COLUMNS, COMPARE_METHODS, compare_scene
-from .metrics import REFERENCE, REFERENCE_LABEL, reference_frames, vertex_distance
-from .outdir import atomic_write, claim_output_dir
+from .metrics import REFERENCE, REFERENCE_LABEL, vertex_distance
 
 __all__ = ["report_scenes", "report_sweep", "write_report", "ReportScene", "ReportEntry",
            "parse_method", "SWEEP_COLUMNS"]
@@ -45,7 +46,7 @@ _FLOOR = 1e-16  # log-scale traces: a residual of exactly 0 is drawn here
 
 #: the per-run table of a sweep report
 SWEEP_COLUMNS = [("label", "run"), ("energy_rel", "energy / ARAP's (mean)", "{:.4g}"),
-                 ("dist_arap", "max dist. from ARAP", "{:.2e}"), ("iterations", "iterations (sum)", "{:.0f}"),
+                 ("dist_arap", "max dist. from the reference", "{:.2e}"), ("iterations", "iterations (sum)", "{:.0f}"),
                  ("seconds", "seconds", "{:.2f}"), ("converged", "converged (last frame)"),
                  ("reason", "stop reason (last frame)"), ("error", "error")]
 
@@ -132,9 +133,8 @@ def report_scenes(scene_paths, out, methods=None, progress=True):
     scenes = []
     for p in scene_paths:
         sc = load_scene(p)
-        H, C = sc.handles(), sc.targets(1.0)
-        rows, runs = compare_scene(sc, methods, progress)
-        ref = reference_frames(sc.mesh, H, [C])[0][0]
+        # one reference for the table's distances and the images' colours
+        rows, runs, ref = compare_scene(sc, methods, progress)
         entries = [ReportEntry(label, dict(params), np.asarray(res.U, dtype=np.float64),
                                [float(e) for e in res.energies],
                                [float(x) / sc.mesh.bbox_diagonal for x in (res.residuals or [res.handle_residual])])
@@ -143,9 +143,10 @@ def report_scenes(scene_paths, out, methods=None, progress=True):
                                   np.asarray(ref.U), entries, rows, COMPARE_COLUMNS,
                                   _scene_info(sc, ref)))
     intro = [f"Every method on the final targets (t = 1) of each scene, from the rest pose, as "
-             f"`arap-gle study compare` runs them: the table is its table. Images are coloured by "
-             f"the distance of every vertex from the reference ({REFERENCE_LABEL}), relative to the "
-             f"bounding-box diagonal."]
+             f"`arap-gle study compare` runs them (on the scene's region of interest, where it has "
+             f"one): the table is its table. The table's distances and the images' colours measure "
+             f"against the same reference: {REFERENCE_LABEL} (on the scene's region of interest), "
+             f"relative to the bounding-box diagonal."]
     return write_report(out, "arap-gle: comparison report", scenes, intro)
 
 
@@ -154,7 +155,9 @@ def _scene_info(sc, ref):
     return [f"{sc.description}" if sc.description else "",
             f"mesh {m.name}: {m.n} vertices, {m.m} faces, bounding-box diagonal {m.bbox_diagonal:.4g}; "
             f"handles: {', '.join(f'{g.name} ({g.ids.size})' for g in sc.groups)}",
-            f"reference: {REFERENCE_LABEL}: {ref.iterations} iterations, {ref.reason}"]
+            f"reference (of the table's distances and the images): {REFERENCE_LABEL}: "
+            f"{ref.iterations} iterations, stop {getattr(ref, 'stop', '') or '-'} ({ref.reason}); "
+            f"Laplacian: {laplacian_of(m)}"]
 
 
 def report_sweep(sweep_dir, out=None, progress=True):
@@ -164,7 +167,7 @@ def report_sweep(sweep_dir, out=None, progress=True):
     from .sweep import load_reference, load_run, load_scene_file
     from .sweep_plots import run_summary
     from .extras import need
-    from .outdir import read_marker
+    from ..outpaths import read_marker
 
     need("pandas")
     sweep_dir = Path(sweep_dir)
@@ -264,7 +267,7 @@ def _scale(entries):
 def write_report(out, title, scenes, intro=(), plots=()):
     """Render the images and traces of ``scenes`` (:class:`ReportScene`) and write
     ``index.html``, ``report.md`` and ``data.json`` into ``out``. Returns the files."""
-    from ..viewer.render_scalar import colorbar_png, render_scalar
+    from ..render.scalar import colorbar_png, render_scalar
     from .report_html import render_html
 
     out = Path(out)

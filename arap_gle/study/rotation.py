@@ -240,9 +240,9 @@ def _label(row):
 def write_rotation(rows, out_dir):
     """``rotation.md`` (the table), ``rotation.json`` (the rows, with traces) and one
     ``trace_<scene>.png`` per scene (energy / reference vs iteration, log y) in ``out_dir``
-    (an arap-gle output folder, :func:`arap_gle.study.outdir.claim_output_dir`).
+    (an arap-gle output folder, :func:`arap_gle.outpaths.claim_output_dir`).
     Returns the paths written."""
-    from .outdir import atomic_write, claim_output_dir
+    from ..outpaths import atomic_write, claim_output_dir
 
     out = claim_output_dir(out_dir, "study-rotation")
     paths = [atomic_write(out / "rotation.md", rotation_table(rows) + "\n"),

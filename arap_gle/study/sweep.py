@@ -36,23 +36,24 @@ from solvers.threads import blas_threads
 
 from ..cache import array_key
 from ..mesh.mesh import Mesh
-from ..methods.registry import make_solver
+from ..mesh.roi import ROI
+from ..outpaths import atomic_write, jsonable
 from ..scene.loader import load_scene
-from ..scene.output import jsonable
+from ..scene.solve import laplacian_of, solve_frames, solver_for
 from .extras import need
-from .metrics import REFERENCE, PeakMemory, energy_of, relative_energy, solve_frames
-from .outdir import atomic_write
+from .metrics import REFERENCE, PeakMemory, energy_of, relative_energy
 from .sweep_spec import flatten, full_params
 
 __all__ = ["SweepScene", "Run", "prepare_scene", "plan_runs", "reference_task", "run_task",
            "save_run", "load_run", "save_reference", "load_reference", "save_scene", "load_scene_file",
            "results_table", "write_results", "METRICS", "RESOURCE_COLUMNS", "KEY_COLUMNS", "FORMAT"]
 
-#: version of the run files and keys: bump when what a run computes changes
-FORMAT = 1
+#: version of the run files and keys: bump when what a run computes changes (2: the scene's
+#: region of interest, the stop and the Laplacian)
+FORMAT = 2
 #: metric columns of the results, in order (parameters come before them)
 METRICS = ["arap_energy", "arap_energy_rel", "handle_residual", "dist_arap", "iterations",
-           "converged", "reason", "error"]
+           "converged", "stop", "reason", "laplacian", "error"]
 #: measured resources: differ between two runs of the same sweep by nature
 RESOURCE_COLUMNS = ["seconds", "setup_seconds", "peak_rss_mb"]
 #: what identifies a row (with the parameter columns)
@@ -63,8 +64,10 @@ KEY_COLUMNS = ["run_key", "scene", "scene_file", "method", "label"]
 class SweepScene:
     """What a worker needs of a scene (no file access: a remote worker gets this).
 
-    ``targets[k]`` are the handle targets of frame ``k`` at time ``times[k]``;
-    ``fingerprint`` hashes the mesh, handles and targets (run keys include it, so an
+    ``handles`` and ``targets[k]`` are the solver's handles and their targets of frame ``k``
+    at time ``times[k]`` (``scene.solver_handles()``, ``scene.solver_targets(t)``), ``roi`` the
+    free vertices of the scene's region of interest (``None``: the whole mesh);
+    ``fingerprint`` hashes the mesh, handles, targets and ROI (run keys include it, so an
     edited scene is run again on ``--resume``)."""
 
     file: str
@@ -80,12 +83,22 @@ class SweepScene:
     camera: dict | None
     description: str
     fingerprint: str
+    roi: np.ndarray | None = None
 
     def mesh(self) -> Mesh:
         """A new Mesh (empty caches): every run starts from the same state, whichever runs
         its worker did before (an eigenbasis of larger r kept in memory would otherwise
         serve a smaller one, differing in the last bits)."""
         return Mesh(self.V, self.F, name=self.mesh_name)
+
+    def roi_of(self, mesh):
+        """The scene's region of interest on ``mesh`` (an ROI or ``None``)."""
+        return None if self.roi is None else ROI(mesh, self.roi)
+
+    def solver(self, mesh, params):
+        """The scene's solver for ``params`` on ``mesh`` (:func:`arap_gle.scene.solve.solver_for`
+        with the scene's ROI, as :func:`~arap_gle.scene.solve.scene_solver` makes it)."""
+        return solver_for(mesh, params, self.roi_of(mesh))
 
 
 @dataclass
@@ -106,12 +119,14 @@ def prepare_scene(entry: str, path, frames: int | None) -> SweepScene:
     """Load a scene of the sweep (``entry`` as written in ``scenes``, ``path`` resolved)."""
     sc = load_scene(path)
     times = sc.frame_times(frames)
-    targets = [np.ascontiguousarray(sc.targets(t)) for t in times]
-    H = sc.handles()
-    fp = array_key(sc.mesh.V, sc.mesh.F, H, np.asarray(times), *targets)
+    targets = [np.ascontiguousarray(sc.solver_targets(t)) for t in times]
+    H = sc.solver_handles()
+    roi = None if sc.roi is None else np.asarray(sc.roi.vertices, dtype=np.int64)
+    extra = () if roi is None else (np.asarray([-1], dtype=np.int64), roi)  # no ROI: the old keys
+    fp = array_key(sc.mesh.V, sc.mesh.F, H, np.asarray(times), *targets, *extra)
     return SweepScene(entry, Path(entry).stem, str(Path(path).resolve()), sc.mesh.V, sc.mesh.F,
                       sc.mesh.name, H, [(g.name, g.ids) for g in sc.groups], times, targets,
-                      sc.camera, sc.description, fp)
+                      sc.camera, sc.description, fp, roi)
 
 
 def _hash(obj) -> str:
@@ -178,13 +193,14 @@ def reference_task(scene: SweepScene) -> dict:
         try:
             mesh = scene.mesh()
             E = energy_of(mesh)
-            frames = solve_frames(make_solver(mesh, dict(REFERENCE)), scene.handles, scene.targets)
+            frames = solve_frames(scene.solver(mesh, dict(REFERENCE)), scene.handles, scene.targets)
         except Exception as exc:  # recorded, never the end of the sweep
             return {"error": f"reference failed: {type(exc).__name__}: {exc}"}
     return {"U": [np.asarray(r.U, dtype=np.float64) for r, _ in frames],
             "energy": [E(r.U) for r, _ in frames],
             "iterations": [int(r.iterations) for r, _ in frames],
             "converged": [bool(r.converged) for r, _ in frames],
+            "stop": [str(getattr(r, "stop", "")) for r, _ in frames],
             "reason": [str(r.reason) for r, _ in frames],
             "seconds": time.perf_counter() - t0}
 
@@ -210,8 +226,9 @@ def run_task(scene: SweepScene, params: dict, ref: dict | None, key: str = "") -
         E = energy_of(mesh)
         error, solver_built = None, False
         t0 = time.perf_counter()
+        lap = laplacian_of(mesh)
         try:
-            solver = make_solver(mesh, params)
+            solver = scene.solver(mesh, params)
             solver_built = True
         except Exception as exc:
             error = f"{type(exc).__name__}: {exc}"
@@ -222,7 +239,8 @@ def run_task(scene: SweepScene, params: dict, ref: dict | None, key: str = "") -
             e = E(U)
             row = {"arap_energy": e, "handle_residual": float(res.handle_residual) / diag,
                    "iterations": int(res.iterations), "converged": bool(res.converged),
-                   "reason": str(res.reason), "error": None, "seconds": secs}
+                   "stop": str(getattr(res, "stop", "")), "reason": str(res.reason), "laplacian": lap,
+                   "error": None, "seconds": secs}
             if ref_ok:
                 row["arap_energy_rel"] = relative_energy(e, ref["energy"][k], mesh)
                 row["dist_arap"] = float(np.linalg.norm(U - ref["U"][k], axis=1).max() / diag)
@@ -334,7 +352,8 @@ def save_scene(out, scene: SweepScene) -> Path:
             "description": scene.description, "fingerprint": scene.fingerprint}
     arrays = {"meta": _meta(meta), "V": scene.V, "F": scene.F, "handles": scene.handles,
               **{f"group{k}": ids for k, (_, ids) in enumerate(scene.groups)},
-              **{f"targets{k}": C for k, C in enumerate(scene.targets)}}
+              **{f"targets{k}": C for k, C in enumerate(scene.targets)},
+              **({} if scene.roi is None else {"roi": np.asarray(scene.roi, dtype=np.int64)})}
     return atomic_write(d / f"{scene.fingerprint}.npz", _npz_bytes(arrays))
 
 
@@ -346,7 +365,7 @@ def load_scene_file(path) -> SweepScene:
         targets = [z[f"targets{k}"] for k in range(len(meta["times"]))]
         return SweepScene(meta["file"], meta["name"], meta["resolved"], z["V"], z["F"], meta["mesh_name"],
                           z["handles"], groups, meta["times"], targets, meta["camera"],
-                          meta["description"], meta["fingerprint"])
+                          meta["description"], meta["fingerprint"], z["roi"] if "roi" in z.files else None)
 
 
 # --------------------------------------------------------------------------------------
@@ -410,7 +429,7 @@ def results_table(runs, outcomes: dict, scenes: dict):
             cols[c] = pd.array(v, dtype="Int64")
         elif c == "converged":
             cols[c] = pd.array(v, dtype="boolean")
-        elif c in ("reason", "error") or c in KEY_COLUMNS:
+        elif c in ("stop", "reason", "laplacian", "error") or c in KEY_COLUMNS:
             cols[c] = pd.array(v, dtype="string")
         else:
             cols[c] = _typed(pd, v)

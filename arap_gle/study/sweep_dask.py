@@ -28,7 +28,7 @@ from pathlib import Path
 from ..errors import SceneError
 from ..progress import progress_bar
 from .extras import need
-from .outdir import claim_output_dir, read_marker
+from ..outpaths import claim_output_dir, read_marker
 from .sweep import (load_reference, load_run, plan_runs, prepare_scene, reference_key,
                     reference_task, results_table, run_task, save_reference, save_run, save_scene,
                     write_results)

@@ -8,7 +8,7 @@ The panel's widgets call this module's plain methods (:meth:`App.select_method`,
 drives the very code a user does.
 
 Polyscope is imported here only (``arap-gle view`` and the tests need it). One polyscope
-per process: headless runs share :func:`arap_gle.viewer.render.init_headless` with the
+per process: headless runs share :func:`arap_gle.render.frames.init_headless` with the
 screenshots of ``arap-gle run``.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 from ..methods import registry
 from .meshview import MeshView
 from .panel import COLOR_MODES, PanelState, draw_panel
-from .render import GROUP_COLORS, UP_DIRS, default_camera, init_headless
+from ..render.frames import GROUP_COLORS, UP_DIRS, default_camera, init_headless
 from .session import Session
 
 __all__ = ["App", "has_display", "open_polyscope", "NO_DISPLAY_HELP", "HEADLESS_HOWTO", "DEFAULT_BUDGET"]
@@ -48,7 +48,7 @@ def has_display() -> bool:
 def open_polyscope(headless: bool, width=1280, height=720):
     """Initialise polyscope once per process and return the module.
 
-    Headless: ``openGL3_egl`` through :func:`~arap_gle.viewer.render.init_headless`, frames
+    Headless: ``openGL3_egl`` through :func:`~arap_gle.render.frames.init_headless`, frames
     never skipped (``ignore_limits``: otherwise ``frame_tick`` may skip the callback).
     Interactive: ``openGL3_glfw`` explicitly (with headless backends allowed, polyscope's
     automatic choice would fall back to EGL and ``show()`` would never return).

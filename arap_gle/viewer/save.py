@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene.output import check_not_input
+from ..outpaths import check_not_input
 from ..scene.transforms import Key
 from .roi import roi_scene_tables
 

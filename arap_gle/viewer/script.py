@@ -31,7 +31,7 @@ from pathlib import Path
 from ..errors import HandleError, MeshError, SceneError
 from ..mesh.io import write_ply
 from ..scene.context import Where, known, read_toml
-from ..scene.output import GENERATOR, check_output, jsonable, remove_stale
+from ..outpaths import GENERATOR, check_output, jsonable, mark_run_dir, remove_stale
 from ..scene.selection import resolve_path
 from ..validate import suggest
 

@@ -51,12 +51,12 @@ import numpy as np
 
 from ..errors import HandleError, MeshError, SceneError
 from ..handles import check_handle_ids
-from ..methods import registry
 from ..scene.context import Where
 from ..scene.loader import check_matrix, check_method_table, load_scene
 from ..scene.model import HandleGroup, Scene
-from ..scene.roi import build_roi, method_on_roi
+from ..scene.roi import build_roi
 from ..scene.selection import select as select_vertices
+from ..scene.solve import solver_for
 from ..validate import check_number, is_number, suggest
 
 __all__ = ["Session", "equivalent_kernel", "EQUIVALENT_KERNELS"]
@@ -69,14 +69,6 @@ _SOLVERS_KEPT = 3
 
 #: the kinds of region :meth:`Session.set_roi` takes (one at a time)
 ROI_KINDS = ("vertices", "select", "grow", "distance")
-
-
-def _make_solver(mesh, params: dict, roi):
-    """The one place a session makes a solver: on the ROI (an :class:`~arap_gle.mesh.roi.ROI`
-    or ``None``) as ``run_scene`` does (:func:`arap_gle.scene.roi.method_on_roi`)."""
-    if roi is None:
-        return registry.make_solver(mesh, params)
-    return registry.make_solver(mesh, method_on_roi(params, roi), roi=roi)
 
 
 #: method without a kernel object → the exact kernel it is equivalent to (hard constraints)
@@ -211,7 +203,7 @@ class Session:
             self._solvers[key] = self._solvers.pop(key)  # most recent last
             return self._solvers[key]
         try:
-            solver = _make_solver(self.mesh, params, roi)
+            solver = solver_for(self.mesh, params, roi)  # as run_scene's, on the ROI
         except ValueError as exc:
             if isinstance(exc, (SceneError, HandleError, MeshError)):
                 raise

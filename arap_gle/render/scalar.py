@@ -1,6 +1,6 @@
 """Headless screenshots of deformed meshes coloured by a per-vertex value on one shared
 colour scale (the image grids of ``arap-gle report``), with polyscope as in
-:mod:`arap_gle.viewer.render`; and the matching colour bar, drawn by matplotlib with the
+:mod:`arap_gle.render.frames`; and the matching colour bar, drawn by matplotlib with the
 same colour map.
 """
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .render import UP_DIRS, default_camera, init_headless, save_screenshot
+from .frames import UP_DIRS, default_camera, init_headless, save_screenshot
 
 __all__ = ["render_scalar", "colorbar_png", "tile_size", "CMAP"]
 
