@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import ast
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -63,11 +61,6 @@ def _sweep_file(folder):
 def _cli(args, cache, timeout=600, **kw):
     return subprocess.run([sys.executable, "-m", "arap_gle", "sweep", *map(str, args)], env=_env(cache),
                           capture_output=True, text=True, timeout=timeout, cwd=REPO, **kw)
-
-
-def _popen(args, cache):
-    return subprocess.Popen([sys.executable, "-m", "arap_gle", "sweep", *map(str, args)], env=_env(cache),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
 
 
 def _table(out):
@@ -152,7 +145,7 @@ def test_a_frame_that_raises_ends_its_run_only(monkeypatch):
                 raise ArithmeticError("boom")
             return self.solver.solve(H, C, init)
 
-    monkeypatch.setattr(sw, "make_solver", lambda mesh, p: Failing(real(mesh, p)))
+    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: Failing(real(mesh, p, roi=roi)))
     got = sw.run_task(scene, {"name": "naive-laplacian"}, None)
     rows = got["rows"]
     assert [r["frame"] for r in rows] == [0, 1, 2]
@@ -162,38 +155,53 @@ def test_a_frame_that_raises_ends_its_run_only(monkeypatch):
     assert got["U"] is None
 
 
-def _children_workers(pid):
-    import psutil
+#: ``python -c HOOKED what n ARGS...``: ``arap-gle sweep ARGS`` whose ``n``-th finished run
+#: (counted by run_sweep's on_run hook, not by a clock) interrupts the sweep as a terminal's
+#: Ctrl-C does (SIGINT to the whole process group: the client and its workers), or kills a
+#: worker
+HOOKED = """
+import os, signal, sys
+import psutil
+import arap_gle.study.sweep_dask as sd
+from arap_gle.cli import main
 
-    return [c for c in psutil.Process(pid).children(recursive=True)
-            if any("spawn_main" in a for a in c.cmdline())]
+what, n = sys.argv[1], int(sys.argv[2])
+original = sd.run_sweep
+
+def hooked(*args, **kw):
+    done = []
+
+    def on_run(run, outcome):
+        done.append(run.key)
+        if len(done) != n:
+            return
+        if what == "interrupt":
+            os.killpg(os.getpgrp(), signal.SIGINT)
+        else:
+            workers = [c for c in psutil.Process().children(recursive=True)
+                       if any("spawn_main" in a for a in c.cmdline())]
+            print(f"workers: {len(workers)}", file=sys.stderr, flush=True)
+            workers[0].send_signal(signal.SIGKILL)
+
+    return original(*args, on_run=on_run, **kw)
+
+sd.run_sweep = hooked
+sys.exit(main(["sweep", *sys.argv[3:]]))
+"""
 
 
-def _wait_runs(out, n, proc, timeout=300):
-    t = time.time()
-    while time.time() - t < timeout:
-        if (out / "runs").is_dir() and len(list((out / "runs").glob("*.npz"))) >= n:
-            return True
-        if proc.poll() is not None:
-            return False
-        time.sleep(0.05)
-    return False
+def _hooked(what, n, args, cache):
+    """The sweep with the hook above, in its own session (its own process group)."""
+    return subprocess.run([sys.executable, "-c", HOOKED, what, str(n), *map(str, args)], env=_env(cache),
+                          capture_output=True, text=True, timeout=600, cwd=REPO, start_new_session=True)
 
 
 def test_a_killed_worker_and_resume_give_the_uninterrupted_table(sweeps):
     sweep, outs, base = sweeps
     out = base / "killed"
-    proc = _popen([sweep, "--out", out, "--workers", 2], base / "cache-killed")
-    try:
-        assert _wait_runs(out, 2, proc), "the sweep ended before a worker could be killed"
-        workers = _children_workers(proc.pid)
-        assert len(workers) == 2, workers
-        workers[0].send_signal(signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, stderr
+    r = _hooked("kill", 2, [sweep, "--out", out, "--workers", 2], base / "cache-killed")
+    assert "workers: 2" in r.stderr, r.stderr
+    assert r.returncode == 0, r.stderr
     # Dask ran the killed worker's task again; --resume finds nothing left (or finishes it)
     r = _cli([sweep, "--out", out, "--workers", 1, "--resume"], base / "cache-killed")
     assert r.returncode == 0, r.stderr
@@ -203,16 +211,12 @@ def test_a_killed_worker_and_resume_give_the_uninterrupted_table(sweeps):
 def test_an_interrupted_sweep_resumes_with_the_uninterrupted_table(sweeps):
     sweep, outs, base = sweeps
     out = base / "interrupted"
-    proc = _popen([sweep, "--out", out, "--workers", 2], base / "cache-int")
-    try:
-        assert _wait_runs(out, 3, proc), "the sweep ended before it could be interrupted"
-        proc.send_signal(signal.SIGINT)  # Ctrl-C
-        _, stderr = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, stderr
-    assert "--resume continues" in stderr
+    r = _hooked("interrupt", 3, [sweep, "--out", out, "--workers", 2], base / "cache-int")
+    assert r.returncode == 130, r.stderr
+    # one line, with the resume hint; the workers (which ignore the terminal's SIGINT) say nothing
+    assert r.stderr.strip().splitlines() == [
+        f"arap-gle: interrupted: the finished runs are kept in {out}/runs; arap-gle sweep {sweep} "
+        f"--out {out} --resume continues"], r.stderr
     done = len(list((out / "runs").glob("*.npz")))
     assert 3 <= done < N_RUNS
     assert not list((out / "runs").glob("*.tmp")), "a partial run file was left"
@@ -222,6 +226,13 @@ def test_an_interrupted_sweep_resumes_with_the_uninterrupted_table(sweeps):
     assert r.returncode == 0, r.stderr
     assert f"({done} resumed, {N_RUNS - done} run now" in r.stdout, r.stdout
     _same(_table(out), _table(outs[1]))
+
+
+def test_workers_0_is_refused_before_anything_is_created(sweeps, tmp_path):
+    sweep, _, base = sweeps
+    r = _cli([sweep, "--out", tmp_path / "new", "--workers", 0], base / "cache1")
+    assert r.returncode == 2 and "--workers must be at least 1, got 0" in r.stderr, r.stderr
+    assert not (tmp_path / "new").exists()
 
 
 def test_a_scheduler_address_runs_the_same_sweep(sweeps, tmp_path):

@@ -28,9 +28,11 @@ def add_arguments(p):
 
 def main(args) -> int:
     from ..progress import is_quiet
-    from ..study.sweep_dask import run_sweep
+    from ..study.sweep_dask import check_workers, run_sweep
     from ..study.sweep_spec import load_sweep
 
+    if args.workers is not None:
+        check_workers(args.workers)  # before anything is read or created
     spec = load_sweep(args.sweep)
     out = Path(args.out) if args.out else spec.path.parent / f"{spec.path.stem}_out"
     for w in spec.warnings:
@@ -40,9 +42,10 @@ def main(args) -> int:
         res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                         overwrite=args.overwrite, progress=not quiet, plots=not args.no_plots)
     except KeyboardInterrupt:
-        print(f"arap-gle: the finished runs are kept in {out}/runs; "
-              f"arap-gle sweep {args.sweep} --out {out} --resume continues", file=sys.stderr)
-        raise
+        # one line: the workers ignore the terminal's SIGINT and are shut down by the client
+        print(f"arap-gle: interrupted: the finished runs are kept in {out}/runs; "
+              f"arap-gle sweep {args.sweep} --out {out} --resume continues", file=sys.stderr, flush=True)
+        return 130
     for w in res.warnings[len(spec.warnings):]:
         print(f"arap-gle: warning: {w}", file=sys.stderr)
     where = f" on {res.workers} worker(s) in {res.seconds:.1f} s" if res.ran else ""

@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--script", default=None,
                         help="replay this action script without a window (docs/viewer.md)")
     parser.add_argument("--screenshot", default=None,
-                        help="with --script: write the final view to this PNG (headless EGL)")
+                        help="with --script: write the final view to this image, .png or .jpg "
+                             "(headless EGL)")
     parser.add_argument("--out", default=None,
                         help="with --script: write frame_0000.ply and report.json into this folder")
     parser.add_argument("--budget", type=float, default=20.0,
@@ -67,11 +68,26 @@ def main(args) -> int:
         App(session, budget=budget).register().show()
         return 0
 
+    from ..outpaths import check_image_file, check_output
+    from ..render.frames import RenderError
+    from ..scene.solve import frame_status
     from ..viewer.script import load_script, replay, write_outputs
 
+    if args.screenshot:
+        check_image_file(args.screenshot)  # the format and the folder, before any work
     actions = load_script(args.script)  # checked before the (maybe slow) scene and solver
     scene, params = _scene_and_method(args)
+    if args.out:
+        check_output(scene, Path(args.out), 1, False)
+    if args.screenshot:
+        from ..outpaths import check_not_input
+
+        check_not_input(scene, args.screenshot, "screenshot")
     session = Session(scene, method=params)
+    ps = None
+    if args.screenshot:  # no EGL: an error now, not after the script
+        cam = dict(session.camera or {})
+        ps = open_polyscope(True, cam.get("width", 1024), cam.get("height", 768))
     shown = {}
 
     def remember(action, value):
@@ -80,25 +96,37 @@ def main(args) -> int:
 
     records = replay(session, actions, args.script, on_action=remember)
     res = session.result
+    status = "ok" if res is None else frame_status(res)
     if res is None:
         note = "no step in the script: positions are the warm start"
     else:
-        note = (f"{res.iterations} iterations, {'converged' if res.converged else 'not converged'} "
-                f"({res.reason})")
+        state = {"ok": "converged" if res.converged else ("still running" if not res.stop else "done"),
+                 "not-converged": "not converged", "failed": "FAILED"}[status]
+        note = f"{res.iterations} iterations, {state} (stop {res.stop or '-'}: {res.reason})"
     if args.out:
         files = write_outputs(session, Path(args.out), args.script, records)
         print(f"wrote {', '.join(str(f) for f in files)}")
-    if args.screenshot:
-        cam = dict(session.camera or {})
-        ps = open_polyscope(True, cam.get("width", 1024), cam.get("height", 768))
+    if args.screenshot and status != "failed":
         app = App(session, budget=budget, live=False).register()
         if "vertex" in shown:
             app.show_influence(shown["vertex"])
         ps.frame_tick()
         path = Path(args.screenshot)
         path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_file():
+            path.unlink()  # so that an old file cannot pass for this one
         app.screenshot(path)
         app.unregister()
+        if not path.is_file() or path.stat().st_size == 0:
+            raise RenderError(f"polyscope wrote no screenshot at {path}")
         print(f"wrote {path}")
     print(f"replayed {len(records)} action(s) of {args.script}: {note}")
+    if status == "failed":
+        print(f"arap-gle: error: the solve failed ({res.stop}: {res.reason}); its positions were not "
+              f"written{' (report.json records it)' if args.out else ''}", file=sys.stderr)
+        return 1
+    if status == "not-converged":
+        print(f"arap-gle: error: the solve did not converge within the method's iteration budget "
+              f"({res.reason})", file=sys.stderr)
+        return 1
     return 0

@@ -34,7 +34,7 @@ from .sweep import (load_reference, load_run, plan_runs, prepare_scene, referenc
                     write_results)
 from .sweep_spec import SweepSpec, load_sweep
 
-__all__ = ["run_sweep", "dask_client", "SweepResult", "WORKER_ENV"]
+__all__ = ["run_sweep", "dask_client", "check_workers", "SweepResult", "WORKER_ENV"]
 
 #: the environment of every worker process of ``--workers``: one thread each
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
@@ -97,12 +97,11 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
         finally:
             client.close()
         return
-    n = int(workers) if workers is not None else (os.cpu_count() or 1)
-    if n < 1:
-        raise ValueError(f"--workers must be at least 1, got {workers}")
-    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=logging.ERROR,
-                                       env=dict(WORKER_ENV))
+    n = check_workers(workers)
+    with _sigint_ignored():  # the worker processes inherit it: a Ctrl-C is the client's alone
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0", silence_logs=logging.CRITICAL,
+                                           env=dict(WORKER_ENV))
     try:
         client = distributed.Client(cluster)
         try:
@@ -111,6 +110,34 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
             client.close()
     finally:
         cluster.close()
+
+
+def check_workers(workers) -> int:
+    """The number of local workers (default: the number of cores); ``ValueError`` below 1."""
+    n = int(workers) if workers is not None else (os.cpu_count() or 1)
+    if n < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    return n
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while the block runs (main thread only; restored after). Processes
+    started meanwhile inherit the ignored signal (Python installs its KeyboardInterrupt
+    handler only where SIGINT has the default action), so a Ctrl-C in the terminal, sent to
+    the whole process group, stops the client, which shuts the workers down, instead of
+    ending each worker with a traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _prepare_out(out, spec, resume, overwrite):
@@ -134,7 +161,7 @@ def _prepare_out(out, spec, resume, overwrite):
 
 
 def run_sweep(spec, out, workers=None, scheduler=None, client=None, resume=False, overwrite=False,
-              progress=True, plots=True) -> SweepResult:
+              progress=True, plots=True, on_run=None) -> SweepResult:
     """Run every run of a sweep not finished yet and write the results.
 
     Parameters
@@ -148,6 +175,8 @@ def run_sweep(spec, out, workers=None, scheduler=None, client=None, resume=False
     overwrite : bool  remove an earlier sweep's results from ``out`` first
     progress : bool a bar counting finished runs (on a terminal)
     plots : bool    write ``plots/<param>.png``
+    on_run : callable ``(run, outcome)``, optional, called after each run computed now is
+                    recorded (its file written)
 
     Returns
     -------
@@ -166,6 +195,8 @@ def run_sweep(spec, out, workers=None, scheduler=None, client=None, resume=False
     need("distributed"), need("pandas"), need("pyarrow")
     if workers is not None and scheduler is not None:
         raise ValueError("give --workers or --scheduler, not both")
+    if scheduler is None and client is None:
+        check_workers(workers)  # before any file is read or written
     if not isinstance(spec, SweepSpec):
         spec = load_sweep(spec)
     scenes = {entry: prepare_scene(entry, p, spec.frames[entry]) for entry, p in spec.scenes}
@@ -190,7 +221,7 @@ def run_sweep(spec, out, workers=None, scheduler=None, client=None, resume=False
             ctx = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler)
             with ctx as cl:
                 result.startup_seconds = time.perf_counter() - t0
-                _execute(cl, todo, scenes, out, outcomes, result, progress)
+                _execute(cl, todo, scenes, out, outcomes, result, progress, on_run)
     finally:
         result.table = results_table(runs, outcomes, scenes)
         result.failed = sum(1 for r in runs if r.key in outcomes and _failed(outcomes[r.key]))
@@ -211,7 +242,7 @@ def _failed(outcome) -> bool:
     return any(r.get("error") for r in outcome["rows"])
 
 
-def _execute(client, todo, scenes, out, outcomes, result, progress):
+def _execute(client, todo, scenes, out, outcomes, result, progress, on_run=None):
     """Submit the references and runs of ``todo``; record each run as it finishes."""
     from distributed import as_completed
 
@@ -253,6 +284,8 @@ def _execute(client, todo, scenes, out, outcomes, result, progress):
                     result.task_seconds += float(got.get("task_seconds") or 0.0)
                 result.ran += 1
                 bar.update(1)
+                if on_run is not None:
+                    on_run(run, outcomes[run.key])
     finally:
         result.seconds = time.perf_counter() - t0
         client.cancel(submitted)

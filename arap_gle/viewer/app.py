@@ -150,7 +150,8 @@ class App:
             ps.remove_point_cloud("picked vertex")
 
     def _set_camera(self, camera):
-        cam = default_camera(self.session.mesh.V)
+        # the current positions, not the rest pose: a group moved far stays in the picture
+        cam = default_camera(self.session.U)
         if camera:
             cam.update({k: v for k, v in camera.items() if v is not None})
         self.ps.set_up_dir(UP_DIRS[cam.get("up", "y")])

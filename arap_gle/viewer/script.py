@@ -33,6 +33,7 @@ from ..mesh.io import write_ply
 from ..scene.context import Where, known, read_toml
 from ..outpaths import GENERATOR, check_output, jsonable, mark_run_dir, remove_stale
 from ..scene.selection import resolve_path
+from ..scene.solve import frame_status, laplacian_of
 from ..validate import suggest
 
 __all__ = ["ACTIONS", "Action", "load_script", "replay", "session_report", "write_outputs"]
@@ -170,7 +171,11 @@ def session_report(session, script_path=None, records=None) -> dict:
         "energies": energies, "energy": energies[-1] if energies else None,
         "handle_residual": float(res.handle_residual) if res is not None else None,
         "converged": bool(res.converged) if res is not None else False,
+        "stop": str(getattr(res, "stop", "")) if res is not None else "",
+        "status": frame_status(res) if res is not None else "ok",
+        "failed": res is not None and frame_status(res) == "failed",
         "reason": str(res.reason) if res is not None else "not solved",
+        "laplacian": laplacian_of(mesh),
         "seconds": session.stats["seconds"],
     }
     return {
@@ -180,7 +185,8 @@ def session_report(session, script_path=None, records=None) -> dict:
         "script": None if script_path is None else str(script_path),
         "description": scene.description,
         "mesh": {"name": mesh.name, "vertices": int(mesh.n), "faces": int(mesh.m),
-                 "bbox_diagonal": float(mesh.bbox_diagonal), "source": scene.mesh_source},
+                 "bbox_diagonal": float(mesh.bbox_diagonal), "laplacian": laplacian_of(mesh),
+                 "source": scene.mesh_source},
         "method": {"name": session.params["name"], "parameters": session.params,
                    "scene_method": scene.method.get("name"),
                    "overridden": session.params["name"] != scene.method.get("name"), "dropped": []},
@@ -198,15 +204,21 @@ def session_report(session, script_path=None, records=None) -> dict:
 def write_outputs(session, out, script_path=None, records=None) -> list:
     """Write ``frame_0000.ply`` (the session's positions) and ``report.json`` into ``out``
     with the rules of ``arap-gle run`` (never over the scene's inputs or files arap-gle did
-    not write). Returns the files written."""
+    not write; a result that failed, diverging or non-finite, is recorded in ``report.json``
+    but its PLY is not written). Returns the files written."""
     scene = session.scene
     out = check_output(scene, out, 1, False)
     out.mkdir(parents=True, exist_ok=True)
-    remove_stale(out, 1, False, scene.input_paths)
-    ply = out / "frame_0000.ply"
-    write_ply(ply, session.U, session.mesh.F)
     report = session_report(session, script_path, records)
-    report["frames"][0]["file"] = ply.name
+    failed = report["frames"][0]["failed"]
+    remove_stale(out, 1, False, scene.input_paths, written=[] if failed else [0])
+    files = []
+    if not failed:
+        ply = out / "frame_0000.ply"
+        write_ply(ply, session.U, session.mesh.F)
+        report["frames"][0]["file"] = ply.name
+        files.append(ply)
     rp = out / "report.json"
     rp.write_text(json.dumps(jsonable(report), indent=1) + "\n")
-    return [ply, rp]
+    mark_run_dir(out)
+    return files + [rp]
