@@ -16,7 +16,8 @@ def add_arguments(p):
                    "10,20,40,80,160,320; rotation: 20,100,300)")
     p.add_argument("--iterations", type=int, default=300, help="rotation: iterations per run (default 300)")
     p.add_argument("--penalty", default="bilaplacian", choices=["bilaplacian", "gradient"])
-    p.add_argument("--out", default=None, help="output directory for the table and plot")
+    p.add_argument("--out", default=None, help="output directory for the table and plot (truncation, "
+                   "rotation; compare: compare.md, compare.json, compare.png)")
     return p
 
 
@@ -30,8 +31,21 @@ def main(args) -> int:
     if args.what == "rotation":
         return _rotation(args)
     if args.what == "compare":
-        from ..study.compare import compare, compare_table
-        print(compare_table(compare(args.scene)))
+        from ..outpaths import claim_output_dir
+        from ..progress import is_quiet
+        from ..study.compare import compare, compare_table, write_compare
+
+        out = None
+        if args.out:
+            for p in args.scene:  # a missing scene is the error, not a folder made for nothing
+                if not Path(p).is_file():
+                    load_scene(p)
+            out = claim_output_dir(Path(args.out), "study-compare", inputs=args.scene)
+        rows = compare(args.scene, progress=not is_quiet())
+        print(compare_table(rows))
+        if out is not None:
+            files = write_compare(rows, out)
+            print(f"wrote {', '.join(str(f) for f in files)}")
         return 0
     from ..study.truncation import truncation_study, truncation_table, write_truncation
 
@@ -43,7 +57,10 @@ def main(args) -> int:
     gamma = check_gamma(scene.method.get("gamma", 0.0))
     out = Path(args.out) if args.out else Path(scene.path).with_name(Path(scene.path).stem + "_truncation")
     check_output_dir(out)  # fail before the study, not after
-    rows = truncation_study(scene.mesh, H, C, ranks, penalty=args.penalty, gamma=gamma)
+    from ..progress import is_quiet
+
+    rows = truncation_study(scene.mesh, H, C, ranks, penalty=args.penalty, gamma=gamma,
+                            progress=not is_quiet())
     title = f"{Path(scene.path).name}: truncated vs exact {args.penalty} kernel (γ = {gamma:g})"
     csv_path, png = write_truncation(rows, out, title)
     print(f"{scene.mesh.name} (n = {scene.mesh.n}, l = {len(H)} handles), penalty {args.penalty}, gamma {gamma:g}")
@@ -72,7 +89,9 @@ def _rotation(args) -> int:
     scenes = [str(scene_path(s)) for s in (args.scene or ROTATION_SCENES)]  # fail before the study
     out = Path(args.out) if args.out else Path("rotation_study")
     claim_output_dir(out, "study-rotation", inputs=scenes)
-    rows = rotation_study(scenes, ranks=ranks, iterations=args.iterations, out=out)
+    from ..progress import is_quiet
+
+    rows = rotation_study(scenes, ranks=ranks, iterations=args.iterations, out=out, progress=not is_quiet())
     print(rotation_table(rows))
     print(f"wrote {out / 'rotation.md'}, {out / 'rotation.json'} and {out}/trace_*.png")
     return 0
