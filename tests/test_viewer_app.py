@@ -50,11 +50,25 @@ def _assert_drawn(app, atol=1e-5):
     np.testing.assert_allclose(app.view.drawn(ids), app.session.U[ids], atol=atol)
 
 
+class TickClock:
+    """A ``time.perf_counter`` that reads 1 ms more at every call: a time budget then runs
+    out after a number of clock readings, whatever the machine's speed."""
+
+    def __init__(self, real):
+        self.t = real()
+
+    def __call__(self):
+        self.t += 1e-3
+        return self.t
+
+
 def _colours(img):
     return len(np.unique(img.reshape(-1, img.shape[-1]), axis=0))
 
 
-def test_gizmo_drives_the_session_and_the_drawn_mesh(app):
+def test_gizmo_drives_the_session_and_the_drawn_mesh(app, monkeypatch):
+    import time
+
     s = app.session
     frames0 = app.frames
     _ticks(3)
@@ -68,11 +82,14 @@ def test_gizmo_drives_the_session_and_the_drawn_mesh(app):
     T = np.array(app.gizmo.get_transform(), dtype=np.float64)
     T[:3, 3] += [0.0, 0.08, 0.0]
     app.gizmo.set_transform(T)
-    # a frame of the smallest budget: its iteration or few cannot finish the 60 (with 20 ms
-    # the whole solve of this 500-vertex knight fits in one frame)
+    # a frame of the smallest budget, on a clock that passes it at its first reading after an
+    # iteration: one iteration, not the 60 (with 20 ms of a real clock the whole solve of this
+    # 500-vertex knight fits in one frame)
     app.set_budget(1e-4)
-    _ticks(1)
-    assert "head" in s.overrides and not s.done
+    with monkeypatch.context() as m:
+        m.setattr(time, "perf_counter", TickClock(time.perf_counter))
+        _ticks(1)
+    assert "head" in s.overrides and not s.done and s.stats["iterations"] == 1
     app.set_budget(0.02)
     M = s.overrides["head"]
     head = s.group("head")

@@ -91,10 +91,22 @@ def test_set_group_transform_equals_editor_solve(knight):
     np.testing.assert_allclose(s.U[head.ids], C[:head.ids.size], atol=1e-12)
 
 
-def test_step_budget_continues_the_run(knight):
+def test_step_budget_continues_the_run(knight, monkeypatch):
+    import time
+
     s = Session(knight, method={"name": "arap", "iterations": 400})
-    first = s.step(seconds=1e-4).iterations
-    assert 1 <= first < 400
+    with monkeypatch.context() as m:
+        # a clock 1 ms further at every reading: the budget is spent after the first iteration
+        # on any machine
+        clock = [time.perf_counter()]
+
+        def tick():
+            clock[0] += 1e-3
+            return clock[0]
+
+        m.setattr(time, "perf_counter", tick)
+        first = s.step(seconds=1e-4).iterations
+    assert first == 1
     again = s.step(iterations=5).iterations
     assert again == first + 5  # the same run goes on, warm
     s.step()
