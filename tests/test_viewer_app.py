@@ -223,3 +223,37 @@ def test_play_steps_through_the_frames(app):
             break
     assert not app.playing and s.t == 1.0
     assert len(set(times)) == s.scene.frames - 1  # every frame after t = 0 was shown
+
+
+def test_the_screenshot_button_says_wrote_only_when_the_file_is_there(app, tmp_path):
+    from arap_gle.viewer.panel import take_screenshot
+
+    assert take_screenshot(app, tmp_path / "v.png") == f"wrote {tmp_path / 'v.png'}"
+    assert (tmp_path / "v.png").stat().st_size > 1000
+    for bad, why in ((tmp_path / "v.tiff", "polyscope writes .png, .jpg, .jpeg"),
+                     (tmp_path / "v.png" / "x.png", "is a file, not a folder"),
+                     ("/proc/arap_gle_shot.png", "does not accept new files")):
+        msg = take_screenshot(app, bad)
+        assert msg.startswith("screenshot not written: ") and why in msg and str(bad) in msg, msg
+    assert not (tmp_path / "v.tiff").exists()
+
+
+def test_the_scripted_screenshot_frames_the_moved_positions(polyscope, tmp_path):
+    """A group moved far: the default camera (a scene without [view]) frames the current
+    positions, not the rest pose, so every vertex is in the picture."""
+    from arap_gle.viewer.app import App
+
+    s = Session(shipped_scene("knight"), method={"name": "arap", "iterations": 30})
+    s.camera = None  # as a scene without a [view] table
+    M = np.eye(4)
+    M[0, 3] = 3.0 * s.mesh.bbox_diagonal  # the head far to the side
+    s.set_group_transform("head", M)
+    s.step()
+    a = App(s, budget=0.05, live=False).register()
+    try:
+        ps.frame_tick()
+        xy = a._project(s.U)
+        w, h = ps.get_window_size()
+        assert (xy[:, 0] >= 0).all() and (xy[:, 0] < w).all() and (xy[:, 1] >= 0).all() and (xy[:, 1] < h).all()
+    finally:
+        a.unregister()

@@ -174,6 +174,29 @@ def _traces(psim, res):
         psim.PlotLines("handle residual", r, overlay_text=f"{res.residuals[-1]:.3g}", graph_size=(0, 60))
 
 
+def take_screenshot(app, path) -> str:
+    """The "screenshot" button: write the view to ``path`` (a format polyscope writes, in a
+    folder that takes files: :func:`arap_gle.outpaths.check_image_file`, checked first) and
+    say what happened; "wrote" only when the file is there."""
+    from pathlib import Path
+
+    from ..errors import OutputError
+    from ..outpaths import check_image_file
+
+    try:
+        path = check_image_file(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_file():
+            path.unlink()  # so that an old file cannot pass for this one
+        app.screenshot(path)
+    except (OutputError, OSError, RuntimeError) as exc:
+        return f"screenshot not written: {exc}"
+    path = Path(path)
+    if not path.is_file() or path.stat().st_size == 0:
+        return f"screenshot not written: polyscope wrote nothing at {path}"
+    return f"wrote {path}"
+
+
 def status_text(session) -> str:
     """The status line: iterations, converged, reason, time per iteration."""
     res, st = session.result, session.stats
@@ -233,7 +256,6 @@ def _draw(psim, app, st, s):
     _, st.shot_path = psim.InputText("image file", st.shot_path)
     psim.SameLine()
     if psim.Button("screenshot"):
-        app.screenshot(st.shot_path)
-        app.message = f"wrote {st.shot_path}"
+        app.message = take_screenshot(app, st.shot_path)
     if psim.Button("discard changes"):
         app.discard()
