@@ -163,9 +163,12 @@ def check_image_file(path, create_parents=True) -> Path:
     arap_gle.errors.OutputError: /tmp/view.tiff: cannot write a screenshot as '.tiff': polyscope writes .png, .jpg, .jpeg
     """
     path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: the output file is a folder", path)
     if path.suffix.lower() not in IMAGE_FORMATS:
-        raise OutputError(f"{path}: cannot write a screenshot as {path.suffix or 'a file without extension'!r}: "
-                          f"polyscope writes {', '.join(IMAGE_FORMATS)}", path)
+        kind = f"as {path.suffix!r}" if path.suffix else "without an extension"
+        raise OutputError(f"{path}: cannot write a screenshot {kind}: polyscope writes "
+                          f"{', '.join(IMAGE_FORMATS)}", path)
     return check_output_file(path, create_parents=create_parents)
 
 
