@@ -48,7 +48,8 @@ _FLOOR = 1e-16  # log-scale traces: a residual of exactly 0 is drawn here
 SWEEP_COLUMNS = [("label", "run"), ("energy_rel", "energy / ARAP's (mean)", "{:.4g}"),
                  ("dist_arap", "max dist. from the reference", "{:.2e}"), ("iterations", "iterations (sum)", "{:.0f}"),
                  ("seconds", "seconds", "{:.2f}"), ("converged", "converged (last frame)"),
-                 ("reason", "stop reason (last frame)"), ("error", "error")]
+                 ("stop", "stop (last frame)"), ("reason", "stop reason (last frame)"),
+                 ("laplacian", "Laplacian"), ("error", "error")]
 
 
 @dataclass
@@ -202,7 +203,9 @@ def report_sweep(sweep_dir, out=None, progress=True):
                                        tr["energies"], tr["residuals"]))
             rows.append({c[0]: _py(r.get(c[0])) for c in SWEEP_COLUMNS}
                         | {"converged": _last(df, r["run_key"], "converged"),
-                           "reason": _last(df, r["run_key"], "reason")})
+                           "stop": _last(df, r["run_key"], "stop") if "stop" in df else None,
+                           "reason": _last(df, r["run_key"], "reason"),
+                           "laplacian": _last(df, r["run_key"], "laplacian") if "laplacian" in df else None})
         info = [sc.description, f"mesh {sc.mesh_name}: {mesh.n} vertices, {mesh.m} faces; frames at "
                 f"t = {', '.join(f'{t:g}' for t in sc.times)}; images show the last frame",
                 f"reference: {REFERENCE_LABEL}" + (f"; last frame: {ref['iterations'][-1]} iterations, "

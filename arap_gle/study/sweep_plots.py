@@ -96,7 +96,7 @@ def write_plots(folder, df, swept) -> list:
         others = [c for c in sub.columns if c not in ("run_key", "label", col, "energy_rel", "dist_arap",
                                                         "iterations", "seconds", "failed")
                   and c not in ("arap_energy", "arap_energy_rel", "handle_residual", "converged",
-                                "reason", "error", "setup_seconds", "peak_rss_mb")]
+                                "stop", "reason", "laplacian", "error", "setup_seconds", "peak_rss_mb")]
         groups = {}
         for _, r in sub.iterrows():
             gk = tuple(json.dumps(_value(r[c]), default=str) for c in others)
