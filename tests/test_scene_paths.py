@@ -268,27 +268,48 @@ def test_quiet_is_global_and_reaches_the_frame_lines(tmp_path, stops, capsys):
     assert "frame 1/3" in capsys.readouterr().err
 
 
-def test_the_knight_zero_edit_is_not_written_as_a_diverged_shape(tmp_path):
-    """Tutorial 405's knight, its 73 selection handles at rest, the editor with a truncated
-    spectral gradient kernel (r = 20): the shape is the rest pose (the editor's default step
-    minimises), so ``run`` exits 0 with that frame; before the editor's step="auto" this
-    diverged by 26 diagonals and was written with exit 0. (Needs the editor helper's
-    solvers: fails on this branch alone.)"""
-    knight = Path(__file__).resolve().parent.parent / "arap_gle" / "scene" / "data"
-    p = tmp_path / "zero.toml"
-    dmat = knight / "meshes" / "decimated-knight-selection.dmat"
+def _knight_zero_edit(tmp_path, r, step=""):
+    """Tutorial 405's knight, its 73 selection handles left at their rest positions, the
+    editor with a truncated spectral gradient kernel of ``r`` pairs, γ = 0."""
+    knight = Path(__file__).resolve().parent.parent / "arap_gle" / "scene" / "data" / "meshes"
+    dmat = knight / "decimated-knight-selection.dmat"
     groups = "".join(f'[[handle]]\nname = "g{g}"\nselect = {{ dmat = "{dmat}", group = {g} }}\n' for g in range(3))
-    p.write_text(f'[mesh]\npath = "{knight / "meshes" / "decimated-knight.off"}"\n{groups}'
-                 '[method]\nname = "arap-gle"\niterations = 200\n'
-                 'kernel = { type = "spectral", r = 20, penalty = "gradient" }\n')
+    p = tmp_path / f"zero_{r}{step}.toml"
+    p.write_text(f'[mesh]\npath = "{knight / "decimated-knight.off"}"\n{groups}'
+                 '[method]\nname = "arap-gle"\niterations = 200\ngamma = 0.0\n'
+                 + (f'step = "{step}"\n' if step else "")
+                 + f'kernel = {{ type = "spectral", r = {r}, penalty = "gradient" }}\n')
+    return p, load_mesh(knight / "decimated-knight.off")
+
+
+@pytest.mark.parametrize("r", [20, 100])
+def test_the_knight_zero_edit_is_the_rest_pose(tmp_path, r):
+    """The editor's default step minimises with a truncated basis (step="auto": subspace):
+    the shape is the rest pose and ``run`` exits 0 with it. Before (the correction step by
+    default) r = 100 diverged by 26 diagonals and was written with exit 0. (Needs the editor
+    helper's step="auto" and ``stop``: fails on the scenecli branch alone.)"""
+    p, mesh = _knight_zero_edit(tmp_path, r)
     out = tmp_path / "o"
     status = cli_main(["--quiet", "run", str(p), "--out", str(out), "--frames", "1"])
     rep = _report(out)
-    mesh = load_mesh(knight / "meshes" / "decimated-knight.off")
     assert status == 0, rep["frames"]
     U = load_mesh(out / "frame_0000.ply").V
     assert np.abs(U - mesh.V).max() <= 1e-9 * mesh.bbox_diagonal
     assert rep["frames"][0]["stop"] in ("energy", "moves")
+
+
+def test_a_forced_divergence_is_not_written_and_exits_1(tmp_path, capsys):
+    """The correction step with γ = 0 and r = 100 diverges on the knight's zero edit: the
+    frame is failed (exit 1), its file not written, report.json records the stop. (Needs the
+    editor helper's ``stop``: fails on the scenecli branch alone.)"""
+    p, mesh = _knight_zero_edit(tmp_path, 100, step="correction")
+    out = tmp_path / "o"
+    status = cli_main(["--quiet", "run", str(p), "--out", str(out), "--frames", "1"])
+    rep = _report(out)
+    assert status == 1, rep["frames"]
+    assert not (out / "frame_0000.ply").exists()
+    assert rep["failed_frames"] == [0] and rep["frames"][0]["stop"] == "diverging"
+    assert "frame 1/1 (t = 1) failed (diverging" in capsys.readouterr().err
 
 
 def test_scene_errors_list_known_keys_once(tmp_path):
