@@ -104,6 +104,8 @@ def test_an_roi_scene_gives_the_same_numbers_on_every_path(roi_scene, tmp_path, 
     ref_U = scene_reference(sc)[0][0].U
     assert np.abs(np.asarray(m["distance"]) - vertex_distance(mesh, U_run, ref_U)).max() <= 1e-9
     assert abs(row["dist_arap"] - m["max_distance"]) <= 1e-12  # table and images: one reference
+    from arap_gle.study.metrics import REFERENCE_LABEL
+    assert REFERENCE_LABEL in (tmp_path / "rep" / "index.html").read_text()  # the page says which
     assert np.abs(ref.U - ref_U).max() <= 1e-12 * diag
 
     # sweep (one frame, one worker)
@@ -330,7 +332,8 @@ def test_deep_toml_is_an_error_naming_the_file(tmp_path, kind, capsys):
     p = tmp_path / "deep.toml"
     p.write_text(f"x = {deep}\n")
     for cmd in (["run", str(p), "--out", str(tmp_path / "o")],
-                ["view", str(SCENES / "knight.toml"), "--script", str(p)]):
+                ["view", str(SCENES / "knight.toml"), "--script", str(p)],
+                ["sweep", str(p), "--out", str(tmp_path / "s")]):
         assert cli_main(cmd) == 2
         err = capsys.readouterr().err
         assert err.startswith(f"arap-gle: error: {p}: TOML nested") and "recursion" not in err, err
