@@ -2,7 +2,7 @@
 
 Polyscope is initialised once per process (``openGL3_egl``). Every frame of a run is seen
 from one fixed camera: the scene's ``[view]`` table, or a view computed once from the
-rest mesh's bounding box. Handle vertices are drawn as a point cloud per group, each group
+bounding box of the rest mesh and every frame. Handle vertices are drawn as a point cloud per group, each group
 in its own colour.
 """
 from __future__ import annotations
@@ -96,7 +96,9 @@ def render_frames(mesh, frames_U, out_dir, groups=(), camera=None, names=None) -
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cam = default_camera(mesh.V)
+    # one camera for every frame that sees the rest mesh and every frame (a group moved far
+    # stays in the picture)
+    cam = default_camera(np.vstack([mesh.V] + [np.asarray(U, dtype=np.float64) for U in frames_U]))
     if camera:
         cam.update({k: v for k, v in camera.items() if v is not None})
     width, height = int(cam["width"]), int(cam["height"])

@@ -1,7 +1,7 @@
 """Running scenes: solve every frame, write PLY frames, a JSON report and screenshots.
 
-:func:`run_scene` is the library entry point, :func:`cli_run` implements
-``arap-gle run SCENE [--out DIR] [--method NAME] [--frames N] [--screenshot]``.
+:func:`run_scene` is the library entry point; :mod:`arap_gle.cli.run` implements
+``arap-gle run SCENE [--out DIR] [--method NAME] [--frames N] [--screenshot] [--keep-going]``.
 """
 from __future__ import annotations
 
