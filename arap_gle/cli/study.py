@@ -53,6 +53,13 @@ def main(args) -> int:
         raise ValueError("study truncation takes one scene")
     scene = load_scene(args.scene[0])
     H, C = scene.handles(), scene.targets(1.0)
+    if scene.roi is not None:
+        import sys
+
+        # the study compares whole-mesh kernels: said, not silently dropped
+        print(f"arap-gle: warning: {scene.path}: study truncation compares whole-mesh kernels, with every "
+              f"handle group as handles; the scene's region of interest ({scene.roi_source}) is not "
+              f"used", file=sys.stderr)
     ranks = _ranks(args.r, "10,20,40,80,160,320")
     gamma = check_gamma(scene.method.get("gamma", 0.0))
     out = Path(args.out) if args.out else Path(scene.path).with_name(Path(scene.path).stem + "_truncation")
