@@ -341,3 +341,17 @@ def test_deep_toml_is_an_error_naming_the_file(tmp_path, kind, capsys):
     moderate.write_text("x = " + "[" * 100 + "]" * 100 + "\n")
     assert cli_main(["run", str(moderate), "--out", str(tmp_path / "o")]) == 2
     assert "nested more than 64 levels" in capsys.readouterr().err
+
+
+def test_a_python_warning_is_one_line_without_a_source_path(monkeypatch, capsys):
+    import warnings
+
+    import arap_gle.cli.run as run_cmd
+
+    def main(args):
+        warnings.warn("GLE system is singular; using least squares", RuntimeWarning)
+        return 0
+
+    monkeypatch.setattr(run_cmd, "main", main)
+    assert cli_main(["run"]) == 0
+    assert capsys.readouterr().err == "arap-gle: warning: GLE system is singular; using least squares\n"

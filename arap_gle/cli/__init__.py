@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
 from . import bench, figure, report, run, study, sweep, view
 
@@ -54,7 +55,9 @@ def main(argv=None) -> int:
     from ..progress import set_quiet
     set_quiet(bool(getattr(args, "quiet", False)))  # this command's, not an earlier main()'s
     try:
-        return COMMANDS[args.command][0].main(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line  # restored on leaving the block
+            return COMMANDS[args.command][0].main(args)
     except KeyboardInterrupt:
         print("arap-gle: interrupted", file=sys.stderr)
         return 130
@@ -64,6 +67,11 @@ def main(argv=None) -> int:
     except (OSError, RuntimeError, MemoryError) as exc:
         print(f"arap-gle: error: {_describe(exc)}", file=sys.stderr)
         return 1
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """A Python warning as one line ``arap-gle: warning: ...`` (no source path or code)."""
+    print(f"arap-gle: warning: {message}", file=sys.stderr if file is None else file)
 
 
 def _describe(exc) -> str:
