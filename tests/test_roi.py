@@ -459,7 +459,7 @@ def test_memory_error_exits_with_status_1_not_a_kill(tmp_path):
             'select = { where = "z < -0.5" }\n{cap}\n[[handle]]\nname = "top"\n'
             'select = { where = "z > 0.98" }\ntranslate = [0.0, 0.0, 0.2]\n\n{method}\n')
     gle = '[method]\nname = "gle"\nkernel = { type = "exact", penalty = "bilaplacian" }'
-    editor = '[method]\nname = "arap-gle"\niterations = 2'
+    editor = '[method]\nname = "arap-gle"\niterations = 2\ntol = 0.0'  # no tolerance: exit 0 after 2
     # a zero translation makes the cap a (moving) handle group rather than the ROI's boundary
     held = "translate = [0.0, 0.0, 0.0]"
     env = {**__import__("os").environ, "ARAP_GLE_MEMORY": "64M", "PYTHONPATH": str(REPO)}

@@ -298,7 +298,7 @@ def test_cli_view_script_out(knight, tmp_path):
     p = _write(tmp_path, """
 [[action]]
 do = "set_method"
-params = { name = "arap", iterations = 30 }
+params = { name = "arap", iterations = 30, tol = 0.0 }  # 30 asked, no tolerance: exit 0
 [[action]]
 do = "set_group_transform"
 group = "head"
