@@ -16,7 +16,7 @@ ps = pytest.importorskip("polyscope")
 @pytest.fixture(scope="module")
 def polyscope():
     from arap_gle.viewer.app import open_polyscope
-    from arap_gle.viewer.render import RenderError
+    from arap_gle.render.frames import RenderError
 
     try:
         return open_polyscope(True, 1024, 768)
@@ -51,11 +51,25 @@ def _assert_drawn(app, atol=1e-5):
     np.testing.assert_allclose(app.view.drawn(ids), app.session.U[ids], atol=atol)
 
 
+class TickClock:
+    """A ``time.perf_counter`` that reads 1 ms more at every call: a time budget then runs
+    out after a number of clock readings, whatever the machine's speed."""
+
+    def __init__(self, real):
+        self.t = real()
+
+    def __call__(self):
+        self.t += 1e-3
+        return self.t
+
+
 def _colours(img):
     return len(np.unique(img.reshape(-1, img.shape[-1]), axis=0))
 
 
-def test_gizmo_drives_the_session_and_the_drawn_mesh(app):
+def test_gizmo_drives_the_session_and_the_drawn_mesh(app, monkeypatch):
+    import time
+
     s = app.session
     frames0 = app.frames
     _ticks(3)
@@ -69,11 +83,14 @@ def test_gizmo_drives_the_session_and_the_drawn_mesh(app):
     T = np.array(app.gizmo.get_transform(), dtype=np.float64)
     T[:3, 3] += [0.0, 0.08, 0.0]
     app.gizmo.set_transform(T)
-    # a frame of the smallest budget: its iteration or few cannot finish the 60 (with 20 ms
-    # the whole solve of this 500-vertex knight fits in one frame)
+    # a frame of the smallest budget, on a clock that passes it at its first reading after an
+    # iteration: one iteration, not the 60 (with 20 ms of a real clock the whole solve of this
+    # 500-vertex knight fits in one frame)
     app.set_budget(1e-4)
-    _ticks(1)
-    assert "head" in s.overrides and not s.done
+    with monkeypatch.context() as m:
+        m.setattr(time, "perf_counter", TickClock(time.perf_counter))
+        _ticks(1)
+    assert "head" in s.overrides and not s.done and s.stats["iterations"] == 1
     app.set_budget(0.02)
     M = s.overrides["head"]
     head = s.group("head")
@@ -187,7 +204,7 @@ def test_roi_split_draws_the_same_mesh(polyscope, monkeypatch):
 
 def test_render_frames_after_the_viewer(polyscope, tmp_path):
     from arap_gle.mesh.shapes import icosphere
-    from arap_gle.viewer.render import render_frames
+    from arap_gle.render.frames import render_frames
 
     mesh = icosphere(2)
     paths = render_frames(mesh, [mesh.V, 1.1 * mesh.V], tmp_path)
@@ -207,3 +224,37 @@ def test_play_steps_through_the_frames(app):
             break
     assert not app.playing and s.t == 1.0
     assert len(set(times)) == s.scene.frames - 1  # every frame after t = 0 was shown
+
+
+def test_the_screenshot_button_says_wrote_only_when_the_file_is_there(app, tmp_path):
+    from arap_gle.viewer.panel import take_screenshot
+
+    assert take_screenshot(app, tmp_path / "v.png") == f"wrote {tmp_path / 'v.png'}"
+    assert (tmp_path / "v.png").stat().st_size > 1000
+    for bad, why in ((tmp_path / "v.tiff", "polyscope writes .png, .jpg, .jpeg"),
+                     (tmp_path / "v.png" / "x.png", "is a file, not a folder"),
+                     ("/proc/arap_gle_shot.png", "does not accept new files")):
+        msg = take_screenshot(app, bad)
+        assert msg.startswith("screenshot not written: ") and why in msg and str(bad) in msg, msg
+    assert not (tmp_path / "v.tiff").exists()
+
+
+def test_the_scripted_screenshot_frames_the_moved_positions(polyscope, tmp_path):
+    """A group moved far: the default camera (a scene without [view]) frames the current
+    positions, not the rest pose, so every vertex is in the picture."""
+    from arap_gle.viewer.app import App
+
+    s = Session(shipped_scene("knight"), method={"name": "arap", "iterations": 30})
+    s.camera = None  # as a scene without a [view] table
+    M = np.eye(4)
+    M[0, 3] = 3.0 * s.mesh.bbox_diagonal  # the head far to the side
+    s.set_group_transform("head", M)
+    s.step()
+    a = App(s, budget=0.05, live=False).register()
+    try:
+        ps.frame_tick()
+        xy = a._project(s.U)
+        w, h = ps.get_window_size()
+        assert (xy[:, 0] >= 0).all() and (xy[:, 0] < w).all() and (xy[:, 1] >= 0).all() and (xy[:, 1] < h).all()
+    finally:
+        a.unregister()
