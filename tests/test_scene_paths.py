@@ -270,7 +270,7 @@ def test_quiet_is_global_and_reaches_the_frame_lines(tmp_path, stops, capsys):
     assert "frame 1/3" in capsys.readouterr().err
 
 
-def _knight_zero_edit(tmp_path, r, step=""):
+def _knight_zero_edit(tmp_path, r, step="", accelerate=""):
     """Tutorial 405's knight, its 73 selection handles left at their rest positions, the
     editor with a truncated spectral gradient kernel of ``r`` pairs, γ = 0."""
     knight = Path(__file__).resolve().parent.parent / "arap_gle" / "scene" / "data" / "meshes"
@@ -280,6 +280,7 @@ def _knight_zero_edit(tmp_path, r, step=""):
     p.write_text(f'[mesh]\npath = "{knight / "decimated-knight.off"}"\n{groups}'
                  '[method]\nname = "arap-gle"\niterations = 200\ngamma = 0.0\n'
                  + (f'step = "{step}"\n' if step else "")
+                 + (f'accelerate = "{accelerate}"\n' if accelerate else "")
                  + f'kernel = {{ type = "spectral", r = {r}, penalty = "gradient" }}\n')
     return p, load_mesh(knight / "decimated-knight.off")
 
@@ -288,8 +289,7 @@ def _knight_zero_edit(tmp_path, r, step=""):
 def test_the_knight_zero_edit_is_the_rest_pose(tmp_path, r):
     """The editor's default step minimises with a truncated basis (step="auto": subspace):
     the shape is the rest pose and ``run`` exits 0 with it. Before (the correction step by
-    default) r = 100 diverged by 26 diagonals and was written with exit 0. (Needs the editor
-    helper's step="auto" and ``stop``: fails on the scenecli branch alone.)"""
+    default) r = 100 diverged by 26 diagonals and was written with exit 0."""
     p, mesh = _knight_zero_edit(tmp_path, r)
     out = tmp_path / "o"
     status = cli_main(["--quiet", "run", str(p), "--out", str(out), "--frames", "1"])
@@ -301,10 +301,10 @@ def test_the_knight_zero_edit_is_the_rest_pose(tmp_path, r):
 
 
 def test_a_forced_divergence_is_not_written_and_exits_1(tmp_path, capsys):
-    """The correction step with γ = 0 and r = 100 diverges on the knight's zero edit: the
-    frame is failed (exit 1), its file not written, report.json records the stop. (Needs the
-    editor helper's ``stop``: fails on the scenecli branch alone.)"""
-    p, mesh = _knight_zero_edit(tmp_path, 100, step="correction")
+    """The correction step with γ = 0 and r = 100, plain iterations, diverges on the knight's
+    zero edit (the safeguarded Anderson default does not): the frame is failed (exit 1), its
+    file not written, report.json records the stop."""
+    p, mesh = _knight_zero_edit(tmp_path, 100, step="correction", accelerate="none")
     out = tmp_path / "o"
     status = cli_main(["--quiet", "run", str(p), "--out", str(out), "--frames", "1"])
     rep = _report(out)

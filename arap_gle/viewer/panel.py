@@ -22,7 +22,7 @@ __all__ = ["PanelState", "draw_panel", "status_text", "STEP_CHOICES", "PENALTIES
 COLOR_MODES = ("plain", "ROI", "influence", "distance to compare")
 
 #: the values of a method's ``step`` parameter (shown when the method has one)
-STEP_CHOICES = ("correction", "subspace")
+STEP_CHOICES = ("auto", "correction", "subspace")
 #: penalties offered per kernel type (others, e.g. ["power", k], are kept as they are)
 PENALTIES = {"spectral": ("bilaplacian", "gradient"), "exact": ("gradient", "bilaplacian"),
              "wavelets": ("alpha", "beta")}
