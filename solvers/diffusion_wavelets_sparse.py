@@ -191,7 +191,7 @@ def _eigs_beyond(T, inertia, r, side, lo, hi):
     OPinv = spla.LinearOperator((n, n), matvec=lambda b: solve(b), dtype=np.float64)
     ncv = min(n - 1, max(2 * r + 1, r + 32))
     lam, X = spla.eigsh(T, k=r, sigma=sigma, which="LM", OPinv=OPinv, ncv=ncv, tol=1e-12,
-                        maxiter=50 * n)
+                        maxiter=50 * n, v0=np.random.default_rng(0).standard_normal(n))  # reproducible
     o = np.argsort(lam)
     lam, X = lam[o], X[:, o]
     # orthonormalise (Lanczos output is orthonormal to ~1e-12; make it so to round-off)

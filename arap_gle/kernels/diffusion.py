@@ -74,7 +74,10 @@ def lambda_max(S) -> float:
     if n < 3:
         return float(np.linalg.eigvalsh(S.toarray())[-1])
     try:
-        lam, vec = spla.eigsh(S, k=1, which="LA", tol=1e-10, maxiter=20 * n)
+        # a fixed start: ARPACK's random one makes λ_max, and so τ and every level's rank
+        # decision, differ from run to run (the scene regression data moved by 3e-4)
+        v0 = np.random.default_rng(0).standard_normal(n)
+        lam, vec = spla.eigsh(S, k=1, which="LA", tol=1e-10, maxiter=20 * n, v0=v0)
         lam, v = float(lam[0]), vec[:, 0]
         # ‖S v − λ v‖ bounds the distance from λ to the spectrum (v is a unit vector)
         res = float(np.linalg.norm(S @ v - lam * v))
