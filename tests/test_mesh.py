@@ -36,7 +36,7 @@ def test_tetrahedron_ok():
 ])
 def test_validation_names_element(V, F, needle):
     with pytest.raises(MeshError) as e:
-        Mesh(V, F)
+        Mesh(V, F, strict=True)
     assert needle in str(e.value)
     assert isinstance(e.value, ValueError)
 
@@ -101,7 +101,7 @@ def test_validation_is_scale_free(scale):
     assert m.n == 4
     V = np.vstack([TET_V, [2, 0, 0]]) * scale
     with pytest.raises(MeshError, match=r"degenerate \(zero-area\) faces: 4; face 4 is \[0, 1, 4\]"):
-        Mesh(V, np.vstack([TET_F, [0, 1, 4]]))
+        Mesh(V, np.vstack([TET_F, [0, 1, 4]]), strict=True)
 
 
 def test_degenerate_test_sees_the_face_not_the_coordinates():
@@ -111,7 +111,7 @@ def test_degenerate_test_sees_the_face_not_the_coordinates():
     Mesh(V[:4], TET_F)                               # a 1 mm tetrahedron 1.7 km away
     V2 = np.vstack([V[:4], V[0] + 0.5 * (V[1] - V[0])])   # midpoint of edge (0, 1)
     with pytest.raises(MeshError, match="degenerate"):
-        Mesh(V2, np.vstack([TET_F, [0, 4, 1]]))
+        Mesh(V2, np.vstack([TET_F, [0, 4, 1]]), strict=True)
 
 
 @pytest.mark.parametrize("scale", [1e100, 1e-100])
@@ -149,13 +149,13 @@ def _bowtie():
 def test_non_manifold_vertex_is_rejected_naming_it():
     V, F = _bowtie()
     with pytest.raises(MeshError) as e:
-        Mesh(V, F, name="bowtie")
+        Mesh(V, F, name="bowtie", strict=True)
     msg = str(e.value)
     assert "bowtie: non-manifold vertices" in msg and "vertex 0 has 2 fans" in msg
     assert "faces 0, 1, 2, 4, 5, 6" in msg
     # an open bowtie (two triangles touching at a corner) too, and a boundary vertex is fine
     with pytest.raises(MeshError, match="vertex 0 has 2 fans"):
-        Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], [[0, 1, 2], [0, 3, 4]])
+        Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], [[0, 1, 2], [0, 3, 4]], strict=True)
     assert Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], [[0, 1, 2], [1, 3, 2]]).n == 4
 
 

@@ -1,8 +1,9 @@
-"""Triangle meshes: loading, validation, connected components and the cotangent operators.
+"""Triangle meshes: validation, diagnosis, connected components and the Laplacian.
 
-A :class:`Mesh` is immutable once built: its operators (cotangent matrix ``L``, its
-negation ``A = -L``, the Voronoi mass matrix ``M``) are computed by libigl on first use
-and kept, so every method that takes the same mesh object shares them, and so do the
+A :class:`Mesh` is immutable once built: its operators (the Laplacian ``L`` — libigl's
+cotangent matrix, or the intrinsic Delaunay Laplacian of ``robust_laplacian`` on meshes
+that are not clean — its negation ``A = -L``, the lumped mass matrix ``M``) are computed
+on first use and kept, so every method that takes the same mesh object shares them, and so do the
 factorisations kept in ``mesh.cache``.
 """
 from __future__ import annotations
@@ -16,26 +17,29 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
+from .diagnosis import _list, diagnose, frexp_exponent, strict_error
 
-__all__ = ["Mesh", "frexp_exponent"]
-
-
-def frexp_exponent(X) -> int:
-    """``e`` with ``max |X| / 2^e`` in [0.5, 1) (0 for an all-zero ``X``): dividing by
-    ``2^e`` is exact and brings coordinates of any size to where squares and fourth powers
-    (libigl's edge lengths and areas) neither overflow nor underflow."""
-    top = float(np.abs(X).max()) if np.size(X) else 0.0
-    return int(np.frexp(top)[1]) if top > 0 else 0
+__all__ = ["Mesh", "frexp_exponent", "LAPLACIANS"]
 
 
-def _list(ids, limit=8):
-    ids = [int(i) for i in ids]
-    s = ", ".join(str(i) for i in ids[:limit])
-    return s + (f", ... ({len(ids)} in all)" if len(ids) > limit else "")
+#: the operators ``Mesh(..., laplacian=...)`` builds
+LAPLACIANS = ("auto", "cotan", "intrinsic")
+
+#: ``robust_laplacian.mesh_laplacian``'s mollification, relative to the mean edge length:
+#: its default, which gives zero-area faces a positive area
+MOLLIFY_FACTOR = 1e-5
+
+
+def _free_vertices(labels, k, handles) -> np.ndarray:
+    have = np.zeros(k, bool)
+    have[labels[np.asarray(handles, dtype=np.int64)]] = True
+    if have.all():
+        return np.zeros(0, np.int64)
+    return np.flatnonzero(~have[labels])
 
 
 class Mesh:
-    """A validated triangle mesh.
+    """A triangle mesh with its Laplacian and mass matrix.
 
     Parameters
     ----------
@@ -45,16 +49,38 @@ class Mesh:
         Triangles, indices into ``V``.
     name : str, optional
         Shown in error messages and reports (the file name for :func:`load_mesh`).
+    strict : bool, default False
+        Refuse, as before issue 18, degenerate (zero-area) faces, non-manifold edges (in more
+        than two faces), unreferenced vertices and non-manifold vertices (faces in fans that
+        share no edge, a "bowtie"), with the message naming them. Otherwise every one of them
+        is accepted and recorded in :attr:`diagnosis`.
+    laplacian : {"auto", "cotan", "intrinsic"}
+        The operators: ``"cotan"`` is libigl's cotangent matrix and Voronoi mass matrix;
+        ``"intrinsic"`` the intrinsic Delaunay Laplacian of the tufted cover and its lumped
+        mass (Sharp & Crane 2020, ``robust_laplacian.mesh_laplacian``, mollified so that
+        zero-area faces get a positive area); ``"auto"`` takes ``"cotan"`` where
+        ``diagnosis.clean`` (manifold, no degenerate face, no unreferenced vertex) and
+        ``"intrinsic"`` otherwise. :attr:`laplacian` says which is in use. An unreferenced
+        vertex has no Laplacian entries and the mean mass of the other vertices.
 
     Raises
     ------
     MeshError
         Non-finite coordinates, faces that are not triangles, indices out of range
-        (negative ones too), degenerate (zero-area) faces, non-manifold edges (shared by
-        more than two faces), unreferenced vertices or non-manifold vertices (faces in
-        two fans that share no edge, a "bowtie"); the message names the offending
-        elements. The checks are scale free: a valid mesh stays valid scaled by any
-        power of ten that keeps its coordinates finite.
+        (negative ones too), an unknown ``laplacian``, ``laplacian="cotan"`` on degenerate
+        faces, and with ``strict=True`` the defects listed there; the message names the
+        offending elements. Coordinates beyond about 1e154 in magnitude (where areas, the
+        squares of edge lengths, overflow) are refused when the mass matrix is made. The
+        checks are scale free: a mesh has the same findings scaled by any power of ten that
+        keeps its coordinates finite.
+
+    Attributes
+    ----------
+    diagnosis : MeshDiagnosis
+        Findings, components, boundary loops, genus, smallest angle
+        (:mod:`arap_gle.mesh.diagnosis`).
+    laplacian : str
+        ``"cotan"`` or ``"intrinsic"``.
 
     Examples
     --------
@@ -67,8 +93,11 @@ class Mesh:
     (4, 1)
     """
 
-    def __init__(self, V, F, name: str = "mesh"):
+    def __init__(self, V, F, name: str = "mesh", *, strict: bool = False, laplacian: str = "auto"):
         self.name = name
+        if laplacian not in LAPLACIANS:
+            raise MeshError(f"{name}: unknown laplacian {laplacian!r}; expected one of "
+                            f"{', '.join(map(repr, LAPLACIANS))}")
         V = np.asarray(V)
         F = np.asarray(F)
         if V.ndim != 2 or V.shape[1] != 3:
@@ -102,82 +131,23 @@ class Mesh:
         self.F = F
         self.V.setflags(write=False)
         self.F.setflags(write=False)
-        self._check_degenerate()
-        self._check_manifold_edges()
-        unref = np.setdiff1d(np.arange(n), F.ravel())
-        if unref.size:
-            raise MeshError(f"{name}: unreferenced vertices (in no face): {_list(unref)}")
-        self._check_manifold_vertices()
+        #: what is wrong with the mesh (:class:`~arap_gle.mesh.diagnosis.MeshDiagnosis`)
+        self.diagnosis = diagnose(V, F, name, laplacian)
+        if strict:
+            err = strict_error(self.diagnosis, V, F, name)
+            if err is not None:
+                raise err
+        #: the Laplacian in use: ``"cotan"`` or ``"intrinsic"``
+        self.laplacian = self.diagnosis.laplacian
+        if self.laplacian == "cotan":
+            deg = self.diagnosis.ids("degenerate-face")
+            if deg.size:
+                raise MeshError(
+                    f"{name}: the cotangent Laplacian is undefined on degenerate (zero-area) faces: "
+                    f"{_list(deg)}; use laplacian='intrinsic' (or 'auto')")
         #: Per-mesh store for derived data that is expensive to make (factorisations,
         #: kernel columns); keyed by the caller. Cleared with the mesh.
         self.cache: dict = {}
-
-    def _check_degenerate(self):
-        F = self.F
-        # Zero area relative to the face's own size, so that the test is scale free, and in
-        # a scaled frame, so that it neither overflows (coordinates near 1e154 square to
-        # inf) nor underflows (near 1e-160, to 0). Scaling by powers of two is exact: the
-        # coordinates by the largest one, then every face by its longest edge component.
-        V = np.ldexp(self.V, -frexp_exponent(self.V))
-        P0, P1, P2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-        e1, e2, e3 = P1 - P0, P2 - P0, P2 - P1
-        size = np.max(np.abs(np.hstack([e1, e2, e3])), axis=1)
-        exp = np.frexp(np.where(size > 0, size, 1.0))[1][:, None]
-        e1, e2, e3 = np.ldexp(e1, -exp), np.ldexp(e2, -exp), np.ldexp(e3, -exp)
-        dbl_area = np.linalg.norm(np.cross(e1, e2), axis=1)
-        longest = np.max([np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1),
-                          np.linalg.norm(e3, axis=1)], axis=0)
-        bad = np.flatnonzero((dbl_area <= 1e-12 * longest**2) | (size == 0)
-                             | (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2]))
-        if bad.size:
-            f = int(bad[0])
-            raise MeshError(
-                f"{self.name}: degenerate (zero-area) faces: {_list(bad)}; "
-                f"face {f} is {F[f].tolist()}")
-
-    def _check_manifold_edges(self):
-        F = self.F
-        E = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-        uniq, inv, counts = np.unique(E, axis=0, return_inverse=True, return_counts=True)
-        inv = inv.ravel()
-        bad = np.flatnonzero(counts > 2)
-        if bad.size:
-            e = uniq[bad[0]]
-            faces = np.flatnonzero((inv.reshape(-1, 3) == bad[0]).any(axis=1))
-            raise MeshError(
-                f"{self.name}: non-manifold edges (shared by more than two faces): "
-                f"{len(bad)} edge(s); edge ({e[0]}, {e[1]}) is shared by faces {_list(faces)}")
-
-    def _check_manifold_vertices(self):
-        """Reject a vertex whose faces form more than one fan (two cones meeting at a point,
-        a "bowtie"): its one rotation would couple pieces that share no edge. Faces around
-        a vertex are in one fan when they are linked through edges at that vertex; with
-        every edge in at most two faces, the fans are the connected components of the
-        corners (face, vertex) linked across those edges."""
-        F, n = self.F, self.n
-        m = F.shape[0]
-        corner_v = F.ravel()                                   # corner 3f + c is at F[f, c]
-        corners = np.arange(3 * m).reshape(m, 3)
-        # every corner touches the two edges (v, next) and (v, prev) of its face
-        key = np.concatenate([corner_v * n + F[:, [1, 2, 0]].ravel(),
-                              corner_v * n + F[:, [2, 0, 1]].ravel()])   # the edge (v, w)
-        node = np.concatenate([corners.ravel(), corners.ravel()])
-        order = np.argsort(key, kind="stable")
-        key, node = key[order], node[order]
-        same = key[1:] == key[:-1]                             # two corners across one edge
-        G = sp.coo_matrix((np.ones(int(same.sum())), (node[:-1][same], node[1:][same])),
-                          shape=(3 * m, 3 * m))
-        _, fan = connected_components(G, directed=False)
-        pairs = np.unique(fan.astype(np.int64) * n + corner_v)  # distinct (fan, vertex) pairs
-        fans = np.bincount(pairs % n, minlength=n)
-        bad = np.flatnonzero(fans > 1)
-        if bad.size:
-            v = int(bad[0])
-            faces = np.flatnonzero((F == v).any(axis=1))
-            raise MeshError(
-                f"{self.name}: non-manifold vertices (their faces form separate fans that share "
-                f"no edge): {_list(bad)}; vertex {v} has {int(fans[v])} fans "
-                f"(faces {_list(faces)}); split it into one vertex per fan")
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -197,11 +167,19 @@ class Mesh:
 
     @cached_property
     def content_hash(self) -> str:
-        """SHA-1 of the vertex and face arrays: the key of on-disk caches."""
+        """SHA-1 of the vertex and face arrays (and of the Laplacian when it is the intrinsic
+        one, which has other eigenbases): the key of on-disk caches."""
         h = hashlib.sha1()
         h.update(self.V.tobytes())
         h.update(self.F.tobytes())
+        if self.laplacian != "cotan":
+            h.update(f"laplacian={self.laplacian};mollify={MOLLIFY_FACTOR!r}".encode())
         return h.hexdigest()
+
+    @cached_property
+    def unreferenced(self) -> np.ndarray:
+        """(k,) the vertices in no face (they stay at rest and cannot be handles)."""
+        return self.diagnosis.ids("unreferenced-vertex")
 
     # ------------------------------------------------------------- components
     @cached_property
@@ -222,6 +200,12 @@ class Mesh:
     def component_labels(self) -> np.ndarray:
         """(n,) component id of every vertex, 0 .. n_components-1."""
         return self._components[1]
+
+    def free_vertices(self, handles) -> np.ndarray:
+        """(k,) sorted ids of the vertices in connected components with no vertex in
+        ``handles`` (every unreferenced vertex among them): nothing moves them, so every
+        method keeps them at their rest positions."""
+        return _free_vertices(self.component_labels, self.n_components, handles)
 
     def require_pinned(self, handles, what="this method"):
         """Raise :class:`MeshError` naming every connected component with no vertex in
@@ -252,10 +236,36 @@ class Mesh:
             f"{float(np.abs(self.V).max()):.3g}); rescale the mesh")
 
     @cached_property
+    def _intrinsic(self):
+        """``(L, M)`` of ``robust_laplacian.mesh_laplacian`` in the scaled frame: ``L``
+        negated (its Laplacian is positive semi-definite), unreferenced vertices' rows and
+        columns dropped (it puts 1 on their diagonal), ``M`` still in the scaled frame's
+        units."""
+        import robust_laplacian
+
+        Vs = np.ldexp(self.V, -self._scale_exponent)
+        Lp, M = robust_laplacian.mesh_laplacian(Vs, self.F, mollify_factor=MOLLIFY_FACTOR)
+        L = (-Lp).tocsc()
+        unref = self.unreferenced
+        if unref.size:
+            keep = np.ones(self.n, bool)
+            keep[unref] = False
+            D = sp.diags(keep.astype(np.float64))
+            L = (D @ L @ D).tocsc()
+            L.eliminate_zeros()
+        return L, sp.csc_matrix(M)
+
+    @cached_property
     def L(self) -> sp.csc_matrix:
-        """(n, n) cotangent matrix ``igl.cotmatrix``: negative semi-definite,
-        ``L_ij = ½(cot α_ij + cot β_ij)`` (scale free: computed in the scaled frame)."""
-        L = igl.cotmatrix(np.ldexp(self.V, -self._scale_exponent), self.F).tocsc()
+        """(n, n) the Laplacian, negative semi-definite, symmetric, zero row sums. With
+        ``laplacian == "cotan"`` the cotangent matrix ``igl.cotmatrix``,
+        ``L_ij = ½(cot α_ij + cot β_ij)``; with ``"intrinsic"`` the same formula on the
+        intrinsic Delaunay triangulation of the tufted cover (weights ≥ 0). Scale free:
+        computed in the scaled frame."""
+        if self.laplacian == "intrinsic":
+            L = self._intrinsic[0]
+        else:
+            L = igl.cotmatrix(np.ldexp(self.V, -self._scale_exponent), self.F).tocsc()
         if not np.all(np.isfinite(L.data)):
             raise self._operator_error("the cotangent weights")
         return L
@@ -267,13 +277,25 @@ class Mesh:
 
     @cached_property
     def M(self) -> sp.csc_matrix:
-        """(n, n) lumped Voronoi mass matrix ``igl.massmatrix(..., VORONOI)``, diagonal."""
+        """(n, n) lumped mass matrix, diagonal: ``igl.massmatrix(..., VORONOI)`` with the
+        cotangent Laplacian, the intrinsic triangulation's lumped (barycentric) areas with the
+        intrinsic one; an unreferenced vertex gets the mean of the other vertices' masses."""
         e = self._scale_exponent
-        M = igl.massmatrix(np.ldexp(self.V, -e), self.F, igl.MASSMATRIX_TYPE_VORONOI).tocsc()
+        if self.laplacian == "intrinsic":
+            M = self._intrinsic[1].copy()
+        else:
+            M = igl.massmatrix(np.ldexp(self.V, -e), self.F, igl.MASSMATRIX_TYPE_VORONOI).tocsc()
         with np.errstate(over="ignore"):  # reported below
             M.data = np.ldexp(M.data, 2 * e)  # areas scale with the square
         if not np.all(np.isfinite(M.data)):
             raise self._operator_error("the Voronoi areas")
+        unref = self.unreferenced
+        if unref.size:
+            d = M.diagonal()
+            on = np.ones(self.n, bool)
+            on[unref] = False
+            d[unref] = d[on].mean()
+            M = sp.diags(d).tocsc()
         return M
 
     @cached_property
