@@ -27,7 +27,7 @@ from solvers.dense import tall_matmul
 from solvers.threads import single_threaded_blas
 
 from .errors import HandleError
-from .handles import check_handle_ids, check_weights
+from .handles import check_handle_ids, check_referenced, check_weights
 from .memory import check_memory
 from .validate import check_gamma
 
@@ -73,6 +73,8 @@ class GLEProblem:
 
     def __init__(self, kernel, handles, gamma=0.0, weights=None, null_space=True):
         H = check_handle_ids(handles, kernel.n)
+        if kernel.mesh is not None:
+            check_referenced(kernel.mesh, H)
         gamma = check_gamma(gamma)
         w = check_weights(weights, H.size)
         self.handles, self.outer = H, kernel
@@ -81,10 +83,15 @@ class GLEProblem:
             H = self.roi.to_local(H)
             kernel = kernel.local
         self.kernel, self.H, self.gamma, self.w = kernel, H, gamma, w
+        #: (k,) the vertices (kernel ids) of components with no handle: their field is 0
+        self.rest = (kernel.mesh.free_vertices(H) if hasattr(kernel.mesh, "free_vertices")
+                     else np.zeros(0, np.int64))
         N = kernel.null_space if null_space else np.zeros((kernel.n, 0))
-        if N.shape[1] and kernel.mesh is not None:
-            kernel.mesh.require_pinned(H, "GLE with unpenalised constants")
+        k_all = N.shape[1]
+        if k_all and self.rest.size:
+            N = _handled_null_space(N, H)
         self.N = N
+        self._reduced = N.shape[1] != k_all  # the kernel's own N is not the system's
         l, k0 = H.size, N.shape[1]
         # the system, its LU factors and the block: a few (l + k0)² arrays
         check_memory(8.0 * 4 * (l + k0) ** 2, f"the GLE system of {l} handles ((l + k0)², dense)",
@@ -202,7 +209,14 @@ class GLEProblem:
 
     def solve_local(self, D):
         """The field of :meth:`solve` on the kernel's own ids: the ROI's local ids for an
-        ROI kernel (|R|, k), the mesh's otherwise."""
+        ROI kernel (|R|, k), the mesh's otherwise. Components with no handle
+        (:attr:`rest`) get 0 exactly."""
+        f = self._solve_local(D)
+        if self.rest.size:
+            f[self.rest] = 0.0
+        return f
+
+    def _solve_local(self, D):
         if self._factor_map is not None:
             D = self._displacements(D)
             Y, Cm = self._factor_map
@@ -218,12 +232,27 @@ class GLEProblem:
         if KH is None and cheaper and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
             KH = self._KH = np.ascontiguousarray(self.kernel.columns(self.H))
         with single_threaded_blas():
-            if KH is None and self.k0:
+            if KH is None and self.k0 and not self._reduced:
                 return self.kernel.apply_field(self.H, a, b)  # basis kernels: one pass
             f = tall_matmul(KH, a) if KH is not None else self.kernel.apply(self.H, a)
         if self.k0:
             f += self.N @ b
         return f
+
+
+def _handled_null_space(N, H):
+    """The part of ``span(N)`` that the handles see: ``N`` without the columns that vanish
+    on every handle (the constants of components with no handle, which no constraint
+    determines), or, when the columns mix components (eigenvectors of a repeated zero
+    eigenvalue), ``N Q`` for the right singular vectors ``Q`` of ``N_H`` with non-zero
+    singular values. Columns stay ``M``-orthonormal."""
+    NH = N[H]
+    seen = np.any(NH != 0, axis=0)
+    if np.linalg.matrix_rank(NH[:, seen]) == int(seen.sum()):
+        return N if seen.all() else np.ascontiguousarray(N[:, seen])
+    _, s, Vt = np.linalg.svd(NH, full_matrices=False)
+    r = int(np.sum(s > 1e-10 * max(float(s.max(initial=0.0)), 1e-300)))
+    return np.ascontiguousarray(N @ Vt[:r].T)
 
 
 def gle_solve(kernel, handles, displacements, gamma=0.0, weights=None, null_space=True):

@@ -10,7 +10,22 @@ import numpy as np
 
 from .errors import HandleError
 
-__all__ = ["check_handle_ids", "check_handles", "check_weights"]
+__all__ = ["check_handle_ids", "check_handles", "check_weights", "check_referenced"]
+
+
+def check_referenced(mesh, H) -> None:
+    """:class:`HandleError` naming the first vertex of ``H`` that is in no face of ``mesh``
+    (an unreferenced vertex: it has no neighbours for a handle to move with it, and stays
+    at rest). Domains without ``unreferenced`` (an ROI's) pass."""
+    unref = getattr(mesh, "unreferenced", None)
+    if unref is None or not len(unref):
+        return
+    bad = np.flatnonzero(np.isin(np.asarray(H, dtype=np.int64), unref))
+    if bad.size:
+        v = int(np.asarray(H)[bad[0]])
+        raise HandleError(f"{mesh.name}: vertex {v} is in no face (an unreferenced vertex) and cannot be "
+                          f"a handle (handle #{int(bad[0])})"
+                          + (f"; {bad.size} such handles in all" if bad.size > 1 else ""))
 
 
 def check_handle_ids(handles, n: int, *, repeats: str = "error") -> np.ndarray:
@@ -75,10 +90,12 @@ def check_handles(mesh, handles, targets):
     Raises
     ------
     HandleError
-        Empty handle set, non-integer or out-of-range indices, targets of the wrong
-        shape or not finite, a vertex repeated with conflicting targets.
+        Empty handle set, non-integer or out-of-range indices, an unreferenced vertex
+        (:func:`check_referenced`), targets of the wrong shape or not finite, a vertex
+        repeated with conflicting targets.
     """
     H = check_handle_ids(handles, mesh.n, repeats="allow")
+    check_referenced(mesh, H)
     C = np.asarray(targets)
     if C.shape != (H.size, 3):
         raise HandleError(f"targets must be an array of shape ({H.size}, 3) (one row per handle), "

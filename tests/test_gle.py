@@ -100,10 +100,11 @@ def test_two_components():
     K = SpectralKernel(m, m.n, "bilaplacian", eig=(lam, Phi))
     assert K.null_space.shape[1] == 2
     assert ExactKernel(m, "gradient").null_space.shape[1] == 2
-    with pytest.raises(ag.MeshError, match="component 1 has no handle"):
-        gle_solve(K, [0, 5], np.zeros((2, 3)))
-    with pytest.raises(ag.MeshError, match="component 1 has no handle"):
-        gle_solve(ExactKernel(m, "bilaplacian"), [0, 5], np.zeros((2, 3)))
+    # issue 18: the component with no handle stays at rest (its field is 0 exactly)
+    D2 = np.array([[0, 0, 0], [0, 0, 0.2]])
+    for K2 in (K, ExactKernel(m, "bilaplacian")):
+        f = gle_solve(K2, [0, 5], D2)
+        assert np.all(f[a.n:] == 0) and np.abs(f[[0, 5]] - D2).max() < 1e-10
     H = np.array([0, 5, a.n + 3])
     D = np.array([[0, 0, 0], [0, 0, 0.2], [0.1, 0, 0]])
     f = gle_solve(ExactKernel(m, "bilaplacian"), H, D)

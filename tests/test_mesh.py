@@ -85,10 +85,12 @@ def test_components_and_pinning():
     m.require_pinned([0, a.n])
     with pytest.raises(MeshError, match="connected component 1 has no handle"):
         m.require_pinned([0, 1])
-    with pytest.raises(MeshError, match="component 1"):
-        ag.naive_laplacian(m, [0], [[0, 0, 1.0]])
-    with pytest.raises(MeshError, match="component 1"):
-        ag.arap(m, [0], [[0, 0, 1.0]], iterations=1)
+    # issue 18: a component with no handle stays at rest (bit for bit), as in libigl's ARAP
+    assert np.array_equal(m.free_vertices([0]), np.arange(a.n, 2 * a.n))
+    U = ag.naive_laplacian(m, [0], [[0, 0, 1.0]])
+    assert np.array_equal(U[a.n:], m.V[a.n:]) and np.array_equal(U[0], [0, 0, 1.0])
+    U = ag.arap(m, [0], [[0, 0, 1.0]], iterations=1).U
+    assert np.array_equal(U[a.n:], m.V[a.n:]) and np.array_equal(U[0], [0, 0, 1.0])
 
 
 # ------------------------------------------------------- scale, manifold vertices, files

@@ -114,13 +114,15 @@ def test_component_with_neither_fixed_vertex_nor_handle_is_named():
     dom = roi.domain
     assert dom.floating.size == 1 and dom.null_space.shape == (roi.n, 1)
     H, C = np.array([0]), m.V[[0]] + [0, 0, 0.1]
-    for call in (lambda: ag.naive_laplacian(m, H, C, roi=roi),
-                 lambda: ag.arap(m, H, C, roi=roi),
-                 lambda: gle_solve(ExactKernel(m, roi=roi), H, C - m.V[H]),
-                 lambda: Editor(m, roi=roi).solve(H, C)):
-        with pytest.raises(MeshError, match=f"ROI component .* touches no fixed vertex and has no "
-                                            f"handle.*contains vertex {k} of the mesh"):
-            call()
+    with pytest.raises(MeshError, match=f"ROI component .* touches no fixed vertex and has no "
+                                        f"handle.*contains vertex {k} of the mesh"):
+        dom.require_pinned(roi.to_local(H), "this test")
+    # issue 18: every method leaves that component at rest, bit for bit
+    for U in (ag.naive_laplacian(m, H, C, roi=roi),
+              ag.arap(m, H, C, roi=roi).U,
+              m.V + gle_solve(ExactKernel(m, roi=roi), H, C - m.V[H]),
+              Editor(m, roi=roi).solve(H, C).U):
+        assert np.array_equal(U[k:], m.V[k:]) and np.abs(U[H] - C).max() < 1e-12
     # with a handle on the floating sphere: its constants are the null space, as without an ROI
     H2 = np.array([0, k + 3])
     C2 = m.V[H2] + [[0, 0, 0.1], [0.2, 0, 0]]

@@ -32,7 +32,8 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
     Returns
     -------
     lam : (r,) ascending eigenvalues (one zero per connected component).
-    Phi : (n, r) eigenvectors, ``Phiᵀ M Phi = I``.
+    Phi : (n, r) eigenvectors, ``Phiᵀ M Phi = I``; zero on unreferenced vertices (the
+        eigenpairs are those of the other vertices).
 
     Raises
     ------
@@ -52,9 +53,13 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
     from solvers.eigen import smallest_eigenpairs
 
     r = int(r)
-    if not 1 <= r <= mesh.n:
-        raise ValueError(f"eigenbasis of {mesh.name}: r must be between 1 and n = {mesh.n} (the number "
-                         f"of vertices), got {r}")
+    # unreferenced vertices (no Laplacian entries) would each be a zero eigenvalue: the basis
+    # is that of the other vertices, zero on them (they stay at rest in every method)
+    unref = np.asarray(getattr(mesh, "unreferenced", np.zeros(0, np.int64)))
+    n_used = mesh.n - unref.size
+    if not 1 <= r <= n_used:
+        raise ValueError(f"eigenbasis of {mesh.name}: r must be between 1 and n = {n_used} (the number "
+                         f"of vertices{' in faces' if unref.size else ''}), got {r}")
 
     def solve():
         with progress_bar(r, f"eigenbasis of {mesh.name} (n = {mesh.n})", enabled=progress,
@@ -62,7 +67,14 @@ def eigenbasis(mesh, r: int, *, cache: bool = True, progress: bool = True):
             def report(done, total):
                 bar.total = total
                 bar.update(done - bar.n)
-            lam, Phi = smallest_eigenpairs(mesh.A, mesh.M, r, progress=report)
+            if unref.size:
+                keep = np.setdiff1d(np.arange(mesh.n), unref)
+                lam, P = smallest_eigenpairs(mesh.A[keep][:, keep].tocsc(), mesh.M[keep][:, keep].tocsc(),
+                                             r, progress=report)
+                Phi = np.zeros((mesh.n, r))
+                Phi[keep] = P
+            else:
+                lam, Phi = smallest_eigenpairs(mesh.A, mesh.M, r, progress=report)
         return {"lam": np.asarray(lam, dtype=np.float64), "Phi": np.asarray(Phi, dtype=np.float64)}
 
     def compute():

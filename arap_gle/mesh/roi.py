@@ -384,6 +384,22 @@ class RoiDomain:
         Q = (AC.T @ (sp.diags(1.0 / self.parent.mass) @ AC)).tocsc()
         return (0.5 * (Q + Q.T)).tocsc()
 
+    def free_vertices(self, handles) -> np.ndarray:
+        """(k,) sorted local ids of the vertices in ROI components that touch no fixed
+        vertex and have no vertex in ``handles`` (local ids): they stay at rest."""
+        if self.floating.size == 0:
+            return np.zeros(0, np.int64)
+        have = np.zeros(self.n_components, bool)
+        h = np.asarray(handles, dtype=np.int64)
+        if h.size:
+            have[self.component_labels[h]] = True
+        free = np.zeros(self.n_components, bool)
+        free[self.floating] = True
+        free &= ~have
+        if not free.any():
+            return np.zeros(0, np.int64)
+        return np.flatnonzero(free[self.component_labels])
+
     def require_pinned(self, handles, what="this method"):
         """:class:`~arap_gle.errors.MeshError` naming every ROI component that touches no
         fixed vertex and has no vertex in ``handles`` (local ids): it could float freely."""

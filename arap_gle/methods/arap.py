@@ -23,7 +23,7 @@ from ..validate import check_accelerate
 from .roi_energy import roi_arap_energy
 from .runs import LoopRun
 
-__all__ = ["arap", "arap_run", "initial_guess", "check_init", "free_factor"]
+__all__ = ["arap", "arap_run", "initial_guess", "check_init", "free_factor", "hold_free"]
 
 
 def check_init(mesh, init):
@@ -111,16 +111,29 @@ def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, t
     roi = resolve_roi(mesh, roi)
     if roi is not None:
         return _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate)
-    mesh.require_pinned(H, "ARAP with hard constraints")
+    H, C = hold_free(mesh, H, C)
     return _hard_run(mesh, arap_energy(mesh, energy), H, C, initial_guess(mesh, H, C, init),
                      iterations, tol, accelerate, mesh.bbox_diagonal)
+
+
+def hold_free(dom, H, C, V=None):
+    """``(H, C)`` with the vertices of every component that has no handle
+    (``dom.free_vertices``: unreferenced vertices, handle-free components, in an ROI those
+    touching no fixed vertex either) appended as hard constraints at their rest positions
+    (``V``, default ``dom.V``): nothing moves them, and they stay at rest bit for bit (as in
+    libigl's ARAP, where such a component keeps its rest pose)."""
+    rest = dom.free_vertices(H)
+    if not rest.size:
+        return H, C
+    V = dom.V if V is None else V
+    return np.concatenate([H, rest]), np.vstack([C, V[rest]])
 
 
 def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) -> LoopRun:
     """:func:`arap_run` on a region of interest: the iterate is the ROI's positions."""
     h = roi.to_local(H)
     dom = roi.domain
-    dom.require_pinned(h, "ARAP with hard constraints")
+    h, C = hold_free(dom, h, C)
     E = roi_arap_energy(roi, energy)
     x0 = check_init(mesh, init)[roi.vertices]
     x0[h] = C

@@ -7,7 +7,14 @@ of (rotation ``r``, edge ``(j, k)``, weight ``w``):
   ``r = i``, edge ``(i, j)``, ``w = L_ij`` (cotangent weight, ``igl.cotmatrix``);
 - ``"spokes_and_rims"`` (Chao et al. 2010, libigl's default for surfaces): for every
   triangle ``t``, each of its three edges with ``w = ½ cot`` of the opposite angle
-  (``igl.cotmatrix_entries``), once for each of the three corners ``r`` of ``t``.
+  (``igl.cotmatrix_entries``), once for each of the three corners ``r`` of ``t``. It
+  needs the cotangent Laplacian: on a mesh with ``laplacian == "intrinsic"`` it is refused
+  (:func:`check_rims`).
+
+With the intrinsic Laplacian (``Mesh(..., laplacian="intrinsic")``, the default on meshes
+that are not clean) the spokes energy's edges are the intrinsic triangulation's: an edge
+``(i, j)`` that the intrinsic Delaunay flips created has the rest vector ``v_i − v_j`` (the
+difference of its end points, not its intrinsic length), and every weight is ≥ 0.
 
 Every vertex has one rotation. Written with the covariance scatter matrix ``CSM``
 (3n × n, rows ``(a, r)``), the covariance of vertex ``r`` is ``S_r[a, b] =
@@ -31,7 +38,7 @@ from solvers.rotations import closest_rotations
 from ..cache import memo
 from ..mesh.mesh import frexp_exponent
 
-__all__ = ["ArapEnergy", "arap_energy", "energy_terms", "covariance_scatter", "ENERGIES"]
+__all__ = ["ArapEnergy", "arap_energy", "energy_terms", "covariance_scatter", "ENERGIES", "check_rims"]
 
 ENERGIES = ("spokes", "spokes_and_rims")
 
@@ -50,6 +57,7 @@ def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
         L = sp.coo_matrix(mesh.L)
         off = L.row != L.col
         return L.row[off], L.row[off], L.col[off], L.data[off], 2.0
+    check_rims(mesh)
     F = mesh.F if faces is None else mesh.F[faces]
     m = F.shape[0]
     # columns: edges (1,2), (2,0), (0,1); cotangents are scale free: computed from V
@@ -63,6 +71,23 @@ def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
     k = np.broadcast_to(ek[:, :, None], (m, 3, 3)).ravel()
     w = np.broadcast_to(C[:, :, None], (m, 3, 3)).ravel()
     return r, j, k, w, 3.0
+
+
+def check_rims(mesh, energy="spokes_and_rims"):
+    """:class:`~arap_gle.errors.MeshError` for the spokes-and-rims energy on a mesh whose
+    Laplacian is the intrinsic one. That energy is made of the cotangent weights of the
+    mesh's own triangles (its global step is ``A u = b`` only for the cotangent ``A``), which
+    the intrinsic Delaunay Laplacian does not have (it may flip edges, and zero-area faces
+    have no cotangents); the spokes energy is written over ``L``'s edges and runs with
+    either Laplacian."""
+    if energy == "spokes_and_rims" and getattr(mesh, "laplacian", "cotan") == "intrinsic":
+        from ..errors import MeshError
+
+        raise MeshError(
+            f"{mesh.name}: the spokes_and_rims ARAP energy needs the cotangent Laplacian of the "
+            "mesh's own triangles, and this mesh uses the intrinsic one"
+            f"{'' if mesh.diagnosis.clean else ' (it is not clean: ' + mesh.diagnosis.warning() + ')'}; "
+            "use energy='spokes' (over the Laplacian's edges), or laplacian='cotan' on a clean mesh")
 
 
 def covariance_scatter(r, j, k, w, e, n_rot, n_vert) -> sp.csr_matrix:

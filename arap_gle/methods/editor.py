@@ -50,7 +50,7 @@ from solvers.cholesky import count_factorizations
 from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
-from .arap import check_init, free_factor, initial_guess
+from .arap import check_init, free_factor, hold_free, initial_guess
 from .arap_energy import arap_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
@@ -309,15 +309,19 @@ class Elimination:
         self.H = handles if roi is None else roi.to_local(handles)
         self.w = w
         dom = editor.domain
-        dom.require_pinned(self.H, "ARAP with hard constraints")
-        self.free, self._fac, self._AfH = free_factor(dom, self.H)
+        # components with no handle: held at rest (their rows are reset by EditRun too)
+        self._held, held_at = hold_free(dom, self.H, np.zeros((self.H.size, 3)))
+        self._rest_at = held_at[self.H.size:]
+        self.free, self._fac, self._AfH = free_factor(dom, self._held)
         self.N = np.zeros((dom.n, 0))
         self.k0 = 0
 
     def step(self, b, C):
         """Positions ``U`` with ``U_H = C`` minimising ``E(·, R)`` for ``A u = b``."""
         U = np.empty((b.shape[0], 3))
-        U[self.H] = C
+        if self._held.size > self.H.size:
+            C = np.vstack([C, self._rest_at])
+        U[self._held] = C
         if self.free.size:
             U[self.free] = self._fac(b[self.free] - self._AfH @ C)
         return U
@@ -360,6 +364,8 @@ class EditRun(LoopRun):
                 y = b.copy()
                 np.add.at(y, H, a)
                 out = ps.solve(ps.project_rhs(y), project=True)
+                if c.shape[0] != N.shape[1]:  # the problem dropped handle-free components
+                    return out + N @ shift + prob.N @ c
                 return out + N @ (shift + c) if N.shape[1] else out
             u = ed.reconstruct(R, U)
             if KH is not None:
@@ -370,6 +376,18 @@ class EditRun(LoopRun):
                 a, c = prob.coefficients(C - u[H])
                 return u + ed.local_kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
             return u + prob.solve_local(C - u[H])
+
+        # components with no handle stay at rest bit for bit, whatever the global step
+        rest = ed.domain.free_vertices(H)
+        if rest.size:
+            V_rest = ed.domain.V[rest]
+            U0[rest] = V_rest
+            step_ = global_
+
+            def global_(aux):
+                U = step_(aux)
+                U[rest] = V_rest
+                return U
 
         def local(U):
             R, S = E.local(U)

@@ -75,19 +75,25 @@ def _solve(mesh, kind, H, C, gamma, weights, roi):
     D = C - mesh.V[H]
     if roi is not None:
         h = roi.to_local(H)
-        roi.domain.require_pinned(h, "linear editing")
         f = np.zeros((mesh.n, 3))
         f[roi.vertices] = _solve_q(roi.domain, roi_energy_matrix(roi, kind), kind, h, D, gamma, w)
         return f
-    mesh.require_pinned(H, "linear editing")
     return _solve_q(mesh, energy_matrix(mesh, kind), kind, H, D, gamma, w)
 
 
 def _solve_q(mesh, Q, kind, H, D, gamma, w):
     """``f`` minimising the energy of the module docstring for the form ``Q`` on ``mesh``
-    (a mesh or an ROI's domain: its factorisations are kept in its own cache)."""
+    (a mesh or an ROI's domain: its factorisations are kept in its own cache).
+
+    A component with no handle (and, in an ROI, no fixed vertex) has no data: its
+    displacement is 0 exactly (``mesh.free_vertices``), and the system is solved on the
+    other vertices (``Q`` has no entries between components)."""
     n = mesh.n
+    rest = mesh.free_vertices(H)
     if gamma == 0.0:
+        if rest.size:  # held at zero displacement, like handles
+            H = np.concatenate([H, rest])
+            D = np.vstack([D, np.zeros((rest.size, 3))])
         free = np.setdiff1d(np.arange(n), H)
         f = np.zeros((n, 3))
         f[H] = D
@@ -96,14 +102,21 @@ def _solve_q(mesh, Q, kind, H, D, gamma, w):
                        lambda: cholesky(Q[free][:, free]))
             f[free] = fac(-(Q[free][:, H] @ D))
         return f
-    # (Sᵀ diag(w) S + γ Q) f = Sᵀ diag(w) D
+    # (Sᵀ diag(w) S + γ Q) f = Sᵀ diag(w) D, on the vertices of components with a handle
+    act = np.setdiff1d(np.arange(n), rest) if rest.size else None
+
     def make():
         P = sp.csc_matrix((w, (H, H)), shape=(n, n))
-        return cholesky((P + gamma * Q).tocsc())
+        S = (P + gamma * Q).tocsc()
+        return cholesky(S if act is None else S[act][:, act].tocsc())
     fac = memo(mesh, (f"linear_soft_{kind}", gamma, array_key(H, w)), make)
     rhs = np.zeros((n, 3))
     rhs[H] = w[:, None] * D
-    return fac(rhs)
+    if act is None:
+        return fac(rhs)
+    f = np.zeros((n, 3))
+    f[act] = fac(rhs[act])
+    return f
 
 
 def naive_laplacian(mesh, handles, targets, gamma: float = 0.0, weights=None, roi=None) -> np.ndarray:
