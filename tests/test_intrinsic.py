@@ -1,0 +1,126 @@
+"""The two Laplacians of a mesh (issue 18): ``laplacian="auto"`` is libigl's cotangent L and
+Voronoi M bit for bit on clean meshes; ``"intrinsic"`` is ``robust_laplacian``'s intrinsic
+Delaunay Laplacian, equal to the cotangent one where the mesh is intrinsic Delaunay already,
+with non-negative weights everywhere, and an ARAP that stays close to the cotangent one."""
+from __future__ import annotations
+
+import igl
+import numpy as np
+import pytest
+import robust_laplacian
+import scipy.sparse as sp
+
+import arap_gle as ag
+from arap_gle import Mesh
+
+from meshdata import knight_frame, mesh
+
+CLEAN = ["decimated-knight.off", "bumpy.off", "decimated-max.obj"]
+
+
+def _rel(X, Y):
+    return abs(X - Y).max() / abs(Y).max()
+
+
+@pytest.mark.parametrize("name", CLEAN)
+def test_auto_is_libigl_cotan_bit_for_bit_on_clean_meshes(name):
+    m = mesh(name)
+    assert m.diagnosis.clean and m.laplacian == "cotan"
+    e = int(np.frexp(np.abs(m.V).max())[1])
+    # the operators are libigl's, computed in the frame scaled by 2^-e (exact): bit for bit
+    # libigl's on the scaled coordinates, and the cotangents are libigl's on the mesh itself
+    Vs = np.ldexp(m.V, -e)
+    assert (m.L != igl.cotmatrix(Vs, m.F)).nnz == 0
+    Mv = igl.massmatrix(Vs, m.F, igl.MASSMATRIX_TYPE_VORONOI)
+    assert np.array_equal(m.M.diagonal(), np.ldexp(Mv.diagonal(), 2 * e))
+    ref = igl.cotmatrix(m.V, m.F)
+    assert _rel(m.L, ref) <= 1e-14
+
+
+def test_auto_on_the_icosphere_and_cotan_asked_are_the_same_operators():
+    s = ag.shapes.icosphere(3)
+    c = Mesh(s.V, s.F, laplacian="cotan")
+    assert (s.L != c.L).nnz == 0 and np.array_equal(s.mass, c.mass) and s.content_hash == c.content_hash
+    i = Mesh(s.V, s.F, laplacian="intrinsic")
+    assert i.content_hash != s.content_hash  # its eigenbases are other ones
+
+
+@pytest.mark.parametrize("make", [lambda: ag.shapes.icosphere(3), lambda: ag.shapes.bar((2, 1, 1), (8, 4, 4))],
+                         ids=["icosphere", "grid"])
+def test_intrinsic_equals_cotan_on_an_intrinsic_delaunay_mesh(make):
+    """No edge to flip: the same L to 1e-12; the mass is the lumped (barycentric) one."""
+    s = make()
+    i = Mesh(s.V, s.F, laplacian="intrinsic")
+    assert i.laplacian == "intrinsic"
+    assert _rel(i.L, s.L) <= 1e-12
+    Mb = igl.massmatrix(s.V, s.F, igl.MASSMATRIX_TYPE_BARYCENTRIC)
+    assert _rel(i.M, Mb) <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["decimated-knight.off", "fins"])
+def test_intrinsic_operators_are_robust_laplacians(name):
+    if name == "fins":
+        from test_mesh_defects import _fins
+        V, F = _fins(2)
+        m = Mesh(V, F)
+    else:
+        m = Mesh(mesh(name).V, mesh(name).F, laplacian="intrinsic")
+    assert m.laplacian == "intrinsic"
+    Lr, Mr = robust_laplacian.mesh_laplacian(np.asarray(m.V), np.asarray(m.F), mollify_factor=1e-5)
+    assert _rel(m.L, -Lr) <= 1e-14 and _rel(m.M, Mr) <= 1e-14
+    off = m.L - sp.diags(m.L.diagonal())
+    assert off.min() >= 0  # non-negative weights
+    assert np.all(m.mass > 0)
+
+
+def test_knight_has_negative_cotan_weights_and_the_intrinsic_none():
+    m = mesh("decimated-knight.off")
+    f = m.diagnosis.finding("negative-cotan-weight")
+    assert f is not None and f.count == int(((m.L - sp.diags(m.L.diagonal())) < -1e-12).sum()) // 2
+    mi = Mesh(m.V, m.F, laplacian="intrinsic")
+    assert (mi.L - sp.diags(mi.L.diagonal())).min() >= 0
+
+
+def test_intrinsic_spokes_arap_energy_is_that_of_the_laplacian_edges():
+    """Rest pose and rigid motions have zero energy, a stretch a positive one, with the
+    intrinsic edges (rest vectors = differences of their end points)."""
+    m = Mesh(mesh("decimated-knight.off").V, mesh("decimated-knight.off").F, laplacian="intrinsic")
+    E = ag.arap_energy(m, "spokes")
+    R = ag.scene.rotation_matrix([1, 2, 3], 40)
+    assert abs(E(m.V)) < 1e-12 and abs(E(m.V @ R.T + 1.0)) < 1e-10
+    assert E(m.V * [1.5, 1, 1]) > 0
+
+
+def test_classic_arap_intrinsic_against_cotan():
+    """On a mesh that is intrinsic Delaunay already (bumpy) the two ARAPs agree to 1e-12
+    of the diagonal; on the knight (137 negative cotangent weights, where the cotangent
+    spokes energy goes negative: -0.58 at the first iterate) they differ by at most 0.16 of
+    the diagonal (mean 0.06; measured 0.144 and 0.050), and only the intrinsic energy
+    stays non-negative."""
+    m = mesh("bumpy.off")
+    mi = Mesh(m.V, m.F, laplacian="intrinsic")
+    H = np.array([int(m.V[:, 2].argmin()), int(m.V[:, 2].argmax())])
+    C = m.V[H] + [[0, 0, 0], [0.1 * m.bbox_diagonal, 0, 0]]
+    a = ag.arap(m, H, C, energy="spokes", iterations=100)
+    b = ag.arap(mi, H, C, energy="spokes", iterations=100)
+    assert np.abs(a.U - b.U).max() <= 1e-12 * m.bbox_diagonal
+    m = mesh("decimated-knight.off")
+    mi = Mesh(m.V, m.F, laplacian="intrinsic")
+    H = np.array([int(m.V[:, 2].argmin()), int(m.V[:, 2].argmax())])
+    C = m.V[H] + [[0, 0, 0], [0.1 * m.bbox_diagonal, 0, 0]]
+    a = ag.arap(m, H, C, energy="spokes", iterations=100)
+    b = ag.arap(mi, H, C, energy="spokes", iterations=100)
+    d = np.linalg.norm(a.U - b.U, axis=1) / m.bbox_diagonal
+    assert d.max() <= 0.16 and d.mean() <= 0.06
+    assert min(a.energies) < 0 <= min(b.energies)
+    assert np.all(np.diff(b.energies) <= 1e-12)
+
+
+def test_editor_on_the_intrinsic_laplacian_is_classic_arap():
+    """The editor with the exact gradient kernel at γ = 0 is classic ARAP, with either
+    Laplacian (the libigl tutorial frame of the knight)."""
+    m0, H, C = knight_frame(0.3)
+    m = Mesh(m0.V, m0.F, laplacian="intrinsic")
+    res = ag.Editor(m, energy="spokes").solve(H, C, iterations=20, tol=0)
+    ref = ag.arap(m, H, C, energy="spokes", iterations=20)
+    assert np.abs(res.U - ref.U).max() <= 1e-9 * m.bbox_diagonal
