@@ -19,6 +19,7 @@ BENCHMARKS = {
     "viewer": ("viewer", "bench_viewer"),
     "roi": ("roi", "bench_roi"),
     "sweep": ("sweep", "bench_sweep"),
+    "mesh": ("mesh", "bench_mesh"),
 }
 
 
