@@ -124,3 +124,36 @@ def test_editor_on_the_intrinsic_laplacian_is_classic_arap():
     res = ag.Editor(m, energy="spokes").solve(H, C, iterations=20, tol=0)
     ref = ag.arap(m, H, C, energy="spokes", iterations=20)
     assert np.abs(res.U - ref.U).max() <= 1e-9 * m.bbox_diagonal
+
+
+def _folded_faces(m, U, E):
+    """Faces whose deformed normal points against their rest normal turned by the sum of
+    their vertices' rotations (the local step of ``E`` at ``U``)."""
+    R, _ = E.local(U)
+    F = m.F
+    n0 = np.cross(m.V[F[:, 1]] - m.V[F[:, 0]], m.V[F[:, 2]] - m.V[F[:, 0]])
+    n1 = np.cross(U[F[:, 1]] - U[F[:, 0]], U[F[:, 2]] - U[F[:, 0]])
+    turned = np.einsum("fab,fb->fa", R[F].sum(axis=1), n0)
+    return int(np.sum(np.einsum("fa,fa->f", turned, n1) < 0))
+
+
+def test_jittered_bar_folds_with_cotan_not_with_intrinsic():
+    """Issue 18, step 6 (scenes/bar_jittered.toml): on the badly triangulated bar twisted by
+    180 degrees the cotangent spokes energy goes negative and 19 faces fold (measured); with
+    the intrinsic Laplacian none folds and the energy stays positive and falls."""
+    from conftest import SCENES
+    from arap_gle import load_scene
+
+    s = load_scene(SCENES / "bar_jittered.toml")
+    m = s.mesh
+    assert m.laplacian == "cotan" and m.diagnosis.finding("negative-cotan-weight").count == 712
+    H, C = s.handles(), s.targets(1.0)  # both groups as handles (the runner fixes the still one)
+    mi = Mesh(m.V, m.F, laplacian="intrinsic")
+    Ei = ag.arap_energy(mi, "spokes")
+    cot = ag.arap(m, H, C, energy="spokes", iterations=s.method["iterations"])
+    ins = ag.arap(mi, H, C, energy="spokes", iterations=s.method["iterations"])
+    assert _folded_faces(m, cot.U, Ei) >= 10 and min(cot.energies) < 0
+    assert _folded_faces(mi, ins.U, Ei) == 0 and min(ins.energies) > 0
+    assert np.all(np.diff(ins.energies) <= 1e-12 * ins.energies[0])
+    # the cotangent result is a much worse deformation by the intrinsic energy's measure
+    assert Ei(cot.U) > 5 * Ei(ins.U)

@@ -44,6 +44,7 @@ CASES = {
     "paper_fig3b": {},
     "bar_twist": {},
     "bar_bend": {},
+    "bar_jittered": {},
     "bumpy": {},
     # gradient (Poisson) editing, hard constraints
     "paper_fig2:gradient": {"method": {"name": "gradient"}},

@@ -1,4 +1,5 @@
-"""Mesh generators for scenes and tests: icosphere, longitude–latitude sphere, box bar.
+"""Mesh generators for scenes and tests: icosphere, longitude–latitude sphere, box bar (and
+the same bar badly triangulated).
 
 Every generator returns a validated, closed (watertight), consistently outward-oriented
 :class:`~arap_gle.mesh.Mesh` with no duplicated vertices.
@@ -17,7 +18,7 @@ from ..errors import MeshError
 from ..validate import check_number
 from .mesh import Mesh
 
-__all__ = ["icosphere", "uv_sphere", "bar", "GENERATORS"]
+__all__ = ["icosphere", "uv_sphere", "bar", "jittered_bar", "GENERATORS"]
 
 
 def _int(value, what, lo, hi=None):
@@ -141,9 +142,36 @@ def bar(size=(4.0, 1.0, 1.0), divisions=(40, 10, 10)) -> Mesh:
     return Mesh(V, F, name=f"bar({lx:g}x{ly:g}x{lz:g}, {nx}x{ny}x{nz})")
 
 
+def jittered_bar(size=(4.0, 1.0, 1.0), divisions=(48, 6, 6), jitter=0.3, seed=0) -> Mesh:
+    """:func:`bar` with every grid point moved within the box's face (or along its edge) by
+    up to ``jitter`` grid cells per axis (uniform, ``numpy.random.default_rng(seed)``): the
+    same surface and connectivity, badly triangulated, with many obtuse triangles and so
+    negative cotangent weights (the defaults: 1,226 vertices, 712 negative weights, smallest
+    angle 3.1 degrees), where the cotangent spokes ARAP energy is indefinite (issue 18).
+    Corners stay; no face turns over (``jitter < 0.5`` keeps every triangle's orientation on
+    this grid, checked).
+    """
+    jitter = float(check_number(jitter, "jitter", lo=0.0, hi=0.45, error=MeshError))
+    seed = _int(seed, "seed", 0)
+    b = bar(size, divisions)
+    V = np.array(b.V)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    cell = (hi - lo) / np.array(_triple(divisions, "bar divisions", "int"), float)
+    on_side = np.isclose(V, lo, rtol=0, atol=1e-12 * (hi - lo)) | np.isclose(V, hi, rtol=0, atol=1e-12 * (hi - lo))
+    move = np.random.default_rng(seed).uniform(-jitter, jitter, V.shape) * cell
+    V = V + np.where(on_side, 0.0, move)  # a coordinate on the box's side stays on it
+    F = b.F
+    before = np.cross(b.V[F[:, 1]] - b.V[F[:, 0]], b.V[F[:, 2]] - b.V[F[:, 0]])
+    after = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    if not np.all(np.einsum("ij,ij->i", before, after) > 0):
+        raise MeshError(f"jittered_bar: jitter = {jitter} turned a face over; use a smaller jitter")
+    return Mesh(V, F, name=f"jittered_{b.name}")
+
+
 #: Scene ``[mesh] generate = NAME`` → (function, accepted keyword arguments).
 GENERATORS = {
     "icosphere": (icosphere, ("subdivisions", "radius")),
     "uv_sphere": (uv_sphere, ("rows", "cols", "radius")),
     "bar": (bar, ("size", "divisions")),
+    "jittered_bar": (jittered_bar, ("size", "divisions", "jitter", "seed")),
 }

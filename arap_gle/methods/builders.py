@@ -49,12 +49,15 @@ def _residual(U, H, C):
 
 def _direct(mesh, U, H, C, reason="direct solve", roi=None):
     """The result of a direct solve, with the (spokes-and-rims) ARAP energy of ``U`` (of
-    the whole mesh, also with an ROI, where only the ROI's terms are evaluated)."""
-    E = arap_energy(mesh, "spokes_and_rims")(U) if roi is None else \
-        roi_arap_energy(roi, "spokes_and_rims")(U[roi.vertices])
+    the whole mesh, also with an ROI, where only the ROI's terms are evaluated); the spokes
+    energy on a mesh with the intrinsic Laplacian, which has no rims
+    (:func:`~arap_gle.methods.arap_energy.check_rims`)."""
+    energy = "spokes" if getattr(mesh, "laplacian", "cotan") == "intrinsic" else "spokes_and_rims"
+    E = arap_energy(mesh, energy)(U) if roi is None else \
+        roi_arap_energy(roi, energy)(U[roi.vertices])
     res = _residual(U, H, C)
     return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
-                      reason=f"{reason} (energy: spokes-and-rims ARAP energy of the result)",
+                      reason=f"{reason} (energy: {energy.replace('_', '-')} ARAP energy of the result)",
                       residuals=[res])
 
 
