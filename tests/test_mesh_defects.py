@@ -236,11 +236,16 @@ def test_roi_edits(name):
 
 def test_free_component_with_spectral_and_wavelet_kernels():
     """Two identical components: the eigenbasis's two zero modes mix them; the handle-free
-    one stays at rest anyway."""
+    one stays at rest anyway. Wavelets (soft constraints) on free components, unreferenced
+    vertices and non-manifold edges; the eigenbasis skips unreferenced vertices."""
     m, H, C, rest = _case("two-components")
     for K in (ag.SpectralKernel(m, 30, "bilaplacian", progress=False),):
         U = m.V + ag.gle_solve(K, H, C - m.V[H])
         _check(m, U, H, C, rest)
+    for name in ("two-components", "unreferenced", "edge-in-4"):
+        m, H, C, rest = _case(name)
+        K = ag.WaveletKernel(m, "mesh", levels=8, progress=False)
+        _check(m, m.V + ag.gle_solve(K, H, C - m.V[H], gamma=1e-3), H, C, rest, hard=False)
     m, H, C, rest = _case("unreferenced")
     lam, Phi = ag.eigenbasis(m, 10, cache=False, progress=False)
     assert np.all(Phi[rest] == 0) and abs(lam[0]) < 1e-9 and lam[1] > 1e-3
