@@ -157,3 +157,15 @@ def test_jittered_bar_folds_with_cotan_not_with_intrinsic():
     assert np.all(np.diff(ins.energies) <= 1e-12 * ins.energies[0])
     # the cotangent result is a much worse deformation by the intrinsic energy's measure
     assert Ei(cot.U) > 5 * Ei(ins.U)
+
+
+def test_bench_mesh_rows():
+    """``arap-gle bench mesh`` on a small icosphere: one row per path, each with the Laplacian
+    it built (no timing is checked)."""
+    from arap_gle.bench.mesh import PATHS, bench_mesh
+
+    res = bench_mesh(sizes=(2,), repeats=1)
+    assert [r["path"] for r in res.rows] == list(PATHS)
+    assert [r["laplacian"] for r in res.rows] == ["cotan", "cotan", "cotan", "intrinsic"]
+    assert all(r["n"] == 162 and r["seconds"] > 0 for r in res.rows)
+    assert "Mesh + L + M" in res.markdown()

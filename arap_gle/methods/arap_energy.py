@@ -87,7 +87,8 @@ def check_rims(mesh, energy="spokes_and_rims"):
             f"{mesh.name}: the spokes_and_rims ARAP energy needs the cotangent Laplacian of the "
             "mesh's own triangles, and this mesh uses the intrinsic one"
             f"{'' if mesh.diagnosis.clean else ' (it is not clean: ' + mesh.diagnosis.warning() + ')'}; "
-            "use energy='spokes' (over the Laplacian's edges), or laplacian='cotan' on a clean mesh")
+            "use energy='spokes' (over the Laplacian's edges; in a scene [method] energy = \"spokes\"), "
+            "or laplacian='cotan' on a mesh with no degenerate face")
 
 
 def covariance_scatter(r, j, k, w, e, n_rot, n_vert) -> sp.csr_matrix:
