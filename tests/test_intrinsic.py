@@ -169,3 +169,30 @@ def test_bench_mesh_rows():
     assert [r["laplacian"] for r in res.rows] == ["cotan", "cotan", "cotan", "intrinsic"]
     assert all(r["n"] == 162 and r["seconds"] > 0 for r in res.rows)
     assert "Mesh + L + M" in res.markdown()
+
+
+def test_roi_on_the_intrinsic_laplacian_is_arap_with_the_fixed_vertices():
+    """The ROI's boundary ring holds the vertices that intrinsic flips couple to it (edges of
+    L that are no face's): ARAP, linear editing and the editor on the ROI equal the whole
+    mesh's with the fixed vertices as hard constraints."""
+    from arap_gle import ROI
+
+    m0 = mesh("decimated-knight.off")
+    m = Mesh(m0.V, m0.F, laplacian="intrinsic")
+    top = int(m.V[:, 1].argmax())
+    roi = ROI.grow(m, [top], 4)
+    H = np.array([top])
+    C = m.V[H] + [0, 0.05 * m.bbox_diagonal, 0]
+    Hf, Cf = np.concatenate([H, roi.fixed]), np.vstack([C, m.V[roi.fixed]])
+    a = ag.arap(m, H, C, energy="spokes", iterations=20, roi=roi)
+    b = ag.arap(m, Hf, Cf, energy="spokes", iterations=20)
+    assert np.abs(a.U - b.U).max() <= 1e-10 * m.bbox_diagonal
+    e = ag.Editor(m, energy="spokes", roi=roi).solve(H, C, iterations=20, tol=0)
+    assert np.abs(e.U - b.U).max() <= 1e-9 * m.bbox_diagonal
+    assert np.abs(ag.naive_laplacian(m, H, C, roi=roi) - ag.naive_laplacian(m, Hf, Cf)).max() \
+        <= 1e-10 * m.bbox_diagonal
+    # the intrinsic L has edges that are no face's, and the ROI sees them
+    Lc = sp.coo_matrix(m.L)
+    E = {(min(i, j), max(i, j)) for i, j in zip(Lc.row, Lc.col) if i != j}
+    Fe = {tuple(sorted(e)) for f in m.F for e in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0]))}
+    assert E - Fe

@@ -58,12 +58,19 @@ def _list(ids, limit=8):
 
 def edge_graph(mesh) -> sp.csr_matrix:
     """(n, n) symmetric CSR pattern of the mesh's edges (values: rest edge lengths), made
-    once per mesh from the faces (not from ``L``, whose cotangent weights can be 0)."""
+    once per mesh from the faces (not from ``L``, whose cotangent weights can be 0); with
+    the intrinsic Laplacian also ``L``'s edges that are not the faces' (made by intrinsic
+    flips), so that an ROI's boundary ring holds every vertex its Laplacian couples to it."""
     def make():
         F = mesh.F
         n = np.int64(mesh.n)
         I = F[:, [0, 1, 2]].ravel()
         J = F[:, [1, 2, 0]].ravel()
+        if getattr(mesh, "laplacian", "cotan") == "intrinsic":
+            Lc = sp.coo_matrix(mesh.L)
+            off = Lc.row != Lc.col
+            I = np.concatenate([I, Lc.row[off].astype(np.int64)])
+            J = np.concatenate([J, Lc.col[off].astype(np.int64)])
         key = np.unique(np.minimum(I, J) * n + np.maximum(I, J))  # 1-D: far faster than axis=0
         a, b = key // n, key % n
         w = np.linalg.norm(mesh.V[a] - mesh.V[b], axis=1)

@@ -68,6 +68,9 @@ class RoiArapEnergy:
         faces = np.flatnonzero(fmask)
         used = np.zeros(n, bool)
         used[mesh.F[faces]] = True
+        if energy == "spokes":
+            # the Laplacian's neighbours too: with the intrinsic one, edges that are no face's
+            used[sp.csc_matrix(mesh.L)[:, np.flatnonzero(inRB)].indices] = True
         outer = np.flatnonzero(used & ~inRB)
         #: sub-mesh vertex ids in mesh ids: R (the ROI's local order), B, the outer ring
         self.order = np.concatenate([R, B, outer])
