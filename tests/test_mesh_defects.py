@@ -161,6 +161,18 @@ def test_diagnosis_counts():
     assert Mesh(*_split(1e-3)).diagnosis.smallest_angle < 0.2
 
 
+def test_faces_with_a_repeated_index_are_only_degenerate():
+    """[0, 1, 1] and [2, 2, 2] add no edge (the tetrahedron stays manifold, genus 0); a mesh
+    whose every face is degenerate is refused."""
+    V = V0[:4] * 0 + np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    for extra in ([0, 1, 1], [2, 2, 2]):
+        d = Mesh(V, np.vstack([F, extra])).diagnosis
+        assert [f.kind for f in d.findings] == ["degenerate-face"] and d.genus == 0 and d.manifold
+    with pytest.raises(MeshError, match="every face is degenerate"):
+        Mesh(np.zeros((4, 3)), F)
+
+
 def test_cotan_on_degenerate_faces_is_refused_and_unknown_laplacian():
     with pytest.raises(MeshError, match="cotangent Laplacian is undefined on degenerate.*laplacian='intrinsic'"):
         Mesh(*_split(0.0), laplacian="cotan")

@@ -263,9 +263,13 @@ def diagnose(V, F, name="mesh", laplacian="auto") -> MeshDiagnosis:
     deg = np.flatnonzero(bad_face)
     full["degenerate-face"] = deg
 
-    # edges: half-edge 3f + c is (F[f, c], F[f, c+1]), opposite corner c + 2
-    a = F[:, [0, 1, 2]].ravel()
-    b = F[:, [1, 2, 0]].ravel()
+    # a face with a repeated index is degenerate and has no edges of its own: it is left out
+    # of the edges, fans, components and boundary (a face [i, i, j] would add (i, j) twice)
+    distinct = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])
+    Fe = F if distinct.all() else F[distinct]
+    # edges: half-edge 3f + c is (Fe[f, c], Fe[f, c+1]), opposite corner c + 2
+    a = Fe[:, [0, 1, 2]].ravel()
+    b = Fe[:, [1, 2, 0]].ravel()
     lo, hi = np.minimum(a, b), np.maximum(a, b)
     key = lo * n + hi
     uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
@@ -291,7 +295,7 @@ def diagnose(V, F, name="mesh", laplacian="auto") -> MeshDiagnosis:
     unref = np.flatnonzero(~referenced)
     full["unreferenced-vertex"] = unref
 
-    fans = _fans(F, n)
+    fans = _fans(Fe, n)
     full["non-manifold-vertex"] = np.flatnonzero(fans > 1)
     full["_fans"] = fans
 
@@ -299,7 +303,7 @@ def diagnose(V, F, name="mesh", laplacian="auto") -> MeshDiagnosis:
     ok = ~bad_face
     with np.errstate(divide="ignore", invalid="ignore"):
         cot = dots / dbl_area[:, None]               # corners 0, 1, 2
-    opp = np.where(ok[:, None], cot[:, [2, 0, 1]], 0.0).ravel()  # half-edges 0, 1, 2
+    opp = np.where(ok[:, None], cot[:, [2, 0, 1]], 0.0)[distinct].ravel()  # half-edges 0, 1, 2
     w = 0.5 * np.bincount(inv, weights=opp, minlength=uniq.size)
     full["negative-cotan-weight"] = edges[np.flatnonzero(w < -NEGATIVE_WEIGHT)]
 
@@ -319,7 +323,7 @@ def diagnose(V, F, name="mesh", laplacian="auto") -> MeshDiagnosis:
     manifold = not (nm_edge.size or full["non-manifold-vertex"].size or full["duplicate-face"].size)
     genus = None
     if manifold:
-        chi = int(referenced.sum()) - int(uniq.size) + m
+        chi = int(referenced.sum()) - int(uniq.size) + int(distinct.sum())
         twice = 2 * n_comp - loops - chi
         if twice >= 0 and twice % 2 == 0:
             genus = twice // 2

@@ -139,6 +139,9 @@ class Mesh:
                 raise err
         #: the Laplacian in use: ``"cotan"`` or ``"intrinsic"``
         self.laplacian = self.diagnosis.laplacian
+        if self.diagnosis.ids("degenerate-face").size == F.shape[0]:
+            raise MeshError(f"{name}: every face is degenerate (zero area): the mesh has no surface "
+                            "to build a Laplacian on")
         if self.laplacian == "cotan":
             deg = self.diagnosis.ids("degenerate-face")
             if deg.size:
