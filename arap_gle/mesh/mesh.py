@@ -68,7 +68,7 @@ class Mesh:
     MeshError
         Non-finite coordinates, faces that are not triangles, indices out of range
         (negative ones too), an unknown ``laplacian``, ``laplacian="cotan"`` on degenerate
-        faces, and with ``strict=True`` the defects listed there; the message names the
+        faces, no face that is not degenerate, and with ``strict=True`` the defects listed there; the message names the
         offending elements. Coordinates beyond about 1e154 in magnitude (where areas, the
         squares of edge lengths, overflow) are refused when the mass matrix is made. The
         checks are scale free: a mesh has the same findings scaled by any power of ten that
