@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["Finding", "MeshDiagnosis", "diagnose", "strict_error", "KINDS", "frexp_exponent"]
+__all__ = ["Finding", "MeshDiagnosis", "diagnose", "strict_error", "KINDS", "frexp_exponent", "id_list"]
 
 #: the kinds of findings, in the order :meth:`MeshDiagnosis.summary` lists them
 KINDS = ("non-manifold-vertex", "non-manifold-edge", "degenerate-face", "duplicate-face",
@@ -40,7 +40,8 @@ def frexp_exponent(X) -> int:
     return int(np.frexp(top)[1]) if top > 0 else 0
 
 
-def _list(ids, limit=MAX_IDS):
+def id_list(ids, limit=MAX_IDS) -> str:
+    """The first ``limit`` ids, comma-separated, then ``... (k in all)`` when there are more."""
     ids = [int(i) for i in ids]
     s = ", ".join(str(i) for i in ids[:limit])
     return s + (f", ... ({len(ids)} in all)" if len(ids) > limit else "")
@@ -201,7 +202,7 @@ def _finding(kind, ids, laplacian, detail=""):
         text = ", ".join(f"({a}, {b})" for a, b in shown) + (f", ... ({count} in all)" if count > MAX_IDS else "")
     else:
         shown = tuple(int(i) for i in ids[:MAX_IDS])
-        text = _list(ids)
+        text = id_list(ids)
     msg = f"{count} {_NOUNS[kind]}{detail}: {text}; {_treatment(kind, laplacian)}"
     return Finding(kind, _ELEMENT[kind], count, shown, msg)
 
@@ -375,17 +376,17 @@ def strict_error(diag: MeshDiagnosis, V, F, name):
     bad = full["degenerate-face"]
     if bad.size:
         f = int(bad[0])
-        return MeshError(f"{name}: degenerate (zero-area) faces: {_list(bad)}; face {f} is {F[f].tolist()}")
+        return MeshError(f"{name}: degenerate (zero-area) faces: {id_list(bad)}; face {f} is {F[f].tolist()}")
     nm = full["_nm_edge_index"]
     if nm.size:
         e = full["non-manifold-edge"][0]
         faces = np.flatnonzero((full["_edge_inverse"].reshape(-1, 3) == nm[0]).any(axis=1))
         return MeshError(
             f"{name}: non-manifold edges (shared by more than two faces): "
-            f"{len(nm)} edge(s); edge ({e[0]}, {e[1]}) is shared by faces {_list(faces)}")
+            f"{len(nm)} edge(s); edge ({e[0]}, {e[1]}) is shared by faces {id_list(faces)}")
     unref = full["unreferenced-vertex"]
     if unref.size:
-        return MeshError(f"{name}: unreferenced vertices (in no face): {_list(unref)}")
+        return MeshError(f"{name}: unreferenced vertices (in no face): {id_list(unref)}")
     bad = full["non-manifold-vertex"]
     if bad.size:
         v = int(bad[0])
@@ -393,6 +394,6 @@ def strict_error(diag: MeshDiagnosis, V, F, name):
         faces = np.flatnonzero((F == v).any(axis=1))
         return MeshError(
             f"{name}: non-manifold vertices (their faces form separate fans that share "
-            f"no edge): {_list(bad)}; vertex {v} has {int(fans[v])} fans "
-            f"(faces {_list(faces)}); split it into one vertex per fan")
+            f"no edge): {id_list(bad)}; vertex {v} has {int(fans[v])} fans "
+            f"(faces {id_list(faces)}); split it into one vertex per fan")
     return None

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
-from .diagnosis import _list, diagnose, frexp_exponent, strict_error
+from .diagnosis import diagnose, frexp_exponent, id_list, strict_error
 
 __all__ = ["Mesh", "frexp_exponent", "LAPLACIANS"]
 
@@ -107,7 +107,7 @@ class Mesh:
         V = np.array(V, dtype=np.float64, order="C", copy=True)  # frozen below: never the caller's
         bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
         if bad.size:
-            raise MeshError(f"{name}: non-finite coordinates at vertex {_list(bad)}")
+            raise MeshError(f"{name}: non-finite coordinates at vertex {id_list(bad)}")
         if F.ndim != 2 or F.shape[0] == 0:
             raise MeshError(f"{name}: faces must be a non-empty m x 3 array, got shape {F.shape}")
         if F.shape[1] != 3:
@@ -125,7 +125,7 @@ class Mesh:
         if bad.size:
             f = int(bad[0])
             raise MeshError(
-                f"{name}: face index out of range (mesh has {n} vertices) at face {_list(bad)}; "
+                f"{name}: face index out of range (mesh has {n} vertices) at face {id_list(bad)}; "
                 f"face {f} is {F[f].tolist()}")
         self.V = V
         self.F = F
@@ -147,7 +147,7 @@ class Mesh:
             if deg.size:
                 raise MeshError(
                     f"{name}: the cotangent Laplacian is undefined on degenerate (zero-area) faces: "
-                    f"{_list(deg)}; use laplacian='intrinsic' (or 'auto')")
+                    f"{id_list(deg)}; use laplacian='intrinsic' (or 'auto')")
         #: Per-mesh store for derived data that is expensive to make (factorisations,
         #: kernel columns); keyed by the caller. Cleared with the mesh.
         self.cache: dict = {}
@@ -221,7 +221,7 @@ class Mesh:
             c = int(free[0])
             v = int(np.flatnonzero(self.component_labels == c)[0])
             raise MeshError(
-                f"{self.name}: connected component {_list(free)} has no handle, which {what} "
+                f"{self.name}: connected component {id_list(free)} has no handle, which {what} "
                 f"needs (component {c} contains vertex {v}, "
                 f"{int(np.sum(self.component_labels == c))} vertices)")
 
@@ -307,7 +307,7 @@ class Mesh:
         d = self.M.diagonal().copy()
         bad = np.flatnonzero(~(d > 0))
         if bad.size:
-            raise MeshError(f"{self.name}: zero or negative Voronoi area at vertex {_list(bad)}")
+            raise MeshError(f"{self.name}: zero or negative Voronoi area at vertex {id_list(bad)}")
         return d
 
     @cached_property
