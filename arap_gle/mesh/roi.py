@@ -58,12 +58,19 @@ def _list(ids, limit=8):
 
 def edge_graph(mesh) -> sp.csr_matrix:
     """(n, n) symmetric CSR pattern of the mesh's edges (values: rest edge lengths), made
-    once per mesh from the faces (not from ``L``, whose cotangent weights can be 0)."""
+    once per mesh from the faces (not from ``L``, whose cotangent weights can be 0); with
+    the intrinsic Laplacian also ``L``'s edges that are not the faces' (made by intrinsic
+    flips), so that an ROI's boundary ring holds every vertex its Laplacian couples to it."""
     def make():
         F = mesh.F
         n = np.int64(mesh.n)
         I = F[:, [0, 1, 2]].ravel()
         J = F[:, [1, 2, 0]].ravel()
+        if getattr(mesh, "laplacian", "cotan") == "intrinsic":
+            Lc = sp.coo_matrix(mesh.L)
+            off = Lc.row != Lc.col
+            I = np.concatenate([I, Lc.row[off].astype(np.int64)])
+            J = np.concatenate([J, Lc.col[off].astype(np.int64)])
         key = np.unique(np.minimum(I, J) * n + np.maximum(I, J))  # 1-D: far faster than axis=0
         a, b = key // n, key % n
         w = np.linalg.norm(mesh.V[a] - mesh.V[b], axis=1)
@@ -383,6 +390,22 @@ class RoiDomain:
         AC = self.A_cols
         Q = (AC.T @ (sp.diags(1.0 / self.parent.mass) @ AC)).tocsc()
         return (0.5 * (Q + Q.T)).tocsc()
+
+    def free_vertices(self, handles) -> np.ndarray:
+        """(k,) sorted local ids of the vertices in ROI components that touch no fixed
+        vertex and have no vertex in ``handles`` (local ids): they stay at rest."""
+        if self.floating.size == 0:
+            return np.zeros(0, np.int64)
+        have = np.zeros(self.n_components, bool)
+        h = np.asarray(handles, dtype=np.int64)
+        if h.size:
+            have[self.component_labels[h]] = True
+        free = np.zeros(self.n_components, bool)
+        free[self.floating] = True
+        free &= ~have
+        if not free.any():
+            return np.zeros(0, np.int64)
+        return np.flatnonzero(free[self.component_labels])
 
     def require_pinned(self, handles, what="this method"):
         """:class:`~arap_gle.errors.MeshError` naming every ROI component that touches no

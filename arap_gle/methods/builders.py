@@ -50,8 +50,10 @@ def _residual(U, H, C):
 def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None):
     """The result of a direct solve (``stop = "direct"``), with the (spokes-and-rims) ARAP
     energy of ``U`` (of the whole mesh, also with an ROI, where only the ROI's terms are
-    evaluated). A solve whose ``U`` is not finite is not handed back: the result is then
-    ``start`` (the warm start or the rest pose) with ``stop = "non-finite"``."""
+    evaluated); the spokes energy on a mesh with the intrinsic Laplacian, which has no rims
+    (:func:`~arap_gle.methods.arap_energy.check_rims`). A solve whose ``U`` is not finite is
+    not handed back: the result is then ``start`` (the warm start or the rest pose) with
+    ``stop = "non-finite"``."""
     if not np.all(np.isfinite(U)):
         U0 = mesh.V.copy() if start is None else np.array(start, dtype=np.float64)
         bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
@@ -59,11 +61,12 @@ def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None):
                           converged=False, stop="non-finite",
                           reason=f"{reason}: the solution is not finite (vertex {bad} first); "
                                  "the result is the start")
-    E = arap_energy(mesh, "spokes_and_rims")(U) if roi is None else \
-        roi_arap_energy(roi, "spokes_and_rims")(U[roi.vertices])
+    energy = "spokes" if getattr(mesh, "laplacian", "cotan") == "intrinsic" else "spokes_and_rims"
+    E = arap_energy(mesh, energy)(U) if roi is None else \
+        roi_arap_energy(roi, energy)(U[roi.vertices])
     res = _residual(U, H, C)
     return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
-                      reason=f"{reason} (energy: spokes-and-rims ARAP energy of the result)",
+                      reason=f"{reason} (energy: {energy.replace('_', '-')} ARAP energy of the result)",
                       stop="direct", residuals=[res])
 
 

@@ -66,7 +66,7 @@ from solvers.cholesky import count_factorizations
 from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
-from .arap import check_init, free_factor, initial_guess
+from .arap import check_init, free_factor, hold_free, initial_guess
 from .arap_energy import arap_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
@@ -398,6 +398,8 @@ class CorrectionStep:
             y = b.copy()
             np.add.at(y, H, a)
             out = ps.solve(ps.project_rhs(y), project=True)
+            if c.shape[0] != N.shape[1]:  # the problem dropped handle-free components
+                return out + N @ shift + prob.N @ c
             return out + N @ (shift + c) if N.shape[1] else out
         # u(R), its free translation (per component that has one) that of U, so that kernels
         # without unpenalised constants see a stable frame (Editor.reconstruct)
@@ -429,14 +431,39 @@ class Elimination:
         self.H = handles if roi is None else roi.to_local(handles)
         self.w = w
         dom = editor.domain
-        dom.require_pinned(self.H, "ARAP with hard constraints")
-        self.free, self._fac, self._AfH = free_factor(dom, self.H)
+            if prob.solver in ("elimination", "subspace"):
+                return prob.step(E.rhs(R), C)
+            ed._keep_columns()
+            ed._steps += 1
+            KH = ed._KH
+            if ed._fused:
+                b = E.rhs(R)
+                shift = MN.T @ U  # keep the current translation of every component
+                uH = KH.T @ b + N[H] @ shift
+                a, c = prob.coefficients(C - uH)
+                y = b.copy()
+                np.add.at(y, H, a)
+                out = ps.solve(ps.project_rhs(y), project=True)
+                if c.shape[0] != N.shape[1]:  # the problem dropped handle-free components
+                    return out + N @ shift + prob.N @ c
+                return out + N @ (shift + c) if N.shape[1] else out
+            u = ed.reconstruct(R, U)
+            if KH is not None:
+                a, c = prob.coefficients(C - u[H])
+                return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
+            if ed.local_kernel.solves:
+                # exact kernel before its columns pay off: K[:, H] a by solves
+                a, c = prob.coefficients(C - u[H])
+                return u + ed.local_kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
+            return u + prob.solve_local(C - u[H])
 
     def step(self, b, C, U=None):
         """Positions with rows ``H`` at ``C`` minimising ``E(·, R)`` for ``A u = b`` (the
         current iterate ``U`` plays no role)."""
         U = np.empty((b.shape[0], 3))
-        U[self.H] = C
+        if self._held.size > self.H.size:
+            C = np.vstack([C, self._rest_at])
+        U[self._held] = C
         if self.free.size:
             U[self.free] = self._fac(b[self.free] - self._AfH @ C)
         return U
@@ -465,7 +492,20 @@ class EditRun(LoopRun):
 
         def global_(aux):
             R, _, U = aux
-            return prob.step(E.rhs(R), C, U)
+        dom.require_pinned(self.H, "ARAP with hard constraints")
+        self.free, self._fac, self._AfH = free_factor(dom, self.H)
+
+        # components with no handle stay at rest bit for bit, whatever the global step
+        rest = ed.domain.free_vertices(H)
+        if rest.size:
+            V_rest = ed.domain.V[rest]
+            U0[rest] = V_rest
+            step_ = global_
+
+            def global_(aux):
+                U = step_(aux)
+                U[rest] = V_rest
+                return U
 
         def local(U):
             R, S = E.local(U)
