@@ -431,31 +431,10 @@ class Elimination:
         self.H = handles if roi is None else roi.to_local(handles)
         self.w = w
         dom = editor.domain
-            if prob.solver in ("elimination", "subspace"):
-                return prob.step(E.rhs(R), C)
-            ed._keep_columns()
-            ed._steps += 1
-            KH = ed._KH
-            if ed._fused:
-                b = E.rhs(R)
-                shift = MN.T @ U  # keep the current translation of every component
-                uH = KH.T @ b + N[H] @ shift
-                a, c = prob.coefficients(C - uH)
-                y = b.copy()
-                np.add.at(y, H, a)
-                out = ps.solve(ps.project_rhs(y), project=True)
-                if c.shape[0] != N.shape[1]:  # the problem dropped handle-free components
-                    return out + N @ shift + prob.N @ c
-                return out + N @ (shift + c) if N.shape[1] else out
-            u = ed.reconstruct(R, U)
-            if KH is not None:
-                a, c = prob.coefficients(C - u[H])
-                return u + KH @ a + (prob.N @ c if prob.k0 else 0.0)
-            if ed.local_kernel.solves:
-                # exact kernel before its columns pay off: K[:, H] a by solves
-                a, c = prob.coefficients(C - u[H])
-                return u + ed.local_kernel.apply(H, a) + (prob.N @ c if prob.k0 else 0.0)
-            return u + prob.solve_local(C - u[H])
+        # components with no handle: held at rest (their rows are reset by EditRun too)
+        self._held, held_at = hold_free(dom, self.H, np.zeros((self.H.size, 3)))
+        self._rest_at = held_at[self.H.size:]
+        self.free, self._fac, self._AfH = free_factor(dom, self._held)
 
     def step(self, b, C, U=None):
         """Positions with rows ``H`` at ``C`` minimising ``E(·, R)`` for ``A u = b`` (the
@@ -492,8 +471,7 @@ class EditRun(LoopRun):
 
         def global_(aux):
             R, _, U = aux
-        dom.require_pinned(self.H, "ARAP with hard constraints")
-        self.free, self._fac, self._AfH = free_factor(dom, self.H)
+            return prob.step(E.rhs(R), C, U)
 
         # components with no handle stay at rest bit for bit, whatever the global step
         rest = ed.domain.free_vertices(H)
