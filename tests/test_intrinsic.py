@@ -101,15 +101,15 @@ def test_classic_arap_intrinsic_against_cotan():
     mi = Mesh(m.V, m.F, laplacian="intrinsic")
     H = np.array([int(m.V[:, 2].argmin()), int(m.V[:, 2].argmax())])
     C = m.V[H] + [[0, 0, 0], [0.1 * m.bbox_diagonal, 0, 0]]
-    a = ag.arap(m, H, C, energy="spokes", iterations=100)
-    b = ag.arap(mi, H, C, energy="spokes", iterations=100)
+    a = ag.arap(m, H, C, energy="spokes", iterations=100, accelerate=None)
+    b = ag.arap(mi, H, C, energy="spokes", iterations=100, accelerate=None)
     assert np.abs(a.U - b.U).max() <= 1e-12 * m.bbox_diagonal
     m = mesh("decimated-knight.off")
     mi = Mesh(m.V, m.F, laplacian="intrinsic")
     H = np.array([int(m.V[:, 2].argmin()), int(m.V[:, 2].argmax())])
     C = m.V[H] + [[0, 0, 0], [0.1 * m.bbox_diagonal, 0, 0]]
-    a = ag.arap(m, H, C, energy="spokes", iterations=100)
-    b = ag.arap(mi, H, C, energy="spokes", iterations=100)
+    a = ag.arap(m, H, C, energy="spokes", iterations=100, accelerate=None)
+    b = ag.arap(mi, H, C, energy="spokes", iterations=100, accelerate=None)
     d = np.linalg.norm(a.U - b.U, axis=1) / m.bbox_diagonal
     assert d.max() <= 0.16 and d.mean() <= 0.06
     assert min(a.energies) < 0 <= min(b.energies)
@@ -184,10 +184,10 @@ def test_roi_on_the_intrinsic_laplacian_is_arap_with_the_fixed_vertices():
     H = np.array([top])
     C = m.V[H] + [0, 0.05 * m.bbox_diagonal, 0]
     Hf, Cf = np.concatenate([H, roi.fixed]), np.vstack([C, m.V[roi.fixed]])
-    a = ag.arap(m, H, C, energy="spokes", iterations=20, roi=roi)
-    b = ag.arap(m, Hf, Cf, energy="spokes", iterations=20)
+    a = ag.arap(m, H, C, energy="spokes", iterations=20, roi=roi, accelerate=None)
+    b = ag.arap(m, Hf, Cf, energy="spokes", iterations=20, accelerate=None)
     assert np.abs(a.U - b.U).max() <= 1e-10 * m.bbox_diagonal
-    e = ag.Editor(m, energy="spokes", roi=roi).solve(H, C, iterations=20, tol=0)
+    e = ag.Editor(m, energy="spokes", roi=roi, accelerate=None).solve(H, C, iterations=20, tol=0)
     assert np.abs(e.U - b.U).max() <= 1e-9 * m.bbox_diagonal
     assert np.abs(ag.naive_laplacian(m, H, C, roi=roi) - ag.naive_laplacian(m, Hf, Cf)).max() \
         <= 1e-10 * m.bbox_diagonal

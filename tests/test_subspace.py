@@ -241,8 +241,8 @@ def test_scene_step_and_report(tmp_path):
     and its last frame is the editor's result for the same targets."""
     from arap_gle.scene.runner import run_scene
     toml = (REPO / "scenes" / "knight.toml").read_text()
-    assert '[method]\nname = "arap"\niterations = 200\n' in toml
-    toml = toml.replace('[method]\nname = "arap"\niterations = 200\n',
+    assert '[method]\nname = "arap"\niterations = 500\n' in toml
+    toml = toml.replace('[method]\nname = "arap"\niterations = 500\n',
                         '[method]\nname = "arap-gle"\nstep = "subspace"\nlifted = 10\n'
                         'iterations = 20\ntol = 0.0\n'
                         '[method.kernel]\ntype = "spectral"\nr = 30\npenalty = "gradient"\n')
