@@ -1,6 +1,7 @@
 """Mesh files: reading OBJ/OFF/PLY/STL (vertex order kept), writing PLY, libigl ``.dmat``."""
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -8,20 +9,35 @@ import numpy as np
 
 from ..errors import MeshError
 from .mesh import Mesh
+from .readers import MeshData, read_obj, read_off, read_ply
 
-__all__ = ["load_mesh", "write_ply", "read_dmat"]
+__all__ = ["load_mesh", "read_mesh", "write_ply", "read_dmat"]
 
 
-def load_mesh(path) -> Mesh:
+def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     r"""Load an OBJ, OFF, PLY or STL file, keeping its vertex order exactly.
 
     Vertices are neither merged nor reordered, so selections by index and libigl
     ``.dmat`` files made for the file stay valid. (STL files have no shared vertices:
-    their coincident corners are merged.)
+    their coincident corners are merged.) Polygons are triangulated as fans from their
+    first corner, ``c0 c1 … c(k-1)`` → ``(c0, c(j+1), c(j+2))`` for ``j = 0 … k-3`` in file
+    order, as libigl's ``read_triangle_mesh`` does; PLY triangle strips are unrolled
+    (:mod:`arap_gle.mesh.readers`). Texture coordinates and normals are not used; they are
+    kept on ``mesh.file_data`` (a :class:`~arap_gle.mesh.readers.MeshData`).
+
+    When the mesh has findings (non-manifold or degenerate elements, unreferenced
+    vertices, …: ``mesh.diagnosis``), their one-line ``warning()`` is logged once at
+    WARNING through ``logging.getLogger("arap_gle")`` (the command line prints it as
+    ``arap-gle: warning: ...``).
 
     Parameters
     ----------
     path : str or os.PathLike
+    strict : bool
+        Passed to :class:`Mesh`: refuse non-manifold, degenerate and unreferenced
+        elements instead of recording them.
+    laplacian : {"auto", "cotan", "intrinsic"}
+        Passed to :class:`Mesh`: the Laplacian the operators use.
 
     Returns
     -------
@@ -30,8 +46,10 @@ def load_mesh(path) -> Mesh:
     Raises
     ------
     MeshError
-        The file is missing, empty, not a mesh of its format (binary garbage), holds no
-        triangles, or fails validation; the message names the file.
+        The file is missing, empty, not a mesh of its format (binary garbage, text that is
+        no mesh), holds data that does not match what it declares (counts, truncated
+        lines, indices out of range), holds no triangles, or fails validation; the
+        message names the file and, for text formats, the line.
 
     Examples
     --------
@@ -46,28 +64,75 @@ def load_mesh(path) -> Mesh:
     >>> mesh.n, mesh.m, mesh.name, mesh.F[0].tolist()
     (4, 4, 'tet.off', [0, 2, 1])
     """
-    import trimesh
+    path = os.fspath(path)
+    data = read_mesh(path)
+    mesh = _make_mesh(data.V, data.F, os.path.basename(path), strict, laplacian)
+    mesh.file_data = data
+    diagnosis = getattr(mesh, "diagnosis", None)
+    warning = diagnosis.warning() if diagnosis is not None else ""
+    if warning:
+        logging.getLogger("arap_gle").warning("%s", warning)
+    return mesh
 
+
+def _make_mesh(V, F, name, strict, laplacian):
+    import inspect  # TEMPORARY until Mesh(..., strict=, laplacian=) is merged from meshops
+
+    if "strict" in inspect.signature(Mesh).parameters:
+        return Mesh(V, F, name=name, strict=strict, laplacian=laplacian)
+    return Mesh(V, F, name=name)
+
+
+def read_mesh(path) -> MeshData:
+    """The triangles, vertices (file order) and texture coordinates / normals of a mesh
+    file, checked against what the file declares but not validated as a mesh.
+
+    Parameters
+    ----------
+    path : str or os.PathLike   .obj, .off, .ply or .stl
+
+    Returns
+    -------
+    MeshData
+
+    Raises
+    ------
+    MeshError
+        As :func:`load_mesh`, except for the mesh's own validation.
+    """
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise MeshError(f"{path}: no such mesh file")
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".obj", ".off", ".ply", ".stl"):
         raise MeshError(f"{path}: unsupported mesh format {ext!r} (use .obj, .off, .ply or .stl)")
-    _check_readable(path, ext)
+    raw = _check_readable(path, ext)
+    if ext == ".off":
+        data = read_off(raw.decode("utf-8-sig"), path)
+    elif ext == ".obj":
+        data = read_obj(raw.decode("utf-8-sig"), path)
+    elif ext == ".ply":
+        data = read_ply(raw, path)
+    else:
+        data = _read_stl(path)
+    if data.F.size == 0:
+        raise MeshError(f"{path}: the file holds no triangles")
+    return data
+
+
+def _read_stl(path) -> MeshData:
+    import trimesh
+
     try:
         tm = trimesh.load(path, process=False, maintain_order=True, force="mesh")
-        if ext == ".stl":
-            # STL stores three corners per face and no shared vertices: merge exact
-            # duplicates (first occurrence order), or every face would be its own component.
-            tm.merge_vertices(merge_tex=True, merge_norm=True)
+        # STL stores three corners per face and no shared vertices: merge exact
+        # duplicates (first occurrence order), or every face would be its own component.
+        tm.merge_vertices(merge_tex=True, merge_norm=True)
     except Exception as exc:  # trimesh raises many types; the user needs the file name
         raise MeshError(f"{path}: could not read mesh: {exc}") from exc
-    V = np.asarray(getattr(tm, "vertices", np.zeros((0, 3))))
-    F = np.asarray(getattr(tm, "faces", np.zeros((0, 3))))
-    if F.size == 0:
-        raise MeshError(f"{path}: the file holds no triangles")
-    return Mesh(V, F, name=os.path.basename(path))
+    V = np.asarray(getattr(tm, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    F = np.asarray(getattr(tm, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    return MeshData(V, F)
 
 
 _TEXT_FORMATS = {".obj": "OBJ", ".off": "OFF"}
@@ -89,7 +154,7 @@ def _check_readable(path, ext):
         if len(data) >= 84:
             count = int.from_bytes(data[80:84], "little")
             if len(data) == 84 + 50 * count:
-                return  # binary STL
+                return data  # binary STL
         if not data.lstrip().startswith(b"solid"):
             raise MeshError(
                 f"{path}: not an STL file: neither text STL (starting with 'solid') nor binary "
@@ -99,7 +164,7 @@ def _check_readable(path, ext):
     elif ext in _TEXT_FORMATS:
         what = f"text {_TEXT_FORMATS[ext]}"
     else:
-        return  # PLY: text or binary, trimesh checks its header
+        return data  # PLY: text or binary, its header says which
     nul = data.find(b"\0")
     try:
         data.decode("utf-8")
@@ -109,6 +174,7 @@ def _check_readable(path, ext):
     if bad >= 0:
         raise MeshError(f"{path}: not a {what} file: binary data (byte 0x{data[bad]:02x} at "
                         f"offset {bad})")
+    return data
 
 
 def write_ply(path, U, F):
