@@ -116,7 +116,7 @@ def unroll_strips(strips):
     --------
     >>> T, _ = unroll_strips([[0, 1, 2, 3, -1, 4, 5, 6, 6, 7, 8]])
     >>> T.tolist()
-    [[0, 1, 2], [1, 3, 2], [4, 5, 6], [6, 7, 8]]
+    [[0, 1, 2], [1, 3, 2], [4, 5, 6], [6, 8, 7]]
     """
     out, src = [], []
     for k, s in enumerate(strips):
