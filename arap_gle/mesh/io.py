@@ -66,21 +66,13 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     """
     path = os.fspath(path)
     data = read_mesh(path)
-    mesh = _make_mesh(data.V, data.F, os.path.basename(path), strict, laplacian)
+    mesh = Mesh(data.V, data.F, os.path.basename(path), strict=strict, laplacian=laplacian)
     mesh.file_data = data
     diagnosis = getattr(mesh, "diagnosis", None)
     warning = diagnosis.warning() if diagnosis is not None else ""
     if warning:
         logging.getLogger("arap_gle").warning("%s", warning)
     return mesh
-
-
-def _make_mesh(V, F, name, strict, laplacian):
-    import inspect  # TEMPORARY until Mesh(..., strict=, laplacian=) is merged from meshops
-
-    if "strict" in inspect.signature(Mesh).parameters:
-        return Mesh(V, F, name=name, strict=strict, laplacian=laplacian)
-    return Mesh(V, F, name=name)
 
 
 def read_mesh(path) -> MeshData:
