@@ -1,16 +1,21 @@
-"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``, ``report``, ``sweep``.
+"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``, ``report``,
+``sweep``, ``inspect``.
 
 Every command returns its exit status: 0 done, 2 the input is at fault (bad scene, mesh,
 handles, parameters), 1 any other failure (an output folder that cannot be written, a
 solver that did not converge, memory refused), 130 interrupted. Errors print one line
-``arap-gle: error: ...`` on stderr, never a traceback.
+``arap-gle: error: ...`` on stderr, never a traceback. Warnings logged through
+``logging.getLogger("arap_gle")`` (a mesh that is not clean, from
+:func:`~arap_gle.mesh.io.load_mesh`) print one line ``arap-gle: warning: ...`` on stderr,
+each message once per command, with or without ``--quiet``.
 """
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
-from . import bench, figure, report, run, study, sweep, view
+from . import bench, figure, inspect, report, run, study, sweep, view
 
 __all__ = ["main", "COMMANDS"]
 
@@ -23,6 +28,7 @@ COMMANDS = {
     "view": (view, "interactive editor (polyscope), or a replayed action script (--script)"),
     "report": (report, "an HTML (and markdown) comparison report of methods on scenes, or of a sweep"),
     "sweep": (sweep, "a grid of scenes x methods x parameters on Dask (docs/sweeps.md)"),
+    "inspect": (inspect, "what a mesh file is and what is wrong with it; exit 0 when it can be edited"),
 }
 
 
@@ -48,6 +54,11 @@ def main(argv=None) -> int:
     if getattr(args, "quiet", False):
         from ..progress import set_quiet
         set_quiet(True)
+    with _warnings_on_stderr():
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         return COMMANDS[args.command][0].main(args)
     except KeyboardInterrupt:
@@ -59,6 +70,42 @@ def main(argv=None) -> int:
     except (OSError, RuntimeError, MemoryError) as exc:
         print(f"arap-gle: error: {_describe(exc)}", file=sys.stderr)
         return 1
+
+
+class _WarningLines(logging.Handler):
+    """``arap-gle: warning: <message>`` on stderr, each distinct message once."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.seen = set()
+
+    def emit(self, record):
+        try:
+            msg = record.getMessage()
+            if msg not in self.seen:
+                self.seen.add(msg)
+                print(f"arap-gle: warning: {msg}", file=sys.stderr)
+        except Exception:  # pragma: no cover - logging's own contract
+            self.handleError(record)
+
+
+class _warnings_on_stderr:
+    """The ``arap_gle`` logger's warnings as :class:`_WarningLines` for one command (not
+    passed on to the root logger, so that they print once); undone afterwards, so that
+    ``main`` can be called again in one process."""
+
+    def __enter__(self):
+        self.logger = logging.getLogger("arap_gle")
+        self.handler = _WarningLines()
+        self.propagate = self.logger.propagate
+        self.logger.addHandler(self.handler)
+        self.logger.propagate = False
+        return self.handler
+
+    def __exit__(self, *exc):
+        self.logger.removeHandler(self.handler)
+        self.logger.propagate = self.propagate
+        return False
 
 
 def _describe(exc) -> str:

@@ -153,6 +153,14 @@ def _content_lines(text, comment="#"):
     return nums, lines
 
 
+def _is_number(token) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
 def _show(line, limit=60) -> str:
     return repr(line if len(line) <= limit else line[:limit] + "...")
 
@@ -267,12 +275,16 @@ def read_off(text: str, path: str) -> MeshData:
     fnums = nums[f0:f0 + nf]
     if len(fnums) < nf:
         last = nums[f0 - 1] if f0 - 1 >= 0 else cnum
-        raise MeshError(f"{path}: line {cnum} declares {nf} faces, but the file ends after "
-                        f"{len(fnums)} face lines (line {nums[-1] if fnums else last})")
-    if len(lines) > f0 + nf:
-        j = f0 + nf
-        raise MeshError(f"{path}: line {nums[j]}: the header (line {cnum}) declares {nv} vertices "
-                        f"and {nf} faces, but the file goes on after them: {_show(lines[j])}")
+        hint = ""
+        if not (has_n or st or m.group(2)):  # plain OFF: a vertex line holds 3 numbers
+            odd = [i for i, l in enumerate(lines[first:f0]) if len(l.split()) != 3]
+            if odd:
+                hint = (f"; line {vnums[odd[0]]}, read as vertex {odd[0]}, holds "
+                        f"{len(lines[first + odd[0]].split())} values: does the header declare "
+                        "more vertices than the file holds?")
+        raise MeshError(f"{path}: line {cnum} declares {nv} vertices and {nf} faces, but the file "
+                        f"ends after {len(fnums)} face lines (line {nums[-1] if fnums else last})"
+                        + hint)
     tri = _parse_block(" ".join(lines[f0:f0 + nf]), "", 4 * nf, np.int64)
     if tri is not None:
         tri = tri.reshape(-1, 4)
@@ -283,6 +295,10 @@ def read_off(text: str, path: str) -> MeshData:
     else:
         frows = [l.split() for l in lines[f0:f0 + nf]]
         F, polygons, source = _off_faces(frows, fnums, nv, path)
+    if len(lines) > f0 + nf:
+        j = f0 + nf
+        raise MeshError(f"{path}: line {nums[j]}: the header (line {cnum}) declares {nv} vertices "
+                        f"and {nf} faces, but the file goes on after them: {_show(lines[j])}")
     return MeshData(V, F, texcoords=texcoords, normals=normals, polygons=polygons,
                     face_source=source)
 
@@ -295,7 +311,14 @@ def _off_faces(frows, fnums, nv, path):
         return f"line {fnums[i]}: face {i}"
 
     lens = np.fromiter(map(len, frows), dtype=np.int64, count=len(frows))
-    counts = _ints([r[0] for r in frows], path, lambda i: f"{face(i)}: the corner count")
+    try:
+        counts = _ints([r[0] for r in frows], path, lambda i: f"{face(i)}: the corner count")
+    except MeshError as exc:
+        i = next(i for i, r in enumerate(frows) if not r[0].lstrip("+-").isdigit())
+        if len(frows[i]) == 3 and all(_is_number(t) for t in frows[i]):
+            raise MeshError(f"{exc} (a vertex line? does the header declare fewer vertices than "
+                            "the file holds?)") from None
+        raise
     extra = lens - 1 - counts
     bad = np.flatnonzero((counts < 3) | (extra < 0) | (extra == 2) | (extra > 4))
     if bad.size:
@@ -308,7 +331,10 @@ def _off_faces(frows, fnums, nv, path):
         else:
             why = (f"the count says {c} corners but {have} values follow ({have - c} after the "
                    "indices; a colour has 1, 3 or 4)")
-        raise MeshError(f"{path}: {face(i)}: {why} ({_show(' '.join(frows[i]))})")
+        hint = ""
+        if len(frows[i]) == 3 and all(_is_number(t) for t in frows[i]):
+            hint = " (a vertex line? does the header declare fewer vertices than the file holds?)"
+        raise MeshError(f"{path}: {face(i)}: {why} ({_show(' '.join(frows[i]))}){hint}")
     if (counts == 3).all():
         flat_tokens = list(chain.from_iterable(r[1:4] for r in frows))
     else:

@@ -15,10 +15,10 @@ import numpy as np
 
 from ..errors import MeshError, SceneError
 from ..mesh.io import load_mesh
-from ..mesh.mesh import Mesh
+from ..mesh.mesh import LAPLACIANS, Mesh
 from ..mesh.shapes import GENERATORS
 from ..methods.registry import METHODS
-from ..validate import is_number, suggest
+from ..validate import check_bool, check_choice, is_number, suggest
 from .context import Where, known, read_toml
 from .model import HandleGroup, Scene
 from .roi import scene_roi
@@ -30,13 +30,24 @@ __all__ = ["load_scene", "DEFAULT_METHOD", "check_matrix", "check_method_table"]
 DEFAULT_METHOD = "arap"
 
 _TOP_KEYS = ("description", "mesh", "handle", "roi", "method", "frames", "view")
-_MESH_KEYS = ("path", "generate")
+_MESH_OPTIONS = ("strict", "laplacian")
+_MESH_KEYS = ("path", "generate") + _MESH_OPTIONS
 _HANDLE_KEYS = ("name", "select", "translate", "rotate", "scale", "matrix", "center", "key")
 _KEY_KEYS = ("t", "translate", "rotate", "scale", "matrix")
 _ROTATE_KEYS = ("axis", "degrees", "center")
 _FRAMES_KEYS = ("count",)
 _VIEW_KEYS = ("eye", "target", "up", "width", "height")
 _UP_DIRS = ("x", "y", "z", "-x", "-y", "-z")
+
+
+def _mesh_options(tab, mctx: Where) -> dict:
+    """``strict`` and ``laplacian`` of a [mesh] table, checked (only the keys given)."""
+    opts = {}
+    if "strict" in tab:
+        opts["strict"] = check_bool(tab["strict"], "strict", error=mctx.error)
+    if "laplacian" in tab:
+        opts["laplacian"] = check_choice(tab["laplacian"], LAPLACIANS, "laplacian", error=mctx.error)
+    return opts
 
 
 def _load_mesh_table(doc, ctx: Where, base: Path, inputs: list):
@@ -50,30 +61,33 @@ def _load_mesh_table(doc, ctx: Where, base: Path, inputs: list):
     if has_path == has_gen:
         raise mctx.error("give exactly one of path = \"file\" or generate = "
                          f"\"{' | '.join(GENERATORS)}\"")
+    opts = _mesh_options(tab, mctx)
     if has_path:
-        mctx.check_keys(tab, ("path",), "[mesh] with path")
+        mctx.check_keys(tab, ("path",) + _MESH_OPTIONS, "[mesh] with path")
         rel = mctx.string(tab["path"], "path")
         p = resolve_path(base, rel)
         if not p.is_file():
             raise mctx.error(f"mesh file not found: {p} (path = \"{rel}\", relative to the scene file)")
         try:
-            mesh = load_mesh(p)
+            mesh = load_mesh(p, **opts)
         except MeshError as exc:
             raise mctx.error(str(exc)) from exc
         inputs.append(p)
-        return mesh, {"path": str(p)}
+        return mesh, {"path": str(p), **opts}
     gen = mctx.string(tab["generate"], "generate")
     if gen not in GENERATORS:
         raise mctx.error(f"unknown generator generate = \"{gen}\"{suggest(gen, GENERATORS)} "
                          f"(known: {known(GENERATORS)})")
     fn, params = GENERATORS[gen]
-    mctx.check_keys(tab, ("generate",) + params, f"[mesh] with generate = \"{gen}\"")
-    kwargs = {k: v for k, v in tab.items() if k != "generate"}
+    mctx.check_keys(tab, ("generate",) + params + _MESH_OPTIONS, f"[mesh] with generate = \"{gen}\"")
+    kwargs = {k: v for k, v in tab.items() if k not in ("generate",) + _MESH_OPTIONS}
     try:
         mesh = fn(**kwargs)
+        if opts:  # generated meshes are clean: only an explicit Laplacian changes anything
+            mesh = Mesh(mesh.V, mesh.F, mesh.name, **opts)
     except MeshError as exc:
         raise mctx.error(str(exc)) from exc
-    return mesh, {"generate": gen, **kwargs}
+    return mesh, {"generate": gen, **kwargs, **opts}
 
 
 def _rotate(value, ctx: Where):

@@ -77,11 +77,12 @@ def _mesh_table(source: dict, folder: Path) -> dict:
     if "path" not in source:
         return _plain(dict(source))
     mesh = Path(source["path"]).resolve()
+    options = {k: source[k] for k in ("strict", "laplacian") if k in source}
     try:
         rel = mesh.relative_to(folder.resolve())
-        return {"path": rel.as_posix()}
+        return {"path": rel.as_posix(), **options}
     except ValueError:
-        return {"path": str(mesh)}
+        return {"path": str(mesh), **options}
 
 
 def scene_document(session, path) -> dict:
