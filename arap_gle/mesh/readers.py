@@ -638,7 +638,7 @@ def _ply_header(data: bytes, path):
             raise bad("'format', 'element', 'property', 'comment' or 'end_header'")
     if fmt is None:
         raise MeshError(f"{path}: the PLY header has no 'format' line")
-    return fmt, elements, end.end(), len(lines) + 1
+    return fmt, elements, end.end(), len(lines) + 2  # the data start after 'end_header'
 
 
 def read_ply(data: bytes, path: str) -> MeshData:
@@ -747,7 +747,7 @@ def _ply_ascii(body: bytes, first_line, elements, path):
             raise MeshError(f"{path}: line {el.line} declares {el.count} {el.name} elements, but the "
                             f"file ends after {len(block)} of them (line {nums[-1] if nums else first_line - 1})")
         pos += el.count
-        out[el.name] = _ply_ascii_fast(block, el) or _ply_ascii_rows(
+        out[el.name] = _ply_ascii_fast(block, rnums, el) or _ply_ascii_rows(
             [line.split() for line in block], rnums, el, path)
     if pos < len(lines):
         raise MeshError(f"{path}: line {nums[pos]}: the header declares "
@@ -756,7 +756,7 @@ def _ply_ascii(body: bytes, first_line, elements, path):
     return out
 
 
-def _ply_ascii_fast(block, el):
+def _ply_ascii_fast(block, rnums, el):
     """The rows of a scalar-only element, or of a triangle-only face element, parsed in
     one call; None for anything else (then :func:`_ply_ascii_rows` reads them line by
     line, naming the line of any error)."""
@@ -776,7 +776,8 @@ def _ply_ascii_fast(block, el):
         vals = vals.reshape(-1, 4)
         if not (vals[:, 0] == 3).all():
             return None
-        return {el.props[0][0]: (vals[:, 0], vals[:, 1:].ravel(), lambda i: f"{el.name} {i}")}
+        return {el.props[0][0]: (vals[:, 0], vals[:, 1:].ravel(),
+                                 lambda i: f"line {rnums[i]}: {el.name} {i}")}
     return None
 
 
@@ -854,16 +855,21 @@ def _ply_binary(data: bytes, offset, order, elements, path):
         def where(i, el=el, start=start):
             return f"{el.name} {i} (the {el.name} data start at byte {start})"
 
-        def short(need, el=el):
+        def short(need, el=el, start=start):
             return MeshError(f"{path}: line {el.line} declares {el.count} {el.name} elements "
-                             f"({need} bytes), but only {len(data) - offset} bytes remain; the "
+                             f"({need}), but only {len(data) - start} bytes remain; the "
                              "file is truncated")
+
+        def ends(i, el=el):
+            return MeshError(f"{path}: line {el.line} declares {el.count} {el.name} elements, but "
+                             f"the file ends in {el.name} {i} (at byte {len(data)}); the file is "
+                             "truncated")
 
         if all(not isinstance(t, tuple) for _, t in el.props):
             dt = np.dtype([(name, order + t) for name, t in el.props])
             need = dt.itemsize * el.count
             if len(data) - offset < need:
-                raise short(need)
+                raise short(f"{need} bytes")
             arr = np.frombuffer(data, dtype=dt, count=el.count, offset=offset)
             offset += need
             out[el.name] = {name: arr[name].astype(np.float64) for name, _ in el.props}
@@ -876,7 +882,7 @@ def _ply_binary(data: bytes, offset, order, elements, path):
                 if isinstance(t, tuple):
                     ct = np.dtype(order + t[0])
                     if pos + ct.itemsize > len(data):
-                        raise short(f"more than {pos + ct.itemsize - offset}")
+                        raise ends(0)
                     c = int(np.frombuffer(data, ct, 1, pos)[0])
                     fixed.append((name + "#n", order + t[0]))
                     if c > 0:
@@ -886,7 +892,15 @@ def _ply_binary(data: bytes, offset, order, elements, path):
                     fixed.append((name, order + t))
                     pos += np.dtype(t).itemsize
             dt = np.dtype(fixed)
-            if len(data) - offset >= dt.itemsize * el.count:
+            fit = min(el.count, (len(data) - offset) // dt.itemsize)
+            if fit == 0:
+                raise ends(0)
+            if fit < el.count:  # truncated: say by how much when the rows that fit agree
+                part = np.frombuffer(data, dtype=dt, count=fit, offset=offset)
+                if all((part[name + "#n"] == part[name + "#n"][0]).all()
+                       for name, t in el.props if isinstance(t, tuple)):
+                    raise short(f"{dt.itemsize * el.count} bytes, {dt.itemsize} each as the first")
+            else:
                 cand = np.frombuffer(data, dtype=dt, count=el.count, offset=offset)
                 same = all((cand[name + "#n"] == cand[name + "#n"][0]).all()
                            for name, t in el.props if isinstance(t, tuple))
@@ -910,17 +924,17 @@ def _ply_binary(data: bytes, offset, order, elements, path):
                     if isinstance(t, tuple):
                         ct, it = np.dtype(order + t[0]), np.dtype(order + t[1])
                         if offset + ct.itemsize > len(data):
-                            raise short(f"more than {offset + ct.itemsize - start}")
+                            raise ends(i)
                         c = int(np.frombuffer(data, ct, 1, offset)[0])
                         offset += ct.itemsize
                         if c < 0 or offset + c * it.itemsize > len(data):
-                            raise short(f"more than {offset + max(c, 0) * it.itemsize - start}")
+                            raise ends(i)
                         acc[name].append(np.frombuffer(data, it, c, offset).astype(np.int64))
                         offset += c * it.itemsize
                     else:
                         st = np.dtype(order + t)
                         if offset + st.itemsize > len(data):
-                            raise short(f"more than {offset + st.itemsize - start}")
+                            raise ends(i)
                         acc[name].append(float(np.frombuffer(data, st, 1, offset)[0]))
                         offset += st.itemsize
             for name, t in el.props:
