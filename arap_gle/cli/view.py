@@ -1,5 +1,5 @@
 """``arap-gle view [SCENE] [--method NAME] [--script ACTIONS.toml] [--screenshot OUT.png]
-[--out DIR] [--budget MS]``: the interactive editor, or a replayed action script."""
+[--out DIR] [--budget MS] [--show-findings]``: the interactive editor, or a replayed action script."""
 from __future__ import annotations
 
 import argparse
@@ -24,6 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="with --script: write the final view to this PNG (headless EGL)")
     parser.add_argument("--out", default=None,
                         help="with --script: write frame_0000.ply and report.json into this folder")
+    parser.add_argument("--show-findings", action="store_true",
+                        help="draw the mesh's findings (arap-gle inspect): non-manifold vertices and "
+                        "edges, degenerate faces, unreferenced vertices, ...")
     parser.add_argument("--budget", type=float, default=20.0,
                         help="milliseconds of solving per frame (default 20)")
     return parser
@@ -64,7 +67,7 @@ def main(args) -> int:
             sys.stdout.flush()
             os._exit(1)
         session = Session(scene, method=params)  # after the window: a failed one costs no solver
-        App(session, budget=budget).register().show()
+        App(session, budget=budget, show_findings=args.show_findings).register().show()
         return 0
 
     from ..viewer.script import load_script, replay, write_outputs
@@ -91,7 +94,8 @@ def main(args) -> int:
     if args.screenshot:
         cam = dict(session.camera or {})
         ps = open_polyscope(True, cam.get("width", 1024), cam.get("height", 768))
-        app = App(session, budget=budget, live=False).register()
+        app = App(session, budget=budget, live=False,
+                  show_findings=getattr(args, "show_findings", False)).register()
         if "vertex" in shown:
             app.show_influence(shown["vertex"])
         ps.frame_tick()

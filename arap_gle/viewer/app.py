@@ -91,10 +91,16 @@ class App:
     live : bool
         Solve and read the gizmo every frame (False: draw the session as it is, for the
         final screenshot of a script).
+    show_findings : bool
+        Draw the mesh's findings (``mesh.diagnosis``: non-manifold vertices and edges,
+        degenerate and duplicated faces, unreferenced vertices, negative cotangent weights;
+        :mod:`arap_gle.viewer.findings`) from the start; :meth:`show_findings` toggles them.
     """
 
-    def __init__(self, session: Session, budget=DEFAULT_BUDGET, live=True):
+    def __init__(self, session: Session, budget=DEFAULT_BUDGET, live=True, show_findings=False):
         self.session = session
+        self.findings_on = bool(show_findings)
+        self.findings_view = None
         self.budget = float(budget)
         self.live = bool(live)
         self.methods = list(registry.METHODS)
@@ -130,6 +136,9 @@ class App:
         self._set_camera(s.camera)
         self._drawn_U = None
         self._update_roi_colors()
+        self.findings_view = None
+        if self.findings_on:
+            self.show_findings(True)
         self.draw()
         ps.set_open_imgui_window_for_user_callback(False)  # the panel opens its own window
         ps.set_user_callback(self.callback)
@@ -142,6 +151,9 @@ class App:
         ps.set_open_imgui_window_for_user_callback(True)
         ps.remove_transformation_gizmo(self.gizmo.get_name())
         self.view.remove_all()
+        if self.findings_view is not None:
+            self.findings_view.remove_all()
+            self.findings_view = None
         if self.compare_view is not None:
             self.compare_view.remove_all()
         for pc, _ in self._clouds:
@@ -294,6 +306,21 @@ class App:
         self.set_color_mode("influence")
         return w
 
+    def show_findings(self, on: bool = True):
+        """Draw (or hide) the mesh's findings at the current positions; a clean mesh has
+        none to draw."""
+        from .findings import FindingsView
+
+        self.findings_on = bool(on)
+        if self.findings_view is None and self.findings_on:
+            s = self.session
+            self.findings_view = FindingsView(self.ps, s.mesh.diagnosis, s.mesh.F, s.U,
+                                              0.008 * float(s.mesh.bbox_diagonal))
+        if self.findings_view is not None:
+            if self.findings_on:
+                self.findings_view.update(self.session.U)
+            self.findings_view.set_enabled(self.findings_on)
+
     def pick_at(self, xy):
         """Pick the vertex under screen position ``xy`` (pixels) and show its influence."""
         r = self.ps.pick(screen_coords=(float(xy[0]), float(xy[1])))
@@ -376,6 +403,8 @@ class App:
             self.view.update(s.U)
             for pc, ids in self._clouds:
                 pc.update_point_positions(s.U[ids])
+            if self.findings_view is not None and self.findings_on:
+                self.findings_view.update(s.U)
             self._drawn_U = s.U
         if self.picked is not None:
             try:

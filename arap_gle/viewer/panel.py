@@ -164,6 +164,17 @@ def _compare_section(psim, app):
         app.set_color_mode(new)
 
 
+def _findings_section(psim, app):
+    d = app.session.mesh.diagnosis
+    if not d.findings:
+        psim.TextUnformatted(f"mesh: no findings ({d.laplacian} Laplacian)")
+        return
+    ch, on = psim.Checkbox(f"show findings ({', '.join(f'{f.count} {f.kind}' for f in d.findings)})",
+                           app.findings_on)
+    if ch:
+        app.show_findings(on)
+
+
 def _traces(psim, res):
     if res is None or not res.energies:
         return
@@ -208,6 +219,7 @@ def _draw(psim, app, st, s):
     from pathlib import Path
 
     psim.TextUnformatted(f"{Path(s.scene.path).name} ({s.mesh.n} vertices)")
+    _findings_section(psim, app)
     psim.Separator()
     _method_section(psim, app, st)
     psim.Separator()
