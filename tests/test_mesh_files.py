@@ -203,6 +203,20 @@ def test_obj_fast_and_line_by_line_paths_agree(tmp_path):
         _same_as_igl(p)
 
 
+def test_tabs_and_latin1_comments(tmp_path):
+    """``v\t…`` statements (which a fast path keyed on "v " would miss) and a comment in
+    Latin-1 (as old exporters write accents) read as libigl reads them."""
+    m = ag.shapes.icosphere(1)
+    text = _obj(m.V, m.F).replace("f ", "f\t", 3) + "v\t5 5 5\n"   # a stray vertex, tabbed
+    got = _same_as_igl(_write(tmp_path, "tabs.obj", text))
+    assert got.n == m.n + 1 and np.array_equal(got.V[:m.n], m.V) and np.array_equal(got.F, m.F)
+    q = _write(tmp_path, "latin.obj", "# cr\xe9\xe9 par un vieux logiciel\n".encode("latin-1")
+               + _obj(m.V, m.F).encode())
+    assert np.array_equal(_same_as_igl(q).F, m.F)
+    r = _write(tmp_path, "latin.off", b"OFF\n# \xe9t\xe9\n" + _off(m.V, m.F.tolist())[4:].encode())
+    assert np.array_equal(_same_as_igl(r).F, m.F)
+
+
 @pytest.mark.parametrize("kind", ["ascii-double", "ascii-float", "binary-le", "binary-be", "binary-uint"])
 def test_ply_triangles_agree_with_libigl(tmp_path, kind):
     m = ag.shapes.icosphere(2)

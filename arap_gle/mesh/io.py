@@ -100,9 +100,9 @@ def read_mesh(path) -> MeshData:
         raise MeshError(f"{path}: unsupported mesh format {ext!r} (use .obj, .off, .ply or .stl)")
     raw = _check_readable(path, ext)
     if ext == ".off":
-        data = read_off(raw.decode("utf-8-sig"), path)
+        data = read_off(_text(raw), path)
     elif ext == ".obj":
-        data = read_obj(raw.decode("utf-8-sig"), path)
+        data = read_obj(_text(raw), path)
     elif ext == ".ply":
         data = read_ply(raw, path)
     else:
@@ -157,16 +157,28 @@ def _check_readable(path, ext):
         what = f"text {_TEXT_FORMATS[ext]}"
     else:
         return data  # PLY: text or binary, its header says which
+    # text is UTF-8 or, failing that, Latin-1 (accents in comments, as old exporters write
+    # them); a NUL byte, or mostly undecodable bytes, make it binary data
     nul = data.find(b"\0")
-    try:
-        data.decode("utf-8")
-        bad = nul
-    except UnicodeDecodeError as exc:
-        bad = exc.start if nul < 0 else min(nul, exc.start)
+    bad = nul
+    if nul < 0:
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            high = sum(1 for b in data[:4096] if b >= 0x80)
+            if high > 0.1 * min(len(data), 4096):
+                bad = exc.start
     if bad >= 0:
         raise MeshError(f"{path}: not a {what} file: binary data (byte 0x{data[bad]:02x} at "
                         f"offset {bad})")
     return data
+
+
+def _text(raw: bytes) -> str:
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")
 
 
 def write_ply(path, U, F):

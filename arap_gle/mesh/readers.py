@@ -464,6 +464,8 @@ def _obj_fast(text):
     indices in range, three numbers per vertex, no comments on those lines, no indented
     statements; None otherwise (then the line-by-line reader reads it, and names the line
     of any error)."""
+    if "\t" in text:  # "v\t1 2 3" is a statement that startswith("v ") would miss
+        return None
     lines = text.splitlines()
     v = [line for line in lines if line.startswith("v ")]
     f = [line for line in lines if line.startswith("f ")]
