@@ -576,3 +576,30 @@ def test_write_ply_round_trip_keeps_every_bit(tmp_path):
     write_ply(tmp_path / "u.ply", U, m.F)
     back = read_mesh(tmp_path / "u.ply")
     assert np.array_equal(back.V, U) and np.array_equal(back.F, m.F)
+
+
+def test_every_truncation_is_an_error_or_cuts_the_last_line(tmp_path):
+    """Each file cut at every byte: a MeshError naming the file, never another exception;
+    an OFF or PLY cut that still loads lost only part of its last line (their headers
+    declare the counts; a binary PLY needs every byte). An OBJ declares no counts: cut
+    between statements it is a smaller valid OBJ."""
+    V, quads = _quad_cube(1)
+    G, rows, cols = _grid(1, 2)
+    files = {"t.off": _off(V, quads).encode(), "t.obj": _obj(V, quads).encode(),
+             "t.ply": _ply_ascii(V, quads).encode(), "b.ply": _ply_binary(V, quads),
+             "s.ply": _ply_ascii(G, strips=_grid_strips(rows, cols, joined=True)).encode()}
+    logging.disable(logging.WARNING)  # the cut meshes' diagnosis warnings
+    try:
+        for name, data in files.items():
+            p = tmp_path / name
+            last_line = data.rstrip().rfind(b"\n")
+            for k in range(len(data)):
+                p.write_bytes(data[:k])
+                try:
+                    load_mesh(p)
+                except MeshError as exc:
+                    assert str(exc).startswith(f"{p}: "), str(exc)
+                else:
+                    assert name == "t.obj" or (name != "b.ply" and k > last_line), (name, k)
+    finally:
+        logging.disable(logging.NOTSET)
