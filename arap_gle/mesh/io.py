@@ -67,9 +67,9 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     path = os.fspath(path)
     data = read_mesh(path)
     mesh = Mesh(data.V, data.F, os.path.basename(path), strict=strict, laplacian=laplacian)
+    data.V, data.F = mesh.V, mesh.F  # one copy of each (the mesh's, read-only)
     mesh.file_data = data
-    diagnosis = getattr(mesh, "diagnosis", None)
-    warning = diagnosis.warning() if diagnosis is not None else ""
+    warning = mesh.diagnosis.warning()
     if warning:
         logging.getLogger("arap_gle").warning("%s", warning)
     return mesh
