@@ -254,6 +254,25 @@ def test_ply_polygons(tmp_path):
     assert np.array_equal(m2.V, D.astype(np.float32).astype(np.float64))
 
 
+def test_ply_face_properties_beside_the_indices(tmp_path):
+    """MeshLab writes per-corner texture coordinates as a float list and colours as scalars
+    in the face element (libigl aborts the process on it: its lists must share one type);
+    read in text and in binary, the indices are the same."""
+    head = ("ply\nformat {fmt} 1.0\ncomment TextureFile t.png\nelement vertex 4\nproperty float x\n"
+            "property float y\nproperty float z\nelement face 2\nproperty list uchar int vertex_indices\n"
+            "property list uchar float texcoord\nproperty uchar red\nend_header\n")
+    text = head.format(fmt="ascii") + ("0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2 6 0 0 1 0 1 1 255\n"
+                                       "3 0 2 3 6 0 0 1 1 0.5 1 128\n")
+    a = read_mesh(_write(tmp_path, "tc.ply", text))
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], "<f4")
+    body = V.tobytes()
+    for f, uv, red in (([0, 1, 2], [0, 0, 1, 0, 1, 1], 255), ([0, 2, 3], [0, 0, 1, 1, 0.5, 1], 128)):
+        body += bytes([3]) + np.array(f, "<i4").tobytes() + bytes([6]) + np.array(uv, "<f4").tobytes() + bytes([red])
+    b = read_mesh(_write(tmp_path, "tcb.ply", head.format(fmt="binary_little_endian").encode() + body))
+    for d in (a, b):
+        assert d.F.tolist() == [[0, 1, 2], [0, 2, 3]] and np.array_equal(d.V, V.astype(np.float64))
+
+
 def test_ply_triangle_strips(tmp_path):
     V, rows, cols = _grid()
     # restarted strips: exactly libigl's triangles

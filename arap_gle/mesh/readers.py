@@ -819,7 +819,8 @@ def _ply_ascii_rows(rows, rnums, el, path):
             for name, t in el.props:
                 if isinstance(t, tuple):
                     c = int(r[k])
-                    cols[name].append((c, [int(x) for x in r[k + 1:k + 1 + c]]))
+                    item = float if t[1].startswith("f") else int
+                    cols[name].append((c, [item(x) for x in r[k + 1:k + 1 + c]]))
                     if len(r) < k + 1 + c:
                         raise IndexError
                     k += 1 + c
@@ -836,7 +837,8 @@ def _ply_ascii_rows(rows, rnums, el, path):
     for name, t in el.props:
         if isinstance(t, tuple):
             counts = np.array([c for c, _ in cols[name]], dtype=np.int64)
-            flat = np.array(list(chain.from_iterable(v for _, v in cols[name])), dtype=np.int64)
+            flat = np.array(list(chain.from_iterable(v for _, v in cols[name])),
+                            dtype=np.float64 if t[1].startswith("f") else np.int64)
             out[name] = (counts, flat, where)
         else:
             out[name] = _declared(np.array(cols[name], dtype=np.float64), t)
