@@ -271,6 +271,14 @@ def test_ply_face_properties_beside_the_indices(tmp_path):
     b = read_mesh(_write(tmp_path, "tcb.ply", head.format(fmt="binary_little_endian").encode() + body))
     for d in (a, b):
         assert d.F.tolist() == [[0, 1, 2], [0, 2, 3]] and np.array_equal(d.V, V.astype(np.float64))
+    # rows of different lengths beside other properties: read row by row
+    quad = V.tobytes() + bytes([4]) + np.array([0, 1, 2, 3], "<i4").tobytes() + bytes([8]) \
+        + np.zeros(8, "<f4").tobytes() + bytes([7]) + bytes([3]) + np.array([0, 2, 3], "<i4").tobytes() \
+        + bytes([0]) + bytes([9])
+    c = read_mesh(_write(tmp_path, "tcq.ply", head.format(fmt="binary_little_endian").encode() + quad))
+    assert c.F.tolist() == [[0, 1, 2], [0, 2, 3], [0, 2, 3]] and c.polygons == 1
+    with pytest.raises(MeshError, match=r"declares 2 face elements, but the file ends in face 1"):
+        read_mesh(_write(tmp_path, "tcq-cut.ply", head.format(fmt="binary_little_endian").encode() + quad[:-3]))
 
 
 def test_ply_triangle_strips(tmp_path):
@@ -434,8 +442,7 @@ def _binary_tet(order="<"):
 
 
 @pytest.mark.parametrize("cut, needle", [
-    (-1, "line 7 declares 4 face elements (52 bytes, 13 each as the first), but only 51 bytes remain; "
-         "the file is truncated"),
+    (-1, "line 7 declares 4 face elements, but the file ends in face 3 (at byte"),
     (-51, "line 7 declares 4 face elements, but the file ends in face 0 (at byte"),
     (-60, "line 3 declares 4 vertex elements (48 bytes), but only 40 bytes remain; the file is truncated"),
 ])

@@ -851,6 +851,36 @@ def _declared(values, t):
     return values.astype(t).astype(np.float64) if t == "f4" else values
 
 
+def _ply_lists(data, offset, count, ct, it, ends):
+    """``(counts, items, end offset)`` of ``count`` binary rows ``n v1 … vn``: a loop over
+    the rows finds where each starts (each depends on the one before), one gather reads
+    every item."""
+    ct, it = np.dtype(ct), np.dtype(it)
+    cs, size = ct.itemsize, it.itemsize
+    starts, counts = [], []
+    pos, total = offset, len(data)
+    signed = ct.kind == "i"
+    byteorder = "little" if ct.byteorder in ("<", "=", "|") else "big"
+    for i in range(count):
+        if pos + cs > total:
+            raise ends(i)
+        c = data[pos] if cs == 1 and not signed else int.from_bytes(data[pos:pos + cs], byteorder,
+                                                                     signed=signed)
+        pos += cs
+        if c < 0 or pos + c * size > total:
+            raise ends(i)
+        starts.append(pos)
+        counts.append(c)
+        pos += c * size
+    counts = np.array(counts, dtype=np.int64)
+    first = np.repeat(np.array(starts, dtype=np.int64), counts)
+    k = np.arange(first.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    at = (first + k * size)[:, None] + np.arange(size)
+    raw = np.frombuffer(data, dtype=np.uint8)[at.ravel()]
+    items = raw.view(it).astype(np.int64 if it.kind in "iu" else np.float64)
+    return counts, items, pos
+
+
 def _ply_binary(data: bytes, offset, order, elements, path):
     out = {}
     for el in elements:
@@ -896,15 +926,7 @@ def _ply_binary(data: bytes, offset, order, elements, path):
                     fixed.append((name, order + t))
                     pos += np.dtype(t).itemsize
             dt = np.dtype(fixed)
-            fit = min(el.count, (len(data) - offset) // dt.itemsize)
-            if fit == 0:
-                raise ends(0)
-            if fit < el.count:  # truncated: say by how much when the rows that fit agree
-                part = np.frombuffer(data, dtype=dt, count=fit, offset=offset)
-                if all((part[name + "#n"] == part[name + "#n"][0]).all()
-                       for name, t in el.props if isinstance(t, tuple)):
-                    raise short(f"{dt.itemsize * el.count} bytes, {dt.itemsize} each as the first")
-            else:
+            if len(data) - offset >= dt.itemsize * el.count:  # else: shorter rows, or truncated
                 cand = np.frombuffer(data, dtype=dt, count=el.count, offset=offset)
                 same = all((cand[name + "#n"] == cand[name + "#n"][0]).all()
                            for name, t in el.props if isinstance(t, tuple))
@@ -921,7 +943,11 @@ def _ply_binary(data: bytes, offset, order, elements, path):
                     cols[name] = (counts, flat, where)
                 else:
                     cols[name] = arr[name].astype(np.float64)
-        else:  # rows of different lengths: read row by row
+        elif len(el.props) == 1:  # one list of varying length (polygons): offsets, then one gather
+            name, (ct, it) = el.props[0]
+            counts, flat, offset = _ply_lists(data, offset, el.count, order + ct, order + it, ends)
+            cols[name] = (counts, flat, where)
+        else:  # rows of different lengths with other properties: read row by row
             acc = {name: [] for name, _ in el.props}
             for i in range(el.count):
                 for name, t in el.props:
