@@ -161,6 +161,18 @@ def test_diagnosis_counts():
     assert Mesh(*_split(1e-3)).diagnosis.smallest_angle < 0.2
 
 
+def test_faces_with_a_repeated_index_are_only_degenerate():
+    """[0, 1, 1] and [2, 2, 2] add no edge (the tetrahedron stays manifold, genus 0); a mesh
+    whose every face is degenerate is refused."""
+    V = V0[:4] * 0 + np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    for extra in ([0, 1, 1], [2, 2, 2]):
+        d = Mesh(V, np.vstack([F, extra])).diagnosis
+        assert [f.kind for f in d.findings] == ["degenerate-face"] and d.genus == 0 and d.manifold
+    with pytest.raises(MeshError, match="every face is degenerate"):
+        Mesh(np.zeros((4, 3)), F)
+
+
 def test_cotan_on_degenerate_faces_is_refused_and_unknown_laplacian():
     with pytest.raises(MeshError, match="cotangent Laplacian is undefined on degenerate.*laplacian='intrinsic'"):
         Mesh(*_split(0.0), laplacian="cotan")
@@ -236,11 +248,16 @@ def test_roi_edits(name):
 
 def test_free_component_with_spectral_and_wavelet_kernels():
     """Two identical components: the eigenbasis's two zero modes mix them; the handle-free
-    one stays at rest anyway."""
+    one stays at rest anyway. Wavelets (soft constraints) on free components, unreferenced
+    vertices and non-manifold edges; the eigenbasis skips unreferenced vertices."""
     m, H, C, rest = _case("two-components")
     for K in (ag.SpectralKernel(m, 30, "bilaplacian", progress=False),):
         U = m.V + ag.gle_solve(K, H, C - m.V[H])
         _check(m, U, H, C, rest)
+    for name in ("two-components", "unreferenced", "edge-in-4"):
+        m, H, C, rest = _case(name)
+        K = ag.WaveletKernel(m, "mesh", levels=8, progress=False)
+        _check(m, m.V + ag.gle_solve(K, H, C - m.V[H], gamma=1e-3), H, C, rest, hard=False)
     m, H, C, rest = _case("unreferenced")
     lam, Phi = ag.eigenbasis(m, 10, cache=False, progress=False)
     assert np.all(Phi[rest] == 0) and abs(lam[0]) < 1e-9 and lam[1] > 1e-3
