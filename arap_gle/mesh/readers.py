@@ -196,9 +196,11 @@ def _ints(tokens, path, where):
     except (ValueError, OverflowError):
         for k, t in enumerate(tokens):
             try:
-                int(t)
+                v = int(t)
             except ValueError:
                 raise MeshError(f"{path}: {where(k)}: {t!r} is not a whole number") from None
+            if not -2**63 <= v < 2**63:
+                raise MeshError(f"{path}: {where(k)}: {t} is out of any index range") from None
         raise  # pragma: no cover
 
 
@@ -421,7 +423,6 @@ def read_obj(text: str, path: str) -> MeshData:
                  if vt_lines else None)
     normals = (_obj_numbers(vn_lines, blocks["vn"][1], "vn", 3, path, "normal")
                if vn_lines else None)
-    before = np.array(f_before, dtype=np.int64).reshape(-1, 3)
     f_rows = [line.split()[1:] for line in f_lines]
     lens = np.fromiter(map(len, f_rows), dtype=np.int64, count=len(f_rows))
     few = np.flatnonzero(lens < 3)
