@@ -1,4 +1,5 @@
-"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``, ``report``, ``sweep``.
+"""The ``arap-gle`` command line: ``run``, ``bench``, ``study``, ``figure``, ``view``, ``report``,
+``sweep``, ``inspect``.
 
 Every command returns its exit status, by one rule: 0 done; 2 the user's input, options or
 paths are at fault (a bad scene, mesh, handles, parameters, an option out of range, an output
@@ -6,14 +7,18 @@ path that cannot be written or an unsupported image format: all found before the
 starts); 1 the environment or a solve failed (no display or EGL, memory refused, a write
 that failed midway, a frame that diverged or did not converge); 130 interrupted. Errors print
 one line ``arap-gle: error: ...`` on stderr, never a traceback.
+Warnings logged through ``logging.getLogger("arap_gle")`` (a mesh that is not clean, from
+:func:`~arap_gle.mesh.io.load_mesh`) print one line ``arap-gle: warning: ...`` on stderr,
+each message once per command, with or without ``--quiet``.
 """
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import warnings
 
-from . import bench, figure, report, run, study, sweep, view
+from . import bench, figure, inspect, report, run, study, sweep, view
 
 __all__ = ["main", "COMMANDS"]
 
@@ -26,6 +31,7 @@ COMMANDS = {
     "view": (view, "interactive editor (polyscope), or a replayed action script (--script)"),
     "report": (report, "an HTML (and markdown) comparison report of methods on scenes, or of a sweep"),
     "sweep": (sweep, "a grid of scenes x methods x parameters on Dask (docs/sweeps.md)"),
+    "inspect": (inspect, "what a mesh file is and what is wrong with it; exit 0 when it can be edited"),
 }
 
 
@@ -54,6 +60,11 @@ def main(argv=None) -> int:
         return 2
     from ..progress import set_quiet
     set_quiet(bool(getattr(args, "quiet", False)))  # this command's, not an earlier main()'s
+    with _warnings_on_stderr():
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _warning_line  # restored on leaving the block
@@ -72,6 +83,42 @@ def main(argv=None) -> int:
 def _warning_line(message, category, filename, lineno, file=None, line=None):
     """A Python warning as one line ``arap-gle: warning: ...`` (no source path or code)."""
     print(f"arap-gle: warning: {message}", file=sys.stderr if file is None else file)
+
+
+class _WarningLines(logging.Handler):
+    """``arap-gle: warning: <message>`` on stderr, each distinct message once."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.seen = set()
+
+    def emit(self, record):
+        try:
+            msg = record.getMessage()
+            if msg not in self.seen:
+                self.seen.add(msg)
+                print(f"arap-gle: warning: {msg}", file=sys.stderr)
+        except Exception:  # pragma: no cover - logging's own contract
+            self.handleError(record)
+
+
+class _warnings_on_stderr:
+    """The ``arap_gle`` logger's warnings as :class:`_WarningLines` for one command (not
+    passed on to the root logger, so that they print once); undone afterwards, so that
+    ``main`` can be called again in one process."""
+
+    def __enter__(self):
+        self.logger = logging.getLogger("arap_gle")
+        self.handler = _WarningLines()
+        self.propagate = self.logger.propagate
+        self.logger.addHandler(self.handler)
+        self.logger.propagate = False
+        return self.handler
+
+    def __exit__(self, *exc):
+        self.logger.removeHandler(self.handler)
+        self.logger.propagate = self.propagate
+        return False
 
 
 def _describe(exc) -> str:
