@@ -46,7 +46,7 @@ ps = pytest.importorskip("polyscope")
 @pytest.fixture(scope="module")
 def polyscope():
     from arap_gle.viewer.app import open_polyscope
-    from arap_gle.viewer.render import RenderError
+    from arap_gle.render import RenderError
 
     try:
         return open_polyscope(True, 640, 480)
