@@ -219,8 +219,19 @@ def test_classic_arap(name):
         _check(m, res.U, H, C, rest)
         _monotone(res.energies)
     else:
+        # named, spokes and rims is refused on the intrinsic Laplacian; not named, the
+        # defaults run (spokes) with every entry point: arap, the editor, the registry
         with pytest.raises(MeshError, match="spokes_and_rims.*intrinsic.*energy='spokes'"):
-            ag.arap(m, H, C, iterations=1)
+            ag.arap(m, H, C, energy="spokes_and_rims", iterations=1)
+        res = ag.arap(m, H, C, iterations=15)
+        _check(m, res.U, H, C, rest)
+        _monotone(res.energies)
+        assert ag.Editor(m).energy.energy == "spokes"
+        from arap_gle.methods.registry import make_solver
+        for name in ("arap", "arap-gle"):
+            solver = make_solver(m, {"name": name})
+            assert solver.params["energy"] == "spokes"
+            _check(m, solver.solve(H, C).U, H, C, rest)
 
 
 @pytest.mark.parametrize("step", ["correction", "subspace"])

@@ -20,7 +20,7 @@ import numpy as np
 from solvers.cholesky import cholesky
 from solvers.local_global import LocalGlobal, check_iterations
 
-from .arap_energy import arap_energy
+from .arap_energy import arap_energy, default_energy
 from ..cache import array_key, memo
 from ..handles import check_handles
 from ..mesh.roi import resolve_roi
@@ -71,7 +71,7 @@ def free_factor(mesh, H):
     return memo(mesh, ("arap_free_factor", array_key(H)), make)
 
 
-def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = ARAP_ITERATIONS,
+def arap(mesh, handles, targets, energy: str | None = None, iterations: int = ARAP_ITERATIONS,
          tol: float = ARAP_TOL, init=None, accelerate="anderson", roi=None) -> EditResult:
     """Classic ARAP with hard constraints.
 
@@ -80,7 +80,9 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
     mesh : Mesh
     handles : (l,) array_like of int
     targets : (l, 3) array_like of float
-    energy : {"spokes_and_rims", "spokes"}
+    energy : {"spokes_and_rims", "spokes"}, optional
+        Default: spokes and rims on the cotangent Laplacian, spokes on the intrinsic one
+        (:func:`~arap_gle.methods.arap_energy.default_energy`).
     iterations : int ≥ 0
         Maximum number of local/global iterations (default :data:`ARAP_ITERATIONS`); a
         negative count is a ``ValueError``.
@@ -121,11 +123,12 @@ def arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: in
     return arap_run(mesh, handles, targets, energy, iterations, tol, init, accelerate, roi).run()
 
 
-def arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=ARAP_ITERATIONS,
+def arap_run(mesh, handles, targets, energy=None, iterations=ARAP_ITERATIONS,
              tol=ARAP_TOL, init=None, accelerate="anderson", roi=None) -> LoopRun:
     """Classic ARAP as a run in progress (:mod:`arap_gle.methods.runs`): the same as
     :func:`arap`, advanced by ``step`` until ``iterations``."""
     check_iterations(iterations)
+    energy = default_energy(mesh, energy)
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
     if roi is not None:

@@ -38,7 +38,7 @@ from solvers.rotations import closest_rotations
 from ..cache import memo
 from ..mesh.mesh import frexp_exponent
 
-__all__ = ["ArapEnergy", "arap_energy", "energy_terms", "covariance_scatter", "ENERGIES", "check_rims"]
+__all__ = ["ArapEnergy", "arap_energy", "default_energy", "energy_terms", "covariance_scatter", "ENERGIES", "check_rims"]
 
 ENERGIES = ("spokes", "spokes_and_rims")
 
@@ -71,6 +71,21 @@ def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
     k = np.broadcast_to(ek[:, :, None], (m, 3, 3)).ravel()
     w = np.broadcast_to(C[:, :, None], (m, 3, 3)).ravel()
     return r, j, k, w, 3.0
+
+
+def default_energy(mesh, energy=None) -> str:
+    """``energy``, or when it is ``None`` the one used when none is named: spokes and rims
+    (Chao et al. 2010, libigl's default for surfaces) on the cotangent Laplacian, spokes on
+    the intrinsic one (whose edges need not be the mesh's faces': :func:`check_rims`), so
+    that a mesh loaded as it is distributed (the bunny, the teapot) runs with the defaults.
+
+    >>> import arap_gle
+    >>> default_energy(arap_gle.shapes.icosphere(1))
+    'spokes_and_rims'
+    """
+    if energy is not None:
+        return energy
+    return "spokes" if getattr(mesh, "laplacian", "cotan") == "intrinsic" else "spokes_and_rims"
 
 
 def check_rims(mesh, energy="spokes_and_rims"):

@@ -67,7 +67,7 @@ from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
 from .arap import check_init, free_factor, hold_free, initial_guess
-from .arap_energy import arap_energy
+from .arap_energy import arap_energy, default_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
 from ..kernels.protocol import is_kernel
@@ -115,7 +115,9 @@ class Editor:
     kernel : kernel, optional
         Any kernel of :mod:`arap_gle.kernels` (or a wavelet / ROI kernel); default
         ``ExactKernel(mesh, "gradient")``, which makes the editor classic ARAP at γ = 0.
-    energy : {"spokes_and_rims", "spokes"}
+    energy : {"spokes_and_rims", "spokes"}, optional
+        Default: spokes and rims on the cotangent Laplacian, spokes on the intrinsic one
+        (:func:`~arap_gle.methods.arap_energy.default_energy`).
     gamma : float ≥ 0
         Soft-constraint weight of the GLE step; 0 = hard constraints.
     accelerate : "anderson" (default) or None
@@ -152,7 +154,7 @@ class Editor:
     (True, True)
     """
 
-    def __init__(self, mesh, kernel=None, energy="spokes_and_rims", gamma=0.0, accelerate="anderson",
+    def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
                  null_space=True, roi=None, step="auto", lifted=30,
                  handle_functions=HANDLE_FUNCTIONS, subspace_rank=None):
         roi = resolve_roi(mesh, roi)
@@ -180,6 +182,7 @@ class Editor:
         self.local_kernel = kernel if roi is None else kernel.local
         self.accelerate = accelerate
         self.null_space = bool(null_space)
+        energy = default_energy(mesh, energy)
         self.energy = arap_energy(mesh, energy) if roi is None else roi_arap_energy(roi, energy)
         with count_factorizations() as made:
             self.poisson = poisson_solver(self.domain)

@@ -111,6 +111,11 @@ def make_solver(mesh, params: dict, roi=None) -> Solver:
         raise ValueError(f"unknown parameter {k!r} for method {name!r}{suggest(k, spec.keys)}; "
                          f"accepted: {', '.join(sorted(spec.keys - {'name'}))}")
     full = {"name": name, **spec.defaults, **params}
+    if "energy" in spec.defaults and "energy" not in params:
+        # not named: the energy the mesh's Laplacian supports (spokes on the intrinsic one)
+        from .arap_energy import default_energy
+        full["energy"] = default_energy(mesh) if spec.defaults["energy"] == "spokes_and_rims" \
+            else spec.defaults["energy"]
     if roi is not None and not spec.takes_roi:
         raise ValueError(f"method {name!r} does not take a region of interest (roi)")
     return Solver(mesh, spec, full, roi)
