@@ -30,7 +30,7 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
         m = icosphere(s)
         H, C = sparse_handles(m, 50)
         log(f"editor on icosphere {m.n}, l = {H.size}")
-        ed = Editor(m)
+        ed = Editor(m, accelerate=None)  # plain iterations: libigl's are
         ed.solve(H, C, iterations=1)
         # past l/3 iterations the editor keeps K[:, H] (steady state: one solve per iteration)
         U = ed.solve(H, C, iterations=H.size // 3 + 2).U
@@ -129,7 +129,7 @@ def _subspace_scene_row(name, repeats):
     H, C = sc.solver_handles(), sc.solver_targets(1.0)
     log(f"subspace on {name}: {m.n} vertices, ROI {roi.n}, {H.size} handles")
     K = SpectralKernel(m, min(SUBSPACE_R, roi.n), "gradient", roi=roi, progress=False)
-    ed = Editor(m, K, roi=roi, step="subspace")
+    ed = Editor(m, K, roi=roi, step="subspace", accelerate=None)
     U = ed.solve(H, C, iterations=3).U
     it = _iteration(ed, H, C, U, repeats)
 
@@ -158,7 +158,7 @@ def _subspace_row(m, H, C, H2, C2, U, it_igl, change_igl, dtype, repeats, ref=No
     the positions after 20 iterations, compared with ``ref`` (another dtype's) when given."""
     from ..kernels.spectral import SpectralKernel
     K = SpectralKernel(m, SUBSPACE_R, "gradient", dtype=dtype, progress=False)
-    ed = Editor(m, K, step="subspace")
+    ed = Editor(m, K, step="subspace", accelerate=None)
     U1 = ed.solve(H, C, iterations=3, init=U).U  # the fixed Gram matrices, numba compiled
     it = _iteration(ed, H, C, U1, repeats)
     it_lib = median_time(it_igl, repeats)

@@ -120,7 +120,7 @@ def _case_change(subdivisions, repeats):
     log(f"roi change: icosphere {m.n}, cap {cap.size}, 40 moving handles")
     with Stopwatch() as sw:
         roi = ROI.complement(m, cap)
-        ed = Editor(m, roi=roi)
+        ed = Editor(m, roi=roi, accelerate=None)
         U = ed.solve(H1, C1, iterations=1).U
     setup = sw.seconds
     U = ed.solve(H1, C1, iterations=5, init=U).U
@@ -132,7 +132,7 @@ def _case_change(subdivisions, repeats):
     peak_ours = peak_rss_mb()
     # without an ROI: the cap as handles (2,060 or 8,109 of them: the editor eliminates them,
     # a new factorisation of A_ff per handle set, as libigl does)
-    ed_old = Editor(m)
+    ed_old = Editor(m, accelerate=None)
     Hc, Cc = np.concatenate([cap, H2]), np.vstack([m.V[cap], C2])
 
     def change_old():
@@ -207,12 +207,12 @@ def _iteration_pair(m, roi, H, C, sm, used, repeats):
     """Median times of one editor iteration on the ROI and on the standalone mesh, the two
     interleaved (so that a busy machine slows both alike)."""
     from ..methods.editor import Editor
-    ed = Editor(m, roi=roi)
+    ed = Editor(m, roi=roi, accelerate=None)
     run = ed.begin(H, C, tol=0.0)
     run.step(H.size // 3 + 3)  # past l/3 iterations: K[:, H] kept, one solve per iteration
     pos = np.full(m.n, -1, np.int64)
     pos[used] = np.arange(used.size)
-    eds = Editor(sm)
+    eds = Editor(sm, accelerate=None)
     runs = eds.begin(pos[H], C, tol=0.0)
     runs.step(H.size // 3 + 3)
     a, b = [], []
@@ -281,7 +281,7 @@ def _case_big(repeats):
     from ..kernels.eigenbasis import eigenbasis
     with Stopwatch() as sw:
         roi = ROI.within(m, [seed], d)
-        ed = Editor(m, roi=roi)
+        ed = Editor(m, roi=roi, accelerate=None)
         eigenbasis(roi.domain, 100, cache=False, progress=False)
     t_setup = sw.seconds
     total = t_load + t_ops + t_setup
