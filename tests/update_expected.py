@@ -45,6 +45,7 @@ CASES = {
     "bar_twist": {},
     "bar_bend": {},
     "bar_jittered": {},
+    "bar_jittered_intrinsic": {},
     "bumpy": {},
     # gradient (Poisson) editing, hard constraints
     "paper_fig2:gradient": {"method": {"name": "gradient"}},
