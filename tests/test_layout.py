@@ -176,3 +176,25 @@ def test_non_editable_install_runs_the_default_scene_from_another_folder(tmp_pat
     out = work / "knight_out"
     assert sorted(p.name for p in out.iterdir()) == [".arap-gle.json", "frame_0000.ply", "frame_0001.ply",
                                                     "report.json"]
+
+
+def test_no_code_decides_from_the_reason_text():
+    """Outcomes are decided from ``EditResult.stop`` / ``.failed`` / ``.converged``; ``reason``
+    is for people (issue 19): no comparison or membership test reads it anywhere in the
+    package (the runner and the CLI once tested ``'tol = 0' in reason``)."""
+    bad = []
+    for path in sorted((REPO / "arap_gle").rglob("*.py")) + sorted((REPO / "solvers").rglob("*.py")):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Compare):
+                continue
+            for side in [node.left, *node.comparators]:
+                reads = (isinstance(side, ast.Attribute) and side.attr == "reason") or (
+                    isinstance(side, ast.Subscript) and isinstance(side.slice, ast.Constant)
+                    and side.slice.value == "reason") or (
+                    isinstance(side, ast.Call) and isinstance(side.func, ast.Attribute)
+                    and side.func.attr == "get" and side.args
+                    and isinstance(side.args[0], ast.Constant) and side.args[0].value == "reason")
+                if reads:
+                    bad.append(f"{path.relative_to(REPO)}:{node.lineno}")
+    assert not bad, f"decided from the reason text: {bad}"

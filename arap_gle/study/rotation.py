@@ -219,7 +219,7 @@ ROTATION_COLUMNS = [
 
 
 def _short_reason(row):
-    if row.get("note") and row.get("reason") is None:
+    if row.get("note") and not row.get("reason"):  # a row that did not run: its note
         return row["note"]
     reason = str(row.get("reason") or "")
     return reason.replace("|", "/")
