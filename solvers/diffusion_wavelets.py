@@ -69,7 +69,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-__all__ = ["LevelTree", "WaveletTree", "diffusion_wavelets", "localize_basis", "wavelet_levels"]
+__all__ = ["LevelTree", "WaveletTree", "diffusion_wavelets", "localize_basis", "wavelet_levels",
+           "explicit_levels"]
 
 # shared with solvers.diffusion_wavelets_sparse, which checks T the same way
 #: max |T − Tᵀ| accepted, relative to max |T|
@@ -215,6 +216,37 @@ def wavelet_levels(count_above: Callable[[float], int], n: int, eps: float, n_to
             progress(len(thresholds), d)
         if d <= n_top:
             break  # T_j is numerically a projector onto the top eigenspace
+    return thresholds, vdims
+
+
+def check_thresholds(thresholds) -> list[float]:
+    """Explicit level thresholds ``θ_1 < θ_2 < … < θ_m`` (finite, strictly increasing,
+    below 1), as floats; shared by both constructions."""
+    th = np.asarray(thresholds, dtype=np.float64).ravel()
+    if th.size < 1 or not np.all(np.isfinite(th)) or np.any(np.diff(th) <= 0) or th[-1] >= 1.0:
+        raise ValueError(f"thresholds must be finite, strictly increasing and below 1, got "
+                         f"{th.tolist()}")
+    return [float(x) for x in th]
+
+
+def explicit_levels(count_above: Callable[[float], int], n: int, thresholds,
+                    progress: Callable[[int, int], None] | None = None):
+    """``(θ, dims V)`` for given thresholds: ``dim V_j = count_above(θ_j)``, no stopping rule.
+
+    The level loop of :func:`wavelet_levels` with the thresholds chosen by the caller (the
+    heat construction of :mod:`arap_gle.kernels.heat` maps physical diffusion times to
+    thresholds on ``T``); empty levels are kept, so level ``j`` always means ``θ_j``.
+
+    >>> lam = np.array([0.0, 0.5, 0.9, 1.0])
+    >>> explicit_levels(lambda t: int(np.sum(lam > t)), 4, [-0.5, 0.6, 0.95])
+    ([-0.5, 0.6, 0.95], [4, 4, 2, 1])
+    """
+    thresholds = check_thresholds(thresholds)
+    vdims = [int(n)]
+    for j, th in enumerate(thresholds, start=1):
+        vdims.append(int(count_above(th)))
+        if progress is not None:
+            progress(j, vdims[-1])
     return thresholds, vdims
 
 
@@ -413,7 +445,7 @@ class WaveletTree(LevelTree):
 # --------------------------------------------------------------------------------------
 def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None,
                        progress: Callable[[int, int], None] | None = None, *,
-                       localize: bool = True) -> WaveletTree:
+                       localize: bool = True, thresholds=None) -> WaveletTree:
     """Diffusion wavelet tree of the symmetric operator ``T`` (spectrum in [0, 1]).
 
     Parameters
@@ -428,6 +460,10 @@ def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None
     localize : replace each level's basis by localised functions (pivoted Gram–Schmidt of
         the level's projector, :func:`localize_basis`); see the module
         docstring. The subspaces do not depend on it.
+    thresholds : optional increasing ``θ_1 < … < θ_m`` (below 1; values <= 0 give empty
+        levels) replacing the rule ``θ_j = ε^(1/2^(j-1))`` and its stopping rules
+        (:func:`explicit_levels`): ``W_j <-> θ_{j-1} < λ <= θ_j``, ``V_m <-> λ > θ_m``.
+        ``max_levels`` is then ignored.
 
     Returns
     -------
@@ -447,8 +483,13 @@ def diffusion_wavelets(T, precision: float = 1e-6, max_levels: int | None = None
     n_top = int(np.count_nonzero(a > 1.0 - eps))
     # the levels only decide which eigen-directions make up every level (dim V_j = #{a >
     # θ_j}); the bases are built below
-    thresholds, vdims = wavelet_levels(lambda th: int(np.count_nonzero(a > th)), n, eps, n_top,
-                                       max_levels)
+    if thresholds is not None:
+        # signed eigenvalues: an explicit threshold may lie at or below 0
+        a = np.minimum(lam, 1.0)
+        thresholds, vdims = explicit_levels(lambda th: int(np.count_nonzero(a > th)), n, thresholds)
+    else:
+        thresholds, vdims = wavelet_levels(lambda th: int(np.count_nonzero(a > th)), n, eps,
+                                           n_top, max_levels)
     m = len(thresholds)
     bounds = [-np.inf] + thresholds
     groups = [np.flatnonzero((a > bounds[k]) & (a <= bounds[k + 1])) for k in range(m)]

@@ -83,7 +83,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .diffusion_wavelets import (SPECTRUM_TOL, SYMMETRY_TOL, LevelTree, check_construction_args,
-                                 wavelet_levels)
+                                 explicit_levels, wavelet_levels)
 from .ldlt import ShiftedLDLT, SingularShift
 
 __all__ = ["SparseWaveletTree", "diffusion_wavelets_sparse", "spectral_counts", "jackson_step_series"]
@@ -221,7 +221,7 @@ class SparseWaveletTree(LevelTree):
     localized = True
 
     def __init__(self, T, level_dims, precision, thresholds, lam_top, X_top, lam_bot, X_bot,
-                 interval, degree, max_levels=None, info=None, edges=None):
+                 interval, degree, max_levels=None, info=None, edges=None, explicit=False):
         self.T = sp.csr_matrix(T)
         self._set_levels(level_dims, int(self.T.shape[0]))
         self.precision = float(precision)
@@ -238,6 +238,8 @@ class SparseWaveletTree(LevelTree):
         self.edges = self.interval if edges is None else (float(edges[0]), float(edges[1]))
         self.degree = int(degree)
         self.max_levels = max_levels
+        #: the thresholds were given (``thresholds=``), not made by the ε rule
+        self.explicit = bool(explicit)
         self.info = dict(info or {})
         # block index of every deflated eigenvector, by rank (consistent with the counts)
         vdims = self.scaling_dims()                       # dim V_0..V_m
@@ -350,7 +352,8 @@ class SparseWaveletTree(LevelTree):
         if self._dense is None:
             from .diffusion_wavelets import diffusion_wavelets
 
-            tree = diffusion_wavelets(self.T, self.precision, max_levels=self.max_levels)
+            tree = diffusion_wavelets(self.T, self.precision, max_levels=self.max_levels,
+                                      thresholds=self.thresholds if self.explicit else None)
             if tree.level_dims() != self.level_dims():
                 raise RuntimeError(
                     f"dense and sparse level dims differ ({tree.level_dims()} vs "
@@ -378,7 +381,8 @@ class SparseWaveletTree(LevelTree):
                 "lam_top": self.lam_top, "X_top": self.X_top, "lam_bot": self.lam_bot,
                 "X_bot": self.X_bot, "interval": np.array(self.interval), "edges": np.array(self.edges),
                 "degree": np.array(self.degree),
-                "max_levels": np.array(-1 if self.max_levels is None else self.max_levels)}
+                "max_levels": np.array(-1 if self.max_levels is None else self.max_levels),
+                "explicit": np.array(self.explicit)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, np.ndarray]) -> "SparseWaveletTree":
@@ -393,7 +397,8 @@ class SparseWaveletTree(LevelTree):
                    np.asarray(d["thresholds"]), np.asarray(d["lam_top"]), np.asarray(d["X_top"]),
                    np.asarray(d["lam_bot"]), np.asarray(d["X_bot"]), tuple(np.asarray(d["interval"])),
                    int(np.asarray(d["degree"])), None if ml < 0 else ml,
-                   edges=tuple(np.asarray(d["edges"])))
+                   edges=tuple(np.asarray(d["edges"])),
+                   explicit=bool(np.asarray(d["explicit"])) if "explicit" in d else False)
 
     def __repr__(self) -> str:
         return (f"SparseWaveletTree(n={self.n}, n_levels={self.n_levels}, "
@@ -408,7 +413,7 @@ class SparseWaveletTree(LevelTree):
 def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None = None,
                               progress: Callable[[int, int], None] | None = None, *,
                               degree: int = 300, deflate_max: int = 200,
-                              stats: dict | None = None) -> SparseWaveletTree:
+                              stats: dict | None = None, thresholds=None) -> SparseWaveletTree:
     """Sparse diffusion wavelet tree of the symmetric operator ``T`` (spectrum in [0, 1]).
 
     Parameters
@@ -423,6 +428,8 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
         coarse levels ``V_{j1}`` with ``dim V_{j1} <= deflate_max``, and the finest
         levels when they hold at most that many functions). ``0``: polynomial only.
     stats : optional dict that receives timings and counts.
+    thresholds : optional explicit increasing thresholds, as in
+        :func:`solvers.diffusion_wavelets.diffusion_wavelets` (same levels).
 
     Returns
     -------
@@ -446,7 +453,11 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
     t_check = time.perf_counter() - t0
 
     # ---- levels: dim V_j = #{λ > θ_j}, by inertia
-    thresholds, vdims = wavelet_levels(inertia.count_above, n, eps, n_top, max_levels, progress)
+    explicit = thresholds is not None
+    if explicit:
+        thresholds, vdims = explicit_levels(inertia.count_above, n, thresholds, progress)
+    else:
+        thresholds, vdims = wavelet_levels(inertia.count_above, n, eps, n_top, max_levels, progress)
     m = len(thresholds)
     dims = [vdims[k] - vdims[k + 1] for k in range(m)] + [vdims[m]]
     t_levels = time.perf_counter() - t0 - t_check
@@ -484,7 +495,8 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
     for jj in range(1, m + 1):
         if vdims[jj] == n:
             lb = thresholds[jj - 1]
-    interval = (lb, 1.0 + SPECTRUM_TOL)
+    # (an explicit threshold may lie below 0, under the whole spectrum [0, 1])
+    interval = (max(lb, 0.0), 1.0 + SPECTRUM_TOL)
     edges = (lo, hi)
     t_eigs = time.perf_counter() - t0 - t_check - t_levels
     if stats is not None:
@@ -494,5 +506,5 @@ def diffusion_wavelets_sparse(T, precision: float = 1e-6, max_levels: int | None
                      degree=degree,
                      n_top=n_top)
     return SparseWaveletTree(T, dims, eps, thresholds, lam_top, X_top, lam_bot, X_bot, interval,
-                             degree, max_levels, edges=edges,
+                             degree, max_levels, edges=edges, explicit=explicit,
                              info={"seconds": time.perf_counter() - t0})

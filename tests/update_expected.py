@@ -64,7 +64,7 @@ CASES = {
         "name": "arap-gle", "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"},
         "gamma": 1e-4, "iterations": 100, "tol": 1e-6}},
     "paper_fig1:arap-gle-wavelets": {"method": {
-        "name": "arap-gle", "kernel": {"type": "wavelets", "operator": "mesh", "penalty": ["alpha", 4.0]},
+        "name": "arap-gle", "kernel": {"type": "wavelets", "operator": "mesh-linear", "penalty": ["alpha", 4.0]},
         "iterations": 30, "tol": 1e-6}},
     # the subspace step: r = 100 eigenvectors + lifted + handle functions, energy tolerance
     "knight:arap-gle-subspace": {"frames": 3, "method": {

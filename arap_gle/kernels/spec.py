@@ -7,7 +7,8 @@
     penalty = "bilaplacian"  # "gradient" | "bilaplacian" | ["power", k] | [mu_1, ..., mu_r]
                              # (exact: "gradient" | "bilaplacian" | "bilaplacian_mesh";
                              #  wavelets: ["alpha", a] | ["beta", b];
-                             #  wavelets also: operator = "mesh" | "pointcloud", levels = 0 (all),
+                             #  wavelets also: operator = "mesh" | "mesh-linear" | "pointcloud",
+                             #  levels = 0 (all; "mesh": its default, 18),
                              #  precision = 1e-6, construction = "auto" | "dense" | "sparse")
 """
 from __future__ import annotations

@@ -10,16 +10,22 @@ penalties per level ``μ_k = 1/j^α`` (or ``μ_k = 1/β^j``, β > 1) for a basis
 
     K = E diag(1/μ) Eᵀ                               (paper §6: "K = E M Eᵀ").
 
-Two diffusion operators ``T`` (symmetric, spectrum in [0, 1]) are provided:
+Three diffusion operators ``T`` (symmetric, spectrum in [0, 1]) are provided:
 
+- ``"mesh"`` (the default; :mod:`arap_gle.kernels.heat`, issue 21): the heat operator
+  ``exp(−t M^{-1/2} A M^{-1/2})`` in physical time, ``t`` and the level count ``m`` set by
+  the surface's area (not by its smallest triangle), so that level ``j`` is the diffusion
+  scale ``2^(j−1) t`` on every sampling of one surface; ``E = M^{-1/2} B`` is
+  ``M``-orthonormal.
 - ``"pointcloud"`` (:func:`pointcloud_operator`), the paper's: the vertices as a point
   cloud, Gaussian weights to the k nearest neighbours, symmetrically normalised and made
   lazy. The tree's basis ``B`` is orthonormal in the Euclidean inner product (the paper's
   ``M = I``), so ``E = B``; this is what breaks on non-uniform sampling (paper Fig. 3b).
-- ``"mesh"`` (:func:`mesh_operator`, NOTES.md §6): ``T = I − τ M^{-1/2} A M^{-1/2}`` from
-  the cotangent Laplacian ``A = −L`` and the Voronoi mass ``M``. The tree is built in the
+- ``"mesh-linear"`` (:func:`mesh_operator`, NOTES.md §6; ``"mesh"`` before issue 21):
+  ``T = I − τ M^{-1/2} A M^{-1/2}`` from the cotangent Laplacian ``A = −L`` and the Voronoi mass ``M``. The tree is built in the
   ``M^{1/2}``-scaled coordinates, and ``E = M^{-1/2} B`` is ``M``-orthonormal
-  (``Eᵀ M E = I``), which is the framework of NOTES.md §1 and independent of the sampling.
+  (``Eᵀ M E = I``), the framework of NOTES.md §1; but its levels are powers of a step
+  ``τ = 1/λ_max`` that the smallest triangle sets, so they are not sampling independent.
 
 The kernel is never formed: with ``w_j = 1/μ`` on level ``j`` and ``s = M^{-1/2}`` (``s = I``
 for the point cloud), ``K[:, H] = s Σ_j w_j B_j (B_j[H])ᵀ s_H`` level by level.
@@ -29,19 +35,23 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import scipy.sparse as sp
 from solvers.dense import tall_matmul
 
 from ..cache import disk_load, disk_lock, disk_save, memo
 from ..progress import note, progress_bar
 from ..memory import check_memory
-from .diffusion import mesh_operator, pointcloud_operator
+from .diffusion import lambda_max, mesh_operator, pointcloud_operator
+from .heat import heat_cutoffs, heat_schedule, heat_thresholds
 from .protocol import Kernel
 from .roi import roi_kernel
 
-__all__ = ["level_weights", "WaveletKernel", "OPERATORS",
+__all__ = ["level_weights", "WaveletKernel", "OPERATORS", "MESH_OPERATORS",
            "CONSTRUCTIONS", "resolve_construction"]
 
-OPERATORS = ("mesh", "pointcloud")
+OPERATORS = ("mesh", "mesh-linear", "pointcloud")
+#: the operators of the M-orthonormal (mesh-native) wavelets
+MESH_OPERATORS = ("mesh", "mesh-linear")
 #: ``"dense"``: :mod:`solvers.diffusion_wavelets` (exact, O(n³)); ``"sparse"``:
 #: :mod:`solvers.diffusion_wavelets_sparse` (same levels, kernels as a matrix function of T,
 #: O(n) memory); ``"auto"``: dense up to :data:`AUTO_DENSE_MAX_N` vertices, sparse above
@@ -59,7 +69,7 @@ def resolve_construction(construction, n: int) -> str:
     return construction
 
 #: bump when the construction or the operators change, so that old disk caches are not read
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 
 
 # --------------------------------------------------------------------------------------
@@ -137,7 +147,12 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
 
     def build_tree():
         t0 = time.perf_counter()
+        extra = {}
         if operator == "mesh":
+            T, tau = _heat_linear_operator(mesh)
+            extra["thresholds"] = heat_thresholds(
+                heat_cutoffs(params["time"], params["levels"], precision), tau)
+        elif operator == "mesh-linear":
             T = mesh_operator(mesh, tau=params["tau"])
         else:
             T = pointcloud_operator(mesh.V, k=params["k"], sigma=params["sigma"])
@@ -147,7 +162,7 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
             def report(level, dim):
                 bar.set_postfix_str(f"dim V_{level} = {dim}")
                 bar.update(1)
-            tree = build(T, precision=precision, max_levels=levels, progress=report)
+            tree = build(T, precision=precision, max_levels=levels, progress=report, **extra)
         disk_save("wavelets", key, tree.to_dict())
         note(f"{label}: {tree.n_levels} levels, dims {tree.level_dims()}, "
              f"{time.perf_counter() - t0:.1f} s (saved to the disk cache)", progress)
@@ -158,11 +173,42 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
     return memo(mesh, mkey, make)
 
 
+def _heat_linear_operator(mesh):
+    """``(T_lin = I − τ S, τ)`` with ``τ = 1/λ_max(S)`` (λ_max rounded up): the operator
+    whose spectral bands are the heat levels (:mod:`arap_gle.kernels.heat`)."""
+    s = sp.diags(1.0 / np.sqrt(mesh.mass))
+    S = (s @ mesh.A @ s).tocsr()
+    S = 0.5 * (S + S.T)
+    tau = 1.0 / lambda_max(S)
+    return (sp.eye(mesh.n, format="csr") - tau * S).tocsr(), tau
+
+
+def _check_heat_levels(tree, mesh, time, m, explicit):
+    """Refuse a time scale or a level count the surface cannot honour (given by the user;
+    the defaults always can on genus-0 surfaces, :mod:`arap_gle.kernels.heat`)."""
+    vd = tree.scaling_dims()          # dim V_0 .. V_m
+    n_null = int(np.asarray(mesh.null_space).shape[1])
+    coarse = time * 2.0 ** (m - 1)
+    if m >= 2 and vd[m - 1] <= n_null and explicit:
+        last = next(j for j in range(m + 1) if vd[j] <= n_null)
+        raise ValueError(
+            f"wavelet levels = {m} with diffusion time {time:.4g}: the coarsest scale "
+            f"2^(m-1) t = {coarse:.4g} is coarser than the surface (level {last} already keeps "
+            f"only the {n_null} constant function(s), levels {last + 1}..{m} would be empty); "
+            f"use levels <= {max(last, 1)} or a smaller time")
+    if vd[m] >= mesh.n and explicit:
+        raise ValueError(
+            f"diffusion time {time:.4g} with levels = {m}: even the coarsest scale 2^(m-1) t = "
+            f"{coarse:.4g} is finer than this mesh of {mesh.n} vertices resolves (every level "
+            f"is empty); use a larger time or more levels")
+
+
 class WaveletKernel(Kernel):
     """GLE kernel of a diffusion wavelet basis (paper §6): ``K = E diag(1/μ) Eᵀ``.
 
     ``E`` is the tree's basis ``B`` (``operator="pointcloud"``, Euclidean-orthonormal, the
-    paper's choice) or ``M^{-1/2} B`` (``operator="mesh"``, ``M``-orthonormal), and a basis
+    paper's choice) or ``M^{-1/2} B`` (``operator="mesh"`` or ``"mesh-linear"``,
+    ``M``-orthonormal), and a basis
     function of level ``j`` (``V_m`` counts as level ``m``) has penalty
 
         μ = 1 / j^α      (penalty=("alpha", α), α ≥ 0)   or   μ = 1 / β^j   (("beta", β), β > 1),
@@ -188,10 +234,13 @@ class WaveletKernel(Kernel):
     Parameters
     ----------
     mesh : Mesh
-    operator : {"mesh", "pointcloud"}
+    operator : {"mesh", "mesh-linear", "pointcloud"}
+        ``"mesh"``: the heat operator in physical time (:mod:`arap_gle.kernels.heat`);
+        ``"mesh-linear"``: ``I − τ M^{-1/2} A M^{-1/2}``; ``"pointcloud"``: the paper's.
     levels : int, optional
-        Maximum number of levels ``m`` of the construction (paper: 12); ``None`` builds
-        until ``V_m`` holds one function per connected component.
+        ``"mesh"``: the number of levels ``m`` (default 18, :func:`heat_schedule`; a level
+        can be empty). Others: maximum number of levels of the construction (paper: 12);
+        ``None`` builds until ``V_m`` holds one function per connected component.
     penalty : ("alpha", α) or ("beta", β)
     precision : float
         ε of the construction (``solvers.diffusion_wavelets``).
@@ -206,7 +255,13 @@ class WaveletKernel(Kernel):
         memory, and :meth:`basis` only for small n; ``"auto"`` (default): dense up to
         3000 vertices, sparse above. Part of the cache key.
     k, sigma : point-cloud operator parameters (:func:`pointcloud_operator`).
-    tau : mesh operator step (:func:`mesh_operator`).
+    time : float, optional
+        ``"mesh"`` only: the finest diffusion time ``t`` (length²; level ``j`` is the
+        scale ``2^(j−1) t``); default from the surface's area and ``levels``
+        (:func:`arap_gle.kernels.heat.heat_schedule`). A ``time`` / ``levels`` that the
+        surface cannot honour (coarsest scale coarser than the surface, or finer than the
+        mesh resolves) is refused with a ``ValueError``.
+    tau : ``"mesh-linear"`` operator step (:func:`mesh_operator`).
     roi : ROI, optional
         A region of interest (:class:`~arap_gle.mesh.roi.ROI`): the wavelets of the ROI,
         zero outside it, returned as a :class:`~arap_gle.kernels.roi.RoiKernel` on the
@@ -230,10 +285,16 @@ class WaveletKernel(Kernel):
         return k if k is not None else super().__new__(cls)
 
     def __init__(self, mesh, operator="mesh", levels=None, penalty=("alpha", 4.0), precision=1e-6,
-                 progress=True, *, k=10, sigma=None, tau=None, construction="auto", _tree=None,
-                 roi=None):
+                 progress=True, *, k=10, sigma=None, tau=None, time=None, construction="auto",
+                 _tree=None, roi=None):
         if operator not in OPERATORS:
-            raise ValueError(f"unknown wavelet operator {operator!r}; expected 'mesh' or 'pointcloud'")
+            raise ValueError(f"unknown wavelet operator {operator!r}; expected one of "
+                             f"{', '.join(map(repr, OPERATORS))}")
+        if tau is not None and operator != "mesh-linear":
+            raise ValueError(f"tau is the step of operator='mesh-linear', not of {operator!r} "
+                             "(the 'mesh' operator takes a diffusion time: time=...)")
+        if time is not None and operator != "mesh":
+            raise ValueError(f"time is the diffusion time of operator='mesh', not of {operator!r}")
         if levels is not None:
             if isinstance(levels, bool) or int(levels) != levels or levels < 1:
                 raise ValueError(f"levels must be a whole number >= 1 (or None), got {levels!r}")
@@ -245,19 +306,29 @@ class WaveletKernel(Kernel):
         self.construction = resolve_construction(construction, mesh.n)
         self.mesh, self.n = mesh, mesh.n
         self.operator, self.levels, self.precision = operator, levels, precision
+        build_params, build_levels = None, levels
         if operator == "mesh":
+            self.params = {"time": None if time is None else float(time)}
+            #: the finest diffusion time t and the level count m (heat operator)
+            self.time, m = heat_schedule(mesh, time, levels, precision)
+            build_params, build_levels = {"time": self.time, "levels": m}, None
+        elif operator == "mesh-linear":
             self.params = {"tau": None if tau is None else float(tau)}
         else:
             self.params = {"k": int(k), "sigma": None if sigma is None else float(sigma)}
-        self.tree = _tree if _tree is not None else _build_tree(mesh, operator, self.params, precision,
-                                                                levels, progress, self.construction)
+        self.tree = _tree if _tree is not None else _build_tree(
+            mesh, operator, build_params or self.params, precision, build_levels, progress,
+            self.construction)
+        if operator == "mesh" and _tree is None:
+            _check_heat_levels(self.tree, mesh, self.time, m,
+                               explicit=time is not None or levels is not None)
         if self.tree.n != mesh.n:
             raise ValueError(f"wavelet tree has {self.tree.n} functions, mesh has {mesh.n} vertices")
         self.n_levels = self.tree.n_levels
         #: (m + 1,) kernel weights 1/μ of W_1 .. W_m, V_m
         self.weights = level_weights(self.n_levels, self.penalty)
         #: (n,) diagonal of the scaling s (M^{-1/2}, or ones)
-        self.scale = 1.0 / np.sqrt(mesh.mass) if operator == "mesh" else np.ones(mesh.n)
+        self.scale = 1.0 / np.sqrt(mesh.mass) if operator in MESH_OPERATORS else np.ones(mesh.n)
         dims = np.asarray(self.tree.level_dims())
         #: a sparse tree has no stored blocks: its kernel products go through the tree
         self._sparse = bool(getattr(self.tree, "sparse", False))

@@ -19,9 +19,10 @@ to exactly half its radius), and with the paper's literal penalties at α = 16 (
 to ``12^16 ≈ 2e17``) a γ of 1e-3, or even 1, gives the same result as 0 to ~1e-13; at
 α = 0 (``K = I``) γ = 1e-3 would only shorten the handle moves by 0.1%.
 
-Fig. 3 adds, next to the paper's ``m = 12``, the mesh operator with ``m`` chosen by the
-paper's own rule (build until ``V_m`` is one-dimensional), and a reference row with the
-constraints of Fig. 3b on the icosphere.
+Fig. 3 adds, next to the paper's ``m = 12``, the linear mesh operator with ``m`` chosen by
+the paper's own rule (build until ``V_m`` is one-dimensional), the mesh heat operator in
+physical time with its own defaults (``"mesh"``, :mod:`arap_gle.kernels.heat`, issue 21),
+and a reference row with the constraints of Fig. 3b on the icosphere.
 
 Wavelet panels are red and Laplacian panels green, as in the paper; handle vertices are
 dark dots. Each wavelet panel is shown for both diffusion operators: the paper's
@@ -60,8 +61,15 @@ GAMMA = 0.0
 
 OPERATORS = ("pointcloud", "mesh")
 OPERATOR_LABEL = {"pointcloud": "point-cloud kNN\noperator (paper)",
-                  "mesh": "mesh operator\n(cotangent, M-orthonormal)"}
-_SHORT = {"pointcloud": "point cloud", "mesh": "mesh"}
+                  "mesh": "mesh heat operator\n(physical time, M-orthonormal)",
+                  "mesh-linear": "mesh operator I - tau S\n(cotangent, M-orthonormal)"}
+_SHORT = {"pointcloud": "point cloud", "mesh": "mesh heat", "mesh-linear": "mesh I − τS"}
+
+
+def _levels_for(operator, levels=LEVELS):
+    """The paper's m = 12 for the point cloud and the linear mesh operator; the heat
+    operator's own rule (``levels=None``: :func:`arap_gle.kernels.heat.heat_schedule`)."""
+    return None if operator == "mesh" else levels
 _RED = (0.86, 0.22, 0.20)
 _GREEN = (0.25, 0.68, 0.30)
 _HANDLE = (0.08, 0.10, 0.25)
@@ -219,7 +227,7 @@ def figure1(out="docs", size=_PANEL):
     for op in OPERATORS:
         row, trow = [], []
         for a in ALPHAS:
-            U = wavelet_edit(mesh, H, C, op, a)
+            U = wavelet_edit(mesh, H, C, op, a, levels=_levels_for(op))
             row.append(_shot(ps, U, mesh.F, _RED, cam, C, 0.04))
             trow.append(f"α = {a}")
         row.append(lap)
@@ -241,7 +249,8 @@ def figure2(out="docs", size=_PANEL):
     ps = _polyscope(size)
     row, trow = [], []
     for op in OPERATORS:
-        row.append(_shot(ps, wavelet_edit(mesh, H, C, op, ALPHA_23), mesh.F, _RED, cam, C))
+        row.append(_shot(ps, wavelet_edit(mesh, H, C, op, ALPHA_23, levels=_levels_for(op)),
+                         mesh.F, _RED, cam, C))
         trow.append(f"wavelets, {_SHORT[op]} operator")
     row.append(_shot(ps, laplacian_edit(mesh, H, C), mesh.F, _GREEN, cam, C))
     trow.append("Laplacian editing")
@@ -267,12 +276,13 @@ def figure3(out="docs", size=_PANEL):
         mesh, (H, C) = s.mesh, _constraints(s)
         cam = dict(s.camera or {})
         row, trow = [], []
-        for op, levels in (("pointcloud", LEVELS), ("mesh", LEVELS), ("mesh", None)):
+        for op, levels in (("pointcloud", LEVELS), ("mesh-linear", LEVELS), ("mesh-linear", None),
+                           ("mesh", None)):
             U = wavelet_edit(mesh, H, C, op, ALPHA_23, levels=levels)
             row.append(_shot(ps, U, mesh.F, _RED, cam, C))
             m = _n_levels(mesh, op, levels)
-            trow.append(f"wavelets, {_SHORT[op]} op., m = {m}"
-                        + ("" if levels else "\n(until dim V_m = 1)"))
+            trow.append(f"wavelets, {_SHORT[op]}, m = {m}"
+                        + ("\n(default)" if op == "mesh" else "" if levels else "\n(until dim V_m = 1)"))
         row.append(_shot(ps, laplacian_edit(mesh, H, C), mesh.F, _GREEN, cam, C))
         trow.append("Laplacian editing")
         panels.append(row)
@@ -305,7 +315,8 @@ def fig1_area_fractions(alphas=ALPHAS, threshold=0.01, levels=LEVELS, progress=T
     out = {}
     for op in OPERATORS:
         for a in alphas:
-            out[(op, a)] = frac(wavelet_edit(mesh, H, C, op, a, levels=levels, progress=progress))
+            out[(op, a)] = frac(wavelet_edit(mesh, H, C, op, a, levels=_levels_for(op, levels),
+                                             progress=progress))
     out[("laplacian", None)] = frac(laplacian_edit(mesh, H, C))
     return out
 
@@ -329,10 +340,12 @@ def fig3_distances(progress=True):
 
     Methods: ``rest`` (the undeformed spheres: the discretisation floor), ``laplacian``;
     wavelets with ``m = 12`` and with ``m`` chosen by the paper's rule (build until ``V_m``
-    is one-dimensional, ``levels=None``), for the point-cloud operator, the mesh operator
-    with its default ``τ = 1/λ_max`` per mesh, and the mesh operator with one ``τ`` for
-    both meshes (the smaller default, the lon-lat sphere's: its tiny polar triangles make
-    its ``λ_max`` ~16 times the icosphere's, which shifts every level by about 4).
+    is one-dimensional, ``levels=None``), for the point-cloud operator, the linear mesh
+    operator ``"mesh-linear"`` with its default ``τ = 1/λ_max`` per mesh, and the same with
+    one ``τ`` for both meshes (the smaller default, the lon-lat sphere's: its tiny polar
+    triangles make its ``λ_max`` ~16 times the icosphere's, which shifts every level by
+    about 4); and the heat operator in physical time ``"mesh"`` with its defaults (key
+    ``(case, "mesh", None)``; :mod:`arap_gle.kernels.heat`).
     """
     from ..kernels.diffusion import default_tau
 
@@ -345,9 +358,10 @@ def fig3_distances(progress=True):
             edit = (lambda s: s.mesh.V) if name == "rest" else \
                 (lambda s: laplacian_edit(s.mesh, *_constraints(s)))
             out[(case, name)] = _surface_distance(edit(uv), uv.mesh.F, edit(ico), ico.mesh.F) + (None,)
-        for name, op, params in (("pointcloud", "pointcloud", {}), ("mesh", "mesh", {}),
-                                 ("mesh, common τ", "mesh", {"tau": tau})):
-            for levels in (LEVELS, None):
+        for name, op, params in (("pointcloud", "pointcloud", {}), ("mesh-linear", "mesh-linear", {}),
+                                 ("mesh-linear, common τ", "mesh-linear", {"tau": tau}),
+                                 ("mesh", "mesh", {})):
+            for levels in ((None,) if op == "mesh" else (LEVELS, None)):
                 def edit(s):
                     return wavelet_edit(s.mesh, *_constraints(s), op, ALPHA_23, levels=levels,
                                         progress=progress, **params)
@@ -368,10 +382,11 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
     dist = fig3_distances(progress=progress)
     keys = [("rest", "undeformed spheres (floor)"), ("laplacian", "naive Laplacian editing")]
     for key, label in (("pointcloud", "wavelets, point-cloud operator"),
-                       ("mesh", "wavelets, mesh operator, τ = 1/λ_max per mesh"),
-                       ("mesh, common τ", "wavelets, mesh operator, common τ")):
+                       ("mesh-linear", "wavelets, mesh I − τS, τ = 1/λ_max per mesh"),
+                       ("mesh-linear, common τ", "wavelets, mesh I − τS, common τ")):
         keys += [((key, LEVELS), f"{label}, m = {LEVELS}"),
                  ((key, None), f"{label}, m: until dim V_m = 1")]
+    keys.append((("mesh", None), "wavelets, mesh heat operator, physical time (default)"))
     rows3 = []
     for key, label in keys:
         k = key if isinstance(key, tuple) else (key,)

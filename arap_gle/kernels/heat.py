@@ -1,0 +1,147 @@
+"""Heat diffusion wavelets in physical time: the sampling-independent mesh construction
+(issue 21 step 1; NOTES.md §6; the paper's §9 "diffusion wavelets for triangle meshes …
+resolving the issue of non-uniform sampling").
+
+The diffusion is the heat operator of the surface in its ``M``-symmetric form,
+
+    H_t = exp(−t S),        S = M^{-1/2} A M^{-1/2}         (A = −L cotangent, M Voronoi mass),
+
+similar to ``exp(−t M^{-1} A)`` (``M^{1/2} exp(−t M^{-1}A) M^{-1/2} = H_t``), with ``t`` a
+*physical* time (units of length²). Diffusion wavelets (Coifman–Maggioni) of ``T = H_t``
+at precision ε put an eigenfunction of eigenvalue ``λ`` of ``S`` into ``V_j`` when
+``T^(2^(j-1))`` keeps it above ε, ``exp(−2^(j−1) t λ) > ε``, i.e. level ``j`` is the diffusion
+scale ``2^(j−1) t`` and
+
+    V_j  <->  λ < Λ_j = ln(1/ε) / (2^(j−1) t),      W_j <-> Λ_j <= λ < Λ_{j−1}  (Λ_0 = ∞).
+
+How ``t`` and the level count ``m`` are chosen
+----------------------------------------------
+From the surface's area ``a`` alone: ``t_A = a / (4π)`` (the squared radius of the round
+sphere of that area). The coarsest level keeps the frequencies below
+
+    Λ_m = κ / t_A,     κ = :data:`HEAT_KAPPA` = 1.6,
+
+which is 0.8 × the first non-zero eigenvalue ``2/t_A`` of the round sphere; by Hersch's
+inequality (``λ_1 · a <= 8π`` on every genus-0 surface) ``Λ_{m−1} = 2κ/t_A`` lies above
+``λ_1`` on every such surface, so level ``m − 1`` never holds only the constants. The
+number of levels is ``m = `` :data:`HEAT_LEVELS` ``= 18`` and the finest time follows,
+``t = ln(1/ε) t_A / (κ 2^(m−1))``: by Weyl's law ``#{λ < Λ_1} ≈ κ 2^(m−1) ≈ 2·10^5``, so
+the finest scale lies at or below the resolution of every mesh up to ~10^5 vertices and
+level ``j`` is the same physical scale on all of them (their finest levels are empty).
+The paper's ``m = 12`` (``#{λ < Λ_1} ≈ 3300``) puts the finest levels inside the
+resolved band of ~2500-vertex meshes; ``m`` = 12 … 24 was measured on Fig. 3
+(``docs/wavelets.md``), one value for every mesh. Given ``levels`` only, ``t`` follows from it the same
+way (the coarsest scale stays put); given ``time`` only, ``m`` is the number of doublings
+from ``t`` to the coarsest scale (rounded up); given both, both are used as they are.
+
+Why this is independent of the sampling (up to discretisation error): the thresholds
+``Λ_j`` are physical frequencies, fixed by the area (which every sampling of one surface
+approximates) and by ε, not by the operator's largest eigenvalue (which the smallest
+triangle sets: ``1/λ_max`` differs ~16× between a lon-lat sphere and an icosphere of the
+same vertex count); the level numbering starts at the same physical scale on every mesh
+(frequencies above what a coarse mesh represents leave its finest levels empty, they do
+not renumber the others); and the eigenpairs of ``S`` with ``λ`` below a threshold
+converge to the Laplace–Beltrami ones under refinement. The wavelets ``E = M^{-1/2} B``
+are ``M``-orthonormal (``Eᵀ M E = I``).
+
+How it is computed: ``H_t`` is never formed. ``H_t`` and the linear operator
+``T_lin = I − τ S`` (τ = 1/λ_max, :func:`~arap_gle.kernels.diffusion.mesh_operator`) have
+the same eigenvectors and both order them by ``λ``, so the levels of ``H_t`` are the
+spectral bands of ``T_lin`` with thresholds ``θ_j = 1 − τ Λ_j`` (:func:`heat_thresholds`),
+which both constructions (dense, sparse) take as ``thresholds=``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["HEAT_KAPPA", "HEAT_LEVELS", "surface_time", "heat_schedule", "heat_cutoffs",
+           "heat_thresholds", "heat_operator"]
+
+#: coarsest cutoff ``Λ_m = κ / t_A`` (0.8 × the round sphere's first non-zero eigenvalue)
+HEAT_KAPPA = 1.6
+#: default number of levels (module docstring: why 18, not the paper's 12)
+HEAT_LEVELS = 18
+
+
+def surface_time(mesh) -> float:
+    """``t_A = a / (4π)`` with ``a`` the surface's area (sum of the Voronoi masses): the
+    squared radius of the round sphere of the same area (1 for the unit sphere).
+
+    >>> import arap_gle
+    >>> round(surface_time(arap_gle.shapes.icosphere(3)), 2)
+    0.99
+    """
+    a = float(np.sum(mesh.mass))
+    if not (np.isfinite(a) and a > 0):
+        raise ValueError(f"the surface has no area ({a!r}): no physical time scale")
+    return a / (4.0 * math.pi)
+
+
+def heat_schedule(mesh, time=None, levels=None, precision: float = 1e-6):
+    """``(t, m)``: the finest diffusion time and the number of levels (module docstring).
+
+    Parameters
+    ----------
+    mesh : Mesh (or ROI domain): its ``mass`` gives the area
+    time : float, optional
+        ``t`` (length²). Default: ``ln(1/ε) t_A / (κ 2^(m−1))``.
+    levels : int, optional
+        ``m``. Default :data:`HEAT_LEVELS` (with ``time`` given: the doublings from ``t`` to
+        the coarsest scale ``ln(1/ε) t_A / κ``, at least 1).
+    precision : ε
+
+    Examples
+    --------
+    >>> import arap_gle
+    >>> t, m = heat_schedule(arap_gle.shapes.icosphere(3))
+    >>> m, heat_schedule(arap_gle.shapes.icosphere(3), time=t)[1]
+    (18, 18)
+    """
+    eps = float(precision)
+    t_coarse = math.log(1.0 / eps) * surface_time(mesh) / HEAT_KAPPA
+    if levels is not None:
+        if isinstance(levels, bool) or int(levels) != levels or levels < 1:
+            raise ValueError(f"levels must be a whole number >= 1, got {levels!r}")
+        levels = int(levels)
+    if time is not None:
+        time = float(time)
+        if not (math.isfinite(time) and time > 0):
+            raise ValueError(f"the diffusion time must be a positive number, got {time!r}")
+        if levels is None:
+            levels = max(1, 1 + math.ceil(math.log2(t_coarse / time) - 1e-9))
+        return time, levels
+    m = HEAT_LEVELS if levels is None else levels
+    return t_coarse / 2.0 ** (m - 1), m
+
+
+def heat_cutoffs(time: float, levels: int, precision: float) -> np.ndarray:
+    """(m,) ``Λ_j = ln(1/ε) / (2^(j−1) t)``, ``j = 1..m`` (decreasing): ``V_j`` holds the
+    eigenfunctions of ``S`` with ``λ < Λ_j``.
+
+    >>> heat_cutoffs(1.0, 3, math.exp(-8)).tolist()
+    [8.0, 4.0, 2.0]
+    """
+    return math.log(1.0 / float(precision)) / (float(time) * 2.0 ** np.arange(int(levels)))
+
+
+def heat_thresholds(cutoffs, tau: float) -> list[float]:
+    """Thresholds ``θ_j = 1 − τ Λ_j`` on ``T_lin = I − τ S`` (increasing with ``j``):
+    ``λ(T_lin) > θ_j  ⟺  λ(S) < Λ_j``. A ``θ_j <= 0`` (``Λ_j`` above the mesh's ``λ_max``)
+    gives an empty ``W_j``: the mesh has no frequency that fine."""
+    return [float(1.0 - tau * c) for c in np.asarray(cutoffs, dtype=np.float64)]
+
+
+def heat_operator(mesh, time: float) -> np.ndarray:
+    """The dense ``H_t = exp(−t M^{-1/2} A M^{-1/2})`` (n × n; small meshes, for tests and
+    checks: the constructions never form it)."""
+    import scipy.linalg as sla
+
+    if mesh.n > 5000:
+        raise MemoryError(f"the dense heat operator of {mesh.n} vertices is refused above 5000")
+    s = sp.diags(1.0 / np.sqrt(mesh.mass))
+    S = (s @ mesh.A @ s).toarray()
+    lam, Q = sla.eigh(0.5 * (S + S.T))
+    return (Q * np.exp(-float(time) * np.maximum(lam, 0.0))) @ Q.T

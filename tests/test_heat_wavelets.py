@@ -1,0 +1,163 @@
+"""The heat diffusion wavelets in physical time (arap_gle/kernels/heat.py, issue 21): the
+sampling-independent default of ``WaveletKernel(mesh, "mesh")``."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from scipy.spatial import cKDTree
+
+from arap_gle import gle_solve, shapes
+from arap_gle.kernels.heat import (HEAT_KAPPA, HEAT_LEVELS, heat_cutoffs, heat_operator,
+                                   heat_schedule, surface_time)
+from arap_gle.kernels.wavelets import WaveletKernel
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("ARAP_GLE_CACHE", str(tmp_path / "cache"))
+
+
+def _heat(mesh, **kw):
+    return WaveletKernel(mesh, "mesh", progress=False, **kw)
+
+
+# ----------------------------------------------------------------------- the schedule
+def test_schedule_from_the_area_only():
+    """t scales with the area (length²), m is fixed; the coarsest cutoff is κ / t_A."""
+    for r in (1.0, 2.0):
+        mesh = shapes.icosphere(3)
+        mesh = type(mesh)(r * mesh.V, mesh.F)
+        t, m = heat_schedule(mesh)
+        tA = surface_time(mesh)
+        assert abs(tA - r * r) < 0.02 * r * r  # a / 4π of a (polyhedral) sphere of radius r
+        assert m == HEAT_LEVELS
+        lam = heat_cutoffs(t, m, 1e-6)
+        assert abs(lam[-1] * tA - HEAT_KAPPA) < 1e-12
+        np.testing.assert_allclose(lam[:-1] / lam[1:], 2.0, rtol=1e-14)
+    # the same surface, two samplings: the same t to the area's discretisation error
+    t1, _ = heat_schedule(shapes.icosphere(4))
+    t2, _ = heat_schedule(shapes.uv_sphere(37, 70))
+    assert abs(t1 - t2) < 2e-3 * t1
+    # time given: m is the number of doublings to the coarsest scale
+    assert heat_schedule(shapes.icosphere(3), time=4 * t1)[1] == HEAT_LEVELS - 2
+
+
+def test_levels_are_the_bands_of_the_heat_operator():
+    """W_j: the heat operator at time 2^(j-1) t kills it to ε; V_j: it keeps it above ε
+    (exp by scipy.linalg.expm, independent of the construction)."""
+    mesh = shapes.icosphere(2)
+    K = _heat(mesh, construction="dense")
+    eps = K.precision
+    s = 1.0 / np.sqrt(mesh.mass)
+    S = (s[:, None] * mesh.A.toarray() * s[None, :])
+    S = 0.5 * (S + S.T)
+    Bfull = np.sqrt(mesh.mass)[:, None] * K.basis()       # M^1/2 E: orthonormal
+    lv = K.level_of_columns()
+    dims = K.tree.level_dims()
+    off = np.concatenate([[0], np.cumsum(dims)])
+    np.testing.assert_allclose(heat_operator(mesh, K.time), sla.expm(-K.time * S), atol=1e-12)
+    for j in range(1, K.n_levels + 1):
+        H = sla.expm(-K.time * 2.0 ** (j - 1) * S)
+        W = Bfull[:, off[j - 1]:off[j]]
+        V = Bfull[:, off[j]:]
+        if W.shape[1]:
+            assert np.linalg.eigvalsh(W.T @ H @ W).max() <= eps * (1 + 1e-6)
+        assert np.linalg.eigvalsh(V.T @ H @ V).min() > eps * (1 - 1e-6)
+    assert lv.max() == K.n_levels
+
+
+# --------------------------------------------------------------- sampling independence
+def test_level_dims_agree_on_two_samplings_of_the_sphere():
+    """icosphere 4 (2562 vertices) and a lon-lat sphere (2522): dim V_j equal on every level
+    with dim V_j <= n/10 (the resolved band), within 10% where dim V_j <= n/4. (The linear
+    operator I − τS: its levels differ by about four, NOTES.md §6.)"""
+    a, b = shapes.icosphere(4), shapes.uv_sphere(37, 70)
+    Ka, Kb = _heat(a, construction="dense"), _heat(b, construction="dense")
+    assert Ka.n_levels == Kb.n_levels == HEAT_LEVELS
+    va, vb = Ka.tree.scaling_dims(), Kb.tree.scaling_dims()
+    n = min(a.n, b.n)
+    checked = 0
+    for j in range(1, HEAT_LEVELS + 1):
+        if max(va[j], vb[j]) <= n / 10:
+            assert va[j] == vb[j], (j, va, vb)
+            checked += 1
+        elif max(va[j], vb[j]) <= n / 4:
+            assert abs(va[j] - vb[j]) <= 0.1 * max(va[j], vb[j]), (j, va, vb)
+    assert checked >= 8
+    assert va[HEAT_LEVELS] == vb[HEAT_LEVELS] == 1        # V_m: the constants
+
+
+# ------------------------------------------------------------------ orthonormality
+def test_mass_orthonormal_dense():
+    for mesh in (shapes.icosphere(3), shapes.uv_sphere(21, 32)):
+        E = _heat(mesh, construction="dense").basis()
+        G = E.T @ (mesh.mass[:, None] * E)
+        assert np.abs(G - np.eye(mesh.n)).max() < 1e-8
+
+
+def test_sparse_equals_dense_and_is_mass_orthonormal():
+    mesh = shapes.icosphere(3)
+    Kd = _heat(mesh, construction="dense")
+    Ks = _heat(mesh, construction="sparse")
+    assert Ks.tree.level_dims() == Kd.tree.level_dims()
+    # the exact (deflated) eigenfunctions of the sparse tree, mapped back by M^-1/2
+    X = np.hstack([Ks.tree.X_top, Ks.tree.X_bot])
+    E = X / np.sqrt(mesh.mass)[:, None]
+    assert np.abs(E.T @ (mesh.mass[:, None] * E) - np.eye(X.shape[1])).max() < 1e-6
+    H = np.array([0, 17, 300, 641])
+    for alpha in (2.0, 4.0):
+        Cd = Kd.with_penalty(("alpha", alpha)).columns(H)
+        Cs = Ks.with_penalty(("alpha", alpha)).columns(H)
+        assert np.max(np.abs(Cd - Cs)) < 1e-2 * np.max(np.abs(Cd))
+    # the sparse tree's own (dense, small n) basis: M-orthonormal too
+    Eb = Ks.basis()
+    assert np.abs(Eb.T @ (mesh.mass[:, None] * Eb) - np.eye(mesh.n)).max() < 1e-6
+
+
+def test_sparse_tree_round_trips_explicit_thresholds():
+    from solvers.diffusion_wavelets_sparse import SparseWaveletTree
+    mesh = shapes.icosphere(2)
+    t = _heat(mesh, construction="sparse").tree
+    u = SparseWaveletTree.from_dict(t.to_dict())
+    assert u.explicit and u.level_dims() == t.level_dims()
+    np.testing.assert_array_equal(u.thresholds, t.thresholds)
+
+
+# ------------------------------------------------------------------------- refusals
+def test_refusals():
+    mesh = shapes.icosphere(2)
+    with pytest.raises(ValueError, match="coarser than the surface"):
+        _heat(mesh, levels=30, time=heat_schedule(mesh)[0])
+    with pytest.raises(ValueError, match="finer than this mesh"):
+        _heat(mesh, time=1e-12, levels=2)
+    with pytest.raises(ValueError, match="positive"):
+        _heat(mesh, time=-1.0)
+    with pytest.raises(ValueError, match="mesh-linear"):
+        _heat(mesh, tau=0.1)
+    with pytest.raises(ValueError, match="diffusion time"):
+        WaveletKernel(mesh, "pointcloud", time=1.0, progress=False)
+    # levels only: t follows, the coarsest scale stays put; honoured
+    K = _heat(mesh, levels=6)
+    assert K.n_levels == 6 and K.tree.scaling_dims()[-1] == 1
+
+
+# ------------------------------------------------------------------------ refinement
+def test_refinement_displacement_converges():
+    """The same physical edit (handles by position: north pole up 0.3, south pole fixed,
+    α = 16) on icospheres 2..5: the displacement at the 162 vertices of icosphere 2 (kept by
+    every subdivision) converges to the finest mesh's monotonically."""
+    fields = []
+    meshes = [shapes.icosphere(k) for k in (2, 3, 4, 5)]
+    probe = meshes[0].V
+    for mesh in meshes:
+        H = np.array([np.argmax(mesh.V[:, 2]), np.argmin(mesh.V[:, 2])])
+        D = np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.0]])
+        K = _heat(mesh, penalty=("alpha", 16.0))
+        U = gle_solve(K, H, D, gamma=0.0)
+        d, idx = cKDTree(mesh.V).query(probe)
+        assert d.max() < 1e-9
+        fields.append(U[idx])
+    err = [float(np.abs(f - fields[-1]).max()) for f in fields[:-1]]
+    assert all(e1 < e0 for e0, e1 in zip(err, err[1:])), err
+    assert err[-1] < 0.25 * err[0], err
