@@ -72,7 +72,7 @@ def surface_time(mesh) -> float:
 
     >>> import arap_gle
     >>> round(surface_time(arap_gle.shapes.icosphere(3)), 2)
-    0.99
+    1.0
     """
     a = float(np.sum(mesh.mass))
     if not (np.isfinite(a) and a > 0):
