@@ -161,3 +161,29 @@ def test_refinement_displacement_converges():
     err = [float(np.abs(f - fields[-1]).max()) for f in fields[:-1]]
     assert all(e1 < e0 for e0, e1 in zip(err, err[1:])), err
     assert err[-1] < 0.25 * err[0], err
+
+
+# ------------------------------------------------------ the resampled point cloud (step 2)
+def test_resampled_point_cloud_kernel():
+    from arap_gle.kernels.resampled import ResampledWaveletKernel, interpolation_matrix
+    mesh = shapes.icosphere(2)
+    K = ResampledWaveletKernel(mesh, 12, ("alpha", 4.0), samples=400)
+    s = K.points.shape[0]
+    assert 300 <= s <= 400
+    # samples on the (polyhedral) sphere, rows of P sum to one
+    assert np.abs(np.linalg.norm(K.points, axis=1) - 1).max() < 0.05
+    np.testing.assert_allclose(np.asarray(K.P.sum(axis=1)).ravel(), 1.0, atol=1e-14)
+    # K = P K_s Pᵀ, with K_s from the tree's own basis
+    B = K.tree.basis()
+    w = np.repeat(K.weights, K.tree.level_dims())
+    Kfull = K.P @ ((B * w) @ B.T) @ K.P.T.toarray()
+    H = np.array([0, 7, 100])
+    np.testing.assert_allclose(K.columns(H), Kfull[:, H], atol=1e-10 * np.abs(Kfull).max())
+    np.testing.assert_allclose(K.block(H), Kfull[np.ix_(H, H)], atol=1e-10 * np.abs(Kfull).max())
+    # the same samples with other penalties; a handle edit meets its handles
+    K2 = K.with_penalty(("alpha", 0.0))
+    assert K2.points is K.points
+    D = np.array([[0, 0, 0.2], [0, 0, 0], [0.1, 0, 0]])
+    U = gle_solve(K, H, D)
+    np.testing.assert_allclose(U[H], D, atol=1e-10)
+    assert np.allclose(interpolation_matrix(K.points[:5], K.points, 3).toarray()[:, :5], np.eye(5))

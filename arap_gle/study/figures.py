@@ -47,6 +47,7 @@ from ..tables import markdown_table
 from ..viewer.render import UP_DIRS, init_headless
 
 __all__ = ["figure1", "figure2", "figure3", "figure_roi", "wavelet_measurements",
+           "refinement_errors", "REFINEMENT_MESHES", "REFINEMENT_METHODS",
            "roi_measurements", "butterfly_edits", "fig1_area_fractions", "fig3_distances",
            "ALPHAS", "LEVELS", "GAMMA", "BUTTERFLY"]
 
@@ -63,7 +64,8 @@ OPERATORS = ("pointcloud", "mesh")
 OPERATOR_LABEL = {"pointcloud": "point-cloud kNN\noperator (paper)",
                   "mesh": "mesh heat operator\n(physical time, M-orthonormal)",
                   "mesh-linear": "mesh operator I - tau S\n(cotangent, M-orthonormal)"}
-_SHORT = {"pointcloud": "point cloud", "mesh": "mesh heat", "mesh-linear": "mesh I − τS"}
+_SHORT = {"pointcloud": "point cloud", "mesh": "mesh heat", "mesh-linear": "mesh I − τS",
+          "pointcloud-resampled": "point cloud, resampled"}
 
 
 def _levels_for(operator, levels=LEVELS):
@@ -105,10 +107,18 @@ def _constraints(scene):
     return H, C
 
 
+def _kernel(mesh, operator, levels, penalty, progress, **params):
+    """``WaveletKernel``, or for ``operator="pointcloud-resampled"`` the point cloud on even
+    surface samples (:class:`~arap_gle.kernels.resampled.ResampledWaveletKernel`)."""
+    if operator == "pointcloud-resampled":
+        from ..kernels.resampled import ResampledWaveletKernel
+        return ResampledWaveletKernel(mesh, levels, penalty, **params)
+    return WaveletKernel(mesh, operator, levels=levels, penalty=penalty, progress=progress, **params)
+
+
 def wavelet_edit(mesh, H, C, operator, alpha, levels=LEVELS, gamma=GAMMA, progress=True, **params):
     """Positions after GLE with a wavelet kernel (``μ = 1/j^α``), handles ``H`` → ``C``."""
-    K = WaveletKernel(mesh, operator, levels=levels, penalty=("alpha", alpha), progress=progress,
-                      **params)
+    K = _kernel(mesh, operator, levels, ("alpha", alpha), progress, **params)
     # at α = 16, K[H, H] spans ~17 orders of magnitude on the lon-lat sphere: GLEProblem
     # then solves in coefficient space (handles met to ~1e-15)
     return mesh.V + gle_solve(K, H, C - mesh.V[H], gamma=gamma)
@@ -276,8 +286,8 @@ def figure3(out="docs", size=_PANEL):
         mesh, (H, C) = s.mesh, _constraints(s)
         cam = dict(s.camera or {})
         row, trow = [], []
-        for op, levels in (("pointcloud", LEVELS), ("mesh-linear", LEVELS), ("mesh-linear", None),
-                           ("mesh", None)):
+        for op, levels in (("pointcloud", LEVELS), ("pointcloud-resampled", LEVELS),
+                           ("mesh-linear", LEVELS), ("mesh", None)):
             U = wavelet_edit(mesh, H, C, op, ALPHA_23, levels=levels)
             row.append(_shot(ps, U, mesh.F, _RED, cam, C))
             m = _n_levels(mesh, op, levels)
@@ -293,8 +303,7 @@ def figure3(out="docs", size=_PANEL):
 
 
 def _n_levels(mesh, operator, levels, **params):
-    return WaveletKernel(mesh, operator, levels=levels, penalty=("alpha", 1), progress=False,
-                         **params).n_levels
+    return _kernel(mesh, operator, levels, ("alpha", 1), False, **params).n_levels
 
 
 # --------------------------------------------------------------------------------------
@@ -358,10 +367,13 @@ def fig3_distances(progress=True):
             edit = (lambda s: s.mesh.V) if name == "rest" else \
                 (lambda s: laplacian_edit(s.mesh, *_constraints(s)))
             out[(case, name)] = _surface_distance(edit(uv), uv.mesh.F, edit(ico), ico.mesh.F) + (None,)
-        for name, op, params in (("pointcloud", "pointcloud", {}), ("mesh-linear", "mesh-linear", {}),
+        for name, op, params in (("pointcloud", "pointcloud", {}),
+                                 ("pointcloud-resampled", "pointcloud-resampled", {}),
+                                 ("mesh-linear", "mesh-linear", {}),
                                  ("mesh-linear, common τ", "mesh-linear", {"tau": tau}),
                                  ("mesh", "mesh", {})):
-            for levels in ((None,) if op == "mesh" else (LEVELS, None)):
+            for levels in ((None,) if op == "mesh" else (LEVELS,) if op == "pointcloud-resampled"
+                           else (LEVELS, None)):
                 def edit(s):
                     return wavelet_edit(s.mesh, *_constraints(s), op, ALPHA_23, levels=levels,
                                         progress=progress, **params)
@@ -369,6 +381,76 @@ def fig3_distances(progress=True):
                 out[(case, name, levels)] = _surface_distance(edit(uv), uv.mesh.F, edit(ico),
                                                               ico.mesh.F) + (m,)
     return out
+
+
+#: the refinement study's meshes: (label, builder); the last icosphere is the reference
+REFINEMENT_MESHES = (("icosphere 2", lambda: _shapes().icosphere(2)),
+                     ("icosphere 3", lambda: _shapes().icosphere(3)),
+                     ("icosphere 4", lambda: _shapes().icosphere(4)),
+                     ("lon-lat 37×70", lambda: _shapes().uv_sphere(37, 70)),
+                     ("icosphere 4, north-biased", lambda: _north_biased(_shapes().icosphere(4))),
+                     ("icosphere 5 (reference)", lambda: _shapes().icosphere(5)))
+#: the refinement study's methods: (key, label, operator or None for Laplacian editing, levels)
+REFINEMENT_METHODS = (("mesh", "wavelets, mesh heat operator (default)", "mesh", None),
+                      ("mesh-linear", f"wavelets, mesh I − τS, m = {LEVELS}", "mesh-linear", LEVELS),
+                      ("pointcloud", f"wavelets, point cloud, m = {LEVELS}", "pointcloud", LEVELS),
+                      ("laplacian", "naive Laplacian editing", None, None))
+
+
+def _shapes():
+    from ..mesh import shapes
+    return shapes
+
+
+def _north_biased(mesh):
+    """The sphere ``mesh`` re-parametrised by the polar angle ``θ → π (θ/π)^1.5``: the same
+    surface, vertices ~2× denser near the north pole than near the south pole."""
+    from ..mesh.mesh import Mesh
+
+    V = mesh.V / np.linalg.norm(mesh.V, axis=1, keepdims=True)
+    th = np.arccos(np.clip(V[:, 2], -1, 1))
+    ph = np.arctan2(V[:, 1], V[:, 0])
+    th2 = np.pi * (th / np.pi) ** 1.5
+    W = np.column_stack([np.sin(th2) * np.cos(ph), np.sin(th2) * np.sin(ph), np.cos(th2)])
+    return Mesh(W, mesh.F, name=f"{mesh.name} (north-biased)")
+
+
+def _sample_field(mesh, U, points):
+    """The displacement ``U − V`` at ``points`` (k × 3), linear on the closest triangle."""
+    import igl
+
+    F = np.asarray(mesh.F)
+    _, fi, C = igl.point_mesh_squared_distance(points, mesh.V, F)
+    a, b, c = (mesh.V[F[fi, k]] for k in range(3))
+    v0, v1, v2 = b - a, c - a, C - a
+    d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
+    d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)
+    den = d00 * d11 - d01 * d01
+    w1 = (d11 * d20 - d01 * d21) / den
+    w2 = (d00 * d21 - d01 * d20) / den
+    D = U - mesh.V
+    return (1 - w1 - w2)[:, None] * D[F[fi, 0]] + w1[:, None] * D[F[fi, 1]] + w2[:, None] * D[F[fi, 2]]
+
+
+def refinement_errors(progress=True, alpha=ALPHA_23):
+    """Refinement (issue 21 step 3): the same physical edit (the vertex nearest the north
+    pole up 0.3, the one nearest the south pole fixed; α = 16, γ = 0) on icospheres 2–4,
+    a lon-lat sphere and a north-biased icosphere 4, against icosphere 5: the largest
+    difference of the displacement at the 162 vertices of icosphere 2 (linear on the
+    closest triangle). Returns ``{(method key, mesh label): error}``."""
+    probe = _shapes().icosphere(2).V
+    fields = {}
+    for label, make in REFINEMENT_MESHES:
+        mesh = make()
+        H = np.array([np.argmax(mesh.V[:, 2]), np.argmin(mesh.V[:, 2])])
+        C = mesh.V[H] + np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.0]])
+        for key, _, op, levels in REFINEMENT_METHODS:
+            U = laplacian_edit(mesh, H, C) if op is None else \
+                wavelet_edit(mesh, H, C, op, alpha, levels=levels, progress=progress)
+            fields[(key, label)] = _sample_field(mesh, U, probe)
+    ref = REFINEMENT_MESHES[-1][0]
+    return {(key, label): float(np.abs(fields[(key, label)] - fields[(key, ref)]).max())
+            for key, *_ in REFINEMENT_METHODS for label, _ in REFINEMENT_MESHES[:-1]}
 
 
 def wavelet_measurements(print_table=True, progress=True) -> str:
@@ -386,6 +468,8 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
                        ("mesh-linear, common τ", "wavelets, mesh I − τS, common τ")):
         keys += [((key, LEVELS), f"{label}, m = {LEVELS}"),
                  ((key, None), f"{label}, m: until dim V_m = 1")]
+    keys.append((("pointcloud-resampled", LEVELS), f"wavelets, point cloud on 3n even surface "
+                 f"samples, interpolated (paper §7.1), m = {LEVELS}"))
     keys.append((("mesh", None), "wavelets, mesh heat operator, physical time (default)"))
     rows3 = []
     for key, label in keys:
@@ -394,6 +478,11 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
         ms = "–" if ma is None else (f"{ma[0]}, {ma[1]}" if ma == mb else f"a: {ma}, b: {mb}")
         rows3.append({"method": label, "m": ms, "am": am, "ax": ax, "bm": bm, "bx": bx})
     f4 = "{:.4f}"
+    ref = refinement_errors(progress=progress)
+    cols4 = [(f"m{i}", label, f4) for i, (label, _) in enumerate(REFINEMENT_MESHES[:-1])]
+    rows4 = [{"method": mlabel, **{f"m{i}": ref[(key, label)]
+                                   for i, (label, _) in enumerate(REFINEMENT_MESHES[:-1])}}
+             for key, mlabel, *_ in REFINEMENT_METHODS]
     table = "\n".join([
         f"### Fig. 1: area fraction moving by more than 1% of the handle displacement "
         f"(icosphere n = 642, m = {LEVELS}, γ = 0)", "",
@@ -403,7 +492,10 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
         markdown_table(rows3, [("method", "method"), ("m", "m (lon-lat, ico)"), ("am", "a) mean", f4),
                                ("ax", "a) max", f4), ("bm", "b) mean", f4), ("bx", "b) max", f4)]), "",
         "mean: average over both meshes' vertices of the distance to the other deformed "
-        "surface (symmetrised); max: the larger one-sided Hausdorff distance."])
+        "surface (symmetrised); max: the larger one-sided Hausdorff distance.", "",
+        f"### Refinement: largest displacement difference against {REFINEMENT_MESHES[-1][0]} "
+        f"at the 162 vertices of icosphere 2 (north pole +0.3, south pole fixed, α = {ALPHA_23})",
+        "", markdown_table(rows4, [("method", "method")] + cols4)])
     if print_table:
         print(table)
     return table
