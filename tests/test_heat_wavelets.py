@@ -187,3 +187,33 @@ def test_resampled_point_cloud_kernel():
     U = gle_solve(K, H, D)
     np.testing.assert_allclose(U[H], D, atol=1e-10)
     assert np.allclose(interpolation_matrix(K.points[:5], K.points, 3).toarray()[:, :5], np.eye(5))
+
+
+# ------------------------------------------------------------- figure scale / refinement
+def test_scale_edits_spread_less_with_wavelets():
+    from arap_gle.study import figures
+    edits = figures.scale_edits(3, progress=False)
+    table = figures.scale_measurements(edits, print_table=False)
+    assert "n = 642" in table
+    spread = {stem: figures._spread(s.mesh, U, s.solver_handles(), radii=figures.SCALE_RADII)
+              for stem, _, s, U, _ in edits}
+    assert spread["butterfly_wavelets"]["beyond_90"] < 0.1 * spread["butterfly_global"]["beyond_90"]
+    assert spread["butterfly_roi"]["beyond_90"] == 0.0
+
+
+def test_figure_cli_refuses_bad_subdivisions(capsys):
+    import argparse
+    from arap_gle.cli import figure
+    p = figure.add_arguments(argparse.ArgumentParser())
+    with pytest.raises(SystemExit) as e:
+        p.parse_args(["scale", "--subdivisions", "12"])
+    assert e.value.code == 2 and "--subdivisions" in capsys.readouterr().err
+    assert p.parse_args(["scale", "--subdivisions", "4"]).subdivisions == 4
+
+
+def test_north_biased_sphere_is_the_same_surface():
+    from arap_gle.study import figures
+    m = figures._north_biased(shapes.icosphere(3))
+    assert np.abs(np.linalg.norm(m.V, axis=1) - 1).max() < 1e-12
+    north = m.mass[m.V[:, 2] > 0.5].size / max(1, m.mass[m.V[:, 2] < -0.5].size)
+    assert north > 1.5   # denser in the north

@@ -2,7 +2,8 @@
 measurements that go with them.
 
 ``arap-gle figure fig1|fig2|fig3|roi|all [--out docs]`` writes ``fig1.png``, ``fig2.png``,
-``fig3.png``, ``roi.png``; ``arap-gle figure measure`` prints markdown tables
+``fig3.png``, ``roi.png``; ``arap-gle figure scale [--subdivisions 7]`` writes ``scale.png``
+(the butterfly effect on the 163,842-vertex icosphere, :func:`figure_scale`); ``arap-gle figure measure`` prints markdown tables
 (:func:`wavelet_measurements`, :func:`roi_measurements`).
 
 ``roi.png`` is the butterfly effect (paper §5 and §7): a small bump on the 642-vertex
@@ -47,7 +48,8 @@ from ..tables import markdown_table
 from ..viewer.render import UP_DIRS, init_headless
 
 __all__ = ["figure1", "figure2", "figure3", "figure_roi", "wavelet_measurements",
-           "refinement_errors", "REFINEMENT_MESHES", "REFINEMENT_METHODS",
+           "refinement_errors", "REFINEMENT_MESHES", "REFINEMENT_METHODS", "figure_scale",
+           "scale_edits", "scale_measurements", "SCALE_SUBDIVISIONS",
            "roi_measurements", "butterfly_edits", "fig1_area_fractions", "fig3_distances",
            "ALPHAS", "LEVELS", "GAMMA", "BUTTERFLY"]
 
@@ -507,7 +509,7 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
 #: the butterfly-effect scenes and their panel titles
 BUTTERFLY = (("butterfly_global", "global eigenbasis, r = 20\n(bi-Laplacian penalties)"),
              ("butterfly_roi", "ROI Dirichlet eigenbasis, r = 20\n(ROI: within 0.8 of the bump)"),
-             ("butterfly_wavelets", "diffusion wavelets\n(mesh operator, m = 12, α = 4)"))
+             ("butterfly_wavelets", "diffusion wavelets\n(mesh I − τS, m = 12, α = 4)"))
 
 
 def butterfly_edits():
@@ -586,3 +588,77 @@ def roi_measurements(print_table=True) -> str:
     if print_table:
         print(table)
     return table
+
+
+# --------------------------------------------------------------------------------------
+# the butterfly effect at scale: ``arap-gle figure scale``
+# --------------------------------------------------------------------------------------
+#: icosphere subdivisions of ``figure scale`` (7: 163,842 vertices)
+SCALE_SUBDIVISIONS = 7
+#: the scale figure's panels: the butterfly scenes, the wavelets as the heat default
+SCALE_PANELS = (("butterfly_global", "global eigenbasis, r = 20\n(bi-Laplacian penalties)"),
+                ("butterfly_roi", "ROI Dirichlet eigenbasis, r = 20\n(ROI: within 0.8 of the bump)"),
+                ("butterfly_wavelets", "diffusion wavelets, mesh heat operator\n(default levels, α = 4, sparse)"))
+#: great-circle radii of the spread measure of ``figure scale``
+SCALE_RADII = (0.1, 0.5, 1.2, np.pi / 2)
+
+
+def scale_edits(subdivisions=SCALE_SUBDIVISIONS, progress=True):
+    """``[(stem, title, scene, U, seconds)]``: the butterfly scenes on
+    ``icosphere(subdivisions)`` (the bump: the vertex nearest the north pole up 0.2, the
+    south pole held), the wavelet scene with the heat default (``operator = "mesh"``)."""
+    import time
+
+    out = []
+    for stem, title in SCALE_PANELS:
+        s = _scene_on_icosphere(stem, subdivisions)
+        if stem == "butterfly_wavelets":
+            s.method = {**dict(s.method), "kernel": {"type": "wavelets", "operator": "mesh",
+                                                     "penalty": ["alpha", 4.0]}}
+        t0 = time.perf_counter()
+        U = run_scene(s, progress=progress).frames_U[-1]
+        out.append((stem, title, s, U, time.perf_counter() - t0))
+    return out
+
+
+def scale_measurements(edits, print_table=True) -> str:
+    """The spread (:func:`_spread` at :data:`SCALE_RADII`) of :func:`scale_edits`' results."""
+    rows = []
+    for stem, title, s, U, secs in edits:
+        rows.append({"edit": title.replace("\n", " "), "seconds": secs,
+                     **_spread(s.mesh, U, s.solver_handles(), radii=SCALE_RADII)})
+    pct = "{:.2%}"
+    n = edits[0][2].mesh.n
+    table = "\n".join([
+        f"### The butterfly effect at n = {n}: how far a bump of 0.2 at the north pole spreads "
+        "(γ = 0)", "",
+        markdown_table(rows, [("edit", "edit"), ("beyond_0.10", "largest move beyond 0.1 rad", pct),
+                              ("beyond_0.50", "beyond 0.5 rad", pct),
+                              ("beyond_1.20", "beyond 1.2 rad", pct),
+                              ("beyond_90", "beyond 90°", pct),
+                              ("area", "area moving > 1% of the bump", pct),
+                              ("seconds", "seconds (build + solve)", "{:.1f}")]), "",
+        "Moves relative to the bump's 0.2; radii are great-circle angles from the bump."])
+    if print_table:
+        print(table)
+    return table
+
+
+def figure_scale(out="docs", size=_PANEL, subdivisions=SCALE_SUBDIVISIONS, progress=True):
+    """The butterfly effect at scale (issue 21 step 5): the bump of ``scenes/butterfly_*``
+    on the icosphere of ``subdivisions`` (default 163,842 vertices) with the global
+    eigenbasis, an ROI's Dirichlet eigenbasis and the mesh heat wavelets, side by side,
+    coloured by displacement (0 .. 0.2); writes ``scale.png`` and prints the spread."""
+    edits = scale_edits(subdivisions, progress)
+    scale_measurements(edits)
+    ps = _polyscope(size)
+    row, trow = [], []
+    for stem, title, s, U, _ in edits:
+        d = np.linalg.norm(U - s.mesh.V, axis=1)
+        H = s.solver_handles()
+        row.append(_shot_scalar(ps, U, s.mesh.F, d, 0.2, dict(s.camera or {}), U[H]))
+        spread = _spread(s.mesh, U, H, radii=SCALE_RADII)
+        trow.append(f"{title}\nmoves {spread['beyond_90']:.1%} of the bump 90° away")
+    return _tile([row], [trow], [f"icosphere, n = {edits[0][2].mesh.n}"], Path(out) / "scale.png",
+                 "The butterfly effect at scale: a bump of 0.2 at the north pole; colour = "
+                 "displacement (0 .. 0.2)")
