@@ -135,8 +135,8 @@ def wavelet_rows(sizes=(482, 964, 2000), repeats=3, *, precision=1e-6, k=10,
 # --------------------------------------------------------------------------------------
 # the sparse construction
 # --------------------------------------------------------------------------------------
-def sphere_mesh_operator(n: int):
-    """The mesh-native operator on the convex hull of the n-point Fibonacci sphere."""
+def sphere_mesh(n: int) -> Mesh:
+    """The convex hull of the n-point Fibonacci sphere, oriented outwards."""
     from scipy.spatial import ConvexHull
 
     V = sphere_points(n)
@@ -145,13 +145,32 @@ def sphere_mesh_operator(n: int):
     nrm = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     flip = np.einsum("ij,ij->i", nrm, c) < 0
     F[flip] = F[flip][:, ::-1]
-    return mesh_operator(Mesh(V, F, name=f"fibonacci sphere {n}"))
+    return Mesh(V, F, name=f"fibonacci sphere {n}")
+
+
+def sphere_mesh_operator(n: int):
+    """The mesh-native operator ``I − τS`` on the convex hull of the n-point Fibonacci sphere."""
+    return mesh_operator(sphere_mesh(n))
 
 
 def _operator(n, which, k=10):
+    """The operator ``T`` of ``which`` ("knn", "mesh", "heat": its ``I − τS``)."""
+    return _operator_and_thresholds(n, which, k)[0]
+
+
+def _operator_and_thresholds(n, which, k=10, precision=1e-6):
+    """``(T, thresholds)``: the operator, and the heat levels' thresholds (``None``: the ε
+    rule) for ``which = "heat"`` (what ``WaveletKernel(mesh, "mesh")`` builds)."""
     if which == "knn":
-        return pointcloud_operator(sphere_points(n), k=k)
-    return sphere_mesh_operator(n)
+        return pointcloud_operator(sphere_points(n), k=k), None
+    if which == "heat":
+        from ..kernels.heat import heat_cutoffs, heat_schedule, heat_thresholds
+        from ..kernels.wavelets import _heat_linear_operator
+        mesh = sphere_mesh(n)
+        T, tau = _heat_linear_operator(mesh)
+        t, m = heat_schedule(mesh, precision=precision)
+        return T, heat_thresholds(heat_cutoffs(t, m, precision), tau)
+    return sphere_mesh_operator(n), None
 
 
 def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int = 3,
@@ -159,11 +178,12 @@ def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int =
     """One size and operator, in this process (see the module docstring)."""
     import resource
 
-    T = _operator(n, which)
+    T, th = _operator_and_thresholds(n, which, precision=precision)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     st = {}
     reps = repeats if n <= 20000 else 1
-    t, runs, tree = _time(lambda: diffusion_wavelets_sparse(T, precision, stats=st), reps)
+    t, runs, tree = _time(lambda: diffusion_wavelets_sparse(T, precision, stats=st,
+                                                                  thresholds=th), reps)
     H = np.linspace(0, n - 1, 10).astype(np.int64)
     w4 = np.arange(1, tree.n_levels + 2, dtype=float) ** 4
     w4[-1] = w4[-2]
@@ -179,7 +199,7 @@ def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int =
            "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
     row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if n <= dense_max:
-        td, _, dtree = _time(lambda: diffusion_wavelets(T, precision), 1)
+        td, _, dtree = _time(lambda: diffusion_wavelets(T, precision, thresholds=th), 1)
         row["dense_s"] = td
         row["dense_dims"] = dtree.level_dims()
         row["same_dims"] = dtree.level_dims() == tree.level_dims()
@@ -200,7 +220,7 @@ def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int =
     return row
 
 
-def bench_sparse(sizes=(964, 2000, 10000), operators=("knn", "mesh"), **kw) -> list[dict]:
+def bench_sparse(sizes=(964, 2000, 10000), operators=("knn", "mesh", "heat"), **kw) -> list[dict]:
     """``bench_sparse_one`` for every size and operator, each in a fresh subprocess."""
     import json
     import subprocess
@@ -230,7 +250,8 @@ def bench_wavelets(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
 
 
 def bench_wavelets_sparse(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
-    """``arap-gle bench wavelets-sparse``: the sparse construction on the kNN and mesh
+    """``arap-gle bench wavelets-sparse``: the sparse construction on the kNN, linear mesh
+    (``mesh``: ``I − τS``) and heat (``heat``: the default mesh wavelets, physical time)
     operators of Fibonacci spheres, each size in its own process (peak memory is that
     run's), beside the dense construction (n ≤ 10k) and vitali (n ≤ 2000)."""
     rows = bench_sparse(tuple(sizes or (964, 2000, 10000, 40000, 100000)), repeats=repeats,
