@@ -129,6 +129,8 @@ def test_refusals():
     mesh = shapes.icosphere(2)
     with pytest.raises(ValueError, match="coarser than the surface"):
         _heat(mesh, levels=30, time=heat_schedule(mesh)[0])
+    with pytest.raises(ValueError, match="coarser than the surface"):
+        _heat(mesh, time=100.0)               # one level, and it keeps only the constants
     with pytest.raises(ValueError, match="finer than this mesh"):
         _heat(mesh, time=1e-12, levels=2)
     with pytest.raises(ValueError, match="positive"):

@@ -196,6 +196,10 @@ def _check_heat_levels(tree, mesh, time, m, explicit):
             f"2^(m-1) t = {coarse:.4g} is coarser than the surface (level {last} already keeps "
             f"only the {n_null} constant function(s), levels {last + 1}..{m} would be empty); "
             f"use levels <= {max(last, 1)} or a smaller time")
+    if m == 1 and vd[1] <= n_null and explicit:
+        raise ValueError(
+            f"diffusion time {time:.4g} is coarser than the surface: level 1 already keeps "
+            f"only the {n_null} constant function(s); use a smaller time")
     if vd[m] >= mesh.n and explicit:
         raise ValueError(
             f"diffusion time {time:.4g} with levels = {m}: even the coarsest scale 2^(m-1) t = "
