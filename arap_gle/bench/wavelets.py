@@ -164,10 +164,9 @@ def _operator_and_thresholds(n, which, k=10, precision=1e-6):
     if which == "knn":
         return pointcloud_operator(sphere_points(n), k=k), None
     if which == "heat":
-        from ..kernels.heat import heat_cutoffs, heat_schedule, heat_thresholds
-        from ..kernels.wavelets import _heat_linear_operator
+        from ..kernels.heat import heat_cutoffs, heat_linear_operator, heat_schedule, heat_thresholds
         mesh = sphere_mesh(n)
-        T, tau = _heat_linear_operator(mesh)
+        T, tau = heat_linear_operator(mesh)
         t, m = heat_schedule(mesh, precision=precision)
         return T, heat_thresholds(heat_cutoffs(t, m, precision), tau)
     return sphere_mesh_operator(n), None

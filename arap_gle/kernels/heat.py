@@ -58,7 +58,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["HEAT_KAPPA", "HEAT_LEVELS", "surface_time", "heat_schedule", "heat_cutoffs",
-           "heat_thresholds", "heat_operator"]
+           "heat_thresholds", "heat_operator", "heat_linear_operator"]
 
 #: coarsest cutoff ``Λ_m = κ / t_A`` (0.8 × the round sphere's first non-zero eigenvalue)
 HEAT_KAPPA = 1.6
@@ -145,3 +145,16 @@ def heat_operator(mesh, time: float) -> np.ndarray:
     S = (s @ mesh.A @ s).toarray()
     lam, Q = sla.eigh(0.5 * (S + S.T))
     return (Q * np.exp(-float(time) * np.maximum(lam, 0.0))) @ Q.T
+
+
+def heat_linear_operator(mesh):
+    """``(T_lin = I − τ S, τ)`` with ``τ = 1/λ_max(S)`` (λ_max rounded up,
+    :func:`~arap_gle.kernels.diffusion.lambda_max`): the sparse operator whose spectral
+    bands are the heat levels (module docstring)."""
+    from .diffusion import lambda_max
+
+    s = sp.diags(1.0 / np.sqrt(mesh.mass))
+    S = (s @ mesh.A @ s).tocsr()
+    S = 0.5 * (S + S.T)
+    tau = 1.0 / lambda_max(S)
+    return (sp.eye(mesh.n, format="csr") - tau * S).tocsr(), tau

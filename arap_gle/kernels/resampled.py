@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from ..cache import memo
 from .diffusion import pointcloud_operator
 from .protocol import Kernel
-from .wavelets import _check_penalty, level_weights, resolve_construction
+from .wavelets import check_penalty, level_weights, resolve_construction
 
 __all__ = ["ResampledWaveletKernel", "even_samples", "interpolation_matrix"]
 
@@ -90,7 +90,7 @@ class ResampledWaveletKernel(Kernel):
                  *, samples=None, seed=0, interpolate=8, k=10, sigma=None, construction="auto",
                  _state=None):
         self.mesh, self.n = mesh, mesh.n
-        self.penalty = _check_penalty(penalty)
+        self.penalty = check_penalty(penalty)
         self.levels, self.precision = levels, float(precision)
         self.samples = int(3 * mesh.n if samples is None else samples)
         if self.samples < 4:

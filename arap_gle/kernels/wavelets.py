@@ -35,18 +35,17 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.sparse as sp
 from solvers.dense import tall_matmul
 
 from ..cache import disk_load, disk_lock, disk_save, memo
 from ..progress import note, progress_bar
 from ..memory import check_memory
-from .diffusion import lambda_max, mesh_operator, pointcloud_operator
-from .heat import heat_cutoffs, heat_schedule, heat_thresholds
+from .diffusion import mesh_operator, pointcloud_operator
+from .heat import heat_cutoffs, heat_linear_operator, heat_schedule, heat_thresholds
 from .protocol import Kernel
 from .roi import roi_kernel
 
-__all__ = ["level_weights", "WaveletKernel", "OPERATORS", "MESH_OPERATORS",
+__all__ = ["level_weights", "check_penalty", "WaveletKernel", "OPERATORS", "MESH_OPERATORS",
            "CONSTRUCTIONS", "resolve_construction"]
 
 OPERATORS = ("mesh", "mesh-linear", "pointcloud")
@@ -75,7 +74,8 @@ _CACHE_VERSION = 2
 # --------------------------------------------------------------------------------------
 # penalties
 # --------------------------------------------------------------------------------------
-def _check_penalty(penalty):
+def check_penalty(penalty):
+    """``(kind, value)`` of a wavelet penalty ``("alpha", α >= 0)`` or ``("beta", β > 1)``."""
     if not (isinstance(penalty, (tuple, list)) and len(penalty) == 2 and isinstance(penalty[0], str)):
         raise ValueError(f"wavelet penalty must be ('alpha', a) or ('beta', b), got {penalty!r}")
     kind, value = penalty[0], float(penalty[1])
@@ -98,7 +98,7 @@ def level_weights(n_levels: int, penalty) -> np.ndarray:
     >>> level_weights(3, ("alpha", 2)).tolist()
     [1.0, 4.0, 9.0, 9.0]
     """
-    kind, value = _check_penalty(penalty)
+    kind, value = check_penalty(penalty)
     j = np.arange(1, n_levels + 1, dtype=np.float64)
     w = j**value if kind == "alpha" else value**j
     return np.append(w, w[-1] if n_levels else 1.0)
@@ -149,7 +149,7 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
         t0 = time.perf_counter()
         extra = {}
         if operator == "mesh":
-            T, tau = _heat_linear_operator(mesh)
+            T, tau = heat_linear_operator(mesh)
             extra["thresholds"] = heat_thresholds(
                 heat_cutoffs(params["time"], params["levels"], precision), tau)
         elif operator == "mesh-linear":
@@ -171,16 +171,6 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
     mkey = ("wavelet_tree", operator, tuple(sorted((k, v) for k, v in params.items())),
             float(precision), levels, construction)
     return memo(mesh, mkey, make)
-
-
-def _heat_linear_operator(mesh):
-    """``(T_lin = I − τ S, τ)`` with ``τ = 1/λ_max(S)`` (λ_max rounded up): the operator
-    whose spectral bands are the heat levels (:mod:`arap_gle.kernels.heat`)."""
-    s = sp.diags(1.0 / np.sqrt(mesh.mass))
-    S = (s @ mesh.A @ s).tocsr()
-    S = 0.5 * (S + S.T)
-    tau = 1.0 / lambda_max(S)
-    return (sp.eye(mesh.n, format="csr") - tau * S).tocsr(), tau
 
 
 def _check_heat_levels(tree, mesh, time, m, explicit):
@@ -306,7 +296,7 @@ class WaveletKernel(Kernel):
         precision = float(precision)
         if not 0.0 < precision < 1.0:
             raise ValueError(f"precision must lie in (0, 1), got {precision!r}")
-        self.penalty = _check_penalty(penalty)
+        self.penalty = check_penalty(penalty)
         self.construction = resolve_construction(construction, mesh.n)
         self.mesh, self.n = mesh, mesh.n
         self.operator, self.levels, self.precision = operator, levels, precision
