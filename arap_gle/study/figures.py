@@ -2,7 +2,8 @@
 measurements that go with them.
 
 ``arap-gle figure fig1|fig2|fig3|roi|all [--out docs]`` writes ``fig1.png``, ``fig2.png``,
-``fig3.png``, ``roi.png``; ``arap-gle figure measure`` prints markdown tables
+``fig3.png``, ``roi.png``; ``arap-gle figure scale [--subdivisions 7]`` writes ``scale.png``
+(the butterfly effect on the 163,842-vertex icosphere, :func:`figure_scale`); ``arap-gle figure measure`` prints markdown tables
 (:func:`wavelet_measurements`, :func:`roi_measurements`).
 
 ``roi.png`` is the butterfly effect (paper §5 and §7): a small bump on the 642-vertex
@@ -19,9 +20,10 @@ to exactly half its radius), and with the paper's literal penalties at α = 16 (
 to ``12^16 ≈ 2e17``) a γ of 1e-3, or even 1, gives the same result as 0 to ~1e-13; at
 α = 0 (``K = I``) γ = 1e-3 would only shorten the handle moves by 0.1%.
 
-Fig. 3 adds, next to the paper's ``m = 12``, the mesh operator with ``m`` chosen by the
-paper's own rule (build until ``V_m`` is one-dimensional), and a reference row with the
-constraints of Fig. 3b on the icosphere.
+Fig. 3 adds, next to the paper's ``m = 12``, the linear mesh operator with ``m`` chosen by
+the paper's own rule (build until ``V_m`` is one-dimensional), the mesh heat operator in
+physical time with its own defaults (``"mesh"``, :mod:`arap_gle.kernels.heat`, issue 21),
+and a reference row with the constraints of Fig. 3b on the icosphere.
 
 Wavelet panels are red and Laplacian panels green, as in the paper; handle vertices are
 dark dots. Each wavelet panel is shown for both diffusion operators: the paper's
@@ -46,6 +48,8 @@ from ..tables import markdown_table
 from ..render.frames import UP_DIRS, init_headless
 
 __all__ = ["figure1", "figure2", "figure3", "figure_roi", "wavelet_measurements",
+           "refinement_errors", "REFINEMENT_MESHES", "REFINEMENT_METHODS", "figure_scale",
+           "scale_edits", "scale_measurements", "SCALE_SUBDIVISIONS",
            "roi_measurements", "butterfly_edits", "fig1_area_fractions", "fig3_distances",
            "ALPHAS", "LEVELS", "GAMMA", "BUTTERFLY"]
 
@@ -60,8 +64,16 @@ GAMMA = 0.0
 
 OPERATORS = ("pointcloud", "mesh")
 OPERATOR_LABEL = {"pointcloud": "point-cloud kNN\noperator (paper)",
-                  "mesh": "mesh operator\n(cotangent, M-orthonormal)"}
-_SHORT = {"pointcloud": "point cloud", "mesh": "mesh"}
+                  "mesh": "mesh heat operator\n(physical time, M-orthonormal)",
+                  "mesh-linear": "mesh operator I - tau S\n(cotangent, M-orthonormal)"}
+_SHORT = {"pointcloud": "point cloud", "mesh": "mesh heat", "mesh-linear": "mesh I − τS",
+          "pointcloud-resampled": "point cloud, resampled"}
+
+
+def _levels_for(operator, levels=LEVELS):
+    """The paper's m = 12 for the point cloud and the linear mesh operator; the heat
+    operator's own rule (``levels=None``: :func:`arap_gle.kernels.heat.heat_schedule`)."""
+    return None if operator == "mesh" else levels
 _RED = (0.86, 0.22, 0.20)
 _GREEN = (0.25, 0.68, 0.30)
 _HANDLE = (0.08, 0.10, 0.25)
@@ -97,10 +109,18 @@ def _constraints(scene):
     return H, C
 
 
+def _kernel(mesh, operator, levels, penalty, progress, **params):
+    """``WaveletKernel``, or for ``operator="pointcloud-resampled"`` the point cloud on even
+    surface samples (:class:`~arap_gle.kernels.resampled.ResampledWaveletKernel`)."""
+    if operator == "pointcloud-resampled":
+        from ..kernels.resampled import ResampledWaveletKernel
+        return ResampledWaveletKernel(mesh, levels, penalty, **params)
+    return WaveletKernel(mesh, operator, levels=levels, penalty=penalty, progress=progress, **params)
+
+
 def wavelet_edit(mesh, H, C, operator, alpha, levels=LEVELS, gamma=GAMMA, progress=True, **params):
     """Positions after GLE with a wavelet kernel (``μ = 1/j^α``), handles ``H`` → ``C``."""
-    K = WaveletKernel(mesh, operator, levels=levels, penalty=("alpha", alpha), progress=progress,
-                      **params)
+    K = _kernel(mesh, operator, levels, ("alpha", alpha), progress, **params)
     # at α = 16, K[H, H] spans ~17 orders of magnitude on the lon-lat sphere: GLEProblem
     # then solves in coefficient space (handles met to ~1e-15)
     return mesh.V + gle_solve(K, H, C - mesh.V[H], gamma=gamma)
@@ -219,7 +239,7 @@ def figure1(out="docs", size=_PANEL):
     for op in OPERATORS:
         row, trow = [], []
         for a in ALPHAS:
-            U = wavelet_edit(mesh, H, C, op, a)
+            U = wavelet_edit(mesh, H, C, op, a, levels=_levels_for(op))
             row.append(_shot(ps, U, mesh.F, _RED, cam, C, 0.04))
             trow.append(f"α = {a}")
         row.append(lap)
@@ -241,7 +261,8 @@ def figure2(out="docs", size=_PANEL):
     ps = _polyscope(size)
     row, trow = [], []
     for op in OPERATORS:
-        row.append(_shot(ps, wavelet_edit(mesh, H, C, op, ALPHA_23), mesh.F, _RED, cam, C))
+        row.append(_shot(ps, wavelet_edit(mesh, H, C, op, ALPHA_23, levels=_levels_for(op)),
+                         mesh.F, _RED, cam, C))
         trow.append(f"wavelets, {_SHORT[op]} operator")
     row.append(_shot(ps, laplacian_edit(mesh, H, C), mesh.F, _GREEN, cam, C))
     trow.append("Laplacian editing")
@@ -267,12 +288,13 @@ def figure3(out="docs", size=_PANEL):
         mesh, (H, C) = s.mesh, _constraints(s)
         cam = dict(s.camera or {})
         row, trow = [], []
-        for op, levels in (("pointcloud", LEVELS), ("mesh", LEVELS), ("mesh", None)):
+        for op, levels in (("pointcloud", LEVELS), ("pointcloud-resampled", LEVELS),
+                           ("mesh-linear", LEVELS), ("mesh", None)):
             U = wavelet_edit(mesh, H, C, op, ALPHA_23, levels=levels)
             row.append(_shot(ps, U, mesh.F, _RED, cam, C))
             m = _n_levels(mesh, op, levels)
-            trow.append(f"wavelets, {_SHORT[op]} op., m = {m}"
-                        + ("" if levels else "\n(until dim V_m = 1)"))
+            trow.append(f"wavelets, {_SHORT[op]}, m = {m}"
+                        + ("\n(default)" if op == "mesh" else "" if levels else "\n(until dim V_m = 1)"))
         row.append(_shot(ps, laplacian_edit(mesh, H, C), mesh.F, _GREEN, cam, C))
         trow.append("Laplacian editing")
         panels.append(row)
@@ -283,8 +305,7 @@ def figure3(out="docs", size=_PANEL):
 
 
 def _n_levels(mesh, operator, levels, **params):
-    return WaveletKernel(mesh, operator, levels=levels, penalty=("alpha", 1), progress=False,
-                         **params).n_levels
+    return _kernel(mesh, operator, levels, ("alpha", 1), False, **params).n_levels
 
 
 # --------------------------------------------------------------------------------------
@@ -305,7 +326,8 @@ def fig1_area_fractions(alphas=ALPHAS, threshold=0.01, levels=LEVELS, progress=T
     out = {}
     for op in OPERATORS:
         for a in alphas:
-            out[(op, a)] = frac(wavelet_edit(mesh, H, C, op, a, levels=levels, progress=progress))
+            out[(op, a)] = frac(wavelet_edit(mesh, H, C, op, a, levels=_levels_for(op, levels),
+                                             progress=progress))
     out[("laplacian", None)] = frac(laplacian_edit(mesh, H, C))
     return out
 
@@ -329,10 +351,12 @@ def fig3_distances(progress=True):
 
     Methods: ``rest`` (the undeformed spheres: the discretisation floor), ``laplacian``;
     wavelets with ``m = 12`` and with ``m`` chosen by the paper's rule (build until ``V_m``
-    is one-dimensional, ``levels=None``), for the point-cloud operator, the mesh operator
-    with its default ``τ = 1/λ_max`` per mesh, and the mesh operator with one ``τ`` for
-    both meshes (the smaller default, the lon-lat sphere's: its tiny polar triangles make
-    its ``λ_max`` ~16 times the icosphere's, which shifts every level by about 4).
+    is one-dimensional, ``levels=None``), for the point-cloud operator, the linear mesh
+    operator ``"mesh-linear"`` with its default ``τ = 1/λ_max`` per mesh, and the same with
+    one ``τ`` for both meshes (the smaller default, the lon-lat sphere's: its tiny polar
+    triangles make its ``λ_max`` ~16 times the icosphere's, which shifts every level by
+    about 4); and the heat operator in physical time ``"mesh"`` with its defaults (key
+    ``(case, "mesh", None)``; :mod:`arap_gle.kernels.heat`).
     """
     from ..kernels.diffusion import default_tau
 
@@ -345,9 +369,13 @@ def fig3_distances(progress=True):
             edit = (lambda s: s.mesh.V) if name == "rest" else \
                 (lambda s: laplacian_edit(s.mesh, *_constraints(s)))
             out[(case, name)] = _surface_distance(edit(uv), uv.mesh.F, edit(ico), ico.mesh.F) + (None,)
-        for name, op, params in (("pointcloud", "pointcloud", {}), ("mesh", "mesh", {}),
-                                 ("mesh, common τ", "mesh", {"tau": tau})):
-            for levels in (LEVELS, None):
+        for name, op, params in (("pointcloud", "pointcloud", {}),
+                                 ("pointcloud-resampled", "pointcloud-resampled", {}),
+                                 ("mesh-linear", "mesh-linear", {}),
+                                 ("mesh-linear, common τ", "mesh-linear", {"tau": tau}),
+                                 ("mesh", "mesh", {})):
+            for levels in ((None,) if op == "mesh" else (LEVELS,) if op == "pointcloud-resampled"
+                           else (LEVELS, None)):
                 def edit(s):
                     return wavelet_edit(s.mesh, *_constraints(s), op, ALPHA_23, levels=levels,
                                         progress=progress, **params)
@@ -355,6 +383,76 @@ def fig3_distances(progress=True):
                 out[(case, name, levels)] = _surface_distance(edit(uv), uv.mesh.F, edit(ico),
                                                               ico.mesh.F) + (m,)
     return out
+
+
+#: the refinement study's meshes: (label, builder); the last icosphere is the reference
+REFINEMENT_MESHES = (("icosphere 2", lambda: _shapes().icosphere(2)),
+                     ("icosphere 3", lambda: _shapes().icosphere(3)),
+                     ("icosphere 4", lambda: _shapes().icosphere(4)),
+                     ("lon-lat 37×70", lambda: _shapes().uv_sphere(37, 70)),
+                     ("icosphere 4, north-biased", lambda: _north_biased(_shapes().icosphere(4))),
+                     ("icosphere 5 (reference)", lambda: _shapes().icosphere(5)))
+#: the refinement study's methods: (key, label, operator or None for Laplacian editing, levels)
+REFINEMENT_METHODS = (("mesh", "wavelets, mesh heat operator (default)", "mesh", None),
+                      ("mesh-linear", f"wavelets, mesh I − τS, m = {LEVELS}", "mesh-linear", LEVELS),
+                      ("pointcloud", f"wavelets, point cloud, m = {LEVELS}", "pointcloud", LEVELS),
+                      ("laplacian", "naive Laplacian editing", None, None))
+
+
+def _shapes():
+    from ..mesh import shapes
+    return shapes
+
+
+def _north_biased(mesh):
+    """The sphere ``mesh`` re-parametrised by the polar angle ``θ → π (θ/π)^1.5``: the same
+    surface, vertices ~2× denser near the north pole than near the south pole."""
+    from ..mesh.mesh import Mesh
+
+    V = mesh.V / np.linalg.norm(mesh.V, axis=1, keepdims=True)
+    th = np.arccos(np.clip(V[:, 2], -1, 1))
+    ph = np.arctan2(V[:, 1], V[:, 0])
+    th2 = np.pi * (th / np.pi) ** 1.5
+    W = np.column_stack([np.sin(th2) * np.cos(ph), np.sin(th2) * np.sin(ph), np.cos(th2)])
+    return Mesh(W, mesh.F, name=f"{mesh.name} (north-biased)")
+
+
+def _sample_field(mesh, U, points):
+    """The displacement ``U − V`` at ``points`` (k × 3), linear on the closest triangle."""
+    import igl
+
+    F = np.asarray(mesh.F)
+    _, fi, C = igl.point_mesh_squared_distance(points, mesh.V, F)
+    a, b, c = (mesh.V[F[fi, k]] for k in range(3))
+    v0, v1, v2 = b - a, c - a, C - a
+    d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
+    d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)
+    den = d00 * d11 - d01 * d01
+    w1 = (d11 * d20 - d01 * d21) / den
+    w2 = (d00 * d21 - d01 * d20) / den
+    D = U - mesh.V
+    return (1 - w1 - w2)[:, None] * D[F[fi, 0]] + w1[:, None] * D[F[fi, 1]] + w2[:, None] * D[F[fi, 2]]
+
+
+def refinement_errors(progress=True, alpha=ALPHA_23):
+    """Refinement (issue 21 step 3): the same physical edit (the vertex nearest the north
+    pole up 0.3, the one nearest the south pole fixed; α = 16, γ = 0) on icospheres 2–4,
+    a lon-lat sphere and a north-biased icosphere 4, against icosphere 5: the largest
+    difference of the displacement at the 162 vertices of icosphere 2 (linear on the
+    closest triangle). Returns ``{(method key, mesh label): error}``."""
+    probe = _shapes().icosphere(2).V
+    fields = {}
+    for label, make in REFINEMENT_MESHES:
+        mesh = make()
+        H = np.array([np.argmax(mesh.V[:, 2]), np.argmin(mesh.V[:, 2])])
+        C = mesh.V[H] + np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.0]])
+        for key, _, op, levels in REFINEMENT_METHODS:
+            U = laplacian_edit(mesh, H, C) if op is None else \
+                wavelet_edit(mesh, H, C, op, alpha, levels=levels, progress=progress)
+            fields[(key, label)] = _sample_field(mesh, U, probe)
+    ref = REFINEMENT_MESHES[-1][0]
+    return {(key, label): float(np.abs(fields[(key, label)] - fields[(key, ref)]).max())
+            for key, *_ in REFINEMENT_METHODS for label, _ in REFINEMENT_MESHES[:-1]}
 
 
 def wavelet_measurements(print_table=True, progress=True) -> str:
@@ -368,10 +466,13 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
     dist = fig3_distances(progress=progress)
     keys = [("rest", "undeformed spheres (floor)"), ("laplacian", "naive Laplacian editing")]
     for key, label in (("pointcloud", "wavelets, point-cloud operator"),
-                       ("mesh", "wavelets, mesh operator, τ = 1/λ_max per mesh"),
-                       ("mesh, common τ", "wavelets, mesh operator, common τ")):
+                       ("mesh-linear", "wavelets, mesh I − τS, τ = 1/λ_max per mesh"),
+                       ("mesh-linear, common τ", "wavelets, mesh I − τS, common τ")):
         keys += [((key, LEVELS), f"{label}, m = {LEVELS}"),
                  ((key, None), f"{label}, m: until dim V_m = 1")]
+    keys.append((("pointcloud-resampled", LEVELS), f"wavelets, point cloud on 3n even surface "
+                 f"samples, interpolated (paper §7.1), m = {LEVELS}"))
+    keys.append((("mesh", None), "wavelets, mesh heat operator, physical time (default)"))
     rows3 = []
     for key, label in keys:
         k = key if isinstance(key, tuple) else (key,)
@@ -379,6 +480,11 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
         ms = "–" if ma is None else (f"{ma[0]}, {ma[1]}" if ma == mb else f"a: {ma}, b: {mb}")
         rows3.append({"method": label, "m": ms, "am": am, "ax": ax, "bm": bm, "bx": bx})
     f4 = "{:.4f}"
+    ref = refinement_errors(progress=progress)
+    cols4 = [(f"m{i}", label, f4) for i, (label, _) in enumerate(REFINEMENT_MESHES[:-1])]
+    rows4 = [{"method": mlabel, **{f"m{i}": ref[(key, label)]
+                                   for i, (label, _) in enumerate(REFINEMENT_MESHES[:-1])}}
+             for key, mlabel, *_ in REFINEMENT_METHODS]
     table = "\n".join([
         f"### Fig. 1: area fraction moving by more than 1% of the handle displacement "
         f"(icosphere n = 642, m = {LEVELS}, γ = 0)", "",
@@ -388,7 +494,10 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
         markdown_table(rows3, [("method", "method"), ("m", "m (lon-lat, ico)"), ("am", "a) mean", f4),
                                ("ax", "a) max", f4), ("bm", "b) mean", f4), ("bx", "b) max", f4)]), "",
         "mean: average over both meshes' vertices of the distance to the other deformed "
-        "surface (symmetrised); max: the larger one-sided Hausdorff distance."])
+        "surface (symmetrised); max: the larger one-sided Hausdorff distance.", "",
+        f"### Refinement: largest displacement difference against {REFINEMENT_MESHES[-1][0]} "
+        f"at the 162 vertices of icosphere 2 (north pole +0.3, south pole fixed, α = {ALPHA_23})",
+        "", markdown_table(rows4, [("method", "method")] + cols4)])
     if print_table:
         print(table)
     return table
@@ -400,7 +509,7 @@ def wavelet_measurements(print_table=True, progress=True) -> str:
 #: the butterfly-effect scenes and their panel titles
 BUTTERFLY = (("butterfly_global", "global eigenbasis, r = 20\n(bi-Laplacian penalties)"),
              ("butterfly_roi", "ROI Dirichlet eigenbasis, r = 20\n(ROI: within 0.8 of the bump)"),
-             ("butterfly_wavelets", "diffusion wavelets\n(mesh operator, m = 12, α = 4)"))
+             ("butterfly_wavelets", "diffusion wavelets\n(mesh I − τS, m = 12, α = 4)"))
 
 
 def butterfly_edits():
@@ -479,3 +588,77 @@ def roi_measurements(print_table=True) -> str:
     if print_table:
         print(table)
     return table
+
+
+# --------------------------------------------------------------------------------------
+# the butterfly effect at scale: ``arap-gle figure scale``
+# --------------------------------------------------------------------------------------
+#: icosphere subdivisions of ``figure scale`` (7: 163,842 vertices)
+SCALE_SUBDIVISIONS = 7
+#: the scale figure's panels: the butterfly scenes, the wavelets as the heat default
+SCALE_PANELS = (("butterfly_global", "global eigenbasis, r = 20\n(bi-Laplacian penalties)"),
+                ("butterfly_roi", "ROI Dirichlet eigenbasis, r = 20\n(ROI: within 0.8 of the bump)"),
+                ("butterfly_wavelets", "diffusion wavelets, mesh heat operator\n(default levels, α = 4, sparse)"))
+#: great-circle radii of the spread measure of ``figure scale``
+SCALE_RADII = (0.1, 0.5, 1.2, np.pi / 2)
+
+
+def scale_edits(subdivisions=SCALE_SUBDIVISIONS, progress=True):
+    """``[(stem, title, scene, U, seconds)]``: the butterfly scenes on
+    ``icosphere(subdivisions)`` (the bump: the vertex nearest the north pole up 0.2, the
+    south pole held), the wavelet scene with the heat default (``operator = "mesh"``)."""
+    import time
+
+    out = []
+    for stem, title in SCALE_PANELS:
+        s = _scene_on_icosphere(stem, subdivisions)
+        if stem == "butterfly_wavelets":
+            s.method = {**dict(s.method), "kernel": {"type": "wavelets", "operator": "mesh",
+                                                     "penalty": ["alpha", 4.0]}}
+        t0 = time.perf_counter()
+        U = run_scene(s, progress=progress).frames_U[-1]
+        out.append((stem, title, s, U, time.perf_counter() - t0))
+    return out
+
+
+def scale_measurements(edits, print_table=True) -> str:
+    """The spread (:func:`_spread` at :data:`SCALE_RADII`) of :func:`scale_edits`' results."""
+    rows = []
+    for stem, title, s, U, secs in edits:
+        rows.append({"edit": title.replace("\n", " "), "seconds": secs,
+                     **_spread(s.mesh, U, s.solver_handles(), radii=SCALE_RADII)})
+    pct = "{:.2%}"
+    n = edits[0][2].mesh.n
+    table = "\n".join([
+        f"### The butterfly effect at n = {n}: how far a bump of 0.2 at the north pole spreads "
+        "(γ = 0)", "",
+        markdown_table(rows, [("edit", "edit"), ("beyond_0.10", "largest move beyond 0.1 rad", pct),
+                              ("beyond_0.50", "beyond 0.5 rad", pct),
+                              ("beyond_1.20", "beyond 1.2 rad", pct),
+                              ("beyond_90", "beyond 90°", pct),
+                              ("area", "area moving > 1% of the bump", pct),
+                              ("seconds", "seconds (build + solve)", "{:.1f}")]), "",
+        "Moves relative to the bump's 0.2; radii are great-circle angles from the bump."])
+    if print_table:
+        print(table)
+    return table
+
+
+def figure_scale(out="docs", size=_PANEL, subdivisions=SCALE_SUBDIVISIONS, progress=True):
+    """The butterfly effect at scale (issue 21 step 5): the bump of ``scenes/butterfly_*``
+    on the icosphere of ``subdivisions`` (default 163,842 vertices) with the global
+    eigenbasis, an ROI's Dirichlet eigenbasis and the mesh heat wavelets, side by side,
+    coloured by displacement (0 .. 0.2); writes ``scale.png`` and prints the spread."""
+    edits = scale_edits(subdivisions, progress)
+    scale_measurements(edits)
+    ps = _polyscope(size)
+    row, trow = [], []
+    for stem, title, s, U, _ in edits:
+        d = np.linalg.norm(U - s.mesh.V, axis=1)
+        H = s.solver_handles()
+        row.append(_shot_scalar(ps, U, s.mesh.F, d, 0.2, dict(s.camera or {}), U[H]))
+        spread = _spread(s.mesh, U, H, radii=SCALE_RADII)
+        trow.append(f"{title}\nmoves {spread['beyond_90']:.1%} of the bump 90° away")
+    return _tile([row], [trow], [f"icosphere, n = {edits[0][2].mesh.n}"], Path(out) / "scale.png",
+                 "The butterfly effect at scale: a bump of 0.2 at the north pole; colour = "
+                 "displacement (0 .. 0.2)")
