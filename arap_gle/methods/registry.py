@@ -118,3 +118,6 @@ def make_solver(mesh, params: dict, roi=None) -> Solver:
 
 for _name, (_build, _defaults, _doc) in builders.BUILTIN.items():
     register(_name, _build, _defaults, _doc)
+
+from .rotation_editing import ROTATION_GLE  # noqa: E402  (issue 22)
+register("rotation-gle", *ROTATION_GLE)

@@ -1,0 +1,416 @@
+"""Rotation-aware linear editing: handle rotations propagated over the surface by GLE, then
+one Poisson solve of the rotated rest gradients (issue 22, steps 1–2; paper §9).
+
+1. **Group rotations.** Every handle group gets a rotation ``R_g``: given (``rotations=``),
+   or the best-fit (Kabsch) rotation of the group's rest positions onto its targets. A group
+   whose rest positions are fewer than three non-collinear points has no rotation: it
+   constrains positions only (a ``RuntimeWarning`` says so).
+2. **Propagation.** Rotations are blended in the log map relative to a reference ``R₀``:
+   ``ω_g = log(R₀ᵀ R_g)`` is spread by GLE with hard constraints (any kernel: exact, spectral,
+   wavelets, on an ROI), and every vertex gets ``R(v) = R₀ exp(ω(v))``, a proper rotation
+   by construction. ``R₀`` is the identity on an ROI (the fixed region does not turn, and ROI
+   kernels vanish there) and otherwise the chordal mean of the group rotations
+   (sign-aligned quaternions, averaged): a single rotation is then ``ω = 0`` everywhere and
+   propagates exactly as itself with *any* kernel, whether or not it reproduces constants.
+   Two quaternions orthogonal in R⁴ (rotations half a turn apart) cannot be sign-aligned;
+   the first group's sign is kept and a ``RuntimeWarning`` names the groups. A relative
+   rotation of exactly π (``|ω| = π``) has an ambiguous direction (a half-turn clockwise
+   or anticlockwise gives the same targets); scipy's choice is kept and a warning says so.
+3. **Poisson solve** (Yu et al. 2004; Zayer et al. 2005): every face ``f`` gets
+   ``R_f = R₀ exp(mean of ω at its corners)`` and the positions minimise
+   ``Σ_f area_f ‖∇U_f − R_f ∇V_f‖²``, i.e. ``A u = Gᵀ D_area (∇V R_fᵀ)`` (``A = GᵀD_areaG``
+   the cotangent stiffness). ``u`` is solved without handles (the mesh's one
+   factorisation of ``A``; on an ROI the Dirichlet problem) and the handles are met by the GLE
+   correction ``U = u + K[:, H] a + N b`` with the same kernel (NOTES.md §4). With the exact
+   gradient kernel this is the handle-constrained minimiser itself: the Poisson editor with
+   harmonically interpolated rotations (Zayer et al.), :func:`harmonic_poisson_editing`.
+
+Also here: :func:`laplacian_surface_editing`, Sorkine et al. 2004 (implicitly linearised
+per-vertex similarity transforms), the classic linear rotation-aware baseline.
+"""
+from __future__ import annotations
+
+import warnings
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial.transform import Rotation
+
+from solvers.cholesky import cholesky
+
+from ..errors import HandleError
+from ..gle import GLEProblem
+from ..handles import check_handles
+from ..kernels.roi import check_kernel_roi
+from ..mesh.poisson import poisson_solver
+from ..mesh.roi import edge_graph, resolve_roi
+from ..cache import memo, array_key
+from ..result import EditResult
+from ..validate import check_gamma
+from .arap_energy import arap_energy
+from .roi_energy import roi_arap_energy
+
+__all__ = ["rotation_editing", "rotation_start", "harmonic_poisson_editing",
+           "laplacian_surface_editing", "handle_groups", "group_rotations", "propagate_rotations"]
+
+
+# ---------------------------------------------------------------------------- groups
+def handle_groups(mesh, H) -> np.ndarray:
+    """(l,) group label of every handle: the connected components of the mesh's edge graph
+    restricted to the handles, numbered in order of first appearance in ``H``."""
+    G = edge_graph(mesh)[H][:, H]
+    _, lab = connected_components(G, directed=False)
+    _, first, inv = np.unique(lab, return_index=True, return_inverse=True)
+    order = np.argsort(np.argsort(first))  # renumber by first appearance
+    return order[inv].astype(np.int64)
+
+
+def _check_groups(groups, l):
+    g = np.asarray(groups)
+    if g.shape != (l,) or not np.issubdtype(g.dtype, np.integer):
+        raise HandleError(f"groups must be an integer array of shape ({l},) (one label per handle), "
+                          f"got {g.dtype} of shape {g.shape}")
+    _, inv = np.unique(g, return_inverse=True)
+    return inv.astype(np.int64)
+
+
+def group_rotations(mesh, H, C, groups):
+    """``(R, defined)``: (g, 3, 3) the best-fit rotation of every group (Kabsch: the proper
+    rotation minimising ``Σ ‖R (v − v̄) − (c − c̄)‖²`` over its handles) and (g,) whether it is
+    defined (at least three non-collinear rest positions)."""
+    k = int(groups.max()) + 1
+    R = np.tile(np.eye(3), (k, 1, 1))
+    ok = np.zeros(k, bool)
+    for g in range(k):
+        ids = np.flatnonzero(groups == g)
+        P = mesh.V[H[ids]] - mesh.V[H[ids]].mean(axis=0)
+        Q = C[ids] - C[ids].mean(axis=0)
+        s = np.linalg.svd(P, compute_uv=False)
+        if ids.size < 3 or s[1] <= 1e-10 * max(s[0], 1e-300):
+            continue
+        U_, _, Vt = np.linalg.svd(P.T @ Q)
+        d = np.sign(np.linalg.det(Vt.T @ U_.T)) or 1.0
+        R[g] = Vt.T @ np.diag([1.0, 1.0, d]) @ U_.T
+        ok[g] = True
+    return R, ok
+
+
+def _reference(Rg, use_identity):
+    """``R₀``: the identity, or the normalised sum of the group quaternions sign-aligned to
+    the first group's (module docstring); warns about groups that cannot be aligned."""
+    if use_identity or Rg.shape[0] == 0:
+        return np.eye(3)
+    q = Rotation.from_matrix(Rg).as_quat()
+    dots = q @ q[0]
+    tied = np.flatnonzero(np.abs(dots) < 1e-8)
+    if tied.size:
+        warnings.warn(f"handle groups {tied.tolist()} are half a turn from group 0 (antipodal-"
+                      "orthogonal quaternions: no sign alignment exists); their quaternion sign is "
+                      "kept as given and the reference rotation is the resulting mean",
+                      RuntimeWarning, stacklevel=4)
+    q = np.where(dots[:, None] < 0, -q, q)
+    m = q.sum(axis=0)
+    if np.linalg.norm(m) < 1e-12:
+        return Rg[0]
+    return Rotation.from_quat(m / np.linalg.norm(m)).as_matrix()
+
+
+def propagate_rotations(kernel, H, Rg, group_of, reference):
+    """(n, 3) the log-map field ``ω`` (module docstring, step 2): GLE with hard constraints of
+    ``ω_g = log(R₀ᵀ R_g)`` on the handles ``H`` (mesh ids; ``group_of`` their groups)."""
+    W = Rotation.from_matrix(reference.T @ Rg).as_rotvec()
+    half = np.flatnonzero(np.linalg.norm(W, axis=1) > np.pi - 1e-9)
+    if half.size:
+        warnings.warn(f"handle groups {half.tolist()} are turned by half a turn from the reference "
+                      "rotation: the direction of the turn cannot be told from positions; taking "
+                      f"rotation vectors {W[half].round(6).tolist()} (pass rotations= to choose)",
+                      RuntimeWarning, stacklevel=4)
+    prob = GLEProblem(kernel, H, 0.0)
+    return prob.solve(W[group_of]), prob
+
+
+def _exp(reference, W):
+    return np.einsum("ab,nbc->nac", reference, Rotation.from_rotvec(W).as_matrix())
+
+
+# ---------------------------------------------------------------------------- Poisson step
+def _face_gradients(mesh, F):
+    """``(G, dA)``: igl's (3m, n) gradient of the faces ``F`` and their areas tiled ×3."""
+    G = igl.grad(mesh.V, F)
+    dA = np.tile(0.5 * igl.doublearea(mesh.V, F), 3)
+    return sp.csr_matrix(G), dA
+
+
+def rotated_gradient_rhs(mesh, face_rotations, faces=None):
+    """(n, 3) ``Gᵀ D_area T``: the divergence of the rest gradients rotated per face,
+    ``T_f = ∇V_f R_fᵀ`` (the right-hand side of ``A u = b`` for
+    ``min Σ_f area_f ‖∇U_f − R_f ∇V_f‖²``). ``faces``: only these faces (an ROI's)."""
+    F = mesh.F if faces is None else mesh.F[faces]
+    key = ("face_gradients",) if faces is None else ("face_gradients", array_key(faces))
+    G, dA = memo(mesh, key, lambda: _face_gradients(mesh, F))
+    m = F.shape[0]
+    GV = (G @ mesh.V).reshape(3, m, 3)
+    T = np.einsum("dfb,fab->dfa", GV, face_rotations).reshape(3 * m, 3)
+    return np.asarray(G.T @ (dA[:, None] * T))
+
+
+def _fix_translation(mesh, u, H, C):
+    """Shift every component of ``u`` so its handles' mean residual is 0 (the translation of
+    ``u`` is free; kernels without unpenalised constants then correct no translation)."""
+    comp = mesh.component_labels
+    for c in np.unique(comp[H]):
+        sel = comp[H] == c
+        u[comp == c] += (C[sel] - u[H[sel]]).mean(axis=0)
+    return u
+
+
+def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=None, rotations=None,
+                     gamma=0.0) -> EditResult:
+    """Rotation-aware linear editing: group rotations propagated by GLE, then one Poisson
+    solve of the rotated rest gradients (module docstring; Yu et al. 2004, Zayer et al. 2005).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    handles : (l,) array_like of int
+    targets : (l, 3) array_like of float
+    kernel : kernel object, ``dict`` (a ``[method.kernel]`` table) or None
+        Propagates the rotations and corrects the handles; default the exact gradient kernel
+        (then the result is the exact Poisson editor, :func:`harmonic_poisson_editing`).
+        Built on ``roi`` when given as a table or None.
+    roi : ROI, optional
+        Vertices outside stay at rest bit for bit; the reference rotation is the identity.
+    groups : (l,) array_like of int, optional
+        Handle group labels; default: connected components of the handles on the mesh.
+    rotations : (g, 3, 3) array_like, optional
+        One rotation per group (in label order), e.g. from a scene's transforms; default the
+        best-fit rotation of each group (undefined for fewer than three non-collinear
+        vertices: such a group constrains positions only, with a ``RuntimeWarning``).
+    gamma : float ≥ 0
+        Soft handles for the position correction (rotations are always interpolated hard).
+
+    Returns
+    -------
+    EditResult
+        ``stop="direct"``; ``energies`` = [spokes-and-rims ARAP energy of ``U``];
+        ``info["rotations"]`` (n, 3, 3) the propagated per-vertex rotations (identity
+        outside an ROI), ``info["log_rotations"]`` (n, 3) ``ω``, ``info["reference"]``
+        ``R₀``, ``info["groups"]`` (l,), ``info["group_rotations"]`` (g, 3, 3),
+        ``info["rotation_defined"]`` (g,) bool.
+
+    Examples
+    --------
+    A rigid turn of every handle turns the whole mesh:
+
+    >>> import numpy as np, arap_gle
+    >>> mesh = arap_gle.shapes.icosphere(2)
+    >>> R = arap_gle.scene.rotation_matrix([0, 0, 1], 90)
+    >>> H = np.flatnonzero(mesh.V[:, 2] > 0.8)
+    >>> res = arap_gle.rotation_editing(mesh, H, mesh.V[H] @ R.T)
+    >>> bool(np.abs(res.U - mesh.V @ R.T).max() < 1e-10), res.stop
+    (True, 'direct')
+    """
+    H, C = check_handles(mesh, handles, targets)
+    roi = resolve_roi(mesh, roi)
+    gamma = check_gamma(gamma)
+    if kernel is None or isinstance(kernel, dict):
+        from ..kernels.spec import make_kernel
+        kernel = make_kernel(mesh, kernel, roi=roi)
+    check_kernel_roi(kernel, roi, "rotation_editing")
+    lab = handle_groups(mesh, H) if groups is None else _check_groups(groups, H.size)
+    k = int(lab.max()) + 1
+    if rotations is None:
+        Rg, ok = group_rotations(mesh, H, C, lab)
+        if not ok.all():
+            bad = np.flatnonzero(~ok)
+            ex = [int(H[np.flatnonzero(lab == g)[0]]) for g in bad[:5]]
+            warnings.warn(f"{bad.size} handle group(s) (e.g. group {int(bad[0])} at vertex {ex[0]}) "
+                          "have fewer than three non-collinear vertices: no rotation is defined for "
+                          "them; they constrain positions only", RuntimeWarning, stacklevel=2)
+    else:
+        Rg = np.asarray(rotations, dtype=np.float64)
+        if Rg.shape != (k, 3, 3) or not np.isfinite(Rg).all():
+            raise HandleError(f"rotations must be {k} finite 3×3 matrices (one per handle group), "
+                              f"got shape {Rg.shape}")
+        err = np.abs(np.einsum("gba,gbc->gac", Rg, Rg) - np.eye(3)).max(axis=(1, 2))
+        bad = np.flatnonzero((err > 1e-8) | (np.linalg.det(Rg) < 0))
+        if bad.size:
+            raise HandleError(f"rotation of handle group {int(bad[0])} is not a proper rotation "
+                              f"(RᵀR − I: {err[bad[0]]:.2g}, det {np.linalg.det(Rg[bad[0]]):.3g})")
+        ok = np.ones(k, bool)
+    R0 = _reference(Rg[ok], roi is not None)
+    rot_h = ok[lab]
+    n = mesh.n
+    prob = None
+    if rot_h.any():
+        W, prob = propagate_rotations(kernel, H[rot_h], Rg, lab[rot_h], R0)
+    else:
+        W = np.zeros((n, 3))
+    Rv = _exp(R0, W)
+    if roi is None:
+        Rf = _exp(R0, W[mesh.F].mean(axis=1))
+        b = rotated_gradient_rhs(mesh, Rf)
+        ps = poisson_solver(mesh)
+        u = _fix_translation(mesh, ps.solve(ps.project_rhs(b), project=True), H, C)
+        h = H
+    else:
+        faces = np.flatnonzero(roi.mask[mesh.F].any(axis=1))
+        Rf = _exp(R0, W[mesh.F[faces]].mean(axis=1))
+        dom = roi.domain
+        b = rotated_gradient_rhs(mesh, Rf, faces)[roi.vertices] - dom.fixed_values
+        ps = poisson_solver(dom)
+        u = ps.solve(ps.project_rhs(b), project=True)
+        h = roi.to_local(H)
+        if dom.null_space.shape[1]:
+            u += dom.null_space @ (dom.null_space.T @ (dom.mass[:, None] * dom.V))
+    if prob is None or gamma != 0.0 or not rot_h.all():
+        prob = GLEProblem(kernel, H, gamma)
+    x = u + prob.solve_local(C - u[h])
+    if roi is None:
+        U = x
+        E = arap_energy(mesh, "spokes_and_rims")(U)
+    else:
+        U = roi.expand(x)
+        E = roi_arap_energy(roi, "spokes_and_rims")(x)
+    if gamma == 0.0:
+        U[H] = C
+    res = float(np.linalg.norm(U[H] - C, axis=1).max())
+    return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
+                      reason="direct solve: rotations propagated by GLE, one Poisson solve "
+                             "(energy: spokes-and-rims ARAP energy of the result)",
+                      stop="direct", residuals=[res],
+                      info={"rotations": Rv, "log_rotations": W, "reference": R0, "groups": lab,
+                            "group_rotations": Rg, "rotation_defined": ok,
+                            "gle_solver": prob.solver})
+
+
+def rotation_start(mesh, handles, targets, kernel=None, roi=None) -> np.ndarray:
+    """(n, 3) a start for ARAP's local/global iterations: :func:`rotation_editing`'s
+    positions (pass as ``init=`` to :func:`~arap_gle.arap` or :meth:`~arap_gle.Editor.solve`)."""
+    return rotation_editing(mesh, handles, targets, kernel=kernel, roi=roi).U
+
+
+def harmonic_poisson_editing(mesh, handles, targets, roi=None, **kw) -> EditResult:
+    """The Poisson editor with harmonically interpolated rotations (Zayer et al. 2005,
+    "Harmonic guidance for surface deformation"): :func:`rotation_editing` with the exact
+    gradient kernel, whose GLE with hard constraints is harmonic interpolation of ``ω``
+    (``igl.harmonic(..., k=1)``) and whose position step is the exact handle-constrained
+    Poisson solve of the rotated gradients."""
+    from ..kernels.exact import ExactKernel
+    return rotation_editing(mesh, handles, targets, ExactKernel(mesh, "gradient", roi=roi), roi=roi, **kw)
+
+
+# ---------------------------------------------------------------------------- Sorkine et al. 2004
+def _lse_operator(mesh):
+    """(3n, 3n) sparse ``Δ − T(δ)``: row block ``i`` maps positions ``V'`` (stacked x, y, z)
+    to ``L(V')_i − T_i(V') δ_i``, with ``T_i = [[s, −h₃, h₂], [h₃, s, −h₁], [−h₂, h₁, s]]`` plus a
+    translation fitted to the 1-ring ``{i} ∪ N(i)`` by least squares (Sorkine et al. 2004, §4:
+    ``(s, h, t) = (AᵢᵀAᵢ)⁻¹Aᵢᵀ bᵢ``, linear in ``V'``). Uniform (umbrella) Laplacian, as
+    in the paper."""
+    n, V = mesh.n, mesh.V
+    G = edge_graph(mesh)
+    Adj = sp.csr_matrix((np.ones_like(G.data), G.indices, G.indptr), shape=(n, n))
+    deg = np.asarray(Adj.sum(axis=1)).ravel()
+    Lu = sp.eye(n, format="csr") - sp.diags(1.0 / deg) @ Adj  # δ = Lu V
+    delta = Lu @ V
+    rows, cols, vals = [], [], []
+    for i in range(n):
+        ring = np.concatenate([[i], Adj.indices[Adj.indptr[i]:Adj.indptr[i + 1]]])
+        k = ring.size
+        Ai = np.zeros((3 * k, 7))
+        x, y, z = V[ring, 0], V[ring, 1], V[ring, 2]
+        one, zero = np.ones(k), np.zeros(k)
+        Ai[0::3] = np.stack([x, zero, z, -y, one, zero, zero], 1)
+        Ai[1::3] = np.stack([y, -z, zero, x, zero, one, zero], 1)
+        Ai[2::3] = np.stack([z, y, -x, zero, zero, zero, one], 1)
+        P = np.linalg.pinv(Ai)  # (7, 3k): (s, h1, h2, h3, tx, ty, tz) from b = (x'_0, y'_0, z'_0, ...)
+        dx, dy, dz = delta[i]
+        D = np.array([[dx, 0, dz, -dy], [dy, -dz, 0, dx], [dz, dy, -dx, 0]])  # T_i δ_i = D (s, h)
+        TP = D @ P[:4]  # (3, 3k)
+        for a in range(3):
+            for c in range(3):
+                rows.append(np.full(k, a * n + i))
+                cols.append(c * n + ring)
+                vals.append(-TP[a, c::3])
+    T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(3 * n, 3 * n))
+    return (sp.block_diag([Lu] * 3, format="csr") + T).tocsr()
+
+
+def laplacian_surface_editing(mesh, handles, targets, gamma: float = 0.0, weights=None) -> np.ndarray:
+    """Laplacian surface editing with implicitly linearised rotations (Sorkine, Cohen-Or,
+    Lipman, Alexa, Rössl, Seidel 2004): minimise ``Σ_i ‖T_i(V') δ_i − L(V')_i‖²`` (plus
+    ``Σ w_i ‖v'_i − c_i‖² / γ`` when γ > 0) where ``T_i(V')`` is the similarity with linearised
+    rotation fitted to the 1-ring of ``i`` in ``V'`` (:func:`_lse_operator`), over positions
+    with hard handles when ``γ = 0``. One sparse 3n×3n least-squares solve.
+
+    Parameters
+    ----------
+    mesh : Mesh (a few hundred thousand vertices at most: the operator is built per vertex)
+    handles : (l,) array_like of int
+    targets : (l, 3) array_like of float
+    gamma : float ≥ 0
+    weights : (l,) positive, optional
+
+    Returns
+    -------
+    U : (n, 3) float64 array of deformed positions.
+    """
+    from ..handles import check_weights
+    H, C = check_handles(mesh, handles, targets)
+    gamma = check_gamma(gamma)
+    w = check_weights(weights, H.size)
+    mesh.require_pinned(H, "Laplacian surface editing")
+    n = mesh.n
+    Op = memo(mesh, ("lse_operator",), lambda: _lse_operator(mesh))
+    Q = (Op.T @ Op).tocsc()
+    Hs = np.concatenate([H, H + n, H + 2 * n])
+    cs = C.T.ravel()
+    if gamma == 0.0:
+        free = np.setdiff1d(np.arange(3 * n), Hs)
+        x = np.zeros(3 * n)
+        x[Hs] = cs
+        x[free] = cholesky(Q[free][:, free].tocsc())(-(Q[free][:, Hs] @ cs))
+        U = x.reshape(3, n).T.copy()
+        U[H] = C
+        return U
+    ww = np.tile(w, 3) / gamma
+    P = sp.csc_matrix((ww, (Hs, Hs)), shape=(3 * n, 3 * n))
+    x = cholesky((Q + P).tocsc())(_scatter(3 * n, Hs, ww * cs))
+    return x.reshape(3, n).T.copy()
+
+
+def _scatter(size, idx, vals):
+    out = np.zeros(size)
+    out[idx] = vals
+    return out
+
+
+# ---------------------------------------------------------------------------- registry
+def _build_rotation_gle(mesh, p, roi=None):
+    """The registry's ``rotation-gle``: :func:`rotation_editing` with ``kernel = {...}`` (a
+    ``[method.kernel]`` table, as ``arap-gle`` takes it) and ``gamma``; the kernel and its
+    GLE factorisations are made once per solver."""
+    from ..kernels.spec import make_kernel, normalize
+    from ..validate import check_number
+    from .runs import DirectRun
+    p["kernel"] = normalize(p["kernel"])
+    p["gamma"] = check_number(p["gamma"], "method parameter 'gamma'", lo=0.0)
+    roi = resolve_roi(mesh, roi)
+    kernel = make_kernel(mesh, p["kernel"], roi=roi)
+
+    def begin(handles, targets, init=None):
+        H, C = check_handles(mesh, handles, targets)
+        U0 = mesh.V.copy() if init is None else np.array(init, dtype=np.float64)
+        if U0.shape != mesh.V.shape or not np.isfinite(U0).all():
+            raise ValueError(f"init must be a finite array of shape {mesh.V.shape}")
+        return DirectRun(lambda: rotation_editing(mesh, H, C, kernel, roi=roi, gamma=p["gamma"]), U0)
+    begin.state = {"kernel": kernel}
+    return begin
+
+
+#: (build, defaults, description) of the registry entry ``rotation-gle``
+ROTATION_GLE = (_build_rotation_gle, {"kernel": {"type": "exact", "penalty": "gradient"}, "gamma": 0.0},
+                "handle rotations propagated by GLE, then one Poisson solve (rotation-aware, direct)")

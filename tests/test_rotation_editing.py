@@ -1,0 +1,267 @@
+"""Rotation-aware linear editing (issue 22, steps 1–2): propagated rotations, the harmonic
+Poisson editor against its construction, Laplacian surface editing against the paper's."""
+import warnings
+
+import igl
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import arap_gle as ag
+from arap_gle.errors import HandleError
+from arap_gle.methods.registry import make_solver
+from arap_gle.methods.rotation_editing import (harmonic_poisson_editing, laplacian_surface_editing,
+                                               rotation_editing, rotation_start)
+from arap_gle.scene import rotation_matrix
+
+KERNELS = [None, {"type": "exact", "penalty": "bilaplacian"},
+           {"type": "spectral", "r": 60, "penalty": "gradient"},
+           {"type": "spectral", "r": 60, "penalty": "bilaplacian"},
+           {"type": "wavelets", "penalty": ["alpha", 4.0]}]
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return ag.shapes.icosphere(2)
+
+
+@pytest.fixture(scope="module")
+def bar():
+    return ag.shapes.bar((4.0, 1.0, 1.0), (16, 4, 4))
+
+
+def _proper(R):
+    I = np.einsum("nba,nbc->nac", R, R)
+    return np.abs(I - np.eye(3)).max(), np.abs(np.linalg.det(R) - 1).max()
+
+
+@pytest.mark.parametrize("kernel", KERNELS, ids=lambda k: "exact-gradient" if k is None else
+                         f"{k['type']}-{k.get('penalty')}")
+def test_single_rigid_rotation_is_exact_for_every_kernel(sphere, kernel):
+    R = rotation_matrix([1, 2, 0.5], 70)
+    t = np.array([0.3, -0.1, 0.2])
+    top = np.flatnonzero(sphere.V[:, 2] > 0.85)
+    bottom = np.flatnonzero(sphere.V[:, 2] < -0.85)
+    H = np.concatenate([top, bottom])  # two groups, the same rotation
+    C = sphere.V[H] @ R.T + t
+    res = rotation_editing(sphere, H, C, kernel=kernel)
+    diag = sphere.bbox_diagonal
+    assert res.stop == "direct" and res.converged
+    assert len(np.unique(res.info["groups"])) == 2
+    assert np.abs(res.info["rotations"] - R).max() < 1e-10
+    assert np.abs(res.U - (sphere.V @ R.T + t)).max() < 1e-10 * diag
+    assert res.handle_residual == 0.0
+
+
+def test_single_group_rigid_rotation(sphere):
+    R = rotation_matrix([0, 1, 1], -130)
+    H = np.flatnonzero(sphere.V[:, 0] > 0.6)
+    res = rotation_editing(sphere, H, sphere.V[H] @ R.T, kernel={"type": "wavelets"})
+    assert np.abs(res.U - sphere.V @ R.T).max() < 1e-10 * sphere.bbox_diagonal
+
+
+def _twist(bar, degrees):
+    x = bar.V[:, 0]
+    a, b = np.flatnonzero(x < x.min() + 1e-9), np.flatnonzero(x > x.max() - 1e-9)
+    R = rotation_matrix([1, 0, 0], degrees)
+    c = bar.V[b].mean(axis=0)
+    H = np.concatenate([a, b])
+    C = np.vstack([bar.V[a], (bar.V[b] - c) @ R.T + c])
+    return H, C, R
+
+
+@pytest.mark.parametrize("kernel", [None, {"type": "exact", "penalty": "bilaplacian"},
+                                    {"type": "spectral", "r": 80, "penalty": "gradient"}],
+                         ids=["exact-gradient", "exact-bilaplacian", "spectral"])
+def test_bar_twist_90_beats_the_rotation_blind_methods(bar, kernel):
+    H, C, R = _twist(bar, 90)
+    E = ag.arap_energy(bar, "spokes_and_rims")
+    res = rotation_editing(bar, H, C, kernel=kernel)
+    e_rot = E(res.U)
+    assert res.energies[0] == pytest.approx(e_rot)
+    assert e_rot < E(ag.naive_laplacian(bar, H, C))
+    assert e_rot < E(ag.gradient_editing(bar, H, C))
+    assert np.abs(res.U[H] - C).max() <= 1e-10 * bar.bbox_diagonal
+    Rv = res.info["rotations"]
+    assert max(_proper(Rv)) < 1e-12
+    x = bar.V[:, 0]
+    # the fixed end keeps the identity, the twisted end the full turn
+    assert np.abs(Rv[x < x.min() + 1e-9] - np.eye(3)).max() < 1e-10
+    assert np.abs(Rv[x > x.max() - 1e-9] - R).max() < 1e-10
+
+
+def test_laplacian_surface_editing_beats_the_rotation_blind_methods_at_small_angles(bar):
+    # its rotations are linearised: measured on this bar, 0.38 against gradient editing's 0.56
+    # at 30°, but 12.0 against 4.7 at 90° (the known shrinking of the linearisation)
+    H, C, _ = _twist(bar, 30)
+    E = ag.arap_energy(bar, "spokes_and_rims")
+    U = laplacian_surface_editing(bar, H, C)
+    assert np.abs(U[H] - C).max() == 0.0
+    assert E(U) < E(ag.gradient_editing(bar, H, C)) < E(ag.naive_laplacian(bar, H, C))
+
+
+def test_propagated_rotations_are_proper_and_match_harmonic_interpolation(bar):
+    """The exact gradient kernel's propagation is harmonic interpolation of the log map
+    (Zayer et al.): igl.harmonic with k = 1 on the rotation vectors."""
+    H, C, R = _twist(bar, 120)
+    res = harmonic_poisson_editing(bar, H, C)
+    W = res.info["log_rotations"]
+    R0 = res.info["reference"]
+    from scipy.spatial.transform import Rotation
+    bc = Rotation.from_matrix(R0.T @ res.info["group_rotations"]).as_rotvec()[res.info["groups"]]
+    Wh = igl.harmonic(bar.V, bar.F, H, bc, 1)
+    assert np.abs(W - Wh).max() < 1e-10
+    assert max(_proper(res.info["rotations"])) < 1e-12
+
+
+def test_harmonic_poisson_editor_is_the_constrained_poisson_solve(bar):
+    """The paper's construction (Yu et al. 2004 / Zayer et al. 2005): per-face rotations from
+    the corner average of ω, then min Σ_f area_f ‖∇U_f − R_f ∇V_f‖² with U_H = C, solved here
+    independently with igl.grad and igl.min_quad_with_fixed."""
+    H, C, R = _twist(bar, 90)
+    res = harmonic_poisson_editing(bar, H, C)
+    from scipy.spatial.transform import Rotation
+    W, R0 = res.info["log_rotations"], res.info["reference"]
+    Rf = R0 @ Rotation.from_rotvec(W[bar.F].mean(axis=1)).as_matrix()
+    G = igl.grad(bar.V, bar.F)
+    m = bar.F.shape[0]
+    area = np.tile(0.5 * igl.doublearea(bar.V, bar.F), 3)
+    GV = (G @ bar.V).reshape(3, m, 3)
+    T = np.einsum("dfb,fab->dfa", GV, Rf).reshape(3 * m, 3)
+    Q = (G.T @ sp.diags(area) @ G).tocsc()
+    b = -(G.T @ (area[:, None] * T))
+    U = igl.min_quad_with_fixed(Q, np.asarray(b), H, C, sp.csc_matrix((0, bar.n)),
+                                    np.zeros((0, 3)), True)
+    assert np.abs(res.U - U).max() < 1e-9 * bar.bbox_diagonal
+
+
+def _lse_dense(mesh, H, C):
+    """Sorkine et al. 2004 literally: per vertex the 7-parameter A_i of the paper, T_i δ_i in
+    terms of V', a dense least-squares system, hard handles by elimination."""
+    n, V = mesh.n, mesh.V
+    adj = igl.adjacency_list(mesh.F)
+    delta = np.array([V[i] - V[adj[i]].mean(axis=0) for i in range(n)])
+    rows = []
+    for i in range(n):
+        ring = [i] + list(adj[i])
+        A = []
+        for j in ring:
+            x, y, z = V[j]
+            A += [[x, 0, z, -y, 1, 0, 0], [y, -z, 0, x, 0, 1, 0], [z, y, -x, 0, 0, 0, 1]]
+        P = np.linalg.pinv(np.array(A))
+        dx, dy, dz = delta[i]
+        D = np.array([[dx, 0, dz, -dy], [dy, -dz, 0, dx], [dz, dy, -dx, 0]])
+        TP = D @ P[:4]
+        for a in range(3):
+            r = np.zeros(3 * n)
+            r[a * n + i] += 1.0
+            for j in adj[i]:
+                r[a * n + j] -= 1.0 / len(adj[i])
+            for k, j in enumerate(ring):
+                for c in range(3):
+                    r[c * n + j] -= TP[a, 3 * k + c]
+            rows.append(r)
+    Op = np.array(rows)
+    Hs = np.concatenate([H, H + n, H + 2 * n])
+    free = np.setdiff1d(np.arange(3 * n), Hs)
+    x = np.zeros(3 * n)
+    x[Hs] = C.T.ravel()
+    x[free] = np.linalg.lstsq(Op[:, free], -(Op[:, Hs] @ x[Hs]), rcond=None)[0]
+    return x.reshape(3, n).T
+
+
+def test_laplacian_surface_editing_matches_the_papers_construction():
+    mesh = ag.shapes.icosphere(1)
+    H = np.array([0, 5, 11, 30])
+    C = mesh.V[H] + [[0, 0, 0], [0.2, 0, 0.1], [0, -0.3, 0], [0.1, 0.1, 0.1]]
+    U = laplacian_surface_editing(mesh, H, C)
+    assert np.abs(U - _lse_dense(mesh, H, C)).max() < 1e-9
+
+
+def test_laplacian_surface_editing_turns_a_flat_sheet_exactly():
+    """In the plane the linearised similarity sI + [h]× is exactly a scaled rotation: a
+    flat grid turned 90° in its plane is reproduced exactly (naive Laplacian editing is not)."""
+    V, F = igl.triangulated_grid(8, 8)
+    mesh = ag.Mesh(np.c_[V, np.zeros(len(V))], F)
+    R = rotation_matrix([0, 0, 1], 90)
+    H = np.flatnonzero(mesh.V[:, 0] < 1e-9)
+    H = np.concatenate([H, np.flatnonzero(mesh.V[:, 0] > 1 - 1e-9)])
+    C = 1.5 * mesh.V[H] @ R.T + [2, 0, 0]
+    U = laplacian_surface_editing(mesh, H, C)
+    assert np.abs(U - (1.5 * mesh.V @ R.T + [2, 0, 0])).max() < 1e-10
+    assert np.abs(ag.naive_laplacian(mesh, H, C) - (1.5 * mesh.V @ R.T + [2, 0, 0])).max() > 1e-3
+
+
+def test_half_turn_groups_cannot_be_aligned_and_warn(bar):
+    """Groups half a turn apart (orthogonal quaternions): no sign alignment exists. The result
+    is still finite, proper and meets the handles; a warning names the group."""
+    H, C, R = _twist(bar, 180)
+    with pytest.warns(RuntimeWarning, match="half a turn"):
+        res = rotation_editing(bar, H, C)
+    assert np.isfinite(res.U).all() and max(_proper(res.info["rotations"])) < 1e-12
+    assert res.handle_residual == 0.0
+    # the ends still get their own rotations
+    x = bar.V[:, 0]
+    assert np.abs(res.info["rotations"][x > x.max() - 1e-9] - R).max() < 1e-9
+    assert np.abs(res.info["rotations"][x < x.min() + 1e-9] - np.eye(3)).max() < 1e-9
+
+
+def test_one_vertex_group_constrains_position_only(sphere):
+    top = np.flatnonzero(sphere.V[:, 2] > 0.85)
+    lone = int(np.argmin(sphere.V[:, 2]))
+    R = rotation_matrix([1, 0, 0], 40)
+    H = np.concatenate([top, [lone]])
+    C = np.vstack([sphere.V[top] @ R.T, sphere.V[lone] + [0, 0, -0.2]])
+    with pytest.warns(RuntimeWarning, match=f"vertex {lone}.*constrain positions only"):
+        res = rotation_editing(sphere, H, C)
+    assert res.info["rotation_defined"].tolist() == [True, False]
+    # only the defined rotation is interpolated: it reaches every vertex unchanged
+    assert np.abs(res.info["rotations"] - R).max() < 1e-10
+    assert res.handle_residual == 0.0
+
+
+def test_no_rotation_defined_is_gradient_editing(sphere):
+    H = np.array([int(np.argmin(sphere.V[:, 2])), int(np.argmax(sphere.V[:, 2]))])
+    C = sphere.V[H] + [[0, 0, 0], [0.1, 0, 0.3]]
+    with pytest.warns(RuntimeWarning):
+        res = rotation_editing(sphere, H, C)
+    assert np.abs(res.U - ag.gradient_editing(sphere, H, C)).max() < 1e-10
+
+
+def test_explicit_rotations_and_bad_rotations(sphere):
+    top = np.flatnonzero(sphere.V[:, 2] > 0.85)
+    R = rotation_matrix([0, 0, 1], 30)
+    res = rotation_editing(sphere, top, sphere.V[top], rotations=[R])
+    assert np.abs(res.info["rotations"] - R).max() < 1e-12
+    with pytest.raises(HandleError, match="group 0 is not a proper rotation"):
+        rotation_editing(sphere, top, sphere.V[top], rotations=[np.diag([1.0, 1, -1])])
+    with pytest.raises(HandleError, match="one per handle group"):
+        rotation_editing(sphere, top, sphere.V[top], rotations=[R, R])
+    with pytest.raises(ValueError, match="unknown type"):
+        rotation_editing(sphere, top, sphere.V[top], kernel={"type": "spectrall"})
+
+
+def test_roi_keeps_the_outside_at_rest(bar):
+    H, C, R = _twist(bar, 90)
+    x = bar.V[:, 0]
+    a = np.flatnonzero(x < x.min() + 1e-9)
+    b = np.flatnonzero(x > x.max() - 1e-9)
+    roi = ag.ROI.complement(bar, a)
+    res = rotation_editing(bar, b, C[a.size:], roi=roi)
+    assert np.array_equal(res.U[a], bar.V[a])
+    assert res.handle_residual == 0.0
+    # with the exact gradient kernel the ROI (fixed end as boundary) is the same edit as the
+    # fixed end as handles with an identity rotation
+    full = rotation_editing(bar, H, C)
+    assert np.abs(res.U - full.U).max() < 1e-9 * bar.bbox_diagonal
+
+
+def test_registry_method_and_start(bar):
+    H, C, _ = _twist(bar, 90)
+    s = make_solver(bar, {"name": "rotation-gle", "kernel": {"type": "exact", "penalty": "bilaplacian"}})
+    out = s.solve(H, C)
+    assert out.stop == "direct" and "rotations" in out.info
+    ref = rotation_editing(bar, H, C, kernel={"type": "exact", "penalty": "bilaplacian"})
+    assert np.array_equal(out.U, ref.U)
+    U0 = rotation_start(bar, H, C)
+    assert U0.shape == bar.V.shape and np.abs(U0[H] - C).max() == 0.0
