@@ -33,6 +33,7 @@ from .kernels.eigenbasis import eigenbasis
 from .gle import GLEProblem, gle_solve
 from .methods.editor import Editor
 from .methods.rotation_editing import rotation_editing
+from .kernels.segmentation import segment
 from .scene.loader import load_scene
 from .scene.runner import run_scene
 
@@ -43,5 +44,5 @@ __all__ = [
     "ROI", "shapes", "EditResult",
     "naive_laplacian", "gradient_editing", "arap", "libigl_arap", "ArapEnergy", "arap_energy",
     "SpectralKernel", "ExactKernel", "BasisKernel", "WaveletKernel", "gle_solve", "GLEProblem",
-    "eigenbasis", "Editor", "load_scene", "run_scene", "rotation_editing",
+    "eigenbasis", "Editor", "load_scene", "run_scene", "rotation_editing", "segment",
 ]

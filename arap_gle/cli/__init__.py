@@ -11,6 +11,7 @@ import argparse
 import sys
 
 from . import bench, figure, report, run, study, sweep, view
+from . import segment
 
 __all__ = ["main", "COMMANDS"]
 
@@ -23,6 +24,7 @@ COMMANDS = {
     "view": (view, "interactive editor (polyscope), or a replayed action script (--script)"),
     "report": (report, "an HTML (and markdown) comparison report of methods on scenes, or of a sweep"),
     "sweep": (sweep, "a grid of scenes x methods x parameters on Dask (docs/sweeps.md)"),
+    "segment": (segment, "kernel segmentation (paper section 8): labels .dmat, coloured PLY, picture"),
 }
 
 

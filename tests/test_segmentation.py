@@ -1,0 +1,108 @@
+"""Kernel segmentation (issue 22, step 4; paper §8)."""
+import numpy as np
+import pytest
+
+import arap_gle as ag
+from arap_gle.cli import main as cli_main
+from arap_gle.kernels.segmentation import parse_kernel, rand_index, weighted_kmeans
+from arap_gle.mesh.io import read_dmat
+
+KERNELS = ["gradient", "bilaplacian", {"type": "spectral", "r": 40, "penalty": "gradient"},
+           {"type": "wavelets"}]
+
+
+@pytest.fixture(scope="module")
+def neck():
+    """Two blobs joined by a thin neck: a bar whose cross-section shrinks to 8% at x = 0."""
+    bar = ag.shapes.bar((4.0, 1.0, 1.0), (24, 6, 6))
+    x = bar.V[:, 0]
+    V = bar.V.copy()
+    V[:, 1:] *= (0.08 + 0.92 * np.clip(np.abs(x) / 0.5, 0, 1))[:, None]
+    return ag.Mesh(V, bar.F, "neck")
+
+
+@pytest.mark.parametrize("kernel", KERNELS, ids=lambda k: k if isinstance(k, str) else k["type"])
+def test_the_neck_splits_the_two_halves(neck, kernel):
+    lab = ag.segment(neck, kernel, 2)
+    x = neck.V[:, 0]
+    left, right = np.unique(lab[x < -0.6]), np.unique(lab[x > 0.6])
+    assert left.size == 1 and right.size == 1 and left[0] != right[0]
+
+
+def test_deterministic_and_k_respected(neck):
+    a = ag.segment(neck, "bilaplacian", 5, seed=3)
+    b = ag.segment(neck, "bilaplacian", 5, seed=3)
+    assert np.array_equal(a, b)
+    assert sorted(np.unique(a).tolist()) == [0, 1, 2, 3, 4]
+    assert a.dtype == np.int64 and a.shape == (neck.n,)
+    # numbered by first vertex
+    _, first = np.unique(a, return_index=True)
+    assert np.all(np.diff(first) > 0)
+
+
+def test_roi_labels_only_roi_vertices(neck):
+    roi = ag.ROI.complement(neck, np.flatnonzero(neck.V[:, 0] < -1.0))
+    for kernel in ("gradient", {"type": "spectral", "r": 30}):
+        lab = ag.segment(neck, kernel, 3, roi=roi)
+        assert np.all(lab[roi.fixed] == -1)
+        assert sorted(np.unique(lab[roi.vertices]).tolist()) == [0, 1, 2]
+    K = ag.ExactKernel(neck, "gradient", roi=roi)
+    assert np.array_equal(ag.segment(neck, K, 3, roi=roi), ag.segment(neck, "gradient", 3, roi=roi))
+    with pytest.raises(ag.RoiError):
+        ag.segment(neck, ag.ExactKernel(neck, "gradient"), 3, roi=roi)
+
+
+def test_bad_input(neck):
+    with pytest.raises(ValueError, match="k must be a whole number from 1 to"):
+        ag.segment(neck, "gradient", 0)
+    with pytest.raises(ValueError, match=f"from 1 to {neck.n}"):
+        ag.segment(neck, "gradient", neck.n + 1)
+    with pytest.raises(ValueError, match="k must be"):
+        ag.segment(neck, "gradient", 2.5)
+    with pytest.raises(ValueError, match="unknown kernel 'spectrall'.*did you mean 'spectral'"):
+        ag.segment(neck, "spectrall", 2)
+    with pytest.raises(ValueError, match="unknown type"):
+        ag.segment(neck, {"type": "eigen"}, 2)
+    with pytest.raises(ValueError, match="a number was expected"):
+        parse_kernel("spectral:many")
+
+
+def test_kmeans_and_rand_index_exact_cases():
+    X = np.r_[np.zeros((5, 2)), np.ones((4, 2)) * 10]
+    lab, inertia = weighted_kmeans(X, 2, seed=1)
+    assert lab.tolist() == [0] * 5 + [1] * 4 and inertia == 0.0
+    assert rand_index([0, 0, 1, 1], [1, 1, 0, 0]) == 1.0
+    # pairs: (01 same/same) (02 diff/diff) (03 diff/same) (12 diff/diff) (13 diff/same) (23 same/diff)
+    assert rand_index([0, 0, 1, 1], [0, 0, 1, 0]) == pytest.approx(3 / 6)
+
+
+def test_cli_writes_labels_ply_and_picture(tmp_path, neck):
+    from arap_gle.mesh.io import write_ply
+    mesh_path = tmp_path / "neck.ply"
+    write_ply(mesh_path, neck.V, neck.F)
+    out = tmp_path / "seg"
+    rc = cli_main(["--quiet", "segment", str(mesh_path), "--kernel", "bilaplacian", "--k", "2",
+                   "--out", str(out), "--no-picture"])
+    assert rc == 0
+    lab = read_dmat(out / "labels.dmat").ravel()
+    assert np.array_equal(lab, ag.segment(neck, "bilaplacian", 2))
+    text = (out / "segmentation.ply").read_text()
+    assert "property uchar red" in text and f"element vertex {neck.n}" in text
+    assert cli_main(["segment", str(mesh_path), "--k", "0", "--out", str(out)]) == 2
+    assert cli_main(["segment", str(mesh_path), "--k", "2", "--kernel", "eigen", "--out", str(out)]) == 2
+    assert cli_main(["segment", str(tmp_path / "missing.off"), "--k", "2", "--out", str(out)]) == 2
+    assert cli_main(["segment", str(mesh_path), "--k", "2", "--roi", "--out", str(out)]) == 2
+
+
+def test_cli_picture_headless(tmp_path, neck):
+    pytest.importorskip("polyscope")
+    from arap_gle.mesh.io import write_ply
+    mesh_path = tmp_path / "neck.ply"
+    write_ply(mesh_path, neck.V, neck.F)
+    try:
+        rc = cli_main(["segment", str(mesh_path), "--k", "3", "--out", str(tmp_path / "p")])
+    except Exception as exc:  # pragma: no cover
+        pytest.fail(f"segment raised {exc!r}")
+    if rc == 1:
+        pytest.skip("no EGL on this machine")
+    assert rc == 0 and (tmp_path / "p" / "segmentation.png").stat().st_size > 1000
