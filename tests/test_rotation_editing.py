@@ -265,3 +265,28 @@ def test_registry_method_and_start(bar):
     assert np.array_equal(out.U, ref.U)
     U0 = rotation_start(bar, H, C)
     assert U0.shape == bar.V.shape and np.abs(U0[H] - C).max() == 0.0
+
+
+@pytest.mark.parametrize("scene", ["knight", "bumpy"])
+def test_rotation_start_reaches_the_same_converged_arap_energy(scene):
+    """ARAP (the editor, exact step) from rotation_start reaches the default start's
+    converged energy (1e-6 relative)."""
+    from pathlib import Path
+    sc = ag.load_scene(Path(__file__).resolve().parents[1] / "scenes" / f"{scene}.toml")
+    H, C = sc.solver_handles(), sc.solver_targets(1.0)
+    ed = ag.Editor(sc.mesh, roi=sc.roi)
+    a = ed.solve(H, C, iterations=3000, tol=1e-10)
+    b = ed.solve(H, C, iterations=3000, tol=1e-10, init=rotation_start(sc.mesh, H, C, roi=sc.roi))
+    assert a.converged and b.converged
+    assert abs(a.energies[-1] - b.energies[-1]) <= 1e-6 * abs(a.energies[-1])
+    assert b.energies[0] < a.energies[0]  # the start is better than the rest pose
+
+
+def test_bar_cases_of_the_start_study():
+    from arap_gle.study.rotation_start import bar_case, iterations_to
+    mesh, roi, H, C = bar_case("bend", 90, (16, 4, 4))
+    c = C.mean(axis=0)
+    assert np.allclose(c, [-2 + 8 / np.pi, 0, 8 / np.pi])
+    assert iterations_to([3.0, 2.0, 1.00001, 1.0], 1.0, 1e-4) == 3
+    with pytest.raises(ValueError, match="unknown bar case"):
+        bar_case("roll", 90)
