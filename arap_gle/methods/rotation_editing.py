@@ -128,7 +128,19 @@ def propagate_rotations(kernel, H, Rg, group_of, reference):
                       f"rotation vectors {W[half].round(6).tolist()} (pass rotations= to choose)",
                       RuntimeWarning, stacklevel=4)
     prob = GLEProblem(kernel, H, 0.0)
-    return prob.solve(W[group_of]), prob
+    f = gle_field(prob, W[group_of])
+    roi = prob.roi
+    return (f if roi is None else roi.expand(f, base=0)), prob
+
+
+def gle_field(prob, D):
+    """``K[:, H] a + N b`` of a :class:`~arap_gle.gle.GLEProblem` on its own (local) ids, by
+    ``kernel.apply``: a one-shot edit does not pay for keeping ``K[:, H]`` (which
+    ``GLEProblem.solve`` builds from its second call on: l solves for an exact kernel)."""
+    if prob.solver != "lu":
+        return prob.solve_local(D)
+    a, b = prob.coefficients(D)
+    return prob.kernel.apply_field(prob.H, a, b) if prob.k0 else prob.kernel.apply(prob.H, a)
 
 
 def _exp(reference, W):
@@ -267,7 +279,7 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
             u += dom.null_space @ (dom.null_space.T @ (dom.mass[:, None] * dom.V))
     if prob is None or gamma != 0.0 or not rot_h.all():
         prob = GLEProblem(kernel, H, gamma)
-    x = u + prob.solve_local(C - u[h])
+    x = u + gle_field(prob, C - u[h])
     if roi is None:
         U = x
         E = arap_energy(mesh, "spokes_and_rims")(U)
