@@ -70,6 +70,10 @@ CASES = {
     "knight:arap-gle-subspace": {"frames": 3, "method": {
         "name": "arap-gle", "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"},
         "step": "subspace", "iterations": 100, "tol": 1e-8}},
+    # rotation-aware linear editing (issue 22): rotations propagated by the exact bi-Laplacian
+    # kernel, one Poisson solve; direct, so every frame is its own edit
+    "bar_bend:rotation-gle": {"frames": 3, "method": {
+        "name": "rotation-gle", "kernel": {"type": "exact", "penalty": "bilaplacian"}}},
     "knight:libigl-arap": {"frames": 3, "method": {"name": "libigl-arap", "iterations": 100}},
     # Anderson-accelerated classic ARAP until converged: the stored iteration count is the
     # acceleration's (tol = 1e-8 stops frames 1 and 2 at 116 and 63 iterations; the relative

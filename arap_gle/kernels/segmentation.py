@@ -17,6 +17,7 @@ exist only for spectral kernels.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..memory import check_memory
 from ..mesh.roi import resolve_roi
@@ -73,15 +74,21 @@ def weighted_kmeans(X, k, w=None, seed=0, restarts=4, iterations=100):
         for _ in range(iterations):
             D = sq[:, None] - 2 * X @ C.T + np.einsum("ij,ij->i", C, C)[None, :]
             new = np.argmin(D, axis=1)
-            if lab is not None and np.array_equal(new, lab):
+            # converged: (almost) no vertex changes part (1e-5 of them: the last moves of
+            # Lloyd's iteration on smooth embeddings creep for hundreds of iterations)
+            if lab is not None and np.count_nonzero(new != lab) <= 1e-5 * n:
+                lab = new
                 break
             lab = new
-            for j in range(k):
-                on = lab == j
-                if on.any():
-                    C[j] = (w[on, None] * X[on]).sum(axis=0) / w[on].sum()
-                else:  # an emptied cluster takes the farthest point
-                    C[j] = X[int(np.argmax(D[np.arange(n), lab]))]
+            # weighted means by one sparse product (a loop over parts reads X k times)
+            Z = sp.csr_matrix((w, (lab, np.arange(n))), shape=(k, n))
+            mass = np.asarray(Z.sum(axis=1)).ravel()
+            full = mass > 0
+            C[full] = (Z @ X)[full] / mass[full, None]
+            for j in np.flatnonzero(~full):  # an emptied part takes the farthest point
+                C[j] = X[int(np.argmax(D[np.arange(n), lab]))]
+        D = sq[:, None] - 2 * X @ C.T + np.einsum("ij,ij->i", C, C)[None, :]
+        lab = np.argmin(D, axis=1)
         inertia = float(np.sum(w * np.maximum(D[np.arange(n), lab], 0)))
         if inertia < best[1]:
             best = (lab, inertia)
