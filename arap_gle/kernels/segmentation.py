@@ -52,46 +52,71 @@ def kernel_embedding(kernel, s=64, seed=0, roi=None):
     return X, S
 
 
-def weighted_kmeans(X, k, w=None, seed=0, restarts=4, iterations=100):
+def _sqdist(X, sq, C):
+    """(n, k) squared distances of the rows of ``X`` to the centres ``C``; no n×d temporary
+    (``2 * X @ C.T`` would copy ``X`` every iteration)."""
+    D = (C @ X.T).T
+    D *= -2.0
+    D += sq[:, None]
+    D += np.einsum("ij,ij->i", C, C)[None, :]
+    return D
+
+
+def _lloyd(X, w, C, iterations):
+    """Lloyd iterations from centres ``C`` (k, d); returns ``(labels, centres, D)``."""
+    n, k = X.shape[0], C.shape[0]
+    sq = np.einsum("ij,ij->i", X, X)
+    lab = None
+    for _ in range(iterations):
+        D = _sqdist(X, sq, C)
+        new = np.argmin(D, axis=1)
+        # converged: (almost) no vertex changes part (1e-4 of them: the last moves of
+        # Lloyd's iteration on smooth embeddings creep for hundreds of iterations)
+        if lab is not None and np.count_nonzero(new != lab) <= 1e-4 * n:
+            lab = new
+            break
+        lab = new
+        # weighted means by one sparse product (a loop over parts reads X k times)
+        Z = sp.csr_matrix((w, (lab, np.arange(n))), shape=(k, n))
+        mass = np.asarray(Z.sum(axis=1)).ravel()
+        full = mass > 0
+        C[full] = (Z @ X)[full] / mass[full, None]
+        for j in np.flatnonzero(~full):  # an emptied part takes the farthest point
+            C[j] = X[int(np.argmax(D[np.arange(n), lab]))]
+    D = _sqdist(X, sq, C)
+    return np.argmin(D, axis=1), C, D
+
+
+def weighted_kmeans(X, k, w=None, seed=0, restarts=4, iterations=100, sample=20000):
     """``(labels, inertia)``: k-means of the rows of ``X`` (n, d) with row weights ``w``
     (k-means++ seeding, Lloyd iterations; the best of ``restarts`` by ``Σ w ‖x − c‖²``).
-    Deterministic for a given ``seed``; clusters are numbered by their first vertex."""
+    With more than ``sample`` rows the restarts run on a seeded sample of that many rows and
+    the best centres are refined by a few Lloyd iterations on all rows. Deterministic for a
+    given ``seed``; clusters are numbered by their first vertex."""
     n = X.shape[0]
     w = np.ones(n) if w is None else np.asarray(w, dtype=np.float64)
     rng = np.random.default_rng(seed)
-    sq = np.einsum("ij,ij->i", X, X)
-    best = (None, np.inf)
+    rows = np.sort(rng.choice(n, sample, replace=False)) if n > sample else np.arange(n)
+    Xs, ws = X[rows], w[rows]
+    m = rows.size
+    sq = np.einsum("ij,ij->i", Xs, Xs)
+    best = (None, np.inf, None)
     for _ in range(restarts):
         C = np.empty((k, X.shape[1]))
-        C[0] = X[rng.choice(n, p=w / w.sum())]
-        d2 = np.maximum(sq - 2 * X @ C[0] + C[0] @ C[0], 0)
+        C[0] = Xs[rng.choice(m, p=ws / ws.sum())]
+        d2 = np.maximum(sq - 2.0 * (Xs @ C[0]) + C[0] @ C[0], 0)
         for j in range(1, k):
-            p = w * d2
-            i = rng.choice(n, p=p / p.sum()) if p.sum() > 0 else rng.integers(n)
-            C[j] = X[i]
-            d2 = np.minimum(d2, np.maximum(sq - 2 * X @ C[j] + C[j] @ C[j], 0))
-        lab = None
-        for _ in range(iterations):
-            D = sq[:, None] - 2 * X @ C.T + np.einsum("ij,ij->i", C, C)[None, :]
-            new = np.argmin(D, axis=1)
-            # converged: (almost) no vertex changes part (1e-5 of them: the last moves of
-            # Lloyd's iteration on smooth embeddings creep for hundreds of iterations)
-            if lab is not None and np.count_nonzero(new != lab) <= 1e-5 * n:
-                lab = new
-                break
-            lab = new
-            # weighted means by one sparse product (a loop over parts reads X k times)
-            Z = sp.csr_matrix((w, (lab, np.arange(n))), shape=(k, n))
-            mass = np.asarray(Z.sum(axis=1)).ravel()
-            full = mass > 0
-            C[full] = (Z @ X)[full] / mass[full, None]
-            for j in np.flatnonzero(~full):  # an emptied part takes the farthest point
-                C[j] = X[int(np.argmax(D[np.arange(n), lab]))]
-        D = sq[:, None] - 2 * X @ C.T + np.einsum("ij,ij->i", C, C)[None, :]
-        lab = np.argmin(D, axis=1)
-        inertia = float(np.sum(w * np.maximum(D[np.arange(n), lab], 0)))
+            p = ws * d2
+            i = rng.choice(m, p=p / p.sum()) if p.sum() > 0 else rng.integers(m)
+            C[j] = Xs[i]
+            d2 = np.minimum(d2, np.maximum(sq - 2.0 * (Xs @ C[j]) + C[j] @ C[j], 0))
+        lab, C, D = _lloyd(Xs, ws, C, iterations)
+        inertia = float(np.sum(ws * np.maximum(D[np.arange(m), lab], 0)))
         if inertia < best[1]:
-            best = (lab, inertia)
+            best = (lab, inertia, C)
+    if m < n:
+        lab, C, D = _lloyd(X, w, best[2], 10)
+        best = (lab, float(np.sum(w * np.maximum(D[np.arange(n), lab], 0))), C)
     lab = best[0]
     _, first = np.unique(lab, return_index=True)
     order = np.empty(k, np.int64)
