@@ -92,6 +92,13 @@ def test_cli_writes_labels_ply_and_picture(tmp_path, neck):
     assert cli_main(["segment", str(mesh_path), "--k", "2", "--kernel", "eigen", "--out", str(out)]) == 2
     assert cli_main(["segment", str(tmp_path / "missing.off"), "--k", "2", "--out", str(out)]) == 2
     assert cli_main(["segment", str(mesh_path), "--k", "2", "--roi", "--out", str(out)]) == 2
+    from pathlib import Path
+    knight = Path(__file__).resolve().parents[1] / "scenes" / "knight.toml"  # no ROI
+    assert cli_main(["segment", str(knight), "--k", "2", "--roi", "--out", str(out)]) == 2
+    bumpy = Path(__file__).resolve().parents[1] / "scenes" / "bumpy.toml"  # an ROI
+    assert cli_main(["segment", str(bumpy), "--k", "3", "--roi", "--no-picture", "--out", str(out)]) == 0
+    lab = read_dmat(out / "labels.dmat").ravel()
+    assert (lab == -1).any() and sorted(np.unique(lab[lab >= 0]).tolist()) == [0, 1, 2]
 
 
 def test_cli_picture_headless(tmp_path, neck):

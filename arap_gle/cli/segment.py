@@ -91,6 +91,9 @@ def main(args) -> int:
         scene = load_scene(path)
         mesh, camera = scene.mesh, scene.camera
         roi = scene.roi if args.roi else None
+        if args.roi and roi is None:
+            raise ValueError(f"{path}: --roi: the scene has no region of interest (no [roi] table "
+                             "and no unmoving handle group)")
     else:
         if args.roi:
             raise ValueError("--roi needs a scene (its region of interest); a mesh file has none")
