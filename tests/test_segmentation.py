@@ -81,7 +81,7 @@ def test_cli_writes_labels_ply_and_picture(tmp_path, neck):
     mesh_path = tmp_path / "neck.ply"
     write_ply(mesh_path, neck.V, neck.F)
     out = tmp_path / "seg"
-    rc = cli_main(["--quiet", "segment", str(mesh_path), "--kernel", "bilaplacian", "--k", "2",
+    rc = cli_main(["segment", str(mesh_path), "--kernel", "bilaplacian", "--k", "2",
                    "--out", str(out), "--no-picture"])
     assert rc == 0
     lab = read_dmat(out / "labels.dmat").ravel()
