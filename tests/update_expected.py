@@ -78,6 +78,10 @@ CASES = {
     "knight:arap-gle-subspace": {"frames": 3, "method": {
         "name": "arap-gle", "kernel": {"type": "spectral", "r": 100, "penalty": "gradient"},
         "step": "subspace", "iterations": 200, "tol": 1e-8}},
+    # rotation-aware linear editing (issue 22): rotations propagated by the exact bi-Laplacian
+    # kernel, one Poisson solve; direct, so every frame is its own edit
+    "bar_bend:rotation-gle": {"frames": 3, "method": {
+        "name": "rotation-gle", "kernel": {"type": "exact", "penalty": "bilaplacian"}}},
     "knight:libigl-arap": {"frames": 3, "method": {"name": "libigl-arap", "iterations": 100}},
     # Anderson-accelerated classic ARAP until converged (the default of the "arap" method,
     # spelled out): the stored iteration count is the acceleration's (tol = 1e-8 stops

@@ -18,7 +18,7 @@ import logging
 import sys
 import warnings
 
-from . import bench, figure, inspect, report, run, study, sweep, view
+from . import bench, figure, inspect, report, run, segment, study, sweep, view
 
 __all__ = ["main", "COMMANDS"]
 
@@ -32,6 +32,7 @@ COMMANDS = {
     "report": (report, "an HTML (and markdown) comparison report of methods on scenes, or of a sweep"),
     "sweep": (sweep, "a grid of scenes x methods x parameters on Dask (docs/sweeps.md)"),
     "inspect": (inspect, "what a mesh file is and what is wrong with it; exit 0 when it can be edited"),
+    "segment": (segment, "kernel segmentation (paper section 8): labels .dmat, coloured PLY, picture"),
 }
 
 
