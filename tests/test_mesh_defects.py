@@ -267,8 +267,10 @@ def test_free_component_with_spectral_and_wavelet_kernels():
         _check(m, U, H, C, rest)
     for name in ("two-components", "unreferenced", "edge-in-4"):
         m, H, C, rest = _case(name)
-        K = ag.WaveletKernel(m, "mesh", levels=8, progress=False)
-        _check(m, m.V + ag.gle_solve(K, H, C - m.V[H], gamma=1e-3), H, C, rest, hard=False)
+        # the τ-stepped operator with 8 levels, and the heat default (its levels by its rule)
+        for K in (ag.WaveletKernel(m, "mesh-linear", levels=8, progress=False),
+                  ag.WaveletKernel(m, "mesh", progress=False)):
+            _check(m, m.V + ag.gle_solve(K, H, C - m.V[H], gamma=1e-3), H, C, rest, hard=False)
     m, H, C, rest = _case("unreferenced")
     lam, Phi = ag.eigenbasis(m, 10, cache=False, progress=False)
     assert np.all(Phi[rest] == 0) and abs(lam[0]) < 1e-9 and lam[1] > 1e-3
