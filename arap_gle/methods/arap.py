@@ -29,7 +29,7 @@ from ..validate import check_accelerate
 from .roi_energy import roi_arap_energy
 from .runs import LoopRun
 
-__all__ = ["arap", "arap_run", "initial_guess", "check_init", "free_factor", "hold_free",
+__all__ = ["arap", "arap_run", "initial_guess", "check_init", "resolve_start", "STARTS", "free_factor", "hold_free",
            "ARAP_TOL", "ARAP_ITERATIONS"]
 
 #: classic ARAP's default tolerance on the relative energy change
@@ -50,6 +50,26 @@ def check_init(mesh, init):
     if bad.size:
         raise ValueError(f"init has non-finite positions at vertex {int(bad[0])}")
     return U
+
+
+#: the named starts ``init`` takes besides an array: the rest pose, or the positions of
+#: rotation-aware linear editing (:func:`~arap_gle.methods.rotation_editing.rotation_start`)
+STARTS = ("rest", "rotations")
+
+
+def resolve_start(mesh, H, C, init, kernel=None, roi=None):
+    """``init`` as positions (or ``None`` for the rest pose): an array as it is, ``"rest"``
+    as ``None``, ``"rotations"`` as :func:`~arap_gle.methods.rotation_editing.rotation_start`
+    (the group rotations propagated by GLE with ``kernel``, default the exact gradient one,
+    then one Poisson solve: a start that already turns with the handles)."""
+    if init is None or not isinstance(init, str):
+        return init
+    from ..validate import check_choice
+    check_choice(init, STARTS, "init")
+    if init == "rest":
+        return None
+    from .rotation_editing import rotation_start
+    return rotation_start(mesh, H, C, kernel=kernel, roi=roi)
 
 
 def initial_guess(mesh, H, C, init):
@@ -89,8 +109,9 @@ def arap(mesh, handles, targets, energy: str | None = None, iterations: int = AR
     tol : float
         Stop when the relative change of the ARAP energy is at most ``tol`` (default
         :data:`ARAP_TOL`; 0: run all, ``stop = "no-tolerance"``).
-    init : (n, 3) array_like, optional
+    init : (n, 3) array_like, "rest" or "rotations", optional
         Warm start (default: the rest pose); handle rows are replaced by the targets.
+        ``"rotations"`` starts from rotation-aware linear editing (:func:`resolve_start`).
     accelerate : "anderson" (default) or None
         Anderson acceleration of the local/global fixed point (solvers.local_global);
         ``None`` (or ``"none"``) runs plain iterations.
@@ -131,6 +152,7 @@ def arap_run(mesh, handles, targets, energy=None, iterations=ARAP_ITERATIONS,
     energy = default_energy(mesh, energy)
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
+    init = resolve_start(mesh, H, C, init, roi=roi)
     if roi is not None:
         return _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate)
     H, C = hold_free(mesh, H, C)

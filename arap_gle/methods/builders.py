@@ -106,9 +106,12 @@ def _arap(mesh, p, roi=None):
     _iterative(p)
     roi = resolve_roi(mesh, roi)
 
+    start = _start(p)
+
     def begin(handles, targets, init=None):
         return arap_run(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
-                        tol=p["tol"], init=init, accelerate=_accelerate(p), roi=roi)
+                        tol=p["tol"], init=init if start is None else start,
+                        accelerate=_accelerate(p), roi=roi)
     return begin
 
 
@@ -167,14 +170,29 @@ def _arap_gle(mesh, p, roi=None):
                     accelerate=_accelerate(p), roi=roi, step=p["step"], lifted=int(p["lifted"]),
                     handle_functions=tuple(hf))
 
+    start = _start(p)
+
     def begin(H, C, init=None):
-        return editor.begin(H, C, iterations=p["iterations"], tol=p["tol"], init=init)
+        return editor.begin(H, C, iterations=p["iterations"], tol=p["tol"], init=init if start is None else start)
     begin = _targets_when_every_vertex_is_hard(mesh, p["gamma"], begin)
     begin.state = {"editor": editor, "kernel": editor.kernel}
     return begin
 
 
+def _start(p):
+    """The method parameter ``init`` (``"rest"`` or ``"rotations"``, optional): a named start
+    that replaces the warm start of every solve (a frame loop's previous frame), or None."""
+    if "init" not in p:
+        return None
+    from .arap import STARTS
+    check_choice(p["init"], STARTS, "method parameter 'init'")
+    return p["init"]
+
+
 _ITER = {"energy": "spokes_and_rims", "iterations": 100, "tol": 0.0}
+
+#: parameters the built-in methods accept without a default
+OPTIONAL = {"arap": ("init",), "arap-gle": ("init",)}
 
 #: name → (build, defaults, description)
 BUILTIN = {

@@ -66,7 +66,7 @@ from solvers.cholesky import count_factorizations
 from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
-from .arap import check_init, free_factor, hold_free, initial_guess
+from .arap import check_init, free_factor, hold_free, initial_guess, resolve_start
 from .arap_energy import arap_energy, default_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
@@ -142,6 +142,11 @@ class Editor:
     subspace_rank : int, optional
         Subspace step: basis functions taken from the kernel (default: all of a basis
         kernel's; 300 of smallest penalty for wavelets).
+    init : {None, "rest", "rotations"}
+        The start of a solve that is given none: the rest pose (default), or
+        ``"rotations"``: rotation-aware linear editing with this editor's kernel (issue 22:
+        the handle groups' rotations propagated by GLE, then one Poisson solve), which
+        saves iterations on large rotations.
 
     Examples
     --------
@@ -156,8 +161,14 @@ class Editor:
 
     def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
                  null_space=True, roi=None, step="auto", lifted=30,
-                 handle_functions=HANDLE_FUNCTIONS, subspace_rank=None):
+                 handle_functions=HANDLE_FUNCTIONS, subspace_rank=None, init=None):
         roi = resolve_roi(mesh, roi)
+        if init is not None:
+            from .arap import STARTS
+            check_choice(init, STARTS, "init")
+        #: the start of a solve given none: None / "rest" (the rest pose) or "rotations"
+        #: (rotation-aware linear editing with this editor's kernel, issue 22)
+        self.init = init
         if kernel is not None and not is_kernel(kernel):
             raise TypeError(f"kernel must serve the kernel protocol (arap_gle.kernels.protocol: "
                             f"n, null_space, columns, block, apply), got {type(kernel).__name__}")
@@ -300,8 +311,10 @@ class Editor:
             soft-constraint term when γ > 0) is at most ``tol`` (for a global step that
             minimises no energy, :attr:`minimizes` false: the largest vertex move, of the
             bounding-box diagonal).
-        init : (n, 3), optional
-            Warm start (default rest pose); its handle rows are set to the targets.
+        init : (n, 3), "rest" or "rotations", optional
+            Warm start (default: the editor's ``init``, else the rest pose); its handle rows
+            are set to the targets. ``"rotations"``: rotation-aware linear editing with the
+            editor's kernel (:func:`~arap_gle.methods.rotation_editing.rotation_start`).
         weights : (l,), optional
             Handle weights of the soft constraints.
 
@@ -459,6 +472,8 @@ class EditRun(LoopRun):
         ed = editor
         H, C = check_handles(ed.mesh, handles, targets)
         self.editor, self.H, self.C = ed, H, C
+        init = resolve_start(ed.mesh, H, C, ed.init if init is None else init,
+                             kernel=ed.kernel, roi=ed.roi)
         prob = ed.set_handles(H, weights)
         self.problem = prob
         w = prob.w

@@ -40,10 +40,12 @@ class MethodSpec:
     build: object
     defaults: dict = field(default_factory=dict)
     doc: str = ""
+    #: parameters accepted without a default (absent from ``params`` unless given)
+    optional: tuple = ()
 
     @property
     def keys(self) -> set:
-        return set(self.defaults) | {"name"}
+        return set(self.defaults) | set(self.optional) | {"name"}
 
     @property
     def takes_roi(self) -> bool:
@@ -58,9 +60,10 @@ class MethodSpec:
 METHODS: dict[str, MethodSpec] = {}
 
 
-def register(name, build, defaults, doc=""):
-    """Register (or replace) the method ``name``."""
-    METHODS[name] = MethodSpec(name, build, dict(defaults), doc)
+def register(name, build, defaults, doc="", optional=()):
+    """Register (or replace) the method ``name`` (``optional``: parameters it accepts that
+    have no default)."""
+    METHODS[name] = MethodSpec(name, build, dict(defaults), doc, tuple(optional))
 
 
 class Solver:
@@ -122,7 +125,7 @@ def make_solver(mesh, params: dict, roi=None) -> Solver:
 
 
 for _name, (_build, _defaults, _doc) in builders.BUILTIN.items():
-    register(_name, _build, _defaults, _doc)
+    register(_name, _build, _defaults, _doc, builders.OPTIONAL.get(_name, ()))
 
 from .rotation_editing import ROTATION_GLE  # noqa: E402  (issue 22)
 register("rotation-gle", *ROTATION_GLE)
