@@ -113,3 +113,24 @@ def test_cli_picture_headless(tmp_path, neck):
     if rc == 1:
         pytest.skip("no EGL on this machine")
     assert rc == 0 and (tmp_path / "p" / "segmentation.png").stat().st_size > 1000
+
+
+def test_study_segmentation_command(tmp_path, capsys):
+    """``arap-gle study segmentation``: the §8 table for every kernel of the study, its
+    Spearman correlation, and the files written into a marked output folder; a bad --k is
+    the user's error (exit 2) before any work."""
+    import json
+
+    from arap_gle.cli import main as cli_main
+
+    out = tmp_path / "seg"
+    assert cli_main(["--quiet", "study", "segmentation", "knight", "--k", "3", "--iterations", "5",
+                     "--out", str(out)]) == 0
+    data = json.loads((out / "segmentation.json").read_text())
+    assert len(data["rows"]) == 6 and {r["scene"] for r in data["rows"]} == {"knight"}
+    assert all(0.0 <= r["rand"] <= 1.0 and r["energy_ratio"] >= 1.0 - 1e-9 for r in data["rows"])
+    assert (out / "segmentation.md").is_file() and (out / ".arap-gle.json").is_file()
+    assert "wrote" in capsys.readouterr().out
+    assert cli_main(["--quiet", "study", "segmentation", "knight", "--k", "1", "--out",
+                     str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()

@@ -1,6 +1,7 @@
 """``arap-gle study truncation SCENE [--r ...] [--penalty ...] [--out DIR]``,
 ``arap-gle study compare SCENE...`` and
-``arap-gle study rotation [SCENE ...] [--r 20,100,300] [--iterations N] [--out DIR]``."""
+``arap-gle study rotation [SCENE ...] [--r 20,100,300] [--iterations N] [--out DIR]`` and
+``arap-gle study segmentation [SCENE ...] [--k N] [--iterations N] [--out DIR]``."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,13 +10,14 @@ __all__ = ["add_arguments", "main"]
 
 
 def add_arguments(p):
-    p.add_argument("what", choices=["truncation", "compare", "rotation"])
+    p.add_argument("what", choices=["truncation", "compare", "rotation", "segmentation"])
     p.add_argument("scene", nargs="*", help="scene file(s); truncation takes one; rotation: scene files "
                    "or names of scenes/*.toml (default: knight bar_twist bar_bend bumpy paper_fig1 armadillo_arm)")
     p.add_argument("--r", default=None, help="comma-separated truncation ranks (truncation: default "
                    "10,20,40,80,160,320; rotation: 20,100,300)")
     p.add_argument("--iterations", type=int, default=300, help="rotation: iterations per run (default 300)")
     p.add_argument("--penalty", default="bilaplacian", choices=["bilaplacian", "gradient"])
+    p.add_argument("--k", type=int, default=6, help="segmentation: parts per segmentation (default 6)")
     p.add_argument("--out", default=None, help="output directory for the table and plot (truncation, "
                    "rotation; compare: compare.md, compare.json, compare.png)")
     return p
@@ -26,10 +28,12 @@ def main(args) -> int:
     from ..scene.loader import load_scene
     from ..validate import check_gamma
 
-    if args.what != "rotation" and not args.scene:
+    if args.what not in ("rotation", "segmentation") and not args.scene:
         raise ValueError(f"study {args.what} needs at least one scene")
     if args.what == "rotation":
         return _rotation(args)
+    if args.what == "segmentation":
+        return _segmentation(args)
     if args.what == "compare":
         from ..outpaths import claim_output_dir
         from ..progress import is_quiet
@@ -101,4 +105,31 @@ def _rotation(args) -> int:
     rows = rotation_study(scenes, ranks=ranks, iterations=args.iterations, out=out, progress=not is_quiet())
     print(rotation_table(rows))
     print(f"wrote {out / 'rotation.md'}, {out / 'rotation.json'} and {out}/trace_*.png")
+    return 0
+
+
+def _segmentation(args) -> int:
+    """The paper's §8 conjecture measured (:mod:`arap_gle.study.segmentation`): pose
+    invariance of each kernel's segmentation against the subspace step's energy over ARAP."""
+    import json
+
+    from ..outpaths import claim_output_dir
+    from ..progress import is_quiet
+    from ..study.segmentation import DEFAULT_SCENES, correlation, segmentation_study, table
+    from ..validate import check_number
+
+    k = check_number(args.k, "--k", lo=2, integer=True)
+    iterations = check_number(args.iterations, "--iterations", lo=1, integer=True)
+    scenes = list(args.scene) or list(DEFAULT_SCENES)
+    out = claim_output_dir(Path(args.out), "study-segmentation", inputs=[s for s in scenes if Path(s).is_file()]) \
+        if args.out else None
+    rows = segmentation_study(scenes, k=k, iterations=iterations, progress=not is_quiet())
+    rho = correlation(rows)
+    print(table(rows))
+    print("Spearman ρ(Rand, energy ratio): " + ", ".join(f"{name} {v:.3f}" for name, v in rho.items()))
+    if out is not None:
+        (out / "segmentation.json").write_text(json.dumps({"rows": rows, "spearman": rho}, indent=1))
+        (out / "segmentation.md").write_text(table(rows) + "\n\nSpearman ρ(Rand, energy ratio): "
+                                             + ", ".join(f"{n} {v:.3f}" for n, v in rho.items()) + "\n")
+        print(f"wrote {out / 'segmentation.json'}, {out / 'segmentation.md'}")
     return 0
