@@ -315,7 +315,9 @@ class SubspaceProblem:
             self._chol = sla.cho_factor(0.5 * (Hs + Hs.T))
             self.constraint_rank = int(np.linalg.matrix_rank(BH)) if BH.size else 0
             return
-        U, s, Vt = np.linalg.svd(BH, full_matrices=True) if BH.size else (
+        # thin when there are more constraint rows than directions (handle regions: tens of
+        # thousands of rows): Vt is then square all the same, and no l × l U is made
+        U, s, Vt = np.linalg.svd(BH, full_matrices=BH.shape[0] < BH.shape[1]) if BH.size else (
             np.zeros((0, 0)), np.zeros(0), np.eye(Gt.shape[0]))
         tol = s[0] * max(BH.shape) * np.finfo(float).eps * 1e3 if s.size else 0.0
         r = int(np.sum(s > tol))

@@ -76,7 +76,7 @@ from ..mesh.roi import resolve_roi
 from ..memory import budget_bytes
 from ..validate import check_accelerate, check_choice, check_gamma, check_number
 from .roi_energy import roi_arap_energy
-from .subspace import HANDLE_FUNCTIONS, SubspaceBuilder
+from .subspace import HANDLE_FUNCTIONS, REGION_SIZE, SubspaceBuilder
 from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
@@ -142,6 +142,12 @@ class Editor:
     subspace_rank : int, optional
         Subspace step: basis functions taken from the kernel (default: all of a basis
         kernel's; 300 of smallest penalty for wavelets).
+    region_size : int or None
+        Subspace step, hard handles: connected handle groups of at least this many vertices
+        are *regions* (default 16), represented by four functions each (``w_i·[1, x, y,
+        z]``) while every other function vanishes on them, instead of one column per
+        vertex (docs/subspace_regions.md); a region whose targets are not an affine image
+        of its rest positions gets its columns back. ``None`` or 0: every handle its column.
 
     Examples
     --------
@@ -156,7 +162,7 @@ class Editor:
 
     def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
                  null_space=True, roi=None, step="auto", lifted=30,
-                 handle_functions=HANDLE_FUNCTIONS, subspace_rank=None):
+                 handle_functions=HANDLE_FUNCTIONS, subspace_rank=None, region_size=REGION_SIZE):
         roi = resolve_roi(mesh, roi)
         if kernel is not None and not is_kernel(kernel):
             raise TypeError(f"kernel must serve the kernel protocol (arap_gle.kernels.protocol: "
@@ -196,7 +202,10 @@ class Editor:
             self.subspace = SubspaceBuilder(self.domain, self.local_kernel, self.poisson,
                                             lifted=int(lifted),
                                             handle_functions=tuple(handle_functions),
-                                            rank=subspace_rank)
+                                            rank=subspace_rank,
+                                            region_size=None if not region_size else
+                                            check_number(region_size, "region_size", lo=1,
+                                                         integer=True))
         self._N = self.domain.null_space
         self._MN = self.domain.mass[:, None] * self._N
         self._problem = None  # the global step of the prepared handle set

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
 from solvers.subspace import Subspace, SubspaceProblem
@@ -52,7 +52,19 @@ from solvers.threads import single_threaded_blas
 from ..memory import check_memory
 
 __all__ = ["HANDLE_FUNCTIONS", "SubspaceBuilder", "SubspaceStep", "kernel_basis",
-           "handle_groups"]
+           "handle_groups", "region_weights", "REGION_SIZE", "REGION_FALLOFF"]
+
+#: handle groups of at least this many connected vertices are *regions* (hard handles only):
+#: their motion is represented by four functions, not one column per vertex
+REGION_SIZE = 16
+
+#: the falloff ρ of the vanishing weight ψ, as a fraction of the domain's bounding-box
+#: diagonal (docs/subspace_regions.md: measured against 0.1 to 1)
+REGION_FALLOFF = 0.05
+
+#: a region's targets count as an affine image of its rest positions when the least-squares
+#: affine fit leaves at most this fraction of the bounding-box diagonal
+AFFINE_TOL = 1e-11
 
 HANDLE_FUNCTIONS = ("columns", "skinning")
 
@@ -80,6 +92,64 @@ def handle_groups(A, H) -> np.ndarray:
     return connected_components(sub, directed=False)[1]
 
 
+def _edge_lengths(A, V) -> sp.csr_matrix:
+    """The mesh's edge graph (the off-diagonal pattern of ``A``) weighted by edge length."""
+    C = sp.triu(sp.csr_matrix(A), k=1).tocoo()
+    V = np.asarray(V, dtype=np.float64)
+    L = np.linalg.norm(V[C.row] - V[C.col], axis=1)
+    # a zero-length edge would read as "no edge" in csgraph: the smallest positive length
+    L = np.maximum(L, 1e-12 * max(float(L.max(initial=0.0)), 1e-300))
+    return sp.csr_matrix((L, (C.row, C.col)), shape=A.shape)
+
+
+def region_weights(A, V, regions, rho):
+    """The region weights of the subspace step: ``ψ`` (n,), 0 on every region vertex, and
+    per region ``w_i`` (n, g), 1 on region ``i`` and 0 on the other regions, with
+    ``ψ + Σ_i w_i = 1`` (a partition of unity: translations stay in the span).
+
+    ``ψ = 1 − (1 − min(d/ρ, 1))²`` with ``d`` the edge-graph (Dijkstra) distance to the
+    nearest region vertex: linear at the regions (so that ``ψ·f`` can match any normal
+    derivative there), 1 farther than ``ρ``; ``w_i = (1 − ψ) s_i`` with Shepard's
+    inverse-distance weights ``s_i = d_i⁻¹ / Σ_j d_j⁻¹``. One Dijkstra pass per region, no
+    linear solve.
+
+    Parameters
+    ----------
+    A : (n, n) sparse, the domain's Laplacian (its pattern is the edge graph)
+    V : (n, 3) rest positions
+    regions : list of (n_i,) int arrays, the vertices of each region
+    rho : float > 0, the falloff distance
+
+    Examples
+    --------
+    >>> import arap_gle
+    >>> m = arap_gle.shapes.icosphere(2)
+    >>> top, bot = np.flatnonzero(m.V[:, 2] > 0.8), np.flatnonzero(m.V[:, 2] < -0.8)
+    >>> psi, W = region_weights(m.laplacian, m.V, [top, bot], 0.5)
+    >>> bool(np.all(psi[top] == 0) and np.all(W[top, 0] == 1) and np.all(W[bot, 0] == 0))
+    True
+    >>> bool(np.allclose(psi + W.sum(axis=1), 1))
+    True
+    """
+    G = _edge_lengths(A, V)
+    n = G.shape[0]
+    D = np.empty((n, len(regions)))
+    for i, R in enumerate(regions):
+        D[:, i] = dijkstra(G, directed=False, indices=np.asarray(R), min_only=True)
+    d = D.min(axis=1)
+    t = np.minimum(d / float(rho), 1.0)        # inf (another component) → 1
+    psi = 1.0 - (1.0 - t) ** 2
+    with np.errstate(divide="ignore"):
+        inv = 1.0 / D
+    on = np.isinf(inv)
+    inv[on] = 0.0
+    hit = on.any(axis=1)
+    inv[hit] = on[hit]
+    tot = inv.sum(axis=1)
+    S = np.divide(inv, tot[:, None], out=np.zeros_like(inv), where=tot[:, None] > 0)
+    return psi, (1.0 - psi)[:, None] * S
+
+
 class SubspaceBuilder:
     """The part of the subspace that does not depend on the handles (basis, lifted
     functions, null space, and their Gram matrices), made once per editor; and for every
@@ -97,7 +167,7 @@ class SubspaceBuilder:
     """
 
     def __init__(self, domain, kernel, poisson, lifted=30, handle_functions=HANDLE_FUNCTIONS,
-                 rank=None, rank_tol=None):
+                 rank=None, rank_tol=None, region_size=REGION_SIZE, region_falloff=REGION_FALLOFF):
         unknown = [f for f in handle_functions if f not in HANDLE_FUNCTIONS]
         if unknown:
             raise ValueError(f"unknown handle functions {unknown}; expected a subset of "
@@ -138,6 +208,9 @@ class SubspaceBuilder:
         self._MN = None    # M N, made with the first handle set (Subspace keeps Fᵀ M N)
         self._blocks = blocks
         self.rank_tol = rank_tol
+        #: groups of at least this many vertices are regions (``None``: none are)
+        self.region_size = region_size
+        self.region_falloff = float(region_falloff)
 
     @property
     def fixed(self) -> Subspace:
@@ -209,12 +282,27 @@ class SubspaceBuilder:
         return out, {"stiffness": known, "mass_known": mass}, \
             ((base,) if "columns" in self.handle_functions else ())
 
-    def step(self, H, w, gamma, handles=None) -> "SubspaceStep":
+    def region_labels(self, labels, gamma, points=()) -> np.ndarray:
+        """The group labels that are regions: groups of at least :attr:`region_size`
+        vertices, hard handles only (soft ones must be free to leave an affine image), and
+        not among ``points`` (groups given per-vertex columns, e.g. for a non-affine
+        target)."""
+        if not self.region_size or gamma > 0 or labels.size == 0:
+            return np.zeros(0, np.int64)
+        sizes = np.bincount(labels)
+        big = np.flatnonzero(sizes >= int(self.region_size))
+        return np.setdiff1d(big, np.asarray(list(points), dtype=np.int64))
+
+    def step(self, H, w, gamma, handles=None, points=()) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids; ``handles``: the same
-        handles' mesh ids, default ``H``)."""
+        handles' mesh ids, default ``H``). ``points``: group labels (:func:`handle_groups`)
+        kept as per-vertex columns even when they are large enough to be regions."""
         H = np.asarray(H, dtype=np.int64)
         labels = handle_groups(self.domain.A, H)
         sizes = np.bincount(labels) if H.size else np.zeros(0, np.int64)
+        regions = self.region_labels(labels, gamma, points)
+        if regions.size:
+            return self._region_step(H, w, gamma, handles, labels, regions, points)
         k = sum(b.shape[1] for b in self._blocks) + (
             H.size * ("columns" in self.handle_functions)
             + 3 * int(np.sum(sizes >= 2)) * ("skinning" in self.handle_functions))
@@ -240,19 +328,96 @@ class SubspaceBuilder:
                                 handles=H if handles is None else handles)
 
 
+    def _region_step(self, H, w, gamma, handles, labels, regions, points) -> "SubspaceStep":
+        """The subspace with handle regions (docs/subspace_regions.md): every function of
+        the handle-independent blocks and the point handles' functions multiplied by ``ψ``
+        (0 on the regions), and per region ``w_i·[1, x, y, z]``, which meet any affine
+        target of the region exactly; the small system then has four unknowns per region
+        and coordinate, not one per region vertex."""
+        dom = self.domain
+        n = dom.n
+        inreg = np.isin(labels, regions)
+        groups = [H[labels == g] for g in regions]
+        P = H[~inreg]
+        V = np.asarray(dom.V, dtype=np.float64)
+        rho = self.region_falloff * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+        g = len(groups)
+        check_memory(8.0 * n * (sum(b.shape[1] for b in self._blocks) + 4 * g + 3 * P.size),
+                     f"the region subspace of {g} regions and {P.size} point handles on {n} "
+                     "vertices", "lower the kernel's rank or lifted")
+        with single_threaded_blas():
+            psi, Wr = region_weights(dom.A, V, groups, rho)
+            blocks = [np.asarray(psi[:, None] * b, dtype=b.dtype) for b in self._blocks]
+            protect = []
+            if P.size:
+                extra, _, prot = self.handle_blocks(P, handle_groups(dom.A, P))
+                for j, e in enumerate(extra):
+                    if len(self._blocks) + j in prot:
+                        protect.append(len(blocks))
+                    blocks.append(np.asarray(psi[:, None] * e, dtype=e.dtype))
+            Rb = np.empty((n, 4 * g))
+            Rb[:, :g] = Wr
+            for a in range(3):
+                Rb[:, (a + 1) * g:(a + 2) * g] = Wr * self._X[:, a:a + 1]
+            protect.append(len(blocks))
+            blocks.append(Rb)
+            S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect)
+            if self._FtAV is None:
+                self._AV = np.asarray(dom.A @ V)
+            step = SubspaceStep(S, H, w, gamma, dom.V, S.project(self._AV),
+                                handles=H if handles is None else handles)
+        step.builder, step.points = self, tuple(points)
+        step.regions = [(int(r), np.flatnonzero(labels == r)) for r in regions]
+        step.diagonal = rho / self.region_falloff if self.region_falloff else 1.0
+        return step
+
+
 class SubspaceStep:
     """One handle set's subspace global step: ``step(b, C, U)`` → positions (n, 3), the
     editor's :class:`~arap_gle.methods.editor.GlobalStep` (``H`` rows of the iterate,
     ``handles`` their mesh ids, ``w``, ``name``)."""
 
     name = "subspace"
+    #: (label, rows of ``H``) of the groups represented as regions (empty: none)
+    regions = ()
+    builder = None
+    points = ()
 
     def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None):
         self.subspace = subspace
-        self.H, self.w = H, w
+        self.H, self.w, self.gamma = H, w, gamma
         self.handles = H if handles is None else handles
-        self.problem = SubspaceProblem(subspace, H, w, gamma, np.asarray(V, dtype=np.float64),
-                                       BtAx0=BtAV)
+        self.V = np.asarray(V, dtype=np.float64)
+        self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV)
+        self._checked = None
+
+    def non_affine(self, C) -> list:
+        """Labels of the regions whose targets ``C`` (l, 3) are not an affine image of their
+        rest positions (least-squares fit residual above :data:`AFFINE_TOL` of the
+        diagonal)."""
+        out = []
+        for label, rows in self.regions:
+            X = self.V[self.H[rows]]
+            Y = np.asarray(C, dtype=np.float64)[rows]
+            Xa = np.hstack([np.ones((rows.size, 1)), X - X.mean(axis=0)])
+            T = np.linalg.lstsq(Xa, Y - X, rcond=None)[0]
+            if np.abs(Xa @ T - (Y - X)).max() > AFFINE_TOL * self.diagonal:
+                out.append(label)
+        return out
+
+    def _check_targets(self, C):
+        """A region with a non-affine target gets per-vertex columns (today's functions,
+        for that group only): the step is rebuilt once, then meets it exactly."""
+        key = np.asarray(C).tobytes()
+        if not self.regions or key == self._checked:
+            return
+        bad = self.non_affine(C)
+        if bad:
+            new = self.builder.step(self.H, self.w, self.gamma, handles=self.handles,
+                                    points=tuple(self.points) + tuple(bad))
+            self.subspace, self.problem = new.subspace, new.problem
+            self.regions, self.points = new.regions, new.points
+        self._checked = key
 
     @property
     def size(self) -> int:
@@ -261,4 +426,5 @@ class SubspaceStep:
 
     def step(self, b, C, U=None) -> np.ndarray:
         """The minimiser over the subspace for ``b`` and ``C`` (``U`` plays no role)."""
+        self._check_targets(C)
         return self.problem.positions(b, C)

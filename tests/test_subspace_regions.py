@@ -1,0 +1,106 @@
+"""Handle regions in the subspace step (issue 20): four functions per region, every other
+function vanishing on the regions, hard constraints met without a column per vertex."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from arap_gle import Editor, SpectralKernel
+from arap_gle.methods.subspace import region_weights
+from meshdata import mesh
+
+
+def _regions(m, frac=0.1, axis=1):
+    """The lowest and the highest ``frac`` of the vertices along ``axis``."""
+    o = np.argsort(m.V[:, axis], kind="stable")
+    k = int(frac * m.n)
+    return o[:k], o[-k:]
+
+
+def region_edit(m, kind, frac=0.1):
+    """A fixed region and a moved region of ``frac`` of the vertices each: bend (60° about
+    z), twist (90° about the long axis y) or pull (a translation)."""
+    F, Mv = _regions(m, frac)
+    X, d = m.V[Mv], m.bbox_diagonal
+    c = X.mean(axis=0)
+    if kind == "pull":
+        Y = X + [0.0, 0.2 * d, 0.1 * d]
+    else:
+        R = Rotation.from_euler("z" if kind == "bend" else "y", 60 if kind == "bend" else 90,
+                                degrees=True).as_matrix()
+        Y = (X - c) @ R.T + c
+    return np.concatenate([F, Mv]), np.vstack([m.V[F], Y])
+
+
+@pytest.mark.parametrize("name", ["decimated-knight.off", "bumpy.off", "camelhead.off"])
+@pytest.mark.parametrize("kind", ["bend", "twist", "pull"])
+def test_region_edits_meet_the_regions_with_monotone_energy(name, kind):
+    m = mesh(name)
+    H, C = region_edit(m, kind)
+    ed = Editor(m, SpectralKernel(m, 100, "gradient", progress=False), step="subspace",
+                accelerate=None)
+    res = ed.solve(H, C, iterations=40, tol=0)
+    assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+    e = np.array(res.energies)
+    assert np.all(np.diff(e) <= 1e-11 * abs(e[0])), np.diff(e).max()
+    step = ed.global_step
+    # four functions per region (a region may split into connected pieces; pieces smaller
+    # than region_size keep their columns): no row per region vertex in the small system
+    in_regions = sum(rows.size for _, rows in step.regions)
+    assert len(step.regions) >= 2 and in_regions >= 0.9 * H.size
+    assert step.problem.constraint_rank <= 4 * len(step.regions) + H.size - in_regions
+    # basis, lifted, constants; four per region; at most a column and skinning per other
+    assert step.size <= 100 + 3 * 30 + 1 + 4 * len(step.regions) + 4 * (H.size - in_regions)
+
+
+def test_full_eigenbasis_with_regions_is_classic_arap_iterate_by_iterate():
+    m = mesh("decimated-knight.off")
+    H, C = region_edit(m, "bend")
+    K = SpectralKernel(m, m.n, "gradient", progress=False)
+    a = Editor(m, accelerate=None).begin(H, C, iterations=15, tol=0)
+    b = Editor(m, K, step="subspace", accelerate=None).begin(H, C, iterations=15, tol=0)
+    for _ in range(15):
+        a.step()
+        b.step()
+        assert np.abs(a.U - b.U).max() <= 1e-9 * m.bbox_diagonal
+    assert len(b.editor.global_step.regions) >= 2
+
+
+def test_non_affine_region_gets_its_columns_and_is_met_exactly():
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "pull")
+    rng = np.random.default_rng(3)
+    k = H.size // 2
+    C = C.copy()
+    C[k:] += 0.01 * m.bbox_diagonal * rng.standard_normal((H.size - k, 3))  # each its own offset
+    ed = Editor(m, SpectralKernel(m, 60, "gradient", progress=False), step="subspace",
+                accelerate=None)
+    res = ed.solve(H, C, iterations=20, tol=0)
+    step = ed.global_step
+    # the moved group has its columns back, the fixed one stays a region
+    assert len(step.regions) >= 1 and len(step.points) >= 1
+    assert all(rows.max() < k for _, rows in step.regions)
+    assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+    e = np.array(res.energies)
+    assert np.all(np.diff(e[1:]) <= 1e-11 * abs(e[0]))
+
+
+def test_point_handles_are_as_before():
+    """Groups smaller than ``region_size`` keep their columns: bit for bit today's step."""
+    m = mesh("bumpy.off")
+    rng = np.random.default_rng(0)
+    H = rng.choice(m.n, 12, replace=False)
+    C = m.V[H] + 0.05 * m.bbox_diagonal * rng.standard_normal((12, 3))
+    K = SpectralKernel(m, 60, "gradient", progress=False)
+    a = Editor(m, K, step="subspace").solve(H, C, iterations=10, tol=0)
+    b = Editor(m, K, step="subspace", region_size=None).solve(H, C, iterations=10, tol=0)
+    assert np.array_equal(a.U, b.U)
+
+
+def test_region_weights_partition_of_unity_and_vanishing():
+    m = mesh("decimated-knight.off")
+    F, Mv = _regions(m)
+    psi, W = region_weights(m.A, m.V, [F, Mv], 0.1 * m.bbox_diagonal)
+    assert np.all(psi[F] == 0) and np.all(psi[Mv] == 0)
+    assert np.all(W[F, 0] == 1) and np.all(W[Mv, 0] == 0) and np.all(W[Mv, 1] == 1)
+    assert np.abs(psi + W.sum(axis=1) - 1).max() <= 1e-14
+    assert np.all((psi >= 0) & (psi <= 1))
