@@ -272,7 +272,9 @@ def test_packed_handles_keep_their_columns():
     H, C = sc.solver_handles(), sc.solver_targets(1.0)
     assert H.size > 2000 and roi is not None
     K = SpectralKernel(m, 20, "gradient", roi=roi, progress=False)
-    ed = Editor(m, K, roi=roi, step="subspace")
+    # region_size=None: every handle its column (with regions the hand is four functions:
+    # tests/test_subspace_regions.py)
+    ed = Editor(m, K, roi=roi, step="subspace", region_size=None)
     res = ed.solve(H, C, iterations=5, tol=0)
     assert res.handle_residual <= 1e-10 * m.bbox_diagonal
     assert ed._problem.problem.constraint_rank == H.size

@@ -6,6 +6,8 @@ from scipy.spatial.transform import Rotation
 
 from arap_gle import Editor, SpectralKernel
 from arap_gle.methods.subspace import region_weights
+from arap_gle.scene import load_scene
+from conftest import REPO
 from meshdata import mesh
 
 
@@ -104,3 +106,20 @@ def test_region_weights_partition_of_unity_and_vanishing():
     assert np.all(W[F, 0] == 1) and np.all(W[Mv, 0] == 0) and np.all(W[Mv, 1] == 1)
     assert np.abs(psi + W.sum(axis=1) - 1).max() <= 1e-14
     assert np.all((psi >= 0) & (psi <= 1))
+
+
+def test_packed_hand_is_a_region():
+    """The armadillo's hand (2,019 packed handles, a rigid target): one region of four
+    functions instead of 2,019 nearly dependent columns, met to round-off."""
+    sc = load_scene(REPO / "scenes" / "armadillo_arm.toml")
+    m, roi = sc.mesh, sc.roi
+    H, C = sc.solver_handles(), sc.solver_targets(1.0)
+    K = SpectralKernel(m, 20, "gradient", roi=roi, progress=False)
+    ed = Editor(m, K, roi=roi, step="subspace", accelerate=None)
+    res = ed.solve(H, C, iterations=5, tol=0)
+    assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+    step = ed.global_step
+    assert sum(rows.size for _, rows in step.regions) == H.size
+    assert step.problem.constraint_rank <= 4 * len(step.regions) < 20
+    e = np.array(res.energies)
+    assert np.all(np.diff(e) <= 1e-11 * abs(e[0]))

@@ -1,7 +1,9 @@
 """``arap-gle bench editor``: the editor (exact gradient kernel) against libigl's
 ``arap_solve``: one iteration, a new handle set plus its first solve; the subspace step
 (r = 300 eigenvectors + lifted + handle functions, float32 and float64) against the same
-libigl run; and Anderson acceleration against plain local/global iterations."""
+libigl run; the 10% fixed + 10% moved region edits (issue 20: the subspace step with handle
+regions against classic ARAP and libigl); and Anderson acceleration against plain
+local/global iterations."""
 from __future__ import annotations
 
 import igl
@@ -16,13 +18,13 @@ from ..scene.loader import load_scene
 from .harness import BenchResult, log, markdown_table, median_time, peak_rss_mb
 from .meshes import sparse_handles
 
-__all__ = ["bench_editor", "anderson_table"]
+__all__ = ["bench_editor", "anderson_table", "region_table", "region_edit"]
 
 DEFAULT_REPEATS = 5
 
 
 def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=True,
-                 subspace=True):
+                 subspace=True, regions=True):
     """Editor iteration and handle-set change vs libigl; the subspace step; Anderson vs
     plain iteration counts."""
     rows, sub_rows = [], []
@@ -88,6 +90,8 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
                 ("igl_change_s", "libigl: precompute + 1 iteration", "{:.2f} s"),
                 ("speedup", "speed-up", "{:.1f}×"), ("diff", "max |U32 − U64| / diag", "{}"),
                 ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")]))
+    if regions:
+        extra.append(region_table(armadillo=armadillo, sizes=(7,) if sizes is None else sizes[-1:]))
     if anderson:
         extra.append(anderson_table())
     if extra:
@@ -216,3 +220,118 @@ def anderson_table(tol=1e-5) -> str:
         ("ratio", "ratio"), ("e", "energy there: plain / Anderson"),
         ("reach", "iterations to E ≤ E*(1 + 1e-5): plain / Anderson"), ("ratio2", "ratio"),
         ("final", "after 3000 iterations: plain / Anderson")])
+
+
+def region_edit(m, kind, frac=0.1):
+    """Handles and targets of a region edit: the lowest ``frac`` of the vertices along the
+    mesh's longest axis fixed, the highest ``frac`` bent (60° about an axis across),
+    twisted (90° about the long axis) or pulled (a translation of 0.2 diagonal along the
+    axis and 0.1 across)."""
+    from scipy.spatial.transform import Rotation
+    V = m.V
+    ext = V.max(axis=0) - V.min(axis=0)
+    ax = int(np.argmax(ext))
+    other = [a for a in range(3) if a != ax]
+    o = np.argsort(V[:, ax], kind="stable")
+    k = int(frac * m.n)
+    F, Mv = o[:k], o[-k:]
+    X, d = V[Mv], m.bbox_diagonal
+    c = X.mean(axis=0)
+    if kind == "pull":
+        t = np.zeros(3)
+        t[ax], t[other[0]] = 0.2 * d, 0.1 * d
+        Y = X + t
+    else:
+        axis = np.zeros(3)
+        axis[other[0] if kind == "bend" else ax] = 1.0
+        angle = np.radians(60 if kind == "bend" else 90)
+        Y = (X - c) @ Rotation.from_rotvec(angle * axis).as_matrix().T + c
+    return np.concatenate([F, Mv]), np.vstack([V[F], Y])
+
+
+#: iteration cap and energy tolerance of the region edits (all three solvers)
+REGION_ITERATIONS, REGION_TOL = 300, 1e-6
+
+
+def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), repeats=3) -> str:
+    """The region edits (10% fixed, 10% moved) converged by classic ARAP (this project's
+    editor, exact gradient kernel) and by the subspace step with handle regions (r = 300),
+    Anderson-accelerated both, to a relative energy change of 1e-6; per mesh also one
+    iteration and a new handle set plus its first iteration against libigl's
+    ``arap_solve`` (plain iterations). Markdown."""
+    import time
+    from ..kernels.spectral import SpectralKernel
+    from ..mesh.io import load_mesh
+    from .meshes import shared_meshes_dir
+    meshes = []
+    shared = shared_meshes_dir()
+    for name in ("fertility.off",) + (("armadillo.obj",) if armadillo else ()):
+        p = shared / name if shared is not None else None
+        if p is not None and p.exists():
+            meshes.append((name, lambda p=p: load_mesh(p)))
+        else:
+            log(f"region edits: {name} not found, skipped")
+    for s in sizes:
+        meshes.append((f"icosphere {s}", lambda s=s: icosphere(s)))
+    rows = []
+    for name, make in meshes:
+        m = make()
+        log(f"region edits on {name} ({m.n} vertices)")
+        t = time.perf_counter()
+        K = SpectralKernel(m, min(SUBSPACE_R, m.n - 1), "gradient", progress=False)
+        sub = Editor(m, K, step="subspace")
+        t_basis = time.perf_counter() - t
+        classic = Editor(m)
+        for kind in kinds:
+            H, C = region_edit(m, kind)
+            classic.reset()
+            t = time.perf_counter()
+            rc = classic.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+            tc = time.perf_counter() - t
+            sub.reset()
+            t = time.perf_counter()
+            rs = sub.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+            ts = time.perf_counter() - t
+            step = sub.global_step
+            row = {"mesh": f"{name} ({m.n})", "edit": kind, "l": H.size, "k": step.size,
+                   "regions": len(step.regions), "c_it": rc.iterations, "c_s": tc,
+                   "s_it": rs.iterations, "s_s": ts, "ratio": rs.energies[-1] / rc.energies[-1],
+                   "res": rs.handle_residual / m.bbox_diagonal, "basis_s": t_basis}
+            if kind == kinds[0]:
+                plain = Editor(m, K, step="subspace", accelerate=None)
+                U = plain.solve(H, C, iterations=3).U
+                it = _iteration(plain, H, C, U, repeats)
+
+                def change():
+                    plain.reset()
+                    plain.solve(H, C, iterations=1, init=U)
+                t_change = median_time(change, repeats)
+                it_lib = median_time(_igl_iteration(C, libigl_arap_data(m, H), U), repeats)
+
+                def change_igl():
+                    igl.arap_solve(C, libigl_arap_data(m, H), U)
+                t_igl = median_time(change_igl, repeats)
+                row.update(it_ms=1e3 * it, igl_it_ms=1e3 * it_lib, setup_s=t_change,
+                           igl_setup_s=t_igl)
+                del plain
+            row["peak_rss_mb"] = peak_rss_mb()
+            log(f"  {kind}: classic {rc.iterations} it {tc:.2f} s; subspace {rs.iterations} it "
+                f"{ts:.2f} s, energy ratio {row['ratio']:.3f}, k = {row['k']}")
+            rows.append(row)
+        del sub, classic, K
+        m.cache.clear()
+    cols = [("mesh", "mesh"), ("edit", "edit"), ("l", "handles"), ("regions", "regions"),
+            ("k", "k"), ("c_it", "classic: iterations"), ("c_s", "classic: time", "{:.2f} s"),
+            ("s_it", "subspace: iterations"), ("s_s", "subspace: time (new handle set + run)", "{:.2f} s"),
+            ("ratio", "energy subspace / classic", "{:.3f}"), ("res", "handles / diag", "{:.1e}"),
+            ("it_ms", "subspace: 1 iteration", "{:.1f} ms"), ("igl_it_ms", "libigl: 1 iteration", "{:.1f} ms"),
+            ("setup_s", "subspace: new handle set + 1 iteration", "{:.2f} s"),
+            ("igl_setup_s", "libigl: precompute + 1 iteration", "{:.2f} s"),
+            ("basis_s", "basis + editor (once per mesh)", "{:.1f} s"),
+            ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")]
+    return (f"Region edits (issue 20): lowest 10% of the vertices along the longest axis fixed, "
+            f"highest 10% bent 60°, twisted 90° or pulled; classic ARAP (exact gradient kernel) "
+            f"and the subspace step with handle regions (r = {SUBSPACE_R}, lifted 30), Anderson, "
+            f"to a relative energy change of {REGION_TOL:g} (at most {REGION_ITERATIONS} "
+            f"iterations); one iteration and a new handle set plain, against libigl's arap_solve "
+            f"(b = all handles), medians of {repeats}\n\n" + markdown_table(rows, cols))
