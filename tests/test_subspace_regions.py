@@ -38,8 +38,9 @@ def region_edit(m, kind, frac=0.1):
 def test_region_edits_meet_the_regions_with_monotone_energy(name, kind):
     m = mesh(name)
     H, C = region_edit(m, kind)
+    # region_size 16: the knight's 50-vertex regions fall apart in pieces of 20 or more
     ed = Editor(m, SpectralKernel(m, 100, "gradient", progress=False), step="subspace",
-                accelerate=None)
+                accelerate=None, region_size=16)
     res = ed.solve(H, C, iterations=40, tol=0)
     assert res.handle_residual <= 1e-10 * m.bbox_diagonal
     e = np.array(res.energies)
@@ -59,7 +60,8 @@ def test_full_eigenbasis_with_regions_is_classic_arap_iterate_by_iterate():
     H, C = region_edit(m, "bend")
     K = SpectralKernel(m, m.n, "gradient", progress=False)
     a = Editor(m, accelerate=None).begin(H, C, iterations=15, tol=0)
-    b = Editor(m, K, step="subspace", accelerate=None).begin(H, C, iterations=15, tol=0)
+    b = Editor(m, K, step="subspace", accelerate=None, region_size=16).begin(H, C, iterations=15,
+                                                                            tol=0)
     for _ in range(15):
         a.step()
         b.step()

@@ -144,7 +144,7 @@ class Editor:
         kernel's; 300 of smallest penalty for wavelets).
     region_size : int or None
         Subspace step, hard handles: connected handle groups of at least this many vertices
-        are *regions* (default 16), represented by four functions each (``w_i·[1, x, y,
+        are *regions* (default 32), represented by four functions each (``w_i·[1, x, y,
         z]``) while every other function vanishes on them, instead of one column per
         vertex (docs/subspace_regions.md); a region whose targets are not an affine image
         of its rest positions gets its columns back. ``None`` or 0: every handle its column.

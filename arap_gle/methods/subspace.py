@@ -56,7 +56,7 @@ __all__ = ["HANDLE_FUNCTIONS", "SubspaceBuilder", "SubspaceStep", "kernel_basis"
 
 #: handle groups of at least this many connected vertices are *regions* (hard handles only):
 #: their motion is represented by four functions, not one column per vertex
-REGION_SIZE = 16
+REGION_SIZE = 32
 
 #: the falloff ρ of the vanishing weight ψ, as a fraction of the domain's bounding-box
 #: diagonal (docs/subspace_regions.md: measured against 0.1 to 1)
@@ -102,7 +102,7 @@ def _edge_lengths(A, V) -> sp.csr_matrix:
     return sp.csr_matrix((L, (C.row, C.col)), shape=A.shape)
 
 
-def region_weights(A, V, regions, rho):
+def region_weights(A, V, regions, rho, shepard=False):
     """The region weights of the subspace step: ``ψ`` (n,), 0 on every region vertex, and
     per region ``w_i`` (n, g), 1 on region ``i`` and 0 on the other regions, with
     ``ψ + Σ_i w_i = 1`` (a partition of unity: translations stay in the span).
@@ -119,6 +119,7 @@ def region_weights(A, V, regions, rho):
     V : (n, 3) rest positions
     regions : list of (n_i,) int arrays, the vertices of each region
     rho : float > 0, the falloff distance
+    shepard : bool, also return the Shepard weights ``s`` (n, g)
 
     Examples
     --------
@@ -147,7 +148,8 @@ def region_weights(A, V, regions, rho):
     inv[hit] = on[hit]
     tot = inv.sum(axis=1)
     S = np.divide(inv, tot[:, None], out=np.zeros_like(inv), where=tot[:, None] > 0)
-    return psi, (1.0 - psi)[:, None] * S
+    W = (1.0 - psi)[:, None] * S
+    return (psi, W, S) if shepard else (psi, W)
 
 
 class SubspaceBuilder:
@@ -211,6 +213,7 @@ class SubspaceBuilder:
         #: groups of at least this many vertices are regions (``None``: none are)
         self.region_size = region_size
         self.region_falloff = float(region_falloff)
+        self.region_blend = True
 
     @property
     def fixed(self) -> Subspace:
@@ -346,7 +349,7 @@ class SubspaceBuilder:
                      f"the region subspace of {g} regions and {P.size} point handles on {n} "
                      "vertices", "lower the kernel's rank or lifted")
         with single_threaded_blas():
-            psi, Wr = region_weights(dom.A, V, groups, rho)
+            psi, Wr, Sh = region_weights(dom.A, V, groups, rho, shepard=True)
             blocks = [np.asarray(psi[:, None] * b, dtype=b.dtype) for b in self._blocks]
             protect = []
             if P.size:
@@ -359,6 +362,14 @@ class SubspaceBuilder:
             Rb[:, :g] = Wr
             for a in range(3):
                 Rb[:, (a + 1) * g:(a + 2) * g] = Wr * self._X[:, a:a + 1]
+            if self.region_blend and g > 1:
+                # the blend between the regions, vanishing on them: ψ s_i [1, x, y, z] (the
+                # skinning subspace's rigid pieces, which ψ·basis lacks far from the regions)
+                Bl = np.empty((n, 4 * g))
+                Bl[:, :g] = psi[:, None] * Sh
+                for a in range(3):
+                    Bl[:, (a + 1) * g:(a + 2) * g] = Bl[:, :g] * self._X[:, a:a + 1]
+                blocks.append(Bl)
             protect.append(len(blocks))
             blocks.append(Rb)
             S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect)
