@@ -126,7 +126,7 @@ def region_weights(A, V, regions, rho, shepard=False):
     >>> import arap_gle
     >>> m = arap_gle.shapes.icosphere(2)
     >>> top, bot = np.flatnonzero(m.V[:, 2] > 0.8), np.flatnonzero(m.V[:, 2] < -0.8)
-    >>> psi, W = region_weights(m.laplacian, m.V, [top, bot], 0.5)
+    >>> psi, W = region_weights(m.A, m.V, [top, bot], 0.5)
     >>> bool(np.all(psi[top] == 0) and np.all(W[top, 0] == 1) and np.all(W[bot, 0] == 0))
     True
     >>> bool(np.allclose(psi + W.sum(axis=1), 1))
