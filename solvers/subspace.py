@@ -125,6 +125,10 @@ class Subspace:
         ``P`` n × p, ``Q`` k_j × p), e.g. for columns of ``A⁺`` (``A A⁺ e_h = e_h −
         M N N_hᵀ``): the stiffness Gram of that block then costs O(nnz(S)·k + n·k·p), not
         a dense n × k × k_j product.
+    gram : (G0, W0, p), optional
+        ``BᵀAB`` and ``BᵀMB`` of the first ``p`` blocks, known in advance (e.g. of functions
+        multiplied by a weight that is 1 on most of the mesh:
+        :meth:`arap_gle.methods.subspace.SubspaceBuilder`'s region step).
     mass_known : dict, optional
         ``{(i, j): B_iᵀ M B_j}`` known in advance for a block ``j`` with known stiffness
         (e.g. an M-orthonormal eigenbasis against columns of ``A⁺``:
@@ -148,7 +152,7 @@ class Subspace:
     """
 
     def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None, protect=None,
-                 mass_known=None):
+                 mass_known=None, gram=None):
         self.blocks = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
                        for b in blocks]
         self.A, self.mass = A, np.asarray(mass, dtype=np.float64)
@@ -173,6 +177,11 @@ class Subspace:
             start = parent.k
             G[:start, :start], W[:start, :start] = parent.G, parent.W
             first = p
+        elif gram is not None:
+            # the Gram matrices of the first blocks, made by the caller some cheaper way
+            G0, W0, first = gram
+            start = int(self.offsets[first])
+            G[:start, :start], W[:start, :start] = G0, W0
         else:
             first = 0
         # Gram of the new blocks with every block (the old ones included)

@@ -125,3 +125,17 @@ def test_packed_hand_is_a_region():
     assert step.problem.constraint_rank <= 4 * len(step.regions) < 20
     e = np.array(res.energies)
     assert np.all(np.diff(e) <= 1e-11 * abs(e[0]))
+
+
+def test_weighted_gram_matches_the_direct_products():
+    """The Gram matrices of ψ·F made from F's kept ones (rows near the regions only) equal
+    the products over the whole mesh."""
+    from solvers.subspace import Subspace
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    ed = Editor(m, SpectralKernel(m, 40, "gradient", progress=False), step="subspace", lifted=5)
+    step = ed.set_handles(H)
+    S = step.subspace
+    direct = Subspace(S.blocks, m.A, m.mass, rank_tol=S.rank_tol)
+    assert np.abs(S.G - direct.G).max() <= 1e-10 * np.abs(direct.G).max()
+    assert np.abs(S.W - direct.W).max() <= 1e-10 * np.abs(direct.W).max()

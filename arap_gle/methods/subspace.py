@@ -331,6 +331,29 @@ class SubspaceBuilder:
                                 handles=H if handles is None else handles)
 
 
+    def _weighted_gram(self, psi):
+        """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F`` from
+        their kept Gram matrices: with ``ψ = 1 − e`` and ``e`` nonzero only near the
+        regions (rows ``S``), ``ψFᵀAψF = FᵀAF − X − Xᵀ + (eF)ᵀA(eF)``, ``X = Fᵀ A (eF)``,
+        which reads only the rows of ``S`` and their neighbours: O(|S|·k²), not O(n·k²)."""
+        fixed = self.fixed
+        A, mass = self.domain.A, np.asarray(self.domain.mass, dtype=np.float64)
+        e = 1.0 - psi
+        S = np.flatnonzero(e != 0)
+        if S.size == 0:
+            return fixed.G, fixed.W, len(self._blocks)
+        A = sp.csr_matrix(A)
+        T = np.union1d(S, sp.csc_matrix(A)[:, S].indices)
+        FT = np.hstack([np.asarray(b[T], dtype=np.float64) for b in self._blocks])
+        eF = e[T, None] * FT
+        AeF = A[T][:, T] @ eF          # A (eF) on rows T (eF vanishes outside S ⊂ T)
+        X = FT.T @ AeF
+        G = fixed.G - X - X.T + eF.T @ AeF
+        MeF = mass[T, None] * eF
+        Y = FT.T @ MeF
+        W = fixed.W - Y - Y.T + eF.T @ MeF
+        return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
+
     def _region_step(self, H, w, gamma, handles, labels, regions, points) -> "SubspaceStep":
         """The subspace with handle regions (docs/subspace_regions.md): every function of
         the handle-independent blocks and the point handles' functions multiplied by ``ψ``
@@ -351,6 +374,7 @@ class SubspaceBuilder:
         with single_threaded_blas():
             psi, Wr, Sh = region_weights(dom.A, V, groups, rho, shepard=True)
             blocks = [np.asarray(psi[:, None] * b, dtype=b.dtype) for b in self._blocks]
+            gram = self._weighted_gram(psi)
             protect = []
             if P.size:
                 extra, _, prot = self.handle_blocks(P, handle_groups(dom.A, P))
@@ -372,7 +396,8 @@ class SubspaceBuilder:
                 blocks.append(Bl)
             protect.append(len(blocks))
             blocks.append(Rb)
-            S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect)
+            S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect,
+                         gram=gram)
             if self._FtAV is None:
                 self._AV = np.asarray(dom.A @ V)
             step = SubspaceStep(S, H, w, gamma, dom.V, S.project(self._AV),
