@@ -51,8 +51,9 @@ def test_region_edits_meet_the_regions_with_monotone_energy(name, kind):
     in_regions = sum(rows.size for _, rows in step.regions)
     assert len(step.regions) >= 2 and in_regions >= 0.9 * H.size
     assert step.problem.constraint_rank <= 4 * len(step.regions) + H.size - in_regions
-    # basis, lifted, constants; four per region; at most a column and skinning per other
-    assert step.size <= 100 + 3 * 30 + 1 + 4 * len(step.regions) + 4 * (H.size - in_regions)
+    # basis, lifted, constants; four per region and four of blend; at most a column and
+    # skinning per other handle
+    assert step.size <= 100 + 3 * 30 + 1 + 8 * len(step.regions) + 4 * (H.size - in_regions)
 
 
 def test_full_eigenbasis_with_regions_is_classic_arap_iterate_by_iterate():
