@@ -32,6 +32,18 @@ vanishes outside the ROI because the ROI's vertices are all the rows there are):
   rigidly;
 - the domain's null space (constants of components without fixed vertices).
 
+**Handle regions** (issue 20, docs/subspace_regions.md): with hard handles, a connected group
+of at least ``region_size`` vertices (:data:`REGION_SIZE`) gets no column per vertex. Every
+function above is multiplied by a weight ``ψ`` that is 0 on the regions
+(:func:`region_weights`), and each region ``i`` adds ``w_i·[1, x, y, z]`` (``w_i`` 1 on it, 0
+on the other regions) and the blend ``ψ s_i·[1, x, y, z]``: an affine target of the region is
+met to round-off by its four functions, and the small system has ``4g + |P|`` constraint
+directions, not one per handle. A region whose targets are not affine gets its columns back
+(:meth:`SubspaceStep.non_affine`); with no region the step is as before. Chosen over a
+Dirichlet basis on the complement because that would cost an eigen-solve per handle set;
+``ψ`` costs one Dijkstra pass per region, and the Gram matrices of ``ψ·F`` read only the
+rows near the regions (measurements: docs/subspace_regions.md).
+
 Dependent directions are dropped (:class:`solvers.subspace.Subspace`). The penalties ``μ``
 play no role in the step: the subspace is the span of the basis, and the energy minimised
 is ARAP's, not GLE's ``Σ μ c²``; they matter only to the correction step. What the
@@ -345,12 +357,13 @@ class SubspaceBuilder:
         A = sp.csr_matrix(A)
         T = np.union1d(S, sp.csc_matrix(A)[:, S].indices)
         FT = np.hstack([np.asarray(b[T], dtype=np.float64) for b in self._blocks])
-        eF = e[T, None] * FT
-        AeF = A[T][:, T] @ eF          # A (eF) on rows T (eF vanishes outside S ⊂ T)
+        s = np.searchsorted(T, S)      # S's rows within T
+        eF = e[S, None] * FT[s]        # eF on its support S
+        AeF = A[T][:, S] @ eF          # A (eF) on rows T (the rows it reaches)
         X = FT.T @ AeF
-        G = fixed.G - X - X.T + eF.T @ AeF
-        MeF = mass[T, None] * eF
-        Y = FT.T @ MeF
+        G = fixed.G - X - X.T + eF.T @ AeF[s]
+        MeF = mass[S, None] * eF
+        Y = FT[s].T @ MeF
         W = fixed.W - Y - Y.T + eF.T @ MeF
         return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
 
