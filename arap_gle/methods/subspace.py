@@ -32,6 +32,18 @@ vanishes outside the ROI because the ROI's vertices are all the rows there are):
   rigidly;
 - the domain's null space (constants of components without fixed vertices).
 
+**Handle regions** (issue 20, docs/subspace_regions.md): with hard handles, a connected group
+of at least ``region_size`` vertices (:data:`REGION_SIZE`) gets no column per vertex. Every
+function above is multiplied by a weight ``ψ`` that is 0 on the regions
+(:func:`region_weights`), and each region ``i`` adds ``w_i·[1, x, y, z]`` (``w_i`` 1 on it, 0
+on the other regions) and the blend ``ψ s_i·[1, x, y, z]``: an affine target of the region is
+met to round-off by its four functions, and the small system has ``4g + |P|`` constraint
+directions, not one per handle. A region whose targets are not affine gets its columns back
+(:meth:`SubspaceStep.non_affine`); with no region the step is as before. Chosen over a
+Dirichlet basis on the complement because that would cost an eigen-solve per handle set;
+``ψ`` costs one Dijkstra pass per region, and the Gram matrices of ``ψ·F`` read only the
+rows near the regions (measurements: docs/subspace_regions.md).
+
 Dependent directions are dropped (:class:`solvers.subspace.Subspace`). The penalties ``μ``
 play no role in the step: the subspace is the span of the basis, and the energy minimised
 is ARAP's, not GLE's ``Σ μ c²``; they matter only to the correction step. What the
@@ -43,7 +55,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
 from solvers.subspace import Subspace, SubspaceProblem
@@ -52,7 +64,19 @@ from solvers.threads import single_threaded_blas
 from ..memory import check_memory
 
 __all__ = ["HANDLE_FUNCTIONS", "SubspaceBuilder", "SubspaceStep", "kernel_basis",
-           "handle_groups"]
+           "handle_groups", "region_weights", "REGION_SIZE", "REGION_FALLOFF"]
+
+#: handle groups of at least this many connected vertices are *regions* (hard handles only):
+#: their motion is represented by four functions, not one column per vertex
+REGION_SIZE = 32
+
+#: the falloff ρ of the vanishing weight ψ, as a fraction of the domain's bounding-box
+#: diagonal (docs/subspace_regions.md: measured against 0.1 to 1)
+REGION_FALLOFF = 0.05
+
+#: a region's targets count as an affine image of its rest positions when the least-squares
+#: affine fit leaves at most this fraction of the bounding-box diagonal
+AFFINE_TOL = 1e-11
 
 HANDLE_FUNCTIONS = ("columns", "skinning")
 
@@ -80,6 +104,66 @@ def handle_groups(A, H) -> np.ndarray:
     return connected_components(sub, directed=False)[1]
 
 
+def _edge_lengths(A, V) -> sp.csr_matrix:
+    """The mesh's edge graph (the off-diagonal pattern of ``A``) weighted by edge length."""
+    C = sp.triu(sp.csr_matrix(A), k=1).tocoo()
+    V = np.asarray(V, dtype=np.float64)
+    L = np.linalg.norm(V[C.row] - V[C.col], axis=1)
+    # a zero-length edge would read as "no edge" in csgraph: the smallest positive length
+    L = np.maximum(L, 1e-12 * max(float(L.max(initial=0.0)), 1e-300))
+    return sp.csr_matrix((L, (C.row, C.col)), shape=A.shape)
+
+
+def region_weights(A, V, regions, rho, shepard=False):
+    """The region weights of the subspace step: ``ψ`` (n,), 0 on every region vertex, and
+    per region ``w_i`` (n, g), 1 on region ``i`` and 0 on the other regions, with
+    ``ψ + Σ_i w_i = 1`` (a partition of unity: translations stay in the span).
+
+    ``ψ = 1 − (1 − min(d/ρ, 1))²`` with ``d`` the edge-graph (Dijkstra) distance to the
+    nearest region vertex: linear at the regions (so that ``ψ·f`` can match any normal
+    derivative there), 1 farther than ``ρ``; ``w_i = (1 − ψ) s_i`` with Shepard's
+    inverse-distance weights ``s_i = d_i⁻¹ / Σ_j d_j⁻¹``. One Dijkstra pass per region, no
+    linear solve.
+
+    Parameters
+    ----------
+    A : (n, n) sparse, the domain's Laplacian (its pattern is the edge graph)
+    V : (n, 3) rest positions
+    regions : list of (n_i,) int arrays, the vertices of each region
+    rho : float > 0, the falloff distance
+    shepard : bool, also return the Shepard weights ``s`` (n, g)
+
+    Examples
+    --------
+    >>> import arap_gle
+    >>> m = arap_gle.shapes.icosphere(2)
+    >>> top, bot = np.flatnonzero(m.V[:, 2] > 0.8), np.flatnonzero(m.V[:, 2] < -0.8)
+    >>> psi, W = region_weights(m.A, m.V, [top, bot], 0.5)
+    >>> bool(np.all(psi[top] == 0) and np.all(W[top, 0] == 1) and np.all(W[bot, 0] == 0))
+    True
+    >>> bool(np.allclose(psi + W.sum(axis=1), 1))
+    True
+    """
+    G = _edge_lengths(A, V)
+    n = G.shape[0]
+    D = np.empty((n, len(regions)))
+    for i, R in enumerate(regions):
+        D[:, i] = dijkstra(G, directed=False, indices=np.asarray(R), min_only=True)
+    d = D.min(axis=1)
+    t = np.minimum(d / float(rho), 1.0)        # inf (another component) → 1
+    psi = 1.0 - (1.0 - t) ** 2
+    with np.errstate(divide="ignore"):
+        inv = 1.0 / D
+    on = np.isinf(inv)
+    inv[on] = 0.0
+    hit = on.any(axis=1)
+    inv[hit] = on[hit]
+    tot = inv.sum(axis=1)
+    S = np.divide(inv, tot[:, None], out=np.zeros_like(inv), where=tot[:, None] > 0)
+    W = (1.0 - psi)[:, None] * S
+    return (psi, W, S) if shepard else (psi, W)
+
+
 class SubspaceBuilder:
     """The part of the subspace that does not depend on the handles (basis, lifted
     functions, null space, and their Gram matrices), made once per editor; and for every
@@ -97,7 +181,7 @@ class SubspaceBuilder:
     """
 
     def __init__(self, domain, kernel, poisson, lifted=30, handle_functions=HANDLE_FUNCTIONS,
-                 rank=None, rank_tol=None):
+                 rank=None, rank_tol=None, region_size=REGION_SIZE, region_falloff=REGION_FALLOFF):
         unknown = [f for f in handle_functions if f not in HANDLE_FUNCTIONS]
         if unknown:
             raise ValueError(f"unknown handle functions {unknown}; expected a subset of "
@@ -138,6 +222,10 @@ class SubspaceBuilder:
         self._MN = None    # M N, made with the first handle set (Subspace keeps Fᵀ M N)
         self._blocks = blocks
         self.rank_tol = rank_tol
+        #: groups of at least this many vertices are regions (``None``: none are)
+        self.region_size = region_size
+        self.region_falloff = float(region_falloff)
+        self.region_blend = True
 
     @property
     def fixed(self) -> Subspace:
@@ -209,12 +297,27 @@ class SubspaceBuilder:
         return out, {"stiffness": known, "mass_known": mass}, \
             ((base,) if "columns" in self.handle_functions else ())
 
-    def step(self, H, w, gamma, handles=None) -> "SubspaceStep":
+    def region_labels(self, labels, gamma, points=()) -> np.ndarray:
+        """The group labels that are regions: groups of at least :attr:`region_size`
+        vertices, hard handles only (soft ones must be free to leave an affine image), and
+        not among ``points`` (groups given per-vertex columns, e.g. for a non-affine
+        target)."""
+        if not self.region_size or gamma > 0 or labels.size == 0:
+            return np.zeros(0, np.int64)
+        sizes = np.bincount(labels)
+        big = np.flatnonzero(sizes >= int(self.region_size))
+        return np.setdiff1d(big, np.asarray(list(points), dtype=np.int64))
+
+    def step(self, H, w, gamma, handles=None, points=()) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids; ``handles``: the same
-        handles' mesh ids, default ``H``)."""
+        handles' mesh ids, default ``H``). ``points``: group labels (:func:`handle_groups`)
+        kept as per-vertex columns even when they are large enough to be regions."""
         H = np.asarray(H, dtype=np.int64)
         labels = handle_groups(self.domain.A, H)
         sizes = np.bincount(labels) if H.size else np.zeros(0, np.int64)
+        regions = self.region_labels(labels, gamma, points)
+        if regions.size:
+            return self._region_step(H, w, gamma, handles, labels, regions, points)
         k = sum(b.shape[1] for b in self._blocks) + (
             H.size * ("columns" in self.handle_functions)
             + 3 * int(np.sum(sizes >= 2)) * ("skinning" in self.handle_functions))
@@ -240,19 +343,130 @@ class SubspaceBuilder:
                                 handles=H if handles is None else handles)
 
 
+    def _weighted_gram(self, psi):
+        """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F`` from
+        their kept Gram matrices: with ``ψ = 1 − e`` and ``e`` nonzero only near the
+        regions (rows ``S``), ``ψFᵀAψF = FᵀAF − X − Xᵀ + (eF)ᵀA(eF)``, ``X = Fᵀ A (eF)``,
+        which reads only the rows of ``S`` and their neighbours: O(|S|·k²), not O(n·k²)."""
+        fixed = self.fixed
+        A, mass = self.domain.A, np.asarray(self.domain.mass, dtype=np.float64)
+        e = 1.0 - psi
+        S = np.flatnonzero(e != 0)
+        if S.size == 0:
+            return fixed.G, fixed.W, len(self._blocks)
+        A = sp.csr_matrix(A)
+        T = np.union1d(S, sp.csc_matrix(A)[:, S].indices)
+        FT = np.hstack([np.asarray(b[T], dtype=np.float64) for b in self._blocks])
+        s = np.searchsorted(T, S)      # S's rows within T
+        eF = e[S, None] * FT[s]        # eF on its support S
+        AeF = A[T][:, S] @ eF          # A (eF) on rows T (the rows it reaches)
+        X = FT.T @ AeF
+        G = fixed.G - X - X.T + eF.T @ AeF[s]
+        MeF = mass[S, None] * eF
+        Y = FT[s].T @ MeF
+        W = fixed.W - Y - Y.T + eF.T @ MeF
+        return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
+
+    def _region_step(self, H, w, gamma, handles, labels, regions, points) -> "SubspaceStep":
+        """The subspace with handle regions (docs/subspace_regions.md): every function of
+        the handle-independent blocks and the point handles' functions multiplied by ``ψ``
+        (0 on the regions), and per region ``w_i·[1, x, y, z]``, which meet any affine
+        target of the region exactly; the small system then has four unknowns per region
+        and coordinate, not one per region vertex."""
+        dom = self.domain
+        n = dom.n
+        inreg = np.isin(labels, regions)
+        groups = [H[labels == g] for g in regions]
+        P = H[~inreg]
+        V = np.asarray(dom.V, dtype=np.float64)
+        rho = self.region_falloff * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+        g = len(groups)
+        check_memory(8.0 * n * (sum(b.shape[1] for b in self._blocks) + 4 * g + 3 * P.size),
+                     f"the region subspace of {g} regions and {P.size} point handles on {n} "
+                     "vertices", "lower the kernel's rank or lifted")
+        with single_threaded_blas():
+            psi, Wr, Sh = region_weights(dom.A, V, groups, rho, shepard=True)
+            blocks = [np.asarray(psi[:, None] * b, dtype=b.dtype) for b in self._blocks]
+            gram = self._weighted_gram(psi)
+            protect = []
+            if P.size:
+                extra, _, prot = self.handle_blocks(P, handle_groups(dom.A, P))
+                for j, e in enumerate(extra):
+                    if len(self._blocks) + j in prot:
+                        protect.append(len(blocks))
+                    blocks.append(np.asarray(psi[:, None] * e, dtype=e.dtype))
+            Rb = np.empty((n, 4 * g))
+            Rb[:, :g] = Wr
+            for a in range(3):
+                Rb[:, (a + 1) * g:(a + 2) * g] = Wr * self._X[:, a:a + 1]
+            if self.region_blend and g > 1:
+                # the blend between the regions, vanishing on them: ψ s_i [1, x, y, z] (the
+                # skinning subspace's rigid pieces, which ψ·basis lacks far from the regions)
+                Bl = np.empty((n, 4 * g))
+                Bl[:, :g] = psi[:, None] * Sh
+                for a in range(3):
+                    Bl[:, (a + 1) * g:(a + 2) * g] = Bl[:, :g] * self._X[:, a:a + 1]
+                blocks.append(Bl)
+            protect.append(len(blocks))
+            blocks.append(Rb)
+            S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect,
+                         gram=gram)
+            if self._FtAV is None:
+                self._AV = np.asarray(dom.A @ V)
+            step = SubspaceStep(S, H, w, gamma, dom.V, S.project(self._AV),
+                                handles=H if handles is None else handles)
+        step.builder, step.points = self, tuple(points)
+        step.regions = [(int(r), np.flatnonzero(labels == r)) for r in regions]
+        step.diagonal = rho / self.region_falloff if self.region_falloff else 1.0
+        return step
+
+
 class SubspaceStep:
     """One handle set's subspace global step: ``step(b, C, U)`` → positions (n, 3), the
     editor's :class:`~arap_gle.methods.editor.GlobalStep` (``H`` rows of the iterate,
     ``handles`` their mesh ids, ``w``, ``name``)."""
 
     name = "subspace"
+    #: (label, rows of ``H``) of the groups represented as regions (empty: none)
+    regions = ()
+    builder = None
+    points = ()
 
     def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None):
         self.subspace = subspace
-        self.H, self.w = H, w
+        self.H, self.w, self.gamma = H, w, gamma
         self.handles = H if handles is None else handles
-        self.problem = SubspaceProblem(subspace, H, w, gamma, np.asarray(V, dtype=np.float64),
-                                       BtAx0=BtAV)
+        self.V = np.asarray(V, dtype=np.float64)
+        self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV)
+        self._checked = None
+
+    def non_affine(self, C) -> list:
+        """Labels of the regions whose targets ``C`` (l, 3) are not an affine image of their
+        rest positions (least-squares fit residual above :data:`AFFINE_TOL` of the
+        diagonal)."""
+        out = []
+        for label, rows in self.regions:
+            X = self.V[self.H[rows]]
+            Y = np.asarray(C, dtype=np.float64)[rows]
+            Xa = np.hstack([np.ones((rows.size, 1)), X - X.mean(axis=0)])
+            T = np.linalg.lstsq(Xa, Y - X, rcond=None)[0]
+            if np.abs(Xa @ T - (Y - X)).max() > AFFINE_TOL * self.diagonal:
+                out.append(label)
+        return out
+
+    def _check_targets(self, C):
+        """A region with a non-affine target gets per-vertex columns (today's functions,
+        for that group only): the step is rebuilt once, then meets it exactly."""
+        key = np.asarray(C).tobytes()
+        if not self.regions or key == self._checked:
+            return
+        bad = self.non_affine(C)
+        if bad:
+            new = self.builder.step(self.H, self.w, self.gamma, handles=self.handles,
+                                    points=tuple(self.points) + tuple(bad))
+            self.subspace, self.problem = new.subspace, new.problem
+            self.regions, self.points = new.regions, new.points
+        self._checked = key
 
     @property
     def size(self) -> int:
@@ -261,4 +475,5 @@ class SubspaceStep:
 
     def step(self, b, C, U=None) -> np.ndarray:
         """The minimiser over the subspace for ``b`` and ``C`` (``U`` plays no role)."""
+        self._check_targets(C)
         return self.problem.positions(b, C)
