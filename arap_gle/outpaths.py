@@ -66,7 +66,7 @@ MARKER = ".arap-gle.json"
 #: the image formats polyscope writes (checked on polyscope 2.6: other names, .tga .bmp
 #: .tiff included, write nothing and raise nothing)
 IMAGE_FORMATS = (".png", ".jpg", ".jpeg")
-FRAME_RE = re.compile(r"^frame_(\d{4,})\.(ply|png)$")
+FRAME_RE = re.compile(r"^frame_(\d{4,})\.(ply|obj|off|png)$")
 
 
 # --------------------------------------------------------------------------------------
@@ -285,9 +285,10 @@ def default_output_dir(scene) -> Path:
     return base / f"{p.stem}_out"
 
 
-def check_output(scene, out, n_frames: int, screenshot: bool) -> Path:
+def check_output(scene, out, n_frames: int, screenshot: bool, ext: str = ".ply") -> Path:
     """Refuse outputs that would overwrite the scene's inputs or files arap-gle did not
-    write, and outputs that cannot be written; return ``out`` as a Path."""
+    write, and outputs that cannot be written; return ``out`` as a Path. ``ext`` is the
+    frames' extension (``.ply``, ``.obj`` or ``.off``)."""
     out = Path(out)
     res = out.resolve()
     scene_dir = Path(scene.path).resolve().parent
@@ -298,7 +299,7 @@ def check_output(scene, out, n_frames: int, screenshot: bool) -> Path:
     if res.exists() and not res.is_dir():
         raise SceneError(f"{scene.path}: the output {res} exists and is not a directory")
     inputs = {Path(p).resolve() for p in scene.input_paths}
-    names = ["report.json"] + [f"frame_{k:04d}.ply" for k in range(n_frames)]
+    names = ["report.json"] + [f"frame_{k:04d}{ext}" for k in range(n_frames)]
     if screenshot:
         names += [f"frame_{k:04d}.png" for k in range(n_frames)]
     for name in names:
@@ -348,11 +349,12 @@ def written_by_us(folder: Path) -> bool:
     return rep.get("generator") == GENERATOR or {"scene", "frame_count", "frames"} <= rep.keys()
 
 
-def remove_stale(out: Path, n_frames: int, screenshot: bool, inputs, written=None):
-    """Remove the ``frame_NNNN.ply/png`` of an earlier run that this run does not rewrite
-    (a longer run's extra frames, screenshots when this run takes none, the frames of this
-    run that failed or were not solved: ``written`` the indices this run writes, default
-    all of ``range(n_frames)``); never an input."""
+def remove_stale(out: Path, n_frames: int, screenshot: bool, inputs, written=None, ext=".ply"):
+    """Remove the ``frame_NNNN.ply/obj/off/png`` of an earlier run that this run does not
+    rewrite (a longer run's extra frames, frames in another format than this run's
+    ``ext``, screenshots when this run takes none, the frames of this run that failed or
+    were not solved: ``written`` the indices this run writes, default all of
+    ``range(n_frames)``); never an input."""
     if not out.is_dir():
         return
     inputs = {Path(p).resolve() for p in inputs}
@@ -361,5 +363,7 @@ def remove_stale(out: Path, n_frames: int, screenshot: bool, inputs, written=Non
         m = FRAME_RE.match(p.name)
         if not m or not p.is_file() or p.resolve() in inputs:
             continue
-        if int(m.group(1)) not in keep or (m.group(2) == "png" and not screenshot):
+        kind = m.group(2)
+        if (int(m.group(1)) not in keep or (kind == "png" and not screenshot)
+                or (kind != "png" and "." + kind != ext)):
             p.unlink()

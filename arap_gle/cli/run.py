@@ -1,4 +1,8 @@
-"""``arap-gle run [SCENE] [--out DIR] [--method NAME] [--frames N] [--screenshot] [--keep-going]``.
+"""``arap-gle run [SCENE] [--out DIR] [--method NAME] [--frames N] [--format obj|ply|off] [--screenshot] [--keep-going]``.
+
+Frames are written as ``frame_NNNN.<format>`` (default: the format of the scene's mesh
+file, PLY for a generated mesh), with the input's texture coordinates and materials for
+OBJ and PLY (:func:`arap_gle.mesh.write_mesh`).
 
 Exit status 0 when every frame converged (or ran without a tolerance); 1 when a frame failed
 (diverging or non-finite: not written, and the frames after it not solved unless
@@ -28,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="use this method instead of the scene's (keeps the parameters it accepts)")
     parser.add_argument("--frames", type=int, default=None,
                         help="number of frames instead of the scene's [frames] count")
+    parser.add_argument("--format", default=None, choices=("obj", "ply", "off"),
+                        help="file format of the frames (default: the mesh file's format; PLY "
+                             "for a generated mesh)")
     parser.add_argument("--screenshot", action="store_true",
                         help="also write frame_NNNN.png (polyscope, headless EGL)")
     parser.add_argument("--keep-going", action="store_true",
@@ -45,7 +52,8 @@ def main(args) -> int:
     scene = load_scene(args.scene if args.scene is not None else default_scene_path())
     out = Path(args.out) if args.out else default_output_dir(scene)
     run = run_scene(scene, method=args.method, frames=args.frames, out=out,
-                    screenshot=bool(args.screenshot), keep_going=bool(args.keep_going))
+                    screenshot=bool(args.screenshot), keep_going=bool(args.keep_going),
+                    format=args.format)
     frames = run.report["frames"]
     n = run.report["frame_count"]
     written = sum(1 for f in frames if "file" in f)

@@ -1,4 +1,4 @@
-"""Mesh files: reading OBJ/OFF/PLY/STL (vertex order kept), writing PLY, libigl ``.dmat``."""
+"""Mesh files: reading and writing OBJ/OFF/PLY/STL (vertex order kept), libigl ``.dmat``."""
 from __future__ import annotations
 
 import logging
@@ -10,8 +10,9 @@ import numpy as np
 from ..errors import MeshError
 from .mesh import Mesh
 from .readers import MeshData, read_obj, read_off, read_ply
+from .writers import write_mesh
 
-__all__ = ["load_mesh", "read_mesh", "write_ply", "read_dmat"]
+__all__ = ["load_mesh", "read_mesh", "write_mesh", "write_ply", "read_dmat"]
 
 
 def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
@@ -102,7 +103,10 @@ def read_mesh(path) -> MeshData:
     if ext == ".off":
         data = read_off(_text(raw), path)
     elif ext == ".obj":
-        data = read_obj(_text(raw), path)
+        text = _text(raw)
+        data = read_obj(text, path)
+        if "mtllib" in text or "usemtl" in text:
+            data.mtllib, data.materials = _obj_materials(text, data)
     elif ext == ".ply":
         data = read_ply(raw, path)
     else:
@@ -110,6 +114,33 @@ def read_mesh(path) -> MeshData:
     if data.F.size == 0:
         raise MeshError(f"{path}: the file holds no triangles")
     return data
+
+
+def _obj_materials(text, data):
+    """``(mtllib names, ((first triangle, material), ...))`` of an OBJ's ``mtllib`` and
+    ``usemtl`` statements, so that a written OBJ names the same materials for the same
+    triangles (the faces of the file are counted; polygons map to their first triangle)."""
+    libs, marks, faces = [], [], 0
+    for line in text.splitlines():
+        toks = line.partition("#")[0].split(None, 1)
+        if not toks:
+            continue
+        key = toks[0]
+        if key == "f":
+            faces += 1
+        elif key == "mtllib" and len(toks) > 1:
+            libs.append(toks[1].strip())
+        elif key == "usemtl" and len(toks) > 1:
+            marks.append((faces, toks[1].strip()))
+    src = data.face_source
+    out = []
+    for face, name in marks:
+        tri = face if src is None else int(np.searchsorted(src, face))
+        if out and out[-1][0] == tri:
+            out[-1] = (tri, name)  # two usemtl before the same face: the last one holds
+        else:
+            out.append((tri, name))
+    return tuple(libs), tuple(out)
 
 
 def _read_stl(path) -> MeshData:
@@ -182,7 +213,8 @@ def _text(raw: bytes) -> str:
 
 
 def write_ply(path, U, F):
-    """Binary little-endian PLY with double coordinates, vertices in the given order.
+    """Binary little-endian PLY with double coordinates, vertices in the given order
+    (positions and triangles only; :func:`write_mesh` writes a mesh with what its file held).
 
     Parameters
     ----------
@@ -204,19 +236,11 @@ def write_ply(path, U, F):
     >>> bool(np.array_equal(back.V, U)), bool(np.array_equal(back.F, mesh.F))
     (True, True)
     """
-    U = np.ascontiguousarray(U, dtype="<f8")
-    F = np.asarray(F)
-    header = (
-        "ply\nformat binary_little_endian 1.0\ncomment written by arap-gle\n"
-        f"element vertex {U.shape[0]}\nproperty double x\nproperty double y\nproperty double z\n"
-        f"element face {F.shape[0]}\nproperty list uchar int vertex_indices\nend_header\n")
-    faces = np.empty(F.shape[0], dtype=[("n", "u1"), ("v", "<i4", (3,))])
-    faces["n"] = 3
-    faces["v"] = F
+    from .writers import _ply_bytes
+
+    U = np.asarray(U, dtype=np.float64)
     with open(path, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(U.tobytes())
-        fh.write(faces.tobytes())
+        fh.write(_ply_bytes(U, np.asarray(F)))
 
 
 def _is_float(token) -> bool:

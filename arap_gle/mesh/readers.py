@@ -57,6 +57,9 @@ class MeshData:
     strips : int            triangle strips read (PLY)
     face_source : (m,) int64 or None   for each triangle, the face (or strip) of the file
         it came from, when that differs from the triangle's own index
+    mtllib : tuple of str   the material libraries an OBJ names (``mtllib`` lines)
+    materials : tuple of (int, str)   OBJ ``usemtl`` statements: the first triangle each
+        applies to, and the material's name (filled by :func:`arap_gle.mesh.io.read_mesh`)
     """
 
     V: np.ndarray
@@ -68,6 +71,8 @@ class MeshData:
     polygons: int = 0
     strips: int = 0
     face_source: np.ndarray | None = field(default=None, repr=False)
+    mtllib: tuple = ()
+    materials: tuple = ()
 
 
 def fan_triangulate(flat, counts):

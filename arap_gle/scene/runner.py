@@ -1,4 +1,4 @@
-"""Running scenes: solve every frame, write PLY frames, a JSON report and screenshots.
+"""Running scenes: solve every frame, write the frames (OBJ, PLY or OFF), a JSON report and screenshots.
 
 :func:`run_scene` is the library entry point; :mod:`arap_gle.cli.run` implements
 ``arap-gle run SCENE [--out DIR] [--method NAME] [--frames N] [--screenshot] [--keep-going]``.
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from ..mesh.io import write_ply
+from ..mesh.io import write_mesh
 from ..methods import registry
 from ..outpaths import GENERATOR, check_output, default_output_dir, jsonable, mark_run_dir, remove_stale
 from ..progress import is_quiet
@@ -82,8 +82,28 @@ def resolve_method(scene: Scene, method: str | None = None):
     return {"name": method, **keep}, dropped
 
 
+def frame_format(scene, format=None) -> str:
+    """The extension of the frames a run of ``scene`` writes: ``format`` (``"obj"``,
+    ``"ply"``, ``"off"``; a leading dot allowed), else the format of the scene's mesh
+    file, PLY for a generated mesh or an STL (which holds no shared vertices).
+
+    Raises
+    ------
+    SceneError
+        ``format`` is none of obj, ply, off.
+    """
+    if format is None:
+        src = Path(scene.mesh_source.get("path", "")).suffix.lower()
+        return src if src in (".obj", ".off", ".ply") else ".ply"
+    ext = "." + str(format).lower().lstrip(".")
+    if ext not in (".obj", ".ply", ".off"):
+        raise SceneError(f"{scene.path}: cannot write frames as {format!r}: the frame formats "
+                         "are obj, ply, off")
+    return ext
+
+
 def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progress=None,
-              keep_going=False) -> SceneRun:
+              keep_going=False, format=None) -> SceneRun:
     """Solve every frame of a scene, warm-starting each from the previous one
     (:func:`arap_gle.scene.solve.solve_frames`, with the scene's solver
     :func:`~arap_gle.scene.solve.scene_solver`).
@@ -114,6 +134,11 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
         :func:`arap_gle.progress.is_quiet`).
     keep_going : bool
         Solve and write the frames after a failed one.
+    format : {"obj", "ply", "off"}, optional
+        The frames' file format (:func:`frame_format`; default: the mesh file's, PLY for
+        a generated mesh). Frames are written by :func:`arap_gle.mesh.write_mesh`, so an
+        OBJ or PLY frame keeps the input's texture coordinates and materials, with
+        normals recomputed for the frame's positions.
 
     Returns
     -------
@@ -152,8 +177,9 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
     n_frames = int(n_frames)
     if screenshot and out is None:
         raise SceneError(f"{scene.path}: screenshots need an output directory (out)")
+    ext = frame_format(scene, format)
     if out is not None:
-        out = check_output(scene, out, n_frames, screenshot)
+        out = check_output(scene, out, n_frames, screenshot, ext=ext)
     if progress is None:
         progress = not is_quiet()
     if screenshot:
@@ -249,10 +275,10 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
     if out is not None:
         written = [k for k in range(k_done) if k not in failed]
         out.mkdir(parents=True, exist_ok=True)
-        remove_stale(out, n_frames, screenshot, scene.input_paths, written=written)
+        remove_stale(out, n_frames, screenshot, scene.input_paths, written=written, ext=ext)
         for k in written:
-            p = out / f"frame_{k:04d}.ply"
-            write_ply(p, frames_U[k], mesh.F)
+            p = out / f"frame_{k:04d}{ext}"
+            write_mesh(p, mesh, frames_U[k])
             frame_reports[k]["file"] = p.name
             run.files.append(p)
         if screenshot and written:

@@ -17,6 +17,11 @@ The saved scene reproduces what the session solves for:
 - the ROI as an ``[roi]`` table (:func:`arap_gle.viewer.roi.roi_scene_tables`);
 - ``[method]`` with the resolved parameters, ``[frames]``, ``[view]``.
 
+Beside the scene, the current shape (the session's positions ``U``) is written as
+``<stem>_shape.<ext>`` (:func:`shape_path`; the mesh file's format, PLY for a generated
+mesh) by :func:`arap_gle.mesh.write_mesh`, keeping the input's texture coordinates,
+materials and (recomputed) normals, so the edit can be taken to another tool.
+
 The file is refused if it is one of the scene's inputs (the scene file itself, its mesh,
 its selections); any other file of that name is replaced.
 """
@@ -31,7 +36,7 @@ from ..outpaths import check_not_input
 from ..scene.transforms import Key
 from .roi import roi_scene_tables
 
-__all__ = ["scene_document", "write_scene", "saved_keys"]
+__all__ = ["scene_document", "write_scene", "saved_keys", "shape_path"]
 
 
 def _plain(v):
@@ -110,17 +115,36 @@ def scene_document(session, path) -> dict:
     return doc
 
 
-def write_scene(session, path) -> Path:
-    """Write the scene of ``session`` to ``path`` (TOML; folders made as needed). Refuses an
-    input file of the session's scene (:class:`~arap_gle.errors.SceneError`)."""
+def shape_path(session, path) -> Path:
+    """Where :func:`write_scene` writes the current shape for a scene saved as ``path``:
+    ``<stem>_shape`` with the extension of the frames of ``arap-gle run``
+    (:func:`arap_gle.scene.runner.frame_format`)."""
+    from ..scene.runner import frame_format
+
+    path = Path(path)
+    return path.with_name(f"{path.stem}_shape{frame_format(session.scene)}")
+
+
+def write_scene(session, path, shape=True) -> Path:
+    """Write the scene of ``session`` to ``path`` (TOML; folders made as needed) and, with
+    ``shape``, the current positions beside it (:func:`shape_path`). Refuses an input file
+    of the session's scene (:class:`~arap_gle.errors.SceneError`); nothing is written when
+    either file is refused."""
     import tomli_w
 
+    from ..mesh.writers import write_mesh
+
     path = check_not_input(session.scene, path, "saved scene")
+    mesh_file = check_not_input(session.scene, shape_path(session, path), "current shape") \
+        if shape else None
     doc = scene_document(session, path)
     header = (f"# Saved by arap-gle view from {session.scene.path} at t = {session.t:g}"
               f"{' with overrides of ' + ', '.join(sorted(session.overrides)) if session.overrides else ''}.\n"
               "# Overrides are the final keyframe at that t (they hold until t = 1).\n")
     path.parent.mkdir(parents=True, exist_ok=True)
+    if mesh_file is not None:
+        write_mesh(mesh_file, session.mesh, session.U)
+        header += f"# The shape at t = {session.t:g} is in {mesh_file.name}.\n"
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(header + tomli_w.dumps(doc))
     os.replace(tmp, path)
