@@ -9,7 +9,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["default_scene_path", "shipped_scene", "is_packaged", "SHIPPED", "DEFAULT_SCENE"]
+__all__ = ["default_scene_path", "shipped_scene", "shipped_mesh", "is_packaged", "SHIPPED", "DEFAULT_SCENE"]
 
 DEFAULT_SCENE = "knight.toml"
 #: the scenes shipped inside the package (stems)
@@ -31,6 +31,20 @@ def shipped_scene(stem: str) -> Path:
     if stem not in SHIPPED:
         raise ValueError(f"no scene {stem!r} ships with the package; shipped: {', '.join(SHIPPED)}")
     return _root() / f"{stem}.toml"
+
+
+def shipped_mesh(name: str = "decimated-knight.off") -> Path:
+    """The packaged mesh file ``meshes/<name>`` (the README's and the tutorials' examples
+    use it, so they run from any folder).
+
+    >>> shipped_mesh().name
+    'decimated-knight.off'
+    """
+    p = _root() / "meshes" / name
+    if not p.is_file():
+        have = sorted(q.name for q in (_root() / "meshes").iterdir())
+        raise ValueError(f"no mesh {name!r} ships with the package; shipped: {', '.join(have)}")
+    return p
 
 
 def is_packaged(path) -> bool:
