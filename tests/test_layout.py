@@ -174,5 +174,6 @@ def test_non_editable_install_runs_the_default_scene_from_another_folder(tmp_pat
                        capture_output=True, text=True, cwd=work, env=env, timeout=600)
     assert r.returncode == 0, r.stderr
     out = work / "knight_out"
-    assert sorted(p.name for p in out.iterdir()) == [".arap-gle.json", "frame_0000.ply", "frame_0001.ply",
+    # frames in the format of the knight's mesh file, OFF (issue 23)
+    assert sorted(p.name for p in out.iterdir()) == [".arap-gle.json", "frame_0000.off", "frame_0001.off",
                                                     "report.json"]

@@ -295,7 +295,7 @@ def test_the_knight_zero_edit_is_the_rest_pose(tmp_path, r):
     status = cli_main(["--quiet", "run", str(p), "--out", str(out), "--frames", "1"])
     rep = _report(out)
     assert status == 0, rep["frames"]
-    U = load_mesh(out / "frame_0000.ply").V
+    U = load_mesh(out / "frame_0000.off").V  # the input's format (issue 23)
     assert np.abs(U - mesh.V).max() <= 1e-9 * mesh.bbox_diagonal
     assert rep["frames"][0]["stop"] in ("energy", "moves")
 

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import MeshError
 from .mesh import Mesh
 from .readers import MeshData, read_obj, read_off, read_ply
-from .writers import write_mesh
+from .writers import write_mesh, write_ply
 
 __all__ = ["load_mesh", "read_mesh", "write_mesh", "write_ply", "read_dmat"]
 
@@ -210,37 +210,6 @@ def _text(raw: bytes) -> str:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         return raw.decode("latin-1")
-
-
-def write_ply(path, U, F):
-    """Binary little-endian PLY with double coordinates, vertices in the given order
-    (positions and triangles only; :func:`write_mesh` writes a mesh with what its file held).
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-    U : (n, 3) array of positions
-    F : (m, 3) array of vertex indices
-
-    Examples
-    --------
-    >>> import tempfile
-    >>> from pathlib import Path
-    >>> import numpy as np
-    >>> from arap_gle.mesh import load_mesh, shapes, write_ply
-    >>> mesh = shapes.icosphere(1)
-    >>> U = mesh.V * [1.0, 2.0, 0.5]
-    >>> with tempfile.TemporaryDirectory() as d:
-    ...     write_ply(Path(d) / "egg.ply", U, mesh.F)
-    ...     back = load_mesh(Path(d) / "egg.ply")
-    >>> bool(np.array_equal(back.V, U)), bool(np.array_equal(back.F, mesh.F))
-    (True, True)
-    """
-    from .writers import _ply_bytes
-
-    U = np.asarray(U, dtype=np.float64)
-    with open(path, "wb") as fh:
-        fh.write(_ply_bytes(U, np.asarray(F)))
 
 
 def _is_float(token) -> bool:

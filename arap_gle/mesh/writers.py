@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import MeshError, OutputError
 
-__all__ = ["write_mesh", "MESH_FORMATS", "vertex_normals"]
+__all__ = ["write_mesh", "write_ply", "MESH_FORMATS", "vertex_normals"]
 
 #: the extensions :func:`write_mesh` writes
 MESH_FORMATS = (".obj", ".off", ".ply", ".stl")
@@ -220,6 +220,35 @@ def _stl_bytes(U, F):
     rec["v"] = tri
     header = b"binary STL written by arap-gle".ljust(80, b" ")
     return header + np.uint32(F.shape[0]).tobytes() + rec.tobytes()
+
+
+def write_ply(path, U, F):
+    """Binary little-endian PLY with double coordinates, vertices in the given order
+    (positions and triangles only; :func:`write_mesh` writes a mesh with what its file held).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    U : (n, 3) array of positions
+    F : (m, 3) array of vertex indices
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from arap_gle.mesh import load_mesh, shapes, write_ply
+    >>> mesh = shapes.icosphere(1)
+    >>> U = mesh.V * [1.0, 2.0, 0.5]
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     write_ply(Path(d) / "egg.ply", U, mesh.F)
+    ...     back = load_mesh(Path(d) / "egg.ply")
+    >>> bool(np.array_equal(back.V, U)), bool(np.array_equal(back.F, mesh.F))
+    (True, True)
+    """
+    U = np.asarray(U, dtype=np.float64)
+    with open(path, "wb") as fh:
+        fh.write(_ply_bytes(U, np.asarray(F)))
 
 
 def write_mesh(path, mesh, U=None, *, normals: str = "auto") -> Path:
