@@ -56,7 +56,7 @@ package_check() {
       || { echo "ci: package: pip could not install the $kind"; return 1; }
     (cd "$work" && "$venv/bin/arap-gle" --quiet run --frames 2 >"$out/run-$kind.log" 2>&1) \
       || { tail -20 "$out/run-$kind.log"; echo "ci: package: arap-gle run failed from the $kind"; return 1; }
-    test -f "$work/knight_out/frame_0001.ply" && test -f "$work/knight_out/report.json" \
+    test -f "$work/knight_out/frame_0001.off" && test -f "$work/knight_out/report.json" \
       || { echo "ci: package: the $kind's run wrote no frames"; return 1; }
     echo "ci: package: the $kind ($(basename "$f")) installed with $("$venv/bin/python" --version) ran the default scene"
   done

@@ -41,7 +41,7 @@ PUBLIC = sorted({
     "arap_gle.kernels.wavelets", "arap_gle.kernels.eigenbasis",
     "arap_gle.scene.loader", "arap_gle.scene.runner", "arap_gle.scene.where",
     "arap_gle.validate", "arap_gle.tables", "arap_gle.mesh.roi", "arap_gle.memory",
-    "arap_gle.viewer.session",
+    "arap_gle.viewer.session", "arap_gle.mesh.writers",
 })
 
 

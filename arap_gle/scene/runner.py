@@ -1,7 +1,7 @@
 """Running scenes: solve every frame, write the frames (OBJ, PLY or OFF), a JSON report and screenshots.
 
 :func:`run_scene` is the library entry point; :mod:`arap_gle.cli.run` implements
-``arap-gle run SCENE [--out DIR] [--method NAME] [--frames N] [--screenshot] [--keep-going]``.
+``arap-gle run SCENE [--out DIR] [--method NAME] [--frames N] [--format obj|ply|off] [--screenshot] [--keep-going]``.
 """
 from __future__ import annotations
 
@@ -124,7 +124,7 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
         Number of frames instead of the scene's ``[frames] count`` (1: t = 1 only;
         N > 1: frame k at t = k / (N − 1)).
     out : path, optional
-        Write ``frame_0000.ply`` ... and ``report.json`` there (created if needed). The
+        Write ``frame_0000.<format>`` ... and ``report.json`` there (created if needed). The
         directory of the scene file itself is refused, and so is any output that would
         overwrite one of the scene's input files.
     screenshot : bool
