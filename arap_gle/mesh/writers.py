@@ -6,7 +6,10 @@ in the format of the path's extension:
 
 - **OBJ** (text): ``v`` at full precision (Python's shortest repr, which reads back to the
   same double), ``vt`` and ``vn`` with their own per-corner indices as they were read,
-  the ``mtllib`` lines and each ``usemtl`` before the first triangle it applied to;
+  the ``mtllib`` lines and each ``usemtl`` before the first triangle it applied to (the
+  ``.mtl`` file is named as the input named it, relative to the written file, as OBJ
+  readers look for it: copy it, and the textures it names, beside the written file when
+  writing into another folder);
 - **PLY** (binary little-endian): ``x y z`` as doubles, and per vertex ``nx ny nz`` and
   ``u v`` (doubles) when the mesh has them. PLY holds one texture coordinate per vertex:
   an OBJ's per-corner coordinates are written when every corner of a vertex has the same
