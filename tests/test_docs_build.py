@@ -31,3 +31,13 @@ def test_api_reference_builds_without_warnings(tmp_path):
         assert (tmp_path / "html" / f"{page}.html").is_file()
     assert "elimination-tree solves" in (tmp_path / "html" / "architecture.html").read_text()
     assert "[[handle]]" in (tmp_path / "html" / "scenes.html").read_text()
+
+
+def test_every_results_page_is_in_the_reference():
+    """docs/api/results/<name>.md includes docs/results/<name>.md: a new results page needs
+    its one-line stub (the build would not see it otherwise)."""
+    pages = {p.stem for p in (ROOT / "docs" / "results").glob("*.md")} - {"README"}
+    stubs = {p.stem for p in (ROOT / "docs" / "api" / "results").glob("*.md")}
+    assert pages == stubs, sorted(pages ^ stubs)
+    for name in stubs:
+        assert f"../../results/{name}.md" in (ROOT / "docs" / "api" / "results" / f"{name}.md").read_text()
