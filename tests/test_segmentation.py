@@ -7,8 +7,12 @@ from arap_gle.cli import main as cli_main
 from arap_gle.kernels.segmentation import parse_kernel, rand_index, weighted_kmeans
 from arap_gle.mesh.io import read_dmat
 
+# wavelets: the τ-stepped operator this test was measured with, and the heat default (issue 21)
+# with α = 16 (with its default α = 4 the heat wavelets' 2-segmentation is 503 / 147 vertices,
+# not the two halves: its 18 levels spread the penalty α^j more thinly than the 12 of old)
 KERNELS = ["gradient", "bilaplacian", {"type": "spectral", "r": 40, "penalty": "gradient"},
-           {"type": "wavelets"}]
+           {"type": "wavelets", "operator": "mesh-linear"},
+           {"type": "wavelets", "penalty": ["alpha", 16.0]}]
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +25,7 @@ def neck():
     return ag.Mesh(V, bar.F, "neck")
 
 
-@pytest.mark.parametrize("kernel", KERNELS, ids=lambda k: k if isinstance(k, str) else k["type"])
+@pytest.mark.parametrize("kernel", KERNELS, ids=lambda k: k if isinstance(k, str) else "-".join(str(v) for v in k.values()))
 def test_the_neck_splits_the_two_halves(neck, kernel):
     lab = ag.segment(neck, kernel, 2)
     x = neck.V[:, 0]

@@ -66,7 +66,7 @@ def write_colored_ply(path, V, F, colors):
 
 def render_labels(mesh, labels, path, camera=None):
     """``path``: the rest mesh coloured by label (headless polyscope)."""
-    from ..viewer.render import default_camera, init_headless, save_screenshot, UP_DIRS
+    from ..render import default_camera, init_headless, save_screenshot, UP_DIRS
     cam = default_camera(mesh.V)
     if camera:
         cam.update({k: v for k, v in camera.items() if v is not None})
