@@ -93,10 +93,12 @@ def test_not_a_mesh_is_exit_2(tmp_path, capsys):
 
 
 def test_operators_out_of_range_are_not_editable(tmp_path, capsys):
-    """It loads (the summary is printed), but its operators overflow: exit 2, saying so."""
+    """Coordinates whose energies (and operators) would overflow are refused at load with
+    the range stated (issue 19, step 6): exit 2, saying so."""
     p = tmp_path / "huge.off"
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]) * 1e170
     p.write_text(_off(V, [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
     code, out, err = _inspect(capsys, p)
-    assert code == 2 and out.startswith("huge.off: 4 vertices") and "editable" not in out
-    assert err.startswith("arap-gle: error: huge.off: the Voronoi areas overflow") and "rescale" in err
+    assert code == 2 and "editable" not in out
+    assert err.startswith("arap-gle: error: ") and "huge.off: coordinates beyond ±1e+150" in err
+    assert "rescale" in err

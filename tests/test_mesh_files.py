@@ -633,3 +633,26 @@ def test_every_truncation_is_an_error_or_cuts_the_last_line(tmp_path):
                     assert name == "t.obj" or (name != "b.ply" and k > last_line), (name, k)
     finally:
         logging.disable(logging.NOTSET)
+
+
+def test_coordinates_the_numerics_cannot_hold_are_refused_at_load(tmp_path, capsys):
+    """Issue 19, step 6: a file with coordinates near 1e154 (squared edge lengths overflow in
+    the energy) is refused at load with the range stated and exit 2; nothing is written.
+    Just inside the range it loads."""
+    from arap_gle.cli import main as cli_main
+    from arap_gle.mesh.io import COORDINATE_LIMIT
+
+    tet = "3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n"
+    p = tmp_path / "big.off"
+    p.write_text("OFF\n4 4 0\n0 0 0\n1e154 0 0\n0 1e154 0\n0 0 1e154\n" + tet)
+    with pytest.raises(MeshError, match=r"big.off: coordinates beyond ±1e\+150 at vertex 1 .*3 vertices"):
+        load_mesh(p)
+    s = tmp_path / "s.toml"
+    s.write_text(f'[mesh]\npath = "{p}"\n[[handle]]\nname = "a"\nselect = {{ ids = [0] }}\n'
+                 '[[handle]]\nname = "b"\nselect = { ids = [3] }\ntranslate = [0.0, 0.0, 1e153]\n')
+    assert cli_main(["--quiet", "run", str(s), "--out", str(tmp_path / "o")]) == 2
+    assert "coordinates beyond" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    ok = tmp_path / "ok.off"
+    ok.write_text(f"OFF\n4 4 0\n0 0 0\n{COORDINATE_LIMIT} 0 0\n0 {COORDINATE_LIMIT} 0\n0 0 {COORDINATE_LIMIT}\n" + tet)
+    assert load_mesh(ok).n == 4

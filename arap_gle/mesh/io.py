@@ -49,8 +49,10 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     MeshError
         The file is missing, empty, not a mesh of its format (binary garbage, text that is
         no mesh), holds data that does not match what it declares (counts, truncated
-        lines, indices out of range), holds no triangles, or fails validation; the
-        message names the file and, for text formats, the line.
+        lines, indices out of range), holds no triangles, has coordinates beyond
+        ±:data:`COORDINATE_LIMIT` (the ARAP energy, a sum of squared edge lengths, would
+        overflow float64: the range is stated), or fails validation; the message names the
+        file and, for text formats, the line.
 
     Examples
     --------
@@ -67,6 +69,7 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     """
     path = os.fspath(path)
     data = read_mesh(path)
+    _check_range(path, data.V)
     mesh = Mesh(data.V, data.F, os.path.basename(path), strict=strict, laplacian=laplacian)
     data.V, data.F = mesh.V, mesh.F  # one copy of each (the mesh's, read-only)
     mesh.file_data = data
@@ -74,6 +77,29 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     if warning:
         logging.getLogger("arap_gle").warning("%s", warning)
     return mesh
+
+
+#: Largest |coordinate| a mesh file may hold: the energies are sums of n·(edge length)²
+#: terms, which overflow float64 (~1.8e308) from coordinates near 1e154; below 1e150 they hold
+#: for any mesh of up to 1e8 vertices. (``Mesh(V, F)`` itself is scale free: its operators are
+#: built in a frame scaled by a power of two, and a solve that overflows stops as
+#: "non-finite" without writing anything.)
+COORDINATE_LIMIT = 1e150
+
+
+def _check_range(path, V):
+    """MeshError naming the first vertex whose coordinates the numerics cannot hold."""
+    V = np.asarray(V, dtype=np.float64)
+    if V.size == 0:
+        return
+    with np.errstate(invalid="ignore"):
+        big = np.flatnonzero(np.abs(V).max(axis=1) > COORDINATE_LIMIT)
+    if big.size:
+        v = int(big[0])
+        raise MeshError(
+            f"{path}: coordinates beyond ±{COORDINATE_LIMIT:g} at vertex {v} ({V[v].tolist()}; "
+            f"{big.size} vertices in all): the squared edge lengths of the ARAP energy would "
+            f"overflow float64; rescale the mesh to coordinates within ±{COORDINATE_LIMIT:g}")
 
 
 def read_mesh(path) -> MeshData:
