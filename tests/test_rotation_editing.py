@@ -290,3 +290,20 @@ def test_bar_cases_of_the_start_study():
     assert iterations_to([3.0, 2.0, 1.00001, 1.0], 1.0, 1e-4) == 3
     with pytest.raises(ValueError, match="unknown bar case"):
         bar_case("roll", 90)
+
+
+def test_on_the_intrinsic_laplacian():
+    """A mesh with the intrinsic Laplacian (what a mesh that is not clean gets): the edit
+    runs, reports the spokes energy (spokes and rims is refused there), meets its handles."""
+    from arap_gle.methods.registry import make_solver
+
+    base = ag.shapes.bar((4.0, 1.0, 1.0), (12, 3, 3))
+    m = ag.Mesh(base.V, base.F, laplacian="intrinsic")
+    x = m.V[:, 0]
+    H = np.flatnonzero((x < x.min() + 0.01) | (x > x.max() - 0.01))
+    C = m.V[H].copy()
+    far = m.V[H, 0] > 0
+    C[far] = C[far] @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]]).T  # far cap turned 90°
+    for res in (ag.rotation_editing(m, H, C), make_solver(m, {"name": "rotation-gle"}).solve(H, C)):
+        assert res.stop == "direct" and "spokes ARAP energy" in res.reason
+        assert np.isfinite(res.energy) and res.handle_residual <= 1e-10 * m.bbox_diagonal

@@ -49,7 +49,7 @@ from ..mesh.roi import edge_graph, resolve_roi
 from ..cache import memo, array_key
 from ..result import EditResult
 from ..validate import check_gamma
-from .arap_energy import arap_energy
+from .arap_energy import arap_energy, default_energy
 from .roi_energy import roi_arap_energy
 
 __all__ = ["rotation_editing", "rotation_start", "harmonic_poisson_editing",
@@ -206,7 +206,7 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
     Returns
     -------
     EditResult
-        ``stop="direct"``; ``energies`` = [spokes-and-rims ARAP energy of ``U``];
+        ``stop="direct"``; ``energies`` = [the ARAP energy of ``U``: spokes and rims, spokes on an intrinsic-Laplacian mesh]; ``stop="non-finite"`` (and the rest pose) if the solve is not finite;
         ``info["rotations"]`` (n, 3, 3) the propagated per-vertex rotations (identity
         outside an ROI), ``info["log_rotations"]`` (n, 3) ``ω``, ``info["reference"]``
         ``R₀``, ``info["groups"]`` (l,), ``info["group_rotations"]`` (g, 3, 3),
@@ -280,18 +280,23 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
     if prob is None or gamma != 0.0 or not rot_h.all():
         prob = GLEProblem(kernel, H, gamma)
     x = u + gle_field(prob, C - u[h])
-    if roi is None:
-        U = x
-        E = arap_energy(mesh, "spokes_and_rims")(U)
-    else:
-        U = roi.expand(x)
-        E = roi_arap_energy(roi, "spokes_and_rims")(x)
+    U = x if roi is None else roi.expand(x)
+    if not np.all(np.isfinite(U)):  # never handed back: the rest pose, said to be a failure
+        bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
+        U0 = mesh.V.copy()
+        return EditResult(U=U0, handle_residual=float(np.linalg.norm(U0[H] - C, axis=1).max()),
+                          iterations=1, converged=False, stop="non-finite",
+                          reason=f"direct solve: the solution is not finite (vertex {bad} first); "
+                                 "the result is the rest pose")
+    # the energy the mesh's Laplacian supports (spokes on the intrinsic one), as every method
+    energy = default_energy(mesh)
+    E = arap_energy(mesh, energy)(U) if roi is None else roi_arap_energy(roi, energy)(x)
     if gamma == 0.0:
         U[H] = C
     res = float(np.linalg.norm(U[H] - C, axis=1).max())
     return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
                       reason="direct solve: rotations propagated by GLE, one Poisson solve "
-                             "(energy: spokes-and-rims ARAP energy of the result)",
+                             f"(energy: {energy.replace('_', '-')} ARAP energy of the result)",
                       stop="direct", residuals=[res],
                       info={"rotations": Rv, "log_rotations": W, "reference": R0, "groups": lab,
                             "group_rotations": Rg, "rotation_defined": ok,
@@ -415,6 +420,7 @@ def _build_rotation_gle(mesh, p, roi=None):
 
     def begin(handles, targets, init=None):
         H, C = check_handles(mesh, handles, targets)
+        # arap.check_init's check, not imported: arap imports this module (its "rotations" start)
         U0 = mesh.V.copy() if init is None else np.array(init, dtype=np.float64)
         if U0.shape != mesh.V.shape or not np.isfinite(U0).all():
             raise ValueError(f"init must be a finite array of shape {mesh.V.shape}")
