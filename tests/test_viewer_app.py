@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from arap_gle.scene.data import shipped_scene
+from arap_gle.scene.loader import load_scene
 from arap_gle.viewer import Session
 
 ps = pytest.importorskip("polyscope")
@@ -258,3 +259,67 @@ def test_the_scripted_screenshot_frames_the_moved_positions(polyscope, tmp_path)
         assert (xy[:, 0] >= 0).all() and (xy[:, 0] < w).all() and (xy[:, 1] >= 0).all() and (xy[:, 1] < h).all()
     finally:
         a.unregister()
+
+
+def test_mouse_edits_groups_and_roi(app, tmp_path):
+    """The click modes (issue 23 step 4): each click is a Session action; the handle points
+    are drawn again after a group edit, the ROI colours after a paint; errors go to the
+    status line."""
+    s = app.session
+    _ticks(400, app)  # converged: the mesh stands still under the mouse
+    own = np.zeros(s.mesh.n, bool)
+    for g in s.groups:
+        own[g.ids] = True
+    free = np.flatnonzero(~own)
+    # a real click (polyscope's pick) in "new group" mode makes a group of the vertex under it
+    app.set_click_mode("new group")
+    v = int(free[60])
+    xy = tuple(float(round(c)) for c in app._project(s.U[[v]])[0])
+    hit = app.view.vertex_of(ps.pick(screen_coords=xy))
+    assert hit is not None
+    app.pick_at(xy)
+    name = app.selected
+    assert name == "#4" and s.group(name).ids.tolist() == [hit] and app.click_mode == "add to group"
+    app.set_brush_radius(0.1)
+    app.click_vertex(hit)
+    assert np.array_equal(s.group(name).ids, s.brush(0.1, center=hit)) and s.group(name).ids.size > 2
+    app.set_click_mode("remove from group")
+    app.set_brush_radius(0.0)
+    w = int(s.group(name).ids[-1])
+    app.click_vertex(w)
+    assert w not in s.group(name).ids
+    n_before = s.group(name).ids.size
+    app.grow_group(rings=1)
+    assert s.group(name).ids.size > n_before
+    ps.frame_tick()
+    pc, cloud = app._clouds[3]
+    assert pc.get_name() == "handle 3: no. 4" and np.array_equal(cloud, s.group(name).ids)
+    # a click on a vertex of another group: the error is shown, nothing changes
+    app.set_click_mode("add to group")
+    head0 = int(s.group("head").ids[0])
+    app.click_vertex(head0)
+    assert "already in group 'head'" in app.message
+    # paint the ROI, grow it, erase a vertex
+    app.set_click_mode("paint ROI")
+    app.set_brush_radius(0.2)
+    app.click_vertex(head0)
+    assert s.roi is not None and app.color_mode == "ROI"
+    size = s.roi.size
+    app.grow_roi(1)
+    assert s.roi.size > size
+    app.set_click_mode("erase ROI")
+    app.set_brush_radius(0.0)
+    far = int(np.setdiff1d(s.roi, np.concatenate([g.ids for g in s.groups]))[0])
+    app.click_vertex(far)
+    assert far not in s.roi
+    app.remove_group(name)
+    assert name not in [g.name for g in s.groups]
+    _ticks(400, app)
+    _assert_drawn(app)
+    out = np.setdiff1d(np.arange(s.mesh.n), s.roi)
+    np.testing.assert_allclose(s.U[out], s.mesh.V[out], atol=1e-12)
+    with pytest.raises(ValueError, match="click mode"):
+        app.set_click_mode("lasso")
+    app.frame_view()
+    saved = load_scene(app.save_scene(tmp_path / "mouse.toml"))
+    assert np.array_equal(Session(saved, method={"name": "arap", "iterations": 1}).roi, s.roi)

@@ -314,11 +314,14 @@ path = "saved.toml"
     rep = json.loads((tmp_path / "out" / "report.json").read_text())
     assert rep["generator"] == "arap-gle" and rep["frames"][0]["iterations"] == 30
     from arap_gle.mesh.io import load_mesh
-    U = load_mesh(tmp_path / "out" / "frame_0000.ply").V
+    # the input's format (the knight is an OFF file), at full precision
+    assert rep["frames"][0]["file"] == "frame_0000.off"
+    assert not (tmp_path / "out" / "frame_0000.ply").exists()
+    U = load_mesh(tmp_path / "out" / "frame_0000.off").V
     s = Session(knight, method=ARAP)
     s.set_group_transform("head", _shift(0.1))
     s.step()
-    assert np.abs(U - s.U).max() < 1e-6 * knight.mesh.bbox_diagonal  # PLY precision
+    assert np.abs(U - s.U).max() <= _tol(knight)
     assert (tmp_path / "saved.toml").is_file()  # relative to the script
 
 

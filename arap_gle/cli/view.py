@@ -24,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="with --script: write the final view to this image, .png or .jpg "
                              "(headless EGL)")
     parser.add_argument("--out", default=None,
-                        help="with --script: write frame_0000.ply and report.json into this folder")
+                        help="with --script: write frame_0000 (in the mesh file's format, PLY for a generated mesh) "
+                             "and report.json into this folder")
     parser.add_argument("--show-findings", action="store_true",
                         help="draw the mesh's findings (arap-gle inspect): non-manifold vertices and "
                         "edges, degenerate faces, unreferenced vertices, ...")
@@ -81,7 +82,9 @@ def main(args) -> int:
     actions = load_script(args.script)  # checked before the (maybe slow) scene and solver
     scene, params = _scene_and_method(args)
     if args.out:
-        check_output(scene, Path(args.out), 1, False)
+        from ..scene.runner import frame_format
+
+        check_output(scene, Path(args.out), 1, False, ext=frame_format(scene))
     if args.screenshot:
         from ..outpaths import check_not_input
 

@@ -72,6 +72,7 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     _check_range(path, data.V)
     mesh = Mesh(data.V, data.F, os.path.basename(path), strict=strict, laplacian=laplacian)
     data.V, data.F = mesh.V, mesh.F  # one copy of each (the mesh's, read-only)
+    data.source = os.path.abspath(path)  # where an OBJ's .mtl and textures are (write_mesh copies them)
     mesh.file_data = data
     warning = mesh.diagnosis.warning()
     if warning:

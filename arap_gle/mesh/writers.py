@@ -8,8 +8,10 @@ in the format of the path's extension:
   same double), ``vt`` and ``vn`` with their own per-corner indices as they were read,
   the ``mtllib`` lines and each ``usemtl`` before the first triangle it applied to (the
   ``.mtl`` file is named as the input named it, relative to the written file, as OBJ
-  readers look for it: copy it, and the textures it names, beside the written file when
-  writing into another folder);
+  readers look for it), and the ``.mtl`` files and the textures they name (``map_Kd``,
+  ``bump``, ...) copied from beside the input to the same relative place beside the
+  written file (:func:`copy_materials`; a file already there is kept, never overwritten:
+  a different one is logged as a warning);
 - **PLY** (binary little-endian): ``x y z`` as doubles, and per vertex ``nx ny nz`` and
   ``u v`` (doubles) when the mesh has them. PLY holds one texture coordinate per vertex:
   an OBJ's per-corner coordinates are written when every corner of a vertex has the same
@@ -42,7 +44,7 @@ import numpy as np
 
 from ..errors import MeshError, OutputError
 
-__all__ = ["write_mesh", "write_ply", "MESH_FORMATS", "vertex_normals"]
+__all__ = ["write_mesh", "write_ply", "MESH_FORMATS", "vertex_normals", "copy_materials"]
 
 #: the extensions :func:`write_mesh` writes
 MESH_FORMATS = (".obj", ".off", ".ply", ".stl")
@@ -188,6 +190,92 @@ def _obj_text(U, F, data, N, NF, T, TF):
     return "".join(parts)
 
 
+#: .mtl statements whose last token is a file (a texture map); options come before it
+_MTL_MAPS = ("map_ka", "map_kd", "map_ks", "map_ke", "map_ns", "map_d", "map_bump", "bump", "disp",
+             "decal", "refl", "norm", "map_pr", "map_pm", "map_ps", "map_norm")
+
+
+def _mtl_textures(text: str) -> list:
+    """The relative file names an .mtl's texture statements name (in order, once each)."""
+    out = []
+    for line in text.splitlines():
+        toks = line.split("#", 1)[0].split()
+        if len(toks) >= 2 and toks[0].lower() in _MTL_MAPS and toks[-1] not in out:
+            out.append(toks[-1])
+    return out
+
+
+def _copy_once(src: Path, dst: Path, copied: list):
+    """Copy ``src`` to ``dst`` unless ``dst`` is ``src`` or exists already (a file there is
+    the user's or an earlier copy: never overwritten; a different one is warned about)."""
+    import filecmp
+    import shutil
+
+    if not src.is_file():
+        logging.getLogger("arap_gle").warning("%s: not copied beside the written mesh: the input "
+                                              "names it but there is no such file", src)
+        return
+    if dst.exists():
+        if dst.resolve() != src.resolve() and not filecmp.cmp(src, dst, shallow=False):
+            logging.getLogger("arap_gle").warning(
+                "%s: kept as it is (not replaced by the input's %s, which differs)", dst, src)
+        return
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dst)
+    copied.append(dst)
+
+
+def copy_materials(mesh, path) -> list:
+    """Copy the ``.mtl`` files an OBJ mesh was read with (``mesh.file_data.mtllib``,
+    relative to the file it was loaded from) and the textures they name to the same
+    relative places beside ``path``, so that the written OBJ shows as the input did.
+    Absolute or parent-folder (``..``) names and files already in place are left alone;
+    nothing is ever overwritten. Returns the files copied.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from arap_gle import load_mesh, write_mesh
+    >>> d = Path(tempfile.mkdtemp())
+    >>> (d / "in").mkdir()
+    >>> _ = (d / "in" / "m.obj").write_text("mtllib m.mtl\\nv 0 0 0\\nv 1 0 0\\nv 0 1 0\\nusemtl a\\nf 1 2 3\\n")
+    >>> _ = (d / "in" / "m.mtl").write_text("newmtl a\\nmap_Kd -s 1 1 1 tex.png\\n")
+    >>> _ = (d / "in" / "tex.png").write_bytes(b"png")
+    >>> (d / "out").mkdir()
+    >>> _ = write_mesh(d / "out" / "f.obj", load_mesh(d / "in" / "m.obj"))
+    >>> sorted(p.name for p in (d / "out").iterdir())
+    ['f.obj', 'm.mtl', 'tex.png']
+    """
+    data = getattr(mesh, "file_data", None)
+    source = getattr(data, "source", None)
+    copied = []
+    if data is None or not data.mtllib or source is None:
+        return copied
+    src_dir, dst_dir = Path(source).resolve().parent, Path(path).resolve().parent
+    if src_dir == dst_dir:
+        return copied
+
+    def relative(name):
+        p = Path(name.replace("\\", "/"))
+        return None if p.is_absolute() or ".." in p.parts else p
+
+    for lib in data.mtllib:
+        rel = relative(lib)
+        if rel is None:
+            continue
+        _copy_once(src_dir / rel, dst_dir / rel, copied)
+        try:
+            text = (src_dir / rel).read_text(errors="replace")
+        except OSError:
+            continue
+        for tex in _mtl_textures(text):
+            trel = relative(tex)
+            if trel is not None:  # texture names are relative to the .mtl
+                _copy_once((src_dir / rel).parent / trel, (dst_dir / rel).parent / trel, copied)
+    return copied
+
+
 def _off_text(U, F):
     return (f"OFF\n{U.shape[0]} {F.shape[0]} 0\n" + _floats_text("", U)
             + ("3 %d %d %d\n" * F.shape[0]) % tuple(F.ravel().tolist()))
@@ -328,4 +416,7 @@ def write_mesh(path, mesh, U=None, *, normals: str = "auto") -> Path:
             N = None if N is None else _per_vertex(N, NF, F, n, "normal", path)
             T = None if T is None else _per_vertex(T, TF, F, n, "texture coordinate", path)
             blob = _ply_bytes(P, F, N, T)
-    return atomic_write(path, blob)
+    atomic_write(path, blob)
+    if ext == ".obj":
+        copy_materials(mesh, path)
+    return path

@@ -24,7 +24,13 @@ from .panel import COLOR_MODES, PanelState, draw_panel
 from ..render.frames import GROUP_COLORS, UP_DIRS, default_camera, init_headless
 from .session import Session
 
-__all__ = ["App", "has_display", "open_polyscope", "NO_DISPLAY_HELP", "HEADLESS_HOWTO", "DEFAULT_BUDGET"]
+__all__ = ["App", "has_display", "open_polyscope", "NO_DISPLAY_HELP", "HEADLESS_HOWTO", "DEFAULT_BUDGET",
+           "CLICK_MODES"]
+
+#: what a click on the mesh does (:meth:`App.click_vertex`): show the vertex's kernel
+#: influence, start a new handle group, add to / remove from the selected group, paint the
+#: region of interest on or off; each edit is a Session action
+CLICK_MODES = ("influence", "new group", "add to group", "remove from group", "paint ROI", "erase ROI")
 
 #: seconds of solving per frame
 DEFAULT_BUDGET = 0.020
@@ -109,6 +115,9 @@ class App:
         self.compare_mode = "beside"
         self.color_mode = "plain"
         self.picked = None
+        self.click_mode = "influence"
+        self.brush_radius = 0.0  # along the surface; 0: the clicked vertex only
+        self.rings = 1
         self.playing = False
         self.play_seconds = 0.5
         self.message = ""
@@ -172,21 +181,24 @@ class App:
     def _register_clouds(self):
         ps, s = self.ps, self.session
         names = tuple(g.name for g in s.groups)
-        if names == self._cloud_names:
+        # a group edit gives the group a new ids array: draw its points again
+        key = tuple((g.name, id(g.ids), g.ids.size) for g in s.groups)
+        if key == self._cloud_names:
             return
         for pc, _ in self._clouds:
             ps.remove_point_cloud(pc.get_name())
         radius = 0.006 * float(s.mesh.bbox_diagonal)
         self._clouds = []
         for k, g in enumerate(s.groups):
-            pc = ps.register_point_cloud(f"handle {k}: {g.name}", s.U[g.ids])
+            # polyscope refuses '#' in names (the session's default names are "#k")
+            pc = ps.register_point_cloud(f"handle {k}: {g.name.replace('#', 'no. ')}", s.U[g.ids])
             pc.set_color(GROUP_COLORS[k % len(GROUP_COLORS)])
             pc.set_radius(radius, relative=False)
             self._clouds.append((pc, g.ids))
-        self._cloud_names = names
+        self._cloud_names = key
         if self.selected not in names:
             self.selected = names[0]
-            self._place_gizmo()
+        self._place_gizmo()
 
     # ------------------------------------------------------------ gizmo
     def _group(self, name):
@@ -287,6 +299,7 @@ class App:
     def discard(self):
         """Discard changes: the scene as loaded, at rest (:meth:`Session.discard`)."""
         self.session.discard()
+        self._keep_selection()
         self._place_gizmo()
         self._update_roi_colors()
 
@@ -323,12 +336,89 @@ class App:
             self.findings_view.set_enabled(self.findings_on)
 
     def pick_at(self, xy):
-        """Pick the vertex under screen position ``xy`` (pixels) and show its influence."""
+        """The click at screen position ``xy`` (pixels): the vertex under it (on the mesh,
+        or a handle point: :func:`arap_gle.viewer.picking.vertex_of_pick`) gets what the
+        click mode does (:meth:`click_vertex`)."""
         r = self.ps.pick(screen_coords=(float(xy[0]), float(xy[1])))
-        v = self.view.vertex_of(r)
+        clouds = {pc.get_name(): ids for pc, ids in self._clouds}
+        v = self.view.vertex_of(r, clouds)
         if v is not None:
-            self._try(self.show_influence, v)
+            self.click_vertex(v)
         return v
+
+    # ------------------------------------------------------------ editing handles and the ROI
+    def set_click_mode(self, mode: str):
+        """What a click does (:data:`CLICK_MODES`)."""
+        if mode not in CLICK_MODES:
+            raise ValueError(f"click mode must be one of {CLICK_MODES}, got {mode!r}")
+        self.click_mode = mode
+
+    def set_brush_radius(self, radius: float):
+        """The brush radius along the surface (0: a click takes the clicked vertex only)."""
+        self.brush_radius = max(0.0, float(radius))
+
+    def _stroke(self, v):
+        """A click's vertices as Session arguments: the vertex, or the brush around it."""
+        if self.brush_radius > 0:
+            return {"brush": {"radius": self.brush_radius, "center": int(v)}}
+        return {"ids": [int(v)]}
+
+    def click_vertex(self, v: int):
+        """Do what the click mode says at vertex ``v``: ``influence`` shows ``K[:, v]``;
+        ``new group`` makes a group of the click (then the mode is ``add to group`` on it);
+        ``add to group`` / ``remove from group`` edit the gizmo's group; ``paint ROI`` /
+        ``erase ROI`` paint the region of interest. Errors show in the status line."""
+        s, mode, stroke = self.session, self.click_mode, self._stroke(v)
+        if mode == "influence":
+            return self._try(self.show_influence, v)
+        if mode == "new group":
+            if "brush" in stroke:
+                name = self._try(lambda: s.add_group(brush=stroke["brush"]))
+            else:
+                name = self._try(lambda: s.add_group(stroke["ids"]))
+            if name is not None:
+                self.selected = name
+                self.click_mode = "add to group"
+                self._place_gizmo()
+            return name
+        if mode in ("add to group", "remove from group"):
+            fn = s.add_vertices if mode == "add to group" else s.remove_vertices
+            out = self._try(lambda: fn(self.selected, **stroke))
+            self._place_gizmo()
+            return out
+        out = self._try(lambda: s.paint_roi(erase=mode == "erase ROI", **stroke))
+        self._update_roi_colors()
+        return out
+
+    def grow_group(self, name=None, rings=None):
+        """The "grow group" button: the group (default the gizmo's) by ``rings`` rings."""
+        out = self._try(self.session.grow_group, name or self.selected, rings or self.rings)
+        self._place_gizmo()
+        return out
+
+    def grow_roi(self, rings=None):
+        """The "grow ROI" button."""
+        out = self._try(self.session.grow_roi, rings or self.rings)
+        self._update_roi_colors()
+        return out
+
+    def remove_group(self, name=None):
+        """The "delete group" button: the group (default the gizmo's) goes."""
+        out = self._try(self.session.remove_group, name or self.selected)
+        self._keep_selection()
+        self._update_roi_colors()
+        return out
+
+    def _keep_selection(self):
+        """After a group went (deleted, discarded): the gizmo goes to the first group."""
+        names = [g.name for g in self.session.groups]
+        if self.selected not in names:
+            self.selected = names[0]
+            self._place_gizmo()
+
+    def frame_view(self):
+        """The "frame view" button: the default camera on the current positions."""
+        self._set_camera({k: v for k, v in (self.session.camera or {}).items() if k == "up"})
 
     def set_color_mode(self, mode: str):
         """What colours the mesh: ``plain``, ``ROI``, ``influence``, ``distance to compare``."""

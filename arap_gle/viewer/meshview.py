@@ -74,8 +74,12 @@ class MeshView:
                 self.static = self._mesh(self.static_name, U, self.F[~dyn_f])
                 self.sm = self._mesh(self.name, U[dyn_v], remap[self.F[dyn_f]])
                 self.split, self.dyn_v = True, dyn_v
+                # what a pick on each part means (arap_gle.viewer.picking)
+                self.parts = {self.name: (dyn_v, remap[self.F[dyn_f]]),
+                              self.static_name: (None, self.F[~dyn_f])}
         if not self.split:
             self.sm = self._mesh(self.name, U, self.F)
+            self.parts = {self.name: (None, self.F)}
         self.U = U
         for qname, (kind, values, kw) in list(self.quantities.items()):
             self._add(qname, kind, values, kw)
@@ -93,16 +97,13 @@ class MeshView:
         else:
             self.sm.update_vertex_positions(U)
 
-    def vertex_of(self, pick):
-        """The mesh vertex of a polyscope ``PickResult``, or ``None``."""
-        if not pick.is_hit or pick.structure_data.get("element_type") != "vertex":
-            return None
-        i = int(pick.structure_data["index"])
-        if pick.structure_name == self.name:
-            return int(self.dyn_v[i]) if self.split else i
-        if self.split and pick.structure_name == self.static_name:
-            return i
-        return None
+    def vertex_of(self, pick, clouds=None):
+        """The mesh vertex of a polyscope ``PickResult`` (a vertex, the nearest corner of a
+        face, or a point of ``clouds``: name → mesh ids), or ``None``
+        (:func:`arap_gle.viewer.picking.vertex_of_pick`)."""
+        from .picking import vertex_of_pick
+
+        return vertex_of_pick(pick, self.parts, clouds)
 
     # ---------------------------------------------------------------- quantities
     def _add(self, qname, kind, values, kw):

@@ -3,7 +3,9 @@
 
 Sections: method (dropdown of every registered method; the kernel's settings, γ, the
 ``step`` of methods that have one, iterations and tol, applied with "apply"), handles
-(group dropdown for the gizmo, reset), time (slider, play/pause), solve budget, compare
+(group dropdown for the gizmo, reset), editing handles and the ROI with the mouse (what a
+click does, brush radius, grow group / grow ROI by rings, delete group, frame view), time
+(slider, play/pause), solve budget, compare
 with a second method (beside / distance), colours, traces of the current solve (energy and
 handle residual per iteration), status, and save / screenshot / discard.
 """
@@ -148,6 +150,37 @@ def _handles_section(psim, app):
         app.set_budget(ms / 1e3)
 
 
+def _edit_section(psim, app):
+    """Handles and ROI with the mouse: what a click does, the brush, grow / delete."""
+    from .app import CLICK_MODES
+
+    ch, mode = _combo("click does", app.click_mode, CLICK_MODES)
+    if ch:
+        app.set_click_mode(mode)
+    diag = float(app.session.mesh.bbox_diagonal)
+    ch, r = psim.SliderFloat("brush radius", float(app.brush_radius), 0.0, 0.25 * diag,
+                             format="%.4g")
+    if ch:
+        app.set_brush_radius(r)
+    ch, k = psim.InputInt("rings", int(app.rings))
+    if ch:
+        app.rings = max(1, k)
+    if psim.Button("grow group"):
+        app.grow_group()
+    psim.SameLine()
+    if psim.Button("grow ROI"):
+        app.grow_roi()
+    if psim.Button("delete group"):
+        app.remove_group()
+    psim.SameLine()
+    if psim.Button("frame view"):
+        app.frame_view()
+    g = app.session.group(app.selected)
+    roi = app.session.roi
+    psim.TextUnformatted(f"group '{g.name}': {g.ids.size} vertices; ROI: "
+                         f"{'whole mesh' if roi is None else f'{roi.size} vertices'}")
+
+
 def _compare_section(psim, app):
     current = app.compare.params["name"] if app.compare is not None else "none"
     ch, new = _combo("compare with", current, ["none"] + app.methods)
@@ -247,6 +280,7 @@ def _draw(psim, app, st, s):
     _method_section(psim, app, st)
     psim.Separator()
     _handles_section(psim, app)
+    _edit_section(psim, app)
     psim.Separator()
     _compare_section(psim, app)
     psim.Separator()

@@ -22,21 +22,27 @@ Beside the scene, the current shape (the session's positions ``U``) is written a
 mesh) by :func:`arap_gle.mesh.write_mesh`, keeping the input's texture coordinates,
 materials and (recomputed) normals, so the edit can be taken to another tool.
 
-The file is refused if it is one of the scene's inputs (the scene file itself, its mesh,
-its selections); any other file of that name is replaced.
+Nothing the user wrote is overwritten: the file is refused if it is one of the scene's
+inputs (the scene file itself, its mesh, its selections), and an existing file is replaced
+only when arap-gle wrote it (:func:`written_by_viewer`: a scene that begins with this
+writer's header; a shape file whose header says ``written by arap-gle``, or that the
+replaced scene names as its shape). Both checks run before anything is written.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
-from ..outpaths import check_not_input
+from ..errors import OutputError
+from ..outpaths import atomic_write, check_not_input
 from ..scene.transforms import Key
 from .roi import roi_scene_tables
 
-__all__ = ["scene_document", "write_scene", "saved_keys", "shape_path"]
+__all__ = ["scene_document", "write_scene", "saved_keys", "shape_path", "written_by_viewer", "HEADER"]
+
+#: the first words of every scene this module writes (how a later save knows the file is ours)
+HEADER = "# Saved by arap-gle view"
 
 
 def _plain(v):
@@ -125,11 +131,41 @@ def shape_path(session, path) -> Path:
     return path.with_name(f"{path.stem}_shape{frame_format(session.scene)}")
 
 
+def _head(path: Path, size=512) -> bytes:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(size)
+    except OSError:
+        return b""
+
+
+def written_by_viewer(path, scene_file=None) -> bool:
+    """Whether the existing file ``path`` is arap-gle's to replace: a scene saved by
+    :func:`write_scene` (its first line starts with :data:`HEADER`), a mesh whose header
+    says ``written by arap-gle`` (OBJ, PLY), or, for a shape file, one that the saved
+    scene ``scene_file`` (itself arap-gle's) names as its shape (OFF has no comments)."""
+    path = Path(path)
+    head = _head(path)
+    if head.startswith(HEADER.encode()) or b"written by arap-gle" in head:
+        return True
+    if scene_file is not None and Path(scene_file).is_file():
+        text = _head(Path(scene_file), 4096)
+        return text.startswith(HEADER.encode()) and f" is in {path.name}.".encode() in text
+    return False
+
+
+def _check_ours(path: Path, what: str, scene_file=None):
+    if path.exists() and not written_by_viewer(path, scene_file):
+        raise OutputError(f"{path}: refusing to overwrite the {what}: the file is there and "
+                          f"arap-gle did not write it; choose another path", path)
+
+
 def write_scene(session, path, shape=True) -> Path:
     """Write the scene of ``session`` to ``path`` (TOML; folders made as needed) and, with
     ``shape``, the current positions beside it (:func:`shape_path`). Refuses an input file
-    of the session's scene (:class:`~arap_gle.errors.SceneError`); nothing is written when
-    either file is refused."""
+    of the session's scene (:class:`~arap_gle.errors.SceneError`) and an existing file
+    arap-gle did not write (:class:`~arap_gle.errors.OutputError`, :func:`written_by_viewer`);
+    nothing is written when either file is refused."""
     import tomli_w
 
     from ..mesh.writers import write_mesh
@@ -137,15 +173,16 @@ def write_scene(session, path, shape=True) -> Path:
     path = check_not_input(session.scene, path, "saved scene")
     mesh_file = check_not_input(session.scene, shape_path(session, path), "current shape") \
         if shape else None
+    _check_ours(path, "saved scene")
+    if mesh_file is not None:
+        _check_ours(mesh_file, "current shape", scene_file=path)
     doc = scene_document(session, path)
-    header = (f"# Saved by arap-gle view from {session.scene.path} at t = {session.t:g}"
+    header = (f"{HEADER} from {session.scene.path} at t = {session.t:g}"
               f"{' with overrides of ' + ', '.join(sorted(session.overrides)) if session.overrides else ''}.\n"
               "# Overrides are the final keyframe at that t (they hold until t = 1).\n")
     path.parent.mkdir(parents=True, exist_ok=True)
     if mesh_file is not None:
         write_mesh(mesh_file, session.mesh, session.U)
         header += f"# The shape at t = {session.t:g} is in {mesh_file.name}.\n"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(header + tomli_w.dumps(doc))
-    os.replace(tmp, path)
+    atomic_write(path, header + tomli_w.dumps(doc))
     return path

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import HandleError, MeshError, SceneError
-from ..mesh.io import write_ply
+from ..mesh.io import write_mesh
 from ..scene.context import Where, known, read_toml
 from ..outpaths import GENERATOR, check_output, jsonable, mark_run_dir, remove_stale
 from ..scene.selection import resolve_path
@@ -44,8 +44,13 @@ ACTIONS = {
     "set_time": (("t",), ()),
     "set_group_transform": (("group", "matrix"), ()),
     "reset_group": (("group",), ()),
-    "add_group": ((), ("ids", "select", "name")),
+    "add_group": ((), ("ids", "select", "brush", "name")),
     "remove_group": (("group",), ()),
+    "add_vertices": (("group",), ("ids", "brush")),
+    "remove_vertices": (("group",), ("ids", "brush")),
+    "grow_group": (("group",), ("rings",)),
+    "grow_roi": ((), ("rings",)),
+    "paint_roi": ((), ("ids", "brush", "erase")),
     "set_roi": ((), ("vertices", "select", "grow", "distance")),
     "step": ((), ("seconds", "iterations")),
     "influence": (("vertex",), ()),
@@ -116,7 +121,16 @@ def _run_action(session, a: Action, base: Path):
     if do in ("reset_group", "remove_group"):
         return getattr(session, do)(args["group"])
     if do == "add_group":
-        return session.add_group(args.get("ids"), name=args.get("name"), select=args.get("select"))
+        return session.add_group(args.get("ids"), name=args.get("name"), select=args.get("select"),
+                                 brush=args.get("brush"))
+    if do in ("add_vertices", "remove_vertices"):
+        return getattr(session, do)(args["group"], ids=args.get("ids"), brush=args.get("brush"))
+    if do == "grow_group":
+        return session.grow_group(args["group"], args.get("rings", 1))
+    if do == "grow_roi":
+        return session.grow_roi(args.get("rings", 1))
+    if do == "paint_roi":
+        return session.paint_roi(ids=args.get("ids"), brush=args.get("brush"), erase=args.get("erase", False))
     if do == "set_roi":
         return session.set_roi(**args)
     if do == "step":
@@ -202,22 +216,28 @@ def session_report(session, script_path=None, records=None) -> dict:
 
 
 def write_outputs(session, out, script_path=None, records=None) -> list:
-    """Write ``frame_0000.ply`` (the session's positions) and ``report.json`` into ``out``
-    with the rules of ``arap-gle run`` (never over the scene's inputs or files arap-gle did
-    not write; a result that failed, diverging or non-finite, is recorded in ``report.json``
-    but its PLY is not written). Returns the files written."""
+    """Write ``frame_0000.<ext>`` (the session's positions, in the format of the scene's
+    mesh file as ``arap-gle run`` writes frames: :func:`arap_gle.scene.runner.frame_format`,
+    by :func:`arap_gle.mesh.write_mesh`, with an OBJ's ``.mtl`` and textures copied beside
+    it) and ``report.json`` into ``out`` with the rules of ``arap-gle run`` (never over the
+    scene's inputs or files arap-gle did not write; a result that failed, diverging or
+    non-finite, is recorded in ``report.json`` but its frame is not written). Returns the
+    files written."""
+    from ..scene.runner import frame_format
+
     scene = session.scene
-    out = check_output(scene, out, 1, False)
+    ext = frame_format(scene)
+    out = check_output(scene, out, 1, False, ext=ext)
     out.mkdir(parents=True, exist_ok=True)
     report = session_report(session, script_path, records)
     failed = report["frames"][0]["failed"]
-    remove_stale(out, 1, False, scene.input_paths, written=[] if failed else [0])
+    remove_stale(out, 1, False, scene.input_paths, written=[] if failed else [0], ext=ext)
     files = []
     if not failed:
-        ply = out / "frame_0000.ply"
-        write_ply(ply, session.U, session.mesh.F)
-        report["frames"][0]["file"] = ply.name
-        files.append(ply)
+        frame = out / f"frame_0000{ext}"
+        write_mesh(frame, session.mesh, session.U)
+        report["frames"][0]["file"] = frame.name
+        files.append(frame)
     rp = out / "report.json"
     rp.write_text(json.dumps(jsonable(report), indent=1) + "\n")
     mark_run_dir(out)

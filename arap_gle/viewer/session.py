@@ -366,7 +366,7 @@ class Session:
         self._group_index(name, ctx)
         self._apply(ctx, overrides={k: v for k, v in self.overrides.items() if k != name})
 
-    def add_group(self, vertex_ids=None, name=None, select=None):
+    def add_group(self, vertex_ids=None, name=None, select=None, brush=None):
         """Add a handle group that stays at rest until it is given a transform.
 
         Parameters
@@ -374,6 +374,9 @@ class Session:
         vertex_ids : sequence of int, optional
         select : dict, optional
             Instead of ``vertex_ids``: a ``select`` table of the scene format.
+        brush : dict, optional
+            Instead of ``vertex_ids``: a brush table, ``{"radius": r, "center": v}`` or
+            ``{"radius": r, "point": [x, y, z]}`` (:meth:`brush`).
         name : str, optional
             Default ``"#k"`` with the first free ``k`` from the group count + 1.
 
@@ -390,9 +393,12 @@ class Session:
             that is not a string or is taken.
         """
         ctx = self._ctx("add_group")
-        if (vertex_ids is None) == (select is None):
-            raise ctx.error("give the vertices either as vertex ids or as a select table (one of them)")
-        if select is not None:
+        if sum(x is not None for x in (vertex_ids, select, brush)) != 1:
+            raise ctx.error("give the vertices as vertex ids, a select table or a brush (one of them)")
+        if brush is not None:
+            ids = self._brush_ids(brush, ctx)
+            desc = f"ids ({ids.size})"
+        elif select is not None:
             ids, desc = select_vertices(select, ctx, self.mesh, Path(self.scene.path).resolve().parent, [])
         else:
             try:
@@ -452,6 +458,212 @@ class Session:
             raise ctx.error(f"give one ROI kind, not {' and '.join(spec)} (kinds: {', '.join(ROI_KINDS)})")
         if isinstance(spec.get("vertices"), np.ndarray):
             spec["vertices"] = spec["vertices"].tolist()
+        self._apply(ctx, roi_spec=spec)
+
+    # ------------------------------------------------------------ editing handles and the ROI
+    # (issue 23 step 4: what the mouse does in the window; each is a --script verb too)
+    def brush(self, radius, center=None, point=None) -> np.ndarray:
+        """The vertices within ``radius`` of vertex ``center`` or of the rest-surface point
+        closest to ``point``, along the rest mesh's edges (:mod:`arap_gle.viewer.brush`).
+        Changes nothing.
+
+        Raises
+        ------
+        SceneError
+            A radius that is not > 0, neither or both of center / point, an empty brush.
+        HandleError
+            ``center`` out of range.
+        """
+        spec = {"radius": radius}
+        spec.update({k: v for k, v in (("center", center), ("point", point)) if v is not None})
+        return self._brush_ids(spec, self._ctx("brush"))
+
+    def _brush_ids(self, spec, ctx) -> np.ndarray:
+        from .brush import brush_vertices, check_brush
+
+        try:
+            r, c, p = check_brush(spec, self.mesh.n)
+            return brush_vertices(self.mesh, r, center=c, point=p)
+        except HandleError as exc:
+            raise self._handle_error(ctx, exc) from None
+        except ValueError as exc:
+            raise ctx.error(str(exc)) from None
+
+    def _vertices_of(self, ctx, ids=None, brush=None) -> np.ndarray:
+        """Sorted unique ids of ``ids`` (vertex ids, checked) or of a ``brush`` table (one of
+        them)."""
+        if (ids is None) == (brush is None):
+            raise ctx.error("give the vertices either as ids or as a brush table (one of them)")
+        if brush is not None:
+            return self._brush_ids(brush, ctx)
+        try:
+            H = check_handle_ids(list(ids) if not isinstance(ids, np.ndarray) else ids, self.mesh.n)
+        except (HandleError, TypeError) as exc:
+            raise self._handle_error(ctx, exc) from None
+        return np.sort(H)
+
+    def _owners(self, skip=None) -> np.ndarray:
+        """(n,) index of the group holding each vertex (-1: none), leaving out group ``skip``."""
+        own = np.full(self.mesh.n, -1, dtype=np.int64)
+        for k, g in enumerate(self.groups):
+            if k != skip:
+                own[g.ids] = k
+        return own
+
+    def _with_ids(self, i, ids, ctx):
+        """Apply the groups with group ``i``'s vertices replaced by ``ids`` (sorted). A group
+        that does not move gets the new vertices' centroid as its centre (where its gizmo
+        sits); a moving one keeps its centre, about which its motion rotates and scales."""
+        g = self.groups[i]
+        moving = g.moving or g.name in self.overrides
+        center = g.center if moving else self.mesh.V[ids].mean(axis=0)
+        new = dataclasses.replace(g, ids=np.asarray(ids, dtype=np.int64), center=center,
+                                  selection=f"ids ({len(ids)})")
+        self._apply(ctx, groups=self.groups[:i] + [new] + self.groups[i + 1:])
+
+    def add_vertices(self, group, ids=None, brush=None) -> int:
+        """Add vertices to group ``group``: ``ids`` (clicked vertices) or a ``brush`` table
+        (``{"radius": r, "center": v}`` or ``{"radius": r, "point": [x, y, z]}``). Vertices
+        already in the group are kept once. Returns how many were added.
+
+        Raises
+        ------
+        HandleError
+            A vertex id out of range or repeated; a vertex already in another group.
+        SceneError
+            An unknown group, an empty or bad brush, nothing new to add.
+        """
+        ctx = self._ctx("add_vertices")
+        i = self._group_index(group, ctx)
+        new = self._vertices_of(ctx, ids, brush)
+        own = self._owners(skip=i)[new]
+        if (own >= 0).any():
+            k = int(np.flatnonzero(own >= 0)[0])
+            raise HandleError(f"{ctx.path}: {ctx.where}: vertex {int(new[k])} is already in group "
+                              f"'{self.groups[own[k]].name}' ({int((own >= 0).sum())} such vertices); "
+                              f"a vertex belongs to one group")
+        ids_now = self.groups[i].ids
+        merged = np.union1d(ids_now, new)
+        if merged.size == ids_now.size:
+            raise ctx.error(f"nothing to add: every vertex given is already in group '{group}'")
+        self._with_ids(i, merged, ctx)
+        return int(merged.size - ids_now.size)
+
+    def remove_vertices(self, group, ids=None, brush=None) -> int:
+        """Remove vertices from group ``group`` (``ids`` or a ``brush``, as
+        :meth:`add_vertices`); they become free. Returns how many were removed.
+
+        Raises
+        ------
+        HandleError
+            An id out of range or not in the group.
+        SceneError
+            An unknown group, an empty brush or one holding no vertex of the group, a removal
+            that would empty the group (remove the group instead).
+        """
+        ctx = self._ctx("remove_vertices")
+        i = self._group_index(group, ctx)
+        g = self.groups[i]
+        gone = self._vertices_of(ctx, ids, brush)
+        inside = np.isin(gone, g.ids)
+        if ids is not None and not inside.all():
+            v = int(gone[~inside][0])
+            raise HandleError(f"{ctx.path}: {ctx.where}: vertex {v} is not in group '{g.name}'")
+        if not inside.any():
+            raise ctx.error(f"the brush holds no vertex of group '{g.name}'")
+        keep = np.setdiff1d(g.ids, gone)
+        if keep.size == 0:
+            raise ctx.error(f"removing every vertex of group '{g.name}' would leave it empty; "
+                            f"use remove_group")
+        self._with_ids(i, keep, ctx)
+        return int(g.ids.size - keep.size)
+
+    def grow_group(self, group, rings=1) -> int:
+        """Grow group ``group`` by ``rings`` rings of edges (:meth:`ROI.grow
+        <arap_gle.mesh.roi.ROI.grow>`); vertices of other groups are not taken (the growth
+        stops at them). Returns how many vertices were added.
+
+        Raises
+        ------
+        SceneError
+            An unknown group, ``rings`` not a whole number >= 1, nothing to add.
+        """
+        from ..mesh.roi import ROI
+
+        ctx = self._ctx("grow_group")
+        i = self._group_index(group, ctx)
+        k = check_number(rings, "rings", lo=1, integer=True, error=ctx.error)
+        g = self.groups[i]
+        grown = ROI.grow(self.mesh, g.ids, k).vertices
+        grown = grown[self._owners(skip=i)[grown] < 0]
+        if grown.size == g.ids.size:
+            raise ctx.error(f"group '{g.name}' cannot grow: no free vertex within {k} ring(s)")
+        self._with_ids(i, grown, ctx)
+        return int(grown.size - g.ids.size)
+
+    def _roi_now(self) -> np.ndarray:
+        """The ROI's vertices as a mask: the current ROI; with none, every vertex if a
+        region is set (it covers the mesh), else none."""
+        mask = np.zeros(self.mesh.n, dtype=bool)
+        if self.roi is not None:
+            mask[self.roi] = True
+        elif self._roi_spec:
+            mask[:] = True
+        return mask
+
+    def grow_roi(self, rings=1):
+        """Grow the region of interest by ``rings`` rings of edges; the region becomes that
+        vertex list (``set_roi(vertices=...)``), saved as such.
+
+        Raises
+        ------
+        SceneError
+            No ROI to grow, ``rings`` not a whole number >= 1.
+        """
+        from ..mesh.roi import ROI
+
+        ctx = self._ctx("grow_roi")
+        k = check_number(rings, "rings", lo=1, integer=True, error=ctx.error)
+        if self.roi is None:
+            raise ctx.error("there is no region of interest to grow (paint one, or set_roi)")
+        grown = ROI.grow(self.mesh, self.roi, k).vertices
+        self._apply(ctx, roi_spec={"vertices": grown.tolist()})
+
+    def paint_roi(self, ids=None, brush=None, erase=False):
+        """Paint the region of interest: add (``erase`` False) or remove (``erase`` True) the
+        vertices ``ids`` or a ``brush``'s. The first stroke on a session with no region starts
+        from the moving handles' vertices (so that the ROI holds them); the region becomes
+        that vertex list (``set_roi(vertices=...)``), and the groups that do not move are
+        still cut out of it (its boundary).
+
+        Raises
+        ------
+        HandleError
+            An id out of range or repeated.
+        SceneError
+            An empty brush, ``erase`` not true/false, nothing moving (an ROI needs a moving
+            group), an erased handle vertex (the ROI must hold every moving handle) or an
+            empty ROI.
+        """
+        ctx = self._ctx("paint_roi")
+        if not isinstance(erase, (bool, np.bool_)):
+            raise ctx.error(f"erase must be true or false, got {erase!r}")
+        verts = self._vertices_of(ctx, ids, brush)
+        mask = self._roi_now()
+        if not self._roi_spec and not erase:  # no region painted or set yet: start a new one
+            mask[:] = False
+            for g, m in zip(self.groups, self._moving(self.groups, self.overrides)):
+                if m:
+                    mask[g.ids] = True
+        elif not self._roi_spec and self.roi is None:
+            mask[:] = True  # no ROI: every vertex is free, erase from all of them
+        mask[verts] = not erase
+        if mask.all():
+            spec = {}
+        else:
+            spec = {"vertices": np.flatnonzero(mask).tolist()}
+        if not mask.any():
+            raise ctx.error("erasing these vertices leaves an empty region of interest")
         self._apply(ctx, roi_spec=spec)
 
     def discard(self):
