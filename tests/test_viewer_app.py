@@ -323,3 +323,29 @@ def test_mouse_edits_groups_and_roi(app, tmp_path):
     app.frame_view()
     saved = load_scene(app.save_scene(tmp_path / "mouse.toml"))
     assert np.array_equal(Session(saved, method={"name": "arap", "iterations": 1}).roi, s.roi)
+
+
+def test_camera_frames_the_current_positions(polyscope):
+    """A group moved far (two diagonals) stays in the picture: the default camera is made
+    from the current positions, at registration and by "frame view"."""
+    from arap_gle.viewer.app import App
+
+    s = Session(shipped_scene("knight"), method={"name": "arap", "iterations": 10})
+    s.camera = None  # the scene's [view] would win
+    d = float(s.mesh.bbox_diagonal)
+    M = np.eye(4)
+    M[0, 3] = 2.0 * d
+    s.set_group_transform("head", M @ s.group_transform("head"))
+    s.step()
+    a = App(s, live=False).register()
+    try:
+        w, h = ps.get_window_size()
+        for _ in range(2):
+            xy = a._project(s.U[s.group("head").ids])
+            assert (xy[:, 0] > 0).all() and (xy[:, 0] < w).all() and (xy[:, 1] > 0).all() and (xy[:, 1] < h).all()
+            # the rest pose's camera would not hold it: the moved head is beyond its frame
+            ps.look_at((0.5, 0.5, 0.5 + 1.6 * d), (0.5, 0.5, 0.5))
+            assert (a._project(s.U[s.group("head").ids])[:, 0] > w).any()
+            a.frame_view()
+    finally:
+        a.unregister()

@@ -8,9 +8,12 @@ lengths, :func:`scipy.sparse.csgraph.dijkstra` with a ``limit``, on
 exactly the vertices ``distance = r`` takes around it. Why not exact geodesics: libigl's
 ``exact_geodesic`` (MMP) and the heat method cost work over the whole mesh per click (the
 heat method a factorisation per mesh, seconds at 164k vertices), while the limited Dijkstra
-visits only the brush's own vertices and edges; an edge path is longer than the geodesic
-by a few percent on a well-shaped mesh (at most the ratio of a zig-zag path to the straight
-line), which a brush radius does not need. On the rest mesh, not the current positions, so
+visits only the brush's own vertices and edges. Measured (radius 0.1 diagonal, from one
+vertex; edge path / exact geodesic over the vertices within the radius): the knight (502
+vertices) median 1.000, max 1.07, brush 0.05 ms against 16 ms for ``exact_geodesic``; a
+41k icosphere median 1.11, max 1.18 (the brush takes 1,005 vertices where the exact ball
+holds 1,205), brush 0.21 ms against 242 s. A brush is the edge-path ball, drawn as it is
+taken: the radius slider is what the user adjusts. On the rest mesh, not the current positions, so
 that a scripted brush selects the same vertices whatever the solve has done (a vertex list,
 which is what a saved scene holds).
 
