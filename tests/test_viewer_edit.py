@@ -167,6 +167,11 @@ def test_group_errors_are_named_and_change_nothing(knight):
     fresh = Session(knight, method=ARAP)  # every group moves: no ROI
     with pytest.raises(SceneError, match="grow_roi: there is no region of interest to grow"):
         fresh.grow_roi()
+    # an ROI made only by an unmoving group (its complement) cannot grow
+    fresh.add_group([int(free[0])])
+    assert fresh.roi is not None and fresh.roi.size == fresh.mesh.n - 1
+    with pytest.raises(SceneError, match="cannot grow: it reaches the unmoving groups"):
+        fresh.grow_roi()
 
 
 # ------------------------------------------------------------ the ROI

@@ -18,7 +18,11 @@ converging while nobody touches anything. When only the targets move (a group's 
 or the time changes, the same handle vertices, the same solver and ROI) and the run can take
 new targets (the editor's :meth:`~arap_gle.methods.editor.EditRun.retarget`), the current run
 goes on with them instead of a new one (``stats["retargeted"]``): no new start, no new local
-step of the positions. A viewer's per-frame step asks for ``defer_local``: the editor's run
+step of the positions. What the viewer's mouse does to the handles and the region of interest is a set of actions
+too (:meth:`Session.add_group` with a ``brush``, :meth:`Session.add_vertices`,
+:meth:`Session.remove_vertices`, :meth:`Session.grow_group`, :meth:`Session.grow_roi`,
+:meth:`Session.paint_roi`; the brush: :mod:`arap_gle.viewer.brush`), so scripts replay them
+and saved scenes hold their result. A viewer's per-frame step asks for ``defer_local``: the editor's run
 (without Anderson acceleration) then ends the frame's last iteration after its global step,
 and its local step is made when the run goes on or its result is asked for.
 
@@ -618,7 +622,8 @@ class Session:
         Raises
         ------
         SceneError
-            No ROI to grow, ``rings`` not a whole number >= 1.
+            No ROI to grow, or one that cannot grow (bounded by the unmoving groups
+            everywhere); ``rings`` not a whole number >= 1.
         """
         from ..mesh.roi import ROI
 
@@ -627,7 +632,12 @@ class Session:
         if self.roi is None:
             raise ctx.error("there is no region of interest to grow (paint one, or set_roi)")
         grown = ROI.grow(self.mesh, self.roi, k).vertices
-        self._apply(ctx, roi_spec={"vertices": grown.tolist()})
+        spec = {"vertices": grown.tolist()}
+        new = self._roi_for(self.groups, self.overrides, spec, ctx)
+        if new is not None and new.vertices.size == self.roi.size:
+            raise ctx.error("the region of interest cannot grow: it reaches the unmoving groups "
+                            "(its boundary) everywhere")
+        self._apply(ctx, roi_spec={} if new is None else spec)
 
     def paint_roi(self, ids=None, brush=None, erase=False):
         """Paint the region of interest: add (``erase`` False) or remove (``erase`` True) the
