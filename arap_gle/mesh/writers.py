@@ -205,6 +205,17 @@ def _mtl_textures(text: str) -> list:
     return out
 
 
+#: warnings of copy_materials already given (a run writes many frames: say each once)
+_WARNED = set()
+
+
+def _warn_once(message, *args):
+    key = message % args
+    if key not in _WARNED:
+        _WARNED.add(key)
+        logging.getLogger("arap_gle").warning("%s", key)
+
+
 def _copy_once(src: Path, dst: Path, copied: list):
     """Copy ``src`` to ``dst`` unless ``dst`` is ``src`` or exists already (a file there is
     the user's or an earlier copy: never overwritten; a different one is warned about)."""
@@ -212,13 +223,12 @@ def _copy_once(src: Path, dst: Path, copied: list):
     import shutil
 
     if not src.is_file():
-        logging.getLogger("arap_gle").warning("%s: not copied beside the written mesh: the input "
-                                              "names it but there is no such file", src)
+        _warn_once("%s: not copied beside the written mesh: the input names it but there is "
+                   "no such file", src)
         return
     if dst.exists():
         if dst.resolve() != src.resolve() and not filecmp.cmp(src, dst, shallow=False):
-            logging.getLogger("arap_gle").warning(
-                "%s: kept as it is (not replaced by the input's %s, which differs)", dst, src)
+            _warn_once("%s: kept as it is (not replaced by the input's %s, which differs)", dst, src)
         return
     dst.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src, dst)
