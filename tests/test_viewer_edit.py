@@ -415,3 +415,18 @@ def test_script_out_writes_obj_with_its_materials(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (out2 / "tri.mtl").read_text() == (scene.parent / "tri.mtl").read_text()
     assert (out2 / "tex" / "skin.png").is_file()
+
+
+def test_the_docs_editing_script_runs(knight, tmp_path):
+    """docs/viewer.md's example of the editing verbs replays on the knight."""
+    import re
+
+    from arap_gle.viewer.script import load_script, replay
+
+    text = (REPO / "docs" / "viewer.md").read_text()
+    block = next(b for b in re.findall(r"```toml\n(.*?)```", text, re.S) if "paint_roi" in b)
+    p = tmp_path / "doc.toml"
+    p.write_text(block)
+    s = Session(knight, method={"name": "arap", "iterations": 3})
+    replay(s, load_script(p), p)
+    assert s.group("chest").ids.size > 1 and s.roi is not None

@@ -52,7 +52,10 @@ def check_brush(brush, n: int) -> tuple:
                          f"{{ radius = r, point = [x, y, z] }}, got {brush!r}")
     unknown = sorted(set(brush) - set(BRUSH_KEYS))
     if unknown:
-        raise ValueError(f"brush: unknown key '{unknown[0]}' (keys: {', '.join(BRUSH_KEYS)})")
+        from ..validate import suggest
+
+        raise ValueError(f"brush: unknown key '{unknown[0]}'{suggest(unknown[0], BRUSH_KEYS)} "
+                         f"(keys: {', '.join(BRUSH_KEYS)})")
     if "radius" not in brush:
         raise ValueError("brush: missing radius = r (a distance along the surface, > 0)")
     r = brush["radius"]
