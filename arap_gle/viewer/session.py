@@ -18,12 +18,13 @@ converging while nobody touches anything. When only the targets move (a group's 
 or the time changes, the same handle vertices, the same solver and ROI) and the run can take
 new targets (the editor's :meth:`~arap_gle.methods.editor.EditRun.retarget`), the current run
 goes on with them instead of a new one (``stats["retargeted"]``): no new start, no new local
-step of the positions. What the viewer's mouse does to the handles and the region of interest is a set of actions
-too (:meth:`Session.add_group` with a ``brush``, :meth:`Session.add_vertices`,
-:meth:`Session.remove_vertices`, :meth:`Session.grow_group`, :meth:`Session.grow_roi`,
-:meth:`Session.paint_roi`; the brush: :mod:`arap_gle.viewer.brush`), so scripts replay them
-and saved scenes hold their result. A viewer's per-frame step asks for ``defer_local``: the editor's run
-(without Anderson acceleration) then ends the frame's last iteration after its global step,
+step of the positions. What the viewer's mouse does to the handles and the region of
+interest is a set of actions too (:meth:`Session.add_group` with a ``brush``,
+:meth:`Session.add_vertices`, :meth:`Session.remove_vertices`, :meth:`Session.grow_group`,
+:meth:`Session.grow_roi`, :meth:`Session.paint_roi`; the brush:
+:mod:`arap_gle.viewer.brush`), so scripts replay them and saved scenes hold their result.
+A viewer's per-frame step asks for ``defer_local``: the editor's run (without Anderson
+acceleration) then ends the frame's last iteration after its global step,
 and its local step is made when the run goes on or its result is asked for.
 
 Examples
