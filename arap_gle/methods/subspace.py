@@ -213,7 +213,9 @@ class SubspaceBuilder:
                 L[:, a * q:(a + 1) * q] = P * X[:, a:a + 1]
             blocks.append(L)
         N = domain.null_space
-        if N.shape[1]:
+        # a kernel whose functions come with the handles (a localised frame) gets no global
+        # translations: with them every edit would move the whole surface
+        if N.shape[1] and not getattr(kernel, "has_local_basis", False):
             blocks.append(np.ascontiguousarray(N, dtype=np.float64))
         self.lifted = q
         self._X = X
@@ -225,7 +227,9 @@ class SubspaceBuilder:
         #: groups of at least this many vertices are regions (``None``: none are)
         self.region_size = region_size
         self.region_falloff = float(region_falloff)
-        self.region_blend = True
+        # the blend ψ s_i [1, x, y, z] is global (Shepard weights): a kernel whose basis comes
+        # with the handles (a localised frame) keeps the edit local without it
+        self.region_blend = not getattr(kernel, "has_local_basis", False)
 
     @property
     def fixed(self) -> Subspace:
@@ -297,6 +301,16 @@ class SubspaceBuilder:
         return out, {"stiffness": known, "mass_known": mass}, \
             ((base,) if "columns" in self.handle_functions else ())
 
+    def local_blocks(self, H) -> list:
+        """The kernel's functions for the handle rows ``H`` (the protocol's
+        ``has_local_basis``: e.g. the localised heat frame of
+        :class:`~arap_gle.kernels.localized.LocalWaveletKernel`), as one block; none for
+        other kernels."""
+        if not getattr(self.kernel, "has_local_basis", False) or H.size == 0:
+            return []
+        B = np.ascontiguousarray(self.kernel.local_basis(H), dtype=np.float64)
+        return [B] if B.shape[1] else []
+
     def region_labels(self, labels, gamma, points=()) -> np.ndarray:
         """The group labels that are regions: groups of at least :attr:`region_size`
         vertices, hard handles only (soft ones must be free to leave an affine image), and
@@ -332,6 +346,7 @@ class SubspaceBuilder:
         with single_threaded_blas():
             fixed = self.fixed
             extra, known, protect = self.handle_blocks(H, labels)
+            extra = extra + self.local_blocks(H)
             S = Subspace(fixed.blocks + extra, self.domain.A, self.domain.mass, parent=fixed,
                          rank_tol=self.rank_tol, protect=protect, **known)
             # Bᵀ A V: the fixed blocks' rows are kept, only the handle functions' are new
@@ -395,6 +410,11 @@ class SubspaceBuilder:
                     if len(self._blocks) + j in prot:
                         protect.append(len(blocks))
                     blocks.append(np.asarray(psi[:, None] * e, dtype=e.dtype))
+            for e in self.local_blocks(H):
+                e = psi[:, None] * e
+                keep = np.any(e != 0, axis=0)   # a function inside a region vanishes with ψ
+                if keep.any():
+                    blocks.append(np.ascontiguousarray(e[:, keep]))
             Rb = np.empty((n, 4 * g))
             Rb[:, :g] = Wr
             for a in range(3):
