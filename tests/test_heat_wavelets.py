@@ -219,3 +219,23 @@ def test_north_biased_sphere_is_the_same_surface():
     assert np.abs(np.linalg.norm(m.V, axis=1) - 1).max() < 1e-12
     north = m.mass[m.V[:, 2] > 0.5].size / max(1, m.mass[m.V[:, 2] < -0.5].size)
     assert north > 1.5   # denser in the north
+
+
+def test_random_remeshed_sphere_converges_with_the_icospheres():
+    """Step 3's randomly remeshed sphere (dart throwing, denser in the south, deterministic):
+    the same physical edit there is closer to icosphere 4's (about as many vertices) than
+    icosphere 3's is (dense constructions only: seconds)."""
+    from arap_gle.study import figures
+    m = figures._random_remeshed(2500)
+    assert np.array_equal(m.V, figures._random_remeshed(2500).V)
+    assert m.n == 2500 and np.abs(np.linalg.norm(m.V, axis=1) - 1).max() < 1e-12
+    assert (m.V[:, 2] < -0.5).sum() > 1.8 * (m.V[:, 2] > 0.5).sum()     # non-uniform
+    probe = shapes.icosphere(2).V
+    fields = {}
+    for name, mesh in (("random", m), ("ico3", shapes.icosphere(3)), ("ico4", shapes.icosphere(4))):
+        H = np.array([np.argmax(mesh.V[:, 2]), np.argmin(mesh.V[:, 2])])
+        C = mesh.V[H] + np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.0]])
+        U = gle_solve(_heat(mesh, penalty=("alpha", 16.0)), H, C - mesh.V[H], gamma=0.0) + mesh.V
+        fields[name] = figures._sample_field(mesh, U, probe)
+    err = {k: float(np.abs(fields[k] - fields["ico4"]).max()) for k in ("random", "ico3")}
+    assert err["random"] < err["ico3"], err

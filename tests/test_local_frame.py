@@ -156,3 +156,25 @@ def test_refusals():
         LocalHeatFrame(mesh).frame([mesh.n])
     with pytest.raises(ValueError, match="penalty"):
         LocalWaveletKernel(mesh, penalty=("gamma", 1))
+
+
+def test_scale_subspace_rows():
+    """``figure scale``'s cap-bump rows: the frame's edit stays within 3ρ, the eigenbasis'
+    does not; both meet the handles."""
+    from arap_gle.study import figures
+
+    res = figures.scale_subspace_edits(4, progress=False)
+    rows = [r for _, _, r in res[2]]
+    assert rows[0]["beyond_3"] <= 0.01 < 0.3 < rows[1]["beyond_3"]
+    assert all(r["residual"] < 1e-10 and r["monotone"] for r in rows)
+    table = figures.scale_subspace_measurements(res, print_table=False)
+    assert "localised heat frame" in table and "global eigenbasis" in table
+
+
+def test_bench_local_row():
+    from arap_gle.bench.wavelets import bench_local_one
+
+    row = bench_local_one(2000, repeats=1)
+    assert row["operator"] == "local frame" and row["functions"] > 0
+    assert 0 < row["frame_bounds"][0] <= 1 <= row["frame_bounds"][1]
+    assert row["peak_rss_mb"] >= row["rss_before_mb"] > 0

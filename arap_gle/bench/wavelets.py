@@ -172,11 +172,39 @@ def _operator_and_thresholds(n, which, k=10, precision=1e-6):
     return sphere_mesh_operator(n), None
 
 
-def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int = 3,
-                     dense_max: int = 4000, vitali_max: int = 2000, vitali_budget: float = 120.0) -> dict:
-    """One size and operator, in this process (see the module docstring)."""
+def bench_local_one(n: int, repeats: int = 3, rho: float = 0.2) -> dict:
+    """The localised heat frame (:class:`arap_gle.kernels.localized.LocalHeatFrame`) of a cap
+    of geodesic radius ``rho`` around the north pole of the n-vertex sphere mesh (and the
+    vertex at the south pole), in this process: seconds, functions, levels, Riesz bounds,
+    peak RSS. Sparse products only (no factorisation: the linear-solver backend plays no
+    role)."""
     import resource
 
+    from ..kernels.localized import LocalHeatFrame
+
+    mesh = sphere_mesh(n)
+    V = mesh.V / np.linalg.norm(mesh.V, axis=1)[:, None]
+    geo = np.arccos(np.clip(V[:, 2], -1.0, 1.0))
+    H = np.concatenate([np.flatnonzero(geo <= rho), [int(np.argmin(V[:, 2]))]])
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    t, runs, fr = _time(lambda: LocalHeatFrame(mesh).frame(H), repeats if n <= 20000 else 1)
+    a, b = fr.frame_bounds()
+    tab = fr.table()
+    return {"n": n, "operator": "local frame", "nnz": int(mesh.A.nnz), "sparse_s": t,
+            "sparse_runs": runs, "functions": fr.r, "levels": f"{tab[0]['level']}..{tab[-1]['level']}",
+            "frame_bounds": (a, b), "handles": int(H.size), "rss_before_mb": rss0,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "load1": round(os.getloadavg()[0], 2)}
+
+
+def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int = 3,
+                     dense_max: int = 4000, vitali_max: int = 2000, vitali_budget: float = 120.0) -> dict:
+    """One size and operator, in this process (see the module docstring); ``which =
+    "local"``: :func:`bench_local_one`."""
+    import resource
+
+    if which == "local":
+        return bench_local_one(n, repeats)
     T, th = _operator_and_thresholds(n, which, precision=precision)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     st = {}
@@ -254,17 +282,25 @@ def bench_wavelets_sparse(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
     operators of Fibonacci spheres, each size in its own process (peak memory is that
     run's), beside the dense construction (n ≤ 10k) and vitali (n ≤ 2000)."""
     rows = bench_sparse(tuple(sizes or (964, 2000, 10000, 40000, 100000)), repeats=repeats,
-                        dense_max=10000, vitali_max=2000)
+                        operators=("knn", "mesh", "heat", "local"), dense_max=10000, vitali_max=2000)
+    from solvers.backends import has_cholmod
+
+    backend = "CHOLMOD" if has_cholmod() else "SuperLU (no CHOLMOD)"
     for r in rows:
         if "error" in r:
             r["sparse_s"] = f"failed: {r['error']}"
         else:
             r["errs"] = (f"{r.get('kernel_rel_err_a2', float('nan')):.1e} / "
                          f"{r.get('kernel_rel_err_a4', float('nan')):.1e}")
+            r["backend"] = "none (matvecs)" if r["operator"] == "local frame" else backend
+            if "frame_bounds" in r:
+                r["errs"] = (f"{r['functions']} functions, levels {r['levels']}, Riesz "
+                             f"[{r['frame_bounds'][0]:.1g}, {r['frame_bounds'][1]:.3g}]")
     return BenchResult(f"Diffusion wavelets, sparse construction (medians of {repeats} up to 20k, one run above)",
                        rows, [("n", "n"), ("operator", "operator"), ("sparse_s", "sparse build", "{:.2f} s"),
                               ("kernel_cols_s", "K[:, H] (10 columns)", "{:.2f} s"),
                               ("peak_rss_mb", "peak RSS", "{:.0f} MB"), ("levels", "levels"),
+                              ("backend", "LDLᵀ backend"),
                               ("same_dims", "dims = dense"), ("errs", "kernel error α=2 / α=4"),
                               ("dense_s", "dense build (s)", "{:.1f}"), ("vitali_s", "vitali (s)", "{:.2f}")])
 

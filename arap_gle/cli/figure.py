@@ -1,7 +1,7 @@
 """``arap-gle figure fig1|fig2|fig3|roi|scale|all|measure [--out DIR] [--subdivisions N]``:
 the paper's figures, the butterfly effect of regions of interest, and the butterfly effect
-at scale (``scale``: icosphere of N subdivisions, default 7 = 163,842 vertices; not part of
-``all``)."""
+at scale (``scale``: icosphere of N subdivisions, default 7 = 163,842 vertices, with the
+cap-bump rows of the localised heat frame; not part of ``all``)."""
 from __future__ import annotations
 
 import sys

@@ -3,7 +3,9 @@ measurements that go with them.
 
 ``arap-gle figure fig1|fig2|fig3|roi|all [--out docs]`` writes ``fig1.png``, ``fig2.png``,
 ``fig3.png``, ``roi.png``; ``arap-gle figure scale [--subdivisions 7]`` writes ``scale.png``
-(the butterfly effect on the 163,842-vertex icosphere, :func:`figure_scale`); ``arap-gle figure measure`` prints markdown tables
+(the butterfly effect on the 163,842-vertex icosphere, :func:`figure_scale`, with the
+cap-bump rows of the localised heat frame and the eigenbasis by the subspace step,
+:func:`scale_subspace_edits`); ``arap-gle figure measure`` prints markdown tables
 (:func:`wavelet_measurements`, :func:`roi_measurements`).
 
 ``roi.png`` is the butterfly effect (paper §5 and §7): a small bump on the 642-vertex
@@ -49,7 +51,8 @@ from ..render.frames import UP_DIRS, init_headless
 
 __all__ = ["figure1", "figure2", "figure3", "figure_roi", "wavelet_measurements",
            "refinement_errors", "REFINEMENT_MESHES", "REFINEMENT_METHODS", "figure_scale",
-           "scale_edits", "scale_measurements", "SCALE_SUBDIVISIONS",
+           "scale_edits", "scale_measurements", "SCALE_SUBDIVISIONS", "scale_subspace_edits",
+           "scale_subspace_measurements", "SCALE_BUMP_RADIUS",
            "roi_measurements", "butterfly_edits", "fig1_area_fractions", "fig3_distances",
            "ALPHAS", "LEVELS", "GAMMA", "BUTTERFLY"]
 
@@ -391,6 +394,7 @@ REFINEMENT_MESHES = (("icosphere 2", lambda: _shapes().icosphere(2)),
                      ("icosphere 4", lambda: _shapes().icosphere(4)),
                      ("lon-lat 37×70", lambda: _shapes().uv_sphere(37, 70)),
                      ("icosphere 4, north-biased", lambda: _north_biased(_shapes().icosphere(4))),
+                     ("random remesh 2500, south-dense", lambda: _random_remeshed(2500)),
                      ("icosphere 5 (reference)", lambda: _shapes().icosphere(5)))
 #: the refinement study's methods: (key, label, operator or None for Laplacian editing, levels)
 REFINEMENT_METHODS = (("mesh", "wavelets, mesh heat operator (default)", "mesh", None),
@@ -415,6 +419,50 @@ def _north_biased(mesh):
     th2 = np.pi * (th / np.pi) ** 1.5
     W = np.column_stack([np.sin(th2) * np.cos(ph), np.sin(th2) * np.sin(ph), np.cos(th2)])
     return Mesh(W, mesh.F, name=f"{mesh.name} (north-biased)")
+
+
+def _random_remeshed(n=2500, seed=0, ratio=2.0):
+    """A randomly remeshed unit sphere: ``n`` random points (seeded: deterministic) accepted in
+    turn when farther than the local spacing from every accepted one (dart throwing), the
+    spacing ``ratio`` × smaller in the south than in the north (smoothly in ``z``), the two
+    poles first; the convex hull's triangles. Non-uniform, irregular, the same surface."""
+    from scipy.spatial import ConvexHull, cKDTree
+
+    from ..mesh.mesh import Mesh
+
+    rng = np.random.default_rng(seed)
+    # spacing h(z) = h0 (1 + (ratio − 1)(1 + z)/2): the area ∫ dA / h(z)² sets h0 for n points
+    z = np.linspace(-1, 1, 2001)
+    dens = 1.0 / (1.0 + (ratio - 1.0) * (1.0 + z) / 2.0) ** 2
+    h0 = 0.7 * np.sqrt(2 * np.pi * np.trapezoid(dens, z) / (n * 0.866))
+    P = rng.standard_normal((40 * n, 3))
+    P /= np.linalg.norm(P, axis=1)[:, None]
+    P = np.vstack([[[0, 0, 1.0], [0, 0, -1.0]], P])
+    h = h0 * (1.0 + (ratio - 1.0) * (1.0 + P[:, 2]) / 2.0)
+    kept = [0, 1]
+    tree, pending = None, []
+    for i in range(2, P.shape[0]):
+        if len(kept) + len(pending) >= n:
+            break
+        if tree is not None and tree.query_ball_point(P[i], h[i], return_length=True) > 0:
+            continue
+        if pending and np.min(np.linalg.norm(P[pending] - P[i], axis=1)) < h[i]:
+            continue
+        if np.min(np.linalg.norm(P[kept[:2]] - P[i], axis=1)) < h[i]:
+            continue
+        pending.append(i)
+        if len(pending) >= 64:   # rebuild the tree of accepted points now and then
+            kept += pending
+            pending = []
+            tree = cKDTree(P[kept])
+    kept += pending
+    X = P[kept]
+    F = ConvexHull(X).simplices
+    # outward orientation
+    nrm = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+    flip = (nrm * X[F].mean(axis=1)).sum(axis=1) < 0
+    F[flip] = F[flip][:, ::-1]
+    return Mesh(X, F, name=f"random remesh ({X.shape[0]} vertices)")
 
 
 def _sample_field(mesh, U, points):
@@ -644,6 +692,102 @@ def scale_measurements(edits, print_table=True) -> str:
     return table
 
 
+#: the cap bump of ``figure scale``'s subspace rows: geodesic radius ρ (rad) and height
+SCALE_BUMP_RADIUS = 0.2
+SCALE_BUMP_HEIGHT = 0.2
+#: the held cap around the south pole (rad)
+SCALE_HOLD_RADIUS = 0.05
+
+
+def _cap_bump(mesh, rho=SCALE_BUMP_RADIUS, height=SCALE_BUMP_HEIGHT):
+    """(geo, H, C, bump size): the cap within ``rho`` of the north pole raised by ``height``,
+    the cap within :data:`SCALE_HOLD_RADIUS` of the south pole held (two regions)."""
+    V = np.asarray(mesh.V, dtype=np.float64)
+    geo = np.arccos(np.clip(V[:, 2] / np.linalg.norm(V, axis=1), -1.0, 1.0))
+    bump = np.flatnonzero(geo <= rho)
+    hold = np.flatnonzero(np.pi - geo <= SCALE_HOLD_RADIUS)
+    H = np.concatenate([bump, hold])
+    C = V[H].copy()
+    C[:bump.size, 2] += height
+    return geo, H, C, bump.size
+
+
+def scale_subspace_edits(subdivisions=SCALE_SUBDIVISIONS, rho=SCALE_BUMP_RADIUS, iterations=30,
+                         progress=True):
+    """The cap bump (:func:`_cap_bump`, no ROI) by ARAP with the subspace step: the localised
+    heat frame of the handles (:class:`~arap_gle.kernels.localized.LocalWaveletKernel`,
+    issue 21 step 4; no handle columns, no lifted functions) and the global eigenbasis of
+    the same size (``SpectralKernel``, the editor's default handle and lifted functions).
+    ``[(label, U, row)]`` with ``row`` the spread beyond 2ρ and 3ρ (relative to the height),
+    the subspace size, the seconds per iteration and to build, and the handle residual."""
+    import time
+
+    from ..kernels.localized import LocalWaveletKernel
+    from ..kernels.spectral import SpectralKernel
+    from ..methods.editor import Editor
+    from ..mesh.shapes import icosphere
+    from ..progress import note
+
+    # compile the local step's kernels first (numba), so that no row pays for it
+    small = icosphere(1)
+    Editor(small).solve([0], small.V[[0]], iterations=1)
+    mesh = icosphere(subdivisions)
+    geo, H, C, nb = _cap_bump(mesh, rho)
+    out = []
+    t0 = time.perf_counter()
+    K = LocalWaveletKernel(mesh)
+    frame = K.frame(H)
+    a, b = frame.frame_bounds()
+    t_frame = time.perf_counter() - t0
+    note(f"localised heat frame: {frame.r} functions, levels "
+         f"{frame.table()[0]['level']}..{frame.table()[-1]['level']}, {t_frame:.1f} s", progress)
+    for label, make in (
+            ("localised heat frame (subspace step, no ROI)",
+             lambda: Editor(mesh, K, step="subspace", handle_functions=(), lifted=0)),
+            (f"global eigenbasis, r = {frame.r} (subspace step)",
+             lambda: Editor(mesh, SpectralKernel(mesh, frame.r, "gradient"), step="subspace"))):
+        t0 = time.perf_counter()
+        ed = make()
+        ed.set_handles(H)
+        built = time.perf_counter() - t0 + (t_frame if "frame" in label else 0.0)
+        t0 = time.perf_counter()
+        res = ed.solve(H, C, iterations=iterations)
+        secs = time.perf_counter() - t0
+        d = np.linalg.norm(res.U - mesh.V, axis=1)
+        e = np.asarray(res.energies)
+        out.append((label, res.U, {
+            "edit": label, "size": int(ed.global_step.size),
+            "beyond_2": float(d[geo > 2 * rho].max() / SCALE_BUMP_HEIGHT),
+            "beyond_3": float(d[geo > 3 * rho].max() / SCALE_BUMP_HEIGHT),
+            "per_iteration": secs / max(res.iterations, 1), "iterations": int(res.iterations),
+            "build": built, "residual": float(res.handle_residual),
+            "monotone": bool(np.all(np.diff(e) <= 1e-12 * abs(e[0]))) if e.size else True,
+            "bounds": (a, b) if "frame" in label else None}))
+    return mesh, nb, out
+
+
+def scale_subspace_measurements(result, print_table=True) -> str:
+    """The table of :func:`scale_subspace_edits`."""
+    mesh, nb, edits = result
+    rows = [r for _, _, r in edits]
+    table = "\n".join([
+        f"### A cap bump without ROI at n = {mesh.n}: radius {SCALE_BUMP_RADIUS} rad "
+        f"({nb} vertices) raised {SCALE_BUMP_HEIGHT}, the south cap held; ARAP, subspace step",
+        "", markdown_table(rows, [("edit", "edit"), ("size", "subspace size"),
+                                  ("beyond_2", "largest move beyond 2ρ", "{:.3%}"),
+                                  ("beyond_3", "beyond 3ρ", "{:.3%}"),
+                                  ("per_iteration", "s / iteration", "{:.3f}"),
+                                  ("iterations", "iterations"),
+                                  ("build", "s to build (frame, eigenbasis, step)", "{:.1f}"),
+                                  ("residual", "handle residual", "{:.1e}")]), "",
+        "Moves relative to the bump's height; ρ the bump's geodesic radius. Frame bounds "
+        "(Riesz, Φᵀ M Φ): " + ", ".join(f"[{r['bounds'][0]:.2g}, {r['bounds'][1]:.3g}]"
+                                         for r in rows if r["bounds"]) + "."])
+    if print_table:
+        print(table)
+    return table
+
+
 def figure_scale(out="docs", size=_PANEL, subdivisions=SCALE_SUBDIVISIONS, progress=True):
     """The butterfly effect at scale (issue 21 step 5): the bump of ``scenes/butterfly_*``
     on the icosphere of ``subdivisions`` (default 163,842 vertices) with the global
@@ -651,6 +795,9 @@ def figure_scale(out="docs", size=_PANEL, subdivisions=SCALE_SUBDIVISIONS, progr
     coloured by displacement (0 .. 0.2); writes ``scale.png`` and prints the spread."""
     edits = scale_edits(subdivisions, progress)
     scale_measurements(edits)
+    local = scale_subspace_edits(subdivisions, progress=progress)
+    print()
+    scale_subspace_measurements(local)
     ps = _polyscope(size)
     row, trow = [], []
     for stem, title, s, U, _ in edits:
@@ -659,6 +806,13 @@ def figure_scale(out="docs", size=_PANEL, subdivisions=SCALE_SUBDIVISIONS, progr
         row.append(_shot_scalar(ps, U, s.mesh.F, d, 0.2, dict(s.camera or {}), U[H]))
         spread = _spread(s.mesh, U, H, radii=SCALE_RADII)
         trow.append(f"{title}\nmoves {spread['beyond_90']:.1%} of the bump 90° away")
+    mesh = local[0]
+    cam = dict(edits[0][2].camera or {})
+    for label, U, r in local[2]:
+        d = np.linalg.norm(U - mesh.V, axis=1)
+        row.append(_shot_scalar(ps, U, mesh.F, d, SCALE_BUMP_HEIGHT, cam))
+        trow.append(f"cap bump (ρ = {SCALE_BUMP_RADIUS}), {label.replace(' (', chr(10) + '(', 1)}"
+                    f"\nmoves {r['beyond_3']:.2%} of it beyond 3ρ")
     return _tile([row], [trow], [f"icosphere, n = {edits[0][2].mesh.n}"], Path(out) / "scale.png",
                  "The butterfly effect at scale: a bump of 0.2 at the north pole; colour = "
                  "displacement (0 .. 0.2)")
