@@ -18,6 +18,11 @@ vanishes outside the ROI because the ROI's vertices are all the rows there are):
   their span is that of the top eigenvectors of the diffusion operator T, i.e. of the
   lowest Laplace–Beltrami ones for the mesh-native operator: they add nothing an
   eigenbasis of the same size does not have);
+- **the kernel's functions of the handle set** (kernels with ``has_local_basis``, e.g. the
+  localised heat frame of :class:`~arap_gle.kernels.localized.LocalWaveletKernel`:
+  ``kernel.local_basis(H)``, one block per handle set, :meth:`SubspaceBuilder.local_blocks`);
+  for such a kernel the null space and the region blend, both global, are left out, so an
+  edit stays within the functions' supports;
 - **lifted functions** (``lifted = q``): ``φ_j · (x, y, z)`` for the first ``q`` basis
   functions — locally varying linear maps, which a smooth rotation field needs and the
   eigenbasis alone lacks;
