@@ -10,7 +10,16 @@ import numpy as np
 
 from .errors import HandleError
 
-__all__ = ["check_handle_ids", "check_handles", "check_weights", "check_referenced"]
+__all__ = ["check_handle_ids", "check_handles", "check_weights", "check_referenced", "at_rest",
+           "fixed_groups", "FIXED_TOL", "FIXED_GROUPS"]
+
+#: a handle is *at rest* when its target is within this fraction of the bounding-box diagonal
+#: of its rest position (round-off of an identity transform, not a small move)
+FIXED_TOL = 1e-12
+
+#: what a handle group at rest is (``Editor(fixed_groups=...)``, as a scene's ``[roi]
+#: fixed_groups``): the boundary of the edit (default) or hard handles like any other
+FIXED_GROUPS = ("boundary", "handles")
 
 
 def check_referenced(mesh, H) -> None:
@@ -139,3 +148,36 @@ def check_weights(weights, l: int):
     if bad.size:
         raise HandleError(f"weights must be positive and finite: weight #{int(bad[0])} is {w[bad[0]]}")
     return w
+
+
+def at_rest(V, H, C, diagonal, tol=FIXED_TOL) -> np.ndarray:
+    """(l,) bool: whether handle ``H[i]``'s target ``C[i]`` is its rest position ``V[H[i]]``
+    to ``tol`` times ``diagonal`` (the largest coordinate difference).
+
+    >>> V = np.eye(3)
+    >>> at_rest(V, np.array([0, 2]), np.array([[1.0, 0, 1e-15], [0, 0.5, 1]]), 1.7).tolist()
+    [True, False]
+    """
+    H = np.asarray(H, dtype=np.int64)
+    if H.size == 0:
+        return np.zeros(0, bool)
+    d = np.abs(np.asarray(C, dtype=np.float64) - np.asarray(V, dtype=np.float64)[H]).max(axis=1)
+    return d <= tol * float(diagonal)
+
+
+def fixed_groups(labels, rest, min_size=1) -> np.ndarray:
+    """(l,) bool: the handles whose whole group (``labels``: a group label per handle, e.g.
+    connected components) is at rest (``rest``, :func:`at_rest`) and has at least
+    ``min_size`` vertices: the *fixed groups*, which an edit treats as its boundary.
+
+    >>> fixed_groups(np.array([0, 0, 1, 1, 2]), np.array([True, True, True, False, True]),
+    ...              min_size=2).tolist()
+    [True, True, False, False, False]
+    """
+    labels = np.asarray(labels, dtype=np.int64)
+    if labels.size == 0:
+        return np.zeros(0, bool)
+    g = int(labels.max()) + 1
+    moving = np.bincount(labels, weights=~np.asarray(rest, bool), minlength=g) > 0
+    size = np.bincount(labels, minlength=g)
+    return ~moving[labels] & (size[labels] >= int(min_size))

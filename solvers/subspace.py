@@ -294,6 +294,12 @@ class SubspaceProblem:
     BtAx0 : (k, m), optional
         ``Bᵀ A x0`` when the caller has it (a subspace extending a kept one: only the new
         blocks' rows need a pass over n)
+    rows : (Q, R), optional, hard constraints only
+        The constraints in compressed form ``R c = Q (C − x0_H)``: ``Q`` (p, l) sparse,
+        ``R`` (p, k) with ``Q B_H = R`` and ``B_H c = D ⟺ R c = Q D`` for the targets the
+        caller passes (e.g. a handle region whose rows span only ``[1, x, y, z]`` times
+        four functions: ``Q`` the pseudo-inverse of its ``[1, x, y, z]`` rows, for affine
+        targets). The constraint SVD is then p × rank instead of l × rank.
 
     Attributes
     ----------
@@ -301,7 +307,7 @@ class SubspaceProblem:
         met exactly, otherwise in least squares.
     """
 
-    def __init__(self, subspace: Subspace, H, w, gamma, x0, BtAx0=None):
+    def __init__(self, subspace: Subspace, H, w, gamma, x0, BtAx0=None, rows=None):
         S = self.S = subspace
         self.H = np.asarray(H, dtype=np.int64)
         self.w = np.asarray(w, dtype=np.float64)
@@ -313,8 +319,16 @@ class SubspaceProblem:
             np.asarray(BtAx0, dtype=np.float64)
         if self.BtAx0.shape != (S.k, self.x0.shape[1]):
             raise ValueError(f"BtAx0 of shape {self.BtAx0.shape}; expected ({S.k}, {self.x0.shape[1]})")
+        self._Q = None
+        if rows is not None:
+            if self.gamma > 0:
+                raise ValueError("compressed constraint rows are for hard constraints (gamma = 0)")
+            self._Q = sp.csr_matrix(rows[0])
+            if self._Q.shape[1] != self.H.size or rows[1].shape != (self._Q.shape[0], S.k):
+                raise ValueError(f"rows of shapes {self._Q.shape} and {rows[1].shape}; expected "
+                                 f"(p, {self.H.size}) and (p, {S.k})")
         with single_threaded_blas():  # small products: the same result for any thread count
-            BH = S.rows(self.H) @ S.T               # (l, rank)
+            BH = (S.rows(self.H) if rows is None else np.asarray(rows[1], dtype=np.float64)) @ S.T
             self.BH = BH
             self._factor(S.Gt, BH)
 
@@ -351,6 +365,8 @@ class SubspaceProblem:
         S = self.S
         g = S.T.T @ (S.project(b) - self.BtAx0)    # (rank, m)
         D = np.asarray(C, dtype=np.float64) - self.x0H
+        if self._Q is not None:
+            D = self._Q @ D
         if self.gamma > 0:
             y = sla.cho_solve(self._chol, g + self.BH.T @ ((self.w / self.gamma)[:, None] * D))
             return S.T @ y

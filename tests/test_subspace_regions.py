@@ -140,3 +140,91 @@ def test_weighted_gram_matches_the_direct_products():
     direct = Subspace(S.blocks, m.A, m.mass, rank_tol=S.rank_tol)
     assert np.abs(S.G - direct.G).max() <= 1e-10 * np.abs(direct.G).max()
     assert np.abs(S.W - direct.W).max() <= 1e-10 * np.abs(direct.W).max()
+
+
+# ------------------------------------------------------------ fixed groups (issue 20 step 2)
+def _lockstep(a, b, iterations, tol):
+    worst = 0.0
+    for _ in range(iterations):
+        a.step()
+        b.step()
+        worst = max(worst, float(np.abs(a.U - b.U).max()))
+        assert worst <= tol, worst
+    return worst
+
+
+@pytest.mark.parametrize("kind", ["bend", "twist"])
+def test_fixed_group_as_boundary_is_the_same_classic_arap_iterate_by_iterate(kind):
+    """A group given as handles with its rest positions as targets is the ROI's boundary
+    (an inner editor on the other vertices) with the exact gradient kernel: the same
+    iterates as with it as hard handles, to 1e-9 of the diagonal."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, kind)
+    k = H.size // 2                    # the first half: the lowest 10%, at rest
+    a = Editor(m, accelerate=None, fixed_groups="handles").begin(H, C, iterations=15, tol=0)
+    ed = Editor(m, accelerate=None)
+    b = ed.begin(H, C, iterations=15, tol=0)
+    assert a.editor is not None and a.editor.roi is None
+    # the boundary path was taken: an ROI of every vertex but the fixed group
+    assert b.editor is ed.last_editor and b.editor is not ed
+    assert b.editor.roi.n == m.n - k and not np.isin(H[:k], b.editor.roi.vertices).any()
+    _lockstep(a, b, 15, 1e-9 * m.bbox_diagonal)
+    res = b.result()
+    assert np.array_equal(res.U[H[:k]], m.V[H[:k]])
+    assert np.abs(res.energies[-1] - a.result().energies[-1]) <= 1e-9 * a.result().energies[-1]
+    # the same fixed set again: the inner editor (its factorisation) is kept
+    inner = b.editor
+    assert ed.begin(H, C, iterations=1).editor is inner
+
+
+def test_fixed_group_detection_needs_rest_targets_and_size():
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    ed = Editor(m)
+    k = H.size // 2
+    fix = ed.fixed_handles(H, C)
+    assert fix[:k].all() and not fix[k:].any()
+    C2 = C.copy()
+    C2[0] += 1e-6 * m.bbox_diagonal    # one vertex off: the group moves
+    assert not ed.fixed_handles(H, C2).any()
+    assert not ed.fixed_handles(H[:10], C[:10]).any()     # too small: point handles
+    # opt-out, and kernels for which the boundary would change the result
+    assert not Editor(m, fixed_groups="handles").boundary_applies()
+    assert not Editor(m, gamma=0.1).boundary_applies()
+    from arap_gle import ExactKernel
+    assert not Editor(m, ExactKernel(m, "bilaplacian")).boundary_applies()
+    with pytest.raises(ValueError, match="fixed_groups"):
+        Editor(m, fixed_groups="roi")
+
+
+def test_fixed_region_in_the_subspace_has_no_functions_and_the_same_iterates():
+    """In the subspace step a region at rest gets neither its four functions nor
+    constraint rows (everything else vanishes there): the same iterates as with it as a
+    region of four functions (then constrained to zero), to 1e-9 of the diagonal."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    K = SpectralKernel(m, 60, "gradient", progress=False)
+    a = Editor(m, K, step="subspace", accelerate=None, fixed_groups="handles").begin(
+        H, C, iterations=12, tol=0)
+    b = Editor(m, K, step="subspace", accelerate=None).begin(H, C, iterations=12, tol=0)
+    sa, sb = a.problem, b.problem
+    assert not sa.fixed and len(sb.fixed) >= 1
+    assert sb.problem.constraint_rank < sa.problem.constraint_rank
+    assert sb.subspace.k == sa.subspace.k - 4 * len(sb.fixed)
+    _lockstep(a, b, 12, 1e-9 * m.bbox_diagonal)
+    assert b.result().handle_residual <= 1e-10 * m.bbox_diagonal
+
+
+def test_fixed_region_that_moves_gets_its_functions_back():
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "pull")
+    ed = Editor(m, SpectralKernel(m, 40, "gradient", progress=False), step="subspace",
+                accelerate=None)
+    run = ed.begin(H, C, iterations=5, tol=0)
+    run.step(5)
+    assert len(run.problem.fixed) >= 1
+    C2 = C + [0.0, 0.0, 0.05 * m.bbox_diagonal]           # now every group moves
+    run.retarget(C2)
+    run.step(5)
+    assert not run.problem.fixed
+    assert run.result().handle_residual <= 1e-10 * m.bbox_diagonal

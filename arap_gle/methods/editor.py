@@ -69,7 +69,8 @@ from solvers.threads import single_threaded_blas
 from .arap import check_init, free_factor, hold_free, initial_guess, resolve_start
 from .arap_energy import arap_energy, default_energy
 from ..gle import GLEProblem
-from ..handles import check_handle_ids, check_handles, check_weights
+from ..handles import FIXED_GROUPS, at_rest, check_handle_ids, check_handles, check_weights, \
+    fixed_groups
 from ..kernels.protocol import is_kernel
 from ..kernels.roi import check_kernel_roi
 from ..mesh.roi import resolve_roi
@@ -148,6 +149,19 @@ class Editor:
         z]``) while every other function vanishes on them, instead of one column per
         vertex (docs/subspace_regions.md); a region whose targets are not an affine image
         of its rest positions gets its columns back. ``None`` or 0: every handle its column.
+    fixed_groups : {"boundary", "handles"}
+        What a *fixed group* is: a connected handle group of at least :data:`REGION_SIZE`
+        vertices whose targets are its rest positions (to :data:`~arap_gle.handles.FIXED_TOL`
+        of the diagonal; the bottom of a model held in place). ``"boundary"`` (default), as
+        a scene's unmoving groups: the edit's boundary instead of hard handles. With the
+        exact gradient kernel at γ = 0 (classic ARAP) the edit runs on the region of
+        interest of the other vertices (an inner editor on that ROI, kept for the next edit
+        with the same fixed groups: one factorisation per fixed set, none per moving handle
+        set), with the same result to round-off; in the subspace step a fixed region has no
+        functions or constraint rows of its own (every function vanishes there already).
+        Other kernels keep fixed groups as handles (with them ``u(R)`` and the correction
+        depend on where the boundary is, so the result would change). ``"handles"``: every
+        handle is a hard (or soft) handle, as before.
     init : {None, "rest", "rotations"}
         The start of a solve that is given none: the rest pose (default), or
         ``"rotations"``: rotation-aware linear editing with this editor's kernel (issue 22:
@@ -168,8 +182,10 @@ class Editor:
     def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
                  null_space=True, roi=None, step="auto", lifted=30,
                  handle_functions=HANDLE_FUNCTIONS, subspace_rank=None, region_size=REGION_SIZE,
-                 init=None):
+                 init=None, fixed_groups="boundary"):
         roi = resolve_roi(mesh, roi)
+        #: what handle groups at rest are (:data:`~arap_gle.handles.FIXED_GROUPS`)
+        self.fixed_groups = check_choice(fixed_groups, FIXED_GROUPS, "fixed_groups")
         if init is not None:
             from .arap import STARTS
             check_choice(init, STARTS, "init")
@@ -201,6 +217,7 @@ class Editor:
         self.accelerate = accelerate
         self.null_space = bool(null_space)
         energy = default_energy(mesh, energy)
+        self._energy_kind = energy
         self.energy = arap_energy(mesh, energy) if roi is None else roi_arap_energy(roi, energy)
         with count_factorizations() as made:
             self.poisson = poisson_solver(self.domain)
@@ -218,10 +235,16 @@ class Editor:
                                             region_size=None if not region_size else
                                             check_number(region_size, "region_size", lo=1,
                                                          integer=True))
+            self.subspace.fixed_groups = self.fixed_groups == "boundary"
         self._N = self.domain.null_space
         self._MN = self.domain.mass[:, None] * self._N
         self._problem = None  # the global step of the prepared handle set
         self._key = None
+        #: the inner editor on the ROI without the fixed groups (``fixed_groups="boundary"``,
+        #: classic ARAP): ``(fixed vertices, editor)`` of the last fixed set, or ``None``
+        self._boundary = None
+        #: the editor that ran the last :meth:`begin`: this one or the inner boundary editor
+        self.last_editor = self
         #: memory allowed for the kernel columns K[:, H] kept per handle set (bytes)
         self.column_budget = 2**28
         #: observable costs: handle sets seen, n×n factorisations made by this editor
@@ -241,29 +264,42 @@ class Editor:
 
     # ---------------------------------------------------------------- handles
     def reset(self):
-        """Forget the prepared handle set (and the kernel's kept columns, if it keeps any):
-        the next :meth:`solve` starts cold, as for a handle set never seen."""
+        """Forget the prepared handle set (and the kernel's kept columns, if it keeps any;
+        and the inner editor of fixed groups): the next :meth:`solve` starts cold, as for a
+        handle set never seen."""
         self._problem, self._key = None, None
+        self._boundary = None
+        self.last_editor = self
         self.local_kernel.clear_columns()
 
     @property
     def global_step(self) -> "GlobalStep | None":
-        """The global step of the prepared handle set (:meth:`set_handles`), or ``None``."""
+        """The global step of the prepared handle set (:meth:`set_handles`), or ``None``;
+        after an edit with fixed groups as the boundary, the inner editor's
+        (:attr:`last_editor`)."""
+        if self.last_editor is not self:
+            return self.last_editor.global_step
         return self._problem
 
-    def set_handles(self, handles, weights=None) -> "GlobalStep":
+    def set_handles(self, handles, weights=None, targets=None) -> "GlobalStep":
         """Prepare the global step (:class:`GlobalStep`) for a handle set (mesh ids; done by
         :meth:`solve` when needed) and return it. With an ROI its ``H`` are the handles'
-        local ids."""
+        local ids. ``targets`` (l, 3), optional: the subspace step then knows the regions
+        at rest (``fixed_groups="boundary"``) and gives them no functions (it finds them
+        out, and rebuilds, when they move later)."""
         H = check_handle_ids(handles, self.kernel.n)
         w = check_weights(weights, H.size)
-        key = (H.tobytes(), w.tobytes())
+        self.last_editor = self
+        rest = None
+        if targets is not None and self.step == "subspace" and self.fixed_groups == "boundary":
+            rest = at_rest(self.mesh.V, H, targets, self.mesh.bbox_diagonal)
+        key = (H.tobytes(), w.tobytes(), None if rest is None else rest.tobytes())
         if key == self._key:
             return self._problem
         with count_factorizations() as made:
             if self.step == "subspace":
                 h = H if self.roi is None else self.roi.to_local(H)
-                self._problem = self.subspace.step(h, w, self.gamma, handles=H)
+                self._problem = self.subspace.step(h, w, self.gamma, handles=H, rest=rest)
             elif self._eliminate(H):
                 self._problem = Elimination(self, H, w)
             else:
@@ -348,7 +384,65 @@ class Editor:
         if iterations is None:
             iterations = sys.maxsize
         check_number(iterations, "iterations", lo=0, integer=True)
+        inner = self._boundary_edit(handles, targets, weights)
+        if inner is not None:
+            ed, H, C = inner
+            self.last_editor = ed
+            return ed.begin(H, C, iterations=iterations, tol=tol, init=init)
+        self.last_editor = self
         return EditRun(self, handles, targets, int(iterations), tol, init, weights)
+
+    #: fixed groups (``fixed_groups="boundary"``) of at least this many connected vertices
+    #: become the boundary of classic ARAP's edit: one factorisation of the rest per fixed
+    #: set, where smaller groups cost a few kernel columns (point handles stay handles)
+    boundary_size = REGION_SIZE
+
+    def boundary_applies(self) -> bool:
+        """Whether fixed groups become the ROI's boundary here: ``fixed_groups="boundary"``
+        and classic ARAP (the exact gradient kernel, γ = 0, the correction step), where hard
+        constraints and Dirichlet values are the same problem."""
+        return (self.fixed_groups == "boundary" and self.step == "correction" and self.gamma == 0
+                and self.null_space and bool(self.local_kernel.gradient_inverse))
+
+    def fixed_handles(self, handles, targets) -> np.ndarray:
+        """(l,) bool for validated ``handles`` and ``targets``: the handles of fixed groups
+        (connected, at least :attr:`boundary_size` vertices, targets at rest:
+        :func:`~arap_gle.handles.fixed_groups`)."""
+        from .subspace import handle_groups
+        H = np.asarray(handles, dtype=np.int64)
+        rest = at_rest(self.mesh.V, H, targets, self.mesh.bbox_diagonal)
+        if not rest.any():
+            return rest
+        return fixed_groups(handle_groups(self.mesh.A, H), rest, self.boundary_size)
+
+    def _boundary_edit(self, handles, targets, weights):
+        """``(editor, H, C)`` of the inner editor on the ROI without the fixed groups and the
+        moving handles, or ``None`` when fixed groups stay handles here (nothing fixed,
+        nothing moving, or not :meth:`boundary_applies`)."""
+        if not self.boundary_applies():
+            return None
+        H, C = check_handles(self.mesh, handles, targets)
+        check_weights(weights, H.size)  # they play no role at γ = 0, but must be valid
+        fix = self.fixed_handles(H, C)
+        if not fix.any() or fix.all():
+            return None
+        F = np.sort(H[fix])
+        if self._boundary is None or not np.array_equal(self._boundary[0], F):
+            from ..kernels.exact import ExactKernel
+            from ..mesh.roi import ROI
+            inside = np.ones(self.mesh.n, bool)
+            if self.roi is not None:
+                inside[:] = False
+                inside[self.roi.vertices] = True
+            inside[F] = False
+            roi = ROI(self.mesh, np.flatnonzero(inside))
+            ed = Editor(self.mesh, ExactKernel(self.mesh, "gradient", roi=roi),
+                        energy=self._energy_kind, accelerate=self.accelerate, roi=roi,
+                        step="correction", init=self.init, fixed_groups="handles")
+            ed.column_budget, ed.elimination_handles = self.column_budget, self.elimination_handles
+            ed.max_move = self.max_move
+            self._boundary = (F, ed)
+        return self._boundary[1], H[~fix], C[~fix]
 
 
 @runtime_checkable
@@ -484,7 +578,7 @@ class EditRun(LoopRun):
         self.editor, self.H, self.C = ed, H, C
         init = resolve_start(ed.mesh, H, C, ed.init if init is None else init,
                              kernel=ed.kernel, roi=ed.roi)
-        prob = ed.set_handles(H, weights)
+        prob = ed.set_handles(H, weights, targets=C)
         self.problem = prob
         w = prob.w
         E = ed.energy

@@ -61,6 +61,7 @@ from solvers.dense import tall_tmatmul
 from solvers.subspace import Subspace, SubspaceProblem
 from solvers.threads import single_threaded_blas
 
+from ..handles import at_rest, fixed_groups
 from ..memory import check_memory
 
 __all__ = ["HANDLE_FUNCTIONS", "SubspaceBuilder", "SubspaceStep", "kernel_basis",
@@ -226,6 +227,9 @@ class SubspaceBuilder:
         self.region_size = region_size
         self.region_falloff = float(region_falloff)
         self.region_blend = True
+        #: whether regions whose targets are their rest positions are fixed (``Editor``'s
+        #: ``fixed_groups="boundary"``)
+        self.fixed_groups = True
 
     @property
     def fixed(self) -> Subspace:
@@ -308,16 +312,23 @@ class SubspaceBuilder:
         big = np.flatnonzero(sizes >= int(self.region_size))
         return np.setdiff1d(big, np.asarray(list(points), dtype=np.int64))
 
-    def step(self, H, w, gamma, handles=None, points=()) -> "SubspaceStep":
+    def step(self, H, w, gamma, handles=None, points=(), rest=None) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids; ``handles``: the same
         handles' mesh ids, default ``H``). ``points``: group labels (:func:`handle_groups`)
-        kept as per-vertex columns even when they are large enough to be regions."""
+        kept as per-vertex columns even when they are large enough to be regions. ``rest``:
+        (l,) bool, the handles whose targets are their rest positions
+        (:func:`~arap_gle.handles.at_rest`): a region all at rest is *fixed*, where every
+        function vanishes (no functions and no constraint rows of its own)."""
         H = np.asarray(H, dtype=np.int64)
         labels = handle_groups(self.domain.A, H)
         sizes = np.bincount(labels) if H.size else np.zeros(0, np.int64)
         regions = self.region_labels(labels, gamma, points)
         if regions.size:
-            return self._region_step(H, w, gamma, handles, labels, regions, points)
+            fixed = ()
+            if rest is not None and self.fixed_groups:
+                fix = fixed_groups(labels, rest)
+                fixed = tuple(int(r) for r in regions if fix[labels == r].all())
+            return self._region_step(H, w, gamma, handles, labels, regions, points, fixed)
         k = sum(b.shape[1] for b in self._blocks) + (
             H.size * ("columns" in self.handle_functions)
             + 3 * int(np.sum(sizes >= 2)) * ("skinning" in self.handle_functions))
@@ -367,16 +378,20 @@ class SubspaceBuilder:
         W = fixed.W - Y - Y.T + eF.T @ MeF
         return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
 
-    def _region_step(self, H, w, gamma, handles, labels, regions, points) -> "SubspaceStep":
+    def _region_step(self, H, w, gamma, handles, labels, regions, points, fixed=()) -> "SubspaceStep":
         """The subspace with handle regions (docs/subspace_regions.md): every function of
         the handle-independent blocks and the point handles' functions multiplied by ``ψ``
-        (0 on the regions), and per region ``w_i·[1, x, y, z]``, which meet any affine
-        target of the region exactly; the small system then has four unknowns per region
-        and coordinate, not one per region vertex."""
+        (0 on the regions), and per moving region ``w_i·[1, x, y, z]``, which meet any
+        affine target of the region exactly; the small system then has four unknowns per
+        region and coordinate, not one per region vertex. A ``fixed`` region (labels; its
+        targets its rest positions) has no functions: everything vanishes there already,
+        so it needs neither functions nor constraint rows."""
         dom = self.domain
         n = dom.n
         inreg = np.isin(labels, regions)
         groups = [H[labels == g] for g in regions]
+        fixed = tuple(int(r) for r in fixed)
+        mov = [i for i, r in enumerate(regions) if int(r) not in fixed]
         P = H[~inreg]
         V = np.asarray(dom.V, dtype=np.float64)
         rho = self.region_falloff * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
@@ -395,10 +410,11 @@ class SubspaceBuilder:
                     if len(self._blocks) + j in prot:
                         protect.append(len(blocks))
                     blocks.append(np.asarray(psi[:, None] * e, dtype=e.dtype))
-            Rb = np.empty((n, 4 * g))
-            Rb[:, :g] = Wr
+            gm = len(mov)
+            Rb = np.empty((n, 4 * gm))
+            Rb[:, :gm] = Wr[:, mov]
             for a in range(3):
-                Rb[:, (a + 1) * g:(a + 2) * g] = Wr * self._X[:, a:a + 1]
+                Rb[:, (a + 1) * gm:(a + 2) * gm] = Rb[:, :gm] * self._X[:, a:a + 1]
             if self.region_blend and g > 1:
                 # the blend between the regions, vanishing on them: ψ s_i [1, x, y, z] (the
                 # skinning subspace's rigid pieces, which ψ·basis lacks far from the regions)
@@ -407,18 +423,60 @@ class SubspaceBuilder:
                 for a in range(3):
                     Bl[:, (a + 1) * g:(a + 2) * g] = Bl[:, :g] * self._X[:, a:a + 1]
                 blocks.append(Bl)
-            protect.append(len(blocks))
-            blocks.append(Rb)
+            if gm:
+                protect.append(len(blocks))
+                blocks.append(Rb)
             S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect,
                          gram=gram)
             if self._FtAV is None:
                 self._AV = np.asarray(dom.A @ V)
+            rows = self._region_rows(S, H, labels, [regions[i] for i in mov], ~inreg)
             step = SubspaceStep(S, H, w, gamma, dom.V, S.project(self._AV),
-                                handles=H if handles is None else handles)
-        step.builder, step.points = self, tuple(points)
+                                handles=H if handles is None else handles, rows=rows)
+        step.builder, step.points, step.fixed = self, tuple(points), fixed
         step.regions = [(int(r), np.flatnonzero(labels == r)) for r in regions]
         step.diagonal = rho / self.region_falloff if self.region_falloff else 1.0
         return step
+
+
+    def _region_rows(self, S, H, labels, moving, point):
+        """The hard constraints of a region subspace, compressed (``rows`` of
+        :class:`solvers.subspace.SubspaceProblem`): a moving region's rows of ``B`` are its
+        ``[1, x, y, z]`` (l_i × 4, ``X_i``) times four columns of the last block (every
+        other function vanishes there), so ``B_{H_i} c = D_i`` for an affine ``D_i`` is
+        ``Vᵀ E_i c = Σ⁻¹ Uᵀ D_i`` with ``X_i = U Σ Vᵀ`` (its rank: 3 for a planar region):
+        at most four rows per region instead of l_i. Fixed regions have no rows (nothing
+        that is not zero there); point handles keep theirs."""
+        l = H.size
+        gm = len(moving)
+        off = int(S.offsets[-2]) if gm else 0   # the region block is the last one
+        Qr, Qc, Qv, R = [], [], [], []
+        p = 0
+        for j, r in enumerate(moving):
+            rows = np.flatnonzero(labels == r)
+            Xa = np.hstack([np.ones((rows.size, 1)), self._X[H[rows]]])
+            U, sv, Vt = np.linalg.svd(Xa, full_matrices=False)
+            rk = int(np.sum(sv > sv[0] * 1e-12))
+            Qi = (U[:, :rk] / sv[:rk]).T                 # (rk, l_i)
+            Qr.append(np.repeat(np.arange(p, p + rk), rows.size))
+            Qc.append(np.tile(rows, rk))
+            Qv.append(Qi.ravel())
+            E = np.zeros((4, S.k))
+            E[np.arange(4), off + j + gm * np.arange(4)] = 1.0
+            R.append(Vt[:rk] @ E)
+            p += rk
+        pr = np.flatnonzero(point)
+        if pr.size:
+            Qr.append(np.arange(p, p + pr.size))
+            Qc.append(pr)
+            Qv.append(np.ones(pr.size))
+            R.append(S.rows(H[pr]))
+            p += pr.size
+        if not R:
+            return sp.csr_matrix((0, l)), np.zeros((0, S.k))
+        Q = sp.csr_matrix((np.concatenate(Qv), (np.concatenate(Qr), np.concatenate(Qc))),
+                          shape=(p, l))
+        return Q, np.vstack(R)
 
 
 class SubspaceStep:
@@ -432,12 +490,15 @@ class SubspaceStep:
     builder = None
     points = ()
 
-    def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None):
+    #: labels of the regions that are fixed (targets at rest: no functions, no rows)
+    fixed = ()
+
+    def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None, rows=None):
         self.subspace = subspace
         self.H, self.w, self.gamma = H, w, gamma
         self.handles = H if handles is None else handles
         self.V = np.asarray(V, dtype=np.float64)
-        self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV)
+        self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV, rows=rows)
         self._checked = None
 
     def non_affine(self, C) -> list:
@@ -461,11 +522,18 @@ class SubspaceStep:
         if not self.regions or key == self._checked:
             return
         bad = self.non_affine(C)
-        if bad:
+        moved = []
+        if self.fixed:
+            rest = at_rest(self.V, self.H, C, self.diagonal)
+            moved = [lab for lab, rows in self.regions if lab in self.fixed and not rest[rows].all()]
+        if bad or moved:
+            # a fixed region that moves gets its four functions back (rebuilt without the
+            # rest flags of the moved ones)
+            rest = at_rest(self.V, self.H, C, self.diagonal)
             new = self.builder.step(self.H, self.w, self.gamma, handles=self.handles,
-                                    points=tuple(self.points) + tuple(bad))
+                                    points=tuple(self.points) + tuple(bad), rest=rest)
             self.subspace, self.problem = new.subspace, new.problem
-            self.regions, self.points = new.regions, new.points
+            self.regions, self.points, self.fixed = new.regions, new.points, new.fixed
         self._checked = key
 
     @property
