@@ -58,7 +58,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
-from solvers.subspace import Subspace, SubspaceProblem
+from solvers.subspace import Subspace, SubspaceProblem, _gram_cross
 from solvers.threads import single_threaded_blas
 
 from ..handles import at_rest, fixed_groups
@@ -356,26 +356,36 @@ class SubspaceBuilder:
 
     def _weighted_gram(self, psi):
         """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F`` from
-        their kept Gram matrices: with ``ψ = 1 − e`` and ``e`` nonzero only near the
-        regions (rows ``S``), ``ψFᵀAψF = FᵀAF − X − Xᵀ + (eF)ᵀA(eF)``, ``X = Fᵀ A (eF)``,
-        which reads only the rows of ``S`` and their neighbours: O(|S|·k²), not O(n·k²)."""
+        their kept Gram matrices. ``ψ`` is 1 except on rows ``S`` (the regions and their
+        band), so ``ψF`` and ``A ψF`` equal ``F`` and ``A F`` outside ``T = S ∪ N(S)``:
+        ``ψFᵀAψF = FᵀAF − F_Tᵀ (AF)_T + (ψF)_{T⁺}ᵀ (AψF)_{T⁺}`` with ``T⁺`` the rows of ``T``
+        where ``ψ > 0`` (none of a region's), and the same with ``M`` on ``S``. It reads
+        only the rows of ``T`` and their neighbours: O(|T|·k²), not O(n·k²), and the
+        regions' own rows enter one product, not three."""
         fixed = self.fixed
         A, mass = self.domain.A, np.asarray(self.domain.mass, dtype=np.float64)
-        e = 1.0 - psi
-        S = np.flatnonzero(e != 0)
+        S = np.flatnonzero(psi != 1)
         if S.size == 0:
             return fixed.G, fixed.W, len(self._blocks)
         A = sp.csr_matrix(A)
-        T = np.union1d(S, sp.csc_matrix(A)[:, S].indices)
-        FT = np.hstack([np.asarray(b[T], dtype=np.float64) for b in self._blocks])
-        s = np.searchsorted(T, S)      # S's rows within T
-        eF = e[S, None] * FT[s]        # eF on its support S
-        AeF = A[T][:, S] @ eF          # A (eF) on rows T (the rows it reaches)
-        X = FT.T @ AeF
-        G = fixed.G - X - X.T + eF.T @ AeF[s]
-        MeF = mass[S, None] * eF
-        Y = FT[s].T @ MeF
-        W = fixed.W - Y - Y.T + eF.T @ MeF
+        Ac = sp.csc_matrix(A)
+        T = np.union1d(S, Ac[:, S].indices)
+        U = np.union1d(T, Ac[:, T].indices)      # the rows (A F)_T reads
+        FU = np.hstack([np.asarray(b[U], dtype=np.float64) for b in self._blocks])
+        t = np.searchsorted(U, T)
+        A_TU = A[T][:, U]
+        FT = np.ascontiguousarray(FU[t])
+        pT = psi[T] > 0
+        psiFU = psi[U, None] * FU
+        # the dense products in fixed slabs on every core (_gram_cross: the same sums for
+        # any thread count); on a 10 % + 10 % edit T is a fifth of the mesh or more
+        G = fixed.G - _gram_cross(FT, np.asarray(A_TU @ FU)) + _gram_cross(
+            np.ascontiguousarray(psiFU[t[pT]]), np.asarray(A_TU[pT] @ psiFU))
+        s = np.searchsorted(U, S)
+        pS = psi[S] > 0
+        FS = np.ascontiguousarray(FU[s])
+        PS = np.ascontiguousarray(psiFU[s[pS]])
+        W = fixed.W - _gram_cross(FS, mass[S, None] * FS) + _gram_cross(PS, mass[S[pS], None] * PS)
         return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
 
     def _region_step(self, H, w, gamma, handles, labels, regions, points, fixed=()) -> "SubspaceStep":
