@@ -91,7 +91,8 @@ def bench_editor(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False, anderson=
                 ("speedup", "speed-up", "{:.1f}×"), ("diff", "max |U32 − U64| / diag", "{}"),
                 ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")]))
     if regions:
-        extra.append(region_table(armadillo=armadillo, sizes=(7,) if sizes is None else sizes[-1:]))
+        extra.append(region_table(armadillo=armadillo, sizes=(7,) if sizes is None else sizes[-1:],
+                                  hard=armadillo))
     if anderson:
         extra.append(anderson_table())
     if extra:
@@ -253,80 +254,88 @@ def region_edit(m, kind, frac=0.1):
 REGION_ITERATIONS, REGION_TOL = 300, 1e-6
 
 
-def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), repeats=3) -> str:
+def _backend(no_cholmod):
+    """Context: ``ARAP_GLE_NO_CHOLMOD`` set (``no_cholmod``) or unset for the block, and the
+    backend's name for the table (CHOLMOD only when it imports)."""
+    import contextlib
+    import os
+    from solvers.backends import NO_CHOLMOD_ENV, has_cholmod
+
+    @contextlib.contextmanager
+    def ctx():
+        old = os.environ.get(NO_CHOLMOD_ENV)
+        if no_cholmod:
+            os.environ[NO_CHOLMOD_ENV] = "1"
+        else:
+            os.environ.pop(NO_CHOLMOD_ENV, None)
+        try:
+            yield "CHOLMOD" if has_cholmod() else "no CHOLMOD"
+        finally:
+            if old is None:
+                os.environ.pop(NO_CHOLMOD_ENV, None)
+            else:
+                os.environ[NO_CHOLMOD_ENV] = old
+    return ctx()
+
+
+#: the region edits of the largest meshes (the 164k icosphere: one edit, minutes each)
+LARGE_KINDS = ("bend",)
+
+
+def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), repeats=3,
+                 backends=(True, False), hard=True) -> str:
     """The region edits (10% fixed, 10% moved) converged by classic ARAP (this project's
-    editor, exact gradient kernel) and by the subspace step with handle regions (r = 300),
-    Anderson-accelerated both, to a relative energy change of 1e-6; per mesh also one
-    iteration and a new handle set plus its first iteration against libigl's
-    ``arap_solve`` (plain iterations). Markdown."""
-    import time
-    from ..kernels.spectral import SpectralKernel
-    from ..mesh.io import load_mesh
+    editor, exact gradient kernel; the fixed 10% its boundary) and by the subspace step with
+    handle regions (r = 300), Anderson-accelerated both, to a relative energy change of
+    1e-6; per mesh also one iteration and a new handle set plus its first iteration against
+    libigl's ``arap_solve`` (plain iterations), and the peak memory. Each case first with
+    ``ARAP_GLE_NO_CHOLMOD=1`` (``backends``: True = without CHOLMOD), then with CHOLMOD
+    when installed; icospheres (``sizes``) with :data:`LARGE_KINDS` only; ``hard``: the
+    armadillo arm scene (2,019 packed handles, its ROI) too. Markdown."""
     from .meshes import shared_meshes_dir
+    from ..mesh.io import load_mesh
     meshes = []
     shared = shared_meshes_dir()
     for name in ("fertility.off",) + (("armadillo.obj",) if armadillo else ()):
         p = shared / name if shared is not None else None
         if p is not None and p.exists():
-            meshes.append((name, lambda p=p: load_mesh(p)))
+            meshes.append((name, lambda p=p: load_mesh(p), kinds))
         else:
             log(f"region edits: {name} not found, skipped")
     for s in sizes:
-        meshes.append((f"icosphere {s}", lambda s=s: icosphere(s)))
+        meshes.append((f"icosphere {s}", lambda s=s: icosphere(s),
+                       tuple(k for k in kinds if k in LARGE_KINDS) or kinds[:1]))
     rows = []
-    for name, make in meshes:
-        m = make()
-        log(f"region edits on {name} ({m.n} vertices)")
-        t = time.perf_counter()
-        K = SpectralKernel(m, min(SUBSPACE_R, m.n - 1), "gradient", progress=False)
-        sub = Editor(m, K, step="subspace")
-        t_basis = time.perf_counter() - t
-        classic = Editor(m)
-        for kind in kinds:
-            H, C = region_edit(m, kind)
-            classic.reset()
-            t = time.perf_counter()
-            rc = classic.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
-            tc = time.perf_counter() - t
-            sub.reset()
-            t = time.perf_counter()
-            rs = sub.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
-            ts = time.perf_counter() - t
-            step = sub.global_step
-            row = {"mesh": f"{name} ({m.n})", "edit": kind, "l": H.size, "k": step.size,
-                   "regions": len(step.regions), "c_it": rc.iterations, "c_s": tc,
-                   "s_it": rs.iterations, "s_s": ts, "ratio": rs.energies[-1] / rc.energies[-1],
-                   "res": rs.handle_residual / m.bbox_diagonal, "basis_s": t_basis}
-            if kind == kinds[0]:
-                plain = Editor(m, K, step="subspace", accelerate=None)
-                U = plain.solve(H, C, iterations=3).U
-                it = _iteration(plain, H, C, U, repeats)
-
-                def change():
-                    plain.reset()
-                    plain.solve(H, C, iterations=1, init=U)
-                t_change = median_time(change, repeats)
-                it_lib = median_time(_igl_iteration(C, libigl_arap_data(m, H), U), repeats)
-
-                def change_igl():
-                    igl.arap_solve(C, libigl_arap_data(m, H), U)
-                t_igl = median_time(change_igl, repeats)
-                row.update(it_ms=1e3 * it, igl_it_ms=1e3 * it_lib, setup_s=t_change,
-                           igl_setup_s=t_igl)
-                del plain
-            row["peak_rss_mb"] = peak_rss_mb()
-            log(f"  {kind}: classic {rc.iterations} it {tc:.2f} s; subspace {rs.iterations} it "
-                f"{ts:.2f} s, energy ratio {row['ratio']:.3f}, k = {row['k']}")
-            rows.append(row)
-        del sub, classic, K
-        m.cache.clear()
-    cols = [("mesh", "mesh"), ("edit", "edit"), ("l", "handles"), ("regions", "regions"),
-            ("k", "k"), ("c_it", "classic: iterations"), ("c_s", "classic: time", "{:.2f} s"),
-            ("s_it", "subspace: iterations"), ("s_s", "subspace: time (new handle set + run)", "{:.2f} s"),
+    for name, make, ks in meshes:
+        for no_cholmod in backends:
+            with _backend(no_cholmod) as backend:
+                rows += _region_rows(name, make, ks, repeats, backend)
+    if hard:
+        for no_cholmod in backends:
+            with _backend(no_cholmod) as backend:
+                try:
+                    r = _subspace_scene_row("armadillo_arm", repeats)
+                except (FileNotFoundError, SceneError) as exc:
+                    log(f"hard case skipped: {exc}")
+                    break
+                rows.append({"mesh": r["mesh"], "backend": backend, "edit": "scene (t = 1)",
+                             "k": r["k"], "it_ms": r["it_ms"], "igl_it_ms": r["igl_it_ms"],
+                             "setup_s": r["setup_s"], "igl_setup_s": r["igl_change_s"],
+                             "peak_rss_mb": r["peak_rss_mb"]})
+    for r in rows:
+        if "it_ms" in r:
+            r["it_ratio"] = r["it_ms"] / r["igl_it_ms"]
+            r["speedup"] = r["igl_setup_s"] / r["setup_s"]
+    cols = [("mesh", "mesh"), ("backend", "backend"), ("edit", "edit"), ("l", "handles"),
+            ("regions", "regions"), ("k", "k"), ("c_it", "classic: iterations"),
+            ("c_s", "classic: time", "{:.2f} s"), ("s_it", "subspace: iterations"),
+            ("s_s", "subspace: time (new handle set + run)", "{:.2f} s"),
             ("ratio", "energy subspace / classic", "{:.3f}"), ("res", "handles / diag", "{:.1e}"),
             ("it_ms", "subspace: 1 iteration", "{:.1f} ms"), ("igl_it_ms", "libigl: 1 iteration", "{:.1f} ms"),
+            ("it_ratio", "ratio", "{:.2f}"),
             ("setup_s", "subspace: new handle set + 1 iteration", "{:.2f} s"),
             ("igl_setup_s", "libigl: precompute + 1 iteration", "{:.2f} s"),
+            ("speedup", "speed-up", "{:.1f}×"),
             ("basis_s", "basis + editor (once per mesh)", "{:.1f} s"),
             ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")]
     return (f"Region edits (issue 20): lowest 10% of the vertices along the longest axis fixed, "
@@ -334,4 +343,60 @@ def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), re
             f"and the subspace step with handle regions (r = {SUBSPACE_R}, lifted 30), Anderson, "
             f"to a relative energy change of {REGION_TOL:g} (at most {REGION_ITERATIONS} "
             f"iterations); one iteration and a new handle set plain, against libigl's arap_solve "
-            f"(b = all handles), medians of {repeats}\n\n" + markdown_table(rows, cols))
+            f"(b = all handles), medians of {repeats}; the hard case: the armadillo arm scene's "
+            f"ROI and 2,019 packed handles against libigl with b = handles ∪ fixed\n\n"
+            + markdown_table(rows, cols))
+
+
+def _region_rows(name, make, kinds, repeats, backend):
+    """The rows of :func:`region_table` for one mesh and backend."""
+    import time
+    from ..kernels.spectral import SpectralKernel
+    m = make()
+    log(f"region edits on {name} ({m.n} vertices), {backend}")
+    t = time.perf_counter()
+    K = SpectralKernel(m, min(SUBSPACE_R, m.n - 1), "gradient", progress=False)
+    sub = Editor(m, K, step="subspace")
+    t_basis = time.perf_counter() - t
+    classic = Editor(m)
+    rows = []
+    for kind in kinds:
+        H, C = region_edit(m, kind)
+        classic.reset()
+        t = time.perf_counter()
+        rc = classic.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+        tc = time.perf_counter() - t
+        sub.reset()
+        t = time.perf_counter()
+        rs = sub.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+        ts = time.perf_counter() - t
+        step = sub.global_step
+        row = {"mesh": f"{name} ({m.n})", "backend": backend, "edit": kind, "l": H.size,
+               "k": step.size, "regions": f"{len(step.regions)} ({len(step.fixed)} fixed)",
+               "c_it": rc.iterations, "c_s": tc, "s_it": rs.iterations, "s_s": ts,
+               "ratio": rs.energies[-1] / rc.energies[-1],
+               "res": rs.handle_residual / m.bbox_diagonal, "basis_s": t_basis}
+        if kind == kinds[0]:
+            plain = Editor(m, K, step="subspace", accelerate=None)
+            U = plain.solve(H, C, iterations=3).U
+            it = _iteration(plain, H, C, U, repeats)
+
+            def change():
+                plain.reset()
+                plain.solve(H, C, iterations=1, init=U)
+            t_change = median_time(change, repeats)
+            it_lib = median_time(_igl_iteration(C, libigl_arap_data(m, H), U), repeats)
+
+            def change_igl():
+                igl.arap_solve(C, libigl_arap_data(m, H), U)
+            t_igl = median_time(change_igl, repeats)
+            row.update(it_ms=1e3 * it, igl_it_ms=1e3 * it_lib, setup_s=t_change,
+                       igl_setup_s=t_igl)
+            del plain
+        row["peak_rss_mb"] = peak_rss_mb()
+        log(f"  {kind}: classic {rc.iterations} it {tc:.2f} s; subspace {rs.iterations} it "
+            f"{ts:.2f} s, energy ratio {row['ratio']:.3f}, k = {row['k']}")
+        rows.append(row)
+    del sub, classic, K
+    m.cache.clear()
+    return rows
