@@ -371,21 +371,25 @@ class SubspaceBuilder:
         Ac = sp.csc_matrix(A)
         T = np.union1d(S, Ac[:, S].indices)
         U = np.union1d(T, Ac[:, T].indices)      # the rows (A F)_T reads
-        FU = np.hstack([np.asarray(b[U], dtype=np.float64) for b in self._blocks])
-        t = np.searchsorted(U, T)
-        A_TU = A[T][:, U]
-        FT = np.ascontiguousarray(FU[t])
-        pT = psi[T] > 0
-        psiFU = psi[U, None] * FU
+        # rows ordered [S⁰ (ψ = 0) | S⁺ | T∖S | U∖T]: S, T, T⁺ = S⁺ ∪ T∖S and S⁺ are slices
+        S0, Sp = S[psi[S] == 0], S[psi[S] != 0]
+        order = np.concatenate([S0, Sp, np.setdiff1d(T, S, assume_unique=True),
+                                np.setdiff1d(U, T, assume_unique=True)])
+        a, b, c = S0.size, S.size, T.size
+        FU = np.hstack([np.asarray(blk[order], dtype=np.float64) for blk in self._blocks])
+        A_TU = A[order[:c]][:, order]
+        AF = np.asarray(A_TU @ FU)               # (A F)_T
+        # (A ψF)_{T⁺} = (A F)_{T⁺} − A_{T⁺ S} (eF)_S, e = 1 − ψ nonzero on S only
+        eF = (1.0 - psi[order[:b], None]) * FU[:b]
+        AeF = np.asarray(A_TU[a:c][:, :b] @ eF)
+        AeF = AF[a:c] - AeF
+        PT = psi[order[a:c], None] * FU[a:c]     # (ψF)_{T⁺}
         # the dense products in fixed slabs on every core (_gram_cross: the same sums for
         # any thread count); on a 10 % + 10 % edit T is a fifth of the mesh or more
-        G = fixed.G - _gram_cross(FT, np.asarray(A_TU @ FU)) + _gram_cross(
-            np.ascontiguousarray(psiFU[t[pT]]), np.asarray(A_TU[pT] @ psiFU))
-        s = np.searchsorted(U, S)
-        pS = psi[S] > 0
-        FS = np.ascontiguousarray(FU[s])
-        PS = np.ascontiguousarray(psiFU[s[pS]])
-        W = fixed.W - _gram_cross(FS, mass[S, None] * FS) + _gram_cross(PS, mass[S[pS], None] * PS)
+        G = fixed.G - _gram_cross(FU[:c], AF) + _gram_cross(PT, AeF)
+        ms = mass[order[:b], None]
+        PS = PT[:b - a]                           # (ψF)_{S⁺}
+        W = fixed.W - _gram_cross(FU[:b], ms * FU[:b]) + _gram_cross(PS, ms[a:] * PS)
         return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
 
     def _region_step(self, H, w, gamma, handles, labels, regions, points, fixed=()) -> "SubspaceStep":
