@@ -388,7 +388,14 @@ class Editor:
         if inner is not None:
             ed, H, C = inner
             self.last_editor = ed
-            return ed.begin(H, C, iterations=iterations, tol=tol, init=init)
+            seen = ed.stats["nxn_factorizations"] if ed.stats["handle_sets"] else 0
+            run = ed.begin(H, C, iterations=iterations, tol=tol, init=init)
+            # this editor's stats say what ran: the inner editor's step and factorisations
+            self.stats["handle_sets"] += 1
+            self.stats["nxn_factorizations"] += ed.stats["nxn_factorizations"] - seen
+            self.stats["global_step"] = ed.stats.get("global_step")
+            self.stats["boundary"] = int(ed.roi.fixed.size)
+            return run
         self.last_editor = self
         return EditRun(self, handles, targets, int(iterations), tol, init, weights)
 
