@@ -63,9 +63,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
-from solvers.subspace import Subspace, SubspaceProblem
+from solvers.subspace import Subspace, SubspaceProblem, _gram_cross
 from solvers.threads import single_threaded_blas
 
+from ..handles import at_rest, fixed_groups
 from ..memory import check_memory
 
 __all__ = ["HANDLE_FUNCTIONS", "SubspaceBuilder", "SubspaceStep", "kernel_basis",
@@ -235,6 +236,9 @@ class SubspaceBuilder:
         # the blend ψ s_i [1, x, y, z] is global (Shepard weights): a kernel whose basis comes
         # with the handles (a localised frame) keeps the edit local without it
         self.region_blend = not getattr(kernel, "has_local_basis", False)
+        #: whether regions whose targets are their rest positions are fixed (``Editor``'s
+        #: ``fixed_groups="boundary"``)
+        self.fixed_groups = True
 
     @property
     def fixed(self) -> Subspace:
@@ -327,16 +331,23 @@ class SubspaceBuilder:
         big = np.flatnonzero(sizes >= int(self.region_size))
         return np.setdiff1d(big, np.asarray(list(points), dtype=np.int64))
 
-    def step(self, H, w, gamma, handles=None, points=()) -> "SubspaceStep":
+    def step(self, H, w, gamma, handles=None, points=(), rest=None) -> "SubspaceStep":
         """The global step for handle rows ``H`` (the domain's ids; ``handles``: the same
         handles' mesh ids, default ``H``). ``points``: group labels (:func:`handle_groups`)
-        kept as per-vertex columns even when they are large enough to be regions."""
+        kept as per-vertex columns even when they are large enough to be regions. ``rest``:
+        (l,) bool, the handles whose targets are their rest positions
+        (:func:`~arap_gle.handles.at_rest`): a region all at rest is *fixed*, where every
+        function vanishes (no functions and no constraint rows of its own)."""
         H = np.asarray(H, dtype=np.int64)
         labels = handle_groups(self.domain.A, H)
         sizes = np.bincount(labels) if H.size else np.zeros(0, np.int64)
         regions = self.region_labels(labels, gamma, points)
         if regions.size:
-            return self._region_step(H, w, gamma, handles, labels, regions, points)
+            fixed = ()
+            if rest is not None and self.fixed_groups:
+                fix = fixed_groups(labels, rest)
+                fixed = tuple(int(r) for r in regions if fix[labels == r].all())
+            return self._region_step(H, w, gamma, handles, labels, regions, points, fixed)
         k = sum(b.shape[1] for b in self._blocks) + (
             H.size * ("columns" in self.handle_functions)
             + 3 * int(np.sum(sizes >= 2)) * ("skinning" in self.handle_functions))
@@ -365,38 +376,56 @@ class SubspaceBuilder:
 
     def _weighted_gram(self, psi):
         """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F`` from
-        their kept Gram matrices: with ``ψ = 1 − e`` and ``e`` nonzero only near the
-        regions (rows ``S``), ``ψFᵀAψF = FᵀAF − X − Xᵀ + (eF)ᵀA(eF)``, ``X = Fᵀ A (eF)``,
-        which reads only the rows of ``S`` and their neighbours: O(|S|·k²), not O(n·k²)."""
+        their kept Gram matrices. ``ψ`` is 1 except on rows ``S`` (the regions and their
+        band), so ``ψF`` and ``A ψF`` equal ``F`` and ``A F`` outside ``T = S ∪ N(S)``:
+        ``ψFᵀAψF = FᵀAF − F_Tᵀ (AF)_T + (ψF)_{T⁺}ᵀ (AψF)_{T⁺}`` with ``T⁺`` the rows of ``T``
+        where ``ψ > 0`` (none of a region's), and the same with ``M`` on ``S``. It reads
+        only the rows of ``T`` and their neighbours: O(|T|·k²), not O(n·k²), and the
+        regions' own rows enter one product, not three."""
         fixed = self.fixed
         A, mass = self.domain.A, np.asarray(self.domain.mass, dtype=np.float64)
-        e = 1.0 - psi
-        S = np.flatnonzero(e != 0)
+        S = np.flatnonzero(psi != 1)
         if S.size == 0:
             return fixed.G, fixed.W, len(self._blocks)
         A = sp.csr_matrix(A)
-        T = np.union1d(S, sp.csc_matrix(A)[:, S].indices)
-        FT = np.hstack([np.asarray(b[T], dtype=np.float64) for b in self._blocks])
-        s = np.searchsorted(T, S)      # S's rows within T
-        eF = e[S, None] * FT[s]        # eF on its support S
-        AeF = A[T][:, S] @ eF          # A (eF) on rows T (the rows it reaches)
-        X = FT.T @ AeF
-        G = fixed.G - X - X.T + eF.T @ AeF[s]
-        MeF = mass[S, None] * eF
-        Y = FT[s].T @ MeF
-        W = fixed.W - Y - Y.T + eF.T @ MeF
+        Ac = sp.csc_matrix(A)
+        T = np.union1d(S, Ac[:, S].indices)
+        U = np.union1d(T, Ac[:, T].indices)      # the rows (A F)_T reads
+        # rows ordered [S⁰ (ψ = 0) | S⁺ | T∖S | U∖T]: S, T, T⁺ = S⁺ ∪ T∖S and S⁺ are slices
+        S0, Sp = S[psi[S] == 0], S[psi[S] != 0]
+        order = np.concatenate([S0, Sp, np.setdiff1d(T, S, assume_unique=True),
+                                np.setdiff1d(U, T, assume_unique=True)])
+        a, b, c = S0.size, S.size, T.size
+        FU = np.hstack([np.asarray(blk[order], dtype=np.float64) for blk in self._blocks])
+        A_TU = A[order[:c]][:, order]
+        AF = np.asarray(A_TU @ FU)               # (A F)_T
+        # (A ψF)_{T⁺} = (A F)_{T⁺} − A_{T⁺ S} (eF)_S, e = 1 − ψ nonzero on S only
+        eF = (1.0 - psi[order[:b], None]) * FU[:b]
+        AeF = np.asarray(A_TU[a:c][:, :b] @ eF)
+        AeF = AF[a:c] - AeF
+        PT = psi[order[a:c], None] * FU[a:c]     # (ψF)_{T⁺}
+        # the dense products in fixed slabs on every core (_gram_cross: the same sums for
+        # any thread count); on a 10 % + 10 % edit T is a fifth of the mesh or more
+        G = fixed.G - _gram_cross(FU[:c], AF) + _gram_cross(PT, AeF)
+        ms = mass[order[:b], None]
+        PS = PT[:b - a]                           # (ψF)_{S⁺}
+        W = fixed.W - _gram_cross(FU[:b], ms * FU[:b]) + _gram_cross(PS, ms[a:] * PS)
         return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
 
-    def _region_step(self, H, w, gamma, handles, labels, regions, points) -> "SubspaceStep":
+    def _region_step(self, H, w, gamma, handles, labels, regions, points, fixed=()) -> "SubspaceStep":
         """The subspace with handle regions (docs/subspace_regions.md): every function of
         the handle-independent blocks and the point handles' functions multiplied by ``ψ``
-        (0 on the regions), and per region ``w_i·[1, x, y, z]``, which meet any affine
-        target of the region exactly; the small system then has four unknowns per region
-        and coordinate, not one per region vertex."""
+        (0 on the regions), and per moving region ``w_i·[1, x, y, z]``, which meet any
+        affine target of the region exactly; the small system then has four unknowns per
+        region and coordinate, not one per region vertex. A ``fixed`` region (labels; its
+        targets its rest positions) has no functions: everything vanishes there already,
+        so it needs neither functions nor constraint rows."""
         dom = self.domain
         n = dom.n
         inreg = np.isin(labels, regions)
         groups = [H[labels == g] for g in regions]
+        fixed = tuple(int(r) for r in fixed)
+        mov = [i for i, r in enumerate(regions) if int(r) not in fixed]
         P = H[~inreg]
         V = np.asarray(dom.V, dtype=np.float64)
         rho = self.region_falloff * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
@@ -420,10 +449,11 @@ class SubspaceBuilder:
                 keep = np.any(e != 0, axis=0)   # a function inside a region vanishes with ψ
                 if keep.any():
                     blocks.append(np.ascontiguousarray(e[:, keep]))
-            Rb = np.empty((n, 4 * g))
-            Rb[:, :g] = Wr
+            gm = len(mov)
+            Rb = np.empty((n, 4 * gm))
+            Rb[:, :gm] = Wr[:, mov]
             for a in range(3):
-                Rb[:, (a + 1) * g:(a + 2) * g] = Wr * self._X[:, a:a + 1]
+                Rb[:, (a + 1) * gm:(a + 2) * gm] = Rb[:, :gm] * self._X[:, a:a + 1]
             if self.region_blend and g > 1:
                 # the blend between the regions, vanishing on them: ψ s_i [1, x, y, z] (the
                 # skinning subspace's rigid pieces, which ψ·basis lacks far from the regions)
@@ -432,18 +462,60 @@ class SubspaceBuilder:
                 for a in range(3):
                     Bl[:, (a + 1) * g:(a + 2) * g] = Bl[:, :g] * self._X[:, a:a + 1]
                 blocks.append(Bl)
-            protect.append(len(blocks))
-            blocks.append(Rb)
+            if gm:
+                protect.append(len(blocks))
+                blocks.append(Rb)
             S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect,
                          gram=gram)
             if self._FtAV is None:
                 self._AV = np.asarray(dom.A @ V)
+            rows = self._region_rows(S, H, labels, [regions[i] for i in mov], ~inreg)
             step = SubspaceStep(S, H, w, gamma, dom.V, S.project(self._AV),
-                                handles=H if handles is None else handles)
-        step.builder, step.points = self, tuple(points)
+                                handles=H if handles is None else handles, rows=rows)
+        step.builder, step.points, step.fixed = self, tuple(points), fixed
         step.regions = [(int(r), np.flatnonzero(labels == r)) for r in regions]
         step.diagonal = rho / self.region_falloff if self.region_falloff else 1.0
         return step
+
+
+    def _region_rows(self, S, H, labels, moving, point):
+        """The hard constraints of a region subspace, compressed (``rows`` of
+        :class:`solvers.subspace.SubspaceProblem`): a moving region's rows of ``B`` are its
+        ``[1, x, y, z]`` (l_i × 4, ``X_i``) times four columns of the last block (every
+        other function vanishes there), so ``B_{H_i} c = D_i`` for an affine ``D_i`` is
+        ``Vᵀ E_i c = Σ⁻¹ Uᵀ D_i`` with ``X_i = U Σ Vᵀ`` (its rank: 3 for a planar region):
+        at most four rows per region instead of l_i. Fixed regions have no rows (nothing
+        that is not zero there); point handles keep theirs."""
+        l = H.size
+        gm = len(moving)
+        off = int(S.offsets[-2]) if gm else 0   # the region block is the last one
+        Qr, Qc, Qv, R = [], [], [], []
+        p = 0
+        for j, r in enumerate(moving):
+            rows = np.flatnonzero(labels == r)
+            Xa = np.hstack([np.ones((rows.size, 1)), self._X[H[rows]]])
+            U, sv, Vt = np.linalg.svd(Xa, full_matrices=False)
+            rk = int(np.sum(sv > sv[0] * 1e-12))
+            Qi = (U[:, :rk] / sv[:rk]).T                 # (rk, l_i)
+            Qr.append(np.repeat(np.arange(p, p + rk), rows.size))
+            Qc.append(np.tile(rows, rk))
+            Qv.append(Qi.ravel())
+            E = np.zeros((4, S.k))
+            E[np.arange(4), off + j + gm * np.arange(4)] = 1.0
+            R.append(Vt[:rk] @ E)
+            p += rk
+        pr = np.flatnonzero(point)
+        if pr.size:
+            Qr.append(np.arange(p, p + pr.size))
+            Qc.append(pr)
+            Qv.append(np.ones(pr.size))
+            R.append(S.rows(H[pr]))
+            p += pr.size
+        if not R:
+            return sp.csr_matrix((0, l)), np.zeros((0, S.k))
+        Q = sp.csr_matrix((np.concatenate(Qv), (np.concatenate(Qr), np.concatenate(Qc))),
+                          shape=(p, l))
+        return Q, np.vstack(R)
 
 
 class SubspaceStep:
@@ -457,12 +529,15 @@ class SubspaceStep:
     builder = None
     points = ()
 
-    def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None):
+    #: labels of the regions that are fixed (targets at rest: no functions, no rows)
+    fixed = ()
+
+    def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None, rows=None):
         self.subspace = subspace
         self.H, self.w, self.gamma = H, w, gamma
         self.handles = H if handles is None else handles
         self.V = np.asarray(V, dtype=np.float64)
-        self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV)
+        self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV, rows=rows)
         self._checked = None
 
     def non_affine(self, C) -> list:
@@ -486,11 +561,18 @@ class SubspaceStep:
         if not self.regions or key == self._checked:
             return
         bad = self.non_affine(C)
-        if bad:
+        moved = []
+        if self.fixed:
+            rest = at_rest(self.V, self.H, C, self.diagonal)
+            moved = [lab for lab, rows in self.regions if lab in self.fixed and not rest[rows].all()]
+        if bad or moved:
+            # a fixed region that moves gets its four functions back (rebuilt without the
+            # rest flags of the moved ones)
+            rest = at_rest(self.V, self.H, C, self.diagonal)
             new = self.builder.step(self.H, self.w, self.gamma, handles=self.handles,
-                                    points=tuple(self.points) + tuple(bad))
+                                    points=tuple(self.points) + tuple(bad), rest=rest)
             self.subspace, self.problem = new.subspace, new.problem
-            self.regions, self.points = new.regions, new.points
+            self.regions, self.points, self.fixed = new.regions, new.points, new.fixed
         self._checked = key
 
     @property
