@@ -307,3 +307,55 @@ def test_on_the_intrinsic_laplacian():
     for res in (ag.rotation_editing(m, H, C), make_solver(m, {"name": "rotation-gle"}).solve(H, C)):
         assert res.stop == "direct" and "spokes ARAP energy" in res.reason
         assert np.isfinite(res.energy) and res.handle_residual <= 1e-10 * m.bbox_diagonal
+
+
+# ---------------------------------------------------------------- the one-pass kernels, kept systems
+def test_rodrigues_and_rotated_gradients_against_scipy_and_a_literal(bar):
+    from scipy.spatial.transform import Rotation
+    from arap_gle.methods.rotation_editing import _exp, rotated_gradient_rhs
+    rng = np.random.default_rng(0)
+    W = np.vstack([rng.standard_normal((200, 3)), 1e-9 * rng.standard_normal((5, 3)), np.zeros((1, 3)),
+                   (np.pi - 1e-12) * np.eye(3), 1e-6 * np.eye(3)])
+    R0 = Rotation.from_rotvec([0.3, -0.2, 0.9]).as_matrix()
+    for ref in (np.eye(3), R0):
+        np.testing.assert_allclose(_exp(ref, W), ref @ Rotation.from_rotvec(W).as_matrix(), atol=1e-14, rtol=0)
+    Wv = 0.7 * rng.standard_normal((bar.n, 3))
+    G = igl.grad(bar.V, bar.F)
+    area = 0.5 * igl.doublearea(bar.V, bar.F)
+    m = bar.m
+    for faces in (None, np.arange(0, m, 3)):
+        Fs = bar.F if faces is None else bar.F[faces]
+        Gs = igl.grad(bar.V, Fs)
+        a = 0.5 * igl.doublearea(bar.V, Fs)
+        Rf = R0 @ Rotation.from_rotvec(Wv[Fs].mean(axis=1)).as_matrix()
+        GV = (Gs @ bar.V).reshape(3, Fs.shape[0], 3)
+        T = np.einsum("dfb,fab->dfa", GV, Rf).reshape(-1, 3)  # the einsum of the first version
+        want = Gs.T @ (np.tile(a, 3)[:, None] * T)
+        got = rotated_gradient_rhs(bar, R0, Wv, faces)
+        np.testing.assert_allclose(got, want, atol=1e-12 * np.abs(want).max(), rtol=0)
+    assert G.shape[0] == 3 * m and area.size == m
+
+
+def test_frames_share_one_system_and_keep_the_columns(bar):
+    """An animation (same handles, new targets): K[H, H] is made once for the rotations and the
+    correction and once for all frames; from the second frame on K[:, H] is kept (columns
+    computed once), and every frame equals a one-shot edit with a new kernel."""
+    x = bar.V[:, 0]
+    H = np.flatnonzero((x < -1.9) | (x > 1.9))
+    K = ag.ExactKernel(bar, "gradient")
+    before = (K.blocks_from_factor, K.columns_computed)
+    frames = []
+    for deg in (30, 45, 60, 75):
+        R = rotation_matrix([1, 0, 0], deg)
+        C = bar.V[H].copy()
+        C[x[H] > 0] = bar.V[H][x[H] > 0] @ R.T
+        frames.append((C, rotation_editing(bar, H, C, K)))
+    blocks = K.blocks_from_factor - before[0]
+    cols = K.columns_computed - before[1]
+    assert blocks + (1 if cols else 0) <= 2 and len(K._rotation_problems) == 1
+    prob = next(iter(K._rotation_problems.values()))
+    assert prob.edits == 4 and prob._KH is not None  # kept from the second frame on
+    for C, res in frames:
+        fresh = rotation_editing(bar, H, C, ag.ExactKernel(bar, "gradient"))
+        np.testing.assert_allclose(res.U, fresh.U, atol=1e-10 * bar.bbox_diagonal, rtol=0)
+        np.testing.assert_allclose(res.info["rotations"], fresh.info["rotations"], atol=1e-10, rtol=0)

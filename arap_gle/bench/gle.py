@@ -12,7 +12,7 @@ from ..mesh.shapes import icosphere
 from .harness import BenchResult, log, median_time, peak_rss_mb
 from .meshes import sparse_handles
 
-__all__ = ["bench_gle"]
+__all__ = ["bench_gle", "bench_rotation"]
 
 DEFAULT_REPEATS = 7
 
@@ -65,3 +65,78 @@ def bench_gle(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
         ("numpy_ms", "numpy Φ @ c", "{:.1f} ms"), ("gb", "Φ (n×300) size", "{:.2f} GB"),
         ("bw", "read bandwidth (Φ.sum())", "{:.1f} GB/s"), ("floor_ms", "floor: size / bandwidth", "{:.1f} ms"),
         ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB")])
+
+
+# ---------------------------------------------------------------------------- bench rotation
+def bench_rotation(sizes=None, repeats=5, armadillo=False):
+    """``arap-gle bench rotation``: one rotation-aware edit (:func:`~arap_gle.rotation_editing`:
+    the rotations' GLE, the Poisson solve, the GLE correction) beside one gradient-editing
+    GLE solve with the same exact kernel (``gle_solve``: ``K[H, H]`` and one apply), on the
+    icosphere with the benchmark's 50 sparse handles in two groups (fixed bottom cap, lifted
+    and turned top cap). One-shot: a new handle set every time (no kept system, no kept
+    columns); per frame: the same handles, new targets (``K[H, H]`` and ``K[:, H]`` kept).
+    The two one-shot timings alternate in one loop; the ratio is the median of the pairs'."""
+    from ..gle import gle_solve
+    from ..kernels.exact import ExactKernel
+    from ..methods.rotation_editing import rotation_editing
+    from .harness import timed
+    rows = []
+    for s in sizes or (7,):
+        m = icosphere(s)
+        H, C = sparse_handles(m, 50)
+        groups = (m.V[H, 2] > np.median(m.V[:, 2])).astype(np.int64)
+        for kind in ("gradient", "bilaplacian"):
+            K = ExactKernel(m, kind)
+
+            def fresh():  # a one-shot edit: nothing kept from the last one
+                K.clear_columns()
+                K.__dict__.pop("_rotation_problems", None)
+
+            def grad():
+                fresh()
+                return gle_solve(K, H, C - m.V[H])
+
+            def rot():
+                fresh()
+                return rotation_editing(m, H, C, K, groups=groups)
+            grad(), rot()  # factorisations, numba
+            tg, tr = [], []
+            for _ in range(repeats):
+                tg.append(timed(grad, 1).seconds)
+                tr.append(timed(rot, 1).seconds)
+            ratio = float(np.median(np.array(tr) / np.array(tg)))
+            fresh()
+            for f in (1.0, 1.01):  # frames 1–2: the system, then K[:, H], are made and kept
+                rotation_editing(m, H, C * f, K, groups=groups)
+            t_frame = timed(lambda: rotation_editing(m, H, C * 1.02, K, groups=groups), repeats).seconds
+            from ..methods.arap_energy import arap_energy, default_energy
+            Ures = rotation_editing(m, H, C, K, groups=groups).U
+            E = arap_energy(m, default_energy(m))
+            t_energy = timed(lambda: E(Ures), repeats).seconds
+            t_linear = None
+            if kind == "gradient":  # the rotation-blind exact editor with its own factorisation
+                from ..methods.linear import gradient_editing
+                gradient_editing(m, H, C)
+                t_linear = timed(lambda: gradient_editing(m, H, 1.01 * C), repeats).seconds
+            prob = GLEProblem(K, H)
+            prob.solve(C - m.V[H])
+            prob.solve(C - m.V[H])
+            t_gframe = timed(lambda: prob.solve(1.02 * (C - m.V[H])), repeats).seconds
+            rows.append({"mesh": f"icosphere {m.n}", "kernel": f"exact {kind}",
+                         "grad_ms": 1e3 * float(np.median(tg)), "rot_ms": 1e3 * float(np.median(tr)),
+                         "ratio": ratio, "energy_ms": 1e3 * t_energy, "rot_frame_ms": 1e3 * t_frame,
+                         "grad_frame_ms": 1e3 * t_gframe,
+                         "linear_ms": float("nan") if t_linear is None else 1e3 * t_linear})
+            log(f"  {m.n} {kind}: gradient-editing solve {rows[-1]['grad_ms']:.0f} ms, rotation edit "
+                f"{rows[-1]['rot_ms']:.0f} ms ({ratio:.2f}×); per frame {1e3 * t_frame:.0f} ms")
+            del K, prob
+        m.cache.clear()
+    return BenchResult(f"rotation-aware edit (rotation-gle) against one gradient-editing GLE solve, "
+                       f"50 handles in 2 groups, hard, medians of {repeats}", rows, [
+        ("mesh", "mesh"), ("kernel", "kernel"),
+        ("grad_ms", "gradient-editing solve (one-shot)", "{:.0f} ms"),
+        ("rot_ms", "rotation edit (one-shot)", "{:.0f} ms"), ("ratio", "rotation / gradient", "{:.2f}×"),
+        ("energy_ms", "of which: ARAP energy of the result", "{:.0f} ms"),
+        ("rot_frame_ms", "rotation edit per frame (same handles)", "{:.0f} ms"),
+        ("grad_frame_ms", "gradient-editing re-solve per frame", "{:.0f} ms"),
+        ("linear_ms", "gradient_editing (linear.py, factor kept)", "{:.0f} ms")])

@@ -13,6 +13,7 @@ BENCHMARKS = {
     "arap": ("arap", "bench_arap"),
     "editor": ("editor", "bench_editor"),
     "gle": ("gle", "bench_gle"),
+    "rotation": ("gle", "bench_rotation"),  # issue 22: rotation-gle against a GLE solve
     "eigen": ("eigen", "bench_eigen"),
     "wavelets": ("wavelets", "bench_wavelets"),
     "wavelets-sparse": ("wavelets", "bench_wavelets_sparse"),

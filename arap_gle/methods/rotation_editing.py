@@ -33,6 +33,7 @@ from __future__ import annotations
 import warnings
 
 import igl
+import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -127,45 +128,145 @@ def propagate_rotations(kernel, H, Rg, group_of, reference):
                       "rotation: the direction of the turn cannot be told from positions; taking "
                       f"rotation vectors {W[half].round(6).tolist()} (pass rotations= to choose)",
                       RuntimeWarning, stacklevel=4)
-    prob = GLEProblem(kernel, H, 0.0)
+    prob = gle_problem(kernel, H, 0.0)
     f = gle_field(prob, W[group_of])
     roi = prob.roi
     return (f if roi is None else roi.expand(f, base=0)), prob
 
 
+#: handle sets whose problem a kernel keeps (``kernel._rotation_problems``: on the kernel, not
+#: in a module-level weak map, whose values would keep their kernel alive)
+_KEEP = 2
+
+
+def gle_problem(kernel, H, gamma):
+    """The :class:`~arap_gle.gle.GLEProblem` of ``(kernel, H, gamma)``, kept on the kernel
+    for its last ``_KEEP`` handle sets: ``K[H, H]`` is made once for the rotations' GLE and
+    the position correction of one edit, and once for all the frames of a handle set (an
+    animation, a dragged handle: same handles, new targets)."""
+    kept = getattr(kernel, "_rotation_problems", None)
+    if kept is None:
+        kept = {}
+        try:
+            kernel._rotation_problems = kept
+        except AttributeError:  # a kernel that takes no attribute: nothing kept
+            return GLEProblem(kernel, H, gamma)
+    key = (np.asarray(H, dtype=np.int64).tobytes(), float(gamma))
+    prob = kept.pop(key, None)
+    if prob is None:
+        prob = GLEProblem(kernel, H, gamma)
+        prob.edits = 0
+    kept[key] = prob  # most recent last
+    while len(kept) > _KEEP:
+        kept.pop(next(iter(kept)))
+    return prob
+
+
 def gle_field(prob, D):
-    """``K[:, H] a + N b`` of a :class:`~arap_gle.gle.GLEProblem` on its own (local) ids, by
-    ``kernel.apply``: a one-shot edit does not pay for keeping ``K[:, H]`` (which
-    ``GLEProblem.solve`` builds from its second call on: l solves for an exact kernel)."""
-    if prob.solver != "lu":
+    """``K[:, H] a + N b`` of a :class:`~arap_gle.gle.GLEProblem` on its own (local) ids.
+
+    In the first edit of a problem by ``kernel.apply``: a one-shot edit does not pay for
+    keeping ``K[:, H]`` (l solves for an exact kernel). From a problem's second edit on (an
+    animation, a dragged handle) by ``GLEProblem.solve_local``, which keeps ``K[:, H]`` when
+    it is cheaper than what ``apply`` reads: the rotations and the correction are then two
+    products with it, and the Poisson solve is the edit's only solve."""
+    if prob.solver != "lu" or getattr(prob, "edits", 0) >= 1:
         return prob.solve_local(D)
     a, b = prob.coefficients(D)
     return prob.kernel.apply_field(prob.H, a, b) if prob.k0 else prob.kernel.apply(prob.H, a)
 
 
+@numba.njit(cache=True, inline="always")
+def _rodrigues(wx, wy, wz, out):
+    """``out`` (3, 3) := ``exp([ω]×)`` (Rodrigues; Taylor terms below 1e-6 rad, where
+    ``sin θ / θ`` and ``(1 − cos θ) / θ²`` lose digits)."""
+    t2 = wx * wx + wy * wy + wz * wz
+    if t2 < 1e-12:
+        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+    else:
+        t = np.sqrt(t2)
+        a, b = np.sin(t) / t, (1.0 - np.cos(t)) / t2
+    out[0, 0] = 1.0 - b * (wy * wy + wz * wz)
+    out[1, 1] = 1.0 - b * (wx * wx + wz * wz)
+    out[2, 2] = 1.0 - b * (wx * wx + wy * wy)
+    out[0, 1] = b * wx * wy - a * wz
+    out[1, 0] = b * wx * wy + a * wz
+    out[0, 2] = b * wx * wz + a * wy
+    out[2, 0] = b * wx * wz - a * wy
+    out[1, 2] = b * wy * wz - a * wx
+    out[2, 1] = b * wy * wz + a * wx
+
+
+@numba.njit(cache=True)
+def _exp_all(R0, W, out):
+    """``out[i] = R₀ exp(W[i])`` for (k, 3) ``W``."""
+    E = np.empty((3, 3))
+    for i in range(W.shape[0]):
+        _rodrigues(W[i, 0], W[i, 1], W[i, 2], E)
+        for r in range(3):
+            for c in range(3):
+                out[i, r, c] = R0[r, 0] * E[0, c] + R0[r, 1] * E[1, c] + R0[r, 2] * E[2, c]
+
+
+@numba.njit(cache=True)
+def _rotated_face_gradients(R0, W, F, GV, dA, out):
+    """``out[d·m + f] = area_f (∇V_f R_fᵀ)[d]`` with ``R_f = R₀ exp(mean of W at the
+    corners of F[f])``: the per-face rotations and the rotated rest gradients in one pass
+    (no (m, 3, 3) temporaries; ``dA`` the areas of the m faces)."""
+    m = F.shape[0]
+    E = np.empty((3, 3))
+    R = np.empty((3, 3))
+    for f in range(m):
+        i, j, k = F[f, 0], F[f, 1], F[f, 2]
+        _rodrigues((W[i, 0] + W[j, 0] + W[k, 0]) / 3.0, (W[i, 1] + W[j, 1] + W[k, 1]) / 3.0,
+                   (W[i, 2] + W[j, 2] + W[k, 2]) / 3.0, E)
+        for r in range(3):
+            for c in range(3):
+                R[r, c] = R0[r, 0] * E[0, c] + R0[r, 1] * E[1, c] + R0[r, 2] * E[2, c]
+        for d in range(3):
+            for a in range(3):  # (∇V_f R_fᵀ)[d, a] = Σ_b ∇V_f[d, b] R_f[a, b]
+                out[d * m + f, a] = dA[f] * (GV[f, d, 0] * R[a, 0] + GV[f, d, 1] * R[a, 1]
+                                             + GV[f, d, 2] * R[a, 2])
+
+
 def _exp(reference, W):
-    return np.einsum("ab,nbc->nac", reference, Rotation.from_rotvec(W).as_matrix())
+    """(k, 3, 3) ``R₀ exp(ω)`` for (k, 3) ``ω``."""
+    W = np.ascontiguousarray(W, dtype=np.float64)
+    out = np.empty((W.shape[0], 3, 3))
+    _exp_all(np.ascontiguousarray(reference, dtype=np.float64), W, out)
+    return out
 
 
 # ---------------------------------------------------------------------------- Poisson step
 def _face_gradients(mesh, F):
-    """``(G, dA)``: igl's (3m, n) gradient of the faces ``F`` and their areas tiled ×3."""
-    G = igl.grad(mesh.V, F)
+    """``(G, dA, GV)``: igl's (3m, n) gradient of the faces ``F``, their areas tiled ×3 and
+    the rest gradients (m, 3, 3) ``GV[f, d] = ∂V/∂x_d`` on face ``f``."""
+    G = sp.csr_matrix(igl.grad(mesh.V, F))
     dA = np.tile(0.5 * igl.doublearea(mesh.V, F), 3)
-    return sp.csr_matrix(G), dA
+    GV = np.ascontiguousarray((G @ mesh.V).reshape(3, F.shape[0], 3).transpose(1, 0, 2))
+    return G, dA, GV
 
 
-def rotated_gradient_rhs(mesh, face_rotations, faces=None):
+def rotated_gradient_rhs(mesh, reference, W, faces=None):
     """(n, 3) ``Gᵀ D_area T``: the divergence of the rest gradients rotated per face,
-    ``T_f = ∇V_f R_fᵀ`` (the right-hand side of ``A u = b`` for
-    ``min Σ_f area_f ‖∇U_f − R_f ∇V_f‖²``). ``faces``: only these faces (an ROI's)."""
+    ``T_f = ∇V_f R_fᵀ`` with ``R_f = R₀ exp(mean of ω at the corners of f)`` (the
+    right-hand side of ``A u = b`` for ``min Σ_f area_f ‖∇U_f − R_f ∇V_f‖²``).
+
+    Parameters
+    ----------
+    reference : (3, 3) ``R₀``
+    W : (n, 3) ``ω``, the log-map field
+    faces : (m',) int, optional — only these faces (an ROI's)
+    """
     F = mesh.F if faces is None else mesh.F[faces]
-    key = ("face_gradients",) if faces is None else ("face_gradients", array_key(faces))
-    G, dA = memo(mesh, key, lambda: _face_gradients(mesh, F))
+    key = ("face_gradients_v2",) if faces is None else ("face_gradients_v2", array_key(faces))
+    G, dA, GV = memo(mesh, key, lambda: _face_gradients(mesh, F))
     m = F.shape[0]
-    GV = (G @ mesh.V).reshape(3, m, 3)
-    T = np.einsum("dfb,fab->dfa", GV, face_rotations).reshape(3 * m, 3)
-    return np.asarray(G.T @ (dA[:, None] * T))
+    T = np.empty((3 * m, 3))
+    _rotated_face_gradients(np.ascontiguousarray(reference, dtype=np.float64),
+                            np.ascontiguousarray(W, dtype=np.float64),
+                            np.ascontiguousarray(F, dtype=np.int64), GV, dA[:m], T)
+    return np.asarray(G.T @ T)
 
 
 def _fix_translation(mesh, u, H, C):
@@ -262,24 +363,25 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
         W = np.zeros((n, 3))
     Rv = _exp(R0, W)
     if roi is None:
-        Rf = _exp(R0, W[mesh.F].mean(axis=1))
-        b = rotated_gradient_rhs(mesh, Rf)
+        b = rotated_gradient_rhs(mesh, R0, W)
         ps = poisson_solver(mesh)
         u = _fix_translation(mesh, ps.solve(ps.project_rhs(b), project=True), H, C)
         h = H
     else:
         faces = np.flatnonzero(roi.mask[mesh.F].any(axis=1))
-        Rf = _exp(R0, W[mesh.F[faces]].mean(axis=1))
         dom = roi.domain
-        b = rotated_gradient_rhs(mesh, Rf, faces)[roi.vertices] - dom.fixed_values
+        b = rotated_gradient_rhs(mesh, R0, W, faces)[roi.vertices] - dom.fixed_values
         ps = poisson_solver(dom)
         u = ps.solve(ps.project_rhs(b), project=True)
         h = roi.to_local(H)
         if dom.null_space.shape[1]:
             u += dom.null_space @ (dom.null_space.T @ (dom.mass[:, None] * dom.V))
+    rot_prob = prob
     if prob is None or gamma != 0.0 or not rot_h.all():
-        prob = GLEProblem(kernel, H, gamma)
+        prob = gle_problem(kernel, H, gamma)
     x = u + gle_field(prob, C - u[h])
+    for pr in {id(p): p for p in (rot_prob, prob) if p is not None}.values():
+        pr.edits = getattr(pr, "edits", 0) + 1
     U = x if roi is None else roi.expand(x)
     if not np.all(np.isfinite(U)):  # never handed back: the rest pose, said to be a failure
         bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
