@@ -138,3 +138,87 @@ def test_study_segmentation_command(tmp_path, capsys):
     assert cli_main(["--quiet", "study", "segmentation", "knight", "--k", "1", "--out",
                      str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+# ---------------------------------------------------------------- the viewer's colour mode
+def _knight_session(method):
+    from arap_gle.scene.data import shipped_scene
+    from arap_gle.viewer import Session
+    return Session(shipped_scene("knight"), method=method)
+
+
+def test_session_segmentation_is_segment_of_its_kernel():
+    s = _knight_session({"name": "arap-gle", "kernel": {"type": "spectral", "r": 30, "penalty": "gradient"},
+                         "iterations": 3})
+    lab = s.segmentation(4, seed=1)
+    assert np.array_equal(lab, ag.segment(s.mesh, s.kernel(), 4, seed=1))
+    assert sorted(np.unique(lab).tolist()) == [0, 1, 2, 3]
+    # classic ARAP has no kernel object: the exact gradient kernel it is equivalent to
+    c = _knight_session({"name": "arap", "iterations": 3})
+    assert np.array_equal(c.segmentation(3), ag.segment(c.mesh, "gradient", 3))
+    lab[:] = 7  # a copy: the kept labels are not the caller's
+    assert np.array_equal(s.segmentation(4, seed=1), ag.segment(s.mesh, s.kernel(), 4, seed=1))
+
+
+def test_session_segmentation_on_the_kernels_roi():
+    from pathlib import Path
+    from arap_gle.viewer import Session
+    s = Session(Path(__file__).resolve().parents[1] / "scenes" / "bumpy.toml",
+                method={"name": "arap-gle", "iterations": 2})
+    assert s.roi is not None
+    lab = s.segmentation(3)
+    inside = np.zeros(s.mesh.n, bool)
+    inside[s.roi] = True
+    assert (lab[~inside] == -1).all() and sorted(np.unique(lab[inside]).tolist()) == [0, 1, 2]
+
+
+def test_session_segmentation_bad_input_and_script(tmp_path):
+    from arap_gle.errors import SceneError
+    from arap_gle.viewer.script import load_script, replay
+    s = _knight_session({"name": "arap", "iterations": 3})
+    for k, words in ((0, "k must be a whole number from 1"), (10 ** 6, "from 1 to 502"), (2.5, "whole number"),
+                     (True, "whole number")):
+        with pytest.raises(SceneError, match=words) as e:
+            s.segmentation(k)
+        assert "knight.toml: segmentation" in str(e.value)
+    with pytest.raises(SceneError, match="seed"):
+        s.segmentation(3, seed=-1)
+    lse = _knight_session({"name": "libigl-arap", "iterations": 3})
+    assert lse.segmentation(2).max() == 1  # equivalent kernel: gradient
+    p = tmp_path / "a.toml"
+    p.write_text('[[action]]\ndo = "segment"\nk = 3\nseed = 2\n[[action]]\ndo = "segment"\nk = 0\n')
+    with pytest.raises(SceneError, match=r"a.toml: \[\[action\]\] #2 \(do = \"segment\"\).*k must be"):
+        replay(s, load_script(p), p)
+    p.write_text('[[action]]\ndo = "segment"\nkk = 3\n')
+    with pytest.raises(SceneError, match="kk"):
+        load_script(p)
+
+
+def test_viewer_segmentation_colour_mode():
+    ps = pytest.importorskip("polyscope")
+    from arap_gle.cli.segment import label_colors
+    from arap_gle.render.frames import RenderError
+    from arap_gle.viewer.app import App, open_polyscope
+    from arap_gle.viewer.panel import COLOR_MODES
+    from arap_gle.viewer.segmentation import QUANTITY, show_segmentation
+    try:
+        open_polyscope(True, 640, 480)
+    except (RenderError, RuntimeError) as exc:
+        pytest.skip(f"headless polyscope (openGL3_egl) could not start: {exc}")
+    app = App(_knight_session({"name": "arap", "iterations": 3}), budget=0.02).register()
+    try:
+        assert "segmentation" in COLOR_MODES
+        lab = show_segmentation(app, 5)
+        assert app.color_mode == "segmentation" and app.segmentation["parts"] == 5
+        kind, rgb, kw = app.view.quantities[QUANTITY]
+        assert kind == "color" and kw["enabled"] is True
+        np.testing.assert_array_equal(rgb, label_colors(lab))
+        assert len({tuple(c) for c in rgb.round(6)}) == 5  # one colour per part
+        ps.frame_tick()
+        app.set_color_mode("plain")
+        assert app.view.quantities[QUANTITY][2]["enabled"] is False
+        app.set_color_mode("segmentation")
+        assert app.view.quantities[QUANTITY][2]["enabled"] is True
+        ps.frame_tick()
+    finally:
+        app.unregister()

@@ -96,6 +96,8 @@ def main(args) -> int:
     def remember(action, value):
         if action.do == "influence":
             shown["vertex"] = int(action.args["vertex"])
+        if action.do == "segment":  # issue 22: the screenshot shows the last segmentation
+            shown["segment"] = (action.args["k"], action.args.get("seed", 0))
 
     records = replay(session, actions, args.script, on_action=remember)
     res = session.result
@@ -114,6 +116,9 @@ def main(args) -> int:
                   show_findings=getattr(args, "show_findings", False)).register()
         if "vertex" in shown:
             app.show_influence(shown["vertex"])
+        if "segment" in shown:  # issue 22
+            from ..viewer.segmentation import show_segmentation
+            show_segmentation(app, *shown["segment"])
         ps.frame_tick()
         path = Path(args.screenshot)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -336,7 +336,8 @@ class App:
             raise ValueError(f"colour mode must be one of {COLOR_MODES}, got {mode!r}")
         self.color_mode = mode
         q = {"plain": None, "ROI": "ROI", "influence": "kernel influence",
-             "distance to compare": "distance to compare"}[mode]
+             "distance to compare": "distance to compare",
+             "segmentation": "segmentation"}[mode]  # issue 22: viewer/segmentation.py
         self.view.enable_only(q if q in self.view.quantities else None)
 
     def set_compare(self, name, mode="beside"):

@@ -19,7 +19,8 @@ from ..methods import registry
 __all__ = ["PanelState", "draw_panel", "status_text", "STEP_CHOICES", "PENALTIES", "COLOR_MODES"]
 
 #: what colours the mesh (one colour quantity shows at a time in polyscope)
-COLOR_MODES = ("plain", "ROI", "influence", "distance to compare")
+COLOR_MODES = ("plain", "ROI", "influence", "distance to compare",
+               "segmentation")  # issue 22: arap_gle/viewer/segmentation.py
 
 #: the values of a method's ``step`` parameter (shown when the method has one)
 STEP_CHOICES = ("auto", "correction", "subspace")
@@ -162,6 +163,8 @@ def _compare_section(psim, app):
     ch, new = _combo("colours", app.color_mode, COLOR_MODES)
     if ch:
         app.set_color_mode(new)
+    from .segmentation import segmentation_widgets  # issue 22: the segmentation colour mode
+    segmentation_widgets(psim, app)
 
 
 def _findings_section(psim, app):

@@ -49,6 +49,7 @@ ACTIONS = {
     "set_roi": ((), ("vertices", "select", "grow", "distance")),
     "step": ((), ("seconds", "iterations")),
     "influence": (("vertex",), ()),
+    "segment": (("k",), ("seed",)),  # issue 22: Session.segmentation
     "save_scene": (("path",), ()),
     "discard": ((), ()),
 }
@@ -123,6 +124,8 @@ def _run_action(session, a: Action, base: Path):
         return session.step(seconds=args.get("seconds"), iterations=args.get("iterations"))
     if do == "influence":
         return session.influence(args["vertex"])
+    if do == "segment":  # issue 22
+        return session.segmentation(args["k"], args.get("seed", 0))
     if do == "save_scene":
         p = args["path"]
         if not isinstance(p, str):

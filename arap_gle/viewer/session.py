@@ -594,6 +594,13 @@ class Session:
                 cache.pop(next(iter(cache)))
         return cache[key][1]
 
+    # segmentation colour mode (issue 22): arap_gle/viewer/segmentation.py
+    def segmentation(self, k, seed=0) -> np.ndarray:
+        """(n,) labels of the kernel segmentation of :meth:`kernel` into ``k`` parts
+        (:func:`arap_gle.viewer.segmentation.session_segmentation`)."""
+        from .segmentation import session_segmentation
+        return session_segmentation(self, k, seed)
+
     def save_scene(self, path) -> Path:
         """Write a TOML scene reproducing this state (:mod:`arap_gle.viewer.save`): every
         group by its exact ids, overrides as the final keyframe at :attr:`t` (which then
