@@ -97,3 +97,51 @@ def test_methods_argument():
         parse_method("arap-gel")
     with pytest.raises(ValueError, match="expected key=value"):
         parse_method("arap:iterations")
+
+
+# ---------------------------------------------------------------- --segment K (issue 22)
+def test_report_segment_section(tmp_path):
+    import numpy as np
+
+    import arap_gle as ag
+    from arap_gle.cli import main as cli_main
+    from arap_gle.mesh.io import read_dmat
+    from arap_gle.scene import load_scene
+
+    pytest.importorskip("polyscope")
+    out = tmp_path / "rep"
+    rc = cli_main(["report", str(SCENES / "knight.toml"), "--methods", "arap", "naive-laplacian",
+                   "arap-gle:kernel.type=spectral,kernel.r=30", "--segment", "3", "--out", str(out), "--quiet"])
+    if rc == 1:
+        pytest.skip("no EGL on this machine (the pictures)")
+    assert rc == 0
+    data = json.loads((out / "data.json").read_text())
+    (scene,) = data["scenes"]
+    seg = scene["segmentation"]
+    assert seg["k"] == 3 and seg["seed"] == 0
+    labels = [g["label"] for g in seg["kernels"]]
+    # arap → the exact gradient kernel, naive-laplacian → the exact bi-Laplacian; no duplicates
+    assert "exact gradient" in labels and "exact bilaplacian" in labels and "spectral r=30 bilaplacian" in labels
+    assert len(labels) == len(set(labels))
+    mesh = load_scene(SCENES / "knight.toml").mesh
+    for g in seg["kernels"]:
+        lab = read_dmat(out / g["labels"]).ravel().astype(np.int64)
+        assert g["sizes"] == np.bincount(lab, minlength=3).tolist() and sum(g["sizes"]) == 502
+        assert np.array_equal(lab, ag.segment(mesh, g["kernel"], 3, seed=0))
+        assert (out / g["image"]).stat().st_size > 1000
+    html = (out / "index.html").read_text()
+    assert "Kernel segmentation (k = 3)" in html
+    for g in seg["kernels"]:
+        assert f'src="{g["image"]}"' in html
+    md = (out / "report.md").read_text()
+    assert "### Kernel segmentation (k = 3)" in md and "exact bilaplacian" in md
+    assert check_page(out) == 1 + 3 + 2 + len(labels)  # and every picture loads
+
+
+def test_report_segment_bad_k(tmp_path, capsys):
+    from arap_gle.cli import main as cli_main
+    rc = cli_main(["report", str(SCENES / "knight.toml"), "--methods", "arap", "--segment", "5000",
+                   "--out", str(tmp_path / "r"), "--quiet"])
+    assert rc == 2 and "knight.toml: --segment must be a whole number from 1 to 502" in capsys.readouterr().err
+    rc = cli_main(["report", "--sweep", str(tmp_path), "--segment", "3"])
+    assert rc == 2 and "--segment" in capsys.readouterr().err

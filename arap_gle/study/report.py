@@ -78,6 +78,8 @@ class ReportScene:
     rows: list
     columns: list
     info: list = field(default_factory=list)
+    #: ``--segment K``: :func:`~arap_gle.study.report_segmentation.segment_scene`'s, or None
+    segmentation: dict | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -126,14 +128,23 @@ def parse_method(text: str):
     return label, params
 
 
-def report_scenes(scene_paths, out, methods=None, progress=True):
+def report_scenes(scene_paths, out, methods=None, progress=True, segment=None):
     """Run ``methods`` (``[(label, params)]``, default ``study compare``'s) on every scene
-    and write the report into ``out``. Returns the files written."""
+    and write the report into ``out``. Returns the files written.
+
+    ``segment``: a whole number ``K`` adds each scene's kernel segmentation into ``K`` parts
+    (:mod:`arap_gle.study.report_segmentation`)."""
     methods = list(methods or COMPARE_METHODS)
+    if segment is not None and (isinstance(segment, bool) or not isinstance(segment, int) or segment < 1):
+        raise ValueError(f"--segment must be a whole number ≥ 1, got {segment!r}")
     out = claim_output_dir(out, "report", inputs=[Path(p) for p in scene_paths])
     scenes = []
     for p in scene_paths:
         sc = load_scene(p)
+        seg = None
+        if segment is not None:  # before the (slower) runs: a k too large fails at once
+            from .report_segmentation import segment_scene
+            seg = segment_scene(sc, methods, segment)
         # one reference for the table's distances and the images' colours
         rows, runs, ref = compare_scene(sc, methods, progress)
         entries = [ReportEntry(label, dict(params), np.asarray(res.U, dtype=np.float64),
@@ -142,7 +153,7 @@ def report_scenes(scene_paths, out, methods=None, progress=True):
                    for label, params, res, _ in runs]
         scenes.append(ReportScene(Path(p).stem, sc.mesh, [(g.name, g.ids) for g in sc.groups], sc.camera,
                                   np.asarray(ref.U), entries, rows, COMPARE_COLUMNS,
-                                  _scene_info(sc, ref)))
+                                  _scene_info(sc, ref), segmentation=seg))
     intro = [f"Every method on the final targets (t = 1) of each scene, from the rest pose, as "
              f"`arap-gle study compare` runs them (on the scene's region of interest, where it has "
              f"one): the table is its table. The table's distances and the images' colours measure "
@@ -292,6 +303,11 @@ def write_report(out, title, scenes, intro=(), plots=()):
         cbar = colorbar_png(d / "colorbar.png", vmax, "distance from the reference / bounding-box diagonal")
         traces = _traces(d / "traces.png", sc)
         files += imgs + ref_img + [cbar, traces]
+        seg_doc = None
+        if sc.segmentation is not None:  # --segment K (issue 22)
+            from .report_segmentation import write_segmentation
+            seg_doc, seg_files = write_segmentation(sc.segmentation, sc.mesh, sc.camera, d, slug)
+            files += seg_files
         image_of = {k: f"{slug}/{n}" for (k, _), n in zip(drawn, names)}
         grid = [{"label": "reference: " + REFERENCE_LABEL, "image": f"{slug}/reference.png",
                  "caption": "the reference itself (distance 0)"}]
@@ -312,7 +328,7 @@ def write_report(out, title, scenes, intro=(), plots=()):
                              "reference": REFERENCE_LABEL, "reference_params": REFERENCE},
             "table": {"columns": [c[1] for c in sc.columns], "keys": [c[0] for c in sc.columns],
                       "rows": sc.rows},
-            "methods": methods})
+            "methods": methods, **({"segmentation": seg_doc} if seg_doc is not None else {})})
     doc = {"generator": GENERATOR, "title": title, "intro": list(intro),
            "plots": [{"image": p, "caption": c} for p, c in plots], "scenes": doc_scenes}
     files.append(atomic_write(out / "data.json", json.dumps(jsonable(doc), indent=1) + "\n"))
@@ -369,6 +385,8 @@ def render_markdown(doc, columns) -> str:
                       f"({s['colour_scale']['value']}): ![colour bar]({s['colorbar']})", ""]
         lines += ["### Energy and handle residual per iteration", "", f"![traces]({s['traces']})", ""]
         lines += ["### Table", "", markdown_table(s["table"]["rows"], columns[s["slug"]]), ""]
+        from .report_segmentation import segmentation_markdown
+        lines += segmentation_markdown(s)
     if doc["plots"]:
         lines += ["## Sweep plots", ""] + [f"![{p['caption']}]({p['image']})\n" for p in doc["plots"]]
     lines += ["", "The data behind every figure and table: [data.json](data.json).", ""]

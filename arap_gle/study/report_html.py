@@ -91,6 +91,8 @@ def render_html(doc, columns) -> str:
         parts.append(f'<h3>Energy and handle residual per iteration</h3>'
                      f'<p><img class="wide" src="{e(s["traces"])}" alt="traces of {e(s["name"])}"></p>')
         parts.append("<h3>Table</h3>" + _table(s["table"]["rows"], columns[s["slug"]]))
+        from .report_segmentation import segmentation_html
+        parts += segmentation_html(s, e)
         parts.append("</section>")
     if doc["plots"]:
         parts.append('<section id="plots"><h2>Sweep plots</h2>')
