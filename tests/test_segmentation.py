@@ -222,3 +222,23 @@ def test_viewer_segmentation_colour_mode():
         ps.frame_tick()
     finally:
         app.unregister()
+
+
+def test_study_segments_a_scenes_roi():
+    """On a scene with a region of interest the study's Rand index is over the ROI's vertices,
+    of the ROI kernel's segmentations of the rest mesh and of the pose."""
+    from pathlib import Path
+    from arap_gle.mesh.roi import ROI
+    from arap_gle.methods.editor import Editor
+    from arap_gle.scene.loader import load_scene
+    from arap_gle.study.segmentation import segmentation_study
+    scene = Path(__file__).resolve().parents[1] / "scenes" / "bumpy.toml"
+    table = {"type": "exact", "penalty": "gradient"}
+    (row,) = segmentation_study([scene], kernels={"g": table}, k=3, iterations=5, progress=False)
+    sc = load_scene(scene)
+    ref = Editor(sc.mesh, roi=sc.roi).solve(sc.solver_handles(), sc.solver_targets(1.0), iterations=3000, tol=1e-9)
+    posed = ag.Mesh(ref.U, sc.mesh.F)
+    a = ag.segment(sc.mesh, table, 3, roi=sc.roi)[sc.roi.vertices]
+    b = ag.segment(posed, table, 3, roi=ROI(posed, sc.roi.vertices))[sc.roi.vertices]
+    assert row["n"] == sc.roi.n < sc.mesh.n and row["rand"] == rand_index(a, b)
+    assert row["stop"] and row["iterations"] == 5

@@ -6,7 +6,10 @@ scene's last frame) and every kernel:
 
 (a) **pose invariance** of the kernel segmentation: the Rand index between the labels of the
     rest mesh and of the deformed pose (the kernel rebuilt on the deformed geometry, the
-    same ``k``, seed and landmark rule): 1 means the segmentation moved with the surface;
+    same ``k``, seed and landmark rule): 1 means the segmentation moved with the surface.
+    On a scene with a region of interest (``bumpy``, ``armadillo_arm``) both are the
+    segmentations of the ROI by the ROI's kernel (the one the editor edits with), and the
+    index is over the ROI's vertices: outside it nothing moves;
 (b) **editing quality**: the ARAP energy the editor reaches with that kernel (the subspace
     step for basis kernels, the correction step for exact ones) over converged classic
     ARAP's energy on the same edit (1 is ARAP itself).
@@ -28,7 +31,7 @@ import numpy as np
 
 __all__ = ["DEFAULT_KERNELS", "DEFAULT_SCENES", "segmentation_study", "correlation", "table", "main"]
 
-DEFAULT_SCENES = ("knight", "bumpy", "bar_bend", "paper_fig1")
+DEFAULT_SCENES = ("knight", "bumpy", "bar_bend", "paper_fig1", "armadillo_arm")
 #: label → ``[method.kernel]`` table
 DEFAULT_KERNELS = {
     "exact gradient": {"type": "exact", "penalty": "gradient"},
@@ -52,6 +55,7 @@ def segmentation_study(scenes=DEFAULT_SCENES, kernels=None, k=6, iterations=300,
     from ..kernels.segmentation import rand_index, segment
     from ..kernels.spec import make_kernel
     from ..mesh.mesh import Mesh
+    from ..mesh.roi import ROI
     from ..methods.editor import Editor
     from ..scene.loader import load_scene
     kernels = DEFAULT_KERNELS if kernels is None else kernels
@@ -64,19 +68,24 @@ def segmentation_study(scenes=DEFAULT_SCENES, kernels=None, k=6, iterations=300,
             warnings.simplefilter("ignore")
             ref = Editor(mesh, roi=roi).solve(H, C, iterations=3000, tol=1e-9)
         posed = Mesh(ref.U, mesh.F, f"{mesh.name} (ARAP pose)")
+        proi = None if roi is None else ROI(posed, roi.vertices)
         for label, table in kernels.items():
             t = time.perf_counter()
-            rest_lab = segment(mesh, table, k, seed=seed)
-            pose_lab = segment(posed, table, k, seed=seed)
+            rest_lab = segment(mesh, table, k, roi=roi, seed=seed)
+            pose_lab = segment(posed, table, k, roi=proi, seed=seed)
+            if roi is not None:
+                rest_lab, pose_lab = rest_lab[roi.vertices], pose_lab[roi.vertices]
             K = make_kernel(mesh, table, roi=roi)
             step = "correction" if table["type"] == "exact" else "subspace"
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 out = Editor(mesh, K, roi=roi, step=step).solve(H, C, iterations=iterations, tol=1e-9)
-            e = out.energies[-1] if not out.failed else float("nan")
-            row = {"scene": Path(str(name)).stem, "n": mesh.n, "kernel": label, "step": step,
+            # a run the editor stopped as diverging hands back its best iterate: its energy
+            # counts (marked by the stop); only a non-finite one does not
+            e = out.energies[-1] if out.energies and np.isfinite(out.energies[-1]) else float("nan")
+            row = {"scene": Path(str(name)).stem, "n": mesh.n if roi is None else roi.n, "kernel": label, "step": step,
                    "rand": rand_index(rest_lab, pose_lab), "energy_ratio": e / ref.energies[-1],
-                   "iterations": out.iterations, "seconds": time.perf_counter() - t}
+                   "iterations": out.iterations, "stop": out.stop or "", "seconds": time.perf_counter() - t}
             rows.append(row)
             if progress:
                 print(f"{row['scene']:>10} {label:>18}: Rand {row['rand']:.4f}, energy/ARAP "
@@ -104,11 +113,11 @@ def correlation(rows):
 
 def table(rows) -> str:
     """A markdown table of the rows."""
-    lines = ["| scene | n | kernel | editor step | Rand (rest vs pose) | energy / ARAP | s |",
-             "|---|---:|---|---|---:|---:|---:|"]
+    lines = ["| scene | n (ROI) | kernel | editor step | Rand (rest vs pose) | energy / ARAP | editor stop | s |",
+             "|---|---:|---|---|---:|---:|---|---:|"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['n']} | {r['kernel']} | {r['step']} | {r['rand']:.4f} | "
-                     f"{r['energy_ratio']:.4f} | {r['seconds']:.1f} |")
+                     f"{r['energy_ratio']:.4f} | {r.get('stop', '')} ({r['iterations']}) | {r['seconds']:.1f} |")
     return "\n".join(lines)
 
 
