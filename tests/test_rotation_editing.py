@@ -359,3 +359,15 @@ def test_frames_share_one_system_and_keep_the_columns(bar):
         fresh = rotation_editing(bar, H, C, ag.ExactKernel(bar, "gradient"))
         np.testing.assert_allclose(res.U, fresh.U, atol=1e-10 * bar.bbox_diagonal, rtol=0)
         np.testing.assert_allclose(res.info["rotations"], fresh.info["rotations"], atol=1e-10, rtol=0)
+
+
+def test_bench_rotation_rows():
+    """``arap-gle bench rotation`` on a small sphere: one row per exact kernel, every timing
+    measured (no timing asserted)."""
+    from arap_gle.bench.gle import bench_rotation
+    res = bench_rotation(sizes=(3,), repeats=1)
+    assert [r["kernel"] for r in res.rows] == ["exact gradient", "exact bilaplacian"]
+    for r in res.rows:
+        assert all(np.isfinite(r[k]) and r[k] > 0 for k in ("grad_ms", "rot_ms", "ratio", "energy_ms",
+                                                             "rot_frame_ms", "grad_frame_ms"))
+    assert np.isfinite(res.rows[0]["linear_ms"]) and "rotation / gradient" in res.markdown()
