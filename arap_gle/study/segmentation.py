@@ -76,7 +76,9 @@ def segmentation_study(scenes=DEFAULT_SCENES, kernels=None, k=6, iterations=300,
             if roi is not None:
                 rest_lab, pose_lab = rest_lab[roi.vertices], pose_lab[roi.vertices]
             K = make_kernel(mesh, table, roi=roi)
-            step = "correction" if table["type"] == "exact" else "subspace"
+            # the subspace step needs basis functions: a wavelet kernel without them (one
+            # too large to assemble, e.g. on the armadillo's arm) takes the correction step
+            step = "subspace" if getattr(K, "has_basis", False) else "correction"
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 out = Editor(mesh, K, roi=roi, step=step).solve(H, C, iterations=iterations, tol=1e-9)
