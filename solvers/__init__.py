@@ -1,6 +1,6 @@
 """Numerical building blocks of arap-gle that know nothing about meshes.
 
-- :mod:`solvers.backends`: which factorisation libraries are usable (CHOLMOD detected here).
+- :mod:`solvers.backends`: which factorisation libraries are usable (CHOLMOD, qdldl detected here).
 - :mod:`solvers.cholesky`: sparse Cholesky factorisations behind one interface, and the
   count of n×n factorisations.
 - :mod:`solvers.triangular`: a lower Cholesky factor with its elimination tree: forward

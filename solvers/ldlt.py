@@ -10,18 +10,25 @@ same factorisation solves ``(S − σI) x = b``. Used by the eigen-solver's spec
 (:mod:`solvers.eigen.slicing`: eigenvalues below a cut) and by the sparse diffusion wavelets
 (:mod:`solvers.diffusion_wavelets_sparse`: eigenvalues of ``T`` above a level threshold).
 
-Backends (:func:`solvers.backends.has_cholmod` decides):
+Backends (:func:`solvers.backends.factor_backend` decides):
 
 - CHOLMOD's simplicial LDLᵀ: the symbolic analysis (ordering, elimination tree) is done
   once for all shifts, the shift enters through CHOLMOD's ``beta`` (it factors
   ``S + βI``, ``β = −σ``);
-- without CHOLMOD, SuperLU's LU with no pivoting (``diag_pivot_thresh=0``, natural order)
+- without CHOLMOD, qdldl (a wheel): QDLDL's LDLᵀ with AMD's ordering, the same
+  factorisation as CHOLMOD's simplicial one (ordering and symbolic analysis per shift: AMD
+  costs little next to the numeric factorisation); its solves are
+  :func:`solvers.triangular.unit_ldlt_solve` (many right-hand sides at once);
+- without either, SuperLU's LU with no pivoting (``diag_pivot_thresh=0``, natural order)
   of ``P (S − σI) Pᵀ``, ``P`` a COLAMD ordering of the pattern used symmetrically: without
   pivoting the LU of a symmetric matrix is ``L (D Lᵀ)``, so the diagonal of ``U`` is ``D``.
 
-Neither pivots, which is what keeps the inertia readable, but a pivot-free factorisation
+None pivots, which is what keeps the inertia readable, but a pivot-free factorisation
 of an indefinite matrix can be unstable: :meth:`ShiftedLDLT.factor` checks the backward
 error on a random vector and refuses the shift (:class:`SingularShift`) when it is large.
+When qdldl breaks down (an exact zero pivot, a non-finite pivot or a large backward error)
+the same shift is factored again by SuperLU before it is refused, and the reason is kept in
+:attr:`ShiftedLDLT.fallbacks`.
 """
 from __future__ import annotations
 
@@ -30,7 +37,7 @@ import warnings
 import numpy as np
 import scipy.sparse as sp
 
-from .backends import has_cholmod
+from .backends import factor_backend
 
 __all__ = ["ShiftedLDLT", "SingularShift"]
 
@@ -67,7 +74,9 @@ class ShiftedLDLT:
 
     Attributes
     ----------
-    backend : ``"cholmod"`` or ``"superlu"``.
+    backend : ``"cholmod"``, ``"qdldl"`` or ``"superlu"``.
+    fallbacks : list of ``(sigma, reason)``: the shifts at which qdldl broke down and SuperLU
+        factored instead.
 
     Examples
     --------
@@ -89,7 +98,12 @@ class ShiftedLDLT:
         self._K = None  # S with its diagonal stored, made when first needed (matrix())
         self.backend = None
         self._an = None
-        if has_cholmod():
+        self._perm = None
+        self.fallbacks = []
+        fb = factor_backend()
+        if fb == "qdldl":
+            self.backend = "qdldl"
+        elif fb == "cholmod":
             from sksparse.cholmod import analyze
 
             with warnings.catch_warnings():
@@ -103,9 +117,16 @@ class ShiftedLDLT:
             if self._an is not None:
                 self.backend = "cholmod"
         if self.backend is None:
+            self._superlu_ordering()
+            self.backend = "superlu"
+
+    def _superlu_ordering(self):
+        """The COLAMD ordering the SuperLU path factors ``S − σI`` in."""
+        if self._perm is None:
             from scipy.sparse.linalg import splu
 
-            self._store_diagonal()
+            if self._K is None:
+                self._store_diagonal()
             # COLAMD of the pattern (SuperLU's column ordering depends on the pattern only;
             # the values here just keep this one LU, with pivoting, from breaking down)
             P = self._K.copy()
@@ -113,7 +134,6 @@ class ShiftedLDLT:
             P.data[self._dpos] = np.diff(P.indptr) + 1.0  # diagonally dominant
             lu = splu(P, permc_spec="COLAMD")
             self._perm = np.argsort(lu.perm_c)
-            self.backend = "superlu"
 
     def _store_diagonal(self):
         # S − σI with the diagonal stored: SuperLU's matrix, and the backward-error check's
@@ -147,8 +167,24 @@ class ShiftedLDLT:
                 return f.solve_A(X)
 
             return D, solve
+        if self.backend == "qdldl":
+            from .triangular import qdldl_factors, unit_ldlt_solve
+
+            try:
+                Lu, D, perm = qdldl_factors(self.matrix(sigma))
+            except (RuntimeError, ValueError) as e:  # an exactly zero pivot
+                raise SingularShift(f"qdldl: {e}") from None
+
+            def solve(X, Lu=Lu, D=D, perm=perm):
+                return unit_ldlt_solve(Lu, D, perm, X)
+
+            return D, solve
+        return self._factorize_superlu(sigma)
+
+    def _factorize_superlu(self, sigma):
         from scipy.sparse.linalg import splu
 
+        self._superlu_ordering()
         p = self._perm
         Bp = self.matrix(sigma)[p][:, p].tocsc()
         try:
@@ -169,8 +205,22 @@ class ShiftedLDLT:
 
     def factor(self, sigma):
         """``(solve, n_neg)`` for ``S − σI``, ``n_neg = #{λ(S) < σ}``; :class:`SingularShift`
-        if it is (nearly) singular or the pivot-free factorisation is unstable."""
-        D, solve = self.factorize(sigma)
+        if it is (nearly) singular or the pivot-free factorisation is unstable. When qdldl
+        breaks down at ``sigma``, SuperLU factors it before the shift is refused (the
+        reason is appended to :attr:`fallbacks`)."""
+        try:
+            return self._checked(sigma, self.factorize(sigma))
+        except SingularShift as e:
+            if self.backend != "qdldl":
+                raise
+            self.fallbacks.append((float(sigma), str(e)))
+            try:
+                return self._checked(sigma, self._factorize_superlu(sigma))
+            except SingularShift as e2:
+                raise SingularShift(f"{e}; SuperLU: {e2}") from None
+
+    def _checked(self, sigma, fact):
+        D, solve = fact
         if not np.all(np.isfinite(D)) or np.any(D == 0.0):
             raise SingularShift("zero pivot")
         n_neg = int(np.count_nonzero(D < 0.0))

@@ -12,8 +12,10 @@ of these sparse vectors: ``(Q^{-1})_{HH} = (L^{-1} P E_H)ᵀ (L^{-1} P E_H)``, w
 back-substitution at all.
 
 :class:`LowerFactor` does this for any lower-triangular CSC factor ``L`` with its
-permutation; :class:`LowerCholesky` gets them from CHOLMOD (scikit-sparse), and
-:func:`lower_cholesky` returns ``None`` without it.
+permutation; :class:`LowerCholesky` gets them from CHOLMOD (scikit-sparse) when it is
+installed, otherwise from qdldl (a wheel: ``P Q Pᵀ = L̂ D L̂ᵀ`` with a unit ``L̂`` and AMD's
+ordering, so ``L = L̂ D^{1/2}``; the same elimination tree, the same paths), and
+:func:`lower_cholesky` returns ``None`` without either (:func:`solvers.backends.factor_backend`).
 """
 from __future__ import annotations
 
@@ -21,10 +23,10 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-from .backends import has_cholmod
+from .backends import factor_backend, has_cholmod, has_qdldl
 from .cholesky import FactorizationError, note_factorization
 
-__all__ = ["LowerFactor", "LowerCholesky", "lower_cholesky"]
+__all__ = ["LowerFactor", "LowerCholesky", "lower_cholesky", "qdldl_factors", "unit_ldlt_solve"]
 
 
 @numba.njit(cache=True)
@@ -96,6 +98,79 @@ def _forward_dense(indptr, indices, data, X):
             i, v = indices[s], data[s]
             for c in range(k):
                 X[i, c] -= v * X[j, c]
+
+
+@numba.njit(cache=True)
+def _unit_ldlt_solve(indptr, indices, data, d, X):
+    """``X ← (L̂ D L̂ᵀ)^{-1} X`` in place, ``L̂`` unit lower triangular given by its strictly
+    lower part (CSC), ``d`` its pivots."""
+    n, k = X.shape
+    for j in range(n):
+        for s in range(indptr[j], indptr[j + 1]):
+            i, v = indices[s], data[s]
+            for c in range(k):
+                X[i, c] -= v * X[j, c]
+    for j in range(n):
+        for c in range(k):
+            X[j, c] /= d[j]
+    for j in range(n - 1, -1, -1):
+        for s in range(indptr[j], indptr[j + 1]):
+            i, v = indices[s], data[s]
+            for c in range(k):
+                X[j, c] -= v * X[i, c]
+
+
+def unit_ldlt_solve(Lu, d, perm, B) -> np.ndarray:
+    """``x`` with ``Q x = B`` from ``Q[perm][:, perm] = (I + Lu) diag(d) (I + Lu)ᵀ``.
+
+    Parameters
+    ----------
+    Lu : (n, n) sparse strictly lower-triangular CSC (the unit factor without its diagonal)
+    d : (n,) pivots
+    perm : (n,) int, the ordering (``(P x)[i] = x[perm[i]]``)
+    B : (n,) or (n, k) right-hand sides
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> Lu = sp.csc_matrix(np.array([[0.0, 0.0], [0.5, 0.0]]))
+    >>> Q = np.array([[2.0, 1.0], [1.0, -1.5]])   # (I + Lu) diag(2, -2) (I + Lu)ᵀ
+    >>> bool(np.allclose(Q @ unit_ldlt_solve(Lu, np.array([2.0, -2.0]), np.arange(2), [1.0, 2.0]), [1, 2]))
+    True
+    """
+    B = np.asarray(B, dtype=np.float64)
+    n = B.shape[0]
+    X = np.ascontiguousarray(B[perm].reshape(n, -1))
+    _unit_ldlt_solve(Lu.indptr, Lu.indices, Lu.data, np.ascontiguousarray(d, dtype=np.float64), X)
+    out = np.empty_like(X)
+    out[perm] = X
+    return out.reshape(B.shape)
+
+
+def qdldl_factors(Q):
+    """``(Lu, d, perm)`` with ``Q[perm][:, perm] = (I + Lu) diag(d) (I + Lu)ᵀ`` by qdldl
+    (AMD ordering, no pivoting: for an indefinite ``Q`` the signs of ``d`` are its inertia
+    by Sylvester's law, when the factorisation does not break down). ``Lu``: strictly lower
+    CSC with sorted indices; its pattern is the symbolic factor's (qdldl stores what the
+    elimination tree gives). ``RuntimeError`` / ``ValueError`` from qdldl when a pivot is
+    exactly zero."""
+    import qdldl
+
+    Q = sp.csc_matrix(Q, dtype=np.float64)
+    # qdldl reads the upper triangle and needs every diagonal entry stored
+    n = Q.shape[0]
+    C = sp.triu(Q, 1).tocoo()
+    idx = np.arange(n)
+    # coo → csc sums duplicates and keeps explicit zeros: a zero diagonal stays stored
+    U = sp.csc_matrix((np.concatenate([C.data, Q.diagonal()]),
+                       (np.concatenate([C.row, idx]), np.concatenate([C.col, idx]))), shape=(n, n))
+    U.sort_indices()
+    solver = qdldl.Solver(U, upper=True)
+    Lu, d, perm = solver.factors()
+    Lu = sp.csc_matrix(Lu)
+    if not Lu.has_sorted_indices:
+        Lu.sort_indices()
+    return Lu, np.asarray(d, dtype=np.float64), np.asarray(perm, dtype=np.int64).reshape(n)
 
 
 @numba.njit(cache=True)
@@ -251,11 +326,16 @@ class LowerFactor:
 
 
 class LowerCholesky(LowerFactor):
-    """``P Q Pᵀ = L Lᵀ`` by CHOLMOD (fill-reducing ``P``), as a :class:`LowerFactor`.
+    """``P Q Pᵀ = L Lᵀ`` by CHOLMOD or qdldl (fill-reducing ``P``), as a :class:`LowerFactor`.
 
     Parameters
     ----------
     Q : (n, n) sparse SPD matrix.
+    backend : ``"cholmod"``, ``"qdldl"``, or ``None``: :func:`solvers.backends.factor_backend`.
+
+    Attributes
+    ----------
+    backend : the library that made ``L``.
 
     Examples
     --------
@@ -267,13 +347,21 @@ class LowerCholesky(LowerFactor):
     True
     """
 
-    def __init__(self, Q):
+    def __init__(self, Q, backend: str | None = None):
+        backend = backend or factor_backend()
+        Q = sp.csc_matrix(Q, dtype=np.float64)
+        if backend == "qdldl":
+            self._init_qdldl(Q)
+            return
+        if backend is not None and backend != "cholmod":
+            raise ValueError(f"unknown LowerCholesky backend {backend!r} (cholmod, qdldl)")
         if not has_cholmod():
-            raise ImportError("LowerCholesky needs scikit-sparse (CHOLMOD), which is not "
-                              "installed or hidden by ARAP_GLE_NO_CHOLMOD; see lower_cholesky")
+            raise ImportError("LowerCholesky needs scikit-sparse (CHOLMOD) or qdldl, which are "
+                              "not installed or hidden by ARAP_GLE_NO_CHOLMOD / ARAP_GLE_NO_QDLDL; "
+                              "see lower_cholesky")
         from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
 
-        Q = sp.csc_matrix(Q, dtype=np.float64)
+        self.backend = "cholmod"
         note_factorization()
         try:
             f = cholesky(Q)
@@ -285,10 +373,51 @@ class LowerCholesky(LowerFactor):
         L.sort_indices()  # in place: no second copy of L
         super().__init__(L, f.P(), check=False)
 
+    def _init_qdldl(self, Q):
+        if not has_qdldl():
+            raise ImportError("backend 'qdldl' needs the qdldl wheel (pip install qdldl), which "
+                              "is not installed or hidden by ARAP_GLE_NO_QDLDL")
+        self.backend = "qdldl"
+        n = Q.shape[0]
+        note_factorization()
+        if n and np.any(Q.diagonal() <= 0):
+            raise FactorizationError("matrix is not positive definite (non-positive diagonal)")
+        try:
+            Lu, d, perm = qdldl_factors(Q)
+        except (RuntimeError, ValueError) as exc:  # an exactly zero pivot
+            raise FactorizationError(f"matrix is singular: {exc}") from exc
+        # a pivot at round-off level is a singular matrix (e.g. an ungrounded Laplacian,
+        # whose last pivot is ~1e-16 of the diagonal); an SPD one's pivots are bounded below
+        # by its smallest eigenvalue, many orders above this
+        tiny = 1e-13 * float(Q.diagonal().max()) if n else 0.0
+        bad = ~(d > tiny) | ~np.isfinite(d)
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[0])
+            what = "singular" if abs(d[k]) <= tiny else "not positive definite"
+            raise FactorizationError(f"matrix is {what} (pivot {k} of the LDLᵀ is {d[k]:.3e})")
+        # L = (I + Lu) D^{1/2}: the diagonal first in every column, then Lu's rows, scaled.
+        # Lu keeps its structural zeros (qdldl fills the symbolic pattern), so the pattern
+        # is a Cholesky factor's; it is checked all the same (one pass over nnz(L)), since
+        # an exact zero dropped on the way would make the etree paths miss rows.
+        sq = np.sqrt(d)
+        cnt = np.diff(Lu.indptr) + 1
+        indptr = np.concatenate([[0], np.cumsum(cnt)]).astype(np.int64)
+        indices = np.empty(indptr[-1], np.int32)
+        data = np.empty(indptr[-1], np.float64)
+        first = indptr[:-1]
+        indices[first] = np.arange(n)
+        data[first] = sq
+        rest = np.ones(indptr[-1], bool)
+        rest[first] = False
+        indices[rest] = Lu.indices
+        data[rest] = Lu.data * np.repeat(sq, np.diff(Lu.indptr))
+        L = sp.csc_matrix((data, indices, indptr), shape=(n, n))
+        super().__init__(L, perm, check=True)
+
 
 def lower_cholesky(Q):
-    """:class:`LowerCholesky` of ``Q``, or ``None`` when CHOLMOD is not available
-    (:func:`solvers.backends.has_cholmod`)."""
-    if not has_cholmod():
+    """:class:`LowerCholesky` of ``Q`` (CHOLMOD when installed, else qdldl), or ``None``
+    when neither is available (:func:`solvers.backends.factor_backend`)."""
+    if factor_backend() is None:
         return None
     return LowerCholesky(Q)

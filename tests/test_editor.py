@@ -6,7 +6,7 @@ import arap_gle as ag
 import solvers.cholesky as chol
 from arap_gle import Editor, ExactKernel, SpectralKernel
 from meshdata import knight_frame, max_planck, mesh
-from solvers.backends import has_cholmod
+from solvers.backends import factor_backend
 
 SCENES = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenes"
 
@@ -54,11 +54,11 @@ def test_changing_handles_needs_no_new_factorisation():
     assert ed.stats["nxn_factorizations"] == n_before
     assert ed.stats["handle_sets"] == 2
     # the environment decides which path is taken, and the test expects that one
-    if has_cholmod():
+    if factor_backend() is not None:  # CHOLMOD or qdldl
         # K[H2, H2] from sparse forward solves, and 10 iterations < l/3: no column at all
         assert ed.kernel.blocks_from_factor == blocks_before + 1
         assert ed.kernel.columns_computed == cols_before
-    else:  # no CHOLMOD: the block comes from columns, only the new vertices' are computed
+    else:  # neither CHOLMOD nor qdldl: the block comes from columns, only the new vertices' are computed
         assert ed.kernel.blocks_from_factor == blocks_before == 0
         assert ed.kernel.columns_computed - cols_before == 5
     fresh = Editor(ag.Mesh(m.V, m.F)).solve(H2, C2, iterations=10, tol=0)
@@ -71,7 +71,7 @@ def test_changing_handles_needs_no_new_factorisation():
     assert np.abs(r3.U - r2.U).max() <= 1e-9 * m.bbox_diagonal
 
 
-@pytest.mark.skipif(not has_cholmod(), reason="sparse forward solves need CHOLMOD's factor")
+@pytest.mark.skipif(factor_backend() is None, reason="sparse forward solves need CHOLMOD's or qdldl's factor")
 def test_block_from_sparse_forward_solves_equals_the_columns():
     m, H, _ = knight_frame(0.3)
     K = ExactKernel(m, "gradient")
@@ -99,9 +99,10 @@ def test_columns_kept_mid_run_give_the_same_iterates():
     b = []
     for k in range(6):
         b.append(ed.solve(H, bc, iterations=1, tol=0, init=b[-1] if b else None).U)
-        # without CHOLMOD the block itself computes the columns: kept from the start
-        first = 3 if has_cholmod() else 0
-        assert ed.kernel.blocks_from_factor == (1 if has_cholmod() else 0)
+        # without an exported factor (CHOLMOD, qdldl) the block itself computes the columns:
+        # kept from the start
+        first = 3 if factor_backend() is not None else 0
+        assert ed.kernel.blocks_from_factor == (1 if factor_backend() is not None else 0)
         assert ed.global_step.columns_kept == (k >= first), k
     for k, (ua, ub) in enumerate(zip(a, b)):
         assert np.abs(ua - ub).max() <= 1e-9 * m.bbox_diagonal, k

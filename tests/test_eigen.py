@@ -182,8 +182,9 @@ def test_bands_match_eigsh_max_planck(max_planck):
 
 
 def test_bands_without_cholmod(ico2562, monkeypatch):
-    """The SuperLU fallback (no scikit-sparse) gives the same eigenvalues."""
+    """The SuperLU fallback (no scikit-sparse, no qdldl) gives the same eigenvalues."""
     monkeypatch.setenv("ARAP_GLE_NO_CHOLMOD", "1")
+    monkeypatch.setenv("ARAP_GLE_NO_QDLDL", "1")
     A, M = ico2562
     r = 50
     info = {}

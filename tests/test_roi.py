@@ -483,9 +483,9 @@ def test_memory_error_exits_with_status_1_not_a_kill(tmp_path):
 
 def test_forward_solves_store_only_the_paths():
     from arap_gle.mesh.poisson import poisson_solver
-    from solvers.backends import has_cholmod
-    if not has_cholmod():
-        pytest.skip("needs CHOLMOD")
+    from solvers.backends import factor_backend
+    if factor_backend() is None:
+        pytest.skip("needs CHOLMOD or qdldl")
     m = ag.shapes.icosphere(5)
     ps = poisson_solver(m)
     lc = ps.lower()

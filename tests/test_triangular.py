@@ -138,7 +138,8 @@ def test_pattern_that_is_not_a_cholesky_factors_is_refused():
     np.testing.assert_allclose(lf.forward_unit([0]).toarray()[:, 0], np.linalg.solve(Ld, [1.0, 0, 0]))
 
 
-def test_lower_cholesky_is_none_without_cholmod(problem):
+def test_lower_cholesky_is_none_without_cholmod(problem, monkeypatch):
+    monkeypatch.setenv("ARAP_GLE_NO_QDLDL", "1")  # and without qdldl
     Q, _, _ = problem
     with chol.count_factorizations() as c:
         assert lower_cholesky(Q) is None

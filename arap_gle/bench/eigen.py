@@ -9,6 +9,10 @@ Peers, measured in the same run on the same matrices (``A = -cotmatrix``,
   takes the positive semidefinite ``A = -L`` and returns the pairs in
   descending order).
 
+"ours" runs as the README's set-up installs it (CHOLMOD hidden: ``ARAP_GLE_NO_CHOLMOD=1``,
+the LDLᵀ inertia is qdldl's); when scikit-sparse is installed, a second row "ours, CHOLMOD"
+is measured in the same run, and every peer's ratio is given against both.
+
 Usage::
 
     arap-gle bench eigen                        # 10242 and 40962 vertices, r = 300
@@ -22,7 +26,7 @@ from solvers.eigen import smallest_eigenpairs
 from solvers.threads import blas_threads
 
 from ..mesh.shapes import icosphere
-from .harness import BenchResult, log, timed
+from .harness import BenchResult, cholmod_hidden, log, timed
 
 __all__ = ["bench_eigen", "icosphere_matrices"]
 
@@ -73,15 +77,19 @@ def _run_igl(A, M, r):
 
 
 def eigen_rows(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh", "igl"),
-               peer_blas_threads=None, verbose=True):
+               peer_blas_threads=None, verbose=True, cholmod_row=False):
     """Time ours vs the peers on icospheres; returns one dict per (n, solver).
 
     ``peer_blas_threads``: BLAS threads for the peers (``None``: as the
     environment says; ours always uses its default, one thread).  igl's
     Spectra does not use BLAS.
 
-    Every dict: ``n, r, solver, seconds`` (median of ``repeats``), ``ratio``
-    (peer seconds / our seconds, for peers), ``max_rel_diff`` and
+    ``solver="ours"`` runs with CHOLMOD hidden (the README's set-up); ``cholmod_row``: also
+    ``solver="ours, CHOLMOD"`` with the environment as it is.
+
+    Every dict: ``n, r, solver, seconds`` (median of ``repeats``), ``backend`` (the
+    LDLᵀ inertia's, for ours), ``ratio`` (peer seconds / our seconds on the README's
+    set-up, for peers; ``ratio_cholmod`` against the CHOLMOD row), ``max_rel_diff`` and
     ``max_abs_diff_zero`` (eigenvalues vs ours), ``residual``
     (max ||A phi - lam M phi|| / (lam_max ||M phi||)) and, for ours, ``info``.
     """
@@ -90,21 +98,28 @@ def eigen_rows(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh",
         A, M = icosphere_matrices(n_t)
         n = A.shape[0]
         k = min(r, n)
-        info = {}
+        ours_by, lams = {}, {}
+        for label, hide in [("ours", True)] + ([("ours, CHOLMOD", False)] if cholmod_row else []):
+            info = {}
 
-        def ours_run():
-            info.clear()
-            return smallest_eigenpairs(A, M, k, info=info)
-        t = timed(ours_run, repeats)
-        ours_s = t.seconds
-        lam, Phi = t.value
-        ours = dict(n=n, r=k, solver="ours", seconds=ours_s, residual=_residual(A, M, lam, Phi),
-                    info=info, method=("bands" if info else "dense"))
-        rows.append(ours)
-        if verbose:
-            log(f"n={n:6d} r={k}  ours   {ours_s:8.2f} s  ({ours['method']}; residual "
-                  f"{ours['residual']:.1e}; {info.get('bands', '-')} bands, "
-                f"{info.get('factorizations', '-')} factorisations, {info.get('solves', '-')} solves)")
+            def ours_run():
+                info.clear()
+                return smallest_eigenpairs(A, M, k, info=info)
+            with cholmod_hidden(hide):
+                t = timed(ours_run, repeats)
+            lam, Phi = t.value
+            ours = dict(n=n, r=k, solver=label, seconds=t.seconds, residual=_residual(A, M, lam, Phi),
+                        info=dict(info), method=("bands" if info else "dense"),
+                        backend=info.get("backend", "dense"))
+            rows.append(ours)
+            ours_by[label], lams[label] = ours, lam
+            if verbose:
+                log(f"n={n:6d} r={k}  {label:13s} {t.seconds:8.2f} s  ({ours['method']}, "
+                    f"{ours['backend']}; residual {ours['residual']:.1e}; {info.get('bands', '-')} bands, "
+                    f"{info.get('factorizations', '-')} factorisations, {info.get('solves', '-')} solves)")
+        ours_s, lam = ours_by["ours"]["seconds"], lams["ours"]
+        if "ours, CHOLMOD" in ours_by:  # the two set-ups' eigenvalues, against each other
+            ours_by["ours, CHOLMOD"]["max_rel_diff"] = _rel_diff(lams["ours, CHOLMOD"], lam)[0]
         for peer in peers:
             run = {"eigsh": _run_eigsh, "igl": _run_igl}[peer]
 
@@ -117,6 +132,8 @@ def eigen_rows(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh",
             rel, absz = _rel_diff(lam, plam)
             row = dict(n=n, r=k, solver=peer, seconds=peer_s, ratio=peer_s / ours_s,
                        blas_threads=peer_blas_threads,
+                       **({"ratio_cholmod": peer_s / ours_by["ours, CHOLMOD"]["seconds"]}
+                          if "ours, CHOLMOD" in ours_by else {}),
                        max_rel_diff=rel, max_abs_diff_zero=absz,
                        residual=_residual(A, M, plam, pPhi))
             rows.append(row)
@@ -129,7 +146,11 @@ def eigen_rows(n_targets=(2562, 10242, 40962), r=300, repeats=1, peers=("eigsh",
 
 def bench_eigen(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
     """300 smallest pairs on icospheres of ``sizes`` vertices (default 10242, 40962)."""
-    rows = eigen_rows(n_targets=tuple(sizes or (10242, 40962)), r=300, repeats=repeats)
-    return BenchResult(f"300 smallest eigenpairs of A φ = λ M φ (median of {repeats})", rows, [
-        ("n", "n"), ("solver", "solver"), ("seconds", "seconds", "{:.2f}"), ("ratio", "peer / ours", "{:.2f}×"),
+    from solvers.backends import has_cholmod
+    rows = eigen_rows(n_targets=tuple(sizes or (10242, 40962)), r=300, repeats=repeats,
+                      cholmod_row=has_cholmod())
+    return BenchResult(f"300 smallest eigenpairs of A φ = λ M φ (median of {repeats}; \"ours\": the "
+                       "README's set-up, CHOLMOD hidden)", rows, [
+        ("n", "n"), ("solver", "solver"), ("backend", "LDLᵀ inertia"), ("seconds", "seconds", "{:.2f}"),
+        ("ratio", "peer / ours", "{:.2f}×"), ("ratio_cholmod", "peer / ours, CHOLMOD", "{:.2f}×"),
         ("max_rel_diff", "max rel. eigenvalue difference", "{:.1e}"), ("residual", "residual", "{:.1e}")])

@@ -9,6 +9,7 @@ between medians of the same run. No test asserts a timing.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import resource
@@ -22,7 +23,7 @@ import numpy as np
 from ..tables import markdown_table
 
 __all__ = ["Timing", "timed", "median_time", "median", "Stopwatch", "log", "machine",
-           "backends", "peak_rss_mb", "BenchResult", "markdown_table"]
+           "backends", "cholmod_hidden", "backend_label", "peak_rss_mb", "BenchResult", "markdown_table"]
 
 #: the clock of every timing here (a module attribute, so that a test can script it)
 _clock = time.perf_counter
@@ -123,12 +124,36 @@ def peak_rss_mb() -> float:
 
 
 def backends() -> str:
-    """Which numerical backends ran: the sparse Cholesky used for solves, and whether
-    CHOLMOD (scikit-sparse) is there for the LDLᵀ inertia and elimination-tree paths."""
-    from solvers.cholesky import available_backends
-    have = available_backends()
-    cholmod = "cholmod" in have
-    return (f"sparse Cholesky: {have[0]}; CHOLMOD: {'yes' if cholmod else 'no (SuperLU / back-substitution fallbacks)'}")
+    """Which numerical backends ran: the sparse Cholesky used for solves, the factor of
+    the elimination-tree ``K[H, H]`` and of the LDLᵀ inertia, and whether CHOLMOD
+    (scikit-sparse) is there (:func:`solvers.backends.backend_summary`)."""
+    from solvers.backends import backend_summary
+    return backend_summary()
+
+
+@contextlib.contextmanager
+def cholmod_hidden(hide: bool = True):
+    """Run the block as the README's set-up does (``ARAP_GLE_NO_CHOLMOD=1``: CHOLMOD hidden,
+    qdldl and cholespy used), or with the environment as it is when ``hide`` is false."""
+    from solvers.backends import NO_CHOLMOD_ENV
+    old = os.environ.get(NO_CHOLMOD_ENV)
+    if hide:
+        os.environ[NO_CHOLMOD_ENV] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(NO_CHOLMOD_ENV, None)
+        else:
+            os.environ[NO_CHOLMOD_ENV] = old
+
+
+def backend_label() -> str:
+    """Short name of the factor backend of this process's fast paths, for a table's
+    ``backend`` column: ``"CHOLMOD"``, ``"qdldl (no CHOLMOD)"`` or ``"SuperLU (neither)"``."""
+    from solvers.backends import factor_backend
+    return {"cholmod": "CHOLMOD", "qdldl": "qdldl (no CHOLMOD)"}.get(factor_backend(),
+                                                                      "SuperLU (neither)")
 
 
 def machine() -> str:

@@ -23,7 +23,11 @@ ours is read before libigl runs, the process's after):
    and validating), the operators and the setup of a 5,000-vertex ROI, the peak memory, and
    an ROI iteration against the standalone 5,000-vertex mesh's.
 
-Targets (the issue): 1: at least 10× libigl at both sizes, under 4 GB at 164k; 2: setup and
+Table 1 is measured twice per size, in one run: on the README's set-up (CHOLMOD hidden by
+``ARAP_GLE_NO_CHOLMOD=1``: the ``K[H, H]`` factor is qdldl's) and, when scikit-sparse is
+installed, with CHOLMOD; every row names its backend.
+
+Targets (the issue): 1: at least 10× libigl at both sizes on both set-ups, under 4 GB at 164k; 2: setup and
 iteration within 1.5× of the standalone mesh's, an iteration at least 20× faster than
 libigl's; 3: under 30 s and 8 GB, the iteration within 1.5× of the standalone's.
 """
@@ -37,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .harness import BenchResult, Stopwatch, log, markdown_table, median, median_time, peak_rss_mb
+from .harness import (BenchResult, Stopwatch, backend_label, log, markdown_table, median,
+                      median_time, peak_rss_mb)
 
 __all__ = ["bench_roi", "case"]
 
@@ -149,7 +154,8 @@ def _case_change(subdivisions, repeats):
         igl.arap_solve(Cb, d, U)
     lib = median_time(change_igl, max(3, repeats // 2))
     log(f"  new handle set + first solve {ours:.3f} s vs libigl {lib:.3f} s ({lib / ours:.1f}×)")
-    return {"mesh": f"icosphere {m.n}", "cap": int(cap.size), "roi": roi.n, "setup_s": setup,
+    return {"mesh": f"icosphere {m.n}", "backend": backend_label(), "cap": int(cap.size),
+            "roi": roi.n, "setup_s": setup,
             "ours_s": ours, "old_s": old, "igl_s": lib, "speedup": lib / ours,
             "peak_ours_mb": peak_ours, "peak_mb": peak_rss_mb()}
 
@@ -259,7 +265,8 @@ def _case_local(which, repeats):
     it_lib = median_time(it_igl, repeats)
     log(f"  setup {t_roi:.2f} s vs standalone {t_sm:.2f} s; iteration {1e3 * it_roi:.2f} ms vs "
         f"{1e3 * it_sm:.2f} ms, libigl {1e3 * it_lib:.1f} ms")
-    return {"mesh": f"{'icosphere' if which == 'icosphere' else 'armadillo'} {m.n}", "roi": roi.n,
+    return {"mesh": f"{'icosphere' if which == 'icosphere' else 'armadillo'} {m.n}",
+            "backend": backend_label(), "roi": roi.n,
             "standalone": sm.n, "setup_s": t_roi, "sm_setup_s": t_sm, "setup_ratio": t_roi / t_sm,
             "it_ms": 1e3 * it_roi, "sm_it_ms": 1e3 * it_sm, "it_ratio": it_roi / it_sm,
             "igl_it_ms": 1e3 * it_lib, "igl_speedup": it_lib / it_roi,
@@ -291,7 +298,8 @@ def _case_big(repeats):
     it_roi, it_sm = _iteration_pair(m, roi, H, C, sm, used, repeats)
     log(f"  load {t_load:.1f} s, operators {t_ops:.1f} s, ROI setup {t_setup:.1f} s; iteration "
         f"{1e3 * it_roi:.2f} ms vs standalone {1e3 * it_sm:.2f} ms")
-    return {"mesh": f"icosphere {m.n}", "roi": roi.n, "standalone": sm.n, "load_s": t_load,
+    return {"mesh": f"icosphere {m.n}", "backend": backend_label(), "roi": roi.n,
+            "standalone": sm.n, "load_s": t_load,
             "ops_s": t_ops, "setup_s": t_setup, "total_s": total, "peak_setup_mb": peak_setup,
             "it_ms": 1e3 * it_roi, "sm_it_ms": 1e3 * it_sm, "it_ratio": it_roi / it_sm,
             "peak_mb": peak_rss_mb()}
@@ -312,10 +320,14 @@ def case(spec):
     raise ValueError(f"unknown ROI benchmark case {spec!r}")
 
 
-def _subprocess(spec):
-    """:func:`case` in a fresh interpreter; its result (a dict) or an ``error`` row."""
+def _subprocess(spec, hide_cholmod=False):
+    """:func:`case` in a fresh interpreter (CHOLMOD hidden when ``hide_cholmod``: the
+    README's set-up); its result (a dict) or an ``error`` row."""
+    from solvers.backends import NO_CHOLMOD_ENV
     root = str(Path(__file__).resolve().parents[2])
     env = {**os.environ, "PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    if hide_cholmod:
+        env[NO_CHOLMOD_ENV] = "1"
     code = (f"import json, sys\nfrom arap_gle.bench.roi import case\n"
             f"print({_MARK!r} + json.dumps(case({list(spec)!r})))\n")
     r = subprocess.run([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=None, text=True,
@@ -323,7 +335,8 @@ def _subprocess(spec):
     for line in r.stdout.splitlines()[::-1]:
         if line.startswith(_MARK):
             return json.loads(line[len(_MARK):])
-    return {"mesh": f"{spec}", "error": f"exit status {r.returncode}"}
+    return {"mesh": f"{spec}", "backend": "no CHOLMOD" if hide_cholmod else "as installed",
+            "error": f"exit status {r.returncode}"}
 
 
 # --------------------------------------------------------------------------------------
@@ -331,8 +344,11 @@ def _subprocess(spec):
 # --------------------------------------------------------------------------------------
 def bench_roi(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True, big=True):
     """The three ROI tables (module docstring); ``sizes``: icosphere subdivisions of the
-    handle-change table (default 6, 7)."""
-    change = [_subprocess(("change", s, repeats)) for s in (sizes or (6, 7))]
+    handle-change table (default 6, 7), each measured on the README's set-up (no CHOLMOD)
+    and, when installed, with CHOLMOD."""
+    from solvers.backends import has_cholmod
+    hides = (True, False) if has_cholmod() else (True,)
+    change = [_subprocess(("change", s, repeats), hide) for s in (sizes or (6, 7)) for hide in hides]
     local = [_subprocess(("local", "icosphere", repeats))]
     from .meshes import shared_meshes_dir
     shared = shared_meshes_dir()
@@ -340,7 +356,7 @@ def bench_roi(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True, big=True):
         local.append(_subprocess(("local", "armadillo", repeats)))
     bigrows = [_subprocess(("big", repeats))] if big else []
     cols1 = [
-        ("mesh", "mesh"), ("cap", "fixed cap"), ("roi", "ROI"),
+        ("mesh", "mesh"), ("backend", "K[H, H] factor"), ("cap", "fixed cap"), ("roi", "ROI"),
         ("setup_s", "ROI setup (once per fixed region)", "{:.2f} s"),
         ("ours_s", "ours: new handle set + first solve", "{:.3f} s"),
         ("old_s", "editor without ROI (cap as handles)", "{:.2f} s"),
@@ -349,7 +365,7 @@ def bench_roi(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True, big=True):
         ("peak_ours_mb", "peak RSS, ours", "{:.0f} MB"), ("peak_mb", "peak RSS, process", "{:.0f} MB"),
         ("error", "error")]
     t2 = markdown_table(local, [
-        ("mesh", "mesh"), ("roi", "ROI"), ("standalone", "standalone mesh"),
+        ("mesh", "mesh"), ("backend", "backend"), ("roi", "ROI"), ("standalone", "standalone mesh"),
         ("setup_s", "ROI setup", "{:.2f} s"), ("sm_setup_s", "standalone setup", "{:.2f} s"),
         ("setup_ratio", "ratio", "{:.2f}"), ("it_ms", "ROI: 1 iteration", "{:.2f} ms"),
         ("sm_it_ms", "standalone: 1 iteration", "{:.2f} ms"), ("it_ratio", "ratio", "{:.2f}"),
@@ -361,7 +377,7 @@ def bench_roi(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True, big=True):
              "eigenpairs) and one editor iteration, against a standalone mesh and libigl", "", t2]
     if bigrows:
         t3 = markdown_table(bigrows, [
-            ("mesh", "mesh"), ("roi", "ROI"), ("load_s", "loading", "{:.1f} s"),
+            ("mesh", "mesh"), ("backend", "backend"), ("roi", "ROI"), ("load_s", "loading", "{:.1f} s"),
             ("ops_s", "operators", "{:.1f} s"), ("setup_s", "ROI setup", "{:.1f} s"),
             ("total_s", "total", "{:.1f} s"), ("peak_setup_mb", "peak RSS after setup", "{:.0f} MB"),
             ("it_ms", "ROI: 1 iteration", "{:.2f} ms"),
