@@ -120,6 +120,24 @@ def _unit_ldlt_solve(indptr, indices, data, d, X):
                 X[j, c] -= v * X[i, c]
 
 
+@numba.njit(cache=True)
+def _unit_ldlt_solve1(indptr, indices, data, d, x):
+    """:func:`_unit_ldlt_solve` of one right-hand side (a vector: half the time of the
+    (n, 1) block, whose inner loop does not vectorise)."""
+    n = x.size
+    for j in range(n):
+        xj = x[j]
+        for s in range(indptr[j], indptr[j + 1]):
+            x[indices[s]] -= data[s] * xj
+    for j in range(n):
+        x[j] /= d[j]
+    for j in range(n - 1, -1, -1):
+        acc = x[j]
+        for s in range(indptr[j], indptr[j + 1]):
+            acc -= data[s] * x[indices[s]]
+        x[j] = acc
+
+
 def unit_ldlt_solve(Lu, d, perm, B) -> np.ndarray:
     """``x`` with ``Q x = B`` from ``Q[perm][:, perm] = (I + Lu) diag(d) (I + Lu)ᵀ``.
 
@@ -141,7 +159,11 @@ def unit_ldlt_solve(Lu, d, perm, B) -> np.ndarray:
     B = np.asarray(B, dtype=np.float64)
     n = B.shape[0]
     X = np.ascontiguousarray(B[perm].reshape(n, -1))
-    _unit_ldlt_solve(Lu.indptr, Lu.indices, Lu.data, np.ascontiguousarray(d, dtype=np.float64), X)
+    d = np.ascontiguousarray(d, dtype=np.float64)
+    if X.shape[1] == 1:
+        _unit_ldlt_solve1(Lu.indptr, Lu.indices, Lu.data, d, X[:, 0])
+    else:
+        _unit_ldlt_solve(Lu.indptr, Lu.indices, Lu.data, d, X)
     out = np.empty_like(X)
     out[perm] = X
     return out.reshape(B.shape)
