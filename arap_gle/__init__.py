@@ -29,6 +29,7 @@ from .kernels.basis import BasisKernel
 from .kernels.exact import ExactKernel
 from .kernels.spectral import SpectralKernel
 from .kernels.wavelets import WaveletKernel
+from .kernels.localized import LocalWaveletKernel
 from .kernels.eigenbasis import eigenbasis
 from .gle import GLEProblem, gle_solve
 from .methods.editor import Editor
@@ -43,6 +44,6 @@ __all__ = [
     "Mesh", "load_mesh", "write_mesh", "MeshError", "HandleError", "SceneError", "RoiError", "MemoryBudgetError",
     "ROI", "shapes", "EditResult",
     "naive_laplacian", "gradient_editing", "arap", "libigl_arap", "ArapEnergy", "arap_energy",
-    "SpectralKernel", "ExactKernel", "BasisKernel", "WaveletKernel", "gle_solve", "GLEProblem",
+    "SpectralKernel", "ExactKernel", "BasisKernel", "WaveletKernel", "LocalWaveletKernel", "gle_solve", "GLEProblem",
     "eigenbasis", "Editor", "load_scene", "run_scene", "rotation_editing", "segment",
 ]

@@ -178,3 +178,28 @@ def test_bench_local_row():
     assert row["operator"] == "local frame" and row["functions"] > 0
     assert 0 < row["frame_bounds"][0] <= 1 <= row["frame_bounds"][1]
     assert row["peak_rss_mb"] >= row["rss_before_mb"] > 0
+
+
+def test_editor_and_scene_kernel_defaults_for_a_local_basis():
+    """The frame comes with the handles: not asked for, the editor adds no global lifted or
+    handle functions (they would spread the edit); asked for, they are honoured; a scene
+    names the kernel as ``local-wavelets`` and it takes no ROI."""
+    import arap_gle as ag
+    from arap_gle.methods.registry import make_solver
+
+    m = ag.shapes.icosphere(3)
+    ed = ag.Editor(m, ag.LocalWaveletKernel(m))
+    assert ed.step == "subspace"
+    assert ed.subspace.lifted == 0 and ed.subspace.handle_functions == ()
+    ed = ag.Editor(m, ag.LocalWaveletKernel(m), lifted=5, handle_functions=("columns",))
+    # lifted functions are products of the global basis, which a local kernel has none of
+    assert ed.subspace.lifted == 0 and ed.subspace.handle_functions == ("columns",)
+    ed = ag.Editor(m, ag.SpectralKernel(m, 40, "gradient"))
+    assert ed.subspace.lifted == 30 and ed.subspace.handle_functions == ("columns", "skinning")
+    s = make_solver(m, {"name": "arap-gle", "kernel": {"type": "local-wavelets", "spacing": 3.0}})
+    H = np.array([int(m.V[:, 2].argmax()), int(m.V[:, 2].argmin())])
+    res = s.solve(H, m.V[H] + [[0, 0, 0.1], [0, 0, 0]])
+    assert res.handle_residual < 1e-10
+    roi = ag.ROI(m, np.flatnonzero(m.V[:, 2] > -0.5))
+    with pytest.raises(ValueError, match="local-wavelets kernel is local"):
+        make_solver(m, {"name": "arap-gle", "kernel": {"type": "local-wavelets"}}, roi=roi)

@@ -31,6 +31,11 @@ ask the kernel instead of testing its class:
   order of increasing penalty (the first ``rank`` when given), and ``basis_eigenvalues``:
   their eigenvalues ``λ`` (``A φ = λ M φ``, M-orthonormal φ) when they are the mesh's
   eigenbasis, else ``None``;
+- ``has_local_basis``: ``True`` when the kernel's basis comes with each handle set
+  (:class:`~arap_gle.kernels.localized.LocalWaveletKernel`: ``local_basis(H)`` → (n, r)
+  the handles' localised frame; ``basis_functions`` is then empty); the editor's subspace
+  step then adds no global functions (no lifted or handle functions by default, no
+  domain null space), so that the edit stays where the frame is supported;
 - ``truncated``: ``True`` when the kernel is not an exact inverse (a truncated eigenbasis,
   any explicit basis of fewer than n functions, diffusion wavelets, whose level
   penalties weight the basis): the editor's correction step then minimises no energy, so
@@ -89,6 +94,8 @@ class Kernel:
     gradient_inverse = False
     #: the kernel hands over basis functions (:meth:`basis_functions`)
     has_basis = False
+    #: the basis comes with each handle set (:meth:`local_basis`)
+    has_local_basis = False
     #: not an exact inverse: the editor's correction step with it minimises no energy
     truncated = False
     #: eigenvalues of :meth:`basis_functions` when they are the mesh's eigenbasis

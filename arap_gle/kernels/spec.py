@@ -1,7 +1,7 @@
 """Kernels from a scene's ``[method.kernel]`` table (or the same ``dict`` in Python)::
 
     [method.kernel]
-    type = "spectral"        # "spectral" | "exact" | "wavelets"
+    type = "spectral"        # "spectral" | "exact" | "wavelets" | "local-wavelets"
     r = 100                  # spectral: number of eigenpairs
     dtype = "float64"        # spectral: storage of the eigenbasis, "float64" | "float32"
     penalty = "bilaplacian"  # "gradient" | "bilaplacian" | ["power", k] | [mu_1, ..., mu_r]
@@ -9,7 +9,10 @@
                              #  wavelets: ["alpha", a] | ["beta", b];
                              #  wavelets also: operator = "mesh" | "mesh-linear" | "pointcloud",
                              #  levels = 0 (all; "mesh": its default, 18),
-                             #  precision = 1e-6, construction = "auto" | "dense" | "sparse")
+                             #  precision = 1e-6, construction = "auto" | "dense" | "sparse";
+                             #  local-wavelets: ["alpha", a] | ["beta", b], spacing = 2.0,
+                             #  reach = 0.5, precision = 1e-6: the localised heat frame of
+                             #  each handle set, arap_gle.kernels.localized; no [roi])
 """
 from __future__ import annotations
 
@@ -22,6 +25,8 @@ KERNEL_KEYS = {
     "exact": {"type": "exact", "penalty": "gradient"},
     "wavelets": {"type": "wavelets", "operator": "mesh", "levels": 0, "penalty": ["alpha", 4.0],
                  "precision": 1e-6, "construction": "auto"},
+    "local-wavelets": {"type": "local-wavelets", "penalty": ["alpha", 4.0], "spacing": 2.0,
+                       "reach": 0.5, "precision": 1e-6},
 }
 
 
@@ -69,6 +74,15 @@ def make_kernel(mesh, table, roi=None):
                              f"got {t['r']!r}") from None
         check_choice(t["dtype"], ("float64", "float32"), "[method.kernel]: dtype")
         return SpectralKernel(mesh, r, _penalty(t["penalty"]), dtype=t["dtype"], roi=roi)
+    if kind == "local-wavelets":
+        from .localized import LocalWaveletKernel
+        if roi is not None and not roi.is_full:
+            raise ValueError("[method.kernel]: a local-wavelets kernel is local by construction "
+                             "and takes no [roi]; remove the scene's [roi] or choose another kernel")
+        spacing = check_number(t["spacing"], "[method.kernel]: spacing", lo=0.0)
+        reach = check_number(t["reach"], "[method.kernel]: reach", lo=0.0)
+        return LocalWaveletKernel(mesh, penalty=_penalty(t["penalty"]), spacing=float(spacing),
+                                  reach=float(reach), precision=float(t["precision"]))
     from .wavelets import CONSTRUCTIONS, WaveletKernel
     try:
         levels = check_number(t["levels"], "levels", lo=0, hi=128, integer=True)

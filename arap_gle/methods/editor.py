@@ -135,11 +135,14 @@ class Editor:
         ``"subspace"`` for a truncated kernel and ``"correction"`` for an exact one.
         ``"subspace"`` needs a kernel with a basis (``kernel.has_basis``; default
         ``SpectralKernel(mesh, min(100, n), "gradient", roi=roi)``).
-    lifted : int ≥ 0
-        Subspace step: basis functions lifted to ``φ·(x, y, z)`` (default 30).
-    handle_functions : tuple
+    lifted : int ≥ 0, optional
+        Subspace step: basis functions lifted to ``φ·(x, y, z)`` (default 30; at most the
+        kernel's handle-independent basis size, so 0 for a kernel whose basis comes with
+        the handles, ``kernel.has_local_basis``).
+    handle_functions : tuple, optional
         Subspace step: handle functions per handle set, a subset of ``("columns",
-        "skinning")`` (default both).
+        "skinning")`` (default both; none for a kernel with ``has_local_basis``, for the
+        same reason).
     subspace_rank : int, optional
         Subspace step: basis functions taken from the kernel (default: all of a basis
         kernel's; 300 of smallest penalty for wavelets).
@@ -180,8 +183,8 @@ class Editor:
     """
 
     def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
-                 null_space=True, roi=None, step="auto", lifted=30,
-                 handle_functions=HANDLE_FUNCTIONS, subspace_rank=None, region_size=REGION_SIZE,
+                 null_space=True, roi=None, step="auto", lifted=None,
+                 handle_functions=None, subspace_rank=None, region_size=REGION_SIZE,
                  init=None, fixed_groups="boundary"):
         roi = resolve_roi(mesh, roi)
         #: what handle groups at rest are (:data:`~arap_gle.handles.FIXED_GROUPS`)
@@ -224,6 +227,11 @@ class Editor:
         self.step = step
         self.subspace = None
         if step == "subspace":
+            local = getattr(self.local_kernel, "has_local_basis", False)
+            if lifted is None:
+                lifted = 0 if local else 30
+            if handle_functions is None:
+                handle_functions = () if local else HANDLE_FUNCTIONS
             lifted = check_number(lifted, "lifted", lo=0, integer=True)
             if isinstance(handle_functions, str):
                 handle_functions = (handle_functions,)
