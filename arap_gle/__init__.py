@@ -2,7 +2,7 @@
 
 Quick reference (numpy in, numpy out):
 
-- meshes: :class:`Mesh`, :func:`load_mesh`, :func:`write_mesh` (OBJ/OFF/PLY/STL), generators in :mod:`arap_gle.shapes`;
+- meshes: :class:`Mesh`, :class:`TetMesh` (tetrahedra), :func:`load_mesh`, :func:`write_mesh` (OBJ/OFF/PLY/STL), generators in :mod:`arap_gle.shapes`;
   regions of interest: :class:`ROI` (every method and kernel takes ``roi=``);
 - baselines: :func:`naive_laplacian`, :func:`gradient_editing`, :func:`arap`, :func:`libigl_arap`;
 - GLE: :class:`SpectralKernel`, :class:`ExactKernel`, :class:`WaveletKernel`,
@@ -17,6 +17,7 @@ The subpackages: :mod:`arap_gle.mesh`, :mod:`arap_gle.kernels`, :mod:`arap_gle.m
 from .errors import HandleError, MeshError, RoiError, SceneError
 from .memory import MemoryBudgetError
 from .mesh.mesh import Mesh
+from .mesh.tetmesh import TetMesh
 from .mesh.roi import ROI
 from .mesh.io import load_mesh, write_mesh
 from .mesh import shapes
@@ -40,7 +41,7 @@ from .scene.runner import run_scene
 __version__ = "0.1.0"
 
 __all__ = [
-    "Mesh", "load_mesh", "write_mesh", "MeshError", "HandleError", "SceneError", "RoiError", "MemoryBudgetError",
+    "Mesh", "TetMesh", "load_mesh", "write_mesh", "MeshError", "HandleError", "SceneError", "RoiError", "MemoryBudgetError",
     "ROI", "shapes", "EditResult",
     "naive_laplacian", "gradient_editing", "arap", "libigl_arap", "ArapEnergy", "arap_energy",
     "SpectralKernel", "ExactKernel", "BasisKernel", "WaveletKernel", "gle_solve", "GLEProblem",

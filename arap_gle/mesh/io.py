@@ -9,14 +9,19 @@ import numpy as np
 
 from ..errors import MeshError
 from .mesh import Mesh
+from .tetmesh import TetMesh
+from .tetreaders import TET_FORMATS, read_medit, read_tetgen
 from .readers import MeshData, read_obj, read_off, read_ply
 from .writers import write_mesh, write_ply
 
-__all__ = ["load_mesh", "read_mesh", "write_mesh", "write_ply", "read_dmat"]
+__all__ = ["load_mesh", "load_tet_mesh", "read_mesh", "write_mesh", "write_ply", "read_dmat"]
 
 
-def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
-    r"""Load an OBJ, OFF, PLY or STL file, keeping its vertex order exactly.
+def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> "Mesh | TetMesh":
+    r"""Load an OBJ, OFF, PLY or STL file, keeping its vertex order exactly; or a
+    tetrahedral mesh (MEDIT ``.mesh``, TetGen ``.node`` / ``.ele``) as a
+    :class:`~arap_gle.mesh.tetmesh.TetMesh` (:mod:`arap_gle.mesh.tetreaders`, vertex order
+    kept; ``strict`` and ``laplacian`` do not apply: tets are always validated strictly).
 
     Vertices are neither merged nor reordered, so selections by index and libigl
     ``.dmat`` files made for the file stay valid. (STL files have no shared vertices:
@@ -42,7 +47,7 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
 
     Returns
     -------
-    Mesh
+    Mesh, or TetMesh for ``.mesh``, ``.node`` and ``.ele``
 
     Raises
     ------
@@ -68,6 +73,8 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     (4, 4, 'tet.off', [0, 2, 1])
     """
     path = os.fspath(path)
+    if os.path.splitext(path)[1].lower() in TET_FORMATS:
+        return load_tet_mesh(path)
     data = read_mesh(path)
     _check_range(path, data.V)
     mesh = Mesh(data.V, data.F, os.path.basename(path), strict=strict, laplacian=laplacian)
@@ -77,6 +84,22 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> Mesh:
     if warning:
         logging.getLogger("arap_gle").warning("%s", warning)
     return mesh
+
+
+def load_tet_mesh(path) -> TetMesh:
+    """A :class:`~arap_gle.mesh.tetmesh.TetMesh` from a ``.mesh`` (MEDIT, through
+    ``igl.readMESH``) or a TetGen ``.node`` / ``.ele`` pair; errors name the file (and the
+    line for TetGen files, the tet for bad tets)."""
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".mesh":
+        if not os.path.isfile(path):
+            raise MeshError(f"{path}: no such mesh file")
+        V, T = read_medit(path)
+    else:
+        V, T = read_tetgen(path)
+    _check_range(path, V)
+    return TetMesh(V, T, os.path.basename(path))
 
 
 #: Largest |coordinate| a mesh file may hold: the energies are sums of n·(edge length)²
@@ -124,7 +147,7 @@ def read_mesh(path) -> MeshData:
         raise MeshError(f"{path}: no such mesh file")
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".obj", ".off", ".ply", ".stl"):
-        raise MeshError(f"{path}: unsupported mesh format {ext!r} (use .obj, .off, .ply or .stl)")
+        raise MeshError(f"{path}: unsupported mesh format {ext!r} (use .obj, .off, .ply or .stl; tet meshes: .mesh, .node or .ele)")
     raw = _check_readable(path, ext)
     if ext == ".off":
         data = read_off(_text(raw), path)
