@@ -100,9 +100,11 @@ def arap(mesh, handles, targets, energy: str | None = None, iterations: int = AR
     mesh : Mesh
     handles : (l,) array_like of int
     targets : (l, 3) array_like of float
-    energy : {"spokes_and_rims", "spokes"}, optional
+    energy : {"spokes_and_rims", "spokes", "elements"}, optional
         Default: spokes and rims on the cotangent Laplacian, spokes on the intrinsic one
-        (:func:`~arap_gle.methods.arap_energy.default_energy`).
+        (:func:`~arap_gle.methods.arap_energy.default_energy`); on a
+        :class:`~arap_gle.mesh.tetmesh.TetMesh` ``"elements"`` (one rotation per tet,
+        libigl's elements energy) or ``"spokes"`` (one per vertex).
     iterations : int ≥ 0
         Maximum number of local/global iterations (default :data:`ARAP_ITERATIONS`); a
         negative count is a ``ValueError``.

@@ -10,6 +10,11 @@ of (rotation ``r``, edge ``(j, k)``, weight ``w``):
   (``igl.cotmatrix_entries``), once for each of the three corners ``r`` of ``t``. It
   needs the cotangent Laplacian: on a mesh with ``laplacian == "intrinsic"`` it is refused
   (:func:`check_rims`).
+- ``"elements"`` (libigl's ``ARAP_ENERGY_TYPE_ELEMENTS``, its default for tets), on a
+  :class:`~arap_gle.mesh.tetmesh.TetMesh` only: one rotation per tet,
+  ``r = t``, each of the tet's edges once with ``w`` its entry of
+  ``igl.cotmatrix_entries`` (the six edges of a tet in
+  :data:`~arap_gle.mesh.tetmesh.TET_EDGES` order), so that ``Σ_t w = L_jk`` and ``c = 1``.
 
 With the intrinsic Laplacian (``Mesh(..., laplacian="intrinsic")``, the default on meshes
 that are not clean) the spokes energy's edges are the intrinsic triangulation's: an edge
@@ -22,8 +27,9 @@ Every vertex has one rotation. Written with the covariance scatter matrix ``CSM`
 
     E(U, R) = c (tr(UᵀAU) + tr(VᵀAV)) − 2 Σ_r tr(R_r S_r(U)),
 
-with ``c = 2`` (spokes) or ``3`` (spokes and rims), because each edge term is counted by
-that many rotations. ``E(·, R)`` is minimised by ``A u = b(R) = CSMᵀ R̃ / c``
+with ``c = 2`` (spokes), ``3`` (spokes and rims) or ``1`` (elements), because each edge
+term is counted by that many rotations (for elements: rows ``(a, t)``, one rotation per
+tet, ``3·m × n``). ``E(·, R)`` is minimised by ``A u = b(R) = CSMᵀ R̃ / c``
 (NOTES.md §4: ``b_i = Σ_j ½ w_ij (R_i + R_j)(v_i − v_j)`` for spokes).
 """
 from __future__ import annotations
@@ -38,9 +44,10 @@ from solvers.rotations import closest_rotations
 from ..cache import memo
 from ..mesh.mesh import frexp_exponent
 
-__all__ = ["ArapEnergy", "arap_energy", "default_energy", "energy_terms", "covariance_scatter", "ENERGIES", "check_rims"]
+__all__ = ["ArapEnergy", "arap_energy", "default_energy", "energy_terms", "element_terms", "n_rotations",
+           "check_elements", "covariance_scatter", "ENERGIES", "check_rims"]
 
-ENERGIES = ("spokes", "spokes_and_rims")
+ENERGIES = ("spokes", "spokes_and_rims", "elements")
 
 
 def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
@@ -57,6 +64,8 @@ def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
         L = sp.coo_matrix(mesh.L)
         off = L.row != L.col
         return L.row[off], L.row[off], L.col[off], L.data[off], 2.0
+    if energy == "elements":
+        return element_terms(mesh, faces)
     check_rims(mesh)
     F = mesh.F if faces is None else mesh.F[faces]
     m = F.shape[0]
@@ -73,6 +82,44 @@ def energy_terms(mesh, energy: str = "spokes_and_rims", faces=None):
     return r, j, k, w, 3.0
 
 
+def element_terms(mesh, elements=None):
+    """The terms of the ``"elements"`` energy of a tet mesh (module docstring):
+    ``(r, j, k, w, 1.0)`` with ``r`` the tet, one term per edge of every tet; ``elements``
+    as ``faces`` of :func:`energy_terms` (``r`` then counts the tets taken)."""
+    from ..mesh.tetmesh import TET_EDGES, is_tet_mesh
+
+    check_elements(mesh)
+    E, edges = mesh.T, TET_EDGES
+    E = E if elements is None else E[elements]
+    m, k = E.shape[0], edges.shape[0]
+    # cotangent entries computed in a frame scaled by a power of two (exact), scaled back:
+    # a tet's weights are lengths
+    e = frexp_exponent(mesh.V)
+    C = np.ldexp(igl.cotmatrix_entries(np.ldexp(mesh.V, -e), E), e)
+    r = np.repeat(np.arange(m, dtype=np.int64), k)
+    return r, E[:, edges[:, 0]].ravel(), E[:, edges[:, 1]].ravel(), np.ascontiguousarray(C).ravel(), 1.0
+
+
+def check_elements(mesh, energy="elements"):
+    """``ValueError`` for the ``"elements"`` energy on a mesh that is not a
+    :class:`~arap_gle.mesh.tetmesh.TetMesh` (triangle meshes have the spokes energies)."""
+    from ..mesh.tetmesh import is_tet_mesh
+
+    if energy == "elements" and not is_tet_mesh(mesh):
+        raise ValueError(f"{mesh.name}: the 'elements' ARAP energy (one rotation per tet) needs a "
+                         f"tet mesh (TetMesh); for triangle meshes use one of "
+                         f"{ENERGIES[:2]}")
+
+
+def n_rotations(mesh, energy) -> int:
+    """The number of rotations of an energy: one per tet for ``"elements"``, one per vertex
+    otherwise."""
+    if energy == "elements":
+        check_elements(mesh)
+        return mesh.T.shape[0]
+    return mesh.n
+
+
 def default_energy(mesh, energy=None) -> str:
     """``energy``, or when it is ``None`` the one used when none is named: spokes and rims
     (Chao et al. 2010, libigl's default for surfaces) on the cotangent Laplacian, spokes on
@@ -85,6 +132,9 @@ def default_energy(mesh, energy=None) -> str:
     """
     if energy is not None:
         return energy
+    from ..mesh.tetmesh import is_tet_mesh
+    if is_tet_mesh(mesh):
+        return "elements"  # libigl's default for tets (spokes and rims has no tet form)
     return "spokes" if getattr(mesh, "laplacian", "cotan") == "intrinsic" else "spokes_and_rims"
 
 
@@ -95,8 +145,14 @@ def check_rims(mesh, energy="spokes_and_rims"):
     the intrinsic Delaunay Laplacian does not have (it may flip edges, and zero-area faces
     have no cotangents); the spokes energy is written over ``L``'s edges and runs with
     either Laplacian."""
+    from ..errors import MeshError
+    from ..mesh.tetmesh import is_tet_mesh
+
+    if energy == "spokes_and_rims" and is_tet_mesh(mesh):
+        raise MeshError(f"{mesh.name}: the spokes_and_rims ARAP energy is made of triangles (libigl "
+                        "has no tet form either); on a tet mesh use energy='elements' (one rotation "
+                        "per tet, the default) or 'spokes'")
     if energy == "spokes_and_rims" and getattr(mesh, "laplacian", "cotan") == "intrinsic":
-        from ..errors import MeshError
 
         raise MeshError(
             f"{mesh.name}: the spokes_and_rims ARAP energy needs the cotangent Laplacian of the "
@@ -123,7 +179,7 @@ class ArapEnergy:
     Parameters
     ----------
     mesh : Mesh
-    energy : {"spokes", "spokes_and_rims"}
+    energy : {"spokes", "spokes_and_rims", "elements"}
 
     Examples
     --------
@@ -143,20 +199,22 @@ class ArapEnergy:
         self.mesh, self.energy = mesh, energy
         V, n = mesh.V, mesh.n
         r, j, k, w, self.c = energy_terms(mesh, energy)
-        self.CSM = covariance_scatter(r, j, k, w, V[j] - V[k], n, n)
+        #: number of rotations: vertices, or elements for ``"elements"``
+        self.n_rot = n_rotations(mesh, energy)
+        self.CSM = covariance_scatter(r, j, k, w, V[j] - V[k], self.n_rot, n)
         #: the fused local step: covariances + rotations in one pass, b(R) in another
-        self.local_step = LocalStep(self.CSM, n)
+        self.local_step = LocalStep(self.CSM, self.n_rot)
         self.A = mesh.A
         self._A = sp.csr_matrix(self.A)
         self._const = self.c * float(np.sum(V * (self.A @ V)))
 
     def covariances(self, U) -> np.ndarray:
-        """(3, n, 3) ``S[a, r, b]``: the covariance ``S_r = Σ w e e'ᵀ`` of every vertex
-        (a view of the (n, 3, 3) array of the ``S_rᵀ``)."""
+        """(3, n_rot, 3) ``S[a, r, b]``: the covariance ``S_r = Σ w e e'ᵀ`` of every rotation
+        (a view of the (n_rot, 3, 3) array of the ``S_rᵀ``)."""
         return self.local_step.covariances(U).transpose(2, 0, 1)
 
     def fit_rotations(self, S) -> np.ndarray:
-        """Local step: (n, 3, 3) rotations ``R_r`` maximising ``tr(R_r S_r)``
+        """Local step: (n_rot, 3, 3) rotations ``R_r`` maximising ``tr(R_r S_r)``
         (nearest rotation to ``S_rᵀ``; reflections are flipped by the last singular vector)."""
         return closest_rotations(S.transpose(1, 2, 0))
 

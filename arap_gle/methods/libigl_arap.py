@@ -12,12 +12,24 @@ from ..handles import check_handles
 from ..mesh.roi import resolve_roi
 from ..result import EditResult
 from .arap import initial_guess
-from .arap_energy import arap_energy
+from .arap_energy import arap_energy, check_elements, check_rims
+from ..mesh.tetmesh import is_tet_mesh
 from .runs import LoopRun
 
 __all__ = ["libigl_arap", "libigl_arap_run", "libigl_arap_data"]
 
-_TYPES = {"spokes": "ARAP_ENERGY_TYPE_SPOKES", "spokes_and_rims": "ARAP_ENERGY_TYPE_SPOKES_AND_RIMS"}
+_TYPES = {"spokes": "ARAP_ENERGY_TYPE_SPOKES", "spokes_and_rims": "ARAP_ENERGY_TYPE_SPOKES_AND_RIMS",
+          "elements": "ARAP_ENERGY_TYPE_ELEMENTS"}
+
+
+def _elements(mesh, energy):
+    """The elements libigl is given: the tets of a tet mesh (refusing spokes and rims, which
+    libigl asserts on), the triangles otherwise."""
+    if is_tet_mesh(mesh):
+        check_rims(mesh, energy)
+        return mesh.T
+    check_elements(mesh, energy)
+    return mesh.F
 
 
 def libigl_arap_data(mesh, H, energy="spokes_and_rims"):
@@ -28,13 +40,17 @@ def libigl_arap_data(mesh, H, energy="spokes_and_rims"):
     data.energy = getattr(igl, _TYPES[energy])
     data.max_iter = 1
     # libigl wants int64 faces and a 1-D int32 b
-    igl.arap_precomputation(mesh.V, mesh.F.astype(np.int64), 3, np.ascontiguousarray(H, dtype=np.int32), data)
+    igl.arap_precomputation(mesh.V, _elements(mesh, energy).astype(np.int64), 3, np.ascontiguousarray(H, dtype=np.int32), data)
     return data
 
 
-def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = 100,
+def libigl_arap(mesh, handles, targets, energy: str | None = None, iterations: int = 100,
                 tol: float = 0.0, init=None, roi=None) -> EditResult:
     """libigl's ARAP with the signature and result of :func:`arap_gle.arap`.
+
+    ``energy``: ``"spokes_and_rims"`` (default for triangle meshes), ``"spokes"`` or, on a
+    :class:`~arap_gle.mesh.tetmesh.TetMesh`, ``"elements"`` (its default: one rotation per
+    tet, libigl's ``ARAP_ENERGY_TYPE_ELEMENTS``).
 
     The energies are this project's :class:`~arap_gle.arap_energy.ArapEnergy` evaluated on
     libigl's iterate after every iteration (libigl reports none). The precomputation is
@@ -58,11 +74,13 @@ def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterati
     return libigl_arap_run(mesh, handles, targets, energy, iterations, tol, init, roi).run()
 
 
-def libigl_arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, tol=0.0,
+def libigl_arap_run(mesh, handles, targets, energy=None, iterations=100, tol=0.0,
                     init=None, roi=None) -> LoopRun:
     """:func:`libigl_arap` as a run in progress (:mod:`arap_gle.methods.runs`): each step is
     one ``igl.arap_solve`` iteration (libigl's local and global step)."""
     check_iterations(iterations)
+    if energy is None:  # libigl's defaults: spokes and rims for surfaces, elements for tets
+        energy = "elements" if is_tet_mesh(mesh) else "spokes_and_rims"
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
     if roi is not None:
