@@ -58,14 +58,18 @@ def _list(ids, limit=8):
 
 def edge_graph(mesh) -> sp.csr_matrix:
     """(n, n) symmetric CSR pattern of the mesh's edges (values: rest edge lengths), made
-    once per mesh from the faces (not from ``L``, whose cotangent weights can be 0); with
+    once per mesh from the faces (a tet mesh: its tets' edges; not from ``L``, whose
+    cotangent weights can be 0); with
     the intrinsic Laplacian also ``L``'s edges that are not the faces' (made by intrinsic
     flips), so that an ROI's boundary ring holds every vertex its Laplacian couples to it."""
     def make():
-        F = mesh.F
         n = np.int64(mesh.n)
-        I = F[:, [0, 1, 2]].ravel()
-        J = F[:, [1, 2, 0]].ravel()
+        if isinstance(getattr(mesh, "T", None), np.ndarray):  # a TetMesh: its tets' edges
+            I, J = mesh.edges[:, 0], mesh.edges[:, 1]
+        else:
+            F = mesh.F
+            I = F[:, [0, 1, 2]].ravel()
+            J = F[:, [1, 2, 0]].ravel()
         if getattr(mesh, "laplacian", "cotan") == "intrinsic":
             Lc = sp.coo_matrix(mesh.L)
             off = Lc.row != Lc.col

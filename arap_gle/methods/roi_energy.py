@@ -27,7 +27,8 @@ from solvers.local_step import LocalStep, csr_quadratic
 from solvers.rotations import closest_rotations
 
 from ..cache import memo
-from .arap_energy import ENERGIES, covariance_scatter, cross_term, energy_terms
+from ..mesh.tetmesh import is_tet_mesh
+from .arap_energy import ENERGIES, check_elements, check_rims, covariance_scatter, cross_term, energy_terms
 
 __all__ = ["RoiArapEnergy", "roi_arap_energy", "rest_rotation_energies"]
 
@@ -46,12 +47,17 @@ class RoiArapEnergy:
       ``A_RR x = rhs(R)``;
     - ``value(x, R, S)`` → the whole mesh's energy ``E(U, R)`` with ``U`` = ``x`` on the ROI
       and the rest pose elsewhere (the rotations outside ``R ∪ B`` fitted at rest);
-    - ``c``: the edge multiplicity (2 spokes, 3 spokes and rims), as for the whole mesh.
+    - ``c``: the edge multiplicity (2 spokes, 3 spokes and rims, 1 elements), as for the
+      whole mesh.
+
+    On a :class:`~arap_gle.mesh.tetmesh.TetMesh`: ``"spokes"`` as above, ``"elements"``
+    with one rotation per tet that has a corner in the ROI (:attr:`elements`; every other
+    tet's term is constant).
 
     Parameters
     ----------
     roi : ROI
-    energy : {"spokes", "spokes_and_rims"}
+    energy : {"spokes", "spokes_and_rims", "elements"}
     """
 
     def __init__(self, roi, energy: str = "spokes_and_rims"):
@@ -64,10 +70,21 @@ class RoiArapEnergy:
         inRB = np.zeros(n, bool)
         inRB[R] = True
         inRB[B] = True
-        fmask = inRB[mesh.F].any(axis=1)
-        faces = np.flatnonzero(fmask)
         used = np.zeros(n, bool)
-        used[mesh.F[faces]] = True
+        tets = is_tet_mesh(mesh)
+        if energy == "elements":
+            # one rotation per tet with a corner in R (the others see only vertices at rest);
+            # their corners are in R ∪ B
+            check_elements(mesh)
+            inR = np.zeros(n, bool)
+            inR[R] = True
+            faces = np.flatnonzero(inR[mesh.T].any(axis=1))
+            used[mesh.T[faces]] = True
+        elif not tets:
+            faces = np.flatnonzero(inRB[mesh.F].any(axis=1))
+            used[mesh.F[faces]] = True
+        else:
+            check_rims(mesh, energy)  # spokes and rims has no tet form
         if energy == "spokes":
             # the Laplacian's neighbours too: with the intrinsic one, edges that are no face's
             used[sp.csc_matrix(mesh.L)[:, np.flatnonzero(inRB)].indices] = True
@@ -86,15 +103,24 @@ class RoiArapEnergy:
             r, k, w = RB[C.col[off]], C.row[off], C.data[off]
             j = r
             self.c = 2.0
+        elif energy == "elements":
+            r, j, k, w, self.c = energy_terms(mesh, energy, faces=faces)  # r: 0..len(faces)-1
         else:
             r, j, k, w, self.c = energy_terms(mesh, energy, faces=faces)
             keep = inRB[r]
             r, j, k, w = r[keep], j[keep], k[keep], w[keep]
-        r, j, k = pos[r], pos[j], pos[k]
+        if energy == "elements":
+            #: the tets whose rotations are fitted (mesh tet ids), one rotation each
+            self.elements = faces
+            self.n_rot = faces.size
+        else:
+            self.n_rot = self.nRB
+            r = pos[r]
+        j, k = pos[j], pos[k]
         e = V[self.order[j]] - V[self.order[k]]
-        self.CSM = covariance_scatter(r, j, k, w, e, self.nRB, self.nS)
+        self.CSM = covariance_scatter(r, j, k, w, e, self.n_rot, self.nS)
         # fused local step; b(R) is needed on the ROI's rows only
-        self.local_step = LocalStep(self.CSM, self.nRB, rhs_rows=self.nR)
+        self.local_step = LocalStep(self.CSM, self.n_rot, rhs_rows=self.nR)
         # Σ w ‖u_j − u_k‖² over the terms of R ∪ B: every other term sees only vertices at rest,
         # so this is c·(xᵀ A_RR x + 2 xᵀ A_{R,fixed} V_fixed) plus a constant, fixed by its value
         # at rest (Σ w ‖e‖² over these terms)
@@ -105,7 +131,13 @@ class RoiArapEnergy:
         VR = V[R]
         self._quad0 = rest_terms - self._quad(VR)
         #: the energy of every rotation outside R ∪ B (all its vertices at rest): a constant
-        self.outside = float(rest_rotation_energies(mesh, energy)[~inRB].sum())
+        rest = rest_rotation_energies(mesh, energy)
+        if energy == "elements":
+            inside = np.zeros(rest.size, bool)
+            inside[faces] = True
+        else:
+            inside = inRB
+        self.outside = float(rest[~inside].sum())
         self._const = rest_terms + self._quad0 + self.outside
         self._U = np.array(V[self.order], dtype=np.float64)  # sub-mesh positions, fixed at rest
 
@@ -176,6 +208,8 @@ def _rest_energies(mesh, energy):
         L = sp.coo_matrix(mesh.L)
         neg = (L.data < 0) & (L.row != L.col)
         cand[L.row[neg]] = True
+    elif energy == "elements":
+        return _rest_element_energies(mesh)
     else:
         F = mesh.F
         for c0 in range(0, mesh.m, CHUNK_FACES):
@@ -207,6 +241,30 @@ def _rest_energies(mesh, energy):
     Rm = closest_rotations(np.ascontiguousarray(Sr.transpose(0, 2, 1)))  # nearest to S_rᵀ
     cross = np.einsum("rba,rab->r", Rm, Sr)
     out[rot] = 2.0 * sq - 2.0 * cross
+    return out
+
+
+def _rest_element_energies(mesh):
+    """(m,) the rest energy of every tet's rotation (the elements energy): nonzero only for
+    tets with a negative cotangent weight (the others' covariances are positive
+    semi-definite, their nearest rotation the identity), which alone are fitted."""
+    out = np.zeros(mesh.T.shape[0])
+    for c0 in range(0, mesh.T.shape[0], CHUNK_FACES):
+        t = np.arange(c0, min(c0 + CHUNK_FACES, mesh.T.shape[0]))
+        r, j, k, w, _ = energy_terms(mesh, "elements", faces=t)
+        bad = np.flatnonzero(np.bincount(r, weights=(w < 0), minlength=t.size) > 0)
+        if not bad.size:
+            continue
+        keep = np.isin(r, bad)
+        r, j, k, w = r[keep], j[keep], k[keep], w[keep]
+        p = np.searchsorted(bad, r)
+        e = mesh.V[j] - mesh.V[k]
+        sq = np.bincount(p, weights=w * np.einsum("ij,ij->i", e, e), minlength=bad.size)
+        Sr = np.einsum("i,ia,ib->iab", w, e, e)
+        S = np.zeros((bad.size, 3, 3))
+        np.add.at(S, p, Sr)
+        Rm = closest_rotations(np.ascontiguousarray(S.transpose(0, 2, 1)))
+        out[t[bad]] = 2.0 * sq - 2.0 * np.einsum("rba,rab->r", Rm, S)  # Σ w ‖e − R e‖²
     return out
 
 
