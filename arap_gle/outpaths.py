@@ -66,7 +66,7 @@ MARKER = ".arap-gle.json"
 #: the image formats polyscope writes (checked on polyscope 2.6: other names, .tga .bmp
 #: .tiff included, write nothing and raise nothing)
 IMAGE_FORMATS = (".png", ".jpg", ".jpeg")
-FRAME_RE = re.compile(r"^frame_(\d{4,})\.(ply|obj|off|png)$")
+FRAME_RE = re.compile(r"^frame_(\d{4,})\.(ply|obj|off|mesh|png)$")
 
 
 # --------------------------------------------------------------------------------------
@@ -350,7 +350,7 @@ def written_by_us(folder: Path) -> bool:
 
 
 def remove_stale(out: Path, n_frames: int, screenshot: bool, inputs, written=None, ext=".ply"):
-    """Remove the ``frame_NNNN.ply/obj/off/png`` of an earlier run that this run does not
+    """Remove the ``frame_NNNN.ply/obj/off/mesh/png`` of an earlier run that this run does not
     rewrite (a longer run's extra frames, frames in another format than this run's
     ``ext``, screenshots when this run takes none, the frames of this run that failed or
     were not solved: ``written`` the indices this run writes, default all of

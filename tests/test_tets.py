@@ -146,3 +146,12 @@ def test_tetgen_errors_name_line(tmp_path):
     _write_tetgen(tmp_path, UNIT, [[0, 1, 2, 3], [1, 2, 3, 3]], 0, "flat")
     with pytest.raises(MeshError, match=r"flat.node: zero-volume .*tet 1"):
         ag.load_mesh(tmp_path / "flat.node")
+
+
+def test_tet_file_refuses_the_intrinsic_laplacian(tmp_path):
+    m = tet_grid(2)
+    p = tmp_path / "cube.mesh"
+    igl.writeMESH(str(p), m.V, m.T, m.boundary_faces)
+    with pytest.raises(MeshError, match="cube.mesh: a tet mesh has the cotangent Laplacian only"):
+        ag.load_mesh(p, laplacian="intrinsic")
+    assert ag.load_mesh(p, laplacian="cotan").laplacian == "cotan"

@@ -94,6 +94,8 @@ CASES = {
     "butterfly_wavelets": {},
     "armadillo_arm": {},
     "icosphere_164k_roi": {},  # ~7 s: the 164k mesh is generated, the edit is on 5k vertices
+    # a tet mesh (issue 24): volumetric ARAP with one rotation per tet, frames written as .mesh
+    "tet_bar_bend": {},
 }
 
 #: Positions and the handle residual must agree to this fraction of the bounding-box

@@ -74,6 +74,9 @@ def load_mesh(path, *, strict: bool = False, laplacian: str = "auto") -> "Mesh |
     """
     path = os.fspath(path)
     if os.path.splitext(path)[1].lower() in TET_FORMATS:
+        if laplacian not in ("auto", "cotan"):
+            raise MeshError(f"{path}: a tet mesh has the cotangent Laplacian only (libigl's "
+                            f"volumetric one); laplacian={laplacian!r} is for triangle meshes")
         return load_tet_mesh(path)
     data = read_mesh(path)
     _check_range(path, data.V)

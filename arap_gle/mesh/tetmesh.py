@@ -31,7 +31,7 @@ from ..errors import MeshError
 from .diagnosis import frexp_exponent, id_list
 from .mesh import _free_vertices
 
-__all__ = ["TetMesh", "TET_EDGES", "is_tet_mesh", "tet_grid", "tet_ball", "signed_volumes"]
+__all__ = ["TetMesh", "TET_EDGES", "is_tet_mesh", "surface_faces", "write_medit", "tet_grid", "tet_ball", "signed_volumes"]
 
 #: the six edges of a tet ``(a, b)`` in libigl's order (the columns of
 #: ``igl.cotmatrix_entries`` on tets)
@@ -45,6 +45,31 @@ ZERO_VOLUME = 1e-12
 def is_tet_mesh(mesh) -> bool:
     """Whether ``mesh`` is a :class:`TetMesh` (or a domain made of one)."""
     return isinstance(getattr(mesh, "T", None), np.ndarray)
+
+
+def surface_faces(mesh) -> np.ndarray:
+    """(k, 3) the triangles to draw or write of ``mesh``: a tet mesh's boundary surface
+    (:attr:`TetMesh.boundary_faces`), a triangle mesh's faces. Indices are into the whole
+    vertex array (a tet mesh's interior vertices are in no face)."""
+    return mesh.boundary_faces if is_tet_mesh(mesh) else mesh.F
+
+
+def write_medit(path, mesh, U=None) -> bytes:
+    """The bytes of a MEDIT ``.mesh`` file of ``mesh`` (a :class:`TetMesh`) at positions
+    ``U`` (default its own): vertices, tets and the boundary triangles, as
+    ``igl.writeMESH`` writes them (read back by ``igl.readMESH`` / :func:`load_mesh`)."""
+    import os
+    import tempfile
+
+    P = mesh.V if U is None else np.ascontiguousarray(U, dtype=np.float64)
+    with tempfile.TemporaryDirectory() as d:
+        tmp = os.path.join(d, "frame.mesh")
+        try:
+            igl.writeMESH(tmp, P, mesh.T, mesh.boundary_faces)
+        except RuntimeError as exc:  # a temporary file: the environment, not the user
+            raise OSError(f"{path}: libigl could not write the .mesh file: {exc}") from None
+        with open(tmp, "rb") as fh:
+            return fh.read()
 
 
 def signed_volumes(V, T) -> np.ndarray:
@@ -303,12 +328,17 @@ class TetMesh:
 
 # ---------------------------------------------------------------- generated solids
 def _kuhn_grid(k):
-    """Vertices of a (k+1)³ grid on [0, 1]³ and its Kuhn tets (6 per voxel, all sharing the
-    voxel's main diagonal, so neighbouring voxels conform), positively oriented."""
-    g = np.linspace(0.0, 1.0, k + 1)
-    X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
+    """Vertices of a grid on [0, 1]³ with ``k`` = (kx, ky, kz) voxels and its Kuhn tets (6 per
+    voxel, all sharing the voxel's main diagonal, so neighbouring voxels conform),
+    positively oriented."""
+    k = np.broadcast_to(np.asarray(k, dtype=np.int64), (3,))
+    if np.any(k < 1):
+        raise MeshError(f"a tet grid needs at least one voxel per side, got {k.tolist()}")
+    g = [np.linspace(0.0, 1.0, int(q) + 1) for q in k]
+    X, Y, Z = np.meshgrid(*g, indexing="ij")
     V = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
-    ijk = np.stack(np.meshgrid(*(np.arange(k),) * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    ijk = np.stack(np.meshgrid(*(np.arange(q) for q in k), indexing="ij"), axis=-1).reshape(-1, 3)
+    ny, nz = k[1] + 1, k[2] + 1
     tets = []
     for perm in itertools.permutations(range(3)):
         corner = np.zeros(3, np.int64)
@@ -317,7 +347,7 @@ def _kuhn_grid(k):
             corner[ax] = 1
             path.append(corner.copy())
         c = [ijk + p for p in path]
-        tets.append(np.stack([(q[:, 0] * (k + 1) + q[:, 1]) * (k + 1) + q[:, 2] for q in c], axis=1))
+        tets.append(np.stack([(q[:, 0] * ny + q[:, 1]) * nz + q[:, 2] for q in c], axis=1))
     T = np.concatenate(tets)
     vol = signed_volumes(V, T)
     T[vol < 0] = T[vol < 0][:, [1, 0, 2, 3]]
@@ -334,20 +364,25 @@ def _jittered(V, h, jitter, seed, keep=None):
     return V + D
 
 
-def tet_grid(k: int = 4, size: float = 1.0, jitter: float = 0.0, seed: int = 0, name: str | None = None) -> TetMesh:
-    """A cube ``[0, size]³`` split into ``k³`` voxels of 6 tets each (Kuhn's subdivision):
-    ``(k+1)³`` vertices, ``6k³`` tets. ``jitter`` moves the interior vertices by up to that
+def tet_grid(k=4, size=1.0, jitter: float = 0.0, seed: int = 0, name: str | None = None) -> TetMesh:
+    """A box ``[0, size]`` (a number: a cube, or three sides) split into ``k`` voxels per
+    side (a number or three) of 6 tets each (Kuhn's subdivision): ``(k+1)³`` vertices,
+    ``6k³`` tets for a cube. ``jitter`` moves the vertices off the box's faces by up to that
     fraction of a voxel (uniform, ``seed``), which makes the cotangent weights generic (the
     plain grid's right dihedral angles give zero weights).
 
     >>> m = tet_grid(2)
     >>> m.n, m.m, round(float(m.mass.sum()), 12)
     (27, 48, 1.0)
+    >>> tet_grid([4, 1, 1], size=[4.0, 1.0, 1.0]).m
+    24
     """
-    V, T = _kuhn_grid(int(k))
+    V, T = _kuhn_grid(k)
     on_box = np.any((V == 0.0) | (V == 1.0), axis=1)
-    V = _jittered(V, 1.0 / k, jitter, seed, keep=on_box)
-    return TetMesh(V * size, T, name or f"tet_grid({k})")
+    kk = np.broadcast_to(np.asarray(k, dtype=np.float64), (3,))
+    V = _jittered(V, 1.0 / kk, jitter, seed, keep=on_box)
+    label = k if np.ndim(k) == 0 else list(np.asarray(k).tolist())
+    return TetMesh(V * np.asarray(size, dtype=np.float64), T, name or f"tet_grid({label})")
 
 
 def tet_ball(k: int = 8, radius: float = 1.0, jitter: float = 0.0, seed: int = 0, name: str | None = None) -> TetMesh:

@@ -265,8 +265,10 @@ def write_mesh(path, mesh, U=None, *, normals: str = "auto") -> Path:
 
     Parameters
     ----------
-    path : str or os.PathLike   ending in .obj, .off, .ply or .stl (any case)
-    mesh : Mesh                 its triangles ``F`` (m, 3), and ``file_data`` when loaded
+    path : str or os.PathLike   ending in .obj, .off, .ply or .stl (any case); for a
+                                :class:`~arap_gle.mesh.tetmesh.TetMesh` also .mesh (MEDIT:
+                                its tets; the surface formats get its boundary surface)
+    mesh : Mesh or TetMesh      its triangles ``F`` (m, 3), and ``file_data`` when loaded
     U : (n, 3) float64, optional   the positions to write (e.g. ``result.U``)
     normals : {"auto", "recompute", "input", "none"}
         ``"auto"``: the file's normals when ``U`` is None, recomputed for ``U`` otherwise
@@ -302,8 +304,14 @@ def write_mesh(path, mesh, U=None, *, normals: str = "auto") -> Path:
     """
     from ..outpaths import atomic_write, check_output_file
 
+    from .tetmesh import is_tet_mesh, write_medit
+
     path = Path(os.fspath(path))
     ext = path.suffix.lower()
+    tets = is_tet_mesh(mesh)
+    if tets and ext == ".mesh":  # a tet mesh as MEDIT, tets and boundary (igl.writeMESH)
+        check_output_file(path)
+        return atomic_write(path, write_medit(path, mesh, _positions(mesh, U, path)))
     if ext not in MESH_FORMATS:
         kind = f"as {path.suffix!r}" if path.suffix else "without an extension"
         raise OutputError(f"{path}: cannot write a mesh {kind}: arap-gle writes "
@@ -312,7 +320,8 @@ def write_mesh(path, mesh, U=None, *, normals: str = "auto") -> Path:
         raise ValueError(f"normals must be one of {', '.join(_NORMALS)}, got {normals!r}")
     check_output_file(path)
     P = _positions(mesh, U, path)
-    F = np.asarray(mesh.F, dtype=np.int64)
+    # a tet mesh in a surface format: its boundary surface (every vertex, in order)
+    F = np.asarray(mesh.boundary_faces if tets else mesh.F, dtype=np.int64)
     data = getattr(mesh, "file_data", None)
     if ext == ".off":
         blob = _off_text(P, F)

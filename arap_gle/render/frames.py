@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..mesh.tetmesh import surface_faces
+
 __all__ = ["RenderError", "render_frames", "default_camera", "init_headless", "save_screenshot", "GROUP_COLORS",
            "UP_DIRS"]
 
@@ -104,7 +106,7 @@ def render_frames(mesh, frames_U, out_dir, groups=(), camera=None, names=None) -
     width, height = int(cam["width"]), int(cam["height"])
     ps = init_headless(width, height)
     ps.set_up_dir(UP_DIRS[cam.get("up", "y")])
-    F = np.asarray(mesh.F)
+    F = np.asarray(surface_faces(mesh))  # a tet mesh: its boundary surface
     V0 = np.asarray(frames_U[0], dtype=np.float64) if len(frames_U) else mesh.V
     sm = ps.register_surface_mesh("mesh", V0, F, color=_MESH_COLOR, smooth_shade=False,
                                   edge_width=0.0)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..mesh.tetmesh import surface_faces
+
 from .frames import UP_DIRS, default_camera, init_headless, save_screenshot
 
 __all__ = ["render_scalar", "colorbar_png", "tile_size", "CMAP"]
@@ -55,7 +57,7 @@ def render_scalar(mesh, frames_U, values, out_dir, names, vmax, camera=None, gro
     w, h = tile_size(cam, width)
     ps = init_headless(w, h)
     ps.set_up_dir(UP_DIRS[cam.get("up", "y")])
-    F = np.asarray(mesh.F)
+    F = np.asarray(surface_faces(mesh))  # a tet mesh: its boundary surface
     sm = ps.register_surface_mesh("mesh", np.asarray(frames_U[0], dtype=np.float64), F,
                                   smooth_shade=True, edge_width=0.0)
     ids = [np.asarray(g.ids if hasattr(g, "ids") else g[1]) for g in (groups or [])]

@@ -85,7 +85,8 @@ def resolve_method(scene: Scene, method: str | None = None):
 def frame_format(scene, format=None) -> str:
     """The extension of the frames a run of ``scene`` writes: ``format`` (``"obj"``,
     ``"ply"``, ``"off"``; a leading dot allowed), else the format of the scene's mesh
-    file, PLY for a generated mesh or an STL (which holds no shared vertices).
+    file (MEDIT ``.mesh`` for a tet mesh: ``.mesh``, ``.node``/``.ele``), PLY for a
+    generated mesh or an STL (which holds no shared vertices).
 
     Raises
     ------
@@ -94,6 +95,8 @@ def frame_format(scene, format=None) -> str:
     """
     if format is None:
         src = Path(scene.mesh_source.get("path", "")).suffix.lower()
+        if src in (".mesh", ".node", ".ele"):
+            return ".mesh"  # a tet mesh's frames: MEDIT, its tets (write_mesh)
         return src if src in (".obj", ".off", ".ply") else ".ply"
     ext = "." + str(format).lower().lstrip(".")
     if ext not in (".obj", ".ply", ".off"):
