@@ -12,7 +12,7 @@ from ..methods.libigl_arap import libigl_arap_data
 from .harness import BenchResult, log, markdown_table, median_time, peak_rss_mb
 from .meshes import bench_meshes, sphere_handles
 
-__all__ = ["bench_arap"]
+__all__ = ["bench_arap", "bench_tets"]
 
 DEFAULT_REPEATS = 5
 
@@ -108,3 +108,152 @@ def _local_step_row(label, m, E, U, repeats):
     log(f"  local step {row['old_fit_ms']:.1f} → {row['new_fit_ms']:.1f} ms, b(R) {row['old_rhs_ms']:.1f} → "
         f"{row['new_rhs_ms']:.1f} ms, energy {row['old_value_ms']:.1f} → {row['new_value_ms']:.1f} ms")
     return row
+
+
+#: ``bench tets``: voxels per side of the tetrahedralised cubes (6 tets per voxel, (k+1)³
+#: vertices): 9,261 and 103,823 vertices
+TET_SIZES = (20, 46)
+
+
+def _tet_handles(m):
+    """The bottom face fixed, the top face moved up and sideways (a shear-and-stretch)."""
+    z = m.V[:, 2]
+    lo, hi = np.flatnonzero(z <= z.min() + 1e-9), np.flatnonzero(z >= z.max() - 1e-9)
+    H = np.concatenate([lo, hi])
+    C = m.V[H].copy()
+    C[lo.size:] += [0.2, 0.0, 0.15]
+    return H, C
+
+
+def _tet_precompute_and_iterate(m, H, C, side):
+    """``side``'s ("ours" or "libigl") precompute for handles ``H`` and one iteration."""
+    U = m.V.copy()
+    U[H] = C
+    if side == "ours":
+        E = ArapEnergy(m, "elements")
+        free, fac, AfH = free_factor(m, H)
+        R, S = E.local(U)
+        U[free] = fac(E.rhs(R)[free] - AfH @ C)
+        E.value(U, R, S)
+    else:
+        data = libigl_arap_data(m, H, "elements")
+        igl.arap_solve(C, data, U)
+
+
+def _tet_memory_child(V, T, H, C, side, q):
+    """In a fresh process: ``side``'s precompute and one iteration; puts its peak RSS above
+    the resident memory after the imports and the mesh (MB)."""
+    import resource
+
+    from ..mesh.tetmesh import TetMesh, tet_grid
+
+    small = tet_grid(2)  # compiled code loaded (numba's caches) before the measurement
+    _tet_precompute_and_iterate(small, np.array([0]), small.V[[0]], side)
+    m = TetMesh(V, T)
+    with open("/proc/self/statm") as fh:
+        base = int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+    try:  # reset the high-water mark (Linux): the imports' peak is not the method's
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+    _tet_precompute_and_iterate(m, H, C, side)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    try:
+        with open("/proc/self/status") as fh:
+            peak = next(int(line.split()[1]) for line in fh if line.startswith("VmHWM")) / 1024.0
+    except (OSError, StopIteration):
+        pass
+    q.put(peak - base)
+
+
+def _tet_memory(m, H, C, side):
+    """Peak memory (MB) of ``side``'s precompute and one iteration, in a process of its own
+    (spawned: numba's OpenMP threads make a fork unsafe); NaN if it could not be measured."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(target=_tet_memory_child, args=(np.asarray(m.V), np.asarray(m.T), H, C, side, q))
+    p.start()
+    try:
+        out = q.get(timeout=3600)
+    except Exception:  # the child died: not measured
+        out = float("nan")
+    p.join()
+    return out
+
+
+def bench_tets(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
+    """One ARAP iteration (elements energy: one rotation per tet) and the precompute, ours vs
+    libigl, on tetrahedralised cubes (``sizes``: voxels per side, :data:`TET_SIZES`); the
+    peak memory of each side's precompute and iteration in a forked process of its own
+    (``armadillo`` is ignored: the solids are generated)."""
+    from ..mesh.tetmesh import tet_grid
+
+    rows = []
+    for k in sizes or TET_SIZES:
+        m = tet_grid(int(k), jitter=0.2)
+        H, C = _tet_handles(m)
+        label = f"tet cube {k}³×6 ({m.n:,} v., {m.m:,} tets)"
+        log(f"{label}: {H.size} handles")
+        rep = repeats if m.n < 50_000 else max(3, repeats // 2)
+        rep_pre = max(3, rep // 2) if m.n < 50_000 else 1  # a large precompute once
+
+        def pre_ours():
+            m.cache.clear()
+            E = ArapEnergy(m, "elements")
+            free_factor(m, H)
+            return E
+        t_pre = median_time(pre_ours, rep_pre)
+        E = pre_ours()
+        free, fac, AfH = free_factor(m, H)
+        fixed = AfH @ C
+        U = m.V.copy()
+        U[H] = C
+        state = {"U": U}
+
+        def it_ours():
+            U = state["U"]
+            R, S = E.local(U)
+            Un = U.copy()
+            Un[free] = fac(E.rhs(R)[free] - fixed)
+            E.value(Un, R, S)
+            state["U"] = Un
+
+        def pre_igl():
+            return libigl_arap_data(m, H, "elements")
+        t_pre_igl = median_time(pre_igl, rep_pre)
+        data = pre_igl()
+        st = {"U": U.copy()}
+
+        def it_igl():
+            st["U"] = igl.arap_solve(C, data, st["U"])
+        it_ours()
+        it_igl()
+        # interleaved, so that both sides see the same load of the machine
+        t_ours, t_igl = [], []
+        for _ in range(rep):
+            t_ours.append(median_time(it_ours, 1))
+            t_igl.append(median_time(it_igl, 1))
+        t_it, t_it_igl = float(np.median(t_ours)), float(np.median(t_igl))
+        diff = float(np.abs(state["U"] - st["U"]).max() / m.bbox_diagonal)
+        mem_ours, mem_igl = _tet_memory(m, H, C, "ours"), _tet_memory(m, H, C, "libigl")
+        rows.append({"mesh": label, "n": m.n, "tets": m.m, "ours_iter_ms": 1e3 * t_it,
+                     "igl_iter_ms": 1e3 * t_it_igl, "iter_ratio": t_it / t_it_igl,
+                     "ours_pre_s": t_pre, "igl_pre_s": t_pre_igl, "pre_ratio": t_pre / t_pre_igl,
+                     "ours_mem_mb": mem_ours, "igl_mem_mb": mem_igl, "diff": diff})
+        log(f"  iteration {1e3*t_it:.1f} ms vs libigl {1e3*t_it_igl:.1f} ms; precompute "
+            f"{t_pre:.2f} s vs {t_pre_igl:.2f} s; memory {mem_ours:.0f} vs {mem_igl:.0f} MB")
+        m.cache.clear()
+    return BenchResult(
+        f"Tet ARAP (elements energy, one rotation per tet): one iteration and the precompute, "
+        f"ours vs libigl, on jittered tetrahedralised cubes; iterations interleaved, medians of "
+        f"{repeats}; peak memory of precompute + one iteration, each side in a process of its own",
+        rows,
+        [("mesh", "mesh"), ("ours_iter_ms", "ours: 1 iteration", "{:.1f} ms"),
+         ("igl_iter_ms", "libigl: 1 iteration", "{:.1f} ms"), ("iter_ratio", "ratio", "{:.2f}"),
+         ("ours_pre_s", "ours: precompute", "{:.2f} s"), ("igl_pre_s", "libigl: precompute", "{:.2f} s"),
+         ("pre_ratio", "ratio", "{:.2f}"), ("ours_mem_mb", "ours: peak memory", "{:.0f} MB"),
+         ("igl_mem_mb", "libigl: peak memory", "{:.0f} MB"),
+         ("diff", "iterates apart (of the diagonal)", "{:.1e}")])

@@ -11,6 +11,7 @@ __all__ = ["add_arguments", "main", "BENCHMARKS"]
 #: name → (module under arap_gle.bench, function)
 BENCHMARKS = {
     "arap": ("arap", "bench_arap"),
+    "tets": ("arap", "bench_tets"),
     "editor": ("editor", "bench_editor"),
     "gle": ("gle", "bench_gle"),
     "eigen": ("eigen", "bench_eigen"),

@@ -208,6 +208,15 @@ class TetMesh:
         return Fb
 
     @cached_property
+    def diagnosis(self):
+        """A :class:`~arap_gle.mesh.diagnosis.MeshDiagnosis` with no findings: a tet mesh is
+        validated strictly when built (``n_faces`` counts its boundary triangles)."""
+        from .diagnosis import MeshDiagnosis
+
+        return MeshDiagnosis(self.name, (), self.n, int(self.boundary_faces.shape[0]),
+                             self.n_components, 0, None, float("nan"), True, True, "cotan")
+
+    @cached_property
     def edges(self) -> np.ndarray:
         """(e, 2) the unique edges ``(i, j)``, ``i < j``, sorted."""
         n = np.int64(self.n)

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from ..methods import registry
+from ..mesh.tetmesh import surface_faces
 from .meshview import MeshView
 from .panel import COLOR_MODES, PanelState, draw_panel
 from ..render.frames import GROUP_COLORS, UP_DIRS, default_camera, init_headless
@@ -125,7 +126,7 @@ class App:
 
         self.ps = ps
         s = self.session
-        self.view = MeshView(ps, "mesh", s.mesh.V, s.mesh.F, _MESH_COLOR)
+        self.view = MeshView(ps, "mesh", s.mesh.V, surface_faces(s.mesh), _MESH_COLOR)
         self.view.set_roi(s.roi)
         self._roi_drawn = s.roi
         self._clouds = []
@@ -315,7 +316,7 @@ class App:
         self.findings_on = bool(on)
         if self.findings_view is None and self.findings_on:
             s = self.session
-            self.findings_view = FindingsView(self.ps, s.mesh.diagnosis, s.mesh.F, s.U,
+            self.findings_view = FindingsView(self.ps, s.mesh.diagnosis, surface_faces(s.mesh), s.U,
                                               0.008 * float(s.mesh.bbox_diagonal))
         if self.findings_view is not None:
             if self.findings_on:
@@ -363,7 +364,7 @@ class App:
         self.compare.follow(s)
         self.compare_mode = mode
         if mode == "beside":
-            self.compare_view = MeshView(self.ps, f"compare: {name}", s.mesh.V, s.mesh.F, _COMPARE_COLOR)
+            self.compare_view = MeshView(self.ps, f"compare: {name}", s.mesh.V, surface_faces(s.mesh), _COMPARE_COLOR)
             width = float(np.ptp(s.mesh.V[:, 0]))
             self.compare_view.set_transform(_translation([1.2 * width, 0.0, 0.0]))
             self.view.remove("distance to compare")

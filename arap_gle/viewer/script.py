@@ -30,6 +30,7 @@ from pathlib import Path
 
 from ..errors import HandleError, MeshError, SceneError
 from ..mesh.io import write_ply
+from ..mesh.tetmesh import surface_faces
 from ..scene.context import Where, known, read_toml
 from ..outpaths import GENERATOR, check_output, jsonable, mark_run_dir, remove_stale
 from ..scene.selection import resolve_path
@@ -215,7 +216,7 @@ def write_outputs(session, out, script_path=None, records=None) -> list:
     files = []
     if not failed:
         ply = out / "frame_0000.ply"
-        write_ply(ply, session.U, session.mesh.F)
+        write_ply(ply, session.U, surface_faces(session.mesh))  # a tet mesh: its boundary
         report["frames"][0]["file"] = ply.name
         files.append(ply)
     rp = out / "report.json"
