@@ -52,3 +52,17 @@ def test_tet_scene_errors_exit_2(tmp_path):
     bad.write_text(text.replace(str(SCENES / "meshes" / "tet_bar.mesh"), str(tmp_path / "flat.mesh")))
     r = run_cli(str(bad), "--out", str(tmp_path / "o2"))
     assert r.returncode == 2 and "zero-volume" in r.stderr and "tet 0" in r.stderr
+
+
+def test_study_compare_on_a_tet_scene_reports_the_elements_energy():
+    from arap_gle.study.compare import compare_scene
+
+    s = load_scene(SCENES / "tet_bar_bend.toml")
+    methods = [("naive Laplacian", {"name": "naive-laplacian"}), ("classic ARAP", {"name": "arap"}),
+               ("libigl ARAP", {"name": "libigl-arap", "iterations": 300})]
+    rows, runs, ref = compare_scene(s, methods, progress=False)
+    E = ag.arap_energy(s.mesh, "elements")
+    for row, (_, _, res, _) in zip(rows, runs):
+        assert row["energy"] == float(E(res.U))
+    assert "elements ARAP energy" in runs[0][2].reason  # the direct method's energy
+    assert rows[1]["dist_arap"] < 1e-4 and rows[2]["dist_arap"] < 1e-3

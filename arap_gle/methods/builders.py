@@ -14,7 +14,7 @@ from ..mesh.roi import resolve_roi
 from ..result import EditResult
 from ..validate import check_accelerate, check_bool, check_choice, check_number
 from .arap import ARAP_ITERATIONS, ARAP_TOL, arap_run, check_init
-from .arap_energy import ENERGIES, arap_energy
+from .arap_energy import ENERGIES, arap_energy, default_energy
 from .editor import STEPS, Editor
 from .subspace import HANDLE_FUNCTIONS
 from .libigl_arap import libigl_arap_run
@@ -61,7 +61,7 @@ def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None):
                           converged=False, stop="non-finite",
                           reason=f"{reason}: the solution is not finite (vertex {bad} first); "
                                  "the result is the start")
-    energy = "spokes" if getattr(mesh, "laplacian", "cotan") == "intrinsic" else "spokes_and_rims"
+    energy = default_energy(mesh)  # spokes and rims; spokes (intrinsic L); elements (tets)
     E = arap_energy(mesh, energy)(U) if roi is None else \
         roi_arap_energy(roi, energy)(U[roi.vertices])
     res = _residual(U, H, C)

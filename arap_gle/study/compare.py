@@ -10,7 +10,7 @@ from ..methods.arap_energy import arap_energy
 from ..scene.loader import load_scene
 from ..scene.solve import laplacian_of, scene_solver, solve_frames
 from ..tables import markdown_table
-from .metrics import REFERENCE_LABEL, scene_reference
+from .metrics import REFERENCE_LABEL, scene_reference, table_energy
 
 __all__ = ["COMPARE_METHODS", "COMPARE_COLUMNS", "compare", "compare_scene", "compare_table", "write_compare"]
 
@@ -77,7 +77,7 @@ def compare_scene(scene, methods=COMPARE_METHODS, progress=True, reference=None)
         if progress:
             sys.stderr.write(f"[compare] {Path(scene.path).stem}: {label}: {res.iterations} it, {secs:.2f} s\n")
     ref = reference if reference is not None else scene_reference(scene)[0][0]
-    E = arap_energy(m, "spokes_and_rims")
+    E = arap_energy(m, table_energy(m))  # spokes and rims (elements on a tet mesh)
     lap = laplacian_of(m)
     rows = []
     for label, _, res, secs in runs:

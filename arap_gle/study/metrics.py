@@ -26,7 +26,7 @@ from ..methods.arap_energy import arap_energy
 from ..scene.solve import scene_solver, solve_frames, solver_for
 
 __all__ = ["REFERENCE", "REFERENCE_LABEL", "solve_frames", "scene_reference", "vertex_distance", "relative_energy", "energy_of",
-           "reference_frames", "PeakMemory", "ENERGY"]
+           "reference_frames", "PeakMemory", "ENERGY", "table_energy"]
 
 #: The reference every distance and relative energy is measured against: classic ARAP
 #: accelerated with Anderson, run until the relative energy change is below 1e-10 (2000
@@ -75,9 +75,18 @@ def relative_energy(energy, energy_ref, mesh) -> float:
     return e / r
 
 
+def table_energy(mesh) -> str:
+    """The ARAP energy tables show for ``mesh``: :data:`ENERGY`, on a tet mesh the elements
+    energy (one rotation per tet; spokes and rims has no tet form)."""
+    from ..mesh.tetmesh import is_tet_mesh
+
+    return "elements" if is_tet_mesh(mesh) else ENERGY
+
+
 def energy_of(mesh):
-    """The spokes-and-rims ARAP energy ``U -> float`` of ``mesh`` (what tables show)."""
-    E = arap_energy(mesh, ENERGY)
+    """The ARAP energy ``U -> float`` of ``mesh`` tables show (:func:`table_energy`: spokes
+    and rims, elements on a tet mesh)."""
+    E = arap_energy(mesh, table_energy(mesh))
     return lambda U: float(E(U))
 
 
