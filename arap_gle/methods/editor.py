@@ -111,13 +111,15 @@ class Editor:
 
     Parameters
     ----------
-    mesh : Mesh
+    mesh : Mesh or TetMesh
     kernel : kernel, optional
         Any kernel of :mod:`arap_gle.kernels` (or a wavelet / ROI kernel); default
         ``ExactKernel(mesh, "gradient")``, which makes the editor classic ARAP at γ = 0.
-    energy : {"spokes_and_rims", "spokes"}, optional
+    energy : {"spokes_and_rims", "spokes", "elements"}, optional
         Default: spokes and rims on the cotangent Laplacian, spokes on the intrinsic one
-        (:func:`~arap_gle.methods.arap_energy.default_energy`).
+        (:func:`~arap_gle.methods.arap_energy.default_energy`); on a
+        :class:`~arap_gle.mesh.tetmesh.TetMesh` ``"elements"`` (one rotation per tet) or
+        ``"spokes"``.
     gamma : float ≥ 0
         Soft-constraint weight of the GLE step; 0 = hard constraints.
     accelerate : "anderson" (default) or None
