@@ -107,7 +107,46 @@ class LocalStep:
         self.n_rot = int(n_rot)
         self.n_vert = int(CSM.shape[1])
         self.rhs_rows = self.n_vert if rhs_rows is None else int(rhs_rows)
-        indptr, cols, coef, rots = _regroup(CSM, self.n_rot)
+        self._setup(*_regroup(CSM, self.n_rot))
+
+    @classmethod
+    def from_elements(cls, E, coef, n_vert: int, rhs_rows: int | None = None) -> "LocalStep":
+        """The local step of one rotation per element, from the elements' own coefficients
+        instead of a covariance scatter matrix: rotation ``r`` sees the vertices ``E[r]``
+        with the 3-vectors ``coef[r]`` (``S_r = Σ_i coef[r, i] U[E[r, i]]ᵀ``, i.e.
+        ``c_rj = coef[r, i]`` for ``j = E[r, i]``). No sparse matrix is formed (for m tets
+        a CSM holds 36·m entries; this 4·m pairs), the pairs stay in element order.
+
+        Parameters
+        ----------
+        E : (m, k) int array, distinct vertex ids per row (a tet: k = 4)
+        coef : (m, k, 3) float array
+        n_vert : int, the number of vertices
+        rhs_rows : int, optional, as in :class:`LocalStep`
+
+        >>> import numpy as np
+        >>> E = np.array([[0, 1, 2]])
+        >>> e = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+        >>> coef = np.stack([-e.sum(0), e[0], e[1]])[None]   # the example of LocalStep
+        >>> V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+        >>> R, X = LocalStep.from_elements(E, coef, 3).fit(V)
+        >>> bool(np.allclose(R[0], np.eye(3)))
+        True
+        """
+        E = np.asarray(E, dtype=np.int64)
+        coef = np.asarray(coef, dtype=np.float64)
+        if E.ndim != 2 or coef.shape != E.shape + (3,):
+            raise ValueError(f"E must be (m, k) and coef (m, k, 3); got {E.shape} and {coef.shape}")
+        self = cls.__new__(cls)
+        m, k = E.shape
+        self.n_rot, self.n_vert = int(m), int(n_vert)
+        self.rhs_rows = self.n_vert if rhs_rows is None else int(rhs_rows)
+        indptr = np.arange(0, m * k + 1, k, dtype=np.int64)
+        self._setup(indptr, E.ravel(), np.ascontiguousarray(coef.reshape(m * k, 3)),
+                    np.repeat(np.arange(m, dtype=np.int64), k))
+        return self
+
+    def _setup(self, indptr, cols, coef, rots):
         self._rows = (indptr, cols, coef)
         # the same pairs grouped by vertex, for b_j = Σ_r R_r c_rj (first rhs_rows vertices)
         order = np.lexsort((rots, cols))

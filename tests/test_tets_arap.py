@@ -94,3 +94,19 @@ def test_converged_tet_arap():
     assert res.stop == "energy" and res.handle_residual < 1e-12
     plain = ag.arap(m, H, C, iterations=2000, tol=1e-12, accelerate=None)
     assert res.energies[-1] <= plain.energies[-1] * (1 + 1e-6)
+
+
+def test_element_local_step_equals_the_scatter_matrix_one():
+    """The elements energy's local step is made from per-tet coefficients
+    (LocalStep.from_elements), with no covariance scatter matrix: the same covariances,
+    rotations and b(R) as LocalStep on that matrix, bit for bit."""
+    from solvers.local_step import LocalStep
+
+    m = tet_ball(6, jitter=0.1)
+    E = ag.arap_energy(m, "elements")
+    assert E._CSM is None  # not made for the local step
+    ref = LocalStep(E.CSM, m.m)
+    U = m.V + 0.05 * np.random.default_rng(2).standard_normal(m.V.shape)
+    (R1, X1), (R2, X2) = E.local_step.fit(U), ref.fit(U)
+    assert np.array_equal(X1, X2) and np.array_equal(R1, R2)
+    assert np.array_equal(E.local_step.rhs(R1), ref.rhs(R1))

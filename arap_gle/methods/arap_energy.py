@@ -111,6 +111,22 @@ def check_elements(mesh, energy="elements"):
                          f"{ENERGIES[:2]}")
 
 
+def element_coefficients(T, V, r, j, k, w) -> np.ndarray:
+    """(m, 4, 3) the coefficient of every corner of every tet in its covariance,
+    ``c_ti = Σ_{terms (j, k) of t} w (δ_{T[t,i], j} − δ_{T[t,i], k}) (v_j − v_k)``, so that
+    ``S_t = Σ_i c_ti u_{T[t,i]}ᵀ`` (the rows of the covariance scatter matrix of tet ``t``,
+    grouped by corner) for the terms ``(r, j, k, w)`` of :func:`element_terms`."""
+    m = T.shape[0]
+    we = w[:, None] * (V[j] - V[k])
+    # the corner of each term's end points: its position in the tet's row
+    Tr = T[r]
+    slot = np.concatenate([r * 4 + np.argmax(Tr == j[:, None], axis=1),
+                           r * 4 + np.argmax(Tr == k[:, None], axis=1)])
+    we = np.concatenate([we, -we])
+    out = np.stack([np.bincount(slot, weights=we[:, a], minlength=4 * m) for a in range(3)], axis=1)
+    return out.reshape(m, 4, 3)
+
+
 def n_rotations(mesh, energy) -> int:
     """The number of rotations of an energy: one per tet for ``"elements"``, one per vertex
     otherwise."""
@@ -201,12 +217,29 @@ class ArapEnergy:
         r, j, k, w, self.c = energy_terms(mesh, energy)
         #: number of rotations: vertices, or elements for ``"elements"``
         self.n_rot = n_rotations(mesh, energy)
-        self.CSM = covariance_scatter(r, j, k, w, V[j] - V[k], self.n_rot, n)
-        #: the fused local step: covariances + rotations in one pass, b(R) in another
-        self.local_step = LocalStep(self.CSM, self.n_rot)
+        self._terms = (r, j, k, w)
+        if energy == "elements":
+            # per tet, the coefficients of its four corners: no covariance scatter matrix
+            # (36 entries per tet) on the way (element_coefficients)
+            self._CSM = None
+            self.local_step = LocalStep.from_elements(mesh.T, element_coefficients(mesh.T, V, r, j, k, w), n)
+        else:
+            self._CSM = covariance_scatter(r, j, k, w, V[j] - V[k], self.n_rot, n)
+            #: the fused local step: covariances + rotations in one pass, b(R) in another
+            self.local_step = LocalStep(self._CSM, self.n_rot)
         self.A = mesh.A
         self._A = sp.csr_matrix(self.A)
         self._const = self.c * float(np.sum(V * (self.A @ V)))
+
+    @property
+    def CSM(self):
+        """(3·n_rot, n) the covariance scatter matrix (module docstring); for the elements
+        energy made on first use (the local step does not need it)."""
+        if self._CSM is None:
+            r, j, k, w = self._terms
+            V = self.mesh.V
+            self._CSM = covariance_scatter(r, j, k, w, V[j] - V[k], self.n_rot, self.mesh.n)
+        return self._CSM
 
     def covariances(self, U) -> np.ndarray:
         """(3, n_rot, 3) ``S[a, r, b]``: the covariance ``S_r = Σ w e e'ᵀ`` of every rotation
