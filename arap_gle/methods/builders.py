@@ -156,11 +156,8 @@ def _arap_gle(mesh, p, roi=None):
     _number(p, "gamma", 0.0)
     roi = resolve_roi(mesh, roi)
     check_choice(p["step"], STEPS, "method parameter 'step'")
-    # lifted / handle_functions are optional: not given, the editor picks them for its
-    # kernel (none for a kernel whose basis comes with the handles)
-    if "lifted" in p:
-        _number(p, "lifted", 0, integer=True)
-    hf = p.get("handle_functions")
+    _number(p, "lifted", 0, integer=True)
+    hf = p["handle_functions"]
     if isinstance(hf, str):
         hf = [hf]
     if hf is not None and not isinstance(hf, (list, tuple)):
@@ -168,14 +165,18 @@ def _arap_gle(mesh, p, roi=None):
                          f"{list(HANDLE_FUNCTIONS)}, got {hf!r}")
     for f in hf or ():
         check_choice(f, HANDLE_FUNCTIONS, "method parameter 'handle_functions' entry")
-    if hf is not None:
-        p["handle_functions"] = list(hf)
+    p["handle_functions"] = list(hf)
+    lifted = p["lifted"]
+    if p["kernel"]["type"] == "local-wavelets" and lifted == 30 and list(hf) == list(HANDLE_FUNCTIONS):
+        # the defaults are global functions that would spread a local frame's edit: a
+        # local-wavelets kernel's defaults are none (scenes/README.md)
+        lifted, hf = 0, ()
     editor = Editor(mesh, make_kernel(mesh, p["kernel"], roi=roi), energy=p["energy"], gamma=p["gamma"],
-                    accelerate=_accelerate(p), roi=roi, step=p["step"], lifted=p.get("lifted"),
-                    handle_functions=None if hf is None else tuple(hf))
+                    accelerate=_accelerate(p), roi=roi, step=p["step"], lifted=int(lifted),
+                    handle_functions=tuple(hf))
     if editor.subspace is not None:
         # what the subspace step was built with (the report shows the parameters used)
-        p.setdefault("lifted", int(editor.subspace.lifted))
+        p["lifted"] = int(lifted)
         p["handle_functions"] = list(editor.subspace.handle_functions)
 
     start = _start(p)
@@ -200,7 +201,7 @@ def _start(p):
 _ITER = {"energy": "spokes_and_rims", "iterations": 100, "tol": 0.0}
 
 #: parameters the built-in methods accept without a default
-OPTIONAL = {"arap": ("init",), "arap-gle": ("init", "lifted", "handle_functions")}
+OPTIONAL = {"arap": ("init",), "arap-gle": ("init",)}
 
 #: name → (build, defaults, description)
 BUILTIN = {
@@ -213,6 +214,7 @@ BUILTIN = {
     "gle": (_gle, {"kernel": {"type": "exact", "penalty": "bilaplacian"}, "gamma": 0.0, "null_space": True},
             "Generalized Linear Editing with any kernel (paper §5-6)"),
     "arap-gle": (_arap_gle, {"kernel": {"type": "exact", "penalty": "gradient"}, "gamma": 0.0,
-                             **_ITER, "accelerate": "anderson", "tol": 1e-6, "step": "auto"},
+                             **_ITER, "accelerate": "anderson", "tol": 1e-6, "step": "auto",
+                             "lifted": 30, "handle_functions": list(HANDLE_FUNCTIONS)},
                  "ARAP whose global step is GLE (the editor)"),
 }
