@@ -25,6 +25,7 @@ from .methods.linear import gradient_editing, naive_laplacian
 from .methods.arap_energy import ArapEnergy, arap_energy
 from .methods.arap import arap
 from .methods.libigl_arap import libigl_arap
+from .methods.dynamics import Dynamics
 from .kernels.basis import BasisKernel
 from .kernels.exact import ExactKernel
 from .kernels.spectral import SpectralKernel
@@ -45,4 +46,5 @@ __all__ = [
     "naive_laplacian", "gradient_editing", "arap", "libigl_arap", "ArapEnergy", "arap_energy",
     "SpectralKernel", "ExactKernel", "BasisKernel", "WaveletKernel", "gle_solve", "GLEProblem",
     "eigenbasis", "Editor", "load_scene", "run_scene", "rotation_editing", "segment",
+    "Dynamics",
 ]

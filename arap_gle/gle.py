@@ -287,7 +287,8 @@ def gle_solve(kernel, handles, displacements, gamma=0.0, weights=None, null_spac
     """
     D = np.asarray(displacements, dtype=np.float64)
     H = np.asarray(handles)
-    if D.shape != (H.size, 3):
-        raise HandleError(f"displacements must have shape ({H.size}, 3), got {D.shape}")
+    if D.ndim != 2 or D.shape[0] != H.size or D.shape[1] not in (2, 3):
+        raise HandleError(f"displacements must have shape ({H.size}, 3) (or ({H.size}, 2) on a planar "
+                          f"mesh), got {D.shape}")
     check_finite_displacements(D, H)
     return GLEProblem(kernel, H, gamma, weights, null_space).solve(D)

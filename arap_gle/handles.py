@@ -80,6 +80,7 @@ def check_handles(mesh, handles, targets):
     mesh : Mesh
     handles : (l,) array_like of int
     targets : (l, 3) array_like of float
+        (l, 2) on a mesh given as n x 2 (``mesh.input_dim == 2``): padded with z = 0.
 
     Returns
     -------
@@ -97,6 +98,9 @@ def check_handles(mesh, handles, targets):
     H = check_handle_ids(handles, mesh.n, repeats="allow")
     check_referenced(mesh, H)
     C = np.asarray(targets)
+    if getattr(mesh, "input_dim", 3) == 2 and C.ndim == 2 and C.shape == (H.size, 2):
+        # a mesh given as n x 2 takes n x 2 targets (its z = 0 internally)
+        C = np.hstack([C, np.zeros((C.shape[0], 1), dtype=C.dtype if C.dtype.kind == "f" else np.float64)])
     if C.shape != (H.size, 3):
         raise HandleError(f"targets must be an array of shape ({H.size}, 3) (one row per handle), "
                           f"got shape {C.shape}")
@@ -108,6 +112,10 @@ def check_handles(mesh, handles, targets):
     if bad.size:
         raise HandleError(f"non-finite target for handle #{int(bad[0])} (vertex {int(H[bad[0]])}): "
                           f"{C[bad[0]].tolist()}")
+    if getattr(mesh, "input_dim", 3) == 2 and np.any(C[:, 2]):
+        k = int(np.flatnonzero(C[:, 2])[0])
+        raise HandleError(f"{mesh.name} is a planar mesh (n x 2 vertices): the target of handle #{k} "
+                          f"(vertex {int(H[k])}) has z = {float(C[k, 2])!r}; give (l, 2) targets or z = 0")
     uniq, first, inv = np.unique(H, return_index=True, return_inverse=True)
     if uniq.size != H.size:
         conflict = np.flatnonzero(np.abs(C - C[first][inv]).max(axis=1) > 0)

@@ -29,7 +29,7 @@ import scipy.sparse as sp
 from .rotation_kernels import rotation_one
 from .rotations import closest_rotations_svd
 
-__all__ = ["LocalStep", "csr_quadratic"]
+__all__ = ["LocalStep", "LocalStep2", "csr_quadratic"]
 
 DEFAULT_TOL, DEFAULT_MAX_ITER = 1e-14, 30
 
@@ -266,3 +266,149 @@ def _quad_par(indptr, indices, data, U, out):
 
 _SER = {"fit": _fit_ser, "rhs": _rhs_ser}
 _PAR = {"fit": _fit_par, "rhs": _rhs_par}
+
+
+# ------------------------------------------------------------------ planar (2 x 2) step
+class LocalStep2:
+    """The fused local step of a planar ARAP-type energy: ``S_r(U) = Σ_j c_rj U_jᵀ`` with
+    2-vectors ``c_rj`` and 2 × 2 rotations (:func:`solvers.rotations.closest_rotations_2d`,
+    in closed form inside the pass).
+
+    Parameters
+    ----------
+    CSM : (2·n_rot, n_vert) sparse matrix
+        Rows ``(a, r)`` (``a``-major, ``a`` ∈ {0, 1}): ``S[a, r, b] = (CSM @ U)[a·n_rot + r, b]``.
+    n_rot : int
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> e = np.array([[1.0, 0], [0, 1.0]])             # rest edges v_j − v_0
+    >>> rows, cols = np.repeat(np.arange(2), 3), np.tile([0, 1, 2], 2)
+    >>> vals = np.stack([-e.sum(0), e[0], e[1]], axis=1).ravel()
+    >>> step = LocalStep2(sp.csr_matrix((vals, (rows, cols)), shape=(2, 3)), 1)
+    >>> c, s = np.cos(0.4), np.sin(0.4)
+    >>> V = np.array([[0.0, 0], [1, 0], [0, 1]])
+    >>> R, X = step.fit(V @ np.array([[c, -s], [s, c]]).T)
+    >>> bool(np.allclose(R[0], [[c, -s], [s, c]]))
+    True
+    """
+
+    def __init__(self, CSM, n_rot: int):
+        self.n_rot = int(n_rot)
+        self.n_vert = int(CSM.shape[1])
+        if CSM.shape[0] != 2 * self.n_rot:
+            raise ValueError(f"CSM has {CSM.shape[0]} rows; expected 2·n_rot = {2 * self.n_rot}")
+        X = sp.csr_matrix(CSM, copy=True)
+        X.sum_duplicates()
+        B = [X[a * self.n_rot:(a + 1) * self.n_rot] for a in range(2)]
+        if np.array_equal(B[0].indptr, B[1].indptr) and np.array_equal(B[0].indices, B[1].indices):
+            # one pattern for both rows of every rotation (as the planar energy builds it):
+            # a stack of their values, the vertex grouping from one transpose
+            indptr, cols = B[0].indptr.astype(np.int64), B[0].indices.astype(np.int64)
+            coef = np.stack([B[0].data, B[1].data], axis=1)
+        else:
+            C = X.tocoo()
+            a, r = np.divmod(C.row.astype(np.int64), self.n_rot)
+            key = r * self.n_vert + C.col.astype(np.int64)
+            keys, inv = np.unique(key, return_inverse=True)
+            coef = np.zeros((keys.size, 2))
+            np.add.at(coef, (inv, a), C.data)
+            rr, cols = np.divmod(keys, self.n_vert)
+            indptr = np.zeros(self.n_rot + 1, np.int64)
+            np.cumsum(np.bincount(rr, minlength=self.n_rot), out=indptr[1:])
+        rots = np.repeat(np.arange(self.n_rot, dtype=np.int64), np.diff(indptr))
+        self._rows = (indptr, cols, coef)
+        # the same pairs grouped by vertex (a stable sort keeps the rotations in order)
+        order = np.argsort(cols, kind="stable")
+        tptr = np.zeros(self.n_vert + 1, np.int64)
+        np.cumsum(np.bincount(cols, minlength=self.n_vert), out=tptr[1:])
+        self._cols = (tptr, rots[order], np.ascontiguousarray(coef[order]))
+        self.nnz = cols.size
+
+    def _positions(self, U):
+        U = np.asarray(U, dtype=np.float64)
+        if U.ndim != 2 or U.shape[0] != self.n_vert or U.shape[1] not in (2, 3):
+            raise ValueError(f"U has shape {U.shape}; expected ({self.n_vert}, 2) or ({self.n_vert}, 3)")
+        return np.ascontiguousarray(U[:, :2])
+
+    def fit(self, U):
+        """``(R, X)``: the 2 × 2 rotations nearest to ``X_r = S_rᵀ = Σ_j U_j c_rjᵀ`` (n_rot, 2, 2)
+        and the ``X_r``; ``U`` (n_vert, 2), or (n_vert, 3) read in its first two columns."""
+        U = self._positions(U)
+        X = np.empty((self.n_rot, 2, 2))
+        R = np.empty((self.n_rot, 2, 2))
+        f = _fit2_par if self.n_rot >= PARALLEL_MIN else _fit2_ser
+        f(*self._rows, U, X, R)
+        return R, X
+
+    def covariances(self, U) -> np.ndarray:
+        """(n_rot, 2, 2) ``X_r``."""
+        return self.fit(U)[1]
+
+    def rhs(self, R) -> np.ndarray:
+        """(n_vert, 2) ``b_j = Σ_r R_r c_rj``, ``R`` (n_rot, 2, 2)."""
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        if R.shape != (self.n_rot, 2, 2):
+            raise ValueError(f"R has shape {R.shape}; expected ({self.n_rot}, 2, 2)")
+        b = np.empty((self.n_vert, 2))
+        f = _rhs2_par if self.n_vert >= PARALLEL_MIN else _rhs2_ser
+        f(*self._cols, R, b)
+        return b
+
+
+@numba.njit(cache=True, inline="always")
+def _fit2_row(r, indptr, indices, coef, U, X, R):
+    x00 = x01 = x10 = x11 = 0.0
+    for p in range(indptr[r], indptr[r + 1]):
+        j = indices[p]
+        u0, u1 = U[j, 0], U[j, 1]
+        c0, c1 = coef[p, 0], coef[p, 1]
+        x00 += u0 * c0
+        x01 += u0 * c1
+        x10 += u1 * c0
+        x11 += u1 * c1
+    X[r, 0, 0], X[r, 0, 1], X[r, 1, 0], X[r, 1, 1] = x00, x01, x10, x11
+    # the rotation by atan2(s, c): (c, s) normalised, no trigonometry (identity for X = 0)
+    c, s = x00 + x11, x10 - x01
+    h = np.hypot(c, s)
+    if h > 0.0:
+        c, s = c / h, s / h
+    else:
+        c, s = 1.0, 0.0
+    R[r, 0, 0], R[r, 0, 1], R[r, 1, 0], R[r, 1, 1] = c, -s, s, c
+
+
+@numba.njit(cache=True)
+def _fit2_ser(indptr, indices, coef, U, X, R):
+    for r in range(indptr.size - 1):
+        _fit2_row(r, indptr, indices, coef, U, X, R)
+
+
+@numba.njit(cache=True, parallel=True)
+def _fit2_par(indptr, indices, coef, U, X, R):
+    for r in numba.prange(indptr.size - 1):
+        _fit2_row(r, indptr, indices, coef, U, X, R)
+
+
+@numba.njit(cache=True, inline="always")
+def _rhs2_row(j, indptr, rots, coef, R, b):
+    b0 = b1 = 0.0
+    for p in range(indptr[j], indptr[j + 1]):
+        Rr = R[rots[p]]
+        c0, c1 = coef[p, 0], coef[p, 1]
+        b0 += Rr[0, 0] * c0 + Rr[0, 1] * c1
+        b1 += Rr[1, 0] * c0 + Rr[1, 1] * c1
+    b[j, 0], b[j, 1] = b0, b1
+
+
+@numba.njit(cache=True)
+def _rhs2_ser(indptr, rots, coef, R, b):
+    for j in range(indptr.size - 1):
+        _rhs2_row(j, indptr, rots, coef, R, b)
+
+
+@numba.njit(cache=True, parallel=True)
+def _rhs2_par(indptr, rots, coef, R, b):
+    for j in numba.prange(indptr.size - 1):
+        _rhs2_row(j, indptr, rots, coef, R, b)

@@ -22,7 +22,7 @@ import numpy as np
 
 from .rotation_kernels import rotation_one
 
-__all__ = ["closest_rotations", "closest_rotations_svd"]
+__all__ = ["closest_rotations", "closest_rotations_svd", "closest_rotations_2d"]
 
 
 # Small batches serial: waking numba's thread pool costs more than the fit on a loaded
@@ -101,4 +101,42 @@ def closest_rotations(X: np.ndarray, *, max_iter: int = 30, tol: float = 1e-14,
     idx = np.flatnonzero(hard)
     if idx.size:
         R[idx] = closest_rotations_svd(X[idx])
+    return R
+
+
+# ----------------------------------------------------------------- planar (2 x 2) rotations
+def closest_rotations_2d(X: np.ndarray) -> np.ndarray:
+    """Nearest 2×2 rotation to each of a stack of 2×2 matrices (the local step of planar ARAP).
+
+    For ``X = [[a, b], [c, d]]`` the rotation by ``θ`` maximises ``tr(R(θ)ᵀ X) = (a + d) cos θ
+    + (c − b) sin θ``, so ``θ = atan2(c − b, a + d)``: the orthogonal polar factor of ``X`` with
+    the reflection case resolved as libigl's ``fit_rotations_planar`` does (the last singular
+    vector flipped), in closed form. A zero matrix gives the identity.
+
+    Parameters
+    ----------
+    X : (n, 2, 2) array of float
+
+    Returns
+    -------
+    R : (n, 2, 2) array of float, ``RᵀR = I``, ``det R = +1``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> c, s = np.cos(0.3), np.sin(0.3)
+    >>> Q = np.array([[c, -s], [s, c]])
+    >>> bool(np.allclose(closest_rotations_2d((Q @ np.diag([2.0, 0.5]))[None])[0], Q))
+    True
+    """
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 3 or X.shape[1:] != (2, 2):
+        raise ValueError(f"X must have shape (n, 2, 2), got {X.shape}")
+    c, s = X[:, 0, 0] + X[:, 1, 1], X[:, 1, 0] - X[:, 0, 1]
+    h = np.hypot(c, s)
+    zero = h == 0
+    h[zero] = 1.0
+    c, s = np.where(zero, 1.0, c / h), s / h
+    R = np.empty_like(X)
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, -s, s, c
     return R

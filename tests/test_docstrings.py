@@ -42,7 +42,7 @@ PUBLIC = sorted({
     "arap_gle.scene.loader", "arap_gle.scene.runner", "arap_gle.scene.where",
     "arap_gle.validate", "arap_gle.tables", "arap_gle.mesh.roi", "arap_gle.memory",
     "arap_gle.viewer.session", "arap_gle.methods.rotation_editing",
-    "arap_gle.kernels.segmentation", "arap_gle.mesh.writers",
+    "arap_gle.kernels.segmentation", "arap_gle.mesh.writers", "arap_gle.methods.dynamics",
 })
 
 

@@ -43,8 +43,11 @@ class Mesh:
 
     Parameters
     ----------
-    V : (n, 3) array_like of float
-        Vertex positions.
+    V : (n, 3) or (n, 2) array_like of float
+        Vertex positions. An n x 2 array is a planar mesh: it is kept as n x 3 with z = 0
+        (``V``), :attr:`dim` is 2 and the methods' results are n x 2 again
+        (:meth:`output`); an n x 3 array whose z column is all zero is planar too
+        (``dim == 2``) with n x 3 results.
     F : (m, 3) array_like of int
         Triangles, indices into ``V``.
     name : str, optional
@@ -100,11 +103,17 @@ class Mesh:
                             f"{', '.join(map(repr, LAPLACIANS))}")
         V = np.asarray(V)
         F = np.asarray(F)
-        if V.ndim != 2 or V.shape[1] != 3:
-            raise MeshError(f"{name}: vertices must be an n x 3 array, got shape {V.shape}")
+        if V.ndim != 2 or V.shape[1] not in (2, 3):
+            raise MeshError(f"{name}: vertices must be an n x 3 (or n x 2, planar) array, got shape {V.shape}")
+        #: 2 when the vertices were given as an n x 2 array (results are then n x 2), else 3
+        self.input_dim = int(V.shape[1])
         if not np.issubdtype(V.dtype, np.number):
             raise MeshError(f"{name}: vertex coordinates must be numbers, got dtype {V.dtype}")
         V = np.array(V, dtype=np.float64, order="C", copy=True)  # frozen below: never the caller's
+        if self.input_dim == 2:
+            # planar: kept as n x 3 with z = 0 exactly, so that every operator and reader of
+            # V is the 3-D one; the ARAP energies fit 2 x 2 rotations (``dim``)
+            V = np.ascontiguousarray(np.hstack([V, np.zeros((V.shape[0], 1))])) if V.size else V.reshape(0, 3)
         bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
         if bad.size:
             raise MeshError(f"{name}: non-finite coordinates at vertex {id_list(bad)}")
@@ -162,6 +171,20 @@ class Mesh:
     def m(self) -> int:
         """Number of faces."""
         return self.F.shape[0]
+
+    @cached_property
+    def dim(self) -> int:
+        """2 for a planar mesh (given as n x 2, or n x 3 with every z exactly 0), else 3.
+        On a planar mesh ARAP fits 2 x 2 rotations (in-plane edits stay in the plane to
+        round-off: :func:`arap_gle.methods.planar.planar_edit`)."""
+        return 2 if self.input_dim == 2 or not np.any(self.V[:, 2]) else 3
+
+    def output(self, U):
+        """``U`` as the caller gave the mesh: its first two columns when the vertices were an
+        n x 2 array (:attr:`input_dim`), else ``U`` itself."""
+        if self.input_dim == 2 and U is not None and np.ndim(U) == 2 and U.shape[1] == 3:
+            return U[:, :2]
+        return U
 
     @cached_property
     def bbox_diagonal(self) -> float:

@@ -20,7 +20,8 @@ import numpy as np
 from solvers.cholesky import cholesky
 from solvers.local_global import LocalGlobal, check_iterations
 
-from .arap_energy import arap_energy, default_energy
+from .arap_energy import arap_energy, default_energy, planar_edit
+from .smoothed_energy import SMOOTHED, smoothed_energy
 from ..cache import array_key, memo
 from ..handles import check_handles
 from ..mesh.roi import resolve_roi
@@ -40,10 +41,13 @@ ARAP_ITERATIONS = 500
 
 
 def check_init(mesh, init):
-    """Validate a warm start: (n, 3) finite array, or ``None`` for the rest pose."""
+    """Validate a warm start: (n, 3) finite array (or (n, 2) on a mesh given as n x 2), or
+    ``None`` for the rest pose."""
     if init is None:
         return mesh.V.copy()
     U = np.array(init, dtype=np.float64)
+    if getattr(mesh, "input_dim", 3) == 2 and U.shape == (mesh.n, 2):
+        U = np.hstack([U, np.zeros((mesh.n, 1))])
     if U.shape != mesh.V.shape:
         raise ValueError(f"init must have shape {mesh.V.shape}, got {U.shape}")
     bad = np.flatnonzero(~np.isfinite(U).all(axis=1))
@@ -92,7 +96,8 @@ def free_factor(mesh, H):
 
 
 def arap(mesh, handles, targets, energy: str | None = None, iterations: int = ARAP_ITERATIONS,
-         tol: float = ARAP_TOL, init=None, accelerate="anderson", roi=None) -> EditResult:
+         tol: float = ARAP_TOL, init=None, accelerate="anderson", roi=None, dynamics=None,
+         smooth_weight: float = 0.0) -> EditResult:
     """Classic ARAP with hard constraints.
 
     Parameters
@@ -100,9 +105,15 @@ def arap(mesh, handles, targets, energy: str | None = None, iterations: int = AR
     mesh : Mesh
     handles : (l,) array_like of int
     targets : (l, 3) array_like of float
-    energy : {"spokes_and_rims", "spokes"}, optional
+        (l, 2) on a mesh given as n x 2. On a planar mesh (``mesh.dim == 2``) an edit whose
+        targets (and start) have z = 0 fits 2 × 2 rotations (libigl's ``dim = 2``) and keeps
+        z = 0 exactly; the result is (n, 2) when the mesh was given as n x 2.
+    energy : {"spokes_and_rims", "spokes", "smoothed", "kernel_smoothed"}, optional
         Default: spokes and rims on the cotangent Laplacian, spokes on the intrinsic one
-        (:func:`~arap_gle.methods.arap_energy.default_energy`).
+        (:func:`~arap_gle.methods.arap_energy.default_energy`). ``"smoothed"``: SR-ARAP, that
+        default energy plus ``smooth_weight`` times the rotation-smoothness term (Levi &
+        Gotsman 2015); ``"kernel_smoothed"``: the local step's rotations smoothed by a GLE
+        kernel (:mod:`arap_gle.methods.smoothed_energy`). Not with ``roi``.
     iterations : int ≥ 0
         Maximum number of local/global iterations (default :data:`ARAP_ITERATIONS`); a
         negative count is a ``ValueError``.
@@ -118,6 +129,13 @@ def arap(mesh, handles, targets, energy: str | None = None, iterations: int = AR
     roi : ROI, optional
         Region of interest (module docstring); the handles must lie in it, and ``init``
         is read on the ROI only.
+    dynamics : Dynamics, optional
+        ARAP dynamics (:class:`~arap_gle.methods.dynamics.Dynamics`, libigl's
+        ``with_dynamics``): the call is one implicit time step from the state of
+        ``dynamics`` (its positions and velocity; ``init`` defaults to its positions) and
+        advances it. Not with ``roi``.
+    smooth_weight : float ≥ 0
+        α of ``energy="smoothed"`` / ``"kernel_smoothed"`` (0: the plain energy exactly).
 
     Returns
     -------
@@ -141,23 +159,71 @@ def arap(mesh, handles, targets, energy: str | None = None, iterations: int = AR
     >>> arap_gle.arap(mesh, H, mesh.V[H] + 0.1, iterations=3, tol=0, accelerate=None).stop
     'no-tolerance'
     """
-    return arap_run(mesh, handles, targets, energy, iterations, tol, init, accelerate, roi).run()
+    return arap_run(mesh, handles, targets, energy, iterations, tol, init, accelerate, roi,
+                    dynamics, smooth_weight).run()
 
 
 def arap_run(mesh, handles, targets, energy=None, iterations=ARAP_ITERATIONS,
-             tol=ARAP_TOL, init=None, accelerate="anderson", roi=None) -> LoopRun:
+             tol=ARAP_TOL, init=None, accelerate="anderson", roi=None, dynamics=None,
+             smooth_weight=0.0) -> LoopRun:
     """Classic ARAP as a run in progress (:mod:`arap_gle.methods.runs`): the same as
     :func:`arap`, advanced by ``step`` until ``iterations``."""
     check_iterations(iterations)
-    energy = default_energy(mesh, energy)
+    smooth = energy if energy in SMOOTHED else None
+    energy = default_energy(mesh, None if smooth else energy)
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
+    if smooth and roi is not None:
+        raise ValueError(f"energy={smooth!r} runs on the whole mesh: give no roi with it")
     init = resolve_start(mesh, H, C, init, roi=roi)
+    if dynamics is not None:
+        return _dynamics_run(mesh, H, C, energy, iterations, tol, init, accelerate, roi, dynamics,
+                             smooth, smooth_weight)
     if roi is not None:
         return _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate)
+    planar = planar_edit(mesh, C, init)
     H, C = hold_free(mesh, H, C)
-    return _hard_run(mesh, arap_energy(mesh, energy), H, C, initial_guess(mesh, H, C, init),
-                     iterations, tol, accelerate, mesh.bbox_diagonal)
+    E = run_energy(mesh, energy, planar, smooth, smooth_weight)
+    return _hard_run(mesh, E, H, C, initial_guess(mesh, H, C, init),
+                     iterations, tol, accelerate, mesh.bbox_diagonal, output_expand(mesh))
+
+
+def run_energy(mesh, energy, planar=False, smooth=None, smooth_weight=0.0):
+    """The energy object of one run: the (kept) ARAP energy ``energy`` of ``mesh`` (2 × 2
+    rotations when ``planar``), wrapped for ``smooth`` (``"smoothed"`` / ``"kernel_smoothed"``,
+    a fresh object per run: :func:`~arap_gle.methods.smoothed_energy.smoothed_energy`)."""
+    E = arap_energy(mesh, energy, planar)
+    if smooth:
+        E = smoothed_energy(E, smooth, smooth_weight)
+    return E
+
+
+def _dynamics_run(mesh, H, C, energy, iterations, tol, init, accelerate, roi, d, smooth=None,
+                  smooth_weight=0.0):
+    """:func:`arap_run` with ``dynamics=d``: one time step (:mod:`arap_gle.methods.dynamics`)."""
+    from .dynamics import Dynamics, dynamics_run
+    if not isinstance(d, Dynamics):
+        raise TypeError(f"dynamics must be an arap_gle.Dynamics, got {type(d).__name__}")
+    if roi is not None:
+        raise ValueError("ARAP dynamics runs on the whole mesh: give no roi with dynamics")
+    if init is None:
+        init = d.U
+    planar = planar_edit(mesh, C, init)
+    H, C = hold_free(mesh, H, C, d.start(mesh))
+    return dynamics_run(mesh, run_energy(mesh, energy, planar, smooth, smooth_weight), H, C,
+                        initial_guess(mesh, H, C, init),
+                        d, iterations, tol, accelerate, output_expand(mesh))
+
+
+def output_expand(mesh, expand=None):
+    """The map from a loop's iterate to the result a caller sees: ``expand`` (an ROI's), then
+    the first two columns on a mesh given as n x 2 (:meth:`Mesh.output`); ``None`` when both
+    are the identity."""
+    if getattr(mesh, "input_dim", 3) != 2:
+        return expand
+    if expand is None:
+        return lambda x: x[:, :2]
+    return lambda x: expand(x)[:, :2]
 
 
 def hold_free(dom, H, C, V=None):
@@ -181,7 +247,8 @@ def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) ->
     E = roi_arap_energy(roi, energy)
     x0 = check_init(mesh, init)[roi.vertices]
     x0[h] = C
-    return _hard_run(dom, E, h, C, x0, iterations, tol, accelerate, mesh.bbox_diagonal, E.expand)
+    return _hard_run(dom, E, h, C, x0, iterations, tol, accelerate, mesh.bbox_diagonal,
+                     output_expand(mesh, E.expand))
 
 
 def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None) -> LoopRun:
@@ -198,6 +265,17 @@ def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None)
         if free.size:
             x[free] = fac(E.rhs(R)[free] - fixed_rhs)
         return x
+
+    if getattr(E, "dim", 3) == 2:  # a planar edit: z = 0 stays, x and y solved
+        fixed_plane = np.ascontiguousarray(fixed_rhs[:, :2])
+
+        def global_(aux):
+            R, _ = aux
+            x = np.zeros_like(x0)
+            x[H] = C
+            if free.size:
+                x[free, :2] = fac(E.rhs_plane(R)[free] - fixed_plane)
+            return x
 
     loop = LocalGlobal(x0, E.local, global_, lambda x, aux: E.value(x, aux[0], aux[1]), tol=tol,
                        accelerate=accelerate, scale=scale)

@@ -32,13 +32,13 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.local_step import LocalStep, csr_quadratic
+from solvers.local_step import LocalStep, LocalStep2, csr_quadratic
 from solvers.rotations import closest_rotations
 
 from ..cache import memo
 from ..mesh.mesh import frexp_exponent
 
-__all__ = ["ArapEnergy", "arap_energy", "default_energy", "energy_terms", "covariance_scatter", "ENERGIES", "check_rims"]
+__all__ = ["ArapEnergy", "PlanarArapEnergy", "arap_energy", "planar_edit", "default_energy", "energy_terms", "covariance_scatter", "ENERGIES", "check_rims"]
 
 ENERGIES = ("spokes", "spokes_and_rims")
 
@@ -184,7 +184,11 @@ class ArapEnergy:
         return self.c * quad + self._const - 2.0 * cross
 
     def __call__(self, U) -> float:
-        """The rotation-free ARAP energy ``min_R E(U, R)``."""
+        """The rotation-free ARAP energy ``min_R E(U, R)`` (``U`` (n, 3), or (n, 2) on a
+        planar mesh: z = 0)."""
+        U = np.asarray(U, dtype=np.float64)
+        if U.ndim == 2 and U.shape[1] == 2:
+            U = np.hstack([U, np.zeros((U.shape[0], 1))])
         R, S = self.local(U)
         return self.value(U, R, S)
 
@@ -198,6 +202,100 @@ def cross_term(R, S) -> float:
     return float(np.einsum("rba,arb->", R, S))
 
 
-def arap_energy(mesh, energy: str = "spokes_and_rims") -> ArapEnergy:
-    """The :class:`ArapEnergy` of ``mesh``, built once per (mesh, energy) and kept."""
+class PlanarArapEnergy(ArapEnergy):
+    """The ARAP energy of a planar mesh (``mesh.dim == 2``) with 2 × 2 rotations (libigl's
+    ``dim = 2``): the same terms, rest and deformed edges in the plane, ``R_r`` the rotation
+    nearest to ``S_rᵀ`` in closed form (:func:`solvers.rotations.closest_rotations_2d`: no
+    reflection is ever fitted, as in 3-D a flipped cell would be rotated out of the plane).
+
+    Positions are the mesh's (n, 3) with z = 0 (read in x and y); :meth:`rhs` is (n, 3) with
+    a zero z column, so the global step keeps z = 0 exactly. Rotations are (n, 2, 2), the
+    covariances (n, 2, 2) ``X_r = S_rᵀ``.
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> x, y = np.meshgrid(np.linspace(0, 2, 5), np.linspace(0, 1, 3))
+    >>> V = np.c_[x.ravel(), y.ravel()]
+    >>> F = np.array([[i + 5 * j, i + 1 + 5 * j, i + 6 + 5 * j] for j in range(2) for i in range(4)]
+    ...              + [[i + 5 * j, i + 6 + 5 * j, i + 5 + 5 * j] for j in range(2) for i in range(4)])
+    >>> E = arap_energy(arap_gle.Mesh(V, F), "spokes", planar=True)
+    >>> c, s = np.cos(0.7), np.sin(0.7)
+    >>> U = np.c_[V @ np.array([[c, -s], [s, c]]).T, np.zeros(15)]
+    >>> bool(abs(E(U)) < 1e-12), bool(E(np.c_[V * [2, 1], np.zeros(15)]) > 0.1)
+    (True, True)
+    """
+
+    def __init__(self, mesh, energy: str = "spokes_and_rims"):
+        if energy not in ENERGIES:
+            raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
+        self.mesh, self.energy = mesh, energy
+        V, n = mesh.V, mesh.n
+        r, j, k, w, self.c = energy_terms(mesh, energy)
+        e = V[j, :2] - V[k, :2]
+        rows = np.concatenate([(np.arange(2)[:, None] * n + r[None, :]).ravel()] * 2)
+        cols = np.concatenate([np.tile(j, 2), np.tile(k, 2)])
+        vals = (w[None, :] * e.T).ravel()
+        self.CSM = sp.csr_matrix((np.concatenate([vals, -vals]), (rows, cols)), shape=(2 * n, n))
+        self.local_step = LocalStep2(self.CSM, n)
+        self.A = mesh.A
+        self._A = sp.csr_matrix(self.A)
+        self._const = self.c * float(np.sum(V * (self.A @ V)))
+
+    def covariances(self, U) -> np.ndarray:
+        """(n, 2, 2) ``X_r = S_rᵀ``."""
+        return self.local_step.covariances(U)
+
+    def fit_rotations(self, S) -> np.ndarray:
+        """(n, 2, 2) rotations nearest to the ``X_r`` (:meth:`covariances`)."""
+        from solvers.rotations import closest_rotations_2d
+        return closest_rotations_2d(S)
+
+    def local(self, U):
+        """``(R, X)``: 2 × 2 rotations and covariances, one pass."""
+        return self.local_step.fit(U)
+
+    #: the dimension of the rotations (the global step solves the x and y columns only)
+    dim = 2
+
+    def rhs(self, R) -> np.ndarray:
+        """(n, 3) ``b(R)`` with a zero z column."""
+        b = np.zeros((self.mesh.n, 3))
+        b[:, :2] = self.rhs_plane(R)
+        return b
+
+    def rhs_plane(self, R) -> np.ndarray:
+        """(n, 2) the x and y columns of ``b(R)``."""
+        b = self.local_step.rhs(R)
+        b /= self.c
+        return b
+
+    def value(self, U, R, S=None) -> float:
+        """``E(U, R)`` with 2 × 2 ``R`` and ``S`` = :meth:`covariances` (computed when ``None``)."""
+        if S is None:
+            S = self.covariances(U)
+        quad = csr_quadratic(self._A, np.asarray(U, dtype=np.float64))
+        return self.c * quad + self._const - 2.0 * float(np.einsum("rab,rab->", R, S))
+
+
+def planar_edit(mesh, C, init=None) -> bool:
+    """Whether an edit of ``mesh`` with (padded) targets ``C`` (l, 3) and start ``init`` stays in
+    the plane, and so runs with 2 × 2 rotations: the mesh is planar (``mesh.dim == 2``), every
+    target and the start have z = 0. An out-of-plane edit of a flat n x 3 mesh (a sheet bent
+    up) runs in 3-D as before."""
+    if getattr(mesh, "dim", 3) != 2:
+        return False
+    if np.any(np.asarray(C)[:, 2]):
+        return False
+    if init is None or isinstance(init, str):
+        return True
+    init = np.asarray(init)
+    return init.shape[1] < 3 or not np.any(init[:, 2])
+
+
+def arap_energy(mesh, energy: str = "spokes_and_rims", planar: bool = False) -> ArapEnergy:
+    """The :class:`ArapEnergy` of ``mesh`` (with ``planar``: the :class:`PlanarArapEnergy`,
+    2 × 2 rotations), built once per (mesh, energy, planar) and kept."""
+    if planar:
+        return memo(mesh, ("arap_energy2", energy), lambda: PlanarArapEnergy(mesh, energy))
     return memo(mesh, ("arap_energy", energy), lambda: ArapEnergy(mesh, energy))

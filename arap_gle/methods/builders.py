@@ -44,7 +44,8 @@ def _accelerate(p):
 
 
 def _residual(U, H, C):
-    return float(np.linalg.norm(U[H] - C, axis=1).max())
+    # a planar mesh given as n x 2 has n x 2 results and (padded) n x 3 targets
+    return float(np.linalg.norm(U[H] - C[:, :U.shape[1]], axis=1).max())
 
 
 def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None):
@@ -102,16 +103,37 @@ def _linear(kind):
     return build
 
 
+def _dynamics(p):
+    """The method parameter ``dynamics`` (a scene's ``[dynamics]`` table: ``h``, ``gravity``,
+    ``stiffness``, ``mass``) as a :class:`~arap_gle.methods.dynamics.Dynamics` of this solver
+    (its state is the frames' time: each solve one time step), or None."""
+    d = p.get("dynamics")
+    if d is None:
+        return None
+    from .dynamics import Dynamics
+    if isinstance(d, Dynamics):
+        return d
+    if not isinstance(d, dict):
+        raise ValueError(f"method parameter 'dynamics' must be a table (h, gravity, stiffness, mass), got {d!r}")
+    unknown = set(d) - {"h", "gravity", "stiffness", "mass"}
+    if unknown or "h" not in d:
+        raise ValueError(f"method parameter 'dynamics' takes h (required), gravity, stiffness, mass; "
+                         f"got {sorted(d)}")
+    return Dynamics(**d)
+
+
 def _arap(mesh, p, roi=None):
     _iterative(p)
     roi = resolve_roi(mesh, roi)
 
     start = _start(p)
+    dyn = _dynamics(p)
+    sw = p.get("smooth_weight", 0.0)
 
     def begin(handles, targets, init=None):
         return arap_run(mesh, handles, targets, energy=p["energy"], iterations=p["iterations"],
                         tol=p["tol"], init=init if start is None else start,
-                        accelerate=_accelerate(p), roi=roi)
+                        accelerate=_accelerate(p), roi=roi, dynamics=dyn, smooth_weight=sw)
     return begin
 
 
@@ -166,9 +188,13 @@ def _arap_gle(mesh, p, roi=None):
     for f in hf:
         check_choice(f, HANDLE_FUNCTIONS, "method parameter 'handle_functions' entry")
     p["handle_functions"] = list(hf)
-    editor = Editor(mesh, make_kernel(mesh, p["kernel"], roi=roi), energy=p["energy"], gamma=p["gamma"],
+    dyn = _dynamics(p)
+    # with dynamics the editor takes its default kernel (the exact gradient one), made by it
+    kernel = None if dyn is not None and p["kernel"] == normalize(None) else \
+        make_kernel(mesh, p["kernel"], roi=roi)
+    editor = Editor(mesh, kernel, energy=p["energy"], gamma=p["gamma"],
                     accelerate=_accelerate(p), roi=roi, step=p["step"], lifted=int(p["lifted"]),
-                    handle_functions=tuple(hf))
+                    handle_functions=tuple(hf), dynamics=dyn, smooth_weight=p.get("smooth_weight", 0.0))
 
     start = _start(p)
 
@@ -192,7 +218,8 @@ def _start(p):
 _ITER = {"energy": "spokes_and_rims", "iterations": 100, "tol": 0.0}
 
 #: parameters the built-in methods accept without a default
-OPTIONAL = {"arap": ("init",), "arap-gle": ("init",)}
+OPTIONAL = {"arap": ("init", "dynamics", "smooth_weight"),
+            "arap-gle": ("init", "dynamics", "smooth_weight")}
 
 #: name → (build, defaults, description)
 BUILTIN = {

@@ -66,8 +66,9 @@ from solvers.cholesky import count_factorizations
 from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
-from .arap import check_init, free_factor, hold_free, initial_guess, resolve_start
-from .arap_energy import arap_energy, default_energy
+from .arap import arap_run, check_init, free_factor, hold_free, initial_guess, output_expand, resolve_start
+from .arap_energy import arap_energy, default_energy, planar_edit
+from .smoothed_energy import SMOOTHED, smoothed_energy
 from ..gle import GLEProblem
 from ..handles import check_handle_ids, check_handles, check_weights
 from ..kernels.protocol import is_kernel
@@ -115,9 +116,11 @@ class Editor:
     kernel : kernel, optional
         Any kernel of :mod:`arap_gle.kernels` (or a wavelet / ROI kernel); default
         ``ExactKernel(mesh, "gradient")``, which makes the editor classic ARAP at γ = 0.
-    energy : {"spokes_and_rims", "spokes"}, optional
+    energy : {"spokes_and_rims", "spokes", "smoothed", "kernel_smoothed"}, optional
         Default: spokes and rims on the cotangent Laplacian, spokes on the intrinsic one
-        (:func:`~arap_gle.methods.arap_energy.default_energy`).
+        (:func:`~arap_gle.methods.arap_energy.default_energy`); ``"smoothed"`` /
+        ``"kernel_smoothed"``: that energy with smoothed rotations, weight ``smooth_weight``
+        (:mod:`arap_gle.methods.smoothed_energy`).
     gamma : float ≥ 0
         Soft-constraint weight of the GLE step; 0 = hard constraints.
     accelerate : "anderson" (default) or None
@@ -153,6 +156,13 @@ class Editor:
         ``"rotations"``: rotation-aware linear editing with this editor's kernel (issue 22:
         the handle groups' rotations propagated by GLE, then one Poisson solve), which
         saves iterations on large rotations.
+    dynamics : Dynamics, optional
+        ARAP dynamics (:mod:`arap_gle.methods.dynamics`): every solve is one implicit time
+        step from the state of ``dynamics``, which it advances. With the default kernel,
+        γ = 0 and the correction step (the global step is then the time step's exact solve:
+        classic ARAP dynamics, iterate by iterate).
+    smooth_weight : float ≥ 0
+        α of the smoothed energies (0: the plain energy exactly).
 
     Examples
     --------
@@ -168,8 +178,21 @@ class Editor:
     def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
                  null_space=True, roi=None, step="auto", lifted=30,
                  handle_functions=HANDLE_FUNCTIONS, subspace_rank=None, region_size=REGION_SIZE,
-                 init=None):
+                 init=None, dynamics=None, smooth_weight=0.0):
         roi = resolve_roi(mesh, roi)
+        #: ARAP dynamics (a :class:`~arap_gle.methods.dynamics.Dynamics`): each solve is a time step
+        self.dynamics = dynamics
+        #: the smoothed-rotation energy of the runs (``"smoothed"`` / ``"kernel_smoothed"``) or None
+        self.smooth = energy if energy in SMOOTHED else None
+        self.smooth_weight = check_number(smooth_weight, "smooth_weight", lo=0)
+        if self.smooth:
+            energy = None
+        if (self.smooth or dynamics is not None) and roi is not None:
+            raise ValueError("smoothed rotations and dynamics run on the whole mesh: give no roi with them")
+        if dynamics is not None and (kernel is not None or gamma or step == "subspace"):
+            raise ValueError("the editor's dynamics take the exact gradient kernel (the default), "
+                             "hard handles (gamma = 0) and the correction step: its global step is "
+                             "then the implicit time step's")
         if init is not None:
             from .arap import STARTS
             check_choice(init, STARTS, "init")
@@ -180,6 +203,11 @@ class Editor:
             raise TypeError(f"kernel must serve the kernel protocol (arap_gle.kernels.protocol: "
                             f"n, null_space, columns, block, apply), got {type(kernel).__name__}")
         step = resolve_step(step, kernel)
+        if step == "subspace" and getattr(mesh, "dim", 3) == 2:
+            from ..errors import MeshError
+            # its lifted and handle functions (φ·z, the z of [1, x, y, z]) vanish on a plane
+            raise MeshError(f"{mesh.name} is planar: the subspace step does not run on planar meshes "
+                            "yet; use step='correction'")
         if kernel is None and step == "subspace":
             from ..kernels.spectral import SpectralKernel
             kernel = SpectralKernel(mesh, min(100, mesh.n if roi is None else roi.n), "gradient",
@@ -201,6 +229,7 @@ class Editor:
         self.accelerate = accelerate
         self.null_space = bool(null_space)
         energy = default_energy(mesh, energy)
+        self.energy_name = energy
         self.energy = arap_energy(mesh, energy) if roi is None else roi_arap_energy(roi, energy)
         with count_factorizations() as made:
             self.poisson = poisson_solver(self.domain)
@@ -348,6 +377,12 @@ class Editor:
         if iterations is None:
             iterations = sys.maxsize
         check_number(iterations, "iterations", lo=0, integer=True)
+        if self.dynamics is not None:
+            # one time step: the exact kernel's correction step is classic ARAP's global
+            # step, which with inertia is the implicit step's solve (methods.dynamics)
+            return arap_run(self.mesh, handles, targets, self.smooth or self.energy_name, int(iterations),
+                            tol, self.init if init is None else init, self.accelerate,
+                            dynamics=self.dynamics, smooth_weight=self.smooth_weight)
         return EditRun(self, handles, targets, int(iterations), tol, init, weights)
 
 
@@ -488,6 +523,12 @@ class EditRun(LoopRun):
         self.problem = prob
         w = prob.w
         E = ed.energy
+        #: an in-plane edit of a planar mesh: 2 x 2 rotations (PlanarArapEnergy), z = 0 kept
+        self.planar = ed.roi is None and planar_edit(ed.mesh, C, init)
+        if self.planar:
+            E = arap_energy(ed.mesh, ed.energy_name, planar=True)
+        if ed.smooth:
+            E = smoothed_energy(E, ed.smooth, ed.smooth_weight)
         if ed.roi is None:
             U0 = initial_guess(ed.mesh, H, C, init)
             expand = None
@@ -547,7 +588,8 @@ class EditRun(LoopRun):
             return d
         super().__init__(loop, H, C, iterations, info=info,
                          energies=lambda out: [m[0] for m in out.monitors],
-                         residuals=lambda out: [m[1] for m in out.monitors], expand=expand)
+                         residuals=lambda out: [m[1] for m in out.monitors],
+                         expand=output_expand(ed.mesh, expand))
 
     def step(self, iterations=1, seconds=None, defer_local=False) -> int:
         with count_factorizations() as made, single_threaded_blas():
@@ -649,6 +691,9 @@ class EditRun(LoopRun):
             if not np.array_equal(w, self.problem.w):
                 raise HandleError("retarget keeps the run's handle weights; these differ (begin a "
                                   "new run for them)")
+        if self.planar and np.any(C[:, 2]):
+            raise HandleError("this run is a planar edit (2 x 2 rotations): its targets keep z = 0; "
+                              "begin a new run for an out-of-plane edit")
         if self.editor.global_step is not self.problem:
             raise ValueError("the editor has prepared another handle set since this run began: "
                              "begin a new run (retarget changes only the targets)")

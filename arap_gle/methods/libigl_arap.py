@@ -11,8 +11,8 @@ from ..cache import array_key, memo
 from ..handles import check_handles
 from ..mesh.roi import resolve_roi
 from ..result import EditResult
-from .arap import initial_guess
-from .arap_energy import arap_energy
+from .arap import initial_guess, output_expand
+from .arap_energy import arap_energy, planar_edit
 from .runs import LoopRun
 
 __all__ = ["libigl_arap", "libigl_arap_run", "libigl_arap_data"]
@@ -20,20 +20,27 @@ __all__ = ["libigl_arap", "libigl_arap_run", "libigl_arap_data"]
 _TYPES = {"spokes": "ARAP_ENERGY_TYPE_SPOKES", "spokes_and_rims": "ARAP_ENERGY_TYPE_SPOKES_AND_RIMS"}
 
 
-def libigl_arap_data(mesh, H, energy="spokes_and_rims"):
-    """A fresh ``igl.ARAPData`` precomputed for handle set ``H`` (one iteration per solve call)."""
+def libigl_arap_data(mesh, H, energy="spokes_and_rims", dim=3, dynamics=None, max_iter=1):
+    """A fresh ``igl.ARAPData`` precomputed for handle set ``H`` (``max_iter`` iterations per
+    solve call). ``dim = 2``: libigl's planar ARAP on the mesh's x and y (an n x 2 ``V``, 2 × 2
+    rotations). ``dynamics`` (``(h, ym)``): libigl's ``with_dynamics`` with time step ``h`` and
+    its stiffness ``ym`` (each solve call is then one time step)."""
     if energy not in _TYPES:
         raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {tuple(_TYPES)}")
     data = igl.ARAPData()
     data.energy = getattr(igl, _TYPES[energy])
-    data.max_iter = 1
+    data.max_iter = int(max_iter)
+    if dynamics is not None:
+        data.with_dynamics = True
+        data.h, data.ym = float(dynamics[0]), float(dynamics[1])
+    V = np.ascontiguousarray(mesh.V[:, :2]) if dim == 2 else mesh.V
     # libigl wants int64 faces and a 1-D int32 b
-    igl.arap_precomputation(mesh.V, mesh.F.astype(np.int64), 3, np.ascontiguousarray(H, dtype=np.int32), data)
+    igl.arap_precomputation(V, mesh.F.astype(np.int64), int(dim), np.ascontiguousarray(H, dtype=np.int32), data)
     return data
 
 
 def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterations: int = 100,
-                tol: float = 0.0, init=None, roi=None) -> EditResult:
+                tol: float = 0.0, init=None, roi=None, dynamics=None) -> EditResult:
     """libigl's ARAP with the signature and result of :func:`arap_gle.arap`.
 
     The energies are this project's :class:`~arap_gle.arap_energy.ArapEnergy` evaluated on
@@ -55,7 +62,52 @@ def libigl_arap(mesh, handles, targets, energy: str = "spokes_and_rims", iterati
     >>> ref.iterations, bool(np.abs(ref.U - ours.U).max() < 1e-3 * mesh.bbox_diagonal)
     (10, True)
     """
+    if dynamics is not None:
+        return _libigl_dynamics_step(mesh, handles, targets, energy, iterations, init, roi, dynamics)
     return libigl_arap_run(mesh, handles, targets, energy, iterations, tol, init, roi).run()
+
+
+def _libigl_dynamics_step(mesh, handles, targets, energy, iterations, init, roi, d):
+    """One time step of libigl's ``with_dynamics`` ARAP (one ``arap_solve`` call of
+    ``iterations`` iterations), with ``d``'s time step, stiffness (libigl's ``ym = k h²``),
+    forces and state: libigl keeps the velocity in its ``ARAPData``, which is kept on ``d``
+    per (mesh, handles, energy); ``d`` advances as :func:`arap`'s dynamics does."""
+    import math
+
+    from .dynamics import Dynamics
+    if not isinstance(d, Dynamics):
+        raise TypeError(f"dynamics must be an arap_gle.Dynamics, got {type(d).__name__}")
+    if roi is not None:
+        raise ValueError("libigl's ARAP dynamics runs on the whole mesh: give no roi with dynamics")
+    if math.isinf(d.h):
+        raise ValueError("libigl's dynamics needs a finite time step h")
+    if d.mass != "voronoi":
+        raise ValueError("libigl's dynamics uses the Voronoi mass matrix: mass='voronoi'")
+    check_iterations(iterations)
+    H, C = check_handles(mesh, handles, targets)
+    mesh.require_pinned(H, "libigl ARAP")
+    if init is None:
+        init = d.U
+    planar = planar_edit(mesh, C, init)
+    dim = 2 if planar else 3
+    store = d.__dict__.setdefault("_libigl", {})
+    key = (id(mesh), energy, array_key(H), dim)
+    if key not in store:
+        data = libigl_arap_data(mesh, H, energy, dim, dynamics=(d.h, d.stiffness * d.h ** 2),
+                                max_iter=max(int(iterations), 1))
+        store[key] = data
+    data = store[key]
+    data.max_iter = int(iterations)
+    data.f_ext = np.ascontiguousarray(d.forces(mesh)[:, :dim])
+    U0 = initial_guess(mesh, H, C, init)
+    U = np.zeros_like(U0)
+    U[:, :dim] = igl.arap_solve(np.ascontiguousarray(C[:, :dim]), data, np.ascontiguousarray(U0[:, :dim]))
+    d.advance(U, mesh)
+    E = arap_energy(mesh, energy, planar)
+    res = float(np.linalg.norm(U[H] - C, axis=1).max())
+    return EditResult(U=mesh.output(U), energies=[E(U)], handle_residual=res, iterations=int(iterations),
+                      converged=True, stop="no-tolerance", reason="one libigl dynamics time step",
+                      residuals=[res], info={"time_step": d.steps})
 
 
 def libigl_arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations=100, tol=0.0,
@@ -71,12 +123,25 @@ def libigl_arap_run(mesh, handles, targets, energy="spokes_and_rims", iterations
         H = np.concatenate([H, roi.fixed])
         C = np.vstack([C, mesh.V[roi.fixed]])
     mesh.require_pinned(H, "libigl ARAP")
-    data = memo(mesh, ("libigl_arap", energy, array_key(H)), lambda: libigl_arap_data(mesh, H, energy))
-    E = arap_energy(mesh, energy)
+    planar = roi is None and planar_edit(mesh, C, init)
+    dim = 2 if planar else 3
+    data = memo(mesh, ("libigl_arap", energy, array_key(H), dim),
+                lambda: libigl_arap_data(mesh, H, energy, dim))
+    E = arap_energy(mesh, energy, planar)
     U0 = initial_guess(mesh, H, C, init)  # libigl crashes on an empty initial guess
-    bc = np.ascontiguousarray(C)
-    loop = LocalGlobal(U0, lambda U: U, lambda U: np.asarray(igl.arap_solve(bc, data, U)),
-                       lambda U, aux: E(U), tol=tol, scale=mesh.bbox_diagonal)
+    if planar:
+        bc = np.ascontiguousarray(C[:, :2])
+
+        def solve(U):  # libigl's planar iterate is n x 2; the loop's keeps z = 0
+            X = np.zeros_like(U)
+            X[:, :2] = igl.arap_solve(bc, data, np.ascontiguousarray(U[:, :2]))
+            return X
+    else:
+        bc = np.ascontiguousarray(C)
+
+        def solve(U):
+            return np.asarray(igl.arap_solve(bc, data, U))
+    loop = LocalGlobal(U0, lambda U: U, solve, lambda U, aux: E(U), tol=tol, scale=mesh.bbox_diagonal)
     if roi is not None:
         return LoopRun(loop, H0, C0, iterations)
-    return LoopRun(loop, H, C, iterations)
+    return LoopRun(loop, H, C, iterations, expand=output_expand(mesh))

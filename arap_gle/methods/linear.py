@@ -67,7 +67,7 @@ def _edit(mesh, kind, handles, targets, gamma, weights, roi):
         U[roi.fixed] = mesh.V[roi.fixed]
     if gamma == 0.0:
         U[H] = C
-    return U
+    return mesh.output(U)  # n x 2 on a mesh given as n x 2 (an in-plane edit keeps z = 0 exactly)
 
 
 def _solve(mesh, kind, H, C, gamma, weights, roi):
@@ -141,7 +141,8 @@ def naive_laplacian(mesh, handles, targets, gamma: float = 0.0, weights=None, ro
 
     Returns
     -------
-    U : (n, 3) float64 array of deformed positions.
+    U : (n, 3) float64 array of deformed positions ((n, 2) on a mesh given as n x 2, with
+        (l, 2) targets).
 
     Examples
     --------

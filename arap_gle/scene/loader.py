@@ -29,7 +29,9 @@ __all__ = ["load_scene", "DEFAULT_METHOD", "check_matrix", "check_method_table"]
 
 DEFAULT_METHOD = "arap"
 
-_TOP_KEYS = ("description", "mesh", "handle", "roi", "method", "frames", "view")
+_TOP_KEYS = ("description", "mesh", "handle", "roi", "method", "frames", "view", "dynamics")
+#: the keys of a ``[dynamics]`` table (ARAP dynamics: the frames are time steps)
+DYNAMICS_KEYS = ("h", "gravity", "stiffness", "mass")
 _MESH_OPTIONS = ("strict", "laplacian")
 _MESH_KEYS = ("path", "generate") + _MESH_OPTIONS
 _HANDLE_KEYS = ("name", "select", "translate", "rotate", "scale", "matrix", "center", "key")
@@ -245,6 +247,36 @@ def check_method_table(table, mctx: Where) -> dict:
     return tab
 
 
+def _dynamics_table(doc, ctx: Where, method: dict, roi):
+    """The ``[dynamics]`` table (``h`` > 0 the time step, ``gravity`` a 3-vector, ``stiffness``
+    > 0, ``mass`` "voronoi" or "barycentric"), checked, or None: ARAP dynamics for the methods
+    ``arap`` and ``arap-gle``, the frames being its time steps."""
+    if "dynamics" not in doc:
+        return None
+    dctx = ctx.sub("[dynamics]")
+    tab = dict(dctx.table(doc["dynamics"], "[dynamics]"))
+    dctx.check_keys(tab, DYNAMICS_KEYS, "[dynamics]")
+    if "h" not in tab:
+        raise dctx.error("missing key 'h' (the time step)")
+    out = {"h": dctx.number(tab["h"], "h", positive=True)}
+    if "gravity" in tab:
+        out["gravity"] = [float(x) for x in dctx.vec3(tab["gravity"], "gravity")]
+    if "stiffness" in tab:
+        out["stiffness"] = dctx.number(tab["stiffness"], "stiffness", positive=True)
+    if "mass" in tab:
+        from ..methods.dynamics import MASSES
+        m = dctx.string(tab["mass"], "mass")
+        if m not in MASSES:
+            raise dctx.error(f"mass must be one of {', '.join(map(repr, MASSES))}, got {m!r}")
+        out["mass"] = m
+    if method["name"] not in ("arap", "arap-gle"):
+        raise dctx.error(f"dynamics run with the methods \"arap\" and \"arap-gle\", not \"{method['name']}\"")
+    if roi is not None:
+        raise dctx.error("dynamics run on the whole mesh: a scene with [dynamics] has no region of "
+                         "interest (give [roi] fixed_groups = \"handles\" and no region)")
+    return out
+
+
 def _view_table(doc, ctx: Where):
     if "view" not in doc:
         return None
@@ -347,9 +379,15 @@ def load_scene(path) -> Scene:
             raise ctx.error(f"vertex {v} is in two handle groups: {other.label} and {g.label} "
                             f"({int(taken.sum())} shared vertices)")
         owner[g.ids] = i
+    if "dynamics" in doc and "roi" not in doc:
+        # dynamics run on the whole mesh: unmoving groups stay handles (no ROI)
+        doc = {**doc, "roi": {"fixed_groups": "handles"}}
     roi, roi_source, fixed_groups, roi_spec = scene_roi(doc, ctx, mesh, groups, base, inputs)
 
     method = _method_table(doc, ctx)
+    dynamics = _dynamics_table(doc, ctx, method, roi)
+    if dynamics is not None:
+        method = {**method, "dynamics": dynamics}
 
     frames = 1
     if "frames" in doc:
@@ -360,4 +398,5 @@ def load_scene(path) -> Scene:
     camera = _view_table(doc, ctx)
     return Scene(path=path, mesh=mesh, mesh_source=mesh_source, groups=groups, method=method,
                  frames=frames, camera=camera, input_paths=inputs, description=description,
-                 roi=roi, roi_source=roi_source, fixed_groups=fixed_groups, roi_spec=roi_spec)
+                 roi=roi, roi_source=roi_source, fixed_groups=fixed_groups, roi_spec=roi_spec,
+                 dynamics=dynamics)

@@ -80,6 +80,8 @@ class Scene:
     fixed_groups : str   "boundary" (unmoving groups fix their vertices through the ROI)
                          or "handles" (they stay handles; ``[roi] fixed_groups``)
     roi_spec : dict      the ``[roi]`` region (select / grow / distance), possibly empty
+    dynamics : dict|None  the ``[dynamics]`` table (h, gravity, stiffness, mass): ARAP dynamics,
+                         the frames being time steps (also in ``method["dynamics"]``)
     """
 
     path: Path
@@ -95,6 +97,7 @@ class Scene:
     roi_source: str | None = None
     fixed_groups: str = "boundary"
     roi_spec: dict = field(default_factory=dict)
+    dynamics: dict | None = None
 
     def handles(self) -> np.ndarray:
         """All handle vertex ids, group after group (int64)."""
