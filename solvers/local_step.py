@@ -29,7 +29,7 @@ import scipy.sparse as sp
 from .rotation_kernels import rotation_one
 from .rotations import closest_rotations_svd
 
-__all__ = ["LocalStep", "LocalStep2", "csr_quadratic"]
+__all__ = ["LocalStep", "LocalStep2", "csr_quadratic", "csr_quadratic2"]
 
 DEFAULT_TOL, DEFAULT_MAX_ITER = 1e-14, 30
 
@@ -346,14 +346,22 @@ class LocalStep2:
         """(n_rot, 2, 2) ``X_r``."""
         return self.fit(U)[1]
 
-    def rhs(self, R) -> np.ndarray:
-        """(n_vert, 2) ``b_j = Σ_r R_r c_rj``, ``R`` (n_rot, 2, 2)."""
+    def rhs(self, R, rows=None, scale=1.0, minus=None) -> np.ndarray:
+        """(n_vert, 2) ``b_j = Σ_r R_r c_rj``, ``R`` (n_rot, 2, 2); with ``rows`` (k,) only
+        those vertices, in that order, (k, 2): ``scale · b_rows − minus`` (``minus`` (k, 2),
+        optional) in the same pass — the global step's right-hand side of the free vertices."""
         R = np.ascontiguousarray(R, dtype=np.float64)
         if R.shape != (self.n_rot, 2, 2):
             raise ValueError(f"R has shape {R.shape}; expected ({self.n_rot}, 2, 2)")
-        b = np.empty((self.n_vert, 2))
-        f = _rhs2_par if self.n_vert >= PARALLEL_MIN else _rhs2_ser
-        f(*self._cols, R, b)
+        if rows is None:
+            rows = np.arange(self.n_vert, dtype=np.int64)
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        sub = np.zeros((0, 2)) if minus is None else np.ascontiguousarray(minus, dtype=np.float64)
+        if minus is not None and sub.shape != (rows.size, 2):
+            raise ValueError(f"minus has shape {sub.shape}; expected ({rows.size}, 2)")
+        b = np.empty((rows.size, 2))
+        f = _rhs2_par if rows.size >= PARALLEL_MIN else _rhs2_ser
+        f(*self._cols, R, rows, float(scale), sub, minus is not None, b)
         return b
 
 
@@ -392,23 +400,65 @@ def _fit2_par(indptr, indices, coef, U, X, R):
 
 
 @numba.njit(cache=True, inline="always")
-def _rhs2_row(j, indptr, rots, coef, R, b):
+def _rhs2_row(i, indptr, rots, coef, R, rows, scale, sub, has_sub, b):
+    j = rows[i]
     b0 = b1 = 0.0
     for p in range(indptr[j], indptr[j + 1]):
         Rr = R[rots[p]]
         c0, c1 = coef[p, 0], coef[p, 1]
         b0 += Rr[0, 0] * c0 + Rr[0, 1] * c1
         b1 += Rr[1, 0] * c0 + Rr[1, 1] * c1
-    b[j, 0], b[j, 1] = b0, b1
+    b0 *= scale
+    b1 *= scale
+    if has_sub:
+        b0 -= sub[i, 0]
+        b1 -= sub[i, 1]
+    b[i, 0], b[i, 1] = b0, b1
 
 
 @numba.njit(cache=True)
-def _rhs2_ser(indptr, rots, coef, R, b):
-    for j in range(indptr.size - 1):
-        _rhs2_row(j, indptr, rots, coef, R, b)
+def _rhs2_ser(indptr, rots, coef, R, rows, scale, sub, has_sub, b):
+    for i in range(rows.size):
+        _rhs2_row(i, indptr, rots, coef, R, rows, scale, sub, has_sub, b)
 
 
 @numba.njit(cache=True, parallel=True)
-def _rhs2_par(indptr, rots, coef, R, b):
-    for j in numba.prange(indptr.size - 1):
-        _rhs2_row(j, indptr, rots, coef, R, b)
+def _rhs2_par(indptr, rots, coef, R, rows, scale, sub, has_sub, b):
+    for i in numba.prange(rows.size):
+        _rhs2_row(i, indptr, rots, coef, R, rows, scale, sub, has_sub, b)
+
+
+def csr_quadratic2(A, U) -> float:
+    """``tr(U₂ᵀ A U₂)`` of the first two columns of ``U`` (n, 2) or (n, 3): :func:`csr_quadratic`
+    for planar positions (one pass, row terms summed in a fixed order)."""
+    A = A if sp.isspmatrix_csr(A) or isinstance(A, sp.csr_array) else sp.csr_matrix(A)
+    U = np.asarray(U, dtype=np.float64)
+    if not U.flags.c_contiguous:
+        U = np.ascontiguousarray(U)
+    rows = np.empty(A.shape[0])
+    f = _quad2_par if A.shape[0] >= PARALLEL_MIN else _quad2_ser
+    f(A.indptr, A.indices, A.data, U, rows)
+    return float(np.sum(rows))
+
+
+@numba.njit(cache=True, inline="always")
+def _quad2_row(i, indptr, indices, data, U, out):
+    a0 = a1 = 0.0
+    for p in range(indptr[i], indptr[i + 1]):
+        k = indices[p]
+        d = data[p]
+        a0 += d * U[k, 0]
+        a1 += d * U[k, 1]
+    out[i] = U[i, 0] * a0 + U[i, 1] * a1
+
+
+@numba.njit(cache=True)
+def _quad2_ser(indptr, indices, data, U, out):
+    for i in range(indptr.size - 1):
+        _quad2_row(i, indptr, indices, data, U, out)
+
+
+@numba.njit(cache=True, parallel=True)
+def _quad2_par(indptr, indices, data, U, out):
+    for i in numba.prange(indptr.size - 1):
+        _quad2_row(i, indptr, indices, data, U, out)

@@ -122,3 +122,11 @@ def test_planar_targets_validated(plate):
         ag.arap(plate, H, C3)
     with pytest.raises(MeshError, match="planar"):
         ag.Editor(plate, ag.SpectralKernel(plate, 20, progress=False), step="subspace")
+
+
+def test_viewer_top_down_camera(plate):
+    from arap_gle.viewer.app import top_down_camera
+    cam = top_down_camera(plate.V)
+    c = 0.5 * (plate.V.min(0) + plate.V.max(0))
+    assert np.allclose(cam["target"], c) and np.allclose(cam["eye"][:2], c[:2])
+    assert cam["eye"][2] == pytest.approx(1.6 * plate.bbox_diagonal) and cam["up"] == "y"

@@ -101,3 +101,6 @@ def test_smoothed_errors(sphere):
         ag.arap(sphere, H, C, energy="smoothed", smooth_weight=-1)
     with pytest.raises(ValueError, match="roi"):
         ag.arap(sphere, H, C, energy="smoothed", smooth_weight=0.1, roi=ag.ROI.grow(sphere, H, 3))
+    for call in (lambda: ag.arap(sphere, H, C, smooth_weight=0.1), lambda: ag.Editor(sphere, smooth_weight=0.1)):
+        with pytest.raises(ValueError, match="weight of energy='smoothed'"):
+            call()

@@ -12,7 +12,7 @@ from ..methods.libigl_arap import libigl_arap_data
 from .harness import BenchResult, log, markdown_table, median_time, peak_rss_mb
 from .meshes import bench_meshes, sphere_handles
 
-__all__ = ["bench_arap"]
+__all__ = ["bench_arap", "planar_row", "PLANAR_DIVISIONS"]
 
 DEFAULT_REPEATS = 5
 
@@ -82,7 +82,107 @@ def bench_arap(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
             ("new_rhs_ms", "gather", "{:.1f} ms"), ("old_value_ms", "before: energy", "{:.1f} ms"),
             ("new_value_ms", "now", "{:.1f} ms"), ("speedup", "speed-up (sum)", "{:.1f}×"),
             ("diff", "max |R_new − R_old|", "{:.1e}")]))
+    res.extra += _planar_table(sizes, repeats)
     return res
+
+
+#: the planar benchmark's rectangle: 633 × 159 = 100,647 vertices (the issue's 100k)
+PLANAR_DIVISIONS = (632, 158)
+
+
+def _planar_table(sizes, repeats) -> str:
+    """The 2-D row (issue 24): a smaller rectangle when the benchmark runs on small sizes
+    (``sizes`` given, as the tests do)."""
+    div = PLANAR_DIVISIONS if sizes is None or max(sizes) >= 7 else (64, 16)
+    row = planar_row(div, repeats)
+    return ("\n\nPlanar ARAP (2 × 2 rotations, libigl's dim = 2; spokes and rims; a jittered "
+            f"rectangle, the left end held, the right end turned and moved); medians of {repeats}\n\n"
+            + markdown_table([row], [
+                ("mesh", "mesh"), ("ours_iter_ms", "ours: 1 iteration", "{:.1f} ms"),
+                ("igl_iter_ms", "libigl dim = 2: 1 iteration", "{:.1f} ms"),
+                ("iter_ratio", "ratio", "{:.2f}"), ("ours_pre_s", "ours: precompute", "{:.2f} s"),
+                ("igl_pre_s", "libigl: precompute", "{:.2f} s"),
+                ("ours_peak_mb", "ours: peak (tracemalloc, precompute + iteration)", "{:.0f} MB"),
+                ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB"), ("diff", "max |U − U_igl| / diag after 5", "{:.1e}")]))
+
+
+def planar_row(divisions=PLANAR_DIVISIONS, repeats=DEFAULT_REPEATS) -> dict:
+    """One planar ARAP iteration and the precompute, ours (:class:`PlanarArapEnergy`) vs
+    libigl's ``dim = 2`` on a jittered rectangle of ``divisions`` cells; with the peak memory
+    of ours (numpy's allocations, tracemalloc) and of the process, and the agreement of the
+    two after 5 iterations from the same start."""
+    import tracemalloc
+
+    from ..mesh.planar import rectangle
+    from ..methods.arap_energy import PlanarArapEnergy
+
+    m = rectangle((4.0, 1.0), divisions, jitter=0.2, seed=0)
+    V = m.V
+    left = np.flatnonzero(V[:, 0] < 1e-9)
+    right = np.flatnonzero(V[:, 0] > 4 - 1e-9)
+    H = np.concatenate([left, right])
+    c, s = np.cos(0.8), np.sin(0.8)
+    C = V[H].copy()
+    C[left.size:, :2] = (V[right, :2] - [4, 0.5]) @ np.array([[c, -s], [s, c]]).T + [3.3, 1.6]
+    label = f"rectangle {m.n}"
+    log(f"{label}: {H.size} handles (planar)")
+    rep = repeats if m.n < 100_000 else max(3, repeats // 2)
+
+    def pre_ours():
+        m.cache.clear()
+        E = PlanarArapEnergy(m, "spokes_and_rims")
+        free_factor(m, H)
+        return E
+    tracemalloc.start()
+    E = pre_ours()
+    free, fac, AfH = free_factor(m, H)
+    fixed = np.ascontiguousarray((AfH @ C)[:, :2])
+    U = m.V.copy()
+    U[H] = C
+    state = {"U": U}
+
+    def it_ours():  # what arap's planar global step does: x and y solved, z = 0 kept
+        U = state["U"]
+        R, S = E.local(U)
+        Un = U.copy()
+        Un[free, :2] = fac(E.rhs_plane(R, free, fixed))
+        E.value(Un, R, S)
+        state["U"] = Un
+    it_ours()
+    ours_peak = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
+    t_pre = median_time(pre_ours, max(3, rep // 2))
+    E = pre_ours()
+    free, fac, AfH = free_factor(m, H)
+    state["U"] = U.copy()
+    t_it = median_time(it_ours, rep)
+
+    def pre_igl():
+        return libigl_arap_data(m, H, "spokes_and_rims", dim=2)
+    t_pre_igl = median_time(pre_igl, max(3, rep // 2))
+    data = pre_igl()
+    C2 = np.ascontiguousarray(C[:, :2])
+    st = {"U": np.ascontiguousarray(U[:, :2])}
+
+    def it_igl():
+        st["U"] = igl.arap_solve(C2, data, st["U"])
+    it_igl()
+    t_it_igl = median_time(it_igl, rep)
+    # agreement: 5 iterations of each from the same start
+    a, b = U.copy(), np.ascontiguousarray(U[:, :2])
+    data = pre_igl()
+    for _ in range(5):
+        R, _S = E.local(a)
+        a = a.copy()
+        a[free, :2] = fac(E.rhs_plane(R, free, fixed))
+        b = igl.arap_solve(C2, data, b)
+    diff = float(np.abs(a[:, :2] - b).max() / m.bbox_diagonal)
+    log(f"  planar iteration {1e3*t_it:.1f} ms vs libigl dim=2 {1e3*t_it_igl:.1f} ms; "
+        f"precompute {t_pre:.2f} s vs {t_pre_igl:.2f} s; peak {ours_peak:.0f} MB")
+    m.cache.clear()
+    return {"mesh": label, "n": m.n, "ours_iter_ms": 1e3 * t_it, "igl_iter_ms": 1e3 * t_it_igl,
+            "iter_ratio": t_it / t_it_igl, "ours_pre_s": t_pre, "igl_pre_s": t_pre_igl,
+            "ours_peak_mb": ours_peak, "peak_rss_mb": peak_rss_mb(), "diff": diff}
 
 
 def _local_step_row(label, m, E, U, repeats):

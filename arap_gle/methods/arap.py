@@ -170,6 +170,9 @@ def arap_run(mesh, handles, targets, energy=None, iterations=ARAP_ITERATIONS,
     :func:`arap`, advanced by ``step`` until ``iterations``."""
     check_iterations(iterations)
     smooth = energy if energy in SMOOTHED else None
+    if not smooth and smooth_weight:
+        raise ValueError(f"smooth_weight = {smooth_weight!r} is the weight of energy='smoothed' or "
+                         f"'kernel_smoothed'; energy is {energy!r}")
     energy = default_energy(mesh, None if smooth else energy)
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
@@ -274,7 +277,7 @@ def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None)
             x = np.zeros_like(x0)
             x[H] = C
             if free.size:
-                x[free, :2] = fac(E.rhs_plane(R)[free] - fixed_plane)
+                x[free, :2] = fac(E.rhs_plane(R, free, fixed_plane))
             return x
 
     loop = LocalGlobal(x0, E.local, global_, lambda x, aux: E.value(x, aux[0], aux[1]), tol=tol,

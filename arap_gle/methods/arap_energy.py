@@ -32,7 +32,7 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.local_step import LocalStep, LocalStep2, csr_quadratic
+from solvers.local_step import LocalStep, LocalStep2, csr_quadratic, csr_quadratic2
 from solvers.rotations import closest_rotations
 
 from ..cache import memo
@@ -264,17 +264,17 @@ class PlanarArapEnergy(ArapEnergy):
         b[:, :2] = self.rhs_plane(R)
         return b
 
-    def rhs_plane(self, R) -> np.ndarray:
-        """(n, 2) the x and y columns of ``b(R)``."""
-        b = self.local_step.rhs(R)
-        b /= self.c
-        return b
+    def rhs_plane(self, R, rows=None, minus=None) -> np.ndarray:
+        """(n, 2) the x and y columns of ``b(R)``; with ``rows`` those rows only, less
+        ``minus`` (the global step's free rows and its fixed part, one pass)."""
+        return self.local_step.rhs(R, rows, 1.0 / self.c, minus)
 
     def value(self, U, R, S=None) -> float:
-        """``E(U, R)`` with 2 × 2 ``R`` and ``S`` = :meth:`covariances` (computed when ``None``)."""
+        """``E(U, R)`` of the x and y of ``U`` with 2 × 2 ``R`` and ``S`` = :meth:`covariances`
+        (computed when ``None``)."""
         if S is None:
             S = self.covariances(U)
-        quad = csr_quadratic(self._A, np.asarray(U, dtype=np.float64))
+        quad = csr_quadratic2(self._A, U)  # z = 0 in a planar edit
         return self.c * quad + self._const - 2.0 * float(np.einsum("rab,rab->", R, S))
 
 

@@ -185,6 +185,9 @@ class Editor:
         #: the smoothed-rotation energy of the runs (``"smoothed"`` / ``"kernel_smoothed"``) or None
         self.smooth = energy if energy in SMOOTHED else None
         self.smooth_weight = check_number(smooth_weight, "smooth_weight", lo=0)
+        if self.smooth_weight and not self.smooth:
+            raise ValueError(f"smooth_weight = {smooth_weight!r} is the weight of energy='smoothed' or "
+                             f"'kernel_smoothed'; energy is {energy!r}")
         if self.smooth:
             energy = None
         if (self.smooth or dynamics is not None) and roi is not None:

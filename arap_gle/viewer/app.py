@@ -164,6 +164,9 @@ class App:
     def _set_camera(self, camera):
         # the current positions, not the rest pose: a group moved far stays in the picture
         cam = default_camera(self.session.U)
+        if getattr(self.session.mesh, "dim", 3) == 2:  # a planar mesh: the 2-D view
+            cam = top_down_camera(self.session.U)
+            self.ps.set_navigation_style("planar")
         if camera:
             cam.update({k: v for k, v in camera.items() if v is not None})
         self.ps.set_up_dir(UP_DIRS[cam.get("up", "y")])
@@ -497,3 +500,19 @@ class App:
     def show(self):
         """Run the interactive window until it is closed."""
         self.ps.show()
+
+
+def top_down_camera(V) -> dict:
+    """The camera of a planar mesh (issue 24): looking down the z axis at the bounding-box
+    centre from 1.6 diagonals, y up (with polyscope's planar navigation: pan and zoom).
+
+    >>> top_down_camera([[0, 0, 0], [2, 1, 0.0]])["eye"]
+    [1.0, 0.5, 3.577708763999664]
+    """
+    cam = default_camera(V)
+    V = np.asarray(V, dtype=np.float64)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    c = 0.5 * (lo + hi)
+    d = float(np.linalg.norm(hi - lo)) or 1.0
+    cam.update({"eye": [float(c[0]), float(c[1]), float(c[2] + 1.6 * d)], "target": c.tolist(), "up": "y"})
+    return cam
