@@ -103,7 +103,7 @@ def _planar_table(sizes, repeats) -> str:
                 ("iter_ratio", "ratio", "{:.2f}"), ("ours_pre_s", "ours: precompute", "{:.2f} s"),
                 ("igl_pre_s", "libigl: precompute", "{:.2f} s"),
                 ("ours_peak_mb", "ours: peak (tracemalloc, precompute + iteration)", "{:.0f} MB"),
-                ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB"), ("diff", "max |U − U_igl| / diag after 5", "{:.1e}")]))
+                ("peak_rss_mb", "peak RSS (process)", "{:.0f} MB"), ("diff", "largest U − U_igl after 5 (of the diagonal)", "{:.1e}")]))
 
 
 def planar_row(divisions=PLANAR_DIVISIONS, repeats=DEFAULT_REPEATS) -> dict:
