@@ -117,3 +117,11 @@ def test_editor_dynamics_is_classic_arap_dynamics(bar):
     assert d1.steps == d2.steps == 3
     with pytest.raises(ValueError, match="exact gradient kernel"):
         ag.Editor(bar, gamma=0.1, dynamics=d1)
+
+
+def test_out_of_plane_force_makes_a_3d_step():
+    mesh = rectangle((2.0, 1.0), (8, 4))
+    H = np.flatnonzero(mesh.V[:, 0] < 1e-9)
+    d = ag.Dynamics(0.1, gravity=[0, 0, -9.8], stiffness=5.0)
+    U = ag.arap(mesh.__class__(mesh.V, mesh.F), H, mesh.V[H], iterations=10, dynamics=d).U
+    assert U.shape == (mesh.n, 3) and U[:, 2].min() < -0.01

@@ -211,7 +211,8 @@ def _dynamics_run(mesh, H, C, energy, iterations, tol, init, accelerate, roi, d,
         raise ValueError("ARAP dynamics runs on the whole mesh: give no roi with dynamics")
     if init is None:
         init = d.U
-    planar = planar_edit(mesh, C, init)
+    # forces out of the plane make it a 3-D step
+    planar = planar_edit(mesh, C, init) and not np.any(d.forces(mesh)[:, 2])
     H, C = hold_free(mesh, H, C, d.start(mesh))
     return dynamics_run(mesh, run_energy(mesh, energy, planar, smooth, smooth_weight), H, C,
                         initial_guess(mesh, H, C, init),

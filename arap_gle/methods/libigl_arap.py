@@ -88,7 +88,7 @@ def _libigl_dynamics_step(mesh, handles, targets, energy, iterations, init, roi,
     mesh.require_pinned(H, "libigl ARAP")
     if init is None:
         init = d.U
-    planar = planar_edit(mesh, C, init)
+    planar = planar_edit(mesh, C, init) and not np.any(d.forces(mesh)[:, 2])
     dim = 2 if planar else 3
     store = d.__dict__.setdefault("_libigl", {})
     key = (id(mesh), energy, array_key(H), dim)
