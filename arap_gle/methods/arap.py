@@ -216,7 +216,7 @@ def _dynamics_run(mesh, H, C, energy, iterations, tol, init, accelerate, roi, d,
     H, C = hold_free(mesh, H, C, d.start(mesh))
     return dynamics_run(mesh, run_energy(mesh, energy, planar, smooth, smooth_weight), H, C,
                         initial_guess(mesh, H, C, init),
-                        d, iterations, tol, accelerate, output_expand(mesh))
+                        d, iterations, tol, accelerate, output_expand(mesh), static_factor=free_factor)
 
 
 def output_expand(mesh, expand=None):

@@ -177,17 +177,17 @@ def _dynamic_factor(mesh, H, beta, mass, masses):
     return memo(mesh, ("arap_dynamic_factor", array_key(H), float(beta), mass), make)
 
 
-def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, expand=None) -> LoopRun:
+def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, expand=None,
+                 static_factor=None) -> LoopRun:
     """One time step of ``d`` as a run (:class:`~arap_gle.methods.runs.LoopRun`): local/global
     iterations of ``J`` (module docstring) from ``x0`` with rows ``H`` held at ``C``; ``d``
-    advances when the run's :meth:`result` is taken (``run()`` included)."""
-    from .arap import free_factor
-
+    advances when the run's :meth:`result` is taken (``run()`` included). ``static_factor``
+    (``(mesh, H) → (free, factor of A_ff, A_fH)``, static ARAP's kept one) serves ``h = ∞``."""
     accelerate = check_accelerate(accelerate)
     beta = d.beta
     m = d.masses(mesh)
-    if beta == 0.0:
-        free, fac, A_fH = free_factor(mesh, H)
+    if beta == 0.0 and static_factor is not None:
+        free, fac, A_fH = static_factor(mesh, H)
     else:
         free, fac, A_fH = _dynamic_factor(mesh, H, beta, d.mass, m)
     ut = d.predicted(mesh)
