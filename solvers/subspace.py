@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from .dense import PARALLEL_MIN, T_PARALLEL_MIN, tall_matmul, tall_tmatmul
 from .threads import single_threaded_blas
 
-__all__ = ["Subspace", "SubspaceProblem", "RANK_TOL"]
+__all__ = ["Subspace", "SubspaceProblem", "RANK_TOL", "gram_cross"]
 
 _POOL = max(1, min(4, os.cpu_count() or 1))
 
@@ -79,7 +79,7 @@ def _sparse_cross(F, S) -> np.ndarray:
     return np.asarray(S[used].T @ np.asarray(F[used], dtype=np.float64)).T
 
 
-def _gram_cross(F, Y):
+def gram_cross(F, Y):
     """``Fᵀ Y`` in float64 for a block ``F`` (n × k, float64 or float32) and a wide float64
     ``Y``: slabs of :data:`GRAM_SLAB` rows, each a one-thread BLAS product (a float32 slab
     upcast first: no n × k float64 copy), run on a pool of threads and summed in slab
@@ -202,13 +202,13 @@ class Subspace:
                     W[c:d, a:b] = given
                     P = None
                 else:
-                    P = _gram_cross(Fo, Y)
+                    P = gram_cross(Fo, Y)
                 if known is None:
                     G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
                 else:
                     Sk, Pk, Qk = known
                     FtS = _sparse_cross(Fo, Sk) if sp.issparse(Sk) else \
-                        _gram_cross(Fo, np.asarray(Sk, dtype=np.float64))
+                        gram_cross(Fo, np.asarray(Sk, dtype=np.float64))
                     G[c:d, a:b] = FtS - (self._cross(parent, jo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
                     if P is not None:
                         W[c:d, a:b] = P
@@ -252,11 +252,11 @@ class Subspace:
         matrix passed again (the same array, e.g. ``M N`` of every handle set's known
         stiffness) costs no pass over them."""
         if parent is None or j >= len(parent.blocks):
-            return _gram_cross(self.blocks[j], P)
+            return gram_cross(self.blocks[j], P)
         memo = parent.__dict__.setdefault("_cross_memo", {})
         hit = memo.get((j, id(P)))
         if hit is None or hit[0] is not P:
-            hit = memo[(j, id(P))] = (P, _gram_cross(self.blocks[j], P))
+            hit = memo[(j, id(P))] = (P, gram_cross(self.blocks[j], P))
         return hit[1]
 
     def rows(self, H) -> np.ndarray:

@@ -43,7 +43,7 @@ PUBLIC = sorted({
     "arap_gle.validate", "arap_gle.tables", "arap_gle.mesh.roi", "arap_gle.memory",
     "arap_gle.viewer.session", "arap_gle.methods.rotation_editing",
     "arap_gle.kernels.segmentation", "arap_gle.mesh.writers", "arap_gle.mesh.tetmesh",
-    "arap_gle.methods.dynamics",
+    "arap_gle.methods.dynamics", "arap_gle.kernels.localized",
 })
 
 

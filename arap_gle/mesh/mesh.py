@@ -30,7 +30,7 @@ LAPLACIANS = ("auto", "cotan", "intrinsic")
 MOLLIFY_FACTOR = 1e-5
 
 
-def _free_vertices(labels, k, handles) -> np.ndarray:
+def component_free_vertices(labels, k, handles) -> np.ndarray:
     have = np.zeros(k, bool)
     have[labels[np.asarray(handles, dtype=np.int64)]] = True
     if have.all():
@@ -231,7 +231,7 @@ class Mesh:
         """(k,) sorted ids of the vertices in connected components with no vertex in
         ``handles`` (every unreferenced vertex among them): nothing moves them, so every
         method keeps them at their rest positions."""
-        return _free_vertices(self.component_labels, self.n_components, handles)
+        return component_free_vertices(self.component_labels, self.n_components, handles)
 
     def require_pinned(self, handles, what="this method"):
         """Raise :class:`MeshError` naming every connected component with no vertex in

@@ -29,7 +29,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
 from .diagnosis import frexp_exponent, id_list
-from .mesh import _free_vertices
+from .mesh import component_free_vertices
 
 __all__ = ["TetMesh", "TET_EDGES", "is_tet_mesh", "surface_faces", "write_medit", "tet_grid", "tet_ball", "signed_volumes"]
 
@@ -262,9 +262,21 @@ class TetMesh:
         """(n,) component id of every vertex."""
         return self._components[1]
 
+    #: the coordinates the mesh was given with (a solid is 3-D; :class:`Mesh` may be 2-D)
+    input_dim = 3
+
+    @property
+    def dim(self) -> int:
+        """3: a tetrahedral mesh is never planar (the planar path is :class:`Mesh`'s)."""
+        return 3
+
+    def output(self, U):
+        """``U`` as the caller gets it back: (n, 3), as the mesh was given."""
+        return U
+
     def free_vertices(self, handles) -> np.ndarray:
         """(k,) the vertices of components with no vertex in ``handles`` (kept at rest)."""
-        return _free_vertices(self.component_labels, self.n_components, handles)
+        return component_free_vertices(self.component_labels, self.n_components, handles)
 
     def require_pinned(self, handles, what="this method"):
         """Raise :class:`MeshError` naming every component with no vertex in ``handles``."""

@@ -241,6 +241,11 @@ class ArapEnergy:
             self._CSM = covariance_scatter(r, j, k, w, V[j] - V[k], self.n_rot, self.mesh.n)
         return self._CSM
 
+    @CSM.setter
+    def CSM(self, value):
+        # subclasses with their own scatter (the planar energy's 2 × 2 one) set it
+        self._CSM = value
+
     def covariances(self, U) -> np.ndarray:
         """(3, n_rot, 3) ``S[a, r, b]``: the covariance ``S_r = Σ w e e'ᵀ`` of every rotation
         (a view of the (n_rot, 3, 3) array of the ``S_rᵀ``)."""

@@ -63,7 +63,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
-from solvers.subspace import Subspace, SubspaceProblem, _gram_cross
+from solvers.subspace import Subspace, SubspaceProblem, gram_cross
 from solvers.threads import single_threaded_blas
 
 from ..handles import at_rest, fixed_groups
@@ -404,12 +404,12 @@ class SubspaceBuilder:
         AeF = np.asarray(A_TU[a:c][:, :b] @ eF)
         AeF = AF[a:c] - AeF
         PT = psi[order[a:c], None] * FU[a:c]     # (ψF)_{T⁺}
-        # the dense products in fixed slabs on every core (_gram_cross: the same sums for
+        # the dense products in fixed slabs on every core (gram_cross: the same sums for
         # any thread count); on a 10 % + 10 % edit T is a fifth of the mesh or more
-        G = fixed.G - _gram_cross(FU[:c], AF) + _gram_cross(PT, AeF)
+        G = fixed.G - gram_cross(FU[:c], AF) + gram_cross(PT, AeF)
         ms = mass[order[:b], None]
         PS = PT[:b - a]                           # (ψF)_{S⁺}
-        W = fixed.W - _gram_cross(FU[:b], ms * FU[:b]) + _gram_cross(PS, ms[a:] * PS)
+        W = fixed.W - gram_cross(FU[:b], ms * FU[:b]) + gram_cross(PS, ms[a:] * PS)
         return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
 
     def _region_step(self, H, w, gamma, handles, labels, regions, points, fixed=()) -> "SubspaceStep":

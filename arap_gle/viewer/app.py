@@ -21,7 +21,7 @@ import numpy as np
 from ..methods import registry
 from ..mesh.tetmesh import surface_faces
 from .meshview import MeshView
-from .panel import COLOR_MODES, PanelState, draw_panel
+from .panel import CLICK_MODES, COLOR_MODES, PanelState, draw_panel
 from ..render.frames import GROUP_COLORS, UP_DIRS, default_camera, init_headless
 from .session import Session
 
@@ -31,7 +31,6 @@ __all__ = ["App", "has_display", "open_polyscope", "NO_DISPLAY_HELP", "HEADLESS_
 #: what a click on the mesh does (:meth:`App.click_vertex`): show the vertex's kernel
 #: influence, start a new handle group, add to / remove from the selected group, paint the
 #: region of interest on or off; each edit is a Session action
-CLICK_MODES = ("influence", "new group", "add to group", "remove from group", "paint ROI", "erase ROI")
 
 #: seconds of solving per frame
 DEFAULT_BUDGET = 0.020

@@ -23,6 +23,8 @@ __all__ = ["PanelState", "draw_panel", "status_text", "STEP_CHOICES", "PENALTIES
 #: what colours the mesh (one colour quantity shows at a time in polyscope)
 COLOR_MODES = ("plain", "ROI", "influence", "distance to compare",
                "segmentation")  # issue 22: arap_gle/viewer/segmentation.py
+#: what a click on the surface does (the window's click modes)
+CLICK_MODES = ("influence", "new group", "add to group", "remove from group", "paint ROI", "erase ROI")
 
 #: the values of a method's ``step`` parameter (shown when the method has one)
 STEP_CHOICES = ("auto", "correction", "subspace")
@@ -153,8 +155,6 @@ def _handles_section(psim, app):
 
 def _edit_section(psim, app):
     """Handles and ROI with the mouse: what a click does, the brush, grow / delete."""
-    from .app import CLICK_MODES
-
     ch, mode = _combo("click does", app.click_mode, CLICK_MODES)
     if ch:
         app.set_click_mode(mode)
