@@ -98,9 +98,14 @@ def _solve_q(mesh, Q, kind, H, D, gamma, w):
         f = np.zeros((n, 3))
         f[H] = D
         if free.size:
-            fac = memo(mesh, (f"linear_hard_{kind}", array_key(H)),
-                       lambda: cholesky(Q[free][:, free]))
-            f[free] = fac(-(Q[free][:, H] @ D))
+            def make_hard():
+                # kept with the factor: slicing the rows of a large CSC form costs as much
+                # as a solve, on every call with the same handles
+                Qf = sp.csr_matrix(Q)[free]
+                return cholesky(Qf[:, free].tocsc()), Qf[:, H].tocsr()
+
+            fac, QfH = memo(mesh, (f"linear_hard_{kind}_coupled", array_key(H)), make_hard)
+            f[free] = fac(-(QfH @ D))
         return f
     # (Sᵀ diag(w) S + γ Q) f = Sᵀ diag(w) D, on the vertices of components with a handle
     act = np.setdiff1d(np.arange(n), rest) if rest.size else None
