@@ -99,6 +99,8 @@ def _positions(mesh, U, path):
         U = np.asarray(U, dtype=np.float64)
     except (TypeError, ValueError):
         raise MeshError(f"{path}: the positions U are not an array of numbers") from None
+    if getattr(mesh, "input_dim", 3) == 2 and U.ndim == 2 and U.shape == (V.shape[0], 2):
+        U = np.hstack([U, np.zeros((U.shape[0], 1))])  # a planar mesh's own (n, 2) result
     if U.shape != V.shape:
         raise MeshError(f"{path}: the positions U have shape {U.shape}; the mesh {mesh.name} "
                         f"needs {V.shape} (one row per vertex, x y z)")

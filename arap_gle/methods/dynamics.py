@@ -122,12 +122,15 @@ class Dynamics:
         return 0.0 if math.isinf(self.h) else 1.0 / (self.stiffness * self.h ** 2)
 
     def masses(self, mesh) -> np.ndarray:
-        """(n,) the lumped masses of ``mesh`` (``mass``)."""
-        if self.mass == "voronoi" and getattr(mesh, "laplacian", "cotan") == "cotan":
+        """(n,) the lumped masses of ``mesh`` (``mass``; on a tet mesh libigl's tet masses of
+        that type)."""
+        from ..mesh.tetmesh import is_tet_mesh
+        tets = is_tet_mesh(mesh)
+        if not tets and self.mass == "voronoi" and getattr(mesh, "laplacian", "cotan") == "cotan":
             return mesh.mass
         kind = igl.MASSMATRIX_TYPE_VORONOI if self.mass == "voronoi" else igl.MASSMATRIX_TYPE_BARYCENTRIC
         return memo(mesh, ("dynamics_mass", self.mass),
-                    lambda: igl.massmatrix(mesh.V, mesh.F, kind).diagonal().copy())
+                    lambda: igl.massmatrix(mesh.V, mesh.T if tets else mesh.F, kind).diagonal().copy())
 
     def forces(self, mesh) -> np.ndarray:
         """(n, 3) ``f``: ``f_ext`` plus ``M g``."""

@@ -427,7 +427,10 @@ class Editor:
         check_number(iterations, "iterations", lo=0, integer=True)
         if self.dynamics is not None:
             # one time step: the exact kernel's correction step is classic ARAP's global
-            # step, which with inertia is the implicit step's solve (methods.dynamics)
+            # step, which with inertia is the implicit step's solve (methods.dynamics);
+            # hard handles: weights play no role, but must be valid as on every path
+            H, _ = check_handles(self.mesh, handles, targets)
+            check_weights(weights, H.size)
             return arap_run(self.mesh, handles, targets, self.smooth or self.energy_name, int(iterations),
                             tol, self.init if init is None else init, self.accelerate,
                             dynamics=self.dynamics, smooth_weight=self.smooth_weight)
@@ -455,8 +458,10 @@ class Editor:
         """Whether fixed groups become the ROI's boundary here: ``fixed_groups="boundary"``
         and classic ARAP (the exact gradient kernel, γ = 0, the correction step), where hard
         constraints and Dirichlet values are the same problem."""
+        # not with smoothed rotations or dynamics: their energies run on the whole mesh
         return (self.fixed_groups == "boundary" and self.step == "correction" and self.gamma == 0
-                and self.null_space and bool(self.local_kernel.gradient_inverse))
+                and self.null_space and bool(self.local_kernel.gradient_inverse)
+                and not self.smooth and self.dynamics is None)
 
     def fixed_handles(self, handles, targets) -> np.ndarray:
         """(l,) bool for validated ``handles`` and ``targets``: the handles of fixed groups

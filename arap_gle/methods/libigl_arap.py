@@ -120,11 +120,19 @@ def _libigl_dynamics_step(mesh, handles, targets, energy, iterations, init, roi,
     U0 = initial_guess(mesh, H, C, init)
     U = np.zeros_like(U0)
     U[:, :dim] = igl.arap_solve(np.ascontiguousarray(C[:, :dim]), data, np.ascontiguousarray(U0[:, :dim]))
+    if not np.all(np.isfinite(U)):  # never handed back as a step: the state is not advanced
+        bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
+        return EditResult(U=mesh.output(U0), handle_residual=float(np.linalg.norm(U0[H] - C, axis=1).max()),
+                          iterations=int(iterations), converged=False, stop="non-finite",
+                          reason=f"libigl's dynamics step is not finite (vertex {bad} first); the "
+                                 "result is the step's start", info={"time_step": d.steps})
     d.advance(U, mesh)
     E = arap_energy(mesh, energy, planar)
     res = float(np.linalg.norm(U[H] - C, axis=1).max())
+    # libigl runs max_iter iterations per time step and has no tolerance: tol is not used here
     return EditResult(U=mesh.output(U), energies=[E(U)], handle_residual=res, iterations=int(iterations),
-                      converged=True, stop="no-tolerance", reason="one libigl dynamics time step",
+                      converged=True, stop="no-tolerance",
+                      reason="one libigl dynamics time step (libigl's fixed iteration count; no tolerance)",
                       residuals=[res], info={"time_step": d.steps})
 
 

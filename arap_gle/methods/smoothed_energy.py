@@ -186,6 +186,12 @@ def smoothed_energy(base, energy: str, smooth_weight: float):
     w = check_number(smooth_weight, "smooth_weight", lo=0)
     if w == 0:
         return base
+    if getattr(base, "n_rot", base.mesh.n) != base.mesh.n:
+        from ..errors import MeshError
+        # the smoothness term couples neighbouring vertices' rotations; the elements energy
+        # has one rotation per element (a tet mesh), which it does not define
+        raise MeshError(f"energy={energy!r} smooths one rotation per vertex; {base.mesh.name} has "
+                        f"{base.n_rot} rotations (one per element): use energy='spokes' with it")
     return SmoothedEnergy(base, w) if energy == "smoothed" else KernelSmoothedEnergy(base, w)
 
 

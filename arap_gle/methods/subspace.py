@@ -569,8 +569,17 @@ class SubspaceStep:
             # a fixed region that moves gets its four functions back (rebuilt without the
             # rest flags of the moved ones)
             rest = at_rest(self.V, self.H, C, self.diagonal)
-            new = self.builder.step(self.H, self.w, self.gamma, handles=self.handles,
-                                    points=tuple(self.points) + tuple(bad), rest=rest)
+            hf = self.builder.handle_functions
+            if bad and "columns" not in hf:
+                # the columns are what meets a non-affine group exactly: without them (a
+                # kernel with a local basis, or handle_functions=()) the targets would be
+                # missed while the energy converges
+                self.builder.handle_functions = ("columns",) + tuple(hf)
+            try:
+                new = self.builder.step(self.H, self.w, self.gamma, handles=self.handles,
+                                        points=tuple(self.points) + tuple(bad), rest=rest)
+            finally:
+                self.builder.handle_functions = hf
             self.subspace, self.problem = new.subspace, new.problem
             self.regions, self.points, self.fixed = new.regions, new.points, new.fixed
         self._checked = key
