@@ -17,6 +17,40 @@ __all__ = ["bench_arap", "bench_tets", "planar_row", "PLANAR_DIVISIONS"]
 DEFAULT_REPEATS = 5
 
 
+def _sides(m, energy, H, C):
+    """``(pre_ours, it_ours, pre_igl, it_igl, state, E)``: this project's precompute (energy and the
+    hard-handle factor, the mesh's cache cleared first) and one local/global iteration, and
+    libigl's precompute and one ``arap_solve`` iteration, each from the handles at ``C``;
+    ``state["U"]`` / ``state["igl"]`` are the two sides' iterates, ``E`` ours's energy."""
+    def pre_ours():
+        m.cache.clear()
+        E = ArapEnergy(m, energy)
+        free_factor(m, H)
+        return E
+    E = pre_ours()
+    free, fac, AfH = free_factor(m, H)
+    fixed = AfH @ C
+    U = m.V.copy()
+    U[H] = C
+    state = {"U": U, "igl": U.copy()}
+
+    def it_ours():
+        U = state["U"]
+        R, S = E.local(U)
+        Un = U.copy()
+        Un[free] = fac(E.rhs(R)[free] - fixed)
+        E.value(Un, R, S)
+        state["U"] = Un
+
+    def pre_igl():
+        return libigl_arap_data(m, H, energy)
+    data = pre_igl()
+
+    def it_igl():
+        state["igl"] = igl.arap_solve(C, data, state["igl"])
+    return pre_ours, it_ours, pre_igl, it_igl, state, E
+
+
 def bench_arap(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
     """One ARAP iteration and the precompute, ours vs libigl (spokes and rims)."""
     rows, local_rows = [], []
@@ -25,37 +59,11 @@ def bench_arap(sizes=None, repeats=DEFAULT_REPEATS, armadillo=True):
         log(f"{label}: {H.size} handles")
         rep = repeats if m.n < 100_000 else max(3, repeats // 2)
 
-        def pre_ours():
-            m.cache.clear()
-            E = ArapEnergy(m, "spokes_and_rims")
-            free_factor(m, H)
-            return E
+        pre_ours, it_ours, pre_igl, it_igl, state, E = _sides(m, "spokes_and_rims", H, C)
         t_pre = median_time(pre_ours, max(3, rep // 2))
-        E = pre_ours()
-        free, fac, AfH = free_factor(m, H)
-        fixed = AfH @ C
-        U = m.V.copy()
-        U[H] = C
-        state = {"U": U}
-
-        def it_ours():
-            U = state["U"]
-            R, S = E.local(U)
-            Un = U.copy()
-            Un[free] = fac(E.rhs(R)[free] - fixed)
-            E.value(Un, R, S)
-            state["U"] = Un
         it_ours()
         t_it = median_time(it_ours, rep)
-
-        def pre_igl():
-            return libigl_arap_data(m, H, "spokes_and_rims")
         t_pre_igl = median_time(pre_igl, max(3, rep // 2))
-        data = pre_igl()
-        st = {"U": U.copy()}
-
-        def it_igl():
-            st["U"] = igl.arap_solve(C, data, st["U"])
         it_igl()
         t_it_igl = median_time(it_igl, rep)
         rows.append({"mesh": label, "n": m.n, "ours_iter_ms": 1e3 * t_it, "igl_iter_ms": 1e3 * t_it_igl,
@@ -300,35 +308,9 @@ def bench_tets(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
         rep = repeats if m.n < 50_000 else max(3, repeats // 2)
         rep_pre = max(3, rep // 2) if m.n < 50_000 else 1  # a large precompute once
 
-        def pre_ours():
-            m.cache.clear()
-            E = ArapEnergy(m, "elements")
-            free_factor(m, H)
-            return E
+        pre_ours, it_ours, pre_igl, it_igl, state, _ = _sides(m, "elements", H, C)
         t_pre = median_time(pre_ours, rep_pre)
-        E = pre_ours()
-        free, fac, AfH = free_factor(m, H)
-        fixed = AfH @ C
-        U = m.V.copy()
-        U[H] = C
-        state = {"U": U}
-
-        def it_ours():
-            U = state["U"]
-            R, S = E.local(U)
-            Un = U.copy()
-            Un[free] = fac(E.rhs(R)[free] - fixed)
-            E.value(Un, R, S)
-            state["U"] = Un
-
-        def pre_igl():
-            return libigl_arap_data(m, H, "elements")
         t_pre_igl = median_time(pre_igl, rep_pre)
-        data = pre_igl()
-        st = {"U": U.copy()}
-
-        def it_igl():
-            st["U"] = igl.arap_solve(C, data, st["U"])
         it_ours()
         it_igl()
         # interleaved, so that both sides see the same load of the machine
@@ -337,7 +319,7 @@ def bench_tets(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
             t_ours.append(median_time(it_ours, 1))
             t_igl.append(median_time(it_igl, 1))
         t_it, t_it_igl = float(np.median(t_ours)), float(np.median(t_igl))
-        diff = float(np.abs(state["U"] - st["U"]).max() / m.bbox_diagonal)
+        diff = float(np.abs(state["U"] - state["igl"]).max() / m.bbox_diagonal)
         mem_ours, mem_igl = _tet_memory(m, H, C, "ours"), _tet_memory(m, H, C, "libigl")
         rows.append({"mesh": label, "n": m.n, "tets": m.m, "ours_iter_ms": 1e3 * t_it,
                      "igl_iter_ms": 1e3 * t_it_igl, "iter_ratio": t_it / t_it_igl,
