@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["EditResult", "STOPS", "FAILED_STOPS", "CONVERGED_STOPS"]
+__all__ = ["EditResult", "STOPS", "FAILED_STOPS", "CONVERGED_STOPS", "HARD_TOL"]
 
 #: Why a solve ended (``EditResult.stop``), one word each:
 #: ``"energy"`` / ``"moves"``: converged (relative energy change / largest move below ``tol``);
@@ -14,10 +14,17 @@ __all__ = ["EditResult", "STOPS", "FAILED_STOPS", "CONVERGED_STOPS"]
 #: ``"iterations"``: the iteration budget ran out before ``tol`` was met (not converged);
 #: ``"diverging"``: stopped because the energy kept growing (the result is the best iterate);
 #: ``"non-finite"``: an iterate or the energy became inf/NaN (the result is the best iterate);
+#: ``"handles-missed"``: a solve with hard handles ended with a handle farther from its target
+#: than :data:`HARD_TOL` of the bounding-box diagonal (the constraints it promised are not met);
 #: ``"none"``: no iterations were requested (the result is the start).
-STOPS = ("energy", "moves", "direct", "no-tolerance", "iterations", "diverging", "non-finite", "none")
+STOPS = ("energy", "moves", "direct", "no-tolerance", "iterations", "diverging", "non-finite",
+         "handles-missed", "none")
 #: the stops of a solve that failed: its shape must not be reported as a result
-FAILED_STOPS = ("diverging", "non-finite")
+FAILED_STOPS = ("diverging", "non-finite", "handles-missed")
+#: how far (relative to the bounding-box diagonal) a hard handle may end from its target before
+#: the solve counts as failed (``stop = "handles-missed"``): far above round-off (1e-12 and
+#: below on every exact path), far below anything visible
+HARD_TOL = 1e-6
 #: the stops of a solve that met its criterion
 CONVERGED_STOPS = ("energy", "moves", "direct")
 
@@ -74,7 +81,8 @@ class EditResult:
 
     @property
     def failed(self) -> bool:
-        """The solve diverged or went non-finite (``stop`` in :data:`FAILED_STOPS`)."""
+        """The solve diverged, went non-finite or missed its hard handles (``stop`` in
+        :data:`FAILED_STOPS`)."""
         return self.stop in FAILED_STOPS
 
     @property

@@ -272,6 +272,47 @@ def test_roi_kernel_forwards_the_protocol_and_nothing_else():
         Editor(m, object())
 
 
+def _missing_handles(global_, H, off):
+    """A global step that puts the handles ``off`` away from where the real one put them."""
+    def step(aux):
+        x = global_(aux).copy()
+        x[H] += off
+        return x
+    return step
+
+
+@pytest.mark.parametrize("how", ["editor-subspace", "editor-correction", "arap"])
+def test_missed_hard_handles_are_a_failed_solve(how):
+    """A hard-handle run whose handles end away from their targets (here a global step made
+    to miss them by 1e-4 of the diagonal: what a broken basis or a least-squares solve of a
+    singular system does) is ``handles-missed``: failed, not converged, its reason says by
+    how much; the scene runner then writes nothing for it."""
+    m, H, C = _knight_at_rest()
+    C = C + np.array([0.0, 0.05, 0.0]) * m.bbox_diagonal
+    if how == "arap":
+        from arap_gle.methods.arap import arap_run
+        run = arap_run(m, H, C, iterations=20)
+    else:
+        K = SpectralKernel(m, 30, "gradient", progress=False) if how == "editor-subspace" else None
+        ed = Editor(m, K, step="subspace" if K is not None else "correction", fixed_groups="handles")
+        run = ed.begin(H, C, iterations=20)
+    ok = run.result()
+    assert ok.handle_residual <= 1e-10 * m.bbox_diagonal and not ok.failed
+    run.loop.global_ = _missing_handles(run.loop.global_, run.H, 1e-4 * m.bbox_diagonal)
+    res = _seen(run.run())
+    assert res.stop == "handles-missed" and res.failed and not res.converged
+    assert "hard handles missed" in res.reason and "of the diagonal" in res.reason
+    assert res.handle_residual > 1e-5 * m.bbox_diagonal
+
+
+def test_soft_handles_are_not_judged_by_the_hard_tolerance():
+    """γ > 0 (soft handles): handles away from their targets are the method's answer."""
+    m, H, C = _knight_at_rest()
+    C = C + np.array([0.0, 0.05, 0.0]) * m.bbox_diagonal
+    res = _seen(Editor(m, gamma=1e3, fixed_groups="handles").solve(H, C, iterations=30))
+    assert res.handle_residual > 1e-6 * m.bbox_diagonal and not res.failed
+
+
 def test_every_stop_is_reached():
     """Runs last (file order): every value of STOPS was reached by a test above."""
     assert REACHED == set(STOPS), set(STOPS) - REACHED

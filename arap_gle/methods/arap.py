@@ -286,4 +286,4 @@ def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None)
     loop = LocalGlobal(x0, E.local, global_, lambda x, aux: E.value(x, aux[0], aux[1]), tol=tol,
                        accelerate=accelerate, scale=scale)
     info = (lambda out: {"accepted_accelerated_steps": out.accepted}) if accelerate else None
-    return LoopRun(loop, H, C, iterations, info=info, expand=expand)
+    return LoopRun(loop, H, C, iterations, info=info, expand=expand, hard_scale=scale)

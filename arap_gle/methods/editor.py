@@ -67,6 +67,7 @@ from solvers.local_global import LocalGlobal
 from solvers.threads import single_threaded_blas
 
 from .arap import arap_run, check_init, free_factor, hold_free, initial_guess, output_expand, resolve_start
+from .boundary_run import BoundaryRun
 from .arap_energy import arap_energy, default_energy, planar_edit
 from .smoothed_energy import SMOOTHED, smoothed_energy
 from ..gle import GLEProblem
@@ -436,10 +437,11 @@ class Editor:
                             dynamics=self.dynamics, smooth_weight=self.smooth_weight)
         inner = self._boundary_edit(handles, targets, weights)
         if inner is not None:
-            ed, H, C = inner
+            ed, H, C, fix = inner
             self.last_editor = ed
             seen = ed.stats["nxn_factorizations"] if ed.stats["handle_sets"] else 0
-            run = ed.begin(H, C, iterations=iterations, tol=tol, init=init)
+            run = BoundaryRun(ed.begin(H[~fix], C[~fix], iterations=iterations, tol=tol, init=init),
+                              self.mesh, H, fix)
             # this editor's stats say what ran: the inner editor's step and factorisations
             self.stats["handle_sets"] += 1
             self.stats["nxn_factorizations"] += ed.stats["nxn_factorizations"] - seen
@@ -475,8 +477,8 @@ class Editor:
         return fixed_groups(handle_groups(self.mesh.A, H), rest, self.boundary_size)
 
     def _boundary_edit(self, handles, targets, weights):
-        """``(editor, H, C)`` of the inner editor on the ROI without the fixed groups and the
-        moving handles, or ``None`` when fixed groups stay handles here (nothing fixed,
+        """``(editor, H, C, fixed)`` of the inner editor on the ROI without the fixed groups,
+        the validated handles and targets and which of them are fixed, or ``None`` when fixed groups stay handles here (nothing fixed,
         nothing moving, or not :meth:`boundary_applies`)."""
         if not self.boundary_applies():
             return None
@@ -501,7 +503,7 @@ class Editor:
             ed.column_budget, ed.elimination_handles = self.column_budget, self.elimination_handles
             ed.max_move = self.max_move
             self._boundary = (F, ed)
-        return self._boundary[1], H[~fix], C[~fix]
+        return self._boundary[1], H, C, fix
 
 
 @runtime_checkable
@@ -707,7 +709,8 @@ class EditRun(LoopRun):
         super().__init__(loop, H, C, iterations, info=info,
                          energies=lambda out: [m[0] for m in out.monitors],
                          residuals=lambda out: [m[1] for m in out.monitors],
-                         expand=output_expand(ed.mesh, expand))
+                         expand=output_expand(ed.mesh, expand),
+                         hard_scale=ed.mesh.bbox_diagonal if ed.gamma == 0 else None)
 
     def step(self, iterations=1, seconds=None, defer_local=False) -> int:
         with count_factorizations() as made, single_threaded_blas():
@@ -737,11 +740,13 @@ class EditRun(LoopRun):
         roi = self.editor.roi
         return self.H if roi is None else roi.vertices[self.H]
 
-    def same_handles(self, handles, weights=None) -> bool:
+    def same_handles(self, handles, weights=None, targets=None) -> bool:
         """Whether :meth:`retarget` applies to ``handles`` (mesh ids, as given to
         :meth:`Editor.begin`) with ``weights`` (``None``: this run's): the same handle set
         and weights, and the editor still holds this run's prepared system (it prepares one
-        handle set at a time; after another one, begin a new run)."""
+        handle set at a time; after another one, begin a new run). ``targets`` play no role
+        here (any targets can be retargeted to); a run whose fixed groups are its boundary
+        (:class:`~arap_gle.methods.boundary_run.BoundaryRun`) checks that they stay at rest."""
         try:
             H = check_handle_ids(handles, self.editor.mesh.n, repeats="allow")
         except ValueError:

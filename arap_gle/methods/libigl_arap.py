@@ -171,5 +171,5 @@ def libigl_arap_run(mesh, handles, targets, energy=None, iterations=100, tol=0.0
             return np.asarray(igl.arap_solve(bc, data, U))
     loop = LocalGlobal(U0, lambda U: U, solve, lambda U, aux: E(U), tol=tol, scale=mesh.bbox_diagonal)
     if roi is not None:
-        return LoopRun(loop, H0, C0, iterations)
-    return LoopRun(loop, H, C, iterations, expand=output_expand(mesh))
+        return LoopRun(loop, H0, C0, iterations, hard_scale=mesh.bbox_diagonal)
+    return LoopRun(loop, H, C, iterations, expand=output_expand(mesh), hard_scale=mesh.bbox_diagonal)

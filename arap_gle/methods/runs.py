@@ -14,7 +14,7 @@ import numpy as np
 
 from solvers.local_global import LocalGlobal, check_iterations
 
-from ..result import EditResult
+from ..result import HARD_TOL, EditResult
 
 __all__ = ["LoopRun", "DirectRun"]
 
@@ -25,11 +25,16 @@ class LoopRun:
 
     ``expand`` maps the loop's iterate to the mesh's (n, 3) positions when the loop runs on
     fewer rows (a region of interest: the iterate is the ROI's positions); ``H`` are then
-    the handles' rows of the iterate."""
+    the handles' rows of the iterate.
+
+    ``hard_scale`` (the bounding-box diagonal) says the handles are hard constraints: a
+    result whose handles end farther than :data:`~arap_gle.result.HARD_TOL` of it from their
+    targets is a failed solve (``stop = "handles-missed"``), never a converged one."""
 
     def __init__(self, loop: LocalGlobal, H, C, limit, info=None, energies=None, residuals=None,
-                 expand=None):
+                 expand=None, hard_scale=None):
         self.loop, self.H, self.C = loop, H, C
+        self.hard_scale = None if hard_scale is None else float(hard_scale)
         self.limit = check_iterations(limit)
         self._info = info or (lambda out: {})
         self._energies = energies or (lambda out: list(out.energies))
@@ -76,10 +81,19 @@ class LoopRun:
         if out.best_iteration is not None:
             # a failed stop: U is this iterate, the traces go on to where it stopped
             info = {**info, "best_iteration": out.best_iteration}
-        return EditResult(U=U, energies=self._energies(out),
-                          handle_residual=float(np.linalg.norm(x[self.H] - self.C, axis=1).max(initial=0.0)),
-                          iterations=out.iterations, converged=out.converged, reason=out.reason,
-                          stop=out.stop, residuals=self._residuals(out), moves=list(out.moves),
+        residual = float(np.linalg.norm(x[self.H] - self.C, axis=1).max(initial=0.0))
+        converged, reason, stop = out.converged, out.reason, out.stop
+        if (self.hard_scale is not None and stop not in ("diverging", "non-finite")
+                and not residual <= HARD_TOL * self.hard_scale):
+            # a hard constraint the method promised is not met: that is a failed solve
+            # whatever its energy did (a broken basis, a singular system solved in least squares)
+            converged, stop = False, "handles-missed"
+            reason = (f"hard handles missed: the farthest is {residual:.3g} from its target "
+                      f"({residual / self.hard_scale:.2g} of the diagonal, more than {HARD_TOL:g}); "
+                      f"the iteration had stopped: {out.reason}")
+        return EditResult(U=U, energies=self._energies(out), handle_residual=residual,
+                          iterations=out.iterations, converged=converged, reason=reason,
+                          stop=stop, residuals=self._residuals(out), moves=list(out.moves),
                           info=info)
 
 

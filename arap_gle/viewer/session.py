@@ -288,7 +288,7 @@ class Session:
             state["U"] = U
         H, C = self._constraints(state["groups"], state["overrides"], state["t"], roi)
         t0 = time.perf_counter()
-        retarget = self._retargets(changes, state, roi, H)
+        retarget = self._retargets(changes, state, roi, H, C)
         try:
             if retarget:
                 run = self._run
@@ -312,7 +312,7 @@ class Session:
         self.stats = {"iterations": 0, "seconds": 0.0, "ms_per_iteration": float("nan"),
                       "step_seconds": 0.0, "begin_seconds": begin, "retargeted": retarget}
 
-    def _retargets(self, changes, state, roi, H) -> bool:
+    def _retargets(self, changes, state, roi, H, C=None) -> bool:
         """Whether the change to ``state`` moves only the targets of the current run's
         handles (same solver, ROI and positions) and the run can take new targets
         (a ``retarget`` method; the editor's run, :meth:`EditRun.same_handles
@@ -327,7 +327,9 @@ class Session:
         if roi is not self._roi_obj or not hasattr(run, "retarget"):
             return False
         same = getattr(run, "same_handles", None)
-        return bool(same is not None and same(H))
+        # the targets too: a run whose fixed groups are its boundary retargets only while
+        # they stay at rest
+        return bool(same is not None and same(H, targets=C))
 
     def _restart(self):
         self._apply(self._ctx("Session"))
