@@ -305,6 +305,27 @@ def test_missed_hard_handles_are_a_failed_solve(how):
     assert res.handle_residual > 1e-5 * m.bbox_diagonal
 
 
+def test_direct_solves_that_miss_hard_handles_fail(monkeypatch):
+    """A direct solve with hard handles whose system misses them (here GLE's solve made to
+    return a field 1e-4 of the diagonal off at the handles; a linear method's result made
+    off the same way) is ``handles-missed``; soft handles (γ > 0) are not judged."""
+    import arap_gle.methods.builders as b
+    m, H, C = _knight_at_rest()
+    C = C + np.array([0.0, 0.05, 0.0]) * m.bbox_diagonal
+    ok = _seen(make_solver(m, {"name": "gle"}).solve(H, C))
+    assert ok.stop == "direct" and ok.converged
+    off = 1e-4 * m.bbox_diagonal
+    real = b.GLEProblem.solve
+    monkeypatch.setattr(b.GLEProblem, "solve", lambda self, d: real(self, d) + off)
+    res = _seen(make_solver(m, {"name": "gle"}).solve(H, C))
+    assert res.stop == "handles-missed" and res.failed and "hard handles missed" in res.reason
+    soft = _seen(make_solver(m, {"name": "gle", "gamma": 1e3}).solve(H, C))
+    assert soft.stop == "direct"
+    U = ag.naive_laplacian(m, H, C) + off
+    assert b._direct(m, U, H, C, hard=True).stop == "handles-missed"
+    assert b._direct(m, U, H, C).stop == "direct"
+
+
 def test_soft_handles_are_not_judged_by_the_hard_tolerance():
     """γ > 0 (soft handles): handles away from their targets are the method's answer."""
     m, H, C = _knight_at_rest()

@@ -11,7 +11,7 @@ from ..gle import GLEProblem
 from ..handles import check_handles
 from ..kernels.spec import make_kernel, normalize
 from ..mesh.roi import resolve_roi
-from ..result import EditResult
+from ..result import HARD_TOL, EditResult
 from ..validate import check_accelerate, check_bool, check_choice, check_number
 from .arap import ARAP_ITERATIONS, ARAP_TOL, arap_run, check_init
 from .arap_energy import ENERGIES, arap_energy, default_energy
@@ -48,13 +48,15 @@ def _residual(U, H, C):
     return float(np.linalg.norm(U[H] - C[:, :U.shape[1]], axis=1).max())
 
 
-def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None):
+def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None, hard=False):
     """The result of a direct solve (``stop = "direct"``), with the (spokes-and-rims) ARAP
     energy of ``U`` (of the whole mesh, also with an ROI, where only the ROI's terms are
     evaluated); the spokes energy on a mesh with the intrinsic Laplacian, which has no rims
     (:func:`~arap_gle.methods.arap_energy.check_rims`). A solve whose ``U`` is not finite is
     not handed back: the result is then ``start`` (the warm start or the rest pose) with
-    ``stop = "non-finite"``."""
+    ``stop = "non-finite"``. With ``hard`` handles (γ = 0), a result with a handle farther than
+    :data:`~arap_gle.result.HARD_TOL` of the diagonal from its target (a singular system
+    solved in least squares) is ``stop = "handles-missed"``: failed, not converged."""
     if not np.all(np.isfinite(U)):
         U0 = mesh.V.copy() if start is None else np.array(start, dtype=np.float64)
         bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
@@ -66,6 +68,11 @@ def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None):
     E = arap_energy(mesh, energy)(U) if roi is None else \
         roi_arap_energy(roi, energy)(U[roi.vertices])
     res = _residual(U, H, C)
+    if hard and not res <= HARD_TOL * mesh.bbox_diagonal:
+        return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=False,
+                          reason=f"{reason}: hard handles missed: the farthest is {res:.3g} from its "
+                                 f"target ({res / mesh.bbox_diagonal:.2g} of the diagonal, more than "
+                                 f"{HARD_TOL:g})", stop="handles-missed", residuals=[res])
     return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
                       reason=f"{reason} (energy: {energy.replace('_', '-')} ARAP energy of the result)",
                       stop="direct", residuals=[res])
@@ -98,7 +105,7 @@ def _linear(kind):
             H, C = check_handles(mesh, handles, targets)
             U0 = check_init(mesh, init)
             return DirectRun(lambda: _direct(mesh, fn(mesh, H, C, gamma=p["gamma"], roi=roi), H, C,
-                                             roi=roi, start=U0), U0)
+                                             roi=roi, start=U0, hard=p["gamma"] == 0), U0)
         return begin
     return build
 
@@ -162,7 +169,7 @@ def _gle(mesh, p, roi=None):
         U = mesh.V + state["prob"].solve(C - mesh.V[H])
         if roi is not None:
             U[roi.fixed] = mesh.V[roi.fixed]
-        return _direct(mesh, U, H, C, roi=roi, start=U0)
+        return _direct(mesh, U, H, C, roi=roi, start=U0, hard=p["gamma"] == 0)
 
     def begin(H, C, init=None):
         U0 = check_init(mesh, init)
