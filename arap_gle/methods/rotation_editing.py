@@ -209,24 +209,37 @@ def _exp_all(R0, W, out):
 
 
 @numba.njit(cache=True)
-def _rotated_face_gradients(R0, W, F, GV, dA, out):
-    """``out[d·m + f] = area_f (∇V_f R_fᵀ)[d]`` with ``R_f = R₀ exp(mean of W at the
-    corners of F[f])``: the per-face rotations and the rotated rest gradients in one pass
-    (no (m, 3, 3) temporaries; ``dA`` the areas of the m faces)."""
-    m = F.shape[0]
+def _rotated_divergence(R0, W, F, GP, GV, vol, b):
+    """``b := Gᵀ D_vol T`` with ``T_f = ∇V_f R_fᵀ``, ``R_f = R₀ exp(mean of W at the corners
+    of F[f])``: the element rotations, the rotated rest gradients and the divergence in one
+    pass, no (3m, 3) ``T`` and no sparse product (``GP[f, c]`` the gradient of corner ``c``'s
+    hat function on element ``f``, ``GV[f, d] = ∂V/∂x_d`` there, ``vol`` the areas or
+    volumes; triangles or tets: ``F`` (m, 3) or (m, 4))."""
+    m, k = F.shape
+    b[:] = 0.0
     E = np.empty((3, 3))
     R = np.empty((3, 3))
+    T = np.empty((3, 3))
     for f in range(m):
-        i, j, k = F[f, 0], F[f, 1], F[f, 2]
-        _rodrigues((W[i, 0] + W[j, 0] + W[k, 0]) / 3.0, (W[i, 1] + W[j, 1] + W[k, 1]) / 3.0,
-                   (W[i, 2] + W[j, 2] + W[k, 2]) / 3.0, E)
+        w0 = w1 = w2 = 0.0
+        for c in range(k):
+            v = F[f, c]
+            w0 += W[v, 0]
+            w1 += W[v, 1]
+            w2 += W[v, 2]
+        _rodrigues(w0 / k, w1 / k, w2 / k, E)
         for r in range(3):
             for c in range(3):
                 R[r, c] = R0[r, 0] * E[0, c] + R0[r, 1] * E[1, c] + R0[r, 2] * E[2, c]
         for d in range(3):
-            for a in range(3):  # (∇V_f R_fᵀ)[d, a] = Σ_b ∇V_f[d, b] R_f[a, b]
-                out[d * m + f, a] = dA[f] * (GV[f, d, 0] * R[a, 0] + GV[f, d, 1] * R[a, 1]
-                                             + GV[f, d, 2] * R[a, 2])
+            for a in range(3):  # vol_f (∇V_f R_fᵀ)[d, a] = vol_f Σ_e ∇V_f[d, e] R_f[a, e]
+                T[d, a] = vol[f] * (GV[f, d, 0] * R[a, 0] + GV[f, d, 1] * R[a, 1]
+                                    + GV[f, d, 2] * R[a, 2])
+        for c in range(k):
+            v = F[f, c]
+            g0, g1, g2 = GP[f, c, 0], GP[f, c, 1], GP[f, c, 2]
+            for a in range(3):
+                b[v, a] += g0 * T[0, a] + g1 * T[1, a] + g2 * T[2, a]
 
 
 def _exp(reference, W):
@@ -238,35 +251,46 @@ def _exp(reference, W):
 
 
 # ---------------------------------------------------------------------------- Poisson step
-def _face_gradients(mesh, F):
-    """``(G, dA, GV)``: igl's (3m, n) gradient of the faces ``F``, their areas tiled ×3 and
-    the rest gradients (m, 3, 3) ``GV[f, d] = ∂V/∂x_d`` on face ``f``."""
+def elements(mesh):
+    """(m, 3) faces or (m, 4) tets: the elements whose gradients the Poisson step rotates."""
+    T = getattr(mesh, "T", None)
+    return mesh.F if T is None else T
+
+
+def _element_gradients(mesh, F):
+    """``(GP, vol, GV)`` of the elements ``F`` (faces or tets): ``GP[f, c]`` the gradient of
+    corner ``c``'s hat function on ``f`` (the entries of igl's (3m, n) ``grad``), their areas
+    or volumes, and the rest gradients (m, 3, 3) ``GV[f, d] = ∂V/∂x_d`` on ``f``."""
+    m, k = F.shape
     G = sp.csr_matrix(igl.grad(mesh.V, F))
-    dA = np.tile(0.5 * igl.doublearea(mesh.V, F), 3)
-    GV = np.ascontiguousarray((G @ mesh.V).reshape(3, F.shape[0], 3).transpose(1, 0, 2))
-    return G, dA, GV
+    rows = (np.arange(3)[None, None, :] * m + np.arange(m)[:, None, None]).repeat(k, axis=1)
+    cols = np.broadcast_to(F[:, :, None], (m, k, 3))
+    GP = np.ascontiguousarray(np.asarray(G[rows.ravel(), cols.ravel()]).reshape(m, k, 3))
+    vol = igl.volume(mesh.V, F) if k == 4 else 0.5 * igl.doublearea(mesh.V, F)
+    GV = np.ascontiguousarray((G @ mesh.V).reshape(3, m, 3).transpose(1, 0, 2))
+    return GP, np.ascontiguousarray(np.abs(vol), dtype=np.float64), GV
 
 
 def rotated_gradient_rhs(mesh, reference, W, faces=None):
-    """(n, 3) ``Gᵀ D_area T``: the divergence of the rest gradients rotated per face,
+    """(n, 3) ``Gᵀ D T``: the divergence of the rest gradients rotated per element,
     ``T_f = ∇V_f R_fᵀ`` with ``R_f = R₀ exp(mean of ω at the corners of f)`` (the
-    right-hand side of ``A u = b`` for ``min Σ_f area_f ‖∇U_f − R_f ∇V_f‖²``).
+    right-hand side of ``A u = b`` for ``min Σ_f |f| ‖∇U_f − R_f ∇V_f‖²``, ``|f|`` the
+    element's area, or volume on a tet mesh; ``D = diag(|f|)``).
 
     Parameters
     ----------
+    mesh : Mesh or TetMesh
     reference : (3, 3) ``R₀``
     W : (n, 3) ``ω``, the log-map field
-    faces : (m',) int, optional — only these faces (an ROI's)
+    faces : (m',) int, optional — only these elements (an ROI's)
     """
-    F = mesh.F if faces is None else mesh.F[faces]
-    key = ("face_gradients_v2",) if faces is None else ("face_gradients_v2", array_key(faces))
-    G, dA, GV = memo(mesh, key, lambda: _face_gradients(mesh, F))
-    m = F.shape[0]
-    T = np.empty((3 * m, 3))
-    _rotated_face_gradients(np.ascontiguousarray(reference, dtype=np.float64),
-                            np.ascontiguousarray(W, dtype=np.float64),
-                            np.ascontiguousarray(F, dtype=np.int64), GV, dA[:m], T)
-    return np.asarray(G.T @ T)
+    F = np.ascontiguousarray(elements(mesh) if faces is None else elements(mesh)[faces], dtype=np.int64)
+    key = ("element_gradients",) if faces is None else ("element_gradients", array_key(faces))
+    GP, vol, GV = memo(mesh, key, lambda: _element_gradients(mesh, F))
+    b = np.empty((mesh.n, 3))
+    _rotated_divergence(np.ascontiguousarray(reference, dtype=np.float64),
+                        np.ascontiguousarray(W, dtype=np.float64), F, GP, GV, vol, b)
+    return b
 
 
 def _fix_translation(mesh, u, H, C):
@@ -368,7 +392,7 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
         u = _fix_translation(mesh, ps.solve(ps.project_rhs(b), project=True), H, C)
         h = H
     else:
-        faces = np.flatnonzero(roi.mask[mesh.F].any(axis=1))
+        faces = np.flatnonzero(roi.mask[elements(mesh)].any(axis=1))
         dom = roi.domain
         b = rotated_gradient_rhs(mesh, R0, W, faces)[roi.vertices] - dom.fixed_values
         ps = poisson_solver(dom)
