@@ -61,19 +61,25 @@ def check_init(mesh, init):
 STARTS = ("rest", "rotations")
 
 
-def resolve_start(mesh, H, C, init, kernel=None, roi=None):
+def resolve_start(mesh, H, C, init, kernel=None, roi=None, with_rotations=False):
     """``init`` as positions (or ``None`` for the rest pose): an array as it is, ``"rest"``
     as ``None``, ``"rotations"`` as :func:`~arap_gle.methods.rotation_editing.rotation_start`
     (the group rotations propagated by GLE with ``kernel``, default the exact gradient one,
-    then one Poisson solve: a start that already turns with the handles)."""
-    if init is None or not isinstance(init, str):
-        return init
-    from ..validate import check_choice
-    check_choice(init, STARTS, "init")
-    if init == "rest":
-        return None
-    from .rotation_editing import rotation_start
-    return rotation_start(mesh, H, C, kernel=kernel, roi=roi)
+    then one Poisson solve: a start that already turns with the handles).
+
+    ``with_rotations``: return ``(positions, rotations)``, ``rotations`` the propagated ones
+    for the first global step (a :class:`~arap_gle.methods.rotation_editing.StartRotations`)
+    for ``"rotations"``, else ``None``."""
+    rot = None
+    if init is not None and isinstance(init, str):
+        from ..validate import check_choice
+        check_choice(init, STARTS, "init")
+        if init == "rest":
+            init = None
+        else:
+            from .rotation_editing import rotation_start_state
+            init, rot = rotation_start_state(mesh, H, C, kernel=kernel, roi=roi)
+    return (init, rot) if with_rotations else init
 
 
 def initial_guess(mesh, H, C, init):
@@ -180,17 +186,19 @@ def arap_run(mesh, handles, targets, energy=None, iterations=ARAP_ITERATIONS,
     roi = resolve_roi(mesh, roi)
     if smooth and roi is not None:
         raise ValueError(f"energy={smooth!r} runs on the whole mesh: give no roi with it")
-    init = resolve_start(mesh, H, C, init, roi=roi)
+    init, start_rot = resolve_start(mesh, H, C, init, roi=roi, with_rotations=True)
+    if smooth:
+        start_rot = None  # the smoothed energies' local steps are their own
     if dynamics is not None:
         return _dynamics_run(mesh, H, C, energy, iterations, tol, init, accelerate, roi, dynamics,
                              smooth, smooth_weight)
     if roi is not None:
-        return _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate)
+        return _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate, start_rot)
     planar = planar_edit(mesh, C, init)
     H, C = hold_free(mesh, H, C)
     E = run_energy(mesh, energy, planar, smooth, smooth_weight)
     return _hard_run(mesh, E, H, C, initial_guess(mesh, H, C, init),
-                     iterations, tol, accelerate, mesh.bbox_diagonal, output_expand(mesh))
+                     iterations, tol, accelerate, mesh.bbox_diagonal, output_expand(mesh), start_rot)
 
 
 def run_energy(mesh, energy, planar=False, smooth=None, smooth_weight=0.0):
@@ -245,7 +253,7 @@ def hold_free(dom, H, C, V=None):
     return np.concatenate([H, rest]), np.vstack([C, V[rest]])
 
 
-def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) -> LoopRun:
+def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate, start_rot=None) -> LoopRun:
     """:func:`arap_run` on a region of interest: the iterate is the ROI's positions."""
     h = roi.to_local(H)
     dom = roi.domain
@@ -254,12 +262,14 @@ def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) ->
     x0 = check_init(mesh, init)[roi.vertices]
     x0[h] = C
     return _hard_run(dom, E, h, C, x0, iterations, tol, accelerate, mesh.bbox_diagonal,
-                     output_expand(mesh, E.expand))
+                     output_expand(mesh, E.expand), start_rot)
 
 
-def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None) -> LoopRun:
+def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None,
+              start_rot=None) -> LoopRun:
     """Local/global iterations with rows ``H`` of the iterate held at ``C`` and the others
-    from ``A_ff x_f = rhs_f(R) − A_fH C`` on ``dom`` (a mesh, or an ROI's domain)."""
+    from ``A_ff x_f = rhs_f(R) − A_fH C`` on ``dom`` (a mesh, or an ROI's domain); the first
+    global step with ``start_rot``'s rotations when given (``init="rotations"``)."""
     accelerate = check_accelerate(accelerate)
     free, fac, A_fH = free_factor(dom, H)
     fixed_rhs = A_fH @ C
@@ -283,6 +293,8 @@ def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None)
                 x[free, :2] = fac(E.rhs_plane(R, free, fixed_plane))
             return x
 
+    if start_rot is not None:  # init="rotations": the global step of the propagated rotations
+        x0 = start_rot.global_start(E, lambda R: global_((R, None)), x0)
     loop = LocalGlobal(x0, E.local, global_, lambda x, aux: E.value(x, aux[0], aux[1]), tol=tol,
                        accelerate=accelerate, scale=scale)
     info = (lambda out: {"accepted_accelerated_steps": out.accepted}) if accelerate else None

@@ -635,8 +635,8 @@ class EditRun(LoopRun):
         ed = editor
         H, C = check_handles(ed.mesh, handles, targets)
         self.editor, self.H, self.C = ed, H, C
-        init = resolve_start(ed.mesh, H, C, ed.init if init is None else init,
-                             kernel=ed.kernel, roi=ed.roi)
+        init, start_rot = resolve_start(ed.mesh, H, C, ed.init if init is None else init,
+                                        kernel=ed.kernel, roi=ed.roi, with_rotations=True)
         prob = ed.set_handles(H, weights, targets=C)
         self.problem = prob
         w = prob.w
@@ -692,6 +692,8 @@ class EditRun(LoopRun):
             # the loop evaluates the objective of this iterate just before; reuse its ARAP part
             return (last["arap"], float(np.linalg.norm(U[H] - C, axis=1).max()))
 
+        if start_rot is not None and not ed.smooth:  # init="rotations": start from the global
+            U0 = start_rot.global_start(E, lambda R: global_((R, None, U0)), U0)  # step of its rotations
         with count_factorizations() as made, single_threaded_blas():
             loop = LocalGlobal(U0, local, global_, objective, tol=float(tol), accelerate=ed.accelerate,
                                monitor=monitor, criterion="energy" if ed.minimizes else "moves",

@@ -53,7 +53,7 @@ from ..validate import check_gamma
 from .arap_energy import arap_energy, default_energy
 from .roi_energy import roi_arap_energy
 
-__all__ = ["rotation_editing", "rotation_start", "harmonic_poisson_editing",
+__all__ = ["rotation_editing", "rotation_start", "rotation_start_state", "StartRotations", "harmonic_poisson_editing",
            "laplacian_surface_editing", "handle_groups", "group_rotations", "propagate_rotations"]
 
 
@@ -431,8 +431,62 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
 
 def rotation_start(mesh, handles, targets, kernel=None, roi=None) -> np.ndarray:
     """(n, 3) a start for ARAP's local/global iterations: :func:`rotation_editing`'s
-    positions (pass as ``init=`` to :func:`~arap_gle.arap` or :meth:`~arap_gle.Editor.solve`)."""
+    positions (pass as ``init=`` to :func:`~arap_gle.arap` or :meth:`~arap_gle.Editor.solve`;
+    ``init="rotations"`` also hands the first global step the propagated rotations,
+    :class:`StartRotations`)."""
     return rotation_editing(mesh, handles, targets, kernel=kernel, roi=roi).U
+
+
+class StartRotations:
+    """The propagated rotations of a rotation start, for the first global step of ARAP
+    (``init="rotations"``): ``R = R₀ exp(ω)`` at every rotation of an ARAP energy — a
+    vertex's (spokes, spokes and rims; on an ROI the energy's ``R ∪ B`` order), or a tet's
+    (elements: ``ω`` averaged over its corners, as the Poisson step does).
+
+    Without them the first local step refits rotations to the start's positions, and the
+    propagated rotations, which are smooth across the whole edit, are dropped. With them
+    (:meth:`global_start`) ARAP starts from the global step of these rotations.
+
+    Parameters
+    ----------
+    mesh : Mesh or TetMesh
+    W : (n, 3) ``ω`` (``info["log_rotations"]``)
+    reference : (3, 3) ``R₀`` (``info["reference"]``)
+    """
+
+    def __init__(self, mesh, W, reference):
+        self.mesh, self.W, self.reference = mesh, np.asarray(W, dtype=np.float64), reference
+
+    def for_energy(self, E):
+        """(n_rot, 3, 3) the rotations of energy ``E`` (an ``ArapEnergy`` or ``RoiArapEnergy``),
+        or ``None`` where they have no per-vertex / per-tet meaning (2 × 2 rotations)."""
+        if getattr(E, "dim", 3) != 3:
+            return None
+        if getattr(E, "energy", None) == "elements":
+            tets = self.mesh.T if getattr(E, "elements", None) is None else self.mesh.T[E.elements]
+            W = self.W[tets].mean(axis=1)
+        else:
+            order = getattr(E, "order", None)
+            W = self.W if order is None else self.W[order[:E.n_rot]]
+        return _exp(self.reference, W) if W.shape[0] == E.n_rot else None
+
+    def global_start(self, E, global_step, x0):
+        """The iterate ARAP starts from: ``global_step(R)`` (the global step with these
+        rotations), or ``x0`` where ``E`` has none of them (:meth:`for_energy`). A step before
+        the loop, not the loop's first local step: the loop's start, objective and history are
+        then an ordinary iterate's (with the propagated rotations as the start's "fitted"
+        ones, the step reproduces the start wherever the Poisson step is the global step —
+        the elements energy on tets, exactly — and an accelerated loop stopped on the unmoved
+        iterate)."""
+        R = self.for_energy(E)
+        return x0 if R is None else global_step(R)
+
+
+def rotation_start_state(mesh, handles, targets, kernel=None, roi=None):
+    """``(U, StartRotations)``: :func:`rotation_start`'s positions and the propagated
+    rotations for the first global step."""
+    res = rotation_editing(mesh, handles, targets, kernel=kernel, roi=roi)
+    return res.U, StartRotations(mesh, res.info["log_rotations"], res.info["reference"])
 
 
 def harmonic_poisson_editing(mesh, handles, targets, roi=None, **kw) -> EditResult:

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-__all__ = ["bar_case", "iterations_to", "compare_starts"]
+__all__ = ["bar_case", "iterations_to", "compare_starts", "rotation_start_study", "rotation_start_table"]
 
 
 def bar_case(kind: str, degrees: float, divisions=(48, 12, 12)):
@@ -49,26 +49,73 @@ def iterations_to(energies, target, rel=1e-5):
 
 
 def compare_starts(mesh, H, C, roi=None, step="correction", iterations=1000, rel=1e-5, kernel=None):
-    """A dict: the converged energy (the lower final energy of the two runs of
-    ``iterations``), and for each start (``"default"``, ``"rotations"``) the iterations and
-    seconds to reach it within ``rel``, the final energy, and (rotations) the start's own cost."""
+    """A dict: the converged energy (the lowest final energy of the runs of ``iterations``),
+    and for each start the iterations and seconds to reach it within ``rel``, the final and
+    first energies. Starts: ``"default"`` (the rest pose with the targets written in),
+    ``"positions"`` (rotation editing's positions, rotations refitted to them: the start
+    before the propagated rotations were handed over) and ``"rotations"``
+    (``init="rotations"``: those positions and, for the first global step, the propagated
+    rotations). The rotation starts' seconds include the start's own cost."""
     from ..methods.editor import Editor
     from ..methods.rotation_editing import rotation_start
     ed = Editor(mesh, kernel, roi=roi, step=step)
     t = time.perf_counter()
-    U0 = rotation_start(mesh, H, C, roi=roi)
+    U0 = rotation_start(mesh, H, C, kernel=ed.kernel, roi=roi)
     t_start = time.perf_counter() - t
     out = {}
-    for name, init in (("default", None), ("rotations", U0)):
+    for name, init in (("default", None), ("positions", U0), ("rotations", "rotations")):
         t = time.perf_counter()
         res = ed.solve(H, C, iterations=iterations, tol=0.0, init=init)
         out[name] = {"energies": list(res.energies), "seconds": time.perf_counter() - t,
                      "final": res.energies[-1]}
-    E = min(min(out["default"]["energies"]), min(out["rotations"]["energies"]))
+    E = min(min(o["energies"]) for o in out.values())
     rows = {"converged_energy": E, "start_seconds": t_start}
     for name, o in out.items():
         k = iterations_to(o["energies"], E, rel)
-        per = o["seconds"] / max(len(o["energies"]), 1)
-        rows[name] = {"iterations": k, "seconds": None if k is None else k * per + (t_start if name == "rotations" else 0.0),
+        extra = 0.0 if name == "default" else t_start  # "rotations" made its start inside solve
+        per = (o["seconds"] - (t_start if name == "rotations" else 0.0)) / max(len(o["energies"]), 1)
+        rows[name] = {"iterations": k, "seconds": None if k is None else k * per + extra,
                       "final": o["final"], "first": o["energies"][0]}
     return rows
+
+
+#: the study's cases: (kind, degrees)
+CASES = (("twist", 90.0), ("twist", 180.0), ("bend", 90.0), ("bend", 180.0))
+
+
+def rotation_start_study(cases=CASES, steps=("correction", "subspace"), iterations=1500,
+                         divisions=(48, 12, 12), rel=1e-5):
+    """Rows of :func:`compare_starts` for the bar cases and editor steps (the subspace step
+    with the spectral r = 100 kernel, the correction step with the exact gradient one)."""
+    rows = []
+    for kind, deg in cases:
+        mesh, roi, H, C = bar_case(kind, deg, divisions)
+        for step in steps:
+            kernel = None
+            if step == "subspace":
+                from ..kernels.spec import make_kernel
+                kernel = make_kernel(mesh, {"type": "spectral", "r": 100, "penalty": "gradient"}, roi=roi)
+            r = compare_starts(mesh, H, C, roi=roi, step=step, iterations=iterations, rel=rel, kernel=kernel)
+            rows.append({"case": f"{kind} {deg:g}°", "step": step, **r})
+    return rows
+
+
+def rotation_start_table(rows) -> str:
+    """Markdown: iterations (seconds) to the converged energy within 1e-5 per start."""
+    def cell(r):
+        if r["iterations"] is None:
+            return f"— (ends at {r['final']:.6g})"
+        return f"{r['iterations']} ({r['seconds']:.2f} s)"
+    out = ["| case | step | E* | default start | positions only | init=\"rotations\" | rotations / default |",
+           "|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        d, k = r["default"]["iterations"], r["rotations"]["iterations"]
+        ratio = f"{k / d:.2f}" if d and k else "–"
+        out.append(f"| {r['case']} | {r['step']} | {r['converged_energy']:.6g} | {cell(r['default'])} | "
+                   f"{cell(r['positions'])} | {cell(r['rotations'])} | {ratio} |")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # python -m arap_gle.study.rotation_start [ITERATIONS]
+    import sys
+    print(rotation_start_table(rotation_start_study(iterations=int(sys.argv[1]) if len(sys.argv) > 1 else 1500)))
