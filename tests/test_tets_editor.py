@@ -169,6 +169,12 @@ def test_tet_bar_twist_90_beats_naive_laplacian_and_meets_the_handles():
     # the registry method on a tet mesh (a scene's [method] name = "rotation-gle")
     out = make_solver(m, {"name": "rotation-gle"}).solve(H, C)
     assert np.array_equal(out.U, res.U)
+    # on the ROI whose boundary is the fixed end: the same edit (Dirichlet Poisson step)
+    x = m.V[:, 0]
+    fixed = np.flatnonzero(x < x.min() + 1e-9)
+    moved = np.setdiff1d(H, fixed)
+    on_roi = ag.rotation_editing(m, moved, C[np.isin(H, moved)], roi=ag.ROI.complement(m, fixed))
+    assert np.abs(on_roi.U - res.U).max() < 1e-10 * m.bbox_diagonal
 
 
 @pytest.mark.parametrize("energy", ["elements", "spokes"])

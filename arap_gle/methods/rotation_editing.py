@@ -16,10 +16,11 @@ one Poisson solve of the rotated rest gradients (issue 22, steps 1–2; paper §
    the first group's sign is kept and a ``RuntimeWarning`` names the groups. A relative
    rotation of exactly π (``|ω| = π``) has an ambiguous direction (a half-turn clockwise
    or anticlockwise gives the same targets); scipy's choice is kept and a warning says so.
-3. **Poisson solve** (Yu et al. 2004; Zayer et al. 2005): every face ``f`` gets
-   ``R_f = R₀ exp(mean of ω at its corners)`` and the positions minimise
-   ``Σ_f area_f ‖∇U_f − R_f ∇V_f‖²``, i.e. ``A u = Gᵀ D_area (∇V R_fᵀ)`` (``A = GᵀD_areaG``
-   the cotangent stiffness). ``u`` is solved without handles (the mesh's one
+3. **Poisson solve** (Yu et al. 2004; Zayer et al. 2005): every face ``f`` (every tet on a
+   :class:`~arap_gle.mesh.tetmesh.TetMesh`) gets ``R_f = R₀ exp(mean of ω at its corners)``
+   and the positions minimise ``Σ_f |f| ‖∇U_f − R_f ∇V_f‖²`` (``|f|`` its area or volume),
+   i.e. ``A u = Gᵀ D (∇V R_fᵀ)`` (``A = GᵀDG`` the cotangent stiffness, of the surface or
+   the volume: igl's ``grad`` on tets with the tet volumes gives libigl's tet ``cotmatrix``). ``u`` is solved without handles (the mesh's one
    factorisation of ``A``; on an ROI the Dirichlet problem) and the handles are met by the GLE
    correction ``U = u + K[:, H] a + N b`` with the same kernel (NOTES.md §4). With the exact
    gradient kernel this is the handle-constrained minimiser itself: the Poisson editor with
@@ -310,7 +311,7 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
 
     Parameters
     ----------
-    mesh : Mesh
+    mesh : Mesh or TetMesh
     handles : (l,) array_like of int
     targets : (l, 3) array_like of float
     kernel : kernel object, ``dict`` (a ``[method.kernel]`` table) or None
