@@ -107,3 +107,18 @@ def test_init_rotations_reaches_the_default_starts_converged_energy(scene):
         a, b = run(None), run("rotations")
         assert a.converged and b.converged
         assert abs(a.energies[-1] - b.energies[-1]) <= 1e-6 * abs(a.energies[-1])
+
+
+def test_rotation_start_study_rows_and_table():
+    """The study's three starts on a small bar: every start counted against the lowest final
+    energy (one of them reaches it by definition), the table names them."""
+    from arap_gle.study.rotation_start import rotation_start_study, rotation_start_table
+    rows = rotation_start_study(cases=(("twist", 90.0),), steps=("correction",), iterations=40,
+                                divisions=(12, 3, 3))
+    (r,) = rows
+    assert r["case"] == "twist 90°" and r["step"] == "correction"
+    finals = [r[k]["final"] for k in ("default", "positions", "rotations")]
+    assert r["converged_energy"] <= min(finals) + 1e-15
+    assert any(r[k]["iterations"] is not None for k in ("default", "positions", "rotations"))
+    table = rotation_start_table(rows)
+    assert 'init="rotations"' in table and "twist 90°" in table
