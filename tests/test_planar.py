@@ -120,8 +120,6 @@ def test_planar_targets_validated(plate):
     C3[0, 2] = 0.1
     with pytest.raises(HandleError, match="planar mesh.*handle #0.*z = 0.1"):
         ag.arap(plate, H, C3)
-    with pytest.raises(MeshError, match="planar"):
-        ag.Editor(plate, ag.SpectralKernel(plate, 20, progress=False), step="subspace")
 
 
 def test_viewer_top_down_camera(plate):

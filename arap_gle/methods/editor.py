@@ -226,11 +226,6 @@ class Editor:
             raise TypeError(f"kernel must serve the kernel protocol (arap_gle.kernels.protocol: "
                             f"n, null_space, columns, block, apply), got {type(kernel).__name__}")
         step = resolve_step(step, kernel)
-        if step == "subspace" and getattr(mesh, "dim", 3) == 2:
-            from ..errors import MeshError
-            # its lifted and handle functions (φ·z, the z of [1, x, y, z]) vanish on a plane
-            raise MeshError(f"{mesh.name} is planar: the subspace step does not run on planar meshes "
-                            "yet; use step='correction'")
         if kernel is None and step == "subspace":
             from ..kernels.spectral import SpectralKernel
             kernel = SpectralKernel(mesh, min(100, mesh.n if roi is None else roi.n), "gradient",

@@ -70,7 +70,7 @@ from ..handles import at_rest, fixed_groups
 from ..memory import check_memory
 
 __all__ = ["HANDLE_FUNCTIONS", "SubspaceBuilder", "SubspaceStep", "kernel_basis",
-           "handle_groups", "region_weights", "REGION_SIZE", "REGION_FALLOFF"]
+           "handle_groups", "region_weights", "plane_coordinates", "REGION_SIZE", "REGION_FALLOFF"]
 
 #: handle groups of at least this many connected vertices are *regions* (hard handles only):
 #: their motion is represented by four functions, not one column per vertex
@@ -98,6 +98,22 @@ def kernel_basis(kernel, rank=None) -> np.ndarray:
                      f"WaveletKernel); {type(kernel).__name__} has none: use step='correction' "
                      "or a spectral kernel, e.g. SpectralKernel(mesh, 100, 'gradient') (in a "
                      "scene: [method.kernel] type = \"spectral\", r = 100)")
+
+
+def plane_coordinates(V) -> int:
+    """The coordinates the subspace's coordinate functions use: 2 when every z of the rest
+    positions ``V`` (n, 3) is zero (a planar mesh, or an ROI of one: ``mesh.dim == 2``),
+    else 3. On a plane ``φ·z``, the skinning ``w·z`` and the ``z`` of ``[1, x, y, z]``
+    vanish: they are left out (a zero column has no direction to keep), and an in-plane
+    edit solves the x and y columns only (:meth:`SubspaceStep.step`).
+
+    >>> import arap_gle
+    >>> from arap_gle.mesh.planar import rectangle
+    >>> plane_coordinates(rectangle((2.0, 1.0), (4, 2)).V), plane_coordinates(arap_gle.shapes.icosphere(1).V)
+    (2, 3)
+    """
+    V = np.asarray(V)
+    return 2 if V.ndim == 2 and V.shape[1] == 3 and not np.any(V[:, 2]) else 3
 
 
 def handle_groups(A, H) -> np.ndarray:
@@ -205,6 +221,8 @@ class SubspaceBuilder:
             self._inv_lam = np.where(zero, 0.0, 1.0 / np.where(zero, 1.0, lam))
         self.dtype = Phi.dtype
         n = domain.n
+        #: coordinates of the coordinate functions: 2 on a plane (:func:`plane_coordinates`)
+        self.coords = d = plane_coordinates(domain.V)
         q = min(int(lifted), Phi.shape[1])
         check_memory(float(Phi.dtype.itemsize) * n * 3 * q,
                      f"{3 * q} lifted basis functions on {n} vertices", "lower lifted")
@@ -213,9 +231,9 @@ class SubspaceBuilder:
         X = X - X.mean(axis=0)
         blocks = [Phi]
         if q:
-            L = np.empty((n, 3 * q), dtype=Phi.dtype)
+            L = np.empty((n, d * q), dtype=Phi.dtype)
             P = np.asarray(Phi[:, :q], dtype=np.float64)
-            for a in range(3):
+            for a in range(d):
                 L[:, a * q:(a + 1) * q] = P * X[:, a:a + 1]
             blocks.append(L)
         N = domain.null_space
@@ -303,8 +321,9 @@ class SubspaceBuilder:
             rhs[:l] = Ind
             ab = np.linalg.lstsq(S, rhs, rcond=1e-12)[0]
             Wg = KH @ ab[:l] + (N @ ab[l:] if k0 else 0.0)
-            Sk = np.empty((n, 3 * g), dtype=self.dtype)
-            for a in range(3):
+            d = self.coords
+            Sk = np.empty((n, d * g), dtype=self.dtype)
+            for a in range(d):
                 Sk[:, a * g:(a + 1) * g] = Wg * self._X[:, a:a + 1]
             out.append(Sk)
         return out, {"stiffness": known, "mass_known": mass}, \
@@ -350,7 +369,7 @@ class SubspaceBuilder:
             return self._region_step(H, w, gamma, handles, labels, regions, points, fixed)
         k = sum(b.shape[1] for b in self._blocks) + (
             H.size * ("columns" in self.handle_functions)
-            + 3 * int(np.sum(sizes >= 2)) * ("skinning" in self.handle_functions))
+            + self.coords * int(np.sum(sizes >= 2)) * ("skinning" in self.handle_functions))
         # the k × k Gram matrices, their eigen-decomposition and the constraint SVD (about
         # eight dense k × k arrays); O(k³) time, so thousands of handles cost seconds
         check_memory(8.0 * 8 * k * k, f"the subspace step's {k} × {k} matrices ({H.size} handles, "
@@ -449,17 +468,17 @@ class SubspaceBuilder:
                 keep = np.any(e != 0, axis=0)   # a function inside a region vanishes with ψ
                 if keep.any():
                     blocks.append(np.ascontiguousarray(e[:, keep]))
-            gm = len(mov)
-            Rb = np.empty((n, 4 * gm))
+            gm, d = len(mov), self.coords
+            Rb = np.empty((n, (d + 1) * gm))
             Rb[:, :gm] = Wr[:, mov]
-            for a in range(3):
+            for a in range(d):
                 Rb[:, (a + 1) * gm:(a + 2) * gm] = Rb[:, :gm] * self._X[:, a:a + 1]
             if self.region_blend and g > 1:
                 # the blend between the regions, vanishing on them: ψ s_i [1, x, y, z] (the
                 # skinning subspace's rigid pieces, which ψ·basis lacks far from the regions)
-                Bl = np.empty((n, 4 * g))
+                Bl = np.empty((n, (d + 1) * g))
                 Bl[:, :g] = psi[:, None] * Sh
-                for a in range(3):
+                for a in range(d):
                     Bl[:, (a + 1) * g:(a + 2) * g] = Bl[:, :g] * self._X[:, a:a + 1]
                 blocks.append(Bl)
             if gm:
@@ -490,18 +509,18 @@ class SubspaceBuilder:
         gm = len(moving)
         off = int(S.offsets[-2]) if gm else 0   # the region block is the last one
         Qr, Qc, Qv, R = [], [], [], []
-        p = 0
+        p, d = 0, self.coords
         for j, r in enumerate(moving):
             rows = np.flatnonzero(labels == r)
-            Xa = np.hstack([np.ones((rows.size, 1)), self._X[H[rows]]])
+            Xa = np.hstack([np.ones((rows.size, 1)), self._X[H[rows], :d]])
             U, sv, Vt = np.linalg.svd(Xa, full_matrices=False)
             rk = int(np.sum(sv > sv[0] * 1e-12))
             Qi = (U[:, :rk] / sv[:rk]).T                 # (rk, l_i)
             Qr.append(np.repeat(np.arange(p, p + rk), rows.size))
             Qc.append(np.tile(rows, rk))
             Qv.append(Qi.ravel())
-            E = np.zeros((4, S.k))
-            E[np.arange(4), off + j + gm * np.arange(4)] = 1.0
+            E = np.zeros((d + 1, S.k))
+            E[np.arange(d + 1), off + j + gm * np.arange(d + 1)] = 1.0
             R.append(Vt[:rk] @ E)
             p += rk
         pr = np.flatnonzero(point)
@@ -539,6 +558,7 @@ class SubspaceStep:
         self.V = np.asarray(V, dtype=np.float64)
         self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV, rows=rows)
         self._checked = None
+        self._plane = None
 
     def non_affine(self, C) -> list:
         """Labels of the regions whose targets ``C`` (l, 3) are not an affine image of their
@@ -592,4 +612,21 @@ class SubspaceStep:
     def step(self, b, C, U=None) -> np.ndarray:
         """The minimiser over the subspace for ``b`` and ``C`` (``U`` plays no role)."""
         self._check_targets(C)
+        if plane_coordinates(self.V) == 2 and not (np.any(b[:, 2]) or np.any(np.asarray(C)[:, 2])):
+            return self._planar_positions(b, C)
         return self.problem.positions(b, C)
+
+    def _planar_positions(self, b, C) -> np.ndarray:
+        """An in-plane step of a planar domain (``b`` and ``C`` with z = 0, the rest's z = 0):
+        the small system for the x and y columns only, z = 0 exactly. The problem shares
+        the factorisation of :attr:`problem` (a shallow copy whose offset is ``V``'s x and
+        y: the z column of the 3-D one is all zero)."""
+        P = self.problem
+        if self._plane is None or self._plane[0] is not P:
+            import copy
+            Q = copy.copy(P)
+            Q.x0, Q.x0H, Q.BtAx0 = P.x0[:, :2], P.x0H[:, :2], P.BtAx0[:, :2]
+            self._plane = (P, Q)
+        U = np.zeros((b.shape[0], 3))
+        U[:, :2] = self._plane[1].positions(b[:, :2], np.asarray(C, dtype=np.float64)[:, :2])
+        return U
