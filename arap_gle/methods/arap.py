@@ -250,7 +250,8 @@ def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate) ->
     h = roi.to_local(H)
     dom = roi.domain
     h, C = hold_free(dom, h, C)
-    E = roi_arap_energy(roi, energy)
+    # an in-plane edit of a planar mesh: 2 x 2 rotations, as on the whole mesh
+    E = roi_arap_energy(roi, energy, planar_edit(mesh, C, init))
     x0 = check_init(mesh, init)[roi.vertices]
     x0[h] = C
     return _hard_run(dom, E, h, C, x0, iterations, tol, accelerate, mesh.bbox_diagonal,

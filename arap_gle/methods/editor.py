@@ -637,9 +637,10 @@ class EditRun(LoopRun):
         w = prob.w
         E = ed.energy
         #: an in-plane edit of a planar mesh: 2 x 2 rotations (PlanarArapEnergy), z = 0 kept
-        self.planar = ed.roi is None and planar_edit(ed.mesh, C, init)
+        self.planar = planar_edit(ed.mesh, C, init)
         if self.planar:
-            E = arap_energy(ed.mesh, ed.energy_name, planar=True)
+            E = arap_energy(ed.mesh, ed.energy_name, planar=True) if ed.roi is None else \
+                roi_arap_energy(ed.roi, ed.energy_name, planar=True)
         if ed.smooth:
             E = smoothed_energy(E, ed.smooth, ed.smooth_weight)
         if ed.roi is None:

@@ -16,6 +16,10 @@ in chunks of faces, so that the 655k-vertex icosphere fits) and summed outside `
 :meth:`RoiArapEnergy.value` is the whole mesh's ARAP energy (:class:`ArapEnergy`), not only
 the ROI's part. Everything per iteration is of the size of ``R ∪ B`` and the ring of
 vertices their faces touch ("the sub-mesh"); the iterate is the ROI's positions (|R| × 3).
+
+On a planar mesh an in-plane edit (:func:`~arap_gle.methods.arap_energy.planar_edit`) takes
+:class:`PlanarRoiArapEnergy`: the same terms with 2 × 2 rotations (libigl's ``dim = 2``), as
+:class:`~arap_gle.methods.arap_energy.PlanarArapEnergy` on the whole mesh.
 """
 from __future__ import annotations
 
@@ -23,14 +27,14 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.local_step import LocalStep, csr_quadratic
-from solvers.rotations import closest_rotations
+from solvers.local_step import LocalStep, LocalStep2, csr_quadratic, csr_quadratic2
+from solvers.rotations import closest_rotations, closest_rotations_2d
 
 from ..cache import memo
 from ..mesh.tetmesh import is_tet_mesh
 from .arap_energy import ENERGIES, check_elements, check_rims, covariance_scatter, cross_term, energy_terms
 
-__all__ = ["RoiArapEnergy", "roi_arap_energy", "rest_rotation_energies"]
+__all__ = ["RoiArapEnergy", "PlanarRoiArapEnergy", "roi_arap_energy", "rest_rotation_energies"]
 
 #: faces per chunk of the once-per-ROI constant (bounds its temporary memory)
 CHUNK_FACES = 200_000
@@ -59,6 +63,9 @@ class RoiArapEnergy:
     roi : ROI
     energy : {"spokes", "spokes_and_rims", "elements"}
     """
+
+    #: the dimension of the rotations (2: :class:`PlanarRoiArapEnergy`)
+    dim = 3
 
     def __init__(self, roi, energy: str = "spokes_and_rims"):
         if energy not in ENERGIES:
@@ -118,9 +125,19 @@ class RoiArapEnergy:
             r = pos[r]
         j, k = pos[j], pos[k]
         e = V[self.order[j]] - V[self.order[k]]
-        self.CSM = covariance_scatter(r, j, k, w, e, self.n_rot, self.nS)
-        # fused local step; b(R) is needed on the ROI's rows only
-        self.local_step = LocalStep(self.CSM, self.n_rot, rhs_rows=self.nR)
+        if self.dim == 2:
+            # rows (a, r) for a in {x, y} only: the planar scatter of PlanarArapEnergy
+            rows = np.concatenate([(np.arange(2)[:, None] * self.n_rot + r[None, :]).ravel()] * 2)
+            vals = (w[None, :] * e[:, :2].T).ravel()
+            self.CSM = sp.csr_matrix((np.concatenate([vals, -vals]),
+                                      (rows, np.concatenate([np.tile(j, 2), np.tile(k, 2)]))),
+                                     shape=(2 * self.n_rot, self.nS))
+            self.local_step = LocalStep2(self.CSM, self.n_rot)
+            self._rhs_rows = np.arange(self.nR, dtype=np.int64)
+        else:
+            self.CSM = covariance_scatter(r, j, k, w, e, self.n_rot, self.nS)
+            # fused local step; b(R) is needed on the ROI's rows only
+            self.local_step = LocalStep(self.CSM, self.n_rot, rhs_rows=self.nR)
         # Σ w ‖u_j − u_k‖² over the terms of R ∪ B: every other term sees only vertices at rest,
         # so this is c·(xᵀ A_RR x + 2 xᵀ A_{R,fixed} V_fixed) plus a constant, fixed by its value
         # at rest (Σ w ‖e‖² over these terms)
@@ -131,7 +148,7 @@ class RoiArapEnergy:
         VR = V[R]
         self._quad0 = rest_terms - self._quad(VR)
         #: the energy of every rotation outside R ∪ B (all its vertices at rest): a constant
-        rest = rest_rotation_energies(mesh, energy)
+        rest = rest_rotation_energies(mesh, energy, planar=self.dim == 2)
         if energy == "elements":
             inside = np.zeros(rest.size, bool)
             inside[faces] = True
@@ -188,18 +205,80 @@ class RoiArapEnergy:
         return self.roi.expand(x)
 
 
-def rest_rotation_energies(mesh, energy: str = "spokes_and_rims") -> np.ndarray:
+class PlanarRoiArapEnergy(RoiArapEnergy):
+    """:class:`RoiArapEnergy` of an in-plane edit of a planar mesh (``mesh.dim == 2``): 2 × 2
+    rotations (:func:`solvers.rotations.closest_rotations_2d`, never a reflection), the
+    positions the ROI's (|R| × 3) with z = 0, read in x and y; :meth:`rhs` has a zero z
+    column, so the global step keeps z = 0. With the ROI the whole mesh it is
+    :class:`~arap_gle.methods.arap_energy.PlanarArapEnergy`.
+
+    Examples
+    --------
+    >>> import numpy as np, arap_gle
+    >>> from arap_gle.mesh.planar import rectangle
+    >>> m = rectangle((2.0, 1.0), (8, 4))
+    >>> roi = arap_gle.ROI(m, np.flatnonzero(m.V[:, 0] > 0.6))
+    >>> E = roi_arap_energy(roi, "spokes", planar=True)
+    >>> c, s = np.cos(0.5), np.sin(0.5)
+    >>> x = m.V[roi.vertices] @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
+    >>> bool(abs(E(m.V[roi.vertices])) < 1e-12), bool(E(x) > 0.1)
+    (True, True)
+    """
+
+    dim = 2
+
+    def covariances(self, x) -> np.ndarray:
+        """(|R ∪ B|, 2, 2) ``X_r = S_rᵀ``."""
+        return self.local_step.covariances(self.positions(x))
+
+    def fit_rotations(self, S) -> np.ndarray:
+        return closest_rotations_2d(S)
+
+    def local(self, x):
+        """``(R, X)``: 2 × 2 rotations and covariances of ``R ∪ B``, one pass."""
+        return self.local_step.fit(self.positions(x))
+
+    def rhs(self, R) -> np.ndarray:
+        """(|R|, 3) the right-hand side (class docstring of :class:`RoiArapEnergy`), z = 0."""
+        b = np.zeros((self.nR, 3))
+        b[:, :2] = self.rhs_plane(R)
+        return b
+
+    def rhs_plane(self, R, rows=None, minus=None) -> np.ndarray:
+        """(|R|, 2) its x and y columns; with ``rows`` (the ROI's local ids) those rows only,
+        less ``minus`` (the global step's free rows and its handles' part)."""
+        rows = self._rhs_rows if rows is None else np.asarray(rows, dtype=np.int64)
+        sub = self.fixed_rhs[rows, :2]
+        if minus is not None:
+            sub = sub + minus
+        return self.local_step.rhs(R, rows, 1.0 / self.c, sub)
+
+    def _quad(self, x) -> float:
+        return self.c * (csr_quadratic2(self._A, x) + 2.0 * float(np.sum(x[:, :2] * self.fixed_rhs[:, :2])))
+
+    def value(self, x, R, S=None) -> float:
+        """The whole mesh's ``E(U, R)`` with 2 × 2 ``R`` and ``S`` = :meth:`covariances`."""
+        if S is None:
+            S = self.covariances(x)
+        return self._quad(x) + self._const - 2.0 * float(np.einsum("rab,rab->", R, S))
+
+
+def rest_rotation_energies(mesh, energy: str = "spokes_and_rims", planar: bool = False) -> np.ndarray:
     """(n,) ``min_R Σ_{terms of r} w ‖e − R e‖²`` of every rotation ``r`` at the rest pose,
-    made once per (mesh, energy) and kept on the mesh (like its operators).
+    made once per (mesh, energy) and kept on the mesh (like its operators); with ``planar``
+    over 2 × 2 rotations (a planar mesh: a 3-D rotation by π about an in-plane axis would
+    reflect the cell in the plane, which the planar energy does not allow).
 
     A rotation whose terms all have ``w ≥ 0`` has a symmetric positive semi-definite
     covariance ``Σ w e eᵀ``: its nearest rotation is the identity and its term is 0. Only
     rotations with a negative cotangent weight (an obtuse angle) can contribute, so only they
     are fitted; the faces are scanned in chunks for them (bounded memory at any size)."""
+    if planar:
+        return memo(mesh, ("rest_rotation_energies2", energy), lambda: _rest_energies(mesh, energy, True))
     return memo(mesh, ("rest_rotation_energies", energy), lambda: _rest_energies(mesh, energy))
 
 
-def _rest_energies(mesh, energy):
+def _rest_energies(mesh, energy, planar=False):
     n = mesh.n
     V = mesh.V
     out = np.zeros(n)
@@ -238,7 +317,11 @@ def _rest_energies(mesh, energy):
     for a in range(3):
         for b in range(3):
             Sr[:, a, b] = np.bincount(p, weights=w * e[:, a] * e[:, b], minlength=m)
-    Rm = closest_rotations(np.ascontiguousarray(Sr.transpose(0, 2, 1)))  # nearest to S_rᵀ
+    if planar:
+        Sr = np.ascontiguousarray(Sr[:, :2, :2])
+        Rm = closest_rotations_2d(np.ascontiguousarray(Sr.transpose(0, 2, 1)))
+    else:
+        Rm = closest_rotations(np.ascontiguousarray(Sr.transpose(0, 2, 1)))  # nearest to S_rᵀ
     cross = np.einsum("rba,rab->r", Rm, Sr)
     out[rot] = 2.0 * sq - 2.0 * cross
     return out
@@ -268,7 +351,10 @@ def _rest_element_energies(mesh):
     return out
 
 
-def roi_arap_energy(roi, energy: str = "spokes_and_rims") -> RoiArapEnergy:
-    """The :class:`RoiArapEnergy` of ``roi``, built once per (ROI, energy) and kept on the
-    ROI's domain."""
+def roi_arap_energy(roi, energy: str = "spokes_and_rims", planar: bool = False) -> RoiArapEnergy:
+    """The :class:`RoiArapEnergy` of ``roi`` (with ``planar``: the :class:`PlanarRoiArapEnergy`,
+    2 × 2 rotations, for an in-plane edit of a planar mesh), built once per (ROI, energy,
+    planar) and kept on the ROI's domain."""
+    if planar:
+        return memo(roi.domain, ("arap_energy2", energy), lambda: PlanarRoiArapEnergy(roi, energy))
     return memo(roi.domain, ("arap_energy", energy), lambda: RoiArapEnergy(roi, energy))
