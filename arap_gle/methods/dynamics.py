@@ -22,6 +22,16 @@ and the tests compare the two step by step.
 
 The reported energy of an iterate is ``2c J / k`` (``c`` the energy's edge multiplicity): the
 ARAP energy the static methods report, plus the inertia and force terms in its units.
+
+**With a GLE kernel** (``Editor(mesh, SpectralKernel(...), step="subspace", dynamics=d)``,
+:func:`~arap_gle.methods.subspace_dynamics.subspace_dynamics_run`): for fixed ``R`` the time
+step minimises ``uᵀ(A + βM)u − 2uᵀ(b(R) + βMũ + f/k)`` (times ``c``), so over the editor's subspace
+``u = V + B c`` the inertia only adds ``β BᵀMB`` to the small system's stiffness (``β I`` in
+its M-orthonormal coordinates when the dynamics' masses are the mesh's) and ``β BᵀMV`` to its
+offset: no n × n solve per iteration, local and global steps still minimise ``J`` (it never
+increases), and with the full eigenbasis the step is the exact one iterate by iterate
+(tests/test_dynamics_subspace.py). The correction step stays exact-kernel only: its ``u(R)``
+and kernel columns are the static operator's ``A⁺``, and the time step's is ``(A + βM)⁻¹``.
 """
 from __future__ import annotations
 
@@ -181,31 +191,39 @@ def _dynamic_factor(mesh, H, beta, mass, masses):
 
 
 def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, expand=None,
-                 static_factor=None) -> LoopRun:
+                 static_factor=None, global_step=None) -> LoopRun:
     """One time step of ``d`` as a run (:class:`~arap_gle.methods.runs.LoopRun`): local/global
     iterations of ``J`` (module docstring) from ``x0`` with rows ``H`` held at ``C``; ``d``
     advances when the run's :meth:`result` is taken (``run()`` included). ``static_factor``
-    (``(mesh, H) → (free, factor of A_ff, A_fH)``, static ARAP's kept one) serves ``h = ∞``."""
+    (``(mesh, H) → (free, factor of A_ff, A_fH)``, static ARAP's kept one) serves ``h = ∞``.
+    ``global_step`` (``(n, 3) b' → (n, 3) positions``, optional): the minimiser of
+    ``uᵀ(A + βM)u − 2uᵀb'`` with the handles at ``C`` some other way (the subspace's,
+    :func:`~arap_gle.methods.subspace_dynamics.subspace_dynamics_run`), instead of the
+    factorisation of ``(A + βM)_ff``."""
     accelerate = check_accelerate(accelerate)
     beta = d.beta
     m = d.masses(mesh)
-    if beta == 0.0 and static_factor is not None:
-        free, fac, A_fH = static_factor(mesh, H)
-    else:
-        free, fac, A_fH = _dynamic_factor(mesh, H, beta, d.mass, m)
     ut = d.predicted(mesh)
     f = d.forces(mesh)
     k, c = d.stiffness, E.c
     extra = beta * (m[:, None] * ut) + f / k
-    fixed_rhs = A_fH @ C
+    if global_step is not None:
+        def global_(aux):
+            return global_step(E.rhs(aux[0]) + extra)
+    else:
+        if beta == 0.0 and static_factor is not None:
+            free, fac, A_fH = static_factor(mesh, H)
+        else:
+            free, fac, A_fH = _dynamic_factor(mesh, H, beta, d.mass, m)
+        fixed_rhs = A_fH @ C
 
-    def global_(aux):
-        R, _ = aux
-        x = np.empty_like(x0)
-        x[H] = C
-        if free.size:
-            x[free] = fac((E.rhs(R) + extra)[free] - fixed_rhs)
-        return x
+        def global_(aux):
+            R, _ = aux
+            x = np.empty_like(x0)
+            x[H] = C
+            if free.size:
+                x[free] = fac((E.rhs(R) + extra)[free] - fixed_rhs)
+            return x
 
     def objective(x, aux):
         e = E.value(x, aux[0], aux[1])
@@ -234,3 +252,4 @@ class _StepRun(LoopRun):
             self._advanced = True
             out.info = {**out.info, "time_step": self.dynamics.steps}
         return out
+

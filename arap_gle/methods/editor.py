@@ -176,9 +176,11 @@ class Editor:
         saves iterations on large rotations.
     dynamics : Dynamics, optional
         ARAP dynamics (:mod:`arap_gle.methods.dynamics`): every solve is one implicit time
-        step from the state of ``dynamics``, which it advances. With the default kernel,
-        γ = 0 and the correction step (the global step is then the time step's exact solve:
-        classic ARAP dynamics, iterate by iterate).
+        step from the state of ``dynamics``, which it advances. Hard handles (γ = 0); with
+        the default kernel and the correction step the global step is the time step's exact
+        solve (classic ARAP dynamics, iterate by iterate); with ``step="subspace"`` (a kernel
+        with a basis) the inertia joins the small system
+        (:func:`~arap_gle.methods.subspace_dynamics.subspace_dynamics_run`).
     smooth_weight : float ≥ 0
         α of the smoothed energies (0: the plain energy exactly).
 
@@ -212,10 +214,6 @@ class Editor:
             energy = None
         if (self.smooth or dynamics is not None) and roi is not None:
             raise ValueError("smoothed rotations and dynamics run on the whole mesh: give no roi with them")
-        if dynamics is not None and (kernel is not None or gamma or step == "subspace"):
-            raise ValueError("the editor's dynamics take the exact gradient kernel (the default), "
-                             "hard handles (gamma = 0) and the correction step: its global step is "
-                             "then the implicit time step's")
         if init is not None:
             from .arap import STARTS
             check_choice(init, STARTS, "init")
@@ -226,6 +224,13 @@ class Editor:
             raise TypeError(f"kernel must serve the kernel protocol (arap_gle.kernels.protocol: "
                             f"n, null_space, columns, block, apply), got {type(kernel).__name__}")
         step = resolve_step(step, kernel)
+        if dynamics is not None and (gamma or (step == "correction" and kernel is not None)):
+            # the correction step's u(R) and kernel are the static operator's A⁺; the time
+            # step's solve is (A + βM)⁻¹: exact only with the default kernel (classic ARAP
+            # dynamics), or in a subspace, whose small system takes the inertia (β BᵀMB)
+            raise ValueError("the editor's dynamics take hard handles (gamma = 0) and either the exact "
+                             "gradient kernel (the default) with the correction step, or a kernel "
+                             "with a basis with step='subspace' (the inertia joins its small system)")
         if kernel is None and step == "subspace":
             from ..kernels.spectral import SpectralKernel
             kernel = SpectralKernel(mesh, min(100, mesh.n if roi is None else roi.n), "gradient",
@@ -426,6 +431,10 @@ class Editor:
             # hard handles: weights play no role, but must be valid as on every path
             H, _ = check_handles(self.mesh, handles, targets)
             check_weights(weights, H.size)
+            if self.step == "subspace":
+                from .subspace_dynamics import subspace_dynamics_run
+                return subspace_dynamics_run(self, handles, targets, int(iterations), tol,
+                                             self.init if init is None else init)
             return arap_run(self.mesh, handles, targets, self.smooth or self.energy_name, int(iterations),
                             tol, self.init if init is None else init, self.accelerate,
                             dynamics=self.dynamics, smooth_weight=self.smooth_weight)

@@ -1,0 +1,103 @@
+"""ARAP dynamics with the editor's subspace global step (:mod:`arap_gle.methods.dynamics`,
+"With a GLE kernel"): for fixed rotations a time step minimises
+``uᵀ(A + βM)u − 2uᵀ(b(R) + βMũ + f/k)``, so over the subspace ``u = V + B c`` the inertia
+adds ``β BᵀMB`` to the small system's stiffness and ``β BᵀMV`` to its offset; nothing else of
+the subspace step changes, and no n × n system is solved per iteration.
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from ..handles import check_handles
+from .arap import initial_guess, output_expand, run_energy
+from .arap_energy import planar_edit
+from .dynamics import dynamics_run
+from .runs import LoopRun
+from .subspace import plane_coordinates
+
+__all__ = ["subspace_dynamics_run", "time_step_problem"]
+
+
+def time_step_problem(step, beta, masses):
+    """The small system of a subspace time step (module docstring): a copy of ``step``'s
+    :class:`solvers.subspace.SubspaceProblem` (an editor's
+    :class:`~arap_gle.methods.subspace.SubspaceStep`, its handle set) that minimises
+    ``uᵀ(A + βM)u − 2uᵀb`` over ``u = V + B c`` with the same constraints: stiffness
+    ``Gt + β (BT)ᵀ M (BT)`` in the subspace's M-orthonormal coordinates ``BT`` (``β I`` when
+    ``masses`` (n,) are the subspace's own), offset term ``Bᵀ(A + βM)V``. It shares
+    everything else (the basis, the constraint rows) with ``step.problem``; kept on
+    ``step`` per (problem, β, masses), so a handle set's time steps factor it once.
+    (It calls the problem's ``_factor`` on the copy: :mod:`solvers.subspace` has no public
+    way to change the stiffness of a problem with the same constraints.)
+
+    Parameters
+    ----------
+    step : SubspaceStep
+    beta : float ≥ 0, ``1 / (k h²)`` (:attr:`Dynamics.beta`)
+    masses : (n,) the dynamics' lumped masses (:meth:`Dynamics.masses`)
+    """
+    P = step.problem
+    masses = np.asarray(masses, dtype=np.float64)
+    kept = getattr(step, "_time_step", None)
+    if kept is not None and kept[0] is P and kept[1] == beta and np.array_equal(kept[2], masses):
+        return kept[3]
+    S = P.S
+    if np.array_equal(masses, S.mass):
+        Wt = S.T.T @ S.W @ S.T                    # = I up to rounding: B T is M-orthonormal
+    else:
+        BT = S.expand(S.T)                        # (n, rank), once per handle set
+        Wt = BT.T @ (masses[:, None] * BT)
+    Gt = S.Gt + beta * 0.5 * (Wt + Wt.T)
+    Q = copy.copy(P)
+    Q.BtAx0 = P.BtAx0 + beta * S.project(masses[:, None] * P.x0)
+    Q._factor(Gt, P.BH)                           # the constraint SVD and the reduced Cholesky
+    step._time_step = (P, beta, masses, Q)
+    return Q
+
+
+def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None) -> LoopRun:
+    """One time step of ``editor.dynamics`` with the editor's subspace global step (module
+    docstring of :mod:`arap_gle.methods.dynamics`): the editor's :class:`~arap_gle.methods.subspace.SubspaceStep` of the handle
+    set (made once, :meth:`~arap_gle.methods.editor.Editor.set_handles`) with the inertia in
+    its small system (:func:`time_step_problem`); hard handles. Components without a handle
+    stay where they are (held, as in the exact step)."""
+    ed, d = editor, editor.dynamics
+    mesh = ed.mesh
+    H, C = check_handles(mesh, handles, targets)
+    if init is None:
+        init = d.U
+    planar = planar_edit(mesh, C, init) and not np.any(d.forces(mesh)[:, 2])
+    E = run_energy(mesh, ed.energy_name, planar, ed.smooth, ed.smooth_weight)
+    step = ed.set_handles(H, targets=C)
+    beta, masses = d.beta, d.masses(mesh)
+    start = d.start(mesh)
+    rest = mesh.free_vertices(H)
+    x0 = initial_guess(mesh, H, C, init)
+    x0[rest] = start[rest]
+    flat = plane_coordinates(mesh.V) == 2
+
+    def global_step(b):
+        step._check_targets(C)            # a non-affine region gets its columns (a new problem)
+        Q = time_step_problem(step, beta, masses)
+        if flat and not (np.any(b[:, 2]) or np.any(C[:, 2])):
+            # an in-plane step: the x and y columns only (as SubspaceStep.step), z = 0 exactly
+            x = np.zeros_like(b)
+            D = C[:, :2] - Q.x0H[:, :2]
+            x[:, :2] = Q.x0[:, :2] + Q.S.expand(_solve_columns(Q, b[:, :2], D, Q.BtAx0[:, :2]))
+        else:
+            x = Q.positions(b, C)
+        x[rest] = start[rest]
+        return x
+
+    return dynamics_run(mesh, E, H, C, x0, d, iterations, tol, ed.accelerate, output_expand(mesh),
+                        global_step=global_step)
+
+
+def _solve_columns(Q, b, D, BtAx0):
+    """``Q.solve`` for the columns of ``b`` (n, m) with targets-minus-offset ``D`` (l, m) and
+    the matching columns of the offset term (a shallow copy: the factorisation shared)."""
+    R = copy.copy(Q)
+    R.BtAx0, R.x0H = BtAx0, np.zeros_like(D)
+    return R.solve(b, D)
