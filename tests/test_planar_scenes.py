@@ -123,3 +123,46 @@ def test_dynamics_table_errors(plate_file, table, message):
     path.write_text(DYN.format(method="naive-laplacian").replace("iterations = 20\ntol = 0\naccelerate = \"none\"\n", ""))
     with pytest.raises(SceneError, match="dynamics run with the methods"):
         load_scene(path)
+
+
+def test_shipped_letter_l_is_planar_and_its_file_the_generator():
+    """scenes/letter_l_bend.toml: the shipped L is ``letter_l()`` (z = 0), every frame stays in
+    the plane, and the stored subspace case is near the classic one (and not below its energy
+    by more than round-off: the subspace holds fewer shapes)."""
+    from conftest import SCENES
+    from update_expected import load_expected
+    from arap_gle.mesh.planar import letter_l
+
+    sc = load_scene(SCENES / "letter_l_bend.toml")
+    ref = letter_l()
+    assert sc.mesh.dim == 2 and np.array_equal(sc.mesh.V, ref.V) and np.array_equal(sc.mesh.F, ref.F)
+    a, b = load_expected("letter_l_bend"), load_expected("letter_l_bend:arap-gle-subspace")
+    assert not np.any(a["positions"][:, 2]) and not np.any(b["positions"][:, 2])
+    assert np.linalg.norm(a["positions"] - b["positions"], axis=1).max() <= 1e-3 * a["diagonal"]
+    assert b["energy"] >= a["energy"] * (1 - 1e-9)
+    # the foot end is where the scene puts it, the stem top held
+    H = sc.solver_handles()
+    assert np.abs(a["positions"][H] - sc.solver_targets(1.0)).max() <= 1e-10
+
+
+def test_shipped_gravity_scene_is_classic_dynamics_frame_by_frame():
+    """scenes/bar_gravity.toml: the frames are the time steps of ``arap(..., dynamics=d)``
+    warm-started frame by frame, falling ever faster; the subspace case near it."""
+    from conftest import SCENES
+    from update_expected import load_expected
+
+    sc = load_scene(SCENES / "bar_gravity.toml")
+    assert sc.roi is None and sc.dynamics == {"h": 0.05, "gravity": [0.0, 0.0, -9.8], "stiffness": 1000.0}
+    H = sc.solver_handles()
+    frames = [sc.solver_targets(t) for t in sc.frame_times()]
+    out = solve_frames(scene_solver(sc), H, frames)
+    d = ag.Dynamics(0.05, gravity=[0, 0, -9.8], stiffness=1000.0)
+    drops = []
+    for (res, _), C in zip(out, frames):
+        ref = ag.arap(sc.mesh, H, C, iterations=50, dynamics=d)
+        assert np.abs(res.U - ref.U).max() < 1e-12
+        drops.append(sc.mesh.V[:, 2].min() - res.U[:, 2].min())
+    assert np.all(np.diff(np.diff(drops)) > 0)      # accelerating
+    a, b = load_expected("bar_gravity"), load_expected("bar_gravity:arap-gle-subspace")
+    assert np.abs(a["positions"] - out[-1][0].U).max() <= 1e-6 * a["diagonal"]
+    assert np.linalg.norm(a["positions"] - b["positions"], axis=1).max() <= 1e-3 * a["diagonal"]

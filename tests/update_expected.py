@@ -96,6 +96,19 @@ CASES = {
     "icosphere_164k_roi": {},  # ~7 s: the 164k mesh is generated, the edit is on 5k vertices
     # a tet mesh (issue 24): volumetric ARAP with one rotation per tet, frames written as .mesh
     "tet_bar_bend": {},
+    # a planar mesh (issue 24): 2 x 2 rotations, z = 0 kept; and the subspace step on it (the
+    # coordinate functions that vanish on the plane left out, the x and y columns solved)
+    "letter_l_bend": {},
+    "letter_l_bend:arap-gle-subspace": {"method": {
+        "name": "arap-gle", "kernel": {"type": "spectral", "r": 40, "penalty": "gradient"},
+        "step": "subspace", "iterations": 300, "tol": 1e-8}},
+    # ARAP dynamics: every frame a time step; and the same with the subspace step (the
+    # inertia in its small system); a method override carries the scene's [dynamics] table
+    "bar_gravity": {},
+    "bar_gravity:arap-gle-subspace": {"method": {
+        "name": "arap-gle", "kernel": {"type": "spectral", "r": 40, "penalty": "gradient"},
+        "step": "subspace", "iterations": 50, "tol": 1e-6,
+        "dynamics": {"h": 0.05, "gravity": [0.0, 0.0, -9.8], "stiffness": 1000.0}}},
 }
 
 #: Positions and the handle residual must agree to this fraction of the bounding-box
