@@ -7,17 +7,26 @@ the file was read (polygons fanned, strips unrolled), and builds the operators. 
 when the mesh can be edited (it loads and its operators are finite), 2 when it cannot: a
 file that is not a mesh, or operators out of range (``arap-gle: error: ...``). ``--json``
 prints ``{"file": MESH, **diagnosis.to_dict()}`` instead of the text.
+
+A tet mesh (``.mesh``, ``.node`` / ``.ele``: a :class:`~arap_gle.mesh.tetmesh.TetMesh`) is
+reported as one: its vertices, tets, boundary faces (the triangles of its surface, which is
+what ``n_faces`` counts) and volume, with no surface-only statistics (genus, angles); the
+JSON adds ``"element": "tet"``, ``n_tets``, ``n_boundary_faces``, ``n_interior_vertices``
+and ``volume`` (a triangle mesh's JSON is its diagnosis alone). A planar triangle mesh (every
+z 0) gets a text line saying so.
 """
 from __future__ import annotations
 
 import json
 import logging
 
+import numpy as np
+
 __all__ = ["add_arguments", "main", "inspect_mesh"]
 
 
 def add_arguments(p):
-    p.add_argument("mesh", help="an .obj, .off, .ply or .stl file")
+    p.add_argument("mesh", help="an .obj, .off, .ply or .stl file, or a tet mesh (.mesh, .node / .ele)")
     p.add_argument("--json", action="store_true",
                    help="print the diagnosis as JSON (with the file name) instead of text")
     return p
@@ -41,8 +50,31 @@ def inspect_mesh(path, laplacian="auto"):
         mesh = load_mesh(path, laplacian=laplacian)
     finally:
         logger.removeFilter(quiet)
-    report = {"file": str(path), **mesh.diagnosis.to_dict()}
+    report = {"file": str(path), **mesh.diagnosis.to_dict(), **_element_report(mesh)}
     return mesh, report
+
+
+def _element_report(mesh) -> dict:
+    """The JSON keys that say what the elements are: triangles, or tets with their counts."""
+    from ..mesh.tetmesh import is_tet_mesh, signed_volumes
+
+    if not is_tet_mesh(mesh):
+        return {}
+    Fb = mesh.boundary_faces
+    return {"element": "tet", "n_tets": int(mesh.m), "n_boundary_faces": int(Fb.shape[0]),
+            "n_interior_vertices": int(mesh.n - np.unique(Fb).size),
+            "volume": float(abs(signed_volumes(mesh.V, mesh.T).sum()))}
+
+
+def tet_summary(mesh, report) -> str:
+    """The text report of a tet mesh (module docstring)."""
+    return "\n".join([
+        f"{report['name']}: {report['n_vertices']} vertices ({report['n_interior_vertices']} interior), "
+        f"{report['n_tets']} tets, {report['n_boundary_faces']} boundary faces (triangles), "
+        f"{report['n_components']} component(s), volume {report['volume']:.6g}",
+        "  tetrahedral mesh; clean (no inverted or zero-volume tets, indices in range: checked "
+        "when read); Laplacian: cotan (volumetric, libigl's)",
+        "  no findings"])
 
 
 class _DropWarnings(logging.Filter):
@@ -64,8 +96,13 @@ def main(args) -> int:
     mesh, report = inspect_mesh(args.mesh)
     if args.json:
         print(json.dumps(report, indent=2))
+    elif report.get("element") == "tet":
+        print(tet_summary(mesh, report))
     else:
         print(mesh.diagnosis.summary())
+        if getattr(mesh, "dim", 3) == 2:
+            print("  planar: every z is 0 (in-plane edits run 2-D ARAP, 2 x 2 rotations; results "
+                  f"{'n x 2' if getattr(mesh, 'input_dim', 3) == 2 else 'n x 3 with z = 0'})")
         line = _read_line(mesh)
         if line:
             print(line)

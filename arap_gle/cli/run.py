@@ -1,7 +1,7 @@
-"""``arap-gle run [SCENE] [--out DIR] [--method NAME] [--frames N] [--format obj|ply|off] [--screenshot] [--keep-going]``.
+"""``arap-gle run [SCENE] [--out DIR] [--method NAME] [--frames N] [--format obj|ply|off|mesh] [--screenshot] [--keep-going]``.
 
 Frames are written as ``frame_NNNN.<format>`` (default: the format of the scene's mesh
-file, PLY for a generated mesh), with the input's texture coordinates and materials for
+file, PLY for a generated mesh; ``mesh``, MEDIT with the tets, for a tet mesh), with the input's texture coordinates and materials for
 OBJ and PLY (:func:`arap_gle.mesh.write_mesh`).
 
 Exit status 0 when every frame converged (or ran without a tolerance); 1 when a frame failed
@@ -32,9 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="use this method instead of the scene's (keeps the parameters it accepts)")
     parser.add_argument("--frames", type=int, default=None,
                         help="number of frames instead of the scene's [frames] count")
-    parser.add_argument("--format", default=None, choices=("obj", "ply", "off"),
+    parser.add_argument("--format", default=None, choices=("obj", "ply", "off", "mesh"),
                         help="file format of the frames (default: the mesh file's format; PLY "
-                             "for a generated mesh)")
+                             "for a generated mesh); mesh (MEDIT, the tets) for a tet mesh only, "
+                             "obj/ply/off write a tet mesh's boundary surface")
     parser.add_argument("--screenshot", action="store_true",
                         help="also write frame_NNNN.png (polyscope, headless EGL)")
     parser.add_argument("--keep-going", action="store_true",

@@ -1,7 +1,7 @@
-"""Running scenes: solve every frame, write the frames (OBJ, PLY or OFF), a JSON report and screenshots.
+"""Running scenes: solve every frame, write the frames (OBJ, PLY, OFF; MEDIT for tets), a JSON report and screenshots.
 
 :func:`run_scene` is the library entry point; :mod:`arap_gle.cli.run` implements
-``arap-gle run SCENE [--out DIR] [--method NAME] [--frames N] [--format obj|ply|off] [--screenshot] [--keep-going]``.
+``arap-gle run SCENE [--out DIR] [--method NAME] [--frames N] [--format obj|ply|off|mesh] [--screenshot] [--keep-going]``.
 """
 from __future__ import annotations
 
@@ -82,26 +82,35 @@ def resolve_method(scene: Scene, method: str | None = None):
     return {"name": method, **keep}, dropped
 
 
+#: the extensions ``--format`` / ``format=`` take (``.mesh``: a tet mesh's frames, MEDIT)
+FRAME_FORMATS = (".obj", ".ply", ".off", ".mesh")
+
+
 def frame_format(scene, format=None) -> str:
     """The extension of the frames a run of ``scene`` writes: ``format`` (``"obj"``,
-    ``"ply"``, ``"off"``; a leading dot allowed), else the format of the scene's mesh
-    file (MEDIT ``.mesh`` for a tet mesh: ``.mesh``, ``.node``/``.ele``), PLY for a
+    ``"ply"``, ``"off"``, ``"mesh"`` for a tet mesh; a leading dot allowed), else the format
+    of the scene's mesh file (MEDIT ``.mesh`` for a tet mesh: ``.mesh``, ``.node``/``.ele``), PLY for a
     generated mesh or an STL (which holds no shared vertices).
 
     Raises
     ------
     SceneError
-        ``format`` is none of obj, ply, off.
+        ``format`` is none of obj, ply, off, mesh; or mesh for a triangle mesh.
     """
+    from ..mesh.tetmesh import is_tet_mesh
+
     if format is None:
         src = Path(scene.mesh_source.get("path", "")).suffix.lower()
         if src in (".mesh", ".node", ".ele"):
             return ".mesh"  # a tet mesh's frames: MEDIT, its tets (write_mesh)
         return src if src in (".obj", ".off", ".ply") else ".ply"
     ext = "." + str(format).lower().lstrip(".")
-    if ext not in (".obj", ".ply", ".off"):
+    if ext == ".mesh" and not is_tet_mesh(scene.mesh):
+        raise SceneError(f"{scene.path}: cannot write frames as 'mesh': MEDIT .mesh frames hold tets, "
+                         f"and {scene.mesh.name} is a triangle mesh; use obj, ply or off")
+    if ext not in FRAME_FORMATS:
         raise SceneError(f"{scene.path}: cannot write frames as {format!r}: the frame formats "
-                         "are obj, ply, off")
+                         "are obj, ply, off (and mesh for a tet mesh)")
     return ext
 
 
@@ -137,7 +146,7 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
         :func:`arap_gle.progress.is_quiet`).
     keep_going : bool
         Solve and write the frames after a failed one.
-    format : {"obj", "ply", "off"}, optional
+    format : {"obj", "ply", "off", "mesh"}, optional
         The frames' file format (:func:`frame_format`; default: the mesh file's, PLY for
         a generated mesh). Frames are written by :func:`arap_gle.mesh.write_mesh`, so an
         OBJ or PLY frame keeps the input's texture coordinates and materials, with
