@@ -29,7 +29,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
 from .diagnosis import frexp_exponent, id_list
-from .mesh import component_free_vertices
+from .mesh import Mesh
 
 __all__ = ["TetMesh", "TET_EDGES", "is_tet_mesh", "surface_faces", "write_medit", "tet_grid", "tet_ball", "signed_volumes"]
 
@@ -226,11 +226,6 @@ class TetMesh:
         return np.stack([key // n, key % n], axis=1)
 
     @cached_property
-    def bbox_diagonal(self) -> float:
-        """Length of the bounding-box diagonal (the unit of every tolerance in tests)."""
-        return float(np.linalg.norm(self.V.max(axis=0) - self.V.min(axis=0)))
-
-    @cached_property
     def content_hash(self) -> str:
         """SHA-1 of the vertex and tet arrays (the key of on-disk caches; never that of a
         triangle mesh)."""
@@ -252,15 +247,15 @@ class TetMesh:
         k, labels = connected_components(G, directed=False)
         return k, labels.astype(np.int64)
 
-    @property
-    def n_components(self) -> int:
-        """Number of connected components (vertices joined by tet edges)."""
-        return self._components[0]
-
-    @property
-    def component_labels(self) -> np.ndarray:
-        """(n,) component id of every vertex."""
-        return self._components[1]
+    # One implementation with Mesh: these read only V, L, mass and _components (a tet mesh's
+    # components are those of its tet edges), so the two classes cannot drift apart.
+    bbox_diagonal = Mesh.bbox_diagonal
+    n_components = Mesh.n_components
+    component_labels = Mesh.component_labels
+    free_vertices = Mesh.free_vertices
+    require_pinned = Mesh.require_pinned
+    A = Mesh.A
+    null_space = Mesh.null_space
 
     #: the coordinates the mesh was given with (a solid is 3-D; :class:`Mesh` may be 2-D)
     input_dim = 3
@@ -273,21 +268,6 @@ class TetMesh:
     def output(self, U):
         """``U`` as the caller gets it back: (n, 3), as the mesh was given."""
         return U
-
-    def free_vertices(self, handles) -> np.ndarray:
-        """(k,) the vertices of components with no vertex in ``handles`` (kept at rest)."""
-        return component_free_vertices(self.component_labels, self.n_components, handles)
-
-    def require_pinned(self, handles, what="this method"):
-        """Raise :class:`MeshError` naming every component with no vertex in ``handles``."""
-        have = np.zeros(self.n_components, bool)
-        have[self.component_labels[np.asarray(handles, dtype=np.int64)]] = True
-        free = np.flatnonzero(~have)
-        if free.size:
-            c = int(free[0])
-            v = int(np.flatnonzero(self.component_labels == c)[0])
-            raise MeshError(f"{self.name}: connected component {id_list(free)} has no handle, which "
-                            f"{what} needs (component {c} contains vertex {v})")
 
     # -------------------------------------------------------------- operators
     @cached_property
@@ -313,11 +293,6 @@ class TetMesh:
         return self._check(L, "the cotangent weights")
 
     @cached_property
-    def A(self) -> sp.csc_matrix:
-        """(n, n) ``A = −L``, positive semi-definite."""
-        return (-self.L).tocsc()
-
-    @cached_property
     def M(self) -> sp.csc_matrix:
         """(n, n) ``igl.massmatrix(V, T)``: barycentric lumped volumes (a quarter of every
         incident tet's volume), diagonal."""
@@ -335,13 +310,6 @@ class TetMesh:
         if bad.size:
             raise MeshError(f"{self.name}: zero volume at vertex {id_list(bad)}")
         return d
-
-    @cached_property
-    def null_space(self) -> np.ndarray:
-        """(n, k0) the ``M``-normalised indicator of every connected component."""
-        N = np.zeros((self.n, self.n_components))
-        N[np.arange(self.n), self.component_labels] = 1.0
-        return N / np.sqrt(N.T @ self.mass)
 
     def __repr__(self):
         return f"TetMesh({self.name!r}, n={self.n}, tets={self.m}, components={self.n_components})"
