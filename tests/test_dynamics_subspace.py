@@ -85,3 +85,17 @@ def test_dynamics_errors_name_what_runs(bar):
         ag.Editor(bar, ag.SpectralKernel(bar, 20, progress=False), step="correction", dynamics=d)
     with pytest.raises(ValueError, match="gamma = 0"):
         ag.Editor(bar, ag.SpectralKernel(bar, 20, progress=False), gamma=0.1, dynamics=d)
+
+
+def test_named_starts_of_a_subspace_time_step(bar):
+    """``init="rest"`` is the current time's positions (as the exact step), and the steps
+    continue from the dynamics' state."""
+    H = _held(bar)
+    K = ag.SpectralKernel(bar, 20, progress=False)
+    kw = dict(gravity=[0, 0, -9.8], stiffness=40.0)
+    d1, d2 = ag.Dynamics(0.05, **kw), ag.Dynamics(0.05, **kw)
+    a, b = ag.Editor(bar, K, dynamics=d1), ag.Editor(bar, K, dynamics=d2, init="rest")
+    for _ in range(2):
+        ra = a.solve(H, bar.V[H], iterations=10, tol=0)
+        rb = b.solve(H, bar.V[H], iterations=10, tol=0, init="rest")
+        assert np.array_equal(ra.U, rb.U)

@@ -11,7 +11,7 @@ import copy
 import numpy as np
 
 from ..handles import check_handles
-from .arap import initial_guess, output_expand, run_energy
+from .arap import initial_guess, output_expand, resolve_start, run_energy
 from .arap_energy import planar_edit
 from .dynamics import dynamics_run
 from .runs import LoopRun
@@ -66,6 +66,8 @@ def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None) 
     ed, d = editor, editor.dynamics
     mesh = ed.mesh
     H, C = check_handles(mesh, handles, targets)
+    # "rest" and None start from the current time's positions, as the exact time step does
+    init = resolve_start(mesh, H, C, init, kernel=ed.kernel)
     if init is None:
         init = d.U
     planar = planar_edit(mesh, C, init) and not np.any(d.forces(mesh)[:, 2])
