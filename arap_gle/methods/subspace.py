@@ -558,6 +558,8 @@ class SubspaceStep:
         self.V = np.asarray(V, dtype=np.float64)
         self.problem = SubspaceProblem(subspace, H, w, gamma, self.V, BtAx0=BtAV, rows=rows)
         self._checked = None
+        #: a planar domain (rest z all 0): in-plane steps solve the x and y columns only
+        self.flat = plane_coordinates(self.V) == 2
         self._plane = None
 
     def non_affine(self, C) -> list:
@@ -612,7 +614,7 @@ class SubspaceStep:
     def step(self, b, C, U=None) -> np.ndarray:
         """The minimiser over the subspace for ``b`` and ``C`` (``U`` plays no role)."""
         self._check_targets(C)
-        if plane_coordinates(self.V) == 2 and not (np.any(b[:, 2]) or np.any(np.asarray(C)[:, 2])):
+        if self.flat and not (np.any(b[:, 2]) or np.any(np.asarray(C)[:, 2])):
             return self._planar_positions(b, C)
         return self.problem.positions(b, C)
 

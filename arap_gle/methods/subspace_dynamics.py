@@ -15,7 +15,6 @@ from .arap import initial_guess, output_expand, resolve_start, run_energy
 from .arap_energy import planar_edit
 from .dynamics import dynamics_run
 from .runs import LoopRun
-from .subspace import plane_coordinates
 
 __all__ = ["subspace_dynamics_run", "time_step_problem"]
 
@@ -78,7 +77,7 @@ def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None) 
     rest = mesh.free_vertices(H)
     x0 = initial_guess(mesh, H, C, init)
     x0[rest] = start[rest]
-    flat = plane_coordinates(mesh.V) == 2
+    flat = step.flat
 
     def global_step(b):
         step._check_targets(C)            # a non-affine region gets its columns (a new problem)
