@@ -53,6 +53,30 @@ def solver_for(mesh, params: dict, roi=None):
     return registry.make_solver(mesh, method_on_roi(dict(params), roi), roi=roi)
 
 
+#: the methods that run ARAP dynamics (a scene's ``[dynamics]`` table)
+DYNAMICS_METHODS = ("arap", "arap-gle")
+
+
+def with_dynamics(params: dict, dynamics, where: str = "") -> dict:
+    """``params`` (a ``[method]`` table with ``name``) with a scene's ``[dynamics]`` table as
+    its ``dynamics`` parameter, unless it has its own: every path from a scene to a solve
+    (run, study, report, sweep, the viewer; the reference ARAP too) runs the scene's time
+    steps, never a static edit in their place.
+
+    Raises
+    ------
+    SceneError
+        ``dynamics`` given and the method runs no dynamics (``where`` names the scene).
+    """
+    if dynamics is None or "dynamics" in params:
+        return params
+    name = params.get("name")
+    if name not in DYNAMICS_METHODS:
+        raise SceneError(f"{where}the scene has [dynamics] (its frames are time steps), which method "
+                         f"\"{name}\" does not run: use one of {', '.join(DYNAMICS_METHODS)}")
+    return {**params, "dynamics": dict(dynamics)}
+
+
 def scene_solver(scene, params: dict | None = None):
     """The solver of ``scene`` for the method ``params`` (default: the scene's ``[method]``),
     on the scene's mesh and region of interest. Its handles and targets are
@@ -64,6 +88,7 @@ def scene_solver(scene, params: dict | None = None):
     the method.
     """
     params = dict(scene.method if params is None else params)
+    params = with_dynamics(params, getattr(scene, "dynamics", None), f"{scene.path}: ")
     try:
         return solver_for(scene.mesh, params, scene.roi)
     except ValueError as exc:

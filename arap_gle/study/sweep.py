@@ -39,7 +39,7 @@ from ..mesh.mesh import Mesh
 from ..mesh.roi import ROI
 from ..outpaths import atomic_write, jsonable
 from ..scene.loader import load_scene
-from ..scene.solve import laplacian_of, solve_frames, solver_for
+from ..scene.solve import laplacian_of, solve_frames, solver_for, with_dynamics
 from .extras import need
 from .metrics import REFERENCE, PeakMemory, energy_of, relative_energy
 from .sweep_spec import flatten, full_params
@@ -84,6 +84,7 @@ class SweepScene:
     description: str
     fingerprint: str
     roi: np.ndarray | None = None
+    dynamics: dict | None = None  # the scene's [dynamics] table: every method's solve a time step
 
     def mesh(self) -> Mesh:
         """A new Mesh (empty caches): every run starts from the same state, whichever runs
@@ -97,8 +98,9 @@ class SweepScene:
 
     def solver(self, mesh, params):
         """The scene's solver for ``params`` on ``mesh`` (:func:`arap_gle.scene.solve.solver_for`
-        with the scene's ROI, as :func:`~arap_gle.scene.solve.scene_solver` makes it)."""
-        return solver_for(mesh, params, self.roi_of(mesh))
+        with the scene's ROI and ``[dynamics]``, as :func:`~arap_gle.scene.solve.scene_solver`
+        makes it)."""
+        return solver_for(mesh, with_dynamics(params, self.dynamics, f"{self.file}: "), self.roi_of(mesh))
 
 
 @dataclass
@@ -123,10 +125,13 @@ def prepare_scene(entry: str, path, frames: int | None) -> SweepScene:
     H = sc.solver_handles()
     roi = None if sc.roi is None else np.asarray(sc.roi.vertices, dtype=np.int64)
     extra = () if roi is None else (np.asarray([-1], dtype=np.int64), roi)  # no ROI: the old keys
+    dyn = None if sc.dynamics is None else dict(sc.dynamics)
+    if dyn is not None:  # the same targets with and without time steps are other runs
+        extra = extra + (np.frombuffer(json.dumps(jsonable(dyn), sort_keys=True).encode(), np.uint8),)
     fp = array_key(sc.mesh.V, sc.mesh.F, H, np.asarray(times), *targets, *extra)
     return SweepScene(entry, Path(entry).stem, str(Path(path).resolve()), sc.mesh.V, sc.mesh.F,
                       sc.mesh.name, H, [(g.name, g.ids) for g in sc.groups], times, targets,
-                      sc.camera, sc.description, fp, roi)
+                      sc.camera, sc.description, fp, roi, dyn)
 
 
 def _hash(obj) -> str:
@@ -349,7 +354,8 @@ def save_scene(out, scene: SweepScene) -> Path:
     d.mkdir(exist_ok=True)
     meta = {"file": scene.file, "name": scene.name, "resolved": scene.resolved, "mesh_name": scene.mesh_name,
             "groups": [(n, []) for n, _ in scene.groups], "times": scene.times, "camera": scene.camera,
-            "description": scene.description, "fingerprint": scene.fingerprint}
+            "description": scene.description, "fingerprint": scene.fingerprint,
+            "dynamics": scene.dynamics}
     arrays = {"meta": _meta(meta), "V": scene.V, "F": scene.F, "handles": scene.handles,
               **{f"group{k}": ids for k, (_, ids) in enumerate(scene.groups)},
               **{f"targets{k}": C for k, C in enumerate(scene.targets)},
@@ -365,7 +371,8 @@ def load_scene_file(path) -> SweepScene:
         targets = [z[f"targets{k}"] for k in range(len(meta["times"]))]
         return SweepScene(meta["file"], meta["name"], meta["resolved"], z["V"], z["F"], meta["mesh_name"],
                           z["handles"], groups, meta["times"], targets, meta["camera"],
-                          meta["description"], meta["fingerprint"], z["roi"] if "roi" in z.files else None)
+                          meta["description"], meta["fingerprint"], z["roi"] if "roi" in z.files else None,
+                          meta.get("dynamics"))
 
 
 # --------------------------------------------------------------------------------------

@@ -61,7 +61,7 @@ from ..scene.loader import check_matrix, check_method_table, load_scene
 from ..scene.model import HandleGroup, Scene
 from ..scene.roi import build_roi
 from ..scene.selection import select as select_vertices
-from ..scene.solve import solver_for
+from ..scene.solve import solver_for, with_dynamics
 from ..validate import check_number, is_number, suggest
 
 __all__ = ["Session", "equivalent_kernel", "EQUIVALENT_KERNELS"]
@@ -208,7 +208,9 @@ class Session:
             self._solvers[key] = self._solvers.pop(key)  # most recent last
             return self._solvers[key]
         try:
-            solver = solver_for(self.mesh, params, roi)  # as run_scene's, on the ROI
+            # as run_scene's, on the ROI, with the scene's time steps
+            solver = solver_for(self.mesh, with_dynamics(params, self.scene.dynamics, f"{self.scene.path}: "),
+                                roi)
         except ValueError as exc:
             if isinstance(exc, (SceneError, HandleError, MeshError)):
                 raise

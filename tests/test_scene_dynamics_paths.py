@@ -1,0 +1,66 @@
+"""A scene's ``[dynamics]`` table reaches every path from the scene to a solve (its frames are
+time steps there too): a method given by a study or a sweep, the sweep's reference, the
+viewer's method switch; a method that runs no dynamics is refused, never run static."""
+import numpy as np
+import pytest
+
+from arap_gle.errors import SceneError
+from arap_gle.scene.loader import load_scene
+from arap_gle.scene.runner import run_scene
+from arap_gle.scene.solve import scene_solver, solve_frames
+from conftest import SCENES
+
+
+@pytest.fixture(scope="module")
+def gravity():
+    return load_scene(SCENES / "bar_gravity.toml")
+
+
+@pytest.fixture(scope="module")
+def frames(gravity):
+    return run_scene(gravity, frames=3, progress=False).frames_U
+
+
+def _solve(solver, scene, n=3):
+    return [r.U for r, _ in solve_frames(solver, scene.solver_handles(),
+                                         [scene.solver_targets(t) for t in scene.frame_times(n)])]
+
+
+def test_a_method_table_without_dynamics_gets_the_scenes(gravity, frames):
+    params = {k: v for k, v in gravity.method.items() if k != "dynamics"}
+    U = _solve(scene_solver(gravity, params), gravity)
+    # frames fall under gravity: not the static edit (which stays at rest)
+    assert np.abs(frames[-1] - gravity.mesh.V).max() > 1e-2 * gravity.mesh.bbox_diagonal
+    for a, b in zip(U, frames):
+        assert np.abs(a - b).max() <= 1e-12 * gravity.mesh.bbox_diagonal
+
+
+def test_a_method_without_dynamics_is_refused(gravity):
+    with pytest.raises(SceneError, match=r"bar_gravity.toml: the scene has \[dynamics\].*naive-laplacian"):
+        scene_solver(gravity, {"name": "naive-laplacian"})
+
+
+def test_the_sweep_runs_the_time_steps_and_its_reference_too(gravity, frames, tmp_path):
+    from arap_gle.study import sweep as sw
+
+    scene = sw.prepare_scene("bar_gravity.toml", SCENES / "bar_gravity.toml", 3)
+    assert scene.dynamics == gravity.dynamics
+    got = sw.run_task(scene, {k: v for k, v in gravity.method.items() if k != "dynamics"}, None)
+    assert all(r["error"] is None for r in got["rows"])
+    assert np.abs(got["U"] - frames[-1]).max() <= 1e-12 * gravity.mesh.bbox_diagonal
+    ref = sw.reference_task(scene)
+    assert np.abs(np.asarray(ref["U"][-1]) - gravity.mesh.V).max() > 1e-2 * gravity.mesh.bbox_diagonal
+    # saved and loaded (a report of the sweep draws it) with its dynamics
+    sw.save_scene(tmp_path, scene)
+    back = sw.load_scene_file(next((tmp_path / "scenes").glob("*.npz")))
+    assert back.dynamics == scene.dynamics
+
+
+def test_the_viewer_switch_keeps_the_time_steps(gravity):
+    from arap_gle.viewer import Session
+
+    s = Session(gravity)
+    s.set_method({"name": "arap", "iterations": 50})
+    assert s.solver.params.get("dynamics") is not None or "dynamics" in getattr(s.solver, "params", {})
+    with pytest.raises(SceneError, match=r"\[dynamics\]"):
+        s.set_method({"name": "gle"})
