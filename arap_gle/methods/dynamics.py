@@ -235,7 +235,8 @@ def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, ex
 
     loop = LocalGlobal(x0, E.local, global_, objective, tol=tol, accelerate=accelerate,
                        scale=mesh.bbox_diagonal)
-    run = _StepRun(loop, H, C, iterations, expand=expand)
+    # hard handles: a step that ends with one off its target is failed ('handles-missed')
+    run = _StepRun(loop, H, C, iterations, expand=expand, hard_scale=mesh.bbox_diagonal)
     run.dynamics, run.mesh = d, mesh
     return run
 

@@ -1,0 +1,47 @@
+"""Review of the session's features where they meet (helper review8): bugs reproduced and fixed."""
+import numpy as np
+import pytest
+
+import arap_gle as ag
+from arap_gle import Dynamics, Editor
+
+
+def _bar():
+    m = ag.shapes.bar((4.0, 1.0, 1.0), (8, 2, 2))
+    H = np.flatnonzero(m.V[:, 0] == m.V[:, 0].min())
+    return m, H, m.V[H] + [0.0, 0.1, 0.0]
+
+
+@pytest.mark.parametrize("how", ["arap", "editor-subspace"])
+def test_a_time_step_that_misses_its_hard_handles_fails(how):
+    """ARAP dynamics holds its handles hard, as static ARAP does: a time step whose global
+    step leaves them 1e-4 of the diagonal off (as tests/test_stops.py makes static runs miss)
+    is 'handles-missed', not converged (it was 'energy', converged)."""
+    from arap_gle.kernels.spectral import SpectralKernel
+    from arap_gle.methods.arap import arap_run
+
+    m, H, C = _bar()
+    d = Dynamics(0.1, gravity=[0, 0, -9.8], stiffness=50.0)
+    if how == "arap":
+        run = arap_run(m, H, C, iterations=20, dynamics=d)
+    else:
+        ed = Editor(m, SpectralKernel(m, 30, "gradient", progress=False), step="subspace", dynamics=d)
+        run = ed.begin(H, C, iterations=20)
+    g = run.loop.global_
+
+    def missing(aux):
+        x = g(aux).copy()
+        x[run.H] += 1e-4 * m.bbox_diagonal
+        return x
+
+    run.loop.global_ = missing
+    res = run.run()
+    assert res.stop == "handles-missed" and res.failed and not res.converged
+
+
+def test_a_time_step_that_meets_its_handles_is_not_judged_failed():
+    m, H, C = _bar()
+    d = Dynamics(0.1, gravity=[0, 0, -9.8], stiffness=50.0)
+    for _ in range(2):
+        res = ag.arap(m, H, C, dynamics=d)
+        assert not res.failed and res.handle_residual <= 1e-10 * m.bbox_diagonal
