@@ -45,3 +45,25 @@ def test_a_time_step_that_meets_its_handles_is_not_judged_failed():
     for _ in range(2):
         res = ag.arap(m, H, C, dynamics=d)
         assert not res.failed and res.handle_residual <= 1e-10 * m.bbox_diagonal
+
+
+def test_boundary_run_weights_of_the_wrong_shape_are_not_a_traceback():
+    """BoundaryRun.same_handles / retarget with weights not one per handle: False and a
+    HandleError, as EditRun's (they were an IndexError from the boolean mask)."""
+    from arap_gle.methods.boundary_run import BoundaryRun
+    from meshdata import mesh
+    from test_subspace_regions import region_edit
+
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    run = Editor(m, accelerate=None).begin(H, C, iterations=20, tol=1e-9)
+    assert isinstance(run, BoundaryRun)
+    run.step(2)
+    for w in (np.ones(H.size - 1), 1.0):
+        assert not run.same_handles(H, weights=w)
+        with pytest.raises(ag.HandleError, match="weights"):
+            run.retarget(C, handles=H, weights=w)
+    assert run.retargets == 0
+    assert run.same_handles(H, weights=np.ones(H.size))
+    run.retarget(C, handles=H, weights=np.ones(H.size))
+    assert run.retargets == 1

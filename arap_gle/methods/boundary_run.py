@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..handles import at_rest, check_handle_ids, check_handles
+from ..handles import at_rest, check_handle_ids, check_handles, check_weights
 
 __all__ = ["BoundaryRun"]
 
@@ -58,7 +58,12 @@ class BoundaryRun:
         split = self._split(handles, targets)
         if split is None:
             return False
-        w = None if weights is None else np.asarray(weights, dtype=np.float64)[~self.fixed]
+        w = None
+        if weights is not None:
+            w = np.asarray(weights, dtype=np.float64)
+            if w.shape != self.fixed.shape:  # not one per handle: not this run's
+                return False
+            w = w[~self.fixed]
         return bool(self.inner.same_handles(split[0], weights=w))
 
     def retarget(self, targets, handles=None, weights=None) -> None:
@@ -82,5 +87,5 @@ class BoundaryRun:
                                   "this run: begin a new run for them")
             raise HandleError(f"retarget keeps the run's handle set ({self.H_all.size} handles); "
                               f"these handles differ (begin a new run for them)")
-        w = None if weights is None else np.asarray(weights, dtype=np.float64)[~self.fixed]
+        w = None if weights is None else check_weights(weights, self.H_all.size)[~self.fixed]
         self.inner.retarget(split[1], handles=split[0], weights=w)
