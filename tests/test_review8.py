@@ -67,3 +67,30 @@ def test_boundary_run_weights_of_the_wrong_shape_are_not_a_traceback():
     assert run.same_handles(H, weights=np.ones(H.size))
     run.retarget(C, handles=H, weights=np.ones(H.size))
     assert run.retargets == 1
+
+
+@pytest.mark.parametrize("fixed_groups", ["handles", "boundary"])
+def test_a_retargeted_run_in_progress_is_not_a_failed_solve(fixed_groups):
+    """Just after retarget (no step yet) the iterate's handles are at the old targets: the
+    result so far is a run in progress (stop ""), not 'handles-missed' (it was reported failed,
+    "the iteration had stopped: stopped after 0 iterations (not finished)"); the finished run
+    meets the new targets."""
+    from arap_gle.mesh.planar import rectangle
+
+    m = rectangle((4.0, 1.0), (24, 6))
+    x = m.V[:, 0]
+    H = np.flatnonzero((x < 0.7) | (x > 3.9))
+
+    def targets(dy):
+        C = m.V[H].copy()
+        C[m.V[H, 0] > 2] += [0.0, dy, 0.0]
+        return C
+
+    run = Editor(m, accelerate=None, fixed_groups=fixed_groups).begin(H, targets(0.5), iterations=300,
+                                                                      tol=1e-10)
+    run.step(3)
+    run.retarget(targets(0.6), handles=H)
+    now = run.result()
+    assert now.stop == "" and not now.failed and not now.converged
+    res = run.run()
+    assert res.converged and res.handle_residual <= 1e-10 * m.bbox_diagonal

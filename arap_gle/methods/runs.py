@@ -83,7 +83,9 @@ class LoopRun:
             info = {**info, "best_iteration": out.best_iteration}
         residual = float(np.linalg.norm(x[self.H] - self.C, axis=1).max(initial=0.0))
         converged, reason, stop = out.converged, out.reason, out.stop
-        if (self.hard_scale is not None and stop not in ("diverging", "non-finite")
+        # judged when the run has ended (stop "" is a run in progress: just retargeted, its
+        # handles are where the old targets were until its next global step)
+        if (self.hard_scale is not None and stop not in ("diverging", "non-finite", "")
                 and not residual <= HARD_TOL * self.hard_scale):
             # a hard constraint the method promised is not met: that is a failed solve
             # whatever its energy did (a broken basis, a singular system solved in least squares)
