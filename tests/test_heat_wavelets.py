@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 from arap_gle import gle_solve, shapes
 from arap_gle.kernels.heat import (HEAT_KAPPA, HEAT_LEVELS, heat_cutoffs, heat_operator,
-                                   heat_schedule, surface_time)
+                                   heat_resolution, heat_schedule, surface_time)
 from arap_gle.kernels.wavelets import WaveletKernel
 
 
@@ -57,7 +57,15 @@ def test_levels_are_the_bands_of_the_heat_operator():
     dims = K.tree.level_dims()
     off = np.concatenate([[0], np.cumsum(dims)])
     np.testing.assert_allclose(heat_operator(mesh, K.time), sla.expm(-K.time * S), atol=1e-12)
-    for j in range(1, K.n_levels + 1):
+    # the levels finer than the resolved band are merged into j_r (heat.heat_resolution):
+    # W_1 .. W_{j_r - 1} empty, W_{j_r} every frequency >= Λ_{j_r}
+    cut = heat_cutoffs(K.time, K.n_levels, eps)
+    jr = 1 + int(np.sum(cut > heat_resolution(mesh)))
+    assert 1 < jr < K.n_levels
+    assert all(d == 0 for d in dims[:jr - 1]) and dims[jr - 1] > 0
+    lam = np.linalg.eigvalsh(S)
+    assert dims[jr - 1] == int(np.sum(lam >= cut[jr - 1]))
+    for j in range(jr, K.n_levels + 1):
         H = sla.expm(-K.time * 2.0 ** (j - 1) * S)
         W = Bfull[:, off[j - 1]:off[j]]
         V = Bfull[:, off[j]:]

@@ -44,6 +44,25 @@ not renumber the others); and the eigenpairs of ``S`` with ``λ`` below a thresh
 converge to the Laplace–Beltrami ones under refinement. The wavelets ``E = M^{-1/2} B``
 are ``M``-orthonormal (``Eᵀ M E = I``).
 
+The resolved band: a mesh of ``n`` vertices represents the frequencies below
+
+    λ_res = ρ n / t_A,      ρ = :data:`HEAT_RESOLVED` = 1/4
+
+(a quarter of its ``n`` modes by Weyl's law ``#{λ < Λ} ≈ t_A Λ``: half the Nyquist frequency
+in each of the surface's two directions, where a P1 eigenvalue is within ``(kh)²`` of the
+Laplace–Beltrami one). Its modes above ``λ_res`` are the mesh's own, not the surface's: on a
+lon-lat sphere of 642 vertices its polar slivers make ~140 modes with ``λ`` up to 4800, where
+the icosphere's stop at 310. With their own (finest) levels their weights ``j^α`` are up to
+``(6/10)^16 ≈ 3·10^-4`` of the icosphere's top modes', so the two samplings' kernels differ in
+their finest band (Fig. 3b: 0.0142 / 0.0625 against Laplacian editing's 0.0134 / 0.0606).
+The levels finer than the resolved band are therefore **merged** into the level ``j_r`` that
+holds ``λ_res`` (``Λ_{j_r} <= λ_res < Λ_{j_r − 1}``): ``W_1 … W_{j_r−1}`` are empty and
+``W_{j_r}`` holds every ``λ >= Λ_{j_r}`` (:func:`heat_cutoffs` with ``resolution=``). The
+numbering is kept (level ``j`` is still the scale ``2^(j−1) t``); coarse levels are unchanged.
+Fig. 3 with the merge: 0.0063 / 0.0296 (a), 0.0112 / 0.0493 (b), below Laplacian editing's in
+both; ``ρ`` from 0.2 to 0.3 gives the same levels and numbers at ``m = 16 … 20``
+(``docs/wavelets.md``).
+
 How it is computed: ``H_t`` is never formed. ``H_t`` and the linear operator
 ``T_lin = I − τ S`` (τ = 1/λ_max, :func:`~arap_gle.kernels.diffusion.mesh_operator`) have
 the same eigenvectors and both order them by ``λ``, so the levels of ``H_t`` are the
@@ -57,13 +76,15 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["HEAT_KAPPA", "HEAT_LEVELS", "surface_time", "heat_schedule", "heat_cutoffs",
+__all__ = ["HEAT_KAPPA", "HEAT_LEVELS", "HEAT_RESOLVED", "surface_time", "heat_resolution", "heat_schedule", "heat_cutoffs",
            "heat_thresholds", "heat_operator", "heat_linear_operator"]
 
 #: coarsest cutoff ``Λ_m = κ / t_A`` (0.8 × the round sphere's first non-zero eigenvalue)
 HEAT_KAPPA = 1.6
 #: default number of levels (module docstring: why 18, not the paper's 12)
 HEAT_LEVELS = 18
+#: the resolved band of an n-vertex mesh, ``λ < ρ n / t_A`` (a quarter of its modes)
+HEAT_RESOLVED = 0.25
 
 
 def surface_time(mesh) -> float:
@@ -78,6 +99,17 @@ def surface_time(mesh) -> float:
     if not (np.isfinite(a) and a > 0):
         raise ValueError(f"the surface has no area ({a!r}): no physical time scale")
     return a / (4.0 * math.pi)
+
+
+def heat_resolution(mesh) -> float:
+    """``λ_res = ρ n / t_A`` (:data:`HEAT_RESOLVED`): the highest frequency of ``S`` the mesh
+    represents as the surface's (module docstring, "The resolved band").
+
+    >>> import arap_gle
+    >>> round(heat_resolution(arap_gle.shapes.icosphere(3)))
+    161
+    """
+    return HEAT_RESOLVED * mesh.n / surface_time(mesh)
 
 
 def heat_schedule(mesh, time=None, levels=None, precision: float = 1e-6):
@@ -117,21 +149,44 @@ def heat_schedule(mesh, time=None, levels=None, precision: float = 1e-6):
     return t_coarse / 2.0 ** (m - 1), m
 
 
-def heat_cutoffs(time: float, levels: int, precision: float) -> np.ndarray:
+def heat_cutoffs(time: float, levels: int, precision: float, resolution=None) -> np.ndarray:
     """(m,) ``Λ_j = ln(1/ε) / (2^(j−1) t)``, ``j = 1..m`` (decreasing): ``V_j`` holds the
     eigenfunctions of ``S`` with ``λ < Λ_j``.
 
+    With ``resolution = λ_res`` (:func:`heat_resolution`) the levels finer than the resolved
+    band are merged into the level ``j_r`` holding ``λ_res`` (``Λ_{j_r} <= λ_res <
+    Λ_{j_r−1}``): ``Λ_j = inf`` for ``j < j_r``, so ``W_1 … W_{j_r−1}`` are empty.
+
     >>> heat_cutoffs(1.0, 3, math.exp(-8)).tolist()
     [8.0, 4.0, 2.0]
+    >>> heat_cutoffs(1.0, 3, math.exp(-8), resolution=5.0).tolist()
+    [inf, 4.0, 2.0]
     """
-    return math.log(1.0 / float(precision)) / (float(time) * 2.0 ** np.arange(int(levels)))
+    lam = math.log(1.0 / float(precision)) / (float(time) * 2.0 ** np.arange(int(levels)))
+    if resolution is not None:
+        # Λ_{j_r} is the first cutoff at or below λ_res (Λ_m if none is): the finer ones go
+        finer = np.flatnonzero(lam > float(resolution))[: lam.size - 1]
+        lam[finer] = np.inf
+    return lam
 
 
 def heat_thresholds(cutoffs, tau: float) -> list[float]:
     """Thresholds ``θ_j = 1 − τ Λ_j`` on ``T_lin = I − τ S`` (increasing with ``j``):
     ``λ(T_lin) > θ_j  ⟺  λ(S) < Λ_j``. A ``θ_j <= 0`` (``Λ_j`` above the mesh's ``λ_max``)
-    gives an empty ``W_j``: the mesh has no frequency that fine."""
-    return [float(1.0 - tau * c) for c in np.asarray(cutoffs, dtype=np.float64)]
+    gives an empty ``W_j``: the mesh has no frequency that fine. A merged level (``Λ_j =
+    inf``, :func:`heat_cutoffs`) gets a finite ``θ_j`` below every other and below 0 (the
+    constructions take finite, strictly increasing thresholds).
+
+    >>> heat_thresholds([np.inf, np.inf, 4.0, 2.0], 0.1)
+    [-2.0, -1.0, 0.6, 0.8]
+    """
+    c = np.asarray(cutoffs, dtype=np.float64)
+    th = 1.0 - tau * c
+    merged = np.flatnonzero(np.isinf(c))
+    if merged.size:
+        base = min(0.0, float(th[merged[-1] + 1])) if merged[-1] + 1 < c.size else 0.0
+        th[merged] = base - (merged[-1] + 1 - merged)
+    return [float(x) for x in th]
 
 
 def heat_operator(mesh, time: float) -> np.ndarray:

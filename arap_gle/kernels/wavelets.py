@@ -42,7 +42,8 @@ from ..cache import disk_load, disk_lock, disk_save, memo
 from ..progress import note, progress_bar
 from ..memory import budget_bytes, check_memory
 from .diffusion import mesh_operator, pointcloud_operator
-from .heat import heat_cutoffs, heat_linear_operator, heat_schedule, heat_thresholds
+from .heat import (heat_cutoffs, heat_linear_operator, heat_resolution, heat_schedule,
+                   heat_thresholds)
 from .protocol import Kernel
 from .roi import roi_kernel
 
@@ -69,7 +70,7 @@ def resolve_construction(construction, n: int) -> str:
     return construction
 
 #: bump when the construction or the operators change, so that old disk caches are not read
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3
 
 
 # --------------------------------------------------------------------------------------
@@ -152,7 +153,8 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
         if operator == "mesh":
             T, tau = heat_linear_operator(mesh)
             extra["thresholds"] = heat_thresholds(
-                heat_cutoffs(params["time"], params["levels"], precision), tau)
+                heat_cutoffs(params["time"], params["levels"], precision,
+                             resolution=heat_resolution(mesh)), tau)
         elif operator == "mesh-linear":
             T = mesh_operator(mesh, tau=params["tau"])
         else:
