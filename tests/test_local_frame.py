@@ -203,3 +203,50 @@ def test_editor_and_scene_kernel_defaults_for_a_local_basis():
     roi = ag.ROI(m, np.flatnonzero(m.V[:, 2] > -0.5))
     with pytest.raises(ValueError, match="local-wavelets kernel is local"):
         make_solver(m, {"name": "arap-gle", "kernel": {"type": "local-wavelets"}}, roi=roi)
+
+
+def test_gle_on_a_large_region_is_hard_met(sphere10k):
+    """GLE with the local kernel on a cap of 408 handles (issue 21, frame conditioning): the
+    frame with a function at every handle vertex is nearly dependent; pruned (handle
+    functions first, LocalFrame.independent) it is a Riesz basis with a bound far from 0,
+    every dropped function lies within √prune of the kept span, K[H, H] factors and the
+    constraints are met exactly (no least-squares fallback, no warning)."""
+    import warnings
+
+    from arap_gle.gle import GLEProblem
+    from arap_gle.kernels.localized import FRAME_PRUNE
+
+    mesh = sphere10k
+    geo, bump, H, C = _bump(mesh, rho=0.4)
+    K = LocalWaveletKernel(mesh)
+    full = K.builder.frame(H, points=True, sparse=True)
+    fr = K.gle_frame(H)
+    a_full = full.frame_bounds()[0]
+    a, b = fr.frame_bounds()
+    assert a_full < 1e-8 and 1e-4 < a <= 1.0 <= b < 50.0, (a_full, a, b)
+    # every handle vertex keeps its finest-level function
+    fin = fr.level == K.builder.finest
+    assert set(np.unique(H)) <= set(fr.centre[fin].tolist())
+    # the dropped ones: squared M-distance to the kept span <= prune
+    kept = {(int(l), int(c)) for l, c in zip(fr.level, fr.centre)}
+    drop = [k for k in range(full.r) if (int(full.level[k]), int(full.centre[k])) not in kept]
+    assert drop
+    import scipy.sparse as sp
+    assert sp.issparse(fr.Phi) and sp.issparse(full.Phi)     # GLE's frame: O(Σ supports)
+    P, Q = fr.Phi.toarray(), full.Phi[:, drop].toarray()
+    np.testing.assert_allclose(fr.gram(), P.T @ (mesh.mass[:, None] * P), atol=1e-12)
+    Mk = P.T @ (mesh.mass[:, None] * P)
+    g = P.T @ (mesh.mass[:, None] * Q)
+    resid = 1.0 - np.einsum("ij,ij->j", g, np.linalg.solve(Mk, g))
+    assert resid.max() <= FRAME_PRUNE * (1 + 1e-8), resid.max()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        P = GLEProblem(K, H)
+        f = P.solve(C - mesh.V[H])
+    assert P.solver == "lu"
+    assert np.all(np.isfinite(f))
+    np.testing.assert_allclose(f[H], C - mesh.V[H], atol=1e-10)
+    # local: beyond three cap radii less than 1% of the height moves (measured 0.1%)
+    assert np.abs(f[geo > 3 * 0.4]).max() < 1e-2 * 0.2
+    # the subspace step's frame (LocalWaveletKernel.frame) is another cache, untouched
+    assert K._last is None

@@ -57,7 +57,7 @@ from ..memory import check_memory
 from .heat import heat_schedule
 from .protocol import Kernel
 
-__all__ = ["LOCAL_SPACING", "LOCAL_REACH", "SUPPORT_TOL", "CHEB_TOL", "heat_series",
+__all__ = ["LOCAL_SPACING", "LOCAL_REACH", "SUPPORT_TOL", "CHEB_TOL", "FRAME_PRUNE", "heat_series",
            "apply_heat", "LocalFrame", "LocalHeatFrame", "LocalWaveletKernel"]
 
 #: centre spacing per level, in units of the level's diffusion length ℓ_j = √(2 s_j)
@@ -70,6 +70,8 @@ POINT_GROUP = 32
 SUPPORT_TOL = 1e-6
 #: the Chebyshev series of exp(−s λ) is cut where its coefficients fall below this
 CHEB_TOL = 1e-13
+#: GLE's frame drops a function within √FRAME_PRUNE (M-norm) of the others' span
+FRAME_PRUNE = 1e-2
 
 
 def heat_series(s: float, L: float, tol: float = CHEB_TOL) -> np.ndarray:
@@ -132,7 +134,8 @@ class LocalFrame:
 
     Attributes
     ----------
-    Phi : (n, r) the functions (M-norm 1, zero outside their supports)
+    Phi : (n, r) the functions (M-norm 1, zero outside their supports): a dense array, or a
+        ``scipy.sparse.csc_matrix`` (``frame(..., sparse=True)``, GLE's frame)
     level : (r,) level ``j`` of every function (scale ``2^(j−1) t``)
     centre : (r,) the vertex of its point source
     support : (r,) number of vertices where it is nonzero
@@ -156,7 +159,10 @@ class LocalFrame:
 
     def gram(self) -> np.ndarray:
         """(r, r) ``Φᵀ M Φ`` (unit diagonal)."""
-        G = self.Phi.T @ (self.mass[:, None] * self.Phi)
+        if sp.issparse(self.Phi):
+            G = (self.Phi.T @ (sp.diags(self.mass) @ self.Phi)).toarray()
+        else:
+            G = self.Phi.T @ (self.mass[:, None] * self.Phi)
         return 0.5 * (G + G.T)
 
     def frame_bounds(self):
@@ -164,6 +170,48 @@ class LocalFrame:
         ``a ‖c‖² <= ‖Φc‖²_M <= b ‖c‖²`` (``a`` > 0: the functions are independent)."""
         ev = np.linalg.eigvalsh(self.gram())
         return float(ev[0]), float(ev[-1])
+
+    def subset(self, keep) -> "LocalFrame":
+        """The frame of the functions ``keep`` (indices, in that order)."""
+        keep = np.asarray(keep, dtype=np.int64)
+        return LocalFrame(self.Phi[:, keep], self.level[keep], self.centre[keep],
+                          self.support[keep], self.radius[keep], self.scales, self.mass,
+                          self.degrees)
+
+    def independent(self, tol: float = FRAME_PRUNE, first=None) -> np.ndarray:
+        """Indices of an independent subset by pivoted Cholesky of the Gram matrix
+        ``G = Φᵀ M Φ``: the functions ``first`` (kept whatever their residual, in order),
+        then greedily the function farthest (in ``‖·‖_M``) from the span of those kept while
+        its squared distance is at least ``tol`` (LAPACK ``dpstrf`` on the Schur complement).
+        A dropped function lies within ``√tol`` of the kept span.
+
+        >>> import arap_gle
+        >>> fb = LocalHeatFrame(arap_gle.shapes.icosphere(3))
+        >>> fr = fb.frame([0])
+        >>> dup = fr.subset([0, 0])                      # one function twice
+        >>> dup.independent().tolist()
+        [0]
+        """
+        import scipy.linalg as sla
+        from scipy.linalg.lapack import dpstrf
+
+        G = self.gram()
+        r = G.shape[0]
+        first = np.zeros(0, np.int64) if first is None else np.asarray(first, dtype=np.int64)
+        rest = np.setdiff1d(np.arange(r), first)
+        if rest.size == 0:
+            return first
+        S = G[np.ix_(rest, rest)]
+        if first.size:
+            Lf = np.linalg.cholesky(G[np.ix_(first, first)])
+            X = sla.solve_triangular(Lf, G[np.ix_(first, rest)], lower=True)
+            S = S - X.T @ X
+        S = 0.5 * (S + S.T)
+        if float(np.max(np.diag(S), initial=0.0)) < tol:
+            return first
+        # dpstrf stops once the largest residual diagonal is below tol
+        _, piv, rank, _ = dpstrf(np.asfortranarray(S), tol=float(tol), lower=1)
+        return np.concatenate([first, rest[piv[:rank] - 1]])
 
     def table(self) -> list[dict]:
         """One row per level present: level, scale, diffusion length, number of functions,
@@ -255,8 +303,10 @@ class LocalHeatFrame:
             top = min(top, self.max_level)
         return range(self.finest, top + 1)
 
-    def centres(self, H):
-        """``{level: centre vertices}`` for the handle rows ``H`` (module docstring)."""
+    def centres(self, H, points=False):
+        """``{level: centre vertices}`` for the handle rows ``H`` (module docstring); with
+        ``points`` every handle vertex is a finest-level centre (not only those of groups of
+        fewer than :data:`POINT_GROUP` vertices: what hard GLE constraints need)."""
         H = np.unique(np.asarray(H, dtype=np.int64).ravel())
         if H.size == 0:
             return {}
@@ -277,7 +327,8 @@ class LocalHeatFrame:
                 near = np.union1d(near, G)
                 # the finest level has a centre at every vertex of a small group (hard point
                 # handles are then met in the span); a region's motion is its own functions'
-                seeds = np.searchsorted(near, G) if j == self.finest and G.size < POINT_GROUP else \
+                every = j == self.finest and (points or G.size < POINT_GROUP)
+                seeds = np.searchsorted(near, G) if every else \
                     np.searchsorted(near, [G[np.argmin(np.linalg.norm(X - c, axis=1))]])
                 pick = _farthest_points(self.V[near], seeds, self.spacing * ell)
                 out.setdefault(j, []).append(near[pick])
@@ -298,14 +349,17 @@ class LocalHeatFrame:
         Z = apply_heat(SP, Y, s, L)
         return P, Z, heat_series(s, L).size - 1
 
-    def frame(self, H) -> LocalFrame:
+    def frame(self, H, points=False, sparse=False) -> LocalFrame:
         """The :class:`LocalFrame` of the handle rows ``H``: every level's functions at its
-        centres (:meth:`centres`), truncated to their supports and M-normalised."""
-        cents = self.centres(H)
+        centres (:meth:`centres`, ``points`` as there), truncated to their supports and
+        M-normalised; ``sparse``: ``Phi`` as a CSC matrix (memory O(Σ supports), not n·r)."""
+        cents = self.centres(H, points)
         r = sum(c.size for c in cents.values())
-        check_memory(8.0 * self.n * r * 2, f"{r} localised heat functions on {self.n} vertices",
-                     "use fewer handles, or a smaller reach")
-        Phi = np.zeros((self.n, r))
+        if not sparse:
+            check_memory(8.0 * self.n * r * 2, f"{r} localised heat functions on {self.n} vertices",
+                         "use fewer handles, or a smaller reach")
+        Phi = None if sparse else np.zeros((self.n, r))
+        rows, vals = [], []
         level = np.zeros(r, np.int64)
         centre = np.zeros(r, np.int64)
         support = np.zeros(r, np.int64)
@@ -321,10 +375,19 @@ class LocalHeatFrame:
                 keep = np.abs(z) >= self.support_tol * np.abs(z).max()
                 z = np.where(keep, z, 0.0)
                 z /= np.linalg.norm(z)                  # ‖M^{-1/2} z‖_M = ‖z‖
-                Phi[P, k] = isq[P] * z
+                if sparse:
+                    rows.append(P[keep])
+                    vals.append(isq[P[keep]] * z[keep])
+                else:
+                    Phi[P, k] = isq[P] * z
                 level[k], centre[k], support[k] = j, c, int(keep.sum())
                 radius[k] = float(np.linalg.norm(self.V[P[keep]] - self.V[c], axis=1).max())
                 k += 1
+        if sparse:
+            cols = np.repeat(np.arange(r), [v.size for v in rows])
+            Phi = sp.csc_matrix((np.concatenate(vals) if vals else np.zeros(0),
+                                 (np.concatenate(rows) if rows else np.zeros(0, np.int64), cols)),
+                                shape=(self.n, r))
         return LocalFrame(Phi, level, centre, support, radius, self.scales, self.mass, degrees)
 
 
@@ -343,6 +406,9 @@ class LocalWaveletKernel(Kernel):
     ----------
     mesh : Mesh
     penalty : ("alpha", α) or ("beta", β), as :class:`~arap_gle.kernels.wavelets.WaveletKernel`
+    prune : float in [0, 1)
+        GLE's frame (:meth:`gle_frame`) drops the functions within ``√prune`` of the others'
+        span (:data:`FRAME_PRUNE`; 0 keeps them all).
     **frame : :class:`LocalHeatFrame`'s parameters (time, levels, precision, spacing, reach,
         max_level, support_tol)
 
@@ -359,13 +425,18 @@ class LocalWaveletKernel(Kernel):
     has_local_basis = True
     truncated = True
 
-    def __init__(self, mesh, penalty=("alpha", 4.0), **frame):
+    def __init__(self, mesh, penalty=("alpha", 4.0), prune=FRAME_PRUNE, **frame):
         from .wavelets import check_penalty
 
         self.mesh, self.n = mesh, mesh.n
         self.penalty = check_penalty(penalty)
+        if not (isinstance(prune, (int, float)) and math.isfinite(prune) and 0.0 <= prune < 1.0):
+            raise ValueError(f"prune must be a number in [0, 1), got {prune!r}")
+        #: :meth:`LocalFrame.independent`'s tolerance for the GLE frame (:meth:`gle_frame`)
+        self.prune = float(prune)
         self.builder = LocalHeatFrame(mesh, **frame)
         self._last = None
+        self._gle = {}          # a few GLE frames by handle set (the influence map's too)
 
     def frame(self, H) -> LocalFrame:
         """The :class:`LocalFrame` of ``H`` (the last one kept)."""
@@ -388,17 +459,57 @@ class LocalWaveletKernel(Kernel):
         """(n, r) the frame of the handle rows ``H`` for the subspace step."""
         return self.frame(H).Phi
 
+    def gle_frame(self, H) -> LocalFrame:
+        """The frame GLE's kernel ``K_H = Φ diag(w) Φᵀ`` uses for the handle rows ``H``:
+        :meth:`frame`'s with a finest-level function at *every* handle vertex (so that
+        ``K_H[H, H]`` is positive definite and hard constraints are met on a region of any
+        size, not only on groups of fewer than :data:`POINT_GROUP` vertices), pruned of
+        dependent functions (:meth:`LocalFrame.independent` with tolerance :attr:`prune`, the
+        handle functions first). Without the pruning the frame of a cap of 408 handles at
+        10k has Riesz bounds [2.8e-13, 24]; pruned [1.1e-3, 18.5] (``docs/wavelets.md``).
+        A few are kept by handle set; :meth:`frame`'s cache (the subspace step's) is not
+        touched."""
+        H = np.unique(np.asarray(H, dtype=np.int64).ravel())
+        key = H.tobytes()
+        fr = self._gle.get(key)
+        if fr is None:
+            full = self.builder.frame(H, points=True, sparse=True)
+            first = np.flatnonzero((full.level == self.builder.finest) & np.isin(full.centre, H))
+            fr = full.subset(full.independent(self.prune, first=first)) if self.prune > 0 else full
+            self._gle[key] = fr
+            while len(self._gle) > 4:
+                self._gle.pop(next(iter(self._gle)))
+        return fr
+
     def columns(self, H) -> np.ndarray:
+        """(n, l) ``K_H[:, H] = Φ diag(w) Φ[H]ᵀ`` of :meth:`gle_frame`; for one vertex the
+        viewer's influence map (supported within the finest level's reach of it)."""
         H = np.asarray(H, dtype=np.int64).ravel()
-        fr = self.frame(H)
-        return fr.Phi @ (self.weights(fr.level)[:, None] * fr.Phi[H].T)
+        fr = self.gle_frame(H)
+        return np.asarray(fr.Phi @ (self.weights(fr.level)[:, None] * self._rows(fr, H).T))
+
+    def block(self, H) -> np.ndarray:
+        """(l, l) ``K_H[H, H] = Φ[H] diag(w) Φ[H]ᵀ`` (no n × l columns)."""
+        H = np.asarray(H, dtype=np.int64).ravel()
+        fr = self.gle_frame(H)
+        PH = self._rows(fr, H)
+        out = PH @ (self.weights(fr.level)[:, None] * PH.T)
+        return 0.5 * (out + out.T)
 
     def apply(self, H, a) -> np.ndarray:
         H = np.asarray(H, dtype=np.int64).ravel()
-        fr = self.frame(H)
+        fr = self.gle_frame(H)
         a = np.asarray(a, dtype=np.float64)
-        return fr.Phi @ (self.weights(fr.level)[:, None] * (fr.Phi[H].T @ a)) if a.ndim == 2 else \
-            fr.Phi @ (self.weights(fr.level) * (fr.Phi[H].T @ a))
+        PH = self._rows(fr, H)
+        w = self.weights(fr.level)
+        return np.asarray(fr.Phi @ (w[:, None] * (PH.T @ a)) if a.ndim == 2 else
+                          fr.Phi @ (w * (PH.T @ a)))
+
+    @staticmethod
+    def _rows(fr, H) -> np.ndarray:
+        """(l, r) dense ``Φ[H]`` of a (sparse or dense) frame."""
+        P = fr.Phi
+        return P.tocsr()[H].toarray() if sp.issparse(P) else P[H]
 
     def __repr__(self):
         b = self.builder

@@ -808,11 +808,12 @@ class Session:
         if not 0 <= v < n:
             raise HandleError(f"{ctx.path}: {ctx.where}: vertex {v} out of range (the mesh has {n} "
                               f"vertices, ids 0..{n - 1})")
+        from .influence import handle_dependent, influence_column  # a local frame's: there
         ker = self.kernel()
         cache = self.__dict__.setdefault("_influence", {})
-        key = (id(ker), v)
+        key = (id(ker), v) + ((self.revision,) if handle_dependent(ker) else ())
         if key not in cache:
-            cache[key] = (ker, np.asarray(ker.columns(np.array([v], dtype=np.int64)), dtype=np.float64)[:, 0].copy())
+            cache[key] = (ker, influence_column(ker, v, self.handles()))
             while len(cache) > 8:
                 cache.pop(next(iter(cache)))
         return cache[key][1]
