@@ -164,15 +164,28 @@ def _operator_and_thresholds(n, which, k=10, precision=1e-6):
     if which == "knn":
         return pointcloud_operator(sphere_points(n), k=k), None
     if which == "heat":
-        from ..kernels.heat import heat_cutoffs, heat_linear_operator, heat_schedule, heat_thresholds
+        from ..kernels.heat import (heat_cutoffs, heat_linear_operator, heat_resolution,
+                                    heat_schedule, heat_thresholds)
         mesh = sphere_mesh(n)
         T, tau = heat_linear_operator(mesh)
         t, m = heat_schedule(mesh, precision=precision)
-        return T, heat_thresholds(heat_cutoffs(t, m, precision), tau)
+        return T, heat_thresholds(heat_cutoffs(t, m, precision, resolution=heat_resolution(mesh)),
+                                  tau)
     return sphere_mesh_operator(n), None
 
 
-def bench_local_one(n: int, repeats: int = 3, rho: float = 0.2) -> dict:
+def _vitali_row(T, precision, repeats, budget) -> dict:
+    """vitali's construction on the operator ``T`` (the same matrix as ours):
+    ``{"vitali_s", "vitali_levels"}``."""
+    import vitali
+
+    tv, _, vt = _time(lambda: vitali.diffusion_wavelets(
+        T, levels=64, precision=precision, stop_fcns=1), repeats, budget)
+    return {"vitali_s": tv, "vitali_levels": int(vt.levels)}
+
+
+def bench_local_one(n: int, repeats: int = 3, rho: float = 0.2, vitali_max: int = 0,
+                    vitali_budget: float = 120.0, precision: float = 1e-6, **_) -> dict:
     """The localised heat frame (:class:`arap_gle.kernels.localized.LocalHeatFrame`) of a cap
     of geodesic radius ``rho`` around the north pole of the n-vertex sphere mesh (and the
     vertex at the south pole), in this process: seconds, functions, levels, Riesz bounds,
@@ -190,11 +203,18 @@ def bench_local_one(n: int, repeats: int = 3, rho: float = 0.2) -> dict:
     t, runs, fr = _time(lambda: LocalHeatFrame(mesh).frame(H), repeats if n <= 20000 else 1)
     a, b = fr.frame_bounds()
     tab = fr.table()
-    return {"n": n, "operator": "local frame", "nnz": int(mesh.A.nnz), "sparse_s": t,
-            "sparse_runs": runs, "functions": fr.r, "levels": f"{tab[0]['level']}..{tab[-1]['level']}",
-            "frame_bounds": (a, b), "handles": int(H.size), "rss_before_mb": rss0,
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "load1": round(os.getloadavg()[0], 2)}
+    row = {"n": n, "operator": "local frame", "nnz": int(mesh.A.nnz), "sparse_s": t,
+           "sparse_runs": runs, "functions": fr.r, "levels": f"{tab[0]['level']}..{tab[-1]['level']}",
+           "frame_bounds": (a, b), "handles": int(H.size), "rss_before_mb": rss0,
+           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+           "load1": round(os.getloadavg()[0], 2)}
+    if n <= vitali_max:
+        # vitali beside it: its whole tree of the same surface's operator I − τS (the heat
+        # levels' operator; vitali has no localised functions of a handle set)
+        from ..kernels.heat import heat_linear_operator
+        row.update(_vitali_row(heat_linear_operator(mesh)[0], precision, repeats, vitali_budget))
+        row["vitali_ratio"] = row["sparse_s"] / row["vitali_s"]
+    return row
 
 
 def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int = 3,
@@ -204,7 +224,8 @@ def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int =
     import resource
 
     if which == "local":
-        return bench_local_one(n, repeats)
+        return bench_local_one(n, repeats, vitali_max=vitali_max, vitali_budget=vitali_budget,
+                               precision=precision)
     T, th = _operator_and_thresholds(n, which, precision=precision)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     st = {}
@@ -237,13 +258,11 @@ def bench_sparse_one(n: int, which: str, precision: float = 1e-6, repeats: int =
             row[f"kernel_rel_err_a{a}"] = float(np.max(np.abs(tree.kernel_columns(w, H) - Kd))
                                                / np.max(np.abs(Kd)))
         del dtree
-    if which == "knn" and n <= vitali_max:
-        import vitali
-
-        tv, runs, vt = _time(lambda: vitali.diffusion_wavelets(
-            T, levels=64, precision=precision, stop_fcns=1), repeats, vitali_budget)
-        row["vitali_s"] = tv
-        row["vitali_levels"] = int(vt.levels)
+    if which in ("knn", "heat") and n <= vitali_max:
+        # the same matrix to vitali (heat: I − τS, whose bands are the heat levels; vitali
+        # makes its own dyadic levels of it)
+        row.update(_vitali_row(T, precision, repeats, vitali_budget))
+        row["vitali_ratio"] = row["sparse_s"] / row["vitali_s"]
     return row
 
 
@@ -302,7 +321,8 @@ def bench_wavelets_sparse(sizes=None, repeats=DEFAULT_REPEATS, armadillo=False):
                               ("peak_rss_mb", "peak RSS", "{:.0f} MB"), ("levels", "levels"),
                               ("backend", "LDLᵀ backend"),
                               ("same_dims", "dims = dense"), ("errs", "kernel error α=2 / α=4"),
-                              ("dense_s", "dense build (s)", "{:.1f}"), ("vitali_s", "vitali (s)", "{:.2f}")])
+                              ("dense_s", "dense build (s)", "{:.1f}"), ("vitali_s", "vitali (s)", "{:.2f}"),
+                              ("vitali_ratio", "ours / vitali", "{:.3f}")])
 
 
 if __name__ == "__main__":  # pragma: no cover - one size in its own process (bench_sparse)

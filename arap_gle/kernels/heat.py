@@ -76,8 +76,9 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["HEAT_KAPPA", "HEAT_LEVELS", "HEAT_RESOLVED", "surface_time", "heat_resolution", "heat_schedule", "heat_cutoffs",
-           "heat_thresholds", "heat_operator", "heat_linear_operator"]
+__all__ = ["HEAT_KAPPA", "HEAT_LEVELS", "HEAT_RESOLVED", "surface_time", "heat_resolution",
+           "heat_schedule", "heat_cutoffs", "heat_thresholds", "heat_operator",
+           "heat_linear_operator"]
 
 #: coarsest cutoff ``Λ_m = κ / t_A`` (0.8 × the round sphere's first non-zero eigenvalue)
 HEAT_KAPPA = 1.6
