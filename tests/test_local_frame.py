@@ -209,8 +209,9 @@ def test_gle_on_a_large_region_is_hard_met(sphere10k):
     """GLE with the local kernel on a cap of 408 handles (issue 21, frame conditioning): the
     frame with a function at every handle vertex is nearly dependent; pruned (handle
     functions first, LocalFrame.independent) it is a Riesz basis with a bound far from 0,
-    every dropped function lies within √prune of the kept span, K[H, H] factors and the
-    constraints are met exactly (no least-squares fallback, no warning)."""
+    every dropped function lies within √prune of the kept span; with either K[H, H] factors
+    (pruning only lowers its smallest eigenvalue) and the constraints are met exactly (no
+    least-squares fallback, no warning)."""
     import warnings
 
     from arap_gle.gle import GLEProblem
@@ -218,9 +219,13 @@ def test_gle_on_a_large_region_is_hard_met(sphere10k):
 
     mesh = sphere10k
     geo, bump, H, C = _bump(mesh, rho=0.4)
-    K = LocalWaveletKernel(mesh)
+    K = LocalWaveletKernel(mesh, prune=FRAME_PRUNE)
     full = K.builder.frame(H, points=True, sparse=True)
     fr = K.gle_frame(H)
+    K0 = LocalWaveletKernel(mesh)                        # the default: no pruning
+    assert K0.prune == 0.0 and K0.gle_frame(H).r == full.r
+    lo0, lo = np.linalg.eigvalsh(K0.block(H))[0], np.linalg.eigvalsh(K.block(H))[0]
+    assert lo0 >= lo * (1 - 1e-8) > 0, (lo0, lo)
     a_full = full.frame_bounds()[0]
     a, b = fr.frame_bounds()
     assert a_full < 1e-8 and 1e-4 < a <= 1.0 <= b < 50.0, (a_full, a, b)
@@ -239,14 +244,15 @@ def test_gle_on_a_large_region_is_hard_met(sphere10k):
     g = P.T @ (mesh.mass[:, None] * Q)
     resid = 1.0 - np.einsum("ij,ij->j", g, np.linalg.solve(Mk, g))
     assert resid.max() <= FRAME_PRUNE * (1 + 1e-8), resid.max()
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        P = GLEProblem(K, H)
-        f = P.solve(C - mesh.V[H])
-    assert P.solver == "lu"
-    assert np.all(np.isfinite(f))
-    np.testing.assert_allclose(f[H], C - mesh.V[H], atol=1e-10)
-    # local: beyond three cap radii less than 1% of the height moves (measured 0.1%)
-    assert np.abs(f[geo > 3 * 0.4]).max() < 1e-2 * 0.2
+    for ker in (K, K0):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            P = GLEProblem(ker, H)
+            f = P.solve(C - mesh.V[H])
+        assert P.solver == "lu"
+        assert np.all(np.isfinite(f))
+        np.testing.assert_allclose(f[H], C - mesh.V[H], atol=1e-10)
+        # local: beyond three cap radii less than 1% of the height moves (measured 0.1%)
+        assert np.abs(f[geo > 3 * 0.4]).max() < 1e-2 * 0.2
     # the subspace step's frame (LocalWaveletKernel.frame) is another cache, untouched
-    assert K._last is None
+    assert K._last is None and K0._last is None

@@ -70,7 +70,8 @@ POINT_GROUP = 32
 SUPPORT_TOL = 1e-6
 #: the Chebyshev series of exp(−s λ) is cut where its coefficients fall below this
 CHEB_TOL = 1e-13
-#: GLE's frame drops a function within √FRAME_PRUNE (M-norm) of the others' span
+#: :meth:`LocalFrame.independent`'s default: drop a function within √FRAME_PRUNE (M-norm)
+#: of the kept span (GLE's frame prunes only when asked: ``LocalWaveletKernel(prune=...)``)
 FRAME_PRUNE = 1e-2
 
 
@@ -408,7 +409,10 @@ class LocalWaveletKernel(Kernel):
     penalty : ("alpha", α) or ("beta", β), as :class:`~arap_gle.kernels.wavelets.WaveletKernel`
     prune : float in [0, 1)
         GLE's frame (:meth:`gle_frame`) drops the functions within ``√prune`` of the others'
-        span (:data:`FRAME_PRUNE`; 0 keeps them all).
+        span (e.g. :data:`FRAME_PRUNE`); 0 (default) keeps them all: the handle functions
+        already make ``K[H, H]`` positive definite, and pruning can only lower its smallest
+        eigenvalue while it drops the cheap coarse functions (at 164k it made the edit
+        overshoot just outside the cap, ``docs/wavelets.md``).
     **frame : :class:`LocalHeatFrame`'s parameters (time, levels, precision, spacing, reach,
         max_level, support_tol)
 
@@ -425,7 +429,7 @@ class LocalWaveletKernel(Kernel):
     has_local_basis = True
     truncated = True
 
-    def __init__(self, mesh, penalty=("alpha", 4.0), prune=FRAME_PRUNE, **frame):
+    def __init__(self, mesh, penalty=("alpha", 4.0), prune=0.0, **frame):
         from .wavelets import check_penalty
 
         self.mesh, self.n = mesh, mesh.n
@@ -463,10 +467,13 @@ class LocalWaveletKernel(Kernel):
         """The frame GLE's kernel ``K_H = Φ diag(w) Φᵀ`` uses for the handle rows ``H``:
         :meth:`frame`'s with a finest-level function at *every* handle vertex (so that
         ``K_H[H, H]`` is positive definite and hard constraints are met on a region of any
-        size, not only on groups of fewer than :data:`POINT_GROUP` vertices), pruned of
-        dependent functions (:meth:`LocalFrame.independent` with tolerance :attr:`prune`, the
-        handle functions first). Without the pruning the frame of a cap of 408 handles at
-        10k has Riesz bounds [2.8e-13, 24]; pruned [1.1e-3, 18.5] (``docs/wavelets.md``).
+        size, not only on groups of fewer than :data:`POINT_GROUP` vertices): ``K[H, H] ⪰
+        w_finest Φ_pts[H] Φ_pts[H]ᵀ ≻ 0`` however dependent the frame is (a cap of 408
+        handles at 10k: Riesz bounds [2.8e-13, 24], ``K[H, H]`` factored by LU). With
+        :attr:`prune` > 0 it is also pruned of dependent functions
+        (:meth:`LocalFrame.independent`, the handle functions first: bounds [1.1e-3, 18.5]
+        there), which only lowers ``λ_min(K[H, H])`` (fewer PSD terms) and drops coarse
+        functions (``docs/wavelets.md``).
         A few are kept by handle set; :meth:`frame`'s cache (the subspace step's) is not
         touched."""
         H = np.unique(np.asarray(H, dtype=np.int64).ravel())

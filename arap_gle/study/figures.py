@@ -646,7 +646,7 @@ SCALE_SUBDIVISIONS = 7
 #: the scale figure's panels: the butterfly scenes, the wavelets as the heat default
 SCALE_PANELS = (("butterfly_global", "global eigenbasis, r = 20\n(bi-Laplacian penalties)"),
                 ("butterfly_roi", "ROI Dirichlet eigenbasis, r = 20\n(ROI: within 0.8 of the bump)"),
-                ("butterfly_wavelets", "diffusion wavelets, mesh heat operator\n(default levels, α = 4, sparse)"))
+                ("butterfly_wavelets", "diffusion wavelets,\nmesh heat operator\n(default levels, α = 4, sparse)"))
 #: great-circle radii of the spread measure of ``figure scale``
 SCALE_RADII = (0.1, 0.5, 1.2, np.pi / 2)
 
@@ -811,8 +811,9 @@ def figure_scale(out="docs", size=_PANEL, subdivisions=SCALE_SUBDIVISIONS, progr
     for label, U, r in local[2]:
         d = np.linalg.norm(U - mesh.V, axis=1)
         row.append(_shot_scalar(ps, U, mesh.F, d, SCALE_BUMP_HEIGHT, cam))
-        trow.append(f"cap bump (ρ = {SCALE_BUMP_RADIUS}), {label.replace(' (', chr(10) + '(', 1)}"
-                    f"\nmoves {r['beyond_3']:.2%} of it beyond 3ρ")
+        name = label.replace(" (", "\n(", 1)
+        trow.append(f"cap bump (ρ = {SCALE_BUMP_RADIUS}):\n{name}\n"
+                    f"moves {r['beyond_3']:.2%} of it beyond 3ρ")
     return _tile([row], [trow], [f"icosphere, n = {edits[0][2].mesh.n}"], Path(out) / "scale.png",
                  "The butterfly effect at scale: a bump of 0.2 at the north pole; colour = "
                  "displacement (0 .. 0.2)")
