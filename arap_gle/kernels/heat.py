@@ -61,7 +61,10 @@ holds ``λ_res`` (``Λ_{j_r} <= λ_res < Λ_{j_r − 1}``): ``W_1 … W_{j_r−1
 numbering is kept (level ``j`` is still the scale ``2^(j−1) t``); coarse levels are unchanged.
 Fig. 3 with the merge: 0.0063 / 0.0296 (a), 0.0112 / 0.0493 (b), below Laplacian editing's in
 both; ``ρ`` from 0.2 to 0.3 gives the same levels and numbers at ``m = 16 … 20``
-(``docs/wavelets.md``).
+(``docs/wavelets.md``). The cost: a one-vertex handle inside a patch of much finer
+triangles than the mesh's average (the north-biased sphere of the refinement table) gets
+that patch's high frequencies at level ``j_r``'s weight, a needle (refinement error 0.0018
+→ 0.12 there); region handles are not affected.
 
 How it is computed: ``H_t`` is never formed. ``H_t`` and the linear operator
 ``T_lin = I − τ S`` (τ = 1/λ_max, :func:`~arap_gle.kernels.diffusion.mesh_operator`) have
