@@ -246,14 +246,16 @@ def test_coefficient_space_solve_equals_the_gle_system(knight_full, gamma):
 def test_ill_conditioned_wavelet_system_solved_without_least_squares():
     # the paper's Fig. 3a: alpha = 16 on the longitude-latitude sphere, 386 hard handles;
     # weights over ~17 orders of magnitude make LU of K[H, H] fail, coefficient space meets
-    # the handles without a warning
+    # the handles without a warning (the linear operator I − τS: the heat default's merged
+    # finest levels, kernels/heat.py, leave weights over ~5 orders there, and LU succeeds)
     import warnings
 
     from arap_gle.study.figures import _constraints, _scene
     from arap_gle.kernels.wavelets import WaveletKernel
     sc = _scene("paper_fig3a")
     m, (H, C) = sc.mesh, _constraints(sc)
-    K = WaveletKernel(m, "mesh", levels=12, penalty=("alpha", 16), progress=False, construction="dense")
+    K = WaveletKernel(m, "mesh-linear", levels=12, penalty=("alpha", 16), progress=False,
+                      construction="dense")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         prob = ag.GLEProblem(K, H)
