@@ -94,3 +94,21 @@ def test_a_retargeted_run_in_progress_is_not_a_failed_solve(fixed_groups):
     assert now.stop == "" and not now.failed and not now.converged
     res = run.run()
     assert res.converged and res.handle_residual <= 1e-10 * m.bbox_diagonal
+
+
+def test_a_libigl_dynamics_step_that_misses_its_handles_fails(monkeypatch):
+    """libigl's dynamics step (hard handles, libigl's bc) judged like libigl's static ARAP: a
+    step whose solve leaves the handles 1e-4 of the diagonal off is 'handles-missed' (it was
+    'no-tolerance', converged)."""
+    import igl
+
+    from arap_gle.methods.libigl_arap import libigl_arap
+
+    m, H, C = _bar()
+    ok = libigl_arap(m, H, C, iterations=5, dynamics=Dynamics(0.1, gravity=[0, 0, -9.8]))
+    assert not ok.failed and ok.stop == "no-tolerance"
+    real = igl.arap_solve
+    off = 1e-4 * m.bbox_diagonal
+    monkeypatch.setattr(igl, "arap_solve", lambda bc, data, U: np.asarray(real(bc, data, U)) + off)
+    res = libigl_arap(m, H, C, iterations=5, dynamics=Dynamics(0.1, gravity=[0, 0, -9.8]))
+    assert res.stop == "handles-missed" and res.failed and not res.converged

@@ -10,7 +10,7 @@ from solvers.local_global import LocalGlobal, check_iterations
 from ..cache import array_key, memo
 from ..handles import check_handles
 from ..mesh.roi import resolve_roi
-from ..result import EditResult
+from ..result import HARD_TOL, EditResult
 from .arap import initial_guess, output_expand
 from .arap_energy import arap_energy, check_elements, check_rims, planar_edit
 from ..mesh.tetmesh import is_tet_mesh
@@ -129,6 +129,13 @@ def _libigl_dynamics_step(mesh, handles, targets, energy, iterations, init, roi,
     d.advance(U, mesh)
     E = arap_energy(mesh, energy, planar)
     res = float(np.linalg.norm(U[H] - C, axis=1).max())
+    if not res <= HARD_TOL * mesh.bbox_diagonal:  # hard handles, as every other ARAP path
+        return EditResult(U=mesh.output(U), energies=[E(U)], handle_residual=res,
+                          iterations=int(iterations), converged=False, stop="handles-missed",
+                          reason=f"one libigl dynamics time step: hard handles missed: the farthest is "
+                                 f"{res:.3g} from its target ({res / mesh.bbox_diagonal:.2g} of the "
+                                 f"diagonal, more than {HARD_TOL:g})",
+                          residuals=[res], info={"time_step": d.steps})
     # libigl runs max_iter iterations per time step and has no tolerance: tol is not used here
     return EditResult(U=mesh.output(U), energies=[E(U)], handle_residual=res, iterations=int(iterations),
                       converged=True, stop="no-tolerance",
