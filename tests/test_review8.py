@@ -112,3 +112,42 @@ def test_a_libigl_dynamics_step_that_misses_its_handles_fails(monkeypatch):
     monkeypatch.setattr(igl, "arap_solve", lambda bc, data, U: np.asarray(real(bc, data, U)) + off)
     res = libigl_arap(m, H, C, iterations=5, dynamics=Dynamics(0.1, gravity=[0, 0, -9.8]))
     assert res.stop == "handles-missed" and res.failed and not res.converged
+
+
+def test_the_viewer_drags_a_planar_edit_out_of_the_plane():
+    """A session on a planar mesh (letter_l_bend) with the editor: a drag that gives a group
+    z != 0 begins a 3-D run (as classic ARAP's session does) instead of failing with the
+    planar run's retarget HandleError (same_handles said yes to targets retarget refuses)."""
+    from pathlib import Path
+
+    from arap_gle.scene.loader import load_scene
+    from arap_gle.viewer import Session
+
+    sc = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "letter_l_bend.toml")
+    s = Session(sc, method={"name": "arap-gle", "iterations": 50})
+    s.step(iterations=3)
+    assert s._run.planar
+    g = [g.name for g in s.groups if g.moving][0]
+    M = s.group_transform(g).copy()
+    M[2, 3] += 0.2
+    s.set_group_transform(g, M)
+    res = s.step()
+    assert not s.stats["retargeted"] and not s._run.planar
+    assert np.abs(res.U[:, 2]).max() > 0.1 and not res.failed
+
+
+def test_a_planar_boundary_run_does_not_take_out_of_plane_targets():
+    from arap_gle.mesh.planar import rectangle
+    from arap_gle.methods.boundary_run import BoundaryRun
+
+    m = rectangle((4.0, 1.0), (24, 6))
+    x = m.V[:, 0]
+    H = np.flatnonzero((x < 0.7) | (x > 3.9))
+    C = m.V[H].copy()
+    C[m.V[H, 0] > 2] += [0.0, 0.5, 0.0]
+    run = Editor(m, accelerate=None).begin(H, C, iterations=50)
+    assert isinstance(run, BoundaryRun) and run.planar
+    run.step(2)
+    up = C.copy()
+    up[-1, 2] = 0.1
+    assert run.same_handles(H, targets=C) and not run.same_handles(H, targets=up)

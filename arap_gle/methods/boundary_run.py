@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import HandleError
 from ..handles import at_rest, check_handle_ids, check_handles, check_weights
 
 __all__ = ["BoundaryRun"]
@@ -47,7 +48,10 @@ class BoundaryRun:
             return None
         if targets is None:
             return H[~self.fixed], None
-        H, C = check_handles(self.mesh, handles, targets)
+        try:
+            H, C = check_handles(self.mesh, handles, targets)
+        except HandleError:  # targets no run takes (retarget raises its message)
+            return None
         if not at_rest(self.mesh.V, H[self.fixed], C[self.fixed], self.mesh.bbox_diagonal).all():
             return None
         return H[~self.fixed], C[~self.fixed]
@@ -64,7 +68,7 @@ class BoundaryRun:
             if w.shape != self.fixed.shape:  # not one per handle: not this run's
                 return False
             w = w[~self.fixed]
-        return bool(self.inner.same_handles(split[0], weights=w))
+        return bool(self.inner.same_handles(split[0], weights=w, targets=split[1]))
 
     def retarget(self, targets, handles=None, weights=None) -> None:
         """New targets for the whole handle set (one row per handle of :meth:`mesh_handles`,

@@ -751,8 +751,9 @@ class EditRun(LoopRun):
         """Whether :meth:`retarget` applies to ``handles`` (mesh ids, as given to
         :meth:`Editor.begin`) with ``weights`` (``None``: this run's): the same handle set
         and weights, and the editor still holds this run's prepared system (it prepares one
-        handle set at a time; after another one, begin a new run). ``targets`` play no role
-        here (any targets can be retargeted to); a run whose fixed groups are its boundary
+        handle set at a time; after another one, begin a new run). ``targets``, when given,
+        must be ones :meth:`retarget` takes: a planar edit's keep z = 0 (an out-of-plane edit
+        is a new run); a run whose fixed groups are its boundary
         (:class:`~arap_gle.methods.boundary_run.BoundaryRun`) checks that they stay at rest."""
         try:
             H = check_handle_ids(handles, self.editor.mesh.n, repeats="allow")
@@ -768,6 +769,10 @@ class EditRun(LoopRun):
             w = np.asarray(weights, dtype=np.float64)
             if w.shape != self.problem.w.shape or not np.array_equal(w, self.problem.w):
                 return False
+        if targets is not None and self.planar:
+            C = np.asarray(targets)
+            if C.ndim == 2 and C.shape[1] >= 3 and np.any(C[:, 2]):
+                return False  # retarget refuses it: the viewer begins a 3-D run instead
         return self.editor.global_step is self.problem
 
     def retarget(self, targets, handles=None, weights=None) -> None:
