@@ -49,10 +49,10 @@ RANK_TOL = 1e-8
 PROTECT_TOL = 1e-14
 
 
-def _orthonormal_coordinates(W, d, tol):
+def _orthonormal_coordinates(W, d, tol, absolute=False):
     """(k, r) ``T`` with ``Tᵀ W T = I`` for a PSD Gram ``W`` (k × k) of columns of norms
     ``d``: eigenvectors of the unit-scaled Gram, those below ``tol`` times the largest
-    eigenvalue dropped."""
+    eigenvalue dropped (``absolute``: below ``tol``)."""
     k = W.shape[0]
     if k == 0:
         return np.zeros((0, 0))
@@ -61,7 +61,7 @@ def _orthonormal_coordinates(W, d, tol):
     lam, V = np.linalg.eigh(0.5 * (Ws + Ws.T))
     if lam[-1] <= 0:
         return np.zeros((k, 0))
-    keep = lam > tol * lam[-1]
+    keep = lam > tol * (1.0 if absolute else lam[-1])
     return (V[:, keep] / np.sqrt(lam[keep])[None, :]) / d[:, None]
 
 
@@ -152,9 +152,24 @@ class Subspace:
     """
 
     def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None, protect=None,
-                 mass_known=None, gram=None):
+                 mass_known=None, gram=None, packed=None):
         self.blocks = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
                        for b in blocks]
+        #: ``(P, q)``: the first ``q`` blocks are consecutive column slices of one C-contiguous
+        #: array ``P`` (n × k_P), so that :meth:`project` and :meth:`expand` read them in one
+        #: pass (five blocks of 300, 90, 1, 4 and 8 columns took 1.7–1.9× one packed pass at
+        #: 164k: docs/subspace_regions.md); ``None``: every block on its own
+        self.packed = None
+        if packed is not None:
+            P = packed
+            q, w = 0, 0
+            while q < len(self.blocks) and w < P.shape[1]:
+                w += self.blocks[q].shape[1]
+                q += 1
+            if not P.flags.c_contiguous or w != P.shape[1] or P.shape[0] != self.blocks[0].shape[0]:
+                raise ValueError("packed must be a C-contiguous array whose column slices are the "
+                                 "first blocks")
+            self.packed = (P, q)
         self.A, self.mass = A, np.asarray(mass, dtype=np.float64)
         self.n = self.mass.size
         sizes = [b.shape[1] for b in self.blocks]
@@ -223,7 +238,8 @@ class Subspace:
         # in the protected span removed (their M-Gram is the Schur complement), truncated at
         # rank_tol
         prot = np.zeros(k, dtype=bool)
-        for j in (protect or ()):
+        self.protect = tuple(protect or ())
+        for j in self.protect:
             prot[self.offsets[j]:self.offsets[j + 1]] = True
         P, O = np.flatnonzero(prot), np.flatnonzero(~prot)
         # k × k work on one BLAS thread: OpenBLAS threads at this size cost more than they
@@ -247,6 +263,51 @@ class Subspace:
             Gt = self.T.T @ self.G @ self.T
         self.Gt = 0.5 * (Gt + Gt.T)
 
+    def extend(self, Z) -> "Subspace":
+        """This subspace with the block ``Z`` (n × m) appended, **nested**: the kept
+        directions ``B T`` stay the first columns of the new basis, and only the parts of
+        ``Z`` M-orthogonal to them that are above :attr:`rank_tol` of ``Z``'s norms are
+        added (a fresh :class:`Subspace` of all the blocks would truncate them together and
+        could drop an old direction, so that a minimiser over the old span left the new
+        one). O(n·k·m) for the Gram rows of ``Z`` and O(k²·rank) for the new stiffness."""
+        Z = np.asarray(Z, dtype=np.float64)
+        if Z.ndim != 2 or Z.shape[0] != self.n:
+            raise ValueError(f"subspace block of shape {Z.shape}; expected ({self.n}, m)")
+        m, k = Z.shape[1], self.k
+        Y = np.hstack([np.asarray(self.A @ Z), self.mass[:, None] * Z])
+        X = np.vstack([gram_cross(b, Y) for b in self.blocks] + [Z.T @ Y])  # (k + m, 2m)
+        new = object.__new__(Subspace)
+        new.__dict__.update({key: v for key, v in self.__dict__.items() if key != "_cross_memo"})
+        new.blocks = self.blocks + [Z]
+        new.offsets = np.append(self.offsets, k + m)
+        new.k = k + m
+        G = np.empty((k + m, k + m))
+        W = np.empty((k + m, k + m))
+        G[:k, :k], W[:k, :k] = self.G, self.W
+        G[:, k:], W[:, k:] = X[:, :m], X[:, m:]
+        G[k:, :k], W[k:, :k] = X[:k, :m].T, X[:k, m:].T
+        new.G, new.W = 0.5 * (G + G.T), 0.5 * (W + W.T)
+        with single_threaded_blas():
+            # the new columns minus their M-projection on the kept basis B T
+            y = self.T.T @ X[:k, m:]                               # (rank, m)
+            WZ = new.W[k:, k:] - y.T @ y
+            dz = np.sqrt(np.maximum(np.diag(new.W[k:, k:]), 0.0))
+            # a new direction is kept when its part outside the old span is above rank_tol
+            # of its norm² (absolute, not relative to the largest new one: directions
+            # already in the span leave only round-off)
+            TZ = _orthonormal_coordinates(WZ, dz, self.rank_tol, absolute=True) if m else \
+                np.zeros((0, 0))
+            Q = np.vstack([-self.T @ y, np.eye(m)]) @ TZ           # (k + m, m')
+            T = np.zeros((k + m, self.rank + Q.shape[1]))
+            T[:k, :self.rank] = self.T
+            T[:, self.rank:] = Q
+            new.T, new.rank = T, T.shape[1]
+            GQ = new.G @ Q
+            cross = T[:k, :self.rank].T @ GQ[:k]
+            Gt = np.block([[self.Gt, cross], [cross.T, Q.T @ GQ]])
+        new.Gt = 0.5 * (Gt + Gt.T)
+        return new
+
     def _cross(self, parent, j, P) -> np.ndarray:
         """``F_jᵀ P`` for block ``j``; kept on ``parent`` for its own blocks, so that a
         matrix passed again (the same array, e.g. ``M N`` of every handle set's known
@@ -268,7 +329,9 @@ class Subspace:
         """(k, m) ``Bᵀ Y``: one pass over every block."""
         # all blocks on all threads when they are large together (as for expand)
         par = True if self.n * self.k >= T_PARALLEL_MIN else None
-        return np.vstack([tall_tmatmul(b, Y, parallel=par) for b in self.blocks])
+        P, q = self.packed if self.packed is not None else (None, 0)
+        parts = [] if P is None else [tall_tmatmul(P, Y, parallel=par)]
+        return np.vstack(parts + [tall_tmatmul(b, Y, parallel=par) for b in self.blocks[q:]])
 
     def expand(self, c) -> np.ndarray:
         """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block."""
@@ -277,7 +340,11 @@ class Subspace:
         # all blocks on all threads when they are large together (serial, the small blocks
         # took half of a large expansion: docs/results/editor.md)
         par = True if self.n * self.k >= PARALLEL_MIN else None
-        for j, b in enumerate(self.blocks):
+        P, q = self.packed if self.packed is not None else (None, 0)
+        if P is not None:
+            out = tall_matmul(P, c[:P.shape[1]], parallel=par)
+        for j in range(q, len(self.blocks)):
+            b = self.blocks[j]
             part = tall_matmul(b, c[self.offsets[j]:self.offsets[j + 1]], parallel=par)
             out = part if out is None else out + part
         return out
@@ -320,6 +387,9 @@ class SubspaceProblem:
         if self.BtAx0.shape != (S.k, self.x0.shape[1]):
             raise ValueError(f"BtAx0 of shape {self.BtAx0.shape}; expected ({S.k}, {self.x0.shape[1]})")
         self._Q = None
+        #: the compressed constraints ``(Q, R)`` when given (kept: an enriched subspace
+        #: extends ``R`` by its new columns' rows)
+        self.rows = rows
         if rows is not None:
             if self.gamma > 0:
                 raise ValueError("compressed constraint rows are for hard constraints (gamma = 0)")

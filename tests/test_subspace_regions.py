@@ -228,3 +228,70 @@ def test_fixed_region_that_moves_gets_its_functions_back():
     run.step(5)
     assert not run.problem.fixed
     assert run.result().handle_residual <= 1e-10 * m.bbox_diagonal
+
+
+# ------------------------------------------------------------ enrichment (issue 20, session 8)
+@pytest.mark.parametrize("kind", ["bend", "twist"])
+def test_enrichment_lowers_the_energy_where_the_span_stalls(kind):
+    """A small span (r = 20) stalls well above classic ARAP's energy; enriching it with the
+    full-space descent directions of the stalled iterates (ψ·A⁺ of the residual) goes on
+    lowering it, monotone, with the regions still met to round-off."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, kind)
+    K = SpectralKernel(m, 20, "gradient", progress=False)
+    plain = Editor(m, K, step="subspace", lifted=5, enrich=0).solve(H, C, iterations=200, tol=1e-7)
+    ed = Editor(m, K, step="subspace", lifted=5, enrich=20)
+    res = ed.solve(H, C, iterations=200, tol=1e-7)
+    classic = Editor(m).solve(H, C, iterations=200, tol=1e-7)
+    step = ed.global_step
+    assert step.rounds >= 5 and step.enriched >= 10
+    assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+    e = np.array(res.energies)
+    assert np.all(np.diff(e) <= 1e-11 * abs(e[0])), np.diff(e).max()
+    Ec, Ep, Ee = classic.energies[-1], plain.energies[-1], res.energies[-1]
+    assert Ep > 1.2 * Ec                     # the plain span stalls far from classic ARAP
+    assert Ee - Ec <= 0.25 * (Ep - Ec)        # enrichment closes most of the gap
+
+
+def test_enrichment_is_nested_and_meets_point_handles():
+    """:meth:`Subspace.extend` keeps the old basis as the first directions (its stiffness
+    block unchanged), so the minimiser over the extended span is at most the old one's; with
+    point handles too (their rows gain the new columns) every handle stays met."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    rng = np.random.default_rng(1)
+    P = np.setdiff1d(rng.choice(m.n, 6, replace=False), H)
+    H2 = np.concatenate([H, P])
+    C2 = np.vstack([C, m.V[P] + 0.02 * m.bbox_diagonal * rng.standard_normal((P.size, 3))])
+    ed = Editor(m, SpectralKernel(m, 30, "gradient", progress=False), step="subspace",
+                accelerate=None, enrich=0)
+    res = ed.solve(H2, C2, iterations=10, tol=0)
+    step = ed.global_step
+    S0, U = step.subspace, res.U
+    E = ed.energy
+    R, _ = E.local(U)
+    b = E.rhs(R)
+    U1 = step.step(b, C2)
+    got = step.enrich(b, U)
+    assert got == 3 and step.subspace.rank == S0.rank + 3
+    S1 = step.subspace
+    assert np.array_equal(S1.T[:S0.k, :S0.rank], S0.T) and not S1.T[S0.k:, :S0.rank].any()
+    assert np.array_equal(S1.Gt[:S0.rank, :S0.rank], S0.Gt)
+    M = S1.T.T @ S1.W @ S1.T
+    assert np.abs(M - np.eye(S1.rank)).max() <= 1e-8
+    U2 = step.step(b, C2)
+    assert E.value(U2, R) <= E.value(U1, R) * (1 + 1e-12)
+    assert np.abs(U2[H2] - C2).max() <= 1e-10 * m.bbox_diagonal
+
+
+def test_full_eigenbasis_with_enrichment_on_is_still_classic_arap():
+    """With the full eigenbasis the descent direction is already in the span: enrichment
+    (here triggered on every iteration) adds nothing and the iterates stay classic ARAP's."""
+    m = mesh("decimated-knight.off")
+    H, C = region_edit(m, "twist")
+    K = SpectralKernel(m, m.n, "gradient", progress=False)
+    a = Editor(m, accelerate=None).begin(H, C, iterations=12, tol=0)
+    b = Editor(m, K, step="subspace", accelerate=None, region_size=16, enrich=50,
+               enrich_tol=1e300).begin(H, C, iterations=12, tol=1e-300)
+    _lockstep(a, b, 12, 1e-9 * m.bbox_diagonal)
+    assert b.problem.rounds >= 10 and b.problem.enriched == 0

@@ -89,6 +89,10 @@ __all__ = ["Editor", "EditRun", "GlobalStep", "CorrectionStep", "Elimination", "
 #: the editor's global steps (module docstring); ``"auto"`` picks one for the kernel
 STEPS = ("auto", "correction", "subspace")
 
+#: subspace step: enrichment rounds per handle set, and the relative energy change of a run
+#: that triggers one (``Editor(enrich=, enrich_tol=)``; docs/subspace_regions.md)
+ENRICH_ROUNDS, ENRICH_TOL = 30, 1e-4
+
 
 def resolve_step(step, kernel) -> str:
     """``"correction"`` or ``"subspace"`` for ``step`` (one of :data:`STEPS`) and a kernel
@@ -181,6 +185,19 @@ class Editor:
         classic ARAP dynamics, iterate by iterate).
     smooth_weight : float ≥ 0
         α of the smoothed energies (0: the plain energy exactly).
+    enrich : int ≥ 0
+        Subspace step: when a run's relative energy change falls to ``enrich_tol`` (and
+        is still above ``tol``), the next global step first adds the full-space descent
+        direction of the current iterate to the span
+        (:meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`: one Poisson solve, three
+        functions that vanish on the handle regions), at most ``enrich`` times per handle
+        set (default :data:`ENRICH_ROUNDS`; 0: never), in runs with ``tol > 0`` (``tol = 0``
+        runs the plain iterations). The energy stays monotone (the span
+        only grows); what the span lacked for the current rotations is what it gains
+        (docs/subspace_regions.md: the armadillo bend from 1.49× classic ARAP's energy to
+        ...).
+    enrich_tol : float ≥ 0
+        The relative energy change that triggers an enrichment (default :data:`ENRICH_TOL`).
 
     Examples
     --------
@@ -196,7 +213,8 @@ class Editor:
     def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
                  null_space=True, roi=None, step="auto", lifted=None,
                  handle_functions=None, subspace_rank=None, region_size=REGION_SIZE,
-                 init=None, fixed_groups="boundary", dynamics=None, smooth_weight=0.0):
+                 init=None, fixed_groups="boundary", dynamics=None, smooth_weight=0.0,
+                 enrich=ENRICH_ROUNDS, enrich_tol=ENRICH_TOL):
         roi = resolve_roi(mesh, roi)
         #: what handle groups at rest are (:data:`~arap_gle.handles.FIXED_GROUPS`)
         self.fixed_groups = check_choice(fixed_groups, FIXED_GROUPS, "fixed_groups")
@@ -277,6 +295,10 @@ class Editor:
                                             check_number(region_size, "region_size", lo=1,
                                                          integer=True))
             self.subspace.fixed_groups = self.fixed_groups == "boundary"
+        #: subspace step: rounds of enrichment per handle set (:meth:`SubspaceStep.enrich`)
+        #: and the relative energy change below which a run adds one
+        self.enrich = check_number(enrich, "enrich", lo=0, integer=True)
+        self.enrich_tol = check_number(enrich_tol, "enrich_tol", lo=0)
         self._N = self.domain.null_space
         self._MN = self.domain.mass[:, None] * self._N
         self._problem = None  # the global step of the prepared handle set
@@ -672,6 +694,27 @@ class EditRun(LoopRun):
                 U[rest] = V_rest
                 return U
 
+        # the subspace step's enrichment: a run that stalls adds the full-space descent
+        # direction of its iterate to the span before its next global step (runs to a
+        # tolerance only: tol = 0 runs the method's plain iterations, a fixed path)
+        callback = None
+        if (ed.step == "subspace" and ed.enrich and float(tol) > 0
+                and getattr(prob, "enrich", None) is not None):
+            due, seen = [False], [None]
+            inner = global_
+
+            def global_(aux):
+                if due[0]:
+                    due[0] = False
+                    R, _, U = aux
+                    prob.enrich(E.rhs(R), U)
+                return inner(aux)
+
+            def callback(k, x, e):
+                prev, seen[0] = seen[0], e
+                due[0] = (prev is not None and prob.rounds < ed.enrich
+                          and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
+
         def local(U):
             R, S = E.local(U)
             return R, S, U
@@ -696,7 +739,7 @@ class EditRun(LoopRun):
             loop = LocalGlobal(U0, local, global_, objective, tol=float(tol), accelerate=ed.accelerate,
                                monitor=monitor, criterion="energy" if ed.minimizes else "moves",
                                stop_on_increase=False, scale=ed.mesh.bbox_diagonal,
-                               max_move=ed.max_move)
+                               max_move=ed.max_move, callback=callback)
         ed.stats["nxn_factorizations"] += made.count
 
         def info(out):

@@ -170,6 +170,22 @@ def region_weights(A, V, regions, rho, shepard=False):
     return (psi, W, S) if shepard else (psi, W)
 
 
+def _pack(blocks):
+    """The blocks as column slices of one C-contiguous array (``Subspace(packed=)``: one
+    pass per product instead of one per block) when they are all float64, with that array;
+    otherwise the blocks as given and ``None`` (a float32 basis keeps its storage)."""
+    if len(blocks) < 2 or any(b.dtype != np.float64 for b in blocks):
+        return blocks, None
+    n = blocks[0].shape[0]
+    P = np.empty((n, sum(b.shape[1] for b in blocks)))
+    out, a = [], 0
+    for b in blocks:
+        P[:, a:a + b.shape[1]] = b
+        out.append(P[:, a:a + b.shape[1]])
+        a += b.shape[1]
+    return out, P
+
+
 class SubspaceBuilder:
     """The part of the subspace that does not depend on the handles (basis, lifted
     functions, null space, and their Gram matrices), made once per editor; and for every
@@ -239,6 +255,12 @@ class SubspaceBuilder:
         #: whether regions whose targets are their rest positions are fixed (``Editor``'s
         #: ``fixed_groups="boundary"``)
         self.fixed_groups = True
+
+    def _AV_full(self) -> np.ndarray:
+        """(n, 3) ``A V`` of the domain (kept)."""
+        if getattr(self, "_AV", None) is None:
+            self._AV = np.asarray(self.domain.A @ np.asarray(self.domain.V, dtype=np.float64))
+        return self._AV
 
     @property
     def fixed(self) -> Subspace:
@@ -370,8 +392,10 @@ class SubspaceBuilder:
                 self._AV = np.asarray(self.domain.A @ np.asarray(self.domain.V, dtype=np.float64))
                 self._FtAV = fixed.project(self._AV)
             BtAV = np.vstack([self._FtAV] + [tall_tmatmul(b, self._AV) for b in extra])
-            return SubspaceStep(S, H, w, gamma, self.domain.V, BtAV,
+            step = SubspaceStep(S, H, w, gamma, self.domain.V, BtAV,
                                 handles=H if handles is None else handles)
+            step.builder = self
+            return step
 
 
     def _weighted_gram(self, psi):
@@ -465,14 +489,16 @@ class SubspaceBuilder:
             if gm:
                 protect.append(len(blocks))
                 blocks.append(Rb)
+            blocks, packed = _pack(blocks)
             S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect,
-                         gram=gram)
+                         gram=gram, packed=packed)
             if self._FtAV is None:
                 self._AV = np.asarray(dom.A @ V)
             rows = self._region_rows(S, H, labels, [regions[i] for i in mov], ~inreg)
             step = SubspaceStep(S, H, w, gamma, dom.V, S.project(self._AV),
                                 handles=H if handles is None else handles, rows=rows)
         step.builder, step.points, step.fixed = self, tuple(points), fixed
+        step.psi = psi
         step.regions = [(int(r), np.flatnonzero(labels == r)) for r in regions]
         step.diagonal = rho / self.region_falloff if self.region_falloff else 1.0
         return step
@@ -531,6 +557,11 @@ class SubspaceStep:
 
     #: labels of the regions that are fixed (targets at rest: no functions, no rows)
     fixed = ()
+    #: (n,) the vanishing weight of the regions (``None``: no region)
+    psi = None
+    #: functions added by :meth:`enrich` so far, and its calls
+    enriched = 0
+    rounds = 0
 
     def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None, rows=None):
         self.subspace = subspace
@@ -582,7 +613,54 @@ class SubspaceStep:
                 self.builder.handle_functions = hf
             self.subspace, self.problem = new.subspace, new.problem
             self.regions, self.points, self.fixed = new.regions, new.points, new.fixed
+            self.psi = new.psi
         self._checked = key
+
+    def enrich(self, b, U, protect=None) -> int:
+        """Add the full-space descent direction of the current iterate to the span.
+
+        For fixed rotations the ARAP energy's full-space gradient at ``U`` is
+        ``2 c_E (A U − b(R))``; the exact gradient kernel turns its free rows into the
+        classic global step's correction ``z = A⁺ P (b − A U)`` (``P`` zeroes the handle
+        rows; one Poisson solve, 3 right-hand sides), and ``ψ z`` (zero on the regions, so
+        the hard constraints stay met by the region functions) is added as three new
+        functions. The old span is kept, so the next global step's energy is at most the
+        last one's (monotone), and whatever the span lacked for these rotations is what it
+        gains. Returns the number of functions kept (directions already in the span are
+        dropped).
+
+        Parameters
+        ----------
+        b : (n, 3) the right-hand side ``b(R)`` of the current rotations (the domain's rows)
+        U : (n, 3) the current iterate
+        """
+        bld = self.builder
+        dom = bld.domain
+        S = self.subspace
+        self.rounds += 1
+        r = np.asarray(b, dtype=np.float64) - np.asarray(dom.A @ np.asarray(U, dtype=np.float64))
+        r[self.H] = 0.0
+        z = bld.poisson.solve(bld.poisson.project_rhs(r), project=True)
+        if self.psi is not None:
+            z *= self.psi[:, None]
+        keep = np.linalg.norm(z, axis=0) > 0
+        if not keep.any():
+            return 0
+        z = np.ascontiguousarray(z[:, keep])
+        before = S.rank
+        with single_threaded_blas():
+            new = S.extend(z)
+            prob = self.problem
+            BtAV = np.vstack([prob.BtAx0, tall_tmatmul(z, bld._AV_full())])
+            rows = prob.rows
+            if rows is not None:
+                Q, R = rows
+                rows = (Q, np.hstack([R, Q @ z[self.H]]))
+            self.problem = SubspaceProblem(new, self.H, self.w, self.gamma, self.V, BtAx0=BtAV,
+                                           rows=rows)
+        self.subspace = new
+        self.enriched += new.rank - before
+        return new.rank - before
 
     @property
     def size(self) -> int:
