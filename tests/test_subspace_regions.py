@@ -140,6 +140,14 @@ def test_weighted_gram_matches_the_direct_products():
     direct = Subspace(S.blocks, m.A, m.mass, rank_tol=S.rank_tol)
     assert np.abs(S.G - direct.G).max() <= 1e-10 * np.abs(direct.G).max()
     assert np.abs(S.W - direct.W).max() <= 1e-10 * np.abs(direct.W).max()
+    # both ways of forming them (the kept Gram corrected on the band, or the direct
+    # products over the rows where ψ > 0) agree
+    psi = step.psi
+    for d in (True, False):
+        G, W, p = ed.subspace._weighted_gram(psi, direct=d)
+        kp = int(S.offsets[p])
+        assert np.abs(G - direct.G[:kp, :kp]).max() <= 1e-10 * np.abs(direct.G).max()
+        assert np.abs(W - direct.W[:kp, :kp]).max() <= 1e-10 * np.abs(direct.W).max()
 
 
 # ------------------------------------------------------------ fixed groups (issue 20 step 2)

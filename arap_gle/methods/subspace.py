@@ -170,19 +170,39 @@ def region_weights(A, V, regions, rho, shepard=False):
     return (psi, W, S) if shepard else (psi, W)
 
 
+class _Weighted:
+    """``ψ·F`` not yet formed (:func:`_pack` writes it where it is stored)."""
+
+    def __init__(self, F, psi):
+        self.F, self.psi = F, psi
+        self.shape, self.dtype = F.shape, F.dtype
+
+    def into(self, out):
+        np.multiply(self.psi[:, None], self.F, out=out)
+        return out
+
+    def array(self):
+        return np.asarray(self.psi[:, None] * self.F, dtype=self.F.dtype)
+
+
 def _pack(blocks):
-    """The blocks as column slices of one C-contiguous array (``Subspace(packed=)``: one
-    pass per product instead of one per block) when they are all float64, with that array;
-    otherwise the blocks as given and ``None`` (a float32 basis keeps its storage)."""
+    """The blocks (arrays, or :class:`_Weighted` ones) as column slices of one C-contiguous
+    array (``Subspace(packed=)``: one pass per product instead of one per block) when they
+    are all float64, with that array; otherwise the blocks as arrays and ``None`` (a float32
+    basis keeps its storage)."""
     if len(blocks) < 2 or any(b.dtype != np.float64 for b in blocks):
-        return blocks, None
+        return [b.array() if isinstance(b, _Weighted) else b for b in blocks], None
     n = blocks[0].shape[0]
     P = np.empty((n, sum(b.shape[1] for b in blocks)))
     out, a = [], 0
     for b in blocks:
-        P[:, a:a + b.shape[1]] = b
-        out.append(P[:, a:a + b.shape[1]])
-        a += b.shape[1]
+        w = b.shape[1]
+        if isinstance(b, _Weighted):
+            b.into(P[:, a:a + w])
+        else:
+            P[:, a:a + w] = b
+        out.append(P[:, a:a + w])
+        a += w
     return out, P
 
 
@@ -398,14 +418,16 @@ class SubspaceBuilder:
             return step
 
 
-    def _weighted_gram(self, psi):
+    def _weighted_gram(self, psi, direct=None):
         """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F`` from
         their kept Gram matrices. ``ψ`` is 1 except on rows ``S`` (the regions and their
         band), so ``ψF`` and ``A ψF`` equal ``F`` and ``A F`` outside ``T = S ∪ N(S)``:
         ``ψFᵀAψF = FᵀAF − F_Tᵀ (AF)_T + (ψF)_{T⁺}ᵀ (AψF)_{T⁺}`` with ``T⁺`` the rows of ``T``
         where ``ψ > 0`` (none of a region's), and the same with ``M`` on ``S``. It reads
         only the rows of ``T`` and their neighbours: O(|T|·k²), not O(n·k²), and the
-        regions' own rows enter one product, not three."""
+        regions' own rows enter one product, not three. When that is more rows than the
+        direct products over the rows where ``ψ > 0`` (``direct`` None: by the row counts),
+        those."""
         fixed = self.fixed
         A, mass = self.domain.A, np.asarray(self.domain.mass, dtype=np.float64)
         S = np.flatnonzero(psi != 1)
@@ -417,6 +439,19 @@ class SubspaceBuilder:
         U = np.union1d(T, Ac[:, T].indices)      # the rows (A F)_T reads
         # rows ordered [S⁰ (ψ = 0) | S⁺ | T∖S | U∖T]: S, T, T⁺ = S⁺ ∪ T∖S and S⁺ are slices
         S0, Sp = S[psi[S] == 0], S[psi[S] != 0]
+        # when the band covers most of the domain (a small ROI around a large region: the
+        # armadillo arm's hand) the direct products over the rows where ψ > 0 are cheaper
+        # than the kept Gram minus the band's and plus the weighted band's
+        Pn = np.flatnonzero(psi != 0)
+        if direct is None:
+            direct = 2 * Pn.size <= T.size + (T.size - S0.size) + S.size + Sp.size
+        if direct:
+            X = np.hstack([psi[Pn, None] * np.asarray(blk[Pn], dtype=np.float64)
+                           for blk in self._blocks])
+            AX = np.asarray(A[Pn][:, Pn] @ X)
+            G = gram_cross(X, AX)
+            W = gram_cross(X, mass[Pn, None] * X)
+            return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
         order = np.concatenate([S0, Sp, np.setdiff1d(T, S, assume_unique=True),
                                 np.setdiff1d(U, T, assume_unique=True)])
         a, b, c = S0.size, S.size, T.size
@@ -459,7 +494,9 @@ class SubspaceBuilder:
                      "vertices", "lower the kernel's rank or lifted")
         with single_threaded_blas():
             psi, Wr, Sh = region_weights(dom.A, V, groups, rho, shepard=True)
-            blocks = [np.asarray(psi[:, None] * b, dtype=b.dtype) for b in self._blocks]
+            # ψ·F of the kept blocks, written straight into the packed array (_pack): no
+            # second n × k copy
+            blocks = [_Weighted(b, psi) for b in self._blocks]
             gram = self._weighted_gram(psi)
             protect = []
             if P.size:
