@@ -402,6 +402,60 @@ class SubspaceProblem:
             self.BH = BH
             self._factor(S.Gt, BH)
 
+    def extend(self, S, BtAx0, rows=None) -> "SubspaceProblem":
+        """The problem over ``S``, a :meth:`Subspace.extend` of this one's subspace (``BtAx0``
+        and ``rows`` for it), updated instead of factored again when it can be: with hard
+        constraints whose new columns lie in the range of the old ones (then the old
+        minimum-norm particular solution still meets them), the null space gains one vector
+        per new direction, ``[−V Σ⁻¹ Uᵀ B_n; I]``, and the Cholesky factor of the reduced
+        stiffness gains their rows: O(k²·m) instead of O(k³) per enrichment. Otherwise a
+        new :class:`SubspaceProblem`."""
+        fresh = lambda: SubspaceProblem(S, self.H, self.w, self.gamma, self.x0, BtAx0=BtAx0,  # noqa: E731
+                                        rows=rows)
+        r0 = self.S.rank
+        m = S.rank - r0
+        if self.gamma > 0 or self._chol is None or m <= 0 or self.S.T.shape[0] > S.T.shape[0] \
+                or not np.array_equal(S.T[:self.S.k, :r0], self.S.T):
+            return fresh()
+        with single_threaded_blas():
+            BH = (S.rows(self.H) if rows is None else np.asarray(rows[1], dtype=np.float64)) @ S.T
+            Bn = BH[:, r0:]
+            Ur, sr, Vr = self._Ur, self._sr, self._Vr
+            UtB = Ur.T @ Bn
+            if np.abs(Bn - Ur @ UtB).max(initial=0.0) > 1e-10 * max(float(sr[0]) if sr.size else 1.0, 1.0):
+                return fresh()
+            Wn = -Vr @ (UtB / sr[:, None]) if sr.size else np.zeros((r0, m))
+            E = np.vstack([Wn, np.eye(m)])                     # (r0 + m, m)
+            Gt = S.Gt
+            GE = Gt @ E
+            Zo = self._Z
+            Cx = Zo.T @ GE[:r0]                               # (z0, m)
+            D = E.T @ GE
+            c, lower = self._chol
+            Uo = np.triu(c)
+            X = sla.solve_triangular(Uo, Cx, trans="T", lower=False)
+            try:
+                Y = sla.cholesky(0.5 * (D - X.T @ X + (D - X.T @ X).T), lower=False)
+            except np.linalg.LinAlgError:
+                return fresh()
+            z0 = Zo.shape[1]
+            cn = np.zeros((z0 + m, z0 + m))
+            cn[:z0, :z0], cn[:z0, z0:], cn[z0:, z0:] = Uo, X, Y
+            Z = np.zeros((r0 + m, z0 + m))
+            Z[:r0, :z0] = Zo
+            Z[:, z0:] = E
+            GtZ = np.empty((r0 + m, z0 + m))
+            GtZ[:r0, :z0] = self._GtZ
+            GtZ[r0:, :z0] = Gt[r0:, :r0] @ Zo
+            GtZ[:, z0:] = GE
+        new = object.__new__(SubspaceProblem)
+        new.__dict__.update(self.__dict__)
+        new.S, new.BtAx0, new.rows, new.BH = S, np.asarray(BtAx0, dtype=np.float64), rows, BH
+        new._Q = None if rows is None else sp.csr_matrix(rows[0])
+        new._Vr = np.vstack([Vr, np.zeros((m, Vr.shape[1]))])
+        new._Z, new._GtZ, new._chol, new._pinv = Z, GtZ, (cn, False), None
+        return new
+
     def _factor(self, Gt, BH):
         if self.gamma > 0:
             Hs = Gt + (BH.T * (self.w / self.gamma)) @ BH

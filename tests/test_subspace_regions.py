@@ -275,7 +275,7 @@ def test_enrichment_is_nested_and_meets_point_handles():
                 accelerate=None, enrich=0)
     res = ed.solve(H2, C2, iterations=10, tol=0)
     step = ed.global_step
-    S0, U = step.subspace, res.U
+    S0, U, P0 = step.subspace, res.U, step.problem
     E = ed.energy
     R, _ = E.local(U)
     b = E.rhs(R)
@@ -290,6 +290,15 @@ def test_enrichment_is_nested_and_meets_point_handles():
     U2 = step.step(b, C2)
     assert E.value(U2, R) <= E.value(U1, R) * (1 + 1e-12)
     assert np.abs(U2[H2] - C2).max() <= 1e-10 * m.bbox_diagonal
+    # the problem was updated (the old Cholesky factor is the new one's leading block), and
+    # it is the problem factored afresh to round-off
+    from solvers.subspace import SubspaceProblem
+    z0 = P0._Z.shape[1]
+    assert np.array_equal(step.problem._chol[0][:z0, :z0], np.triu(P0._chol[0]))
+    prob = step.problem
+    fresh = SubspaceProblem(S1, prob.H, prob.w, prob.gamma, prob.x0, BtAx0=prob.BtAx0,
+                            rows=prob.rows)
+    assert np.abs(fresh.positions(b, C2) - U2).max() <= 1e-10 * m.bbox_diagonal
 
 
 def test_full_eigenbasis_with_enrichment_on_is_still_classic_arap():

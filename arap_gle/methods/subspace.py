@@ -693,8 +693,7 @@ class SubspaceStep:
             if rows is not None:
                 Q, R = rows
                 rows = (Q, np.hstack([R, Q @ z[self.H]]))
-            self.problem = SubspaceProblem(new, self.H, self.w, self.gamma, self.V, BtAx0=BtAV,
-                                           rows=rows)
+            self.problem = prob.extend(new, BtAV, rows=rows)
         self.subspace = new
         self.enriched += new.rank - before
         return new.rank - before
