@@ -312,3 +312,18 @@ def test_full_eigenbasis_with_enrichment_on_is_still_classic_arap():
                enrich_tol=1e300).begin(H, C, iterations=12, tol=1e-300)
     _lockstep(a, b, 12, 1e-9 * m.bbox_diagonal)
     assert b.problem.rounds >= 10 and b.problem.enriched == 0
+
+
+def test_enrich_options_are_checked_and_zero_is_the_plain_span():
+    m = mesh("bumpy.off")
+    K = SpectralKernel(m, 20, "gradient", progress=False)
+    for bad in ({"enrich": -1}, {"enrich": 1.5}, {"enrich_tol": -1e-3}):
+        with pytest.raises(ValueError, match="enrich"):
+            Editor(m, K, step="subspace", **bad)
+    H, C = region_edit(m, "bend")
+    ea = Editor(m, K, step="subspace", lifted=5, enrich=0)
+    a = ea.solve(H, C, iterations=60, tol=1e-7)
+    eb = Editor(m, K, step="subspace", lifted=5, enrich=5, enrich_tol=0.0)
+    b = eb.solve(H, C, iterations=60, tol=1e-7)
+    assert ea.global_step.rounds == eb.global_step.rounds == 0
+    assert np.array_equal(a.U, b.U) and a.iterations == b.iterations

@@ -194,8 +194,8 @@ class Editor:
         set (default :data:`ENRICH_ROUNDS`; 0: never), in runs with ``tol > 0`` (``tol = 0``
         runs the plain iterations). The energy stays monotone (the span
         only grows); what the span lacked for the current rotations is what it gains
-        (docs/subspace_regions.md: the armadillo bend from 1.49× classic ARAP's energy to
-        ...).
+        (docs/subspace_regions.md: the armadillo's 10 % + 10 % bend and twist from 1.49× and
+        1.80× classic ARAP's energy to 1.011× and 1.005×).
     enrich_tol : float ≥ 0
         The relative energy change that triggers an enrichment (default :data:`ENRICH_TOL`).
 
