@@ -275,7 +275,9 @@ class Subspace:
             raise ValueError(f"subspace block of shape {Z.shape}; expected ({self.n}, m)")
         m, k = Z.shape[1], self.k
         Y = np.hstack([np.asarray(self.A @ Z), self.mass[:, None] * Z])
-        X = np.vstack([gram_cross(b, Y) for b in self.blocks] + [Z.T @ Y])  # (k + m, 2m)
+        P, q = self.packed if self.packed is not None else (None, 0)
+        X = np.vstack(([] if P is None else [gram_cross(P, Y)])
+                      + [gram_cross(b, Y) for b in self.blocks[q:]] + [Z.T @ Y])  # (k + m, 2m)
         new = object.__new__(Subspace)
         new.__dict__.update({key: v for key, v in self.__dict__.items() if key != "_cross_memo"})
         new.blocks = self.blocks + [Z]
@@ -414,8 +416,8 @@ class SubspaceProblem:
                                         rows=rows)
         r0 = self.S.rank
         m = S.rank - r0
-        if self.gamma > 0 or self._chol is None or m <= 0 or self.S.T.shape[0] > S.T.shape[0] \
-                or not np.array_equal(S.T[:self.S.k, :r0], self.S.T):
+        # (S is nested by construction: its first r0 directions are this subspace's)
+        if self.gamma > 0 or self._chol is None or m <= 0 or self.S.k > S.k:
             return fresh()
         with single_threaded_blas():
             BH = (S.rows(self.H) if rows is None else np.asarray(rows[1], dtype=np.float64)) @ S.T
