@@ -192,7 +192,8 @@ class Editor:
         (:meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`: one Poisson solve, three
         functions that vanish on the handle regions), at most ``enrich`` times per handle
         set (default :data:`ENRICH_ROUNDS`; 0: never), in runs with ``tol > 0`` (``tol = 0``
-        runs the plain iterations). The energy stays monotone (the span
+        runs the plain iterations; not with a kernel whose basis comes with the handles,
+        ``kernel.has_local_basis``, whose edit stays local). The energy stays monotone (the span
         only grows); what the span lacked for the current rotations is what it gains
         (docs/subspace_regions.md: the armadillo's 10 % + 10 % bend and twist from 1.49× and
         1.80× classic ARAP's energy to 1.011× and 1.005×).
@@ -696,10 +697,12 @@ class EditRun(LoopRun):
 
         # the subspace step's enrichment: a run that stalls adds the full-space descent
         # direction of its iterate to the span before its next global step (runs to a
-        # tolerance only: tol = 0 runs the method's plain iterations, a fixed path)
+        # tolerance only: tol = 0 runs the method's plain iterations, a fixed path; not for
+        # a kernel whose functions come with the handles, whose edit stays in their supports)
         callback = None
         if (ed.step == "subspace" and ed.enrich and float(tol) > 0
-                and getattr(prob, "enrich", None) is not None):
+                and getattr(prob, "enrich", None) is not None
+                and not getattr(ed.local_kernel, "has_local_basis", False)):
             due, seen = [False], [None]
             inner = global_
 
