@@ -93,6 +93,10 @@ STEPS = ("auto", "correction", "subspace")
 #: that triggers one (``Editor(enrich=, enrich_tol=)``; docs/subspace_regions.md)
 ENRICH_ROUNDS, ENRICH_TOL = 30, 1e-4
 
+#: a run stops enriching once a full-space global step from its stalled iterate would lower
+#: the energy by at most this fraction (:attr:`SubspaceStep.gap`)
+ENRICH_GAP = 1e-3
+
 
 def resolve_step(step, kernel) -> str:
     """``"correction"`` or ``"subspace"`` for ``step`` (one of :data:`STEPS`) and a kernel
@@ -706,16 +710,21 @@ class EditRun(LoopRun):
             due, seen = [False], [None]
             inner = global_
 
+            enough = [False]
+
             def global_(aux):
                 if due[0]:
                     due[0] = False
                     R, _, U = aux
                     prob.enrich(E.rhs(R), U)
+                    # the span is good enough once a full-space step would gain less than
+                    # ENRICH_GAP of the energy for the stalled iterate's rotations
+                    enough[0] = E.c * prob.gap <= ENRICH_GAP * max(abs(seen[0]), 1e-300)
                 return inner(aux)
 
             def callback(k, x, e):
                 prev, seen[0] = seen[0], e
-                due[0] = (prev is not None and prob.rounds < ed.enrich
+                due[0] = (prev is not None and prob.rounds < ed.enrich and not enough[0]
                           and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
 
         def local(U):

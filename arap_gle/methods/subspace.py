@@ -599,6 +599,8 @@ class SubspaceStep:
     #: functions added by :meth:`enrich` so far, and its calls
     enriched = 0
     rounds = 0
+    #: the last :meth:`enrich`'s full-space shortfall ``rᵀ A⁺ r`` (``None``: none yet)
+    gap = None
 
     def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None, rows=None):
         self.subspace = subspace
@@ -677,7 +679,12 @@ class SubspaceStep:
         self.rounds += 1
         r = np.asarray(b, dtype=np.float64) - np.asarray(dom.A @ np.asarray(U, dtype=np.float64))
         r[self.H] = 0.0
-        z = bld.poisson.solve(bld.poisson.project_rhs(r), project=True)
+        r = bld.poisson.project_rhs(r)
+        z = bld.poisson.solve(r, project=True)
+        #: ``rᵀ A⁺ r`` summed over the coordinates: what a full-space global step from ``U``
+        #: would lower ``E / c_E`` by for these rotations (the span's shortfall, up to the
+        #: weight ψ near the regions)
+        self.gap = float(np.sum(r * z))
         if self.psi is not None:
             z *= self.psi[:, None]
         keep = np.linalg.norm(z, axis=0) > 0
