@@ -49,6 +49,12 @@ Dirichlet basis on the complement because that would cost an eigen-solve per han
 ``ψ`` costs one Dijkstra pass per region, and the Gram matrices of ``ψ·F`` read only the
 rows near the regions (measurements: docs/subspace_regions.md).
 
+**Enrichment** (docs/subspace_regions.md): when a run stalls, :meth:`SubspaceStep.enrich`
+adds ``ψ·A⁺ P (b(R) − A U)``, the classic global step's correction of the current iterate,
+as three functions (nested: :meth:`solvers.subspace.Subspace.extend`, so the energy stays
+monotone); what the basis cannot resolve at the scale of a detailed mesh's folds is what it
+gains (the armadillo's region edits: 1.49–1.80× classic ARAP's energy → 1.005–1.013×).
+
 Dependent directions are dropped (:class:`solvers.subspace.Subspace`). The penalties ``μ``
 play no role in the step: the subspace is the span of the basis, and the energy minimised
 is ARAP's, not GLE's ``Σ μ c²``; they matter only to the correction step. What the
@@ -655,7 +661,7 @@ class SubspaceStep:
             self.psi = new.psi
         self._checked = key
 
-    def enrich(self, b, U, protect=None) -> int:
+    def enrich(self, b, U) -> int:
         """Add the full-space descent direction of the current iterate to the span.
 
         For fixed rotations the ARAP energy's full-space gradient at ``U`` is
