@@ -140,6 +140,14 @@ def test_weighted_gram_matches_the_direct_products():
     direct = Subspace(S.blocks, m.A, m.mass, rank_tol=S.rank_tol)
     assert np.abs(S.G - direct.G).max() <= 1e-10 * np.abs(direct.G).max()
     assert np.abs(S.W - direct.W).max() <= 1e-10 * np.abs(direct.W).max()
+    # both ways of forming them (the kept Gram corrected on the band, or the direct
+    # products over the rows where ψ > 0) agree
+    psi = step.psi
+    for d in (True, False):
+        G, W, p = ed.subspace._weighted_gram(psi, direct=d)
+        kp = int(S.offsets[p])
+        assert np.abs(G - direct.G[:kp, :kp]).max() <= 1e-10 * np.abs(direct.G).max()
+        assert np.abs(W - direct.W[:kp, :kp]).max() <= 1e-10 * np.abs(direct.W).max()
 
 
 # ------------------------------------------------------------ fixed groups (issue 20 step 2)
@@ -228,3 +236,94 @@ def test_fixed_region_that_moves_gets_its_functions_back():
     run.step(5)
     assert not run.problem.fixed
     assert run.result().handle_residual <= 1e-10 * m.bbox_diagonal
+
+
+# ------------------------------------------------------------ enrichment (issue 20, session 8)
+@pytest.mark.parametrize("kind", ["bend", "twist"])
+def test_enrichment_lowers_the_energy_where_the_span_stalls(kind):
+    """A small span (r = 20) stalls well above classic ARAP's energy; enriching it with the
+    full-space descent directions of the stalled iterates (ψ·A⁺ of the residual) goes on
+    lowering it, monotone, with the regions still met to round-off."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, kind)
+    K = SpectralKernel(m, 20, "gradient", progress=False)
+    plain = Editor(m, K, step="subspace", lifted=5, enrich=0).solve(H, C, iterations=200, tol=1e-7)
+    ed = Editor(m, K, step="subspace", lifted=5, enrich=20)
+    res = ed.solve(H, C, iterations=200, tol=1e-7)
+    classic = Editor(m).solve(H, C, iterations=200, tol=1e-7)
+    step = ed.global_step
+    assert step.rounds >= 5 and step.enriched >= 10
+    assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+    e = np.array(res.energies)
+    assert np.all(np.diff(e) <= 1e-11 * abs(e[0])), np.diff(e).max()
+    Ec, Ep, Ee = classic.energies[-1], plain.energies[-1], res.energies[-1]
+    assert Ep > 1.2 * Ec                     # the plain span stalls far from classic ARAP
+    assert Ee - Ec <= 0.25 * (Ep - Ec)        # enrichment closes most of the gap
+
+
+def test_enrichment_is_nested_and_meets_point_handles():
+    """:meth:`Subspace.extend` keeps the old basis as the first directions (its stiffness
+    block unchanged), so the minimiser over the extended span is at most the old one's; with
+    point handles too (their rows gain the new columns) every handle stays met."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    rng = np.random.default_rng(1)
+    P = np.setdiff1d(rng.choice(m.n, 6, replace=False), H)
+    H2 = np.concatenate([H, P])
+    C2 = np.vstack([C, m.V[P] + 0.02 * m.bbox_diagonal * rng.standard_normal((P.size, 3))])
+    ed = Editor(m, SpectralKernel(m, 30, "gradient", progress=False), step="subspace",
+                accelerate=None, enrich=0)
+    res = ed.solve(H2, C2, iterations=10, tol=0)
+    step = ed.global_step
+    S0, U, P0 = step.subspace, res.U, step.problem
+    E = ed.energy
+    R, _ = E.local(U)
+    b = E.rhs(R)
+    U1 = step.step(b, C2)
+    got = step.enrich(b, U)
+    assert got == 3 and step.subspace.rank == S0.rank + 3
+    S1 = step.subspace
+    assert np.array_equal(S1.T[:S0.k, :S0.rank], S0.T) and not S1.T[S0.k:, :S0.rank].any()
+    assert np.array_equal(S1.Gt[:S0.rank, :S0.rank], S0.Gt)
+    M = S1.T.T @ S1.W @ S1.T
+    assert np.abs(M - np.eye(S1.rank)).max() <= 1e-8
+    U2 = step.step(b, C2)
+    assert E.value(U2, R) <= E.value(U1, R) * (1 + 1e-12)
+    assert np.abs(U2[H2] - C2).max() <= 1e-10 * m.bbox_diagonal
+    # the problem was updated (the old Cholesky factor is the new one's leading block), and
+    # it is the problem factored afresh to round-off
+    from solvers.subspace import SubspaceProblem
+    z0 = P0._Z.shape[1]
+    assert np.array_equal(step.problem._chol[0][:z0, :z0], np.triu(P0._chol[0]))
+    prob = step.problem
+    fresh = SubspaceProblem(S1, prob.H, prob.w, prob.gamma, prob.x0, BtAx0=prob.BtAx0,
+                            rows=prob.rows)
+    assert np.abs(fresh.positions(b, C2) - U2).max() <= 1e-10 * m.bbox_diagonal
+
+
+def test_full_eigenbasis_with_enrichment_on_is_still_classic_arap():
+    """With the full eigenbasis the descent direction is already in the span: enrichment
+    (here triggered on every iteration) adds nothing and the iterates stay classic ARAP's."""
+    m = mesh("decimated-knight.off")
+    H, C = region_edit(m, "twist")
+    K = SpectralKernel(m, m.n, "gradient", progress=False)
+    a = Editor(m, accelerate=None).begin(H, C, iterations=12, tol=0)
+    b = Editor(m, K, step="subspace", accelerate=None, region_size=16, enrich=50,
+               enrich_tol=1e300).begin(H, C, iterations=12, tol=1e-300)
+    _lockstep(a, b, 12, 1e-9 * m.bbox_diagonal)
+    assert b.problem.rounds >= 10 and b.problem.enriched == 0
+
+
+def test_enrich_options_are_checked_and_zero_is_the_plain_span():
+    m = mesh("bumpy.off")
+    K = SpectralKernel(m, 20, "gradient", progress=False)
+    for bad in ({"enrich": -1}, {"enrich": 1.5}, {"enrich_tol": -1e-3}):
+        with pytest.raises(ValueError, match="enrich"):
+            Editor(m, K, step="subspace", **bad)
+    H, C = region_edit(m, "bend")
+    ea = Editor(m, K, step="subspace", lifted=5, enrich=0)
+    a = ea.solve(H, C, iterations=60, tol=1e-7)
+    eb = Editor(m, K, step="subspace", lifted=5, enrich=5, enrich_tol=0.0)
+    b = eb.solve(H, C, iterations=60, tol=1e-7)
+    assert ea.global_step.rounds == eb.global_step.rounds == 0
+    assert np.array_equal(a.U, b.U) and a.iterations == b.iterations

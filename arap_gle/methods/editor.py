@@ -90,6 +90,14 @@ __all__ = ["Editor", "EditRun", "GlobalStep", "CorrectionStep", "Elimination", "
 #: the editor's global steps (module docstring); ``"auto"`` picks one for the kernel
 STEPS = ("auto", "correction", "subspace")
 
+#: subspace step: enrichment rounds per handle set, and the relative energy change of a run
+#: that triggers one (``Editor(enrich=, enrich_tol=)``; docs/subspace_regions.md)
+ENRICH_ROUNDS, ENRICH_TOL = 30, 1e-4
+
+#: a run stops enriching once a full-space global step from its stalled iterate would lower
+#: the energy by at most this fraction (:attr:`SubspaceStep.gap`)
+ENRICH_GAP = 1e-3
+
 
 def resolve_step(step, kernel) -> str:
     """``"correction"`` or ``"subspace"`` for ``step`` (one of :data:`STEPS`) and a kernel
@@ -184,6 +192,20 @@ class Editor:
         (:func:`~arap_gle.methods.subspace_dynamics.subspace_dynamics_run`).
     smooth_weight : float ≥ 0
         α of the smoothed energies (0: the plain energy exactly).
+    enrich : int ≥ 0
+        Subspace step: when a run's relative energy change falls to ``enrich_tol`` (and
+        is still above ``tol``), the next global step first adds the full-space descent
+        direction of the current iterate to the span
+        (:meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`: one Poisson solve, three
+        functions that vanish on the handle regions), at most ``enrich`` times per handle
+        set (default :data:`ENRICH_ROUNDS`; 0: never), in runs with ``tol > 0`` (``tol = 0``
+        runs the plain iterations; not with a kernel whose basis comes with the handles,
+        ``kernel.has_local_basis``, whose edit stays local). The energy stays monotone (the span
+        only grows); what the span lacked for the current rotations is what it gains
+        (docs/subspace_regions.md: the armadillo's 10 % + 10 % bend and twist from 1.49× and
+        1.80× classic ARAP's energy to 1.011× and 1.005×).
+    enrich_tol : float ≥ 0
+        The relative energy change that triggers an enrichment (default :data:`ENRICH_TOL`).
 
     Examples
     --------
@@ -199,7 +221,8 @@ class Editor:
     def __init__(self, mesh, kernel=None, energy=None, gamma=0.0, accelerate="anderson",
                  null_space=True, roi=None, step="auto", lifted=None,
                  handle_functions=None, subspace_rank=None, region_size=REGION_SIZE,
-                 init=None, fixed_groups="boundary", dynamics=None, smooth_weight=0.0):
+                 init=None, fixed_groups="boundary", dynamics=None, smooth_weight=0.0,
+                 enrich=ENRICH_ROUNDS, enrich_tol=ENRICH_TOL):
         roi = resolve_roi(mesh, roi)
         #: what handle groups at rest are (:data:`~arap_gle.handles.FIXED_GROUPS`)
         self.fixed_groups = check_choice(fixed_groups, FIXED_GROUPS, "fixed_groups")
@@ -278,6 +301,10 @@ class Editor:
                                             check_number(region_size, "region_size", lo=1,
                                                          integer=True))
             self.subspace.fixed_groups = self.fixed_groups == "boundary"
+        #: subspace step: rounds of enrichment per handle set (:meth:`SubspaceStep.enrich`)
+        #: and the relative energy change below which a run adds one
+        self.enrich = check_number(enrich, "enrich", lo=0, integer=True)
+        self.enrich_tol = check_number(enrich_tol, "enrich_tol", lo=0)
         self._N = self.domain.null_space
         self._MN = self.domain.mass[:, None] * self._N
         self._problem = None  # the global step of the prepared handle set
@@ -679,6 +706,34 @@ class EditRun(LoopRun):
                 U[rest] = V_rest
                 return U
 
+        # the subspace step's enrichment: a run that stalls adds the full-space descent
+        # direction of its iterate to the span before its next global step (runs to a
+        # tolerance only: tol = 0 runs the method's plain iterations, a fixed path; not for
+        # a kernel whose functions come with the handles, whose edit stays in their supports)
+        callback = None
+        if (ed.step == "subspace" and ed.enrich and float(tol) > 0
+                and getattr(prob, "enrich", None) is not None
+                and not getattr(ed.local_kernel, "has_local_basis", False)):
+            due, seen = [False], [None]
+            inner = global_
+
+            enough = [False]
+
+            def global_(aux):
+                if due[0]:
+                    due[0] = False
+                    R, _, U = aux
+                    prob.enrich(E.rhs(R), U)
+                    # the span is good enough once a full-space step would gain less than
+                    # ENRICH_GAP of the energy for the stalled iterate's rotations
+                    enough[0] = E.c * prob.gap <= ENRICH_GAP * max(abs(seen[0]), 1e-300)
+                return inner(aux)
+
+            def callback(k, x, e):
+                prev, seen[0] = seen[0], e
+                due[0] = (prev is not None and prob.rounds < ed.enrich and not enough[0]
+                          and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
+
         def local(U):
             R, S = E.local(U)
             return R, S, U
@@ -705,7 +760,7 @@ class EditRun(LoopRun):
             loop = LocalGlobal(U0, local, global_, objective, tol=float(tol), accelerate=ed.accelerate,
                                monitor=monitor, criterion="energy" if ed.minimizes else "moves",
                                stop_on_increase=False, scale=ed.mesh.bbox_diagonal,
-                               max_move=ed.max_move)
+                               max_move=ed.max_move, callback=callback)
         ed.stats["nxn_factorizations"] += made.count
 
         def info(out):

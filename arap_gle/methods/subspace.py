@@ -49,6 +49,12 @@ Dirichlet basis on the complement because that would cost an eigen-solve per han
 ``ψ`` costs one Dijkstra pass per region, and the Gram matrices of ``ψ·F`` read only the
 rows near the regions (measurements: docs/subspace_regions.md).
 
+**Enrichment** (docs/subspace_regions.md): when a run stalls, :meth:`SubspaceStep.enrich`
+adds ``ψ·A⁺ P (b(R) − A U)``, the classic global step's correction of the current iterate,
+as three functions (nested: :meth:`solvers.subspace.Subspace.extend`, so the energy stays
+monotone); what the basis cannot resolve at the scale of a detailed mesh's folds is what it
+gains (the armadillo's region edits: 1.49–1.80× classic ARAP's energy → 1.005–1.013×).
+
 Dependent directions are dropped (:class:`solvers.subspace.Subspace`). The penalties ``μ``
 play no role in the step: the subspace is the span of the basis, and the energy minimised
 is ARAP's, not GLE's ``Σ μ c²``; they matter only to the correction step. What the
@@ -186,6 +192,42 @@ def region_weights(A, V, regions, rho, shepard=False):
     return (psi, W, S) if shepard else (psi, W)
 
 
+class _Weighted:
+    """``ψ·F`` not yet formed (:func:`_pack` writes it where it is stored)."""
+
+    def __init__(self, F, psi):
+        self.F, self.psi = F, psi
+        self.shape, self.dtype = F.shape, F.dtype
+
+    def into(self, out):
+        np.multiply(self.psi[:, None], self.F, out=out)
+        return out
+
+    def array(self):
+        return np.asarray(self.psi[:, None] * self.F, dtype=self.F.dtype)
+
+
+def _pack(blocks):
+    """The blocks (arrays, or :class:`_Weighted` ones) as column slices of one C-contiguous
+    array (``Subspace(packed=)``: one pass per product instead of one per block) when they
+    are all float64, with that array; otherwise the blocks as arrays and ``None`` (a float32
+    basis keeps its storage)."""
+    if len(blocks) < 2 or any(b.dtype != np.float64 for b in blocks):
+        return [b.array() if isinstance(b, _Weighted) else b for b in blocks], None
+    n = blocks[0].shape[0]
+    P = np.empty((n, sum(b.shape[1] for b in blocks)))
+    out, a = [], 0
+    for b in blocks:
+        w = b.shape[1]
+        if isinstance(b, _Weighted):
+            b.into(P[:, a:a + w])
+        else:
+            P[:, a:a + w] = b
+        out.append(P[:, a:a + w])
+        a += w
+    return out, P
+
+
 class SubspaceBuilder:
     """The part of the subspace that does not depend on the handles (basis, lifted
     functions, null space, and their Gram matrices), made once per editor; and for every
@@ -257,6 +299,12 @@ class SubspaceBuilder:
         #: whether regions whose targets are their rest positions are fixed (``Editor``'s
         #: ``fixed_groups="boundary"``)
         self.fixed_groups = True
+
+    def _AV_full(self) -> np.ndarray:
+        """(n, 3) ``A V`` of the domain (kept)."""
+        if getattr(self, "_AV", None) is None:
+            self._AV = np.asarray(self.domain.A @ np.asarray(self.domain.V, dtype=np.float64))
+        return self._AV
 
     @property
     def fixed(self) -> Subspace:
@@ -389,18 +437,22 @@ class SubspaceBuilder:
                 self._AV = np.asarray(self.domain.A @ np.asarray(self.domain.V, dtype=np.float64))
                 self._FtAV = fixed.project(self._AV)
             BtAV = np.vstack([self._FtAV] + [tall_tmatmul(b, self._AV) for b in extra])
-            return SubspaceStep(S, H, w, gamma, self.domain.V, BtAV,
+            step = SubspaceStep(S, H, w, gamma, self.domain.V, BtAV,
                                 handles=H if handles is None else handles)
+            step.builder = self
+            return step
 
 
-    def _weighted_gram(self, psi):
+    def _weighted_gram(self, psi, direct=None):
         """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F`` from
         their kept Gram matrices. ``ψ`` is 1 except on rows ``S`` (the regions and their
         band), so ``ψF`` and ``A ψF`` equal ``F`` and ``A F`` outside ``T = S ∪ N(S)``:
         ``ψFᵀAψF = FᵀAF − F_Tᵀ (AF)_T + (ψF)_{T⁺}ᵀ (AψF)_{T⁺}`` with ``T⁺`` the rows of ``T``
         where ``ψ > 0`` (none of a region's), and the same with ``M`` on ``S``. It reads
         only the rows of ``T`` and their neighbours: O(|T|·k²), not O(n·k²), and the
-        regions' own rows enter one product, not three."""
+        regions' own rows enter one product, not three. When that is more rows than the
+        direct products over the rows where ``ψ > 0`` (``direct`` None: by the row counts),
+        those."""
         fixed = self.fixed
         A, mass = self.domain.A, np.asarray(self.domain.mass, dtype=np.float64)
         S = np.flatnonzero(psi != 1)
@@ -412,6 +464,19 @@ class SubspaceBuilder:
         U = np.union1d(T, Ac[:, T].indices)      # the rows (A F)_T reads
         # rows ordered [S⁰ (ψ = 0) | S⁺ | T∖S | U∖T]: S, T, T⁺ = S⁺ ∪ T∖S and S⁺ are slices
         S0, Sp = S[psi[S] == 0], S[psi[S] != 0]
+        # when the band covers most of the domain (a small ROI around a large region: the
+        # armadillo arm's hand) the direct products over the rows where ψ > 0 are cheaper
+        # than the kept Gram minus the band's and plus the weighted band's
+        Pn = np.flatnonzero(psi != 0)
+        if direct is None:
+            direct = 2 * Pn.size <= T.size + (T.size - S0.size) + S.size + Sp.size
+        if direct:
+            X = np.hstack([psi[Pn, None] * np.asarray(blk[Pn], dtype=np.float64)
+                           for blk in self._blocks])
+            AX = np.asarray(A[Pn][:, Pn] @ X)
+            G = gram_cross(X, AX)
+            W = gram_cross(X, mass[Pn, None] * X)
+            return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
         order = np.concatenate([S0, Sp, np.setdiff1d(T, S, assume_unique=True),
                                 np.setdiff1d(U, T, assume_unique=True)])
         a, b, c = S0.size, S.size, T.size
@@ -454,7 +519,9 @@ class SubspaceBuilder:
                      "vertices", "lower the kernel's rank or lifted")
         with single_threaded_blas():
             psi, Wr, Sh = region_weights(dom.A, V, groups, rho, shepard=True)
-            blocks = [np.asarray(psi[:, None] * b, dtype=b.dtype) for b in self._blocks]
+            # ψ·F of the kept blocks, written straight into the packed array (_pack): no
+            # second n × k copy
+            blocks = [_Weighted(b, psi) for b in self._blocks]
             gram = self._weighted_gram(psi)
             protect = []
             if P.size:
@@ -484,14 +551,16 @@ class SubspaceBuilder:
             if gm:
                 protect.append(len(blocks))
                 blocks.append(Rb)
+            blocks, packed = _pack(blocks)
             S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect,
-                         gram=gram)
+                         gram=gram, packed=packed)
             if self._FtAV is None:
                 self._AV = np.asarray(dom.A @ V)
             rows = self._region_rows(S, H, labels, [regions[i] for i in mov], ~inreg)
             step = SubspaceStep(S, H, w, gamma, dom.V, S.project(self._AV),
                                 handles=H if handles is None else handles, rows=rows)
         step.builder, step.points, step.fixed = self, tuple(points), fixed
+        step.psi = psi
         step.regions = [(int(r), np.flatnonzero(labels == r)) for r in regions]
         step.diagonal = rho / self.region_falloff if self.region_falloff else 1.0
         return step
@@ -550,6 +619,13 @@ class SubspaceStep:
 
     #: labels of the regions that are fixed (targets at rest: no functions, no rows)
     fixed = ()
+    #: (n,) the vanishing weight of the regions (``None``: no region)
+    psi = None
+    #: functions added by :meth:`enrich` so far, and its calls
+    enriched = 0
+    rounds = 0
+    #: the last :meth:`enrich`'s full-space shortfall ``rᵀ A⁺ r`` (``None``: none yet)
+    gap = None
 
     def __init__(self, subspace, H, w, gamma, V, BtAV=None, handles=None, rows=None):
         self.subspace = subspace
@@ -604,7 +680,58 @@ class SubspaceStep:
                 self.builder.handle_functions = hf
             self.subspace, self.problem = new.subspace, new.problem
             self.regions, self.points, self.fixed = new.regions, new.points, new.fixed
+            self.psi = new.psi
         self._checked = key
+
+    def enrich(self, b, U) -> int:
+        """Add the full-space descent direction of the current iterate to the span.
+
+        For fixed rotations the ARAP energy's full-space gradient at ``U`` is
+        ``2 c_E (A U − b(R))``; the exact gradient kernel turns its free rows into the
+        classic global step's correction ``z = A⁺ P (b − A U)`` (``P`` zeroes the handle
+        rows; one Poisson solve, 3 right-hand sides), and ``ψ z`` (zero on the regions, so
+        the hard constraints stay met by the region functions) is added as three new
+        functions. The old span is kept, so the next global step's energy is at most the
+        last one's (monotone), and whatever the span lacked for these rotations is what it
+        gains. Returns the number of functions kept (directions already in the span are
+        dropped).
+
+        Parameters
+        ----------
+        b : (n, 3) the right-hand side ``b(R)`` of the current rotations (the domain's rows)
+        U : (n, 3) the current iterate
+        """
+        bld = self.builder
+        dom = bld.domain
+        S = self.subspace
+        self.rounds += 1
+        r = np.asarray(b, dtype=np.float64) - np.asarray(dom.A @ np.asarray(U, dtype=np.float64))
+        r[self.H] = 0.0
+        r = bld.poisson.project_rhs(r)
+        z = bld.poisson.solve(r, project=True)
+        #: ``rᵀ A⁺ r`` summed over the coordinates: what a full-space global step from ``U``
+        #: would lower ``E / c_E`` by for these rotations (the span's shortfall, up to the
+        #: weight ψ near the regions)
+        self.gap = float(np.sum(r * z))
+        if self.psi is not None:
+            z *= self.psi[:, None]
+        keep = np.linalg.norm(z, axis=0) > 0
+        if not keep.any():
+            return 0
+        z = np.ascontiguousarray(z[:, keep])
+        before = S.rank
+        with single_threaded_blas():
+            new = S.extend(z)
+            prob = self.problem
+            BtAV = np.vstack([prob.BtAx0, tall_tmatmul(z, bld._AV_full())])
+            rows = prob.rows
+            if rows is not None:
+                Q, R = rows
+                rows = (Q, np.hstack([R, Q @ z[self.H]]))
+            self.problem = prob.extend(new, BtAV, rows=rows)
+        self.subspace = new
+        self.enriched += new.rank - before
+        return new.rank - before
 
     @property
     def size(self) -> int:
