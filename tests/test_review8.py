@@ -151,3 +151,32 @@ def test_a_planar_boundary_run_does_not_take_out_of_plane_targets():
     up = C.copy()
     up[-1, 2] = 0.1
     assert run.same_handles(H, targets=C) and not run.same_handles(H, targets=up)
+
+
+def test_a_retargeted_subspace_run_enriches_for_its_new_targets():
+    """Enrichment (regions3) x retarget (the viewer's drag): a run whose span was judged good
+    enough for its old targets enriches again for new ones; it stopped enriching before
+    (its per-run flag kept) and ended 3.7e-3 above a fresh run's energy on this edit."""
+    from arap_gle.kernels.spectral import SpectralKernel
+    from meshdata import mesh
+    from test_subspace_regions import region_edit
+
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    k = H.size // 2
+
+    def editor():
+        return Editor(m, SpectralKernel(m, 60, "gradient", progress=False), step="subspace",
+                      fixed_groups="handles")
+
+    ed = editor()
+    run = ed.begin(H, C, iterations=300, tol=1e-9)
+    run.run()
+    rounds = ed.global_step.rounds
+    C2 = C.copy()
+    C2[k:] += [0.0, 0.05 * m.bbox_diagonal, 0.0]
+    run.retarget(C2, handles=H)
+    res = run.run()
+    assert ed.global_step.rounds > rounds
+    fresh = editor().solve(H, C2, iterations=300, tol=1e-9)
+    assert res.converged and res.energies[-1] <= fresh.energies[-1] * (1 + 1e-3)

@@ -734,6 +734,13 @@ class EditRun(LoopRun):
                 due[0] = (prev is not None and prob.rounds < ed.enrich and not enough[0]
                           and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
 
+            def enrich_restart():
+                # new targets (retarget): the old targets' "span good enough" and stall
+                # history say nothing about the new ones
+                due[0], seen[0], enough[0] = False, None, False
+
+            self._enrich_restart = enrich_restart
+
         def local(U):
             R, S = E.local(U)
             return R, S, U
@@ -789,6 +796,8 @@ class EditRun(LoopRun):
     # ------------------------------------------------------------ new targets
     #: how many times :meth:`retarget` gave this run new targets
     retargets = 0
+    #: resets the subspace enrichment's per-run state for new targets (None: no enrichment)
+    _enrich_restart = None
 
     @property
     def defers_local(self) -> bool:
@@ -891,6 +900,8 @@ class EditRun(LoopRun):
             # first finishes a deferred local step (for the old targets); the traces and the
             # iteration count then start afresh, so the limit counts from here
             self.loop.restart(new_trace=True)
+        if self._enrich_restart is not None:
+            self._enrich_restart()
         # The global step, objective, monitor and result() all read this one array (the run's
         # own copy made by check_handles): updated in place, they see the new targets.
         self.C[...] = C
