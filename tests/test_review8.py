@@ -180,3 +180,37 @@ def test_a_retargeted_subspace_run_enriches_for_its_new_targets():
     assert ed.global_step.rounds > rounds
     fresh = editor().solve(H, C2, iterations=300, tol=1e-9)
     assert res.converged and res.energies[-1] <= fresh.energies[-1] * (1 + 1e-3)
+
+
+def test_the_influence_map_of_a_gle_method_with_the_local_frame_is_its_column(tmp_path):
+    """The viewer's influence map of a handle with the localised heat frame: for the ``gle``
+    method (GLE with ``K_H``'s columns, made of ``gle_frame(H)``) it is that column; it was
+    the subspace step's frame's reproducing kernel, 72 % off here."""
+    import textwrap
+
+    from arap_gle.viewer import Session
+
+    p = tmp_path / "cap.toml"
+    p.write_text(textwrap.dedent("""
+        [mesh]
+        generate = "icosphere"
+        subdivisions = 4
+        [[handle]]
+        name = "cap"
+        select = { where = "z > 0.97" }
+        translate = [0.0, 0.0, 0.2]
+        [[handle]]
+        name = "south pole"
+        select = { nearest = [0.0, 0.0, -1.0] }
+        [roi]
+        fixed_groups = "handles"
+        [method]
+        name = "gle"
+        kernel = { type = "local-wavelets", penalty = ["alpha", 4.0] }
+    """))
+    s = Session(p)
+    s.step()
+    K, H = s.kernel(), s.handles()
+    h = int(H[3])
+    col = K.columns(H)[:, 3]
+    np.testing.assert_allclose(s.influence(h), col, rtol=1e-10, atol=1e-12 * np.abs(col).max())

@@ -817,7 +817,10 @@ class Session:
         cache = self.__dict__.setdefault("_influence", {})
         key = (id(ker), v) + ((self.revision,) if handle_dependent(ker) else ())
         if key not in cache:
-            cache[key] = (ker, influence_column(ker, v, self.handles()))
+            ed = self.solver.state.get("editor")
+            # the subspace step's frame, or the GLE columns' (gle, the correction step)
+            gle = ed is None or getattr(ed, "step", None) != "subspace"
+            cache[key] = (ker, influence_column(ker, v, self.handles(), gle=gle))
             while len(cache) > 8:
                 cache.pop(next(iter(cache)))
         return cache[key][1]
