@@ -213,6 +213,11 @@ def test_every_kernel_runs_every_scene(tmp_path):
     wavelets = {"type": "wavelets", "levels": 12, "penalty": ["alpha", 4.0]}
     for path in sorted(SCENES.glob("*.toml")):
         sc = ag.load_scene(path)
+        if sc.dynamics is not None:
+            # a scene's [dynamics] reaches every solve (with_dynamics), and the editor's
+            # dynamics take hard handles (gamma = 0), not this loop's gamma = 1e-3: such scenes
+            # are run by tests/test_dynamics_subspace.py and test_scene_dynamics_paths.py
+            continue
         # the wavelet basis is dense (O(n^3) to build): only on the smaller scenes here
         for kern in kernels + ([wavelets] if sc.mesh.n <= 1300 else []):
             sc.method = {"name": "arap-gle", "kernel": kern, "iterations": 5, "tol": 0.0, "gamma": 1e-3}
