@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..handles import at_rest, check_handle_ids, check_handles
+from ..errors import HandleError
+from ..handles import at_rest, check_handle_ids, check_handles, check_weights
 
 __all__ = ["BoundaryRun"]
 
@@ -47,7 +48,10 @@ class BoundaryRun:
             return None
         if targets is None:
             return H[~self.fixed], None
-        H, C = check_handles(self.mesh, handles, targets)
+        try:
+            H, C = check_handles(self.mesh, handles, targets)
+        except HandleError:  # targets no run takes (retarget raises its message)
+            return None
         if not at_rest(self.mesh.V, H[self.fixed], C[self.fixed], self.mesh.bbox_diagonal).all():
             return None
         return H[~self.fixed], C[~self.fixed]
@@ -58,8 +62,13 @@ class BoundaryRun:
         split = self._split(handles, targets)
         if split is None:
             return False
-        w = None if weights is None else np.asarray(weights, dtype=np.float64)[~self.fixed]
-        return bool(self.inner.same_handles(split[0], weights=w))
+        w = None
+        if weights is not None:
+            w = np.asarray(weights, dtype=np.float64)
+            if w.shape != self.fixed.shape:  # not one per handle: not this run's
+                return False
+            w = w[~self.fixed]
+        return bool(self.inner.same_handles(split[0], weights=w, targets=split[1]))
 
     def retarget(self, targets, handles=None, weights=None) -> None:
         """New targets for the whole handle set (one row per handle of :meth:`mesh_handles`,
@@ -82,5 +91,5 @@ class BoundaryRun:
                                   "this run: begin a new run for them")
             raise HandleError(f"retarget keeps the run's handle set ({self.H_all.size} handles); "
                               f"these handles differ (begin a new run for them)")
-        w = None if weights is None else np.asarray(weights, dtype=np.float64)[~self.fixed]
+        w = None if weights is None else check_weights(weights, self.H_all.size)[~self.fixed]
         self.inner.retarget(split[1], handles=split[0], weights=w)

@@ -734,6 +734,13 @@ class EditRun(LoopRun):
                 due[0] = (prev is not None and prob.rounds < ed.enrich and not enough[0]
                           and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
 
+            def enrich_restart():
+                # new targets (retarget): the old targets' "span good enough" and stall
+                # history say nothing about the new ones
+                due[0], seen[0], enough[0] = False, None, False
+
+            self._enrich_restart = enrich_restart
+
         def local(U):
             R, S = E.local(U)
             return R, S, U
@@ -789,6 +796,8 @@ class EditRun(LoopRun):
     # ------------------------------------------------------------ new targets
     #: how many times :meth:`retarget` gave this run new targets
     retargets = 0
+    #: resets the subspace enrichment's per-run state for new targets (None: no enrichment)
+    _enrich_restart = None
 
     @property
     def defers_local(self) -> bool:
@@ -806,8 +815,9 @@ class EditRun(LoopRun):
         """Whether :meth:`retarget` applies to ``handles`` (mesh ids, as given to
         :meth:`Editor.begin`) with ``weights`` (``None``: this run's): the same handle set
         and weights, and the editor still holds this run's prepared system (it prepares one
-        handle set at a time; after another one, begin a new run). ``targets`` play no role
-        here (any targets can be retargeted to); a run whose fixed groups are its boundary
+        handle set at a time; after another one, begin a new run). ``targets``, when given,
+        must be ones :meth:`retarget` takes: a planar edit's keep z = 0 (an out-of-plane edit
+        is a new run); a run whose fixed groups are its boundary
         (:class:`~arap_gle.methods.boundary_run.BoundaryRun`) checks that they stay at rest."""
         try:
             H = check_handle_ids(handles, self.editor.mesh.n, repeats="allow")
@@ -823,6 +833,10 @@ class EditRun(LoopRun):
             w = np.asarray(weights, dtype=np.float64)
             if w.shape != self.problem.w.shape or not np.array_equal(w, self.problem.w):
                 return False
+        if targets is not None and self.planar:
+            C = np.asarray(targets)
+            if C.ndim == 2 and C.shape[1] >= 3 and np.any(C[:, 2]):
+                return False  # retarget refuses it: the viewer begins a 3-D run instead
         return self.editor.global_step is self.problem
 
     def retarget(self, targets, handles=None, weights=None) -> None:
@@ -886,6 +900,8 @@ class EditRun(LoopRun):
             # first finishes a deferred local step (for the old targets); the traces and the
             # iteration count then start afresh, so the limit counts from here
             self.loop.restart(new_trace=True)
+        if self._enrich_restart is not None:
+            self._enrich_restart()
         # The global step, objective, monitor and result() all read this one array (the run's
         # own copy made by check_handles): updated in place, they see the new targets.
         self.C[...] = C
