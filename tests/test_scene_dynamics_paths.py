@@ -61,6 +61,6 @@ def test_the_viewer_switch_keeps_the_time_steps(gravity):
 
     s = Session(gravity)
     s.set_method({"name": "arap", "iterations": 50})
-    assert s.solver.params.get("dynamics") is not None or "dynamics" in getattr(s.solver, "params", {})
+    assert s.solver.params["dynamics"] == gravity.dynamics
     with pytest.raises(SceneError, match=r"\[dynamics\]"):
         s.set_method({"name": "gle"})

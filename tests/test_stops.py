@@ -326,6 +326,21 @@ def test_direct_solves_that_miss_hard_handles_fail(monkeypatch):
     assert b._direct(m, U, H, C).stop == "direct"
 
 
+def test_rotation_editing_that_misses_hard_handles_fails(monkeypatch):
+    """Rotation-aware editing snaps its handles onto the targets (round-off) only when its
+    GLE correction met them: a correction 1e-4 of the diagonal off is ``handles-missed``,
+    not a direct success with the handles moved by hand."""
+    import arap_gle.methods.rotation_editing as re_
+    m, H, C = _knight_at_rest()
+    C = C + np.array([0.0, 0.05, 0.0]) * m.bbox_diagonal
+    ok = _seen(ag.rotation_editing(m, H, C))
+    assert ok.stop == "direct" and ok.handle_residual <= 1e-12 * m.bbox_diagonal
+    real = re_.gle_field
+    monkeypatch.setattr(re_, "gle_field", lambda *a, **k: real(*a, **k) + 1e-4 * m.bbox_diagonal)
+    res = _seen(ag.rotation_editing(m, H, C))
+    assert res.stop == "handles-missed" and res.failed and res.handle_residual > 1e-5 * m.bbox_diagonal
+
+
 def test_soft_handles_are_not_judged_by_the_hard_tolerance():
     """γ > 0 (soft handles): handles away from their targets are the method's answer."""
     m, H, C = _knight_at_rest()

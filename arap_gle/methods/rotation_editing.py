@@ -49,7 +49,7 @@ from ..kernels.roi import check_kernel_roi
 from ..mesh.poisson import poisson_solver
 from ..mesh.roi import edge_graph, resolve_roi
 from ..cache import memo, array_key
-from ..result import EditResult
+from ..result import HARD_TOL, EditResult
 from ..validate import check_gamma
 from .arap_energy import arap_energy, default_energy
 from .roi_energy import roi_arap_energy
@@ -417,17 +417,29 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
                                  "the result is the rest pose")
     # the energy the mesh's Laplacian supports (spokes on the intrinsic one), as every method
     energy = default_energy(mesh)
-    E = arap_energy(mesh, energy)(U) if roi is None else roi_arap_energy(roi, energy)(x)
-    if gamma == 0.0:
-        U[H] = C
+
+    def _info():
+        return {"rotations": Rv, "log_rotations": W, "reference": R0, "groups": lab,
+                "group_rotations": Rg, "rotation_defined": ok, "gle_solver": prob.solver}
+
     res = float(np.linalg.norm(U[H] - C, axis=1).max())
+    if gamma == 0.0:
+        if not res <= HARD_TOL * mesh.bbox_diagonal:
+            # the constraints were not met (a singular GLE system solved in least squares):
+            # snapping the handles onto their targets would hide it
+            E = arap_energy(mesh, energy)(U) if roi is None else roi_arap_energy(roi, energy)(x)
+            return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=False,
+                              reason=f"direct solve: hard handles missed: the farthest is {res:.3g} "
+                                     f"from its target ({res / mesh.bbox_diagonal:.2g} of the diagonal, "
+                                     f"more than {HARD_TOL:g})", stop="handles-missed", residuals=[res],
+                              info=_info())
+        U[H] = C  # round-off only: the energy below is of the shape handed back
+        res = float(np.linalg.norm(U[H] - C, axis=1).max())
+    E = arap_energy(mesh, energy)(U) if roi is None else roi_arap_energy(roi, energy)(U[roi.vertices])
     return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
                       reason="direct solve: rotations propagated by GLE, one Poisson solve "
                              f"(energy: {energy.replace('_', '-')} ARAP energy of the result)",
-                      stop="direct", residuals=[res],
-                      info={"rotations": Rv, "log_rotations": W, "reference": R0, "groups": lab,
-                            "group_rotations": Rg, "rotation_defined": ok,
-                            "gle_solver": prob.solver})
+                      stop="direct", residuals=[res], info=_info())
 
 
 def rotation_start(mesh, handles, targets, kernel=None, roi=None) -> np.ndarray:
