@@ -48,3 +48,18 @@ def max_planck():
     bc[S[H] == 1] += [0, -50, 0]
     bc[S[H] == 2] += [0, 0, -25]
     return m, H, bc
+
+
+def plate():
+    """The planar test plate: a 4 x 1 rectangle of 32 x 8 jittered cells (n x 2 input)."""
+    from arap_gle.mesh.planar import rectangle
+    return rectangle((4.0, 1.0), (32, 8), jitter=0.25, seed=3)
+
+
+def plate_bend(mesh, angle=1.0):
+    """The plate's left end held, its right end turned by ``angle`` and moved: (H, C (l, 2))."""
+    V = mesh.V[:, :2]
+    left, right = np.flatnonzero(V[:, 0] < 1e-9), np.flatnonzero(V[:, 0] > 4 - 1e-9)
+    c, s = np.cos(angle), np.sin(angle)
+    C = np.r_[V[left], (V[right] - [4, 0.5]) @ np.array([[c, -s], [s, c]]).T + [3.2, 1.8]]
+    return np.r_[left, right], C

@@ -6,24 +6,16 @@ import numpy as np
 import pytest
 
 import arap_gle as ag
+import meshdata
+from meshdata import plate_bend as bend
 from arap_gle.errors import HandleError, MeshError
-from arap_gle.mesh.planar import rectangle
 from arap_gle.methods.arap_energy import PlanarArapEnergy, arap_energy
 from solvers.rotations import closest_rotations_2d, closest_rotations_svd
 
 
 @pytest.fixture(scope="module")
 def plate():
-    return rectangle((4.0, 1.0), (32, 8), jitter=0.25, seed=3)
-
-
-def bend(mesh, angle=1.0):
-    """The left end held, the right end turned by ``angle`` and lifted: (H, C (l, 2))."""
-    V = mesh.V[:, :2]
-    left, right = np.flatnonzero(V[:, 0] < 1e-9), np.flatnonzero(V[:, 0] > 4 - 1e-9)
-    c, s = np.cos(angle), np.sin(angle)
-    C = np.r_[V[left], (V[right] - [4, 0.5]) @ np.array([[c, -s], [s, c]]).T + [3.2, 1.8]]
-    return np.r_[left, right], C
+    return meshdata.plate()
 
 
 def test_planar_mesh_kept_as_n_by_3_with_zero_z(plate):

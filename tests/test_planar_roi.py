@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 import arap_gle as ag
+import meshdata
+from meshdata import plate_bend as bend
 from arap_gle.mesh.planar import rectangle
 from arap_gle.methods.arap_energy import arap_energy
 from arap_gle.methods.roi_energy import PlanarRoiArapEnergy, roi_arap_energy
@@ -13,15 +15,7 @@ from arap_gle.methods.roi_energy import PlanarRoiArapEnergy, roi_arap_energy
 
 @pytest.fixture(scope="module")
 def plate():
-    return rectangle((4.0, 1.0), (32, 8), jitter=0.25, seed=3)
-
-
-def bend(mesh, angle=1.0):
-    V = mesh.V[:, :2]
-    left, right = np.flatnonzero(V[:, 0] < 1e-9), np.flatnonzero(V[:, 0] > 4 - 1e-9)
-    c, s = np.cos(angle), np.sin(angle)
-    C = np.r_[V[left], (V[right] - [4, 0.5]) @ np.array([[c, -s], [s, c]]).T + [3.2, 1.8]]
-    return np.r_[left, right], C
+    return meshdata.plate()
 
 
 @pytest.mark.parametrize("energy", ["spokes", "spokes_and_rims"])
