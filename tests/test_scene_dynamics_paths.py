@@ -64,3 +64,38 @@ def test_the_viewer_switch_keeps_the_time_steps(gravity):
     assert s.solver.params["dynamics"] == gravity.dynamics
     with pytest.raises(SceneError, match=r"\[dynamics\]"):
         s.set_method({"name": "gle"})
+
+
+def test_a_sweep_does_not_step_on_from_a_failed_time_step(gravity, monkeypatch):
+    """A failed time step (diverged, handles missed) ends a sweep run of a scene with
+    [dynamics]: the next step would integrate the velocity of a failed shape. The later
+    frames are rows with an error saying so (a static scene's later frames still run: each is
+    its own edit)."""
+    from arap_gle.methods import registry
+    from arap_gle.study import sweep as sw
+
+    scene = sw.prepare_scene("bar_gravity.toml", SCENES / "bar_gravity.toml", 4)
+    real = registry.make_solver
+
+    class FailsSecond:
+        def __init__(self, solver):
+            self.solver, self.calls = solver, 0
+
+        def solve(self, H, C, init=None):
+            self.calls += 1
+            res = self.solver.solve(H, C, init)
+            if self.calls == 2:
+                res.stop, res.converged, res.reason = "diverging", False, "made to diverge by the test"
+            return res
+
+    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: FailsSecond(real(mesh, p, roi=roi)))
+    got = sw.run_task(scene, {k: v for k, v in gravity.method.items() if k != "dynamics"}, None)
+    rows = got["rows"]
+    assert [r["frame"] for r in rows] == [0, 1, 2, 3]
+    assert rows[0]["error"] is None and rows[1]["stop"] == "diverging"
+    for r in rows[2:]:
+        assert r["error"].startswith("not run: time step 1 failed (diverging: made to diverge")
+    # a static scene goes on after a failed frame (each frame is its own edit)
+    static = sw.prepare_scene("knight.toml", SCENES / "knight.toml", 3)
+    got = sw.run_task(static, {"name": "arap", "iterations": 5}, None)
+    assert [r["error"] for r in got["rows"]] == [None, None, None]

@@ -162,10 +162,16 @@ def report_scenes(scene_paths, out, methods=None, progress=True, segment=None):
     return write_report(out, "arap-gle: comparison report", scenes, intro)
 
 
+def _elements(mesh) -> str:
+    """``"k faces"``, or ``"k tets"`` for a tet mesh (whose ``m`` counts tets)."""
+    from ..mesh.tetmesh import is_tet_mesh
+    return f"{mesh.m} tets" if is_tet_mesh(mesh) else f"{mesh.m} faces"
+
+
 def _scene_info(sc, ref):
     m = sc.mesh
     return [f"{sc.description}" if sc.description else "",
-            f"mesh {m.name}: {m.n} vertices, {m.m} faces, bounding-box diagonal {m.bbox_diagonal:.4g}; "
+            f"mesh {m.name}: {m.n} vertices, {_elements(m)}, bounding-box diagonal {m.bbox_diagonal:.4g}; "
             f"handles: {', '.join(f'{g.name} ({g.ids.size})' for g in sc.groups)}",
             f"reference (of the table's distances and the images): {REFERENCE_LABEL}: "
             f"{ref.iterations} iterations, stop {getattr(ref, 'stop', '') or '-'} ({ref.reason}); "
@@ -217,7 +223,7 @@ def report_sweep(sweep_dir, out=None, progress=True):
                            "stop": _last(df, r["run_key"], "stop") if "stop" in df else None,
                            "reason": _last(df, r["run_key"], "reason"),
                            "laplacian": _last(df, r["run_key"], "laplacian") if "laplacian" in df else None})
-        info = [sc.description, f"mesh {sc.mesh_name}: {mesh.n} vertices, {mesh.m} faces; frames at "
+        info = [sc.description, f"mesh {sc.mesh_name}: {mesh.n} vertices, {_elements(mesh)}; frames at "
                 f"t = {', '.join(f'{t:g}' for t in sc.times)}; images show the last frame",
                 f"reference: {REFERENCE_LABEL}" + (f"; last frame: {ref['iterations'][-1]} iterations, "
                                                     f"{ref['reason'][-1]}" if ref and "iterations" in ref else "")]

@@ -37,6 +37,7 @@ from solvers.threads import blas_threads
 from ..cache import array_key
 from ..mesh.mesh import Mesh
 from ..mesh.roi import ROI
+from ..mesh.tetmesh import TetMesh, is_tet_mesh, surface_faces
 from ..outpaths import atomic_write, jsonable
 from ..scene.loader import load_scene
 from ..scene.solve import laplacian_of, solve_frames, solver_for, with_dynamics
@@ -65,7 +66,9 @@ class SweepScene:
     """What a worker needs of a scene (no file access: a remote worker gets this).
 
     ``handles`` and ``targets[k]`` are the solver's handles and their targets of frame ``k``
-    at time ``times[k]`` (``scene.solver_handles()``, ``scene.solver_targets(t)``), ``roi`` the
+    at time ``times[k]`` (``scene.solver_handles()``, ``scene.solver_targets(t)``); ``F`` the
+    triangles drawn (a tet scene's boundary surface) and ``T`` the tets of a tet scene (``None``:
+    a triangle mesh); ``roi`` the
     free vertices of the scene's region of interest (``None``: the whole mesh);
     ``fingerprint`` hashes the mesh, handles, targets and ROI (run keys include it, so an
     edited scene is run again on ``--resume``)."""
@@ -85,11 +88,14 @@ class SweepScene:
     fingerprint: str
     roi: np.ndarray | None = None
     dynamics: dict | None = None  # the scene's [dynamics] table: every method's solve a time step
+    T: np.ndarray | None = None  # (m, 4) tets of a tet scene
 
-    def mesh(self) -> Mesh:
+    def mesh(self):
         """A new Mesh (empty caches): every run starts from the same state, whichever runs
         its worker did before (an eigenbasis of larger r kept in memory would otherwise
         serve a smaller one, differing in the last bits)."""
+        if self.T is not None:
+            return TetMesh(self.V, self.T, name=self.mesh_name)
         return Mesh(self.V, self.F, name=self.mesh_name)
 
     def roi_of(self, mesh):
@@ -128,10 +134,13 @@ def prepare_scene(entry: str, path, frames: int | None) -> SweepScene:
     dyn = None if sc.dynamics is None else dict(sc.dynamics)
     if dyn is not None:  # the same targets with and without time steps are other runs
         extra = extra + (np.frombuffer(json.dumps(jsonable(dyn), sort_keys=True).encode(), np.uint8),)
-    fp = array_key(sc.mesh.V, sc.mesh.F, H, np.asarray(times), *targets, *extra)
-    return SweepScene(entry, Path(entry).stem, str(Path(path).resolve()), sc.mesh.V, sc.mesh.F,
-                      sc.mesh.name, H, [(g.name, g.ids) for g in sc.groups], times, targets,
-                      sc.camera, sc.description, fp, roi, dyn)
+    T = np.asarray(sc.mesh.T, dtype=np.int64) if is_tet_mesh(sc.mesh) else None
+    elements = sc.mesh.F if T is None else T  # a tet scene's fingerprint is of its tets
+    fp = array_key(sc.mesh.V, elements, H, np.asarray(times), *targets, *extra)
+    return SweepScene(entry, Path(entry).stem, str(Path(path).resolve()), sc.mesh.V,
+                      np.asarray(surface_faces(sc.mesh), dtype=np.int64), sc.mesh.name, H,
+                      [(g.name, g.ids) for g in sc.groups], times, targets, sc.camera,
+                      sc.description, fp, roi, dyn, T)
 
 
 def _hash(obj) -> str:
@@ -255,12 +264,23 @@ def run_task(scene: SweepScene, params: dict, ref: dict | None, key: str = "") -
 
         if error is None:
             try:
-                frames = solve_frames(solver, scene.handles, scene.targets, on_frame)
+                # a time step that failed leaves the simulation no state to go on from (its
+                # velocity would be of a diverged shape): the later steps are not run
+                frames = solve_frames(solver, scene.handles, scene.targets, on_frame,
+                                      stop_on_failure=scene.dynamics is not None)
                 U_last = np.asarray(frames[-1][0].U, dtype=np.float64)
             except Exception as exc:
                 error = f"frame {len(rows)}: {type(exc).__name__}: {exc}"
     failed_at = len(rows)
+    if error is None and failed_at < len(scene.times):  # a failed time step ended the run
+        bad = rows[-1]
+        for k in range(failed_at, len(scene.times)):
+            rows.append({"error": f"not run: time step {failed_at - 1} failed ({bad['stop']}: {bad['reason']}); "
+                                  "a simulation does not go on from a failed step"})
+            traces.append({"energies": [], "residuals": []})
     for k in range(failed_at, len(scene.times)):
+        if error is None:
+            break
         # a method that cannot be built fails every frame alike; a failed frame ends the run
         later = k > failed_at and solver_built
         rows.append({"error": f"not run (no warm start): {error}" if later else error})
@@ -359,7 +379,8 @@ def save_scene(out, scene: SweepScene) -> Path:
     arrays = {"meta": _meta(meta), "V": scene.V, "F": scene.F, "handles": scene.handles,
               **{f"group{k}": ids for k, (_, ids) in enumerate(scene.groups)},
               **{f"targets{k}": C for k, C in enumerate(scene.targets)},
-              **({} if scene.roi is None else {"roi": np.asarray(scene.roi, dtype=np.int64)})}
+              **({} if scene.roi is None else {"roi": np.asarray(scene.roi, dtype=np.int64)}),
+              **({} if scene.T is None else {"T": np.asarray(scene.T, dtype=np.int64)})}
     return atomic_write(d / f"{scene.fingerprint}.npz", _npz_bytes(arrays))
 
 
@@ -372,7 +393,7 @@ def load_scene_file(path) -> SweepScene:
         return SweepScene(meta["file"], meta["name"], meta["resolved"], z["V"], z["F"], meta["mesh_name"],
                           z["handles"], groups, meta["times"], targets, meta["camera"],
                           meta["description"], meta["fingerprint"], z["roi"] if "roi" in z.files else None,
-                          meta.get("dynamics"))
+                          meta.get("dynamics"), z["T"] if "T" in z.files else None)
 
 
 # --------------------------------------------------------------------------------------
