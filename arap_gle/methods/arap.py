@@ -266,6 +266,19 @@ def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate, st
                      output_expand(mesh, E.expand), start_rot)
 
 
+def hard_solve(x0, H, C, free, fac, fixed_rhs):
+    """The global step with hard handles: ``rhs -> x`` with ``x[H] = C`` and
+    ``x_f = A_ff⁻¹ (rhs_f − A_fH C)`` (``fac`` solves with ``A_ff``, ``fixed_rhs = A_fH C``;
+    ``x0`` gives the shape). Shared by ARAP's static and time steps."""
+    def solve(rhs):
+        x = np.empty_like(x0)
+        x[H] = C
+        if free.size:
+            x[free] = fac(rhs[free] - fixed_rhs)
+        return x
+    return solve
+
+
 def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None,
               start_rot=None) -> LoopRun:
     """Local/global iterations with rows ``H`` of the iterate held at ``C`` and the others
@@ -274,14 +287,10 @@ def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None,
     accelerate = check_accelerate(accelerate)
     free, fac, A_fH = free_factor(dom, H)
     fixed_rhs = A_fH @ C
+    solve = hard_solve(x0, H, C, free, fac, fixed_rhs)
 
     def global_(aux):
-        R, _ = aux
-        x = np.empty_like(x0)
-        x[H] = C
-        if free.size:
-            x[free] = fac(E.rhs(R)[free] - fixed_rhs)
-        return x
+        return solve(E.rhs(aux[0]))
 
     if getattr(E, "dim", 3) == 2:  # a planar edit: z = 0 stays, x and y solved
         fixed_plane = np.ascontiguousarray(fixed_rhs[:, :2])

@@ -46,6 +46,7 @@ from solvers.local_global import LocalGlobal
 
 from ..cache import array_key, memo
 from ..validate import check_accelerate, check_choice
+from .arap import hard_solve
 from .runs import LoopRun
 
 __all__ = ["Dynamics", "MASSES", "dynamics_run"]
@@ -215,15 +216,10 @@ def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, ex
             free, fac, A_fH = static_factor(mesh, H)
         else:
             free, fac, A_fH = _dynamic_factor(mesh, H, beta, d.mass, m)
-        fixed_rhs = A_fH @ C
+        solve = hard_solve(x0, H, C, free, fac, A_fH @ C)
 
         def global_(aux):
-            R, _ = aux
-            x = np.empty_like(x0)
-            x[H] = C
-            if free.size:
-                x[free] = fac((E.rhs(R) + extra)[free] - fixed_rhs)
-            return x
+            return solve(E.rhs(aux[0]) + extra)
 
     def objective(x, aux):
         e = E.value(x, aux[0], aux[1])
