@@ -210,11 +210,8 @@ class ArapEnergy:
     """
 
     def __init__(self, mesh, energy: str = "spokes_and_rims"):
-        if energy not in ENERGIES:
-            raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
-        self.mesh, self.energy = mesh, energy
+        r, j, k, w = self._begin(mesh, energy)
         V, n = mesh.V, mesh.n
-        r, j, k, w, self.c = energy_terms(mesh, energy)
         #: number of rotations: vertices, or elements for ``"elements"``
         self.n_rot = n_rotations(mesh, energy)
         self._terms = (r, j, k, w)
@@ -227,6 +224,19 @@ class ArapEnergy:
             self._CSM = covariance_scatter(r, j, k, w, V[j] - V[k], self.n_rot, n)
             #: the fused local step: covariances + rotations in one pass, b(R) in another
             self.local_step = LocalStep(self._CSM, self.n_rot)
+        self._end(mesh)
+
+    def _begin(self, mesh, energy):
+        """The checks and energy terms every ARAP energy starts with: ``(r, j, k, w)``."""
+        if energy not in ENERGIES:
+            raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
+        self.mesh, self.energy = mesh, energy
+        r, j, k, w, self.c = energy_terms(mesh, energy)
+        return r, j, k, w
+
+    def _end(self, mesh):
+        """The Laplacian and the rest constant ``c·tr(Vᵀ A V)`` of the energy's value."""
+        V = mesh.V
         self.A = mesh.A
         self._A = sp.csr_matrix(self.A)
         self._const = self.c * float(np.sum(V * (self.A @ V)))
@@ -323,20 +333,15 @@ class PlanarArapEnergy(ArapEnergy):
     """
 
     def __init__(self, mesh, energy: str = "spokes_and_rims"):
-        if energy not in ENERGIES:
-            raise ValueError(f"unknown ARAP energy {energy!r}; expected one of {ENERGIES}")
-        self.mesh, self.energy = mesh, energy
+        r, j, k, w = self._begin(mesh, energy)
         V, n = mesh.V, mesh.n
-        r, j, k, w, self.c = energy_terms(mesh, energy)
         e = V[j, :2] - V[k, :2]
         rows = np.concatenate([(np.arange(2)[:, None] * n + r[None, :]).ravel()] * 2)
         cols = np.concatenate([np.tile(j, 2), np.tile(k, 2)])
         vals = (w[None, :] * e.T).ravel()
         self.CSM = sp.csr_matrix((np.concatenate([vals, -vals]), (rows, cols)), shape=(2 * n, n))
         self.local_step = LocalStep2(self.CSM, n)
-        self.A = mesh.A
-        self._A = sp.csr_matrix(self.A)
-        self._const = self.c * float(np.sum(V * (self.A @ V)))
+        self._end(mesh)
 
     def covariances(self, U) -> np.ndarray:
         """(n, 2, 2) ``X_r = S_rᵀ``."""
