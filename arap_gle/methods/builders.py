@@ -15,7 +15,7 @@ from ..result import HARD_TOL, EditResult
 from ..validate import check_accelerate, check_bool, check_choice, check_number
 from .arap import ARAP_ITERATIONS, ARAP_TOL, arap_run, check_init
 from .arap_energy import ENERGIES, arap_energy, default_energy
-from .editor import STEPS, Editor
+from .editor import ENRICH_ROUNDS, ENRICH_TOL, STEPS, Editor
 from .subspace import HANDLE_FUNCTIONS
 from .libigl_arap import libigl_arap_run
 from .linear import gradient_editing, naive_laplacian
@@ -186,6 +186,8 @@ def _arap_gle(mesh, p, roi=None):
     roi = resolve_roi(mesh, roi)
     check_choice(p["step"], STEPS, "method parameter 'step'")
     _number(p, "lifted", 0, integer=True)
+    _number(p, "enrich", 0, integer=True)
+    _number(p, "enrich_tol", 0.0)
     hf = p["handle_functions"]
     if isinstance(hf, str):
         hf = [hf]
@@ -206,7 +208,8 @@ def _arap_gle(mesh, p, roi=None):
         make_kernel(mesh, p["kernel"], roi=roi)
     editor = Editor(mesh, kernel, energy=p["energy"], gamma=p["gamma"],
                     accelerate=_accelerate(p), roi=roi, step=p["step"], lifted=int(lifted),
-                    handle_functions=tuple(hf), dynamics=dyn, smooth_weight=p.get("smooth_weight", 0.0))
+                    handle_functions=tuple(hf), dynamics=dyn, smooth_weight=p.get("smooth_weight", 0.0),
+                    enrich=int(p["enrich"]), enrich_tol=float(p["enrich_tol"]))
     if editor.subspace is not None:
         # what the subspace step was built with (the report shows the parameters used)
         p["lifted"] = int(lifted)
@@ -249,6 +252,7 @@ BUILTIN = {
             "Generalized Linear Editing with any kernel (paper §5-6)"),
     "arap-gle": (_arap_gle, {"kernel": {"type": "exact", "penalty": "gradient"}, "gamma": 0.0,
                              **_ITER, "accelerate": "anderson", "tol": 1e-6, "step": "auto",
-                             "lifted": 30, "handle_functions": list(HANDLE_FUNCTIONS)},
+                             "lifted": 30, "handle_functions": list(HANDLE_FUNCTIONS),
+                             "enrich": ENRICH_ROUNDS, "enrich_tol": ENRICH_TOL},
                  "ARAP whose global step is GLE (the editor)"),
 }
