@@ -75,7 +75,18 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
     icosphere with the benchmark's 50 sparse handles in two groups (fixed bottom cap, lifted
     and turned top cap). One-shot: a new handle set every time (no kept system, no kept
     columns); per frame: the same handles, new targets (``K[H, H]`` and ``K[:, H]`` kept).
-    The two one-shot timings alternate in one loop; the ratio is the median of the pairs'."""
+    The two one-shot timings alternate in one loop; the ratio is the median of the pairs'.
+
+    What the two one-shot sides share, so that the ratio compares the edits and nothing
+    else: the mesh's operators, the kernel's factorisation of the grounded ``A`` and the
+    lower factor of its ``K[H, H]`` are made before the loop (they are per mesh); per handle
+    set each side makes its own ``K[H, H]``; neither evaluates an energy (the rotation
+    edit's ARAP energy is made when its result's ``energies`` is read: measured apart, the
+    "ARAP energy" column). Also measured once: the factorisation of the free block
+    ``A_ff`` (the handle rows eliminated), which would make the edit's three solves two
+    but costs more than the whole edit (the Dirichlet route, not taken)."""
+    import scipy.sparse as sp
+    from solvers.cholesky import cholesky
     from ..gle import gle_solve
     from ..kernels.exact import ExactKernel
     from ..methods.rotation_editing import rotation_editing
@@ -85,6 +96,8 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
         m = icosphere(s)
         H, C = sparse_handles(m, 50)
         groups = (m.V[H, 2] > np.median(m.V[:, 2])).astype(np.int64)
+        free = np.setdiff1d(np.arange(m.n), H)
+        t_dirichlet = timed(lambda: cholesky(sp.csr_matrix(m.A)[free][:, free].tocsc()), 1).seconds
         for kind in ("gradient", "bilaplacian"):
             K = ExactKernel(m, kind)
 
@@ -99,7 +112,7 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
             def rot():
                 fresh()
                 return rotation_editing(m, H, C, K, groups=groups)
-            grad(), rot()  # factorisations, numba
+            grad(), rot().energy  # factorisations, numba, the energy's operators
             tg, tr = [], []
             for _ in range(repeats):
                 tg.append(timed(grad, 1).seconds)
@@ -109,10 +122,9 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
             for f in (1.0, 1.01):  # frames 1–2: the system, then K[:, H], are made and kept
                 rotation_editing(m, H, C * f, K, groups=groups)
             t_frame = timed(lambda: rotation_editing(m, H, C * 1.02, K, groups=groups), repeats).seconds
-            from ..methods.arap_energy import arap_energy, default_energy
-            Ures = rotation_editing(m, H, C, K, groups=groups).U
-            E = arap_energy(m, default_energy(m))
-            t_energy = timed(lambda: E(Ures), repeats).seconds
+            results = [rotation_editing(m, H, C, K, groups=groups) for _ in range(repeats)]
+            it = iter(results)
+            t_energy = timed(lambda: next(it).energy, repeats).seconds  # the lazy energy, first read
             t_linear = None
             if kind == "gradient":  # the rotation-blind exact editor with its own factorisation
                 from ..methods.linear import gradient_editing
@@ -126,17 +138,20 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
                          "grad_ms": 1e3 * float(np.median(tg)), "rot_ms": 1e3 * float(np.median(tr)),
                          "ratio": ratio, "energy_ms": 1e3 * t_energy, "rot_frame_ms": 1e3 * t_frame,
                          "grad_frame_ms": 1e3 * t_gframe,
-                         "linear_ms": float("nan") if t_linear is None else 1e3 * t_linear})
+                         "linear_ms": float("nan") if t_linear is None else 1e3 * t_linear,
+                         "dirichlet_ms": 1e3 * t_dirichlet})
             log(f"  {m.n} {kind}: gradient-editing solve {rows[-1]['grad_ms']:.0f} ms, rotation edit "
                 f"{rows[-1]['rot_ms']:.0f} ms ({ratio:.2f}×); per frame {1e3 * t_frame:.0f} ms")
-            del K, prob
+            del K, prob, results, it
         m.cache.clear()
     return BenchResult(f"rotation-aware edit (rotation-gle) against one gradient-editing GLE solve, "
-                       f"50 handles in 2 groups, hard, medians of {repeats}", rows, [
+                       f"50 handles in 2 groups, hard, medians of {repeats}; one-shot: both sides "
+                       f"with the mesh's factorisations made, their own K[H, H], no energy", rows, [
         ("mesh", "mesh"), ("kernel", "kernel"),
         ("grad_ms", "gradient-editing solve (one-shot)", "{:.0f} ms"),
         ("rot_ms", "rotation edit (one-shot)", "{:.0f} ms"), ("ratio", "rotation / gradient", "{:.2f}×"),
-        ("energy_ms", "of which: ARAP energy of the result", "{:.0f} ms"),
+        ("energy_ms", "ARAP energy of the result (when read)", "{:.0f} ms"),
         ("rot_frame_ms", "rotation edit per frame (same handles)", "{:.0f} ms"),
         ("grad_frame_ms", "gradient-editing re-solve per frame", "{:.0f} ms"),
-        ("linear_ms", "gradient_editing (linear.py, factor kept)", "{:.0f} ms")])
+        ("linear_ms", "gradient_editing (linear.py, factor kept)", "{:.0f} ms"),
+        ("dirichlet_ms", "factorisation of A_ff (per handle set)", "{:.0f} ms")])

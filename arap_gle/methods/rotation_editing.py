@@ -54,8 +54,109 @@ from ..validate import check_gamma
 from .arap_energy import arap_energy, default_energy
 from .roi_energy import roi_arap_energy
 
-__all__ = ["rotation_editing", "rotation_start", "rotation_start_state", "StartRotations", "harmonic_poisson_editing",
+__all__ = ["rotation_editing", "DirectEditResult", "LazyInfo", "rotation_start", "rotation_start_state", "StartRotations", "harmonic_poisson_editing",
            "laplacian_surface_editing", "handle_groups", "group_rotations", "propagate_rotations"]
+
+
+# ---------------------------------------------------------------------------- lazy results
+class DirectEditResult(EditResult):
+    """An :class:`~arap_gle.result.EditResult` whose ``energies`` may be given as a function
+    (no argument, returning the list), called when ``energies`` (or ``energy``) is first read.
+
+    A direct edit's cost is then its solves: the ARAP energy of the shape (0.15–0.3 s at 164k
+    vertices, as much as a solve) is paid by whoever reads it, once. Pickled, copied and
+    compared as a plain ``EditResult`` with the energies evaluated.
+
+    >>> import numpy as np
+    >>> r = DirectEditResult(U=np.zeros((2, 3)), energies=lambda: [1.5])
+    >>> r.energy, r.__reduce__()[0].__name__
+    (1.5, 'EditResult')
+    """
+
+    @property
+    def energies(self):
+        e = self.__dict__.get("_energies")
+        if callable(e):
+            e = self.__dict__["_energies"] = list(e())
+        return e
+
+    @energies.setter
+    def energies(self, value):
+        self.__dict__["_energies"] = value
+
+    def __reduce__(self):
+        import dataclasses
+        return EditResult, tuple(getattr(self, f.name) for f in dataclasses.fields(EditResult))
+
+
+class LazyInfo(dict):
+    """A result's ``info`` dict with entries made when first read (``lazy``: key → function
+    of no argument): ``info["rotations"]`` of :func:`rotation_editing`, n Rodrigues formulas
+    that no step of the edit needs. Every read (``[]``, ``get``, ``items``, ``values``,
+    iteration into another dict, pickling) sees the made value.
+
+    >>> d = LazyInfo({"a": 1}, b=lambda: 2)
+    >>> sorted(d), d["b"], dict(d) == {"a": 1, "b": 2}
+    (['a', 'b'], 2, True)
+    """
+
+    def __init__(self, items, **lazy):
+        super().__init__(items)
+        self._lazy = lazy
+        for k in lazy:
+            dict.__setitem__(self, k, None)
+
+    def _make(self, key=None):
+        for k in ([key] if key is not None else list(self._lazy)):
+            make = self._lazy.pop(k, None)
+            if make is not None and dict.__contains__(self, k):
+                dict.__setitem__(self, k, make())
+
+    def __getitem__(self, key):
+        if key in self._lazy:
+            self._make(key)
+        return dict.__getitem__(self, key)
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def __iter__(self):  # not dict's own iterator: dict(d) and {**d} then read through []
+        return iter(list(dict.keys(self)))
+
+    def items(self):
+        self._make()
+        return dict.items(self)
+
+    def values(self):
+        self._make()
+        return dict.values(self)
+
+    def copy(self):
+        self._make()
+        return dict(dict.items(self))
+
+    def pop(self, key, *default):
+        if key in self._lazy:
+            self._make(key)
+        return dict.pop(self, key, *default)
+
+    def __setitem__(self, key, value):
+        self._lazy.pop(key, None)
+        dict.__setitem__(self, key, value)
+
+    def __eq__(self, other):
+        self._make()
+        return dict.__eq__(self, other)
+
+    __hash__ = None
+
+    def __repr__(self):
+        self._make()
+        return dict.__repr__(self)
+
+    def __reduce__(self):
+        self._make()
+        return dict, (dict(dict.items(self)),)
 
 
 # ---------------------------------------------------------------------------- groups
@@ -210,17 +311,16 @@ def _exp_all(R0, W, out):
 
 
 @numba.njit(cache=True)
-def _rotated_divergence(R0, W, F, GP, GV, vol, b):
-    """``b := Gᵀ D_vol T`` with ``T_f = ∇V_f R_fᵀ``, ``R_f = R₀ exp(mean of W at the corners
-    of F[f])``: the element rotations, the rotated rest gradients and the divergence in one
-    pass, no (3m, 3) ``T`` and no sparse product (``GP[f, c]`` the gradient of corner ``c``'s
-    hat function on element ``f``, ``GV[f, d] = ∂V/∂x_d`` there, ``vol`` the areas or
-    volumes; triangles or tets: ``F`` (m, 3) or (m, 4))."""
+def _rotated_divergence(W, F, P, b):
+    """``b := Σ_f Σ_c e_{F[f, c]} (E_f P[f, c])ᵀ`` with ``E_f = exp(mean of W at the corners of
+    F[f])``: the divergence ``Gᵀ D T`` of the rotated rest gradients ``T_f = ∇V_f E_fᵀ`` in
+    one pass over the elements, no (3m, 3) ``T`` and no sparse product. ``P[f, c] =
+    |f| ∇V_fᵀ ∇φ_c`` (:func:`_divergence_weights`), since ``Σ_d ∂_d φ_c (|f| ∇V_f E_fᵀ)[d, a]
+    = (E_f P[f, c])[a]``; the reference ``R₀`` is applied once to the sum by the caller
+    (``b R₀ᵀ``), not per element. Triangles or tets: ``F`` (m, 3) or (m, 4)."""
     m, k = F.shape
     b[:] = 0.0
     E = np.empty((3, 3))
-    R = np.empty((3, 3))
-    T = np.empty((3, 3))
     for f in range(m):
         w0 = w1 = w2 = 0.0
         for c in range(k):
@@ -229,18 +329,11 @@ def _rotated_divergence(R0, W, F, GP, GV, vol, b):
             w1 += W[v, 1]
             w2 += W[v, 2]
         _rodrigues(w0 / k, w1 / k, w2 / k, E)
-        for r in range(3):
-            for c in range(3):
-                R[r, c] = R0[r, 0] * E[0, c] + R0[r, 1] * E[1, c] + R0[r, 2] * E[2, c]
-        for d in range(3):
-            for a in range(3):  # vol_f (∇V_f R_fᵀ)[d, a] = vol_f Σ_e ∇V_f[d, e] R_f[a, e]
-                T[d, a] = vol[f] * (GV[f, d, 0] * R[a, 0] + GV[f, d, 1] * R[a, 1]
-                                    + GV[f, d, 2] * R[a, 2])
         for c in range(k):
             v = F[f, c]
-            g0, g1, g2 = GP[f, c, 0], GP[f, c, 1], GP[f, c, 2]
+            p0, p1, p2 = P[f, c, 0], P[f, c, 1], P[f, c, 2]
             for a in range(3):
-                b[v, a] += g0 * T[0, a] + g1 * T[1, a] + g2 * T[2, a]
+                b[v, a] += E[a, 0] * p0 + E[a, 1] * p1 + E[a, 2] * p2
 
 
 def _exp(reference, W):
@@ -285,18 +378,31 @@ def rotated_gradient_rhs(mesh, reference, W, faces=None):
     W : (n, 3) ``ω``, the log-map field
     faces : (m',) int, optional — only these elements (an ROI's)
     """
-    F = np.ascontiguousarray(elements(mesh) if faces is None else elements(mesh)[faces], dtype=np.int64)
-    key = ("element_gradients",) if faces is None else ("element_gradients", array_key(faces))
-    GP, vol, GV = memo(mesh, key, lambda: _element_gradients(mesh, F))
+    key = ("divergence_weights",) if faces is None else ("divergence_weights", array_key(faces))
+    F, P = memo(mesh, key, lambda: _divergence_weights(mesh, faces))
     b = np.empty((mesh.n, 3))
-    _rotated_divergence(np.ascontiguousarray(reference, dtype=np.float64),
-                        np.ascontiguousarray(W, dtype=np.float64), F, GP, GV, vol, b)
-    return b
+    _rotated_divergence(np.ascontiguousarray(W, dtype=np.float64), F, P, b)
+    R0 = np.asarray(reference, dtype=np.float64)
+    return b if np.array_equal(R0, np.eye(3)) else b @ R0.T
+
+
+def _divergence_weights(mesh, faces=None):
+    """``(F, P)``: the elements (int64, contiguous) and (m, k, 3) ``P[f, c] = |f| ∇V_fᵀ ∇φ_c``
+    (``∇φ_c`` the gradient of corner ``c``'s hat function on ``f``, ``∇V_f`` (3, 3) the rest
+    gradients there: :func:`_element_gradients`), what :func:`_rotated_divergence` reads —
+    per mesh, so that an edit reads one (m, k, 3) array instead of three."""
+    F = np.ascontiguousarray(elements(mesh) if faces is None else elements(mesh)[faces], dtype=np.int64)
+    GP, vol, GV = _element_gradients(mesh, F)
+    P = np.ascontiguousarray(vol[:, None, None] * np.einsum("fcd,fde->fce", GP, GV))
+    return F, P
 
 
 def _fix_translation(mesh, u, H, C):
     """Shift every component of ``u`` so its handles' mean residual is 0 (the translation of
     ``u`` is free; kernels without unpenalised constants then correct no translation)."""
+    if mesh.n_components == 1:  # one shift: no (n,) masks
+        u += (C - u[H]).mean(axis=0)
+        return u
     comp = mesh.component_labels
     for c in np.unique(comp[H]):
         sel = comp[H] == c
@@ -386,7 +492,6 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
         W, prob = propagate_rotations(kernel, H[rot_h], Rg, lab[rot_h], R0)
     else:
         W = np.zeros((n, 3))
-    Rv = _exp(R0, W)
     if roi is None:
         b = rotated_gradient_rhs(mesh, R0, W)
         ps = poisson_solver(mesh)
@@ -419,27 +524,35 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
     energy = default_energy(mesh)
 
     def _info():
-        return {"rotations": Rv, "log_rotations": W, "reference": R0, "groups": lab,
-                "group_rotations": Rg, "rotation_defined": ok, "gle_solver": prob.solver}
+        # the per-vertex rotations are made when read: no step of the edit needs them (the
+        # Poisson step rotates per element)
+        return LazyInfo({"log_rotations": W, "reference": R0, "groups": lab, "group_rotations": Rg,
+                         "rotation_defined": ok, "gle_solver": prob.solver},
+                        rotations=lambda: _exp(R0, W))
+
+    def _energy(U_):
+        # evaluated when first read (DirectEditResult): an edit's cost is its solves
+        Ue = U_.copy()
+        return lambda: [arap_energy(mesh, energy)(Ue) if roi is None else roi_arap_energy(roi, energy)(Ue)]
 
     res = float(np.linalg.norm(U[H] - C, axis=1).max())
     if gamma == 0.0:
         if not res <= HARD_TOL * mesh.bbox_diagonal:
             # the constraints were not met (a singular GLE system solved in least squares):
             # snapping the handles onto their targets would hide it
-            E = arap_energy(mesh, energy)(U) if roi is None else roi_arap_energy(roi, energy)(x)
-            return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=False,
-                              reason=f"direct solve: hard handles missed: the farthest is {res:.3g} "
-                                     f"from its target ({res / mesh.bbox_diagonal:.2g} of the diagonal, "
-                                     f"more than {HARD_TOL:g})", stop="handles-missed", residuals=[res],
-                              info=_info())
-        U[H] = C  # round-off only: the energy below is of the shape handed back
+            return DirectEditResult(U=U, energies=_energy(U if roi is None else x), handle_residual=res,
+                                    iterations=1, converged=False,
+                                    reason=f"direct solve: hard handles missed: the farthest is {res:.3g} "
+                                           f"from its target ({res / mesh.bbox_diagonal:.2g} of the diagonal, "
+                                           f"more than {HARD_TOL:g})", stop="handles-missed", residuals=[res],
+                                    info=_info())
+        U[H] = C  # round-off only: the energy is of the shape handed back
         res = float(np.linalg.norm(U[H] - C, axis=1).max())
-    E = arap_energy(mesh, energy)(U) if roi is None else roi_arap_energy(roi, energy)(U[roi.vertices])
-    return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=True,
-                      reason="direct solve: rotations propagated by GLE, one Poisson solve "
-                             f"(energy: {energy.replace('_', '-')} ARAP energy of the result)",
-                      stop="direct", residuals=[res], info=_info())
+    return DirectEditResult(U=U, energies=_energy(U if roi is None else U[roi.vertices]), handle_residual=res,
+                            iterations=1, converged=True,
+                            reason="direct solve: rotations propagated by GLE, one Poisson solve "
+                                   f"(energy: {energy.replace('_', '-')} ARAP energy of the result)",
+                            stop="direct", residuals=[res], info=_info())
 
 
 def rotation_start(mesh, handles, targets, kernel=None, roi=None) -> np.ndarray:
