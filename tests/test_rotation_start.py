@@ -122,3 +122,21 @@ def test_rotation_start_study_rows_and_table():
     assert any(r[k]["iterations"] is not None for k in ("default", "positions", "rotations"))
     table = rotation_start_table(rows)
     assert 'init="rotations"' in table and "twist 90°" in table
+
+
+def test_rotation_profile_against_converged_arap():
+    """The study's diagnosis (``rotation_profile``): on a 90° twist the propagated rotations'
+    angle about the bar's axis follows converged ARAP's along the bar (within 3° per bin,
+    growing from the fixed end to the twisted one), and at rest (0°) both are the identity
+    and the section keeps its shape."""
+    from arap_gle.study.rotation_start import rotation_profile, rotation_profile_table
+    p = rotation_profile("twist", 90.0, divisions=(16, 4, 4), bins=4, iterations=400)
+    a = np.array([r["arap_deg"] for r in p["rows"]])
+    q = np.array([r["propagated_deg"] for r in p["rows"]])
+    assert len(p["rows"]) == 4 and np.all(np.diff(a) > 0) and np.all(np.diff(q) > 0)
+    assert np.abs(a - q).max() < 3.0 and 0 < p["start_gap"] < 1
+    assert all(r["error_max_deg"] >= r["error_mean_deg"] >= 0 for r in p["rows"])
+    assert "| x |" in rotation_profile_table(p)
+    z = rotation_profile("twist", 0.0, divisions=(16, 4, 4), bins=2, iterations=5)
+    assert max(r["error_max_deg"] for r in z["rows"]) < 1e-5
+    np.testing.assert_allclose(z["section"]["extents"], 1.0, atol=1e-9)

@@ -13,7 +13,8 @@ import time
 
 import numpy as np
 
-__all__ = ["bar_case", "iterations_to", "compare_starts", "rotation_start_study", "rotation_start_table"]
+__all__ = ["bar_case", "iterations_to", "compare_starts", "rotation_start_study", "rotation_start_table",
+           "rotation_profile", "rotation_profile_table"]
 
 
 def bar_case(kind: str, degrees: float, divisions=(48, 12, 12)):
@@ -116,6 +117,89 @@ def rotation_start_table(rows) -> str:
     return "\n".join(out)
 
 
-if __name__ == "__main__":  # python -m arap_gle.study.rotation_start [ITERATIONS]
+def rotation_profile(kind: str, degrees: float, divisions=(48, 12, 12), bins=8, iterations=1500):
+    """Why a start helps or not: the propagated rotations against converged ARAP's, per
+    vertex, by position along the bar.
+
+    Converged ARAP: the editor with the exact gradient kernel (classic ARAP), Anderson,
+    ``iterations`` with ``tol = 0``; its rotations are the local step's at the converged
+    shape (spokes and rims, the ROI's ``R ∪ B`` vertices); the propagated ones are
+    :func:`~arap_gle.rotation_editing`'s ``info["rotations"]`` there. Rotation vectors are
+    split into the component about the case's axis (x for the twist, y for the bend) and the
+    rest (the cross-section's own deformation, which no rotation interpolated from the caps
+    carries).
+
+    Returns
+    -------
+    dict
+        ``rows``: per x-bin ``x0, x1``, the mean axial angle of ARAP and of the propagated
+        rotations (degrees), the mean and largest angle between the two rotations, and the
+        RMS of ARAP's off-axis rotation (degrees); ``section["extents"]``: the converged
+        shape's cross-section at mid-bar, its two principal extents over the rest section's
+        (1, 1 when the section keeps its shape; a flattened section has one above and one
+        below 1); ``start_gap`` / ``energy``: the start's ARAP energy over the
+        converged one, minus 1, and the converged energy.
+    """
+    from scipy.spatial.transform import Rotation
+    from ..methods.editor import Editor
+    from ..methods.roi_energy import roi_arap_energy
+    from ..methods.rotation_editing import rotation_editing
+    mesh, roi, H, C = bar_case(kind, degrees, divisions)
+    ed = Editor(mesh, roi=roi)
+    ref = ed.solve(H, C, iterations=iterations, tol=0.0)
+    E = roi_arap_energy(roi, "spokes_and_rims")
+    Rs, _ = E.local(ref.U[roi.vertices])
+    start = rotation_editing(mesh, H, C, ed.kernel, roi=roi)
+    ids = E.order[:E.n_rot]
+    Rp = start.info["rotations"][ids]
+    cos = (np.einsum("kab,kab->k", Rp, Rs) - 1.0) / 2.0
+    err = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    axis = np.array([1.0, 0.0, 0.0]) if kind == "twist" else np.array([0.0, 1.0, 0.0])
+    ws, wp = Rotation.from_matrix(Rs).as_rotvec(), Rotation.from_matrix(Rp).as_rotvec()
+    off = ws - np.outer(ws @ axis, axis)
+    x = mesh.V[ids, 0]
+    edges = np.linspace(x.min(), x.max(), bins + 1)
+    rows = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        s = (x >= a) & (x <= b)
+        rows.append({"x0": float(a), "x1": float(b), "arap_deg": float(np.degrees(ws[s] @ axis).mean()),
+                     "propagated_deg": float(np.degrees(wp[s] @ axis).mean()),
+                     "error_mean_deg": float(err[s].mean()), "error_max_deg": float(err[s].max()),
+                     "arap_off_axis_deg": float(np.degrees(np.sqrt((off[s] ** 2).sum(axis=1).mean())))})
+    mid = np.abs(mesh.V[:, 0] - mesh.V[:, 0].mean()) < 0.5 * (mesh.V[:, 0].max() - mesh.V[:, 0].min()) / divisions[0]
+    rest, now = _section_extents(mesh.V[mid]), _section_extents(ref.U[mid])
+    Es = float(min(ref.energies))
+    return {"case": f"{kind} {degrees:g}°", "rows": rows, "energy": Es, "start_gap": float(start.energy - Es) / Es if Es > 0 else float(start.energy),
+            "section": {"extents": (now / rest).tolist()}}
+
+
+def _section_extents(P):
+    """(2,) the two principal extents of a cross-section's vertices ``P`` (k, 3): square roots
+    of the two largest eigenvalues of their covariance (the smallest is across the section),
+    largest first; rotation-invariant, so a twisted or turned section keeps its rest values."""
+    Q = P - P.mean(axis=0)
+    lam = np.linalg.eigvalsh(Q.T @ Q / len(Q))[::-1]
+    return np.sqrt(lam[:2])
+
+
+def rotation_profile_table(prof) -> str:
+    """Markdown of :func:`rotation_profile`: one row per x-bin."""
+    out = [f"{prof['case']}: start energy {prof['start_gap']:.3g} above converged ARAP's ({prof['energy']:.6g}); "
+           "converged ARAP's mid-bar cross-section: principal extents "
+           f"{' × '.join(f'{e:.3f}' for e in prof['section']['extents'])} of the rest section's", "",
+           "| x | ARAP axial angle | propagated axial angle | angle between them: mean | max | ARAP off-axis rotation (RMS) |",
+           "|---|---:|---:|---:|---:|---:|"]
+    for r in prof["rows"]:
+        out.append(f"| {r['x0']:+.1f} … {r['x1']:+.1f} | {r['arap_deg']:.1f}° | {r['propagated_deg']:.1f}° | "
+                   f"{r['error_mean_deg']:.1f}° | {r['error_max_deg']:.1f}° | {r['arap_off_axis_deg']:.1f}° |")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # python -m arap_gle.study.rotation_start [ITERATIONS] [--profile]
     import sys
-    print(rotation_start_table(rotation_start_study(iterations=int(sys.argv[1]) if len(sys.argv) > 1 else 1500)))
+    its = int(sys.argv[1]) if len(sys.argv) > 1 and sys.argv[1].isdigit() else 1500
+    print(rotation_start_table(rotation_start_study(iterations=its)))
+    if "--profile" in sys.argv:
+        for kind, deg in (("bend", 90.0), ("twist", 90.0)):
+            print()
+            print(rotation_profile_table(rotation_profile(kind, deg, iterations=its)))
