@@ -41,6 +41,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
 from solvers.cholesky import cholesky
+from solvers.threads import single_threaded_blas
 
 from ..errors import HandleError
 from ..gle import GLEProblem
@@ -212,7 +213,7 @@ def _reference(Rg, use_identity):
         warnings.warn(f"handle groups {tied.tolist()} are half a turn from group 0 (antipodal-"
                       "orthogonal quaternions: no sign alignment exists); their quaternion sign is "
                       "kept as given and the reference rotation is the resulting mean",
-                      RuntimeWarning, stacklevel=4)
+                      RuntimeWarning, stacklevel=5)
     q = np.where(dots[:, None] < 0, -q, q)
     m = q.sum(axis=0)
     if np.linalg.norm(m) < 1e-12:
@@ -229,7 +230,7 @@ def propagate_rotations(kernel, H, Rg, group_of, reference):
         warnings.warn(f"handle groups {half.tolist()} are turned by half a turn from the reference "
                       "rotation: the direction of the turn cannot be told from positions; taking "
                       f"rotation vectors {W[half].round(6).tolist()} (pass rotations= to choose)",
-                      RuntimeWarning, stacklevel=4)
+                      RuntimeWarning, stacklevel=5)
     prob = gle_problem(kernel, H, 0.0)
     f = gle_field(prob, W[group_of])
     roi = prob.roi
@@ -311,13 +312,13 @@ def _exp_all(R0, W, out):
 
 
 @numba.njit(cache=True)
-def _rotated_divergence(W, F, P, b):
+def _rotated_divergence(R0, W, F, P, b):
     """``b := Σ_f Σ_c e_{F[f, c]} (E_f P[f, c])ᵀ`` with ``E_f = exp(mean of W at the corners of
     F[f])``: the divergence ``Gᵀ D T`` of the rotated rest gradients ``T_f = ∇V_f E_fᵀ`` in
     one pass over the elements, no (3m, 3) ``T`` and no sparse product. ``P[f, c] =
     |f| ∇V_fᵀ ∇φ_c`` (:func:`_divergence_weights`), since ``Σ_d ∂_d φ_c (|f| ∇V_f E_fᵀ)[d, a]
-    = (E_f P[f, c])[a]``; the reference ``R₀`` is applied once to the sum by the caller
-    (``b R₀ᵀ``), not per element. Triangles or tets: ``F`` (m, 3) or (m, 4)."""
+    = (E_f P[f, c])[a]``; the reference ``R₀`` (``R_f = R₀ E_f``) is applied once per
+    vertex to the sum, not per element. Triangles or tets: ``F`` (m, 3) or (m, 4)."""
     m, k = F.shape
     b[:] = 0.0
     E = np.empty((3, 3))
@@ -334,6 +335,10 @@ def _rotated_divergence(W, F, P, b):
             p0, p1, p2 = P[f, c, 0], P[f, c, 1], P[f, c, 2]
             for a in range(3):
                 b[v, a] += E[a, 0] * p0 + E[a, 1] * p1 + E[a, 2] * p2
+    for v in range(b.shape[0]):
+        y0, y1, y2 = b[v, 0], b[v, 1], b[v, 2]
+        for a in range(3):
+            b[v, a] = R0[a, 0] * y0 + R0[a, 1] * y1 + R0[a, 2] * y2
 
 
 def _exp(reference, W):
@@ -381,9 +386,9 @@ def rotated_gradient_rhs(mesh, reference, W, faces=None):
     key = ("divergence_weights",) if faces is None else ("divergence_weights", array_key(faces))
     F, P = memo(mesh, key, lambda: _divergence_weights(mesh, faces))
     b = np.empty((mesh.n, 3))
-    _rotated_divergence(np.ascontiguousarray(W, dtype=np.float64), F, P, b)
-    R0 = np.asarray(reference, dtype=np.float64)
-    return b if np.array_equal(R0, np.eye(3)) else b @ R0.T
+    _rotated_divergence(np.ascontiguousarray(reference, dtype=np.float64),
+                        np.ascontiguousarray(W, dtype=np.float64), F, P, b)
+    return b
 
 
 def _divergence_weights(mesh, faces=None):
@@ -456,6 +461,12 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
     >>> bool(np.abs(res.U - mesh.V @ R.T).max() < 1e-10), res.stop
     (True, 'direct')
     """
+    with single_threaded_blas():  # small products only: OpenBLAS's spinning threads would slow
+        # the solves and numba passes between them (as in GLEProblem)
+        return _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, gamma)
+
+
+def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, gamma):
     H, C = check_handles(mesh, handles, targets)
     roi = resolve_roi(mesh, roi)
     gamma = check_gamma(gamma)
@@ -472,7 +483,7 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
             ex = [int(H[np.flatnonzero(lab == g)[0]]) for g in bad[:5]]
             warnings.warn(f"{bad.size} handle group(s) (e.g. group {int(bad[0])} at vertex {ex[0]}) "
                           "have fewer than three non-collinear vertices: no rotation is defined for "
-                          "them; they constrain positions only", RuntimeWarning, stacklevel=2)
+                          "them; they constrain positions only", RuntimeWarning, stacklevel=3)
     else:
         Rg = np.asarray(rotations, dtype=np.float64)
         if Rg.shape != (k, 3, 3) or not np.isfinite(Rg).all():
