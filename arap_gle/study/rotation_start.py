@@ -200,6 +200,6 @@ if __name__ == "__main__":  # python -m arap_gle.study.rotation_start [ITERATION
     its = int(sys.argv[1]) if len(sys.argv) > 1 and sys.argv[1].isdigit() else 1500
     print(rotation_start_table(rotation_start_study(iterations=its)))
     if "--profile" in sys.argv:
-        for kind, deg in (("bend", 90.0), ("twist", 90.0)):
+        for kind, deg in (("bend", 90.0), ("twist", 90.0), ("twist", 180.0)):
             print()
             print(rotation_profile_table(rotation_profile(kind, deg, iterations=its)))
