@@ -124,23 +124,23 @@ def rotation_profile(kind: str, degrees: float, divisions=(48, 12, 12), bins=8, 
     Converged ARAP: the editor with the exact gradient kernel (classic ARAP), Anderson,
     ``iterations`` with ``tol = 0``; its rotations are the local step's at the converged
     shape (spokes and rims, the ROI's ``R ∪ B`` vertices); the propagated ones are
-    :func:`~arap_gle.rotation_editing`'s ``info["rotations"]`` there. Rotation vectors are
-    split into the component about the case's axis (x for the twist, y for the bend) and the
+    :func:`~arap_gle.rotation_editing`'s ``info["rotations"]`` there. Rotations are
+    split into their turn about the case's axis (x for the twist, y for the bend) and the
     rest (the cross-section's own deformation, which no rotation interpolated from the caps
-    carries).
+    carries): the twist / swing decomposition about that axis, whose twist angle is averaged
+    per bin as an angle (circular mean), so that half a turn does not wrap.
 
     Returns
     -------
     dict
         ``rows``: per x-bin ``x0, x1``, the mean axial angle of ARAP and of the propagated
         rotations (degrees), the mean and largest angle between the two rotations, and the
-        RMS of ARAP's off-axis rotation (degrees); ``section["extents"]``: the converged
+        RMS of ARAP's off-axis (swing) angle (degrees); ``section["extents"]``: the converged
         shape's cross-section at mid-bar, its two principal extents over the rest section's
         (1, 1 when the section keeps its shape; a flattened section has one above and one
         below 1); ``start_gap`` / ``energy``: the start's ARAP energy over the
         converged one, minus 1, and the converged energy.
     """
-    from scipy.spatial.transform import Rotation
     from ..methods.editor import Editor
     from ..methods.roi_energy import roi_arap_energy
     from ..methods.rotation_editing import rotation_editing
@@ -155,22 +155,41 @@ def rotation_profile(kind: str, degrees: float, divisions=(48, 12, 12), bins=8, 
     cos = (np.einsum("kab,kab->k", Rp, Rs) - 1.0) / 2.0
     err = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
     axis = np.array([1.0, 0.0, 0.0]) if kind == "twist" else np.array([0.0, 1.0, 0.0])
-    ws, wp = Rotation.from_matrix(Rs).as_rotvec(), Rotation.from_matrix(Rp).as_rotvec()
-    off = ws - np.outer(ws @ axis, axis)
+    ts, os_ = _twist_swing(Rs, axis)
+    tp, _ = _twist_swing(Rp, axis)
     x = mesh.V[ids, 0]
     edges = np.linspace(x.min(), x.max(), bins + 1)
     rows = []
     for a, b in zip(edges[:-1], edges[1:]):
         s = (x >= a) & (x <= b)
-        rows.append({"x0": float(a), "x1": float(b), "arap_deg": float(np.degrees(ws[s] @ axis).mean()),
-                     "propagated_deg": float(np.degrees(wp[s] @ axis).mean()),
+        rows.append({"x0": float(a), "x1": float(b), "arap_deg": _circular_mean_deg(ts[s]),
+                     "propagated_deg": _circular_mean_deg(tp[s]),
                      "error_mean_deg": float(err[s].mean()), "error_max_deg": float(err[s].max()),
-                     "arap_off_axis_deg": float(np.degrees(np.sqrt((off[s] ** 2).sum(axis=1).mean())))})
+                     "arap_off_axis_deg": float(np.degrees(np.sqrt((os_[s] ** 2).mean())))})
     mid = np.abs(mesh.V[:, 0] - mesh.V[:, 0].mean()) < 0.5 * (mesh.V[:, 0].max() - mesh.V[:, 0].min()) / divisions[0]
     rest, now = _section_extents(mesh.V[mid]), _section_extents(ref.U[mid])
     Es = float(min(ref.energies))
     return {"case": f"{kind} {degrees:g}°", "rows": rows, "energy": Es, "start_gap": float(start.energy - Es) / Es if Es > 0 else float(start.energy),
             "section": {"extents": (now / rest).tolist()}}
+
+
+def _twist_swing(R, axis):
+    """``(twist, swing)`` angles (radians) of (k, 3, 3) rotations about ``axis``: ``R =
+    swing · twist`` with the twist about the axis (its angle in (−π, π]) and the swing about
+    an axis normal to it; from the quaternion ``(v, w)``: ``twist = 2 atan2(v·axis, w)``,
+    ``swing = 2 arccos √(w² + (v·axis)²)``. Unlike the rotation vector's component along the
+    axis, the twist angle does not jump where the rotation passes half a turn."""
+    from scipy.spatial.transform import Rotation
+    q = Rotation.from_matrix(R).as_quat()  # (x, y, z, w)
+    va, w = q[:, :3] @ axis, q[:, 3]
+    t = 2.0 * np.arctan2(va, w)
+    t = (t + np.pi) % (2.0 * np.pi) - np.pi
+    return t, 2.0 * np.arccos(np.clip(np.sqrt(w * w + va * va), 0.0, 1.0))
+
+
+def _circular_mean_deg(t):
+    """The circular mean of angles ``t`` (radians), in degrees."""
+    return float(np.degrees(np.arctan2(np.sin(t).mean(), np.cos(t).mean())))
 
 
 def _section_extents(P):
