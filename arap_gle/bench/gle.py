@@ -117,7 +117,8 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
             for _ in range(repeats):
                 tg.append(timed(grad, 1).seconds)
                 tr.append(timed(rot, 1).seconds)
-            ratio = float(np.median(np.array(tr) / np.array(tg)))
+            pairs = np.array(tr) / np.array(tg)
+            ratio = float(np.median(pairs))
             fresh()
             for f in (1.0, 1.01):  # frames 1–2: the system, then K[:, H], are made and kept
                 rotation_editing(m, H, C * f, K, groups=groups)
@@ -136,7 +137,8 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
             t_gframe = timed(lambda: prob.solve(1.02 * (C - m.V[H])), repeats).seconds
             rows.append({"mesh": f"icosphere {m.n}", "kernel": f"exact {kind}",
                          "grad_ms": 1e3 * float(np.median(tg)), "rot_ms": 1e3 * float(np.median(tr)),
-                         "ratio": ratio, "energy_ms": 1e3 * t_energy, "rot_frame_ms": 1e3 * t_frame,
+                         "ratio": ratio, "pairs": f"{pairs.min():.2f}–{pairs.max():.2f}",
+                         "of_medians": float(np.median(tr) / np.median(tg)), "energy_ms": 1e3 * t_energy, "rot_frame_ms": 1e3 * t_frame,
                          "grad_frame_ms": 1e3 * t_gframe,
                          "linear_ms": float("nan") if t_linear is None else 1e3 * t_linear,
                          "dirichlet_ms": 1e3 * t_dirichlet})
@@ -150,6 +152,7 @@ def bench_rotation(sizes=None, repeats=5, armadillo=False):
         ("mesh", "mesh"), ("kernel", "kernel"),
         ("grad_ms", "gradient-editing solve (one-shot)", "{:.0f} ms"),
         ("rot_ms", "rotation edit (one-shot)", "{:.0f} ms"), ("ratio", "rotation / gradient", "{:.2f}×"),
+        ("pairs", "pairs: range", "{}"), ("of_medians", "ratio of the medians", "{:.2f}×"),
         ("energy_ms", "ARAP energy of the result (when read)", "{:.0f} ms"),
         ("rot_frame_ms", "rotation edit per frame (same handles)", "{:.0f} ms"),
         ("grad_frame_ms", "gradient-editing re-solve per frame", "{:.0f} ms"),
