@@ -443,9 +443,12 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
     Returns
     -------
     EditResult
-        ``stop="direct"``; ``energies`` = [the ARAP energy of ``U``: spokes and rims, spokes on an intrinsic-Laplacian mesh]; ``stop="non-finite"`` (and the rest pose) if the solve is not finite;
-        ``info["rotations"]`` (n, 3, 3) the propagated per-vertex rotations (identity
-        outside an ROI), ``info["log_rotations"]`` (n, 3) ``ω``, ``info["reference"]``
+        ``stop="direct"``; ``energies`` = [the ARAP energy of ``U``: spokes and rims, spokes
+        on an intrinsic-Laplacian mesh], evaluated when first read (a
+        :class:`DirectEditResult`: the edit's cost is its solves); ``stop="non-finite"`` (and
+        the rest pose) if the solve is not finite; ``info["rotations"]`` (n, 3, 3) the
+        propagated per-vertex rotations (identity outside an ROI; made when first read,
+        :class:`LazyInfo`), ``info["log_rotations"]`` (n, 3) ``ω``, ``info["reference"]``
         ``R₀``, ``info["groups"]`` (l,), ``info["group_rotations"]`` (g, 3, 3),
         ``info["rotation_defined"]`` (g,) bool.
 
