@@ -89,6 +89,7 @@ class SweepScene:
     roi: np.ndarray | None = None
     dynamics: dict | None = None  # the scene's [dynamics] table: every method's solve a time step
     T: np.ndarray | None = None  # (m, 4) tets of a tet scene
+    laplacian: str = "auto"  # the scene's [mesh] laplacian (a triangle mesh's operators)
 
     def mesh(self):
         """A new Mesh (empty caches): every run starts from the same state, whichever runs
@@ -96,7 +97,7 @@ class SweepScene:
         serve a smaller one, differing in the last bits)."""
         if self.T is not None:
             return TetMesh(self.V, self.T, name=self.mesh_name)
-        return Mesh(self.V, self.F, name=self.mesh_name)
+        return Mesh(self.V, self.F, name=self.mesh_name, laplacian=self.laplacian)
 
     def roi_of(self, mesh):
         """The scene's region of interest on ``mesh`` (an ROI or ``None``)."""
@@ -136,11 +137,14 @@ def prepare_scene(entry: str, path, frames: int | None) -> SweepScene:
         extra = extra + (np.frombuffer(json.dumps(jsonable(dyn), sort_keys=True).encode(), np.uint8),)
     T = np.asarray(sc.mesh.T, dtype=np.int64) if is_tet_mesh(sc.mesh) else None
     elements = sc.mesh.F if T is None else T  # a tet scene's fingerprint is of its tets
+    lap = laplacian_of(sc.mesh)
+    if lap == "intrinsic":  # other operators, other runs (cotan: the old keys)
+        extra = extra + (np.frombuffer(b"laplacian=intrinsic", np.uint8),)
     fp = array_key(sc.mesh.V, elements, H, np.asarray(times), *targets, *extra)
     return SweepScene(entry, Path(entry).stem, str(Path(path).resolve()), sc.mesh.V,
                       np.asarray(surface_faces(sc.mesh), dtype=np.int64), sc.mesh.name, H,
                       [(g.name, g.ids) for g in sc.groups], times, targets, sc.camera,
-                      sc.description, fp, roi, dyn, T)
+                      sc.description, fp, roi, dyn, T, "auto" if T is not None else lap)
 
 
 def _hash(obj) -> str:
@@ -375,7 +379,7 @@ def save_scene(out, scene: SweepScene) -> Path:
     meta = {"file": scene.file, "name": scene.name, "resolved": scene.resolved, "mesh_name": scene.mesh_name,
             "groups": [(n, []) for n, _ in scene.groups], "times": scene.times, "camera": scene.camera,
             "description": scene.description, "fingerprint": scene.fingerprint,
-            "dynamics": scene.dynamics}
+            "dynamics": scene.dynamics, "laplacian": scene.laplacian}
     arrays = {"meta": _meta(meta), "V": scene.V, "F": scene.F, "handles": scene.handles,
               **{f"group{k}": ids for k, (_, ids) in enumerate(scene.groups)},
               **{f"targets{k}": C for k, C in enumerate(scene.targets)},
@@ -393,7 +397,8 @@ def load_scene_file(path) -> SweepScene:
         return SweepScene(meta["file"], meta["name"], meta["resolved"], z["V"], z["F"], meta["mesh_name"],
                           z["handles"], groups, meta["times"], targets, meta["camera"],
                           meta["description"], meta["fingerprint"], z["roi"] if "roi" in z.files else None,
-                          meta.get("dynamics"), z["T"] if "T" in z.files else None)
+                          meta.get("dynamics"), z["T"] if "T" in z.files else None,
+                          meta.get("laplacian", "auto"))
 
 
 # --------------------------------------------------------------------------------------
