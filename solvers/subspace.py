@@ -79,6 +79,15 @@ def _sparse_cross(F, S) -> np.ndarray:
     return np.asarray(S[used].T @ np.asarray(F[used], dtype=np.float64)).T
 
 
+def _stiffness_mass(A, mass, X) -> np.ndarray:
+    """(n, 2m) float64 ``[A X | M X]`` for a block ``X`` (n, m) and the diagonal ``mass``."""
+    n, m = X.shape
+    Y = np.empty((n, 2 * m))
+    Y[:, :m] = A @ np.ascontiguousarray(X, dtype=np.float64)
+    np.multiply(mass[:, None], X, out=Y[:, m:])
+    return Y
+
+
 def gram_cross(F, Y):
     """``Fᵀ Y`` in float64 for a block ``F`` (n × k, float64 or float32) and a wide float64
     ``Y``: slabs of :data:`GRAM_SLAB` rows, each a one-thread BLAS product (a float32 slab
@@ -202,6 +211,38 @@ class Subspace:
         # Gram of the new blocks with every block (the old ones included)
         stiffness = stiffness or {}
         mass_known = mass_known or {}
+        if self.packed is not None and first < self.packed[1] and not any(
+                first <= j < self.packed[1] for j in stiffness) and not any(
+                first <= j < self.packed[1] for _, j in mass_known):
+            # the new packed columns against all packed ones: the blocks nonzero on most rows
+            # in one pass over P (one gemm of n × k_P × 2m instead of one per pair of
+            # blocks), each of the others over the rows where it or its A-product is nonzero
+            # (a region's functions vanish away from it)
+            P, q = self.packed
+            e = int(self.offsets[q])
+            wide = []
+            for j in range(first, q):
+                a, b = int(self.offsets[j]), int(self.offsets[j + 1])
+                Y = _stiffness_mass(A, self.mass, P[:, a:b])
+                used = np.flatnonzero(np.any(Y != 0, axis=1))
+                if 2 * used.size > self.n:
+                    wide.append((a, b, Y))
+                    continue
+                R = gram_cross(P[used], Y[used])
+                G[:e, a:b], W[:e, a:b] = R[:, :b - a], R[:, b - a:]
+                G[a:b, :e], W[a:b, :e] = R[:, :b - a].T, R[:, b - a:].T
+            if wide:
+                m = [b - a for a, b, _ in wide]
+                Y = np.hstack([Yj[:, :mj] for (_, _, Yj), mj in zip(wide, m)]
+                              + [Yj[:, mj:] for (_, _, Yj), mj in zip(wide, m)])
+                R = gram_cross(P, Y)
+                c = 0
+                for (a, b, _), mj in zip(wide, m):
+                    s, t = R[:, c:c + mj], R[:, sum(m) + c:sum(m) + c + mj]
+                    G[:e, a:b], W[:e, a:b] = s, t
+                    G[a:b, :e], W[a:b, :e] = s.T, t.T
+                    c += mj
+            first = q
         for jn in range(first, len(self.blocks)):
             X = self.blocks[jn]
             a, b = self.offsets[jn], self.offsets[jn + 1]

@@ -69,6 +69,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
+from solvers.gram import gram_sym, weighted_rows
 from solvers.subspace import Subspace, SubspaceProblem, gram_cross
 from solvers.threads import single_threaded_blas
 
@@ -300,6 +301,12 @@ class SubspaceBuilder:
         #: ``fixed_groups="boundary"``)
         self.fixed_groups = True
 
+    def _csr(self) -> sp.csr_matrix:
+        """The domain's ``A`` in CSR (kept: the region Gram reads its rows)."""
+        if getattr(self, "_A_csr", None) is None:
+            self._A_csr = sp.csr_matrix(self.domain.A)
+        return self._A_csr
+
     def _AV_full(self) -> np.ndarray:
         """(n, 3) ``A V`` of the domain (kept)."""
         if getattr(self, "_AV", None) is None:
@@ -444,57 +451,48 @@ class SubspaceBuilder:
 
 
     def _weighted_gram(self, psi, direct=None):
-        """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F`` from
-        their kept Gram matrices. ``ψ`` is 1 except on rows ``S`` (the regions and their
-        band), so ``ψF`` and ``A ψF`` equal ``F`` and ``A F`` outside ``T = S ∪ N(S)``:
-        ``ψFᵀAψF = FᵀAF − F_Tᵀ (AF)_T + (ψF)_{T⁺}ᵀ (AψF)_{T⁺}`` with ``T⁺`` the rows of ``T``
-        where ``ψ > 0`` (none of a region's), and the same with ``M`` on ``S``. It reads
-        only the rows of ``T`` and their neighbours: O(|T|·k²), not O(n·k²), and the
-        regions' own rows enter one product, not three. When that is more rows than the
-        direct products over the rows where ``ψ > 0`` (``direct`` None: by the row counts),
-        those."""
+        """``(ψF)ᵀ A (ψF)`` and ``(ψF)ᵀ M (ψF)`` of the handle-independent blocks ``F``
+        (n × k₀) from their kept Gram matrices ``G = FᵀAF``, ``W = FᵀMF``.
+
+        With ``e = 1 − ψ``, nonzero on the rows ``S`` where ``ψ ≠ 1`` only (the regions and
+        their band), ``ψF = F − eF`` gives
+
+            (ψF)ᵀ A (ψF) = G − sym((eF)_Sᵀ (A (1 + ψ) F)_S)
+            (ψF)ᵀ M (ψF) = W − F_Sᵀ diag(m (1 − ψ²))_S F_S
+
+        (``2 (eF)ᵀAF − (eF)ᵀA(eF) = (eF)ᵀ A (2 − e) F``; ``sym(X) = (X + Xᵀ)/2``): one
+        ``|S| × k₀ × k₀`` product and one symmetric (``syrk``, half of one) over the rows
+        of ``S``, the sparse ``(A (1 + ψ) F)_S`` reading their neighbours' rows in place
+        (:func:`solvers.gram.weighted_rows`). O(|S|·k₀²), not O(n·k₀²). When the rows
+        where ``ψ > 0`` are fewer than ``S`` (``direct`` None: by that count; a small ROI
+        around a large region, the armadillo arm's hand), the direct products over those
+        rows: ``X = (ψF)_P``, ``Xᵀ (A X)`` and ``Xᵀ M X``."""
         fixed = self.fixed
-        A, mass = self.domain.A, np.asarray(self.domain.mass, dtype=np.float64)
+        mass = np.asarray(self.domain.mass, dtype=np.float64)
         S = np.flatnonzero(psi != 1)
         if S.size == 0:
             return fixed.G, fixed.W, len(self._blocks)
-        A = sp.csr_matrix(A)
-        Ac = sp.csc_matrix(A)
-        T = np.union1d(S, Ac[:, S].indices)
-        U = np.union1d(T, Ac[:, T].indices)      # the rows (A F)_T reads
-        # rows ordered [S⁰ (ψ = 0) | S⁺ | T∖S | U∖T]: S, T, T⁺ = S⁺ ∪ T∖S and S⁺ are slices
-        S0, Sp = S[psi[S] == 0], S[psi[S] != 0]
-        # when the band covers most of the domain (a small ROI around a large region: the
-        # armadillo arm's hand) the direct products over the rows where ψ > 0 are cheaper
-        # than the kept Gram minus the band's and plus the weighted band's
-        Pn = np.flatnonzero(psi != 0)
+        A = self._csr()
+        P = np.flatnonzero(psi != 0)
         if direct is None:
-            direct = 2 * Pn.size <= T.size + (T.size - S0.size) + S.size + Sp.size
+            direct = P.size < S.size
         if direct:
-            X = np.hstack([psi[Pn, None] * np.asarray(blk[Pn], dtype=np.float64)
-                           for blk in self._blocks])
-            AX = np.asarray(A[Pn][:, Pn] @ X)
+            # ψF vanishes outside P: (A ψF)_P = A_PP (ψF)_P
+            X = np.hstack([np.asarray(blk[P], dtype=np.float64) for blk in self._blocks])
+            X *= psi[P, None]
+            AX = weighted_rows(A, P, psi, self._blocks)
             G = gram_cross(X, AX)
-            W = gram_cross(X, mass[Pn, None] * X)
-            return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
-        order = np.concatenate([S0, Sp, np.setdiff1d(T, S, assume_unique=True),
-                                np.setdiff1d(U, T, assume_unique=True)])
-        a, b, c = S0.size, S.size, T.size
-        FU = np.hstack([np.asarray(blk[order], dtype=np.float64) for blk in self._blocks])
-        A_TU = A[order[:c]][:, order]
-        AF = np.asarray(A_TU @ FU)               # (A F)_T
-        # (A ψF)_{T⁺} = (A F)_{T⁺} − A_{T⁺ S} (eF)_S, e = 1 − ψ nonzero on S only
-        eF = (1.0 - psi[order[:b], None]) * FU[:b]
-        AeF = np.asarray(A_TU[a:c][:, :b] @ eF)
-        AeF = AF[a:c] - AeF
-        PT = psi[order[a:c], None] * FU[a:c]     # (ψF)_{T⁺}
-        # the dense products in fixed slabs on every core (gram_cross: the same sums for
-        # any thread count); on a 10 % + 10 % edit T is a fifth of the mesh or more
-        G = fixed.G - gram_cross(FU[:c], AF) + gram_cross(PT, AeF)
-        ms = mass[order[:b], None]
-        PS = PT[:b - a]                           # (ψF)_{S⁺}
-        W = fixed.W - gram_cross(FU[:b], ms * FU[:b]) + gram_cross(PS, ms[a:] * PS)
-        return 0.5 * (G + G.T), 0.5 * (W + W.T), len(self._blocks)
+            W = gram_sym(X, mass[P])
+            return 0.5 * (G + G.T), W, len(self._blocks)
+        Z = weighted_rows(A, S, 1.0 + psi, self._blocks)          # (A (1 + ψ) F)_S
+        FS = np.hstack([np.asarray(blk[S], dtype=np.float64) for blk in self._blocks])
+        e = 1.0 - psi[S]
+        W = fixed.W - gram_sym(FS, mass[S] * e * (2.0 - e))
+        FS *= e[:, None]                                         # (eF)_S
+        # in fixed slabs on every core (gram_cross: the same sums for any thread count)
+        X = gram_cross(FS, Z)
+        G = fixed.G - 0.5 * (X + X.T)
+        return 0.5 * (G + G.T), W, len(self._blocks)
 
     def _region_step(self, H, w, gamma, handles, labels, regions, points, fixed=()) -> "SubspaceStep":
         """The subspace with handle regions (docs/subspace_regions.md): every function of
