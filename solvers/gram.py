@@ -10,6 +10,8 @@ A new handle set with regions needs ``Fᵀ D F`` (diagonal ``D``) and ``Fᵀ Z``
 - :func:`weighted_rows`: ``(A diag(w) F)_S`` for rows ``S`` of a CSR matrix and a dense
   ``F`` read in place (no gathered copy of the neighbours' rows, no ``A[S][:, U]``), on
   every core: scipy's CSR × dense product is single-threaded.
+- :func:`row_grams`: both at once, per slab of rows on a pool of threads (the region
+  set-up's two Gram matrices with no |S| × k temporary).
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from scipy.linalg.blas import dsyrk
 
 from .threads import single_threaded_blas
 
-__all__ = ["gram_sym", "weighted_rows"]
+__all__ = ["gram_sym", "weighted_rows", "row_grams"]
 
 #: rows per slab (the same as solvers.subspace.GRAM_SLAB: fixed, so that the sums do not
 #: depend on the thread count)
@@ -73,6 +75,8 @@ def gram_sym(X, d=None) -> np.ndarray:
     return up + np.triu(up, 1).T
 
 
+# parallel and serial versions are separate functions (numba's disk cache keys compiled code
+# by the function's name); the serial one releases the GIL for the slabs of row_grams
 @numba.njit(parallel=True, cache=True)
 def _weighted_rows(indptr, indices, data, rows, w, F, out, col):
     kb = F.shape[1]
@@ -85,7 +89,24 @@ def _weighted_rows(indptr, indices, data, rows, w, F, out, col):
                 out[r, col + c] += a * np.float64(F[j, c])
 
 
-def weighted_rows(A, rows, w, blocks, out=None) -> np.ndarray:
+@numba.njit(nogil=True, cache=True)
+def _weighted_rows_serial(indptr, indices, data, rows, w, F, out, col):
+    kb = F.shape[1]
+    for r in range(rows.size):
+        i = rows[r]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            a = data[p] * w[j]
+            for c in range(kb):
+                out[r, col + c] += a * np.float64(F[j, c])
+
+
+def _csr_arrays(A):
+    return (np.asarray(A.indptr, dtype=np.int64), np.asarray(A.indices, dtype=np.int64),
+            np.asarray(A.data, dtype=np.float64))
+
+
+def weighted_rows(A, rows, w, blocks, out=None, parallel=True, arrays=None) -> np.ndarray:
     """(|rows|, Σ k_j) float64 ``(A diag(w) [F_1 | F_2 | …])_rows``: the rows ``rows`` of
     the product of a CSR matrix ``A`` (n, n) with the blocks ``F_j`` (n, k_j; float64 or
     float32, any layout) weighted per row by ``w`` (n,). Each block's rows are read where
@@ -107,11 +128,88 @@ def weighted_rows(A, rows, w, blocks, out=None) -> np.ndarray:
         out = np.zeros((rows.size, k))
     else:
         out[...] = 0.0
-    indptr = np.asarray(A.indptr, dtype=np.int64)
-    indices = np.asarray(A.indices, dtype=np.int64)
-    data = np.asarray(A.data, dtype=np.float64)
+    indptr, indices, data = _csr_arrays(A) if arrays is None else arrays
+    kernel = _weighted_rows if parallel else _weighted_rows_serial
     col = 0
     for b in blocks:
-        _weighted_rows(indptr, indices, data, rows, w, b, out, col)
+        kernel(indptr, indices, data, rows, w, b, out, col)
         col += b.shape[1]
     return out
+
+
+#: rows per slab of :func:`row_grams` (fixed: the sums do not depend on the thread count;
+#: small enough that a slab's three temporaries stay a few MB at a few hundred columns)
+ROW_SLAB = 2048
+
+
+def row_grams(A, rows, u, w, d, blocks):
+    """The two Gram matrices of a handle set's region set-up over the rows ``rows``:
+
+        Gc = Σ_{i ∈ rows} u_i F_iᵀ (A diag(w) F)_i        (k, k), not symmetric
+        Wc = Σ_{i ∈ rows} d_i F_iᵀ F_i                    (k, k), symmetric
+
+    for ``F = [F_1 | F_2 | …]`` (the blocks, n × k_j, float64 or float32, any layout),
+    ``A`` CSR (n, n) and per-row weights ``u``, ``d`` (|rows|,; ``d`` ≥ 0) and ``w`` (n,).
+
+    Per slab of :data:`ROW_SLAB` rows, on a pool of threads: the slab's rows of ``F``
+    gathered (float64), ``(A diag(w) F)`` of those rows with their neighbours' rows read in
+    place, one ``gemm`` and one ``syrk``; the slabs' sums are added in slab order, so the
+    result does not depend on the thread count, and no |rows| × k temporary is made.
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> A = sp.random(8, 8, density=0.4, random_state=1, format="csr")
+    >>> F, r = np.arange(16.0).reshape(8, 2), np.array([0, 3, 5])
+    >>> u, w, d = np.array([1.0, 2.0, 0.5]), np.linspace(0, 1, 8), np.array([1.0, 0.0, 3.0])
+    >>> Gc, Wc = row_grams(A, r, u, w, d, [F])
+    >>> bool(np.allclose(Gc, (u[:, None] * F[r]).T @ (A @ (w[:, None] * F))[r]))
+    True
+    >>> bool(np.allclose(Wc, F[r].T @ (d[:, None] * F[r])))
+    True
+    """
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    u, d = np.asarray(u, dtype=np.float64), np.asarray(d, dtype=np.float64)
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    if u.shape != rows.shape or d.shape != rows.shape or np.any(d < 0):
+        raise ValueError(f"row weights of shapes {u.shape}, {d.shape} (d ≥ 0); expected {rows.shape}")
+    k = sum(b.shape[1] for b in blocks)
+    arrays = _csr_arrays(A)
+    sd = np.sqrt(d)
+
+    def part(a):
+        r = rows[a:a + ROW_SLAB]
+        Z = weighted_rows(A, r, w, blocks, parallel=False, arrays=arrays)
+        X = np.empty((r.size, k))
+        c = 0
+        for b in blocks:
+            X[:, c:c + b.shape[1]] = b[r]
+            c += b.shape[1]
+        X *= sd[a:a + ROW_SLAB, None]
+        Wp = dsyrk(1.0, X.T, trans=0, lower=0)
+        # u F = (u / √d) (√d F) where d > 0; rows with d = 0 scaled afresh
+        dz = sd[a:a + ROW_SLAB] > 0
+        if dz.all():
+            X *= (u[a:a + ROW_SLAB] / sd[a:a + ROW_SLAB])[:, None]
+        else:
+            c = 0
+            for b in blocks:
+                X[:, c:c + b.shape[1]] = b[r]
+                c += b.shape[1]
+            X *= u[a:a + ROW_SLAB, None]
+        return X.T @ Z, Wp
+
+    with single_threaded_blas():
+        if rows.size <= ROW_SLAB:
+            parts = [part(0)] if rows.size else [(np.zeros((k, k)), np.zeros((k, k)))]
+        else:
+            with ThreadPoolExecutor(max_workers=_POOL) as ex:
+                parts = list(ex.map(part, range(0, rows.size, ROW_SLAB)))
+    Gc = np.array(parts[0][0], dtype=np.float64)
+    Wc = np.array(parts[0][1], dtype=np.float64)
+    for g, wp in parts[1:]:
+        Gc += g
+        Wc += wp
+    up = np.triu(Wc)
+    return Gc, up + np.triu(up, 1).T
+

@@ -136,3 +136,24 @@ def test_packed_new_blocks_gram_equals_the_per_block_products():
         assert np.abs(S.G - ref_g).max() <= 1e-12 * np.abs(ref_g).max()
         assert np.abs(S.W - ref_w).max() <= 1e-12 * np.abs(ref_w).max()
     assert np.abs(a.G - b.G).max() <= 1e-13 * np.abs(ref_g).max()
+
+
+def test_row_grams_match_numpy_for_any_slab_count(monkeypatch):
+    m = mesh("bumpy.off")
+    A = sp.csr_matrix(m.A)
+    rng = np.random.default_rng(5)
+    blocks = [rng.standard_normal((m.n, 5)), rng.standard_normal((m.n, 3)).astype(np.float32)]
+    F = np.hstack([np.asarray(b, dtype=np.float64) for b in blocks])
+    rows = np.sort(rng.choice(m.n, 700, replace=False))
+    u, w, d = rng.random(700), rng.random(m.n), rng.random(700)
+    Gr = (u[:, None] * F[rows]).T @ np.asarray(A @ (w[:, None] * F))[rows]
+    Wr = F[rows].T @ (d[:, None] * F[rows])
+    G, W = gram.row_grams(A, rows, u, w, d, blocks)
+    assert np.abs(G - Gr).max() <= 1e-12 * np.abs(Gr).max()
+    assert np.abs(W - Wr).max() <= 1e-12 * np.abs(Wr).max() and np.array_equal(W, W.T)
+    monkeypatch.setattr(gram, "ROW_SLAB", 100)
+    G2, W2 = gram.row_grams(A, rows, u, w, d, blocks)
+    monkeypatch.setattr(gram, "_POOL", 1)
+    G3, W3 = gram.row_grams(A, rows, u, w, d, blocks)
+    assert np.array_equal(G2, G3) and np.array_equal(W2, W3)
+    assert np.abs(G2 - Gr).max() <= 1e-12 * np.abs(Gr).max()

@@ -283,7 +283,7 @@ LARGE_KINDS = ("bend",)
 
 
 def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), repeats=3,
-                 backends=(True, False), hard=True) -> str:
+                 backends=(True, False), hard=True, converge=True) -> str:
     """The region edits (10% fixed, 10% moved) converged by classic ARAP (this project's
     editor, exact gradient kernel; the fixed 10% its boundary) and by the subspace step with
     handle regions (r = 300), Anderson-accelerated both, to a relative energy change of
@@ -291,7 +291,9 @@ def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), re
     libigl's ``arap_solve`` (plain iterations), and the peak memory. Each case first with
     ``ARAP_GLE_NO_CHOLMOD=1`` (``backends``: True = without CHOLMOD), then with CHOLMOD
     when installed; icospheres (``sizes``) with :data:`LARGE_KINDS` only; ``hard``: the
-    armadillo arm scene (2,019 packed handles, its ROI) too. Markdown."""
+    armadillo arm scene (2,019 packed handles, its ROI) too; ``converge=False``: only the
+    first edit's iteration and new-handle-set columns (no converged runs: the set-up
+    against libigl in minutes). Markdown."""
     from .meshes import shared_meshes_dir
     from ..mesh.io import load_mesh
     meshes = []
@@ -309,7 +311,8 @@ def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), re
     for name, make, ks in meshes:
         for no_cholmod in backends:
             with _backend(no_cholmod) as backend:
-                rows += _region_rows(name, make, ks, repeats, backend)
+                rows += _region_rows(name, make, ks if converge else ks[:1], repeats, backend,
+                                     converge)
     if hard:
         for no_cholmod in backends:
             with _backend(no_cholmod) as backend:
@@ -348,8 +351,9 @@ def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), re
             + markdown_table(rows, cols))
 
 
-def _region_rows(name, make, kinds, repeats, backend):
-    """The rows of :func:`region_table` for one mesh and backend."""
+def _region_rows(name, make, kinds, repeats, backend, converge=True):
+    """The rows of :func:`region_table` for one mesh and backend (``converge=False``: the
+    iteration and set-up columns only)."""
     import time
     from ..kernels.spectral import SpectralKernel
     m = make()
@@ -362,20 +366,22 @@ def _region_rows(name, make, kinds, repeats, backend):
     rows = []
     for kind in kinds:
         H, C = region_edit(m, kind)
-        classic.reset()
-        t = time.perf_counter()
-        rc = classic.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
-        tc = time.perf_counter() - t
-        sub.reset()
-        t = time.perf_counter()
-        rs = sub.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
-        ts = time.perf_counter() - t
-        step = sub.global_step
         row = {"mesh": f"{name} ({m.n})", "backend": backend, "edit": kind, "l": H.size,
-               "k": step.size, "regions": f"{len(step.regions)} ({len(step.fixed)} fixed)",
-               "c_it": rc.iterations, "c_s": tc, "s_it": rs.iterations, "s_s": ts,
-               "ratio": rs.energies[-1] / rc.energies[-1],
-               "res": rs.handle_residual / m.bbox_diagonal, "basis_s": t_basis}
+               "basis_s": t_basis}
+        if converge:
+            classic.reset()
+            t = time.perf_counter()
+            rc = classic.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+            tc = time.perf_counter() - t
+            sub.reset()
+            t = time.perf_counter()
+            rs = sub.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+            ts = time.perf_counter() - t
+            step = sub.global_step
+            row.update(k=step.size, regions=f"{len(step.regions)} ({len(step.fixed)} fixed)",
+                       c_it=rc.iterations, c_s=tc, s_it=rs.iterations, s_s=ts,
+                       ratio=rs.energies[-1] / rc.energies[-1],
+                       res=rs.handle_residual / m.bbox_diagonal)
         if kind == kinds[0]:
             plain = Editor(m, K, step="subspace", accelerate=None)
             U = plain.solve(H, C, iterations=3).U
@@ -392,10 +398,18 @@ def _region_rows(name, make, kinds, repeats, backend):
             t_igl = median_time(change_igl, repeats)
             row.update(it_ms=1e3 * it, igl_it_ms=1e3 * it_lib, setup_s=t_change,
                        igl_setup_s=t_igl)
+            if not converge:
+                step = plain.global_step
+                row.update(k=step.size, regions=f"{len(step.regions)} ({len(step.fixed)} fixed)")
             del plain
         row["peak_rss_mb"] = peak_rss_mb()
-        log(f"  {kind}: classic {rc.iterations} it {tc:.2f} s; subspace {rs.iterations} it "
-            f"{ts:.2f} s, energy ratio {row['ratio']:.3f}, k = {row['k']}")
+        if converge:
+            log(f"  {kind}: classic {rc.iterations} it {tc:.2f} s; subspace {rs.iterations} it "
+                f"{ts:.2f} s, energy ratio {row['ratio']:.3f}, k = {row['k']}")
+        if "setup_s" in row:
+            log(f"  {kind}: new handle set + 1 iteration {row['setup_s']:.2f} s vs libigl's "
+                f"{row['igl_setup_s']:.2f} s; iteration {row['it_ms']:.1f} ms vs "
+                f"{row['igl_it_ms']:.1f} ms")
         rows.append(row)
     del sub, classic, K
     m.cache.clear()

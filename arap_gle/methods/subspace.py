@@ -69,7 +69,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
-from solvers.gram import gram_sym, weighted_rows
+from solvers.gram import row_grams
 from solvers.subspace import Subspace, SubspaceProblem, gram_cross
 from solvers.threads import single_threaded_blas
 
@@ -462,11 +462,11 @@ class SubspaceBuilder:
 
         (``2 (eF)ᵀAF − (eF)ᵀA(eF) = (eF)ᵀ A (2 − e) F``; ``sym(X) = (X + Xᵀ)/2``): one
         ``|S| × k₀ × k₀`` product and one symmetric (``syrk``, half of one) over the rows
-        of ``S``, the sparse ``(A (1 + ψ) F)_S`` reading their neighbours' rows in place
-        (:func:`solvers.gram.weighted_rows`). O(|S|·k₀²), not O(n·k₀²). When the rows
-        where ``ψ > 0`` are fewer than ``S`` (``direct`` None: by that count; a small ROI
-        around a large region, the armadillo arm's hand), the direct products over those
-        rows: ``X = (ψF)_P``, ``Xᵀ (A X)`` and ``Xᵀ M X``."""
+        of ``S``, the sparse ``(A (1 + ψ) F)_S`` reading their neighbours' rows in place,
+        in slabs on every core (:func:`solvers.gram.row_grams`): O(|S|·k₀²), not O(n·k₀²).
+        When the rows where ``ψ > 0`` are fewer than ``S`` (``direct`` None: by that count;
+        a small ROI around a large region, the armadillo arm's hand), the direct products
+        over those rows: ``X = (ψF)_P``, ``Xᵀ (A X)`` and ``Xᵀ M X``."""
         fixed = self.fixed
         mass = np.asarray(self.domain.mass, dtype=np.float64)
         S = np.flatnonzero(psi != 1)
@@ -477,22 +477,14 @@ class SubspaceBuilder:
         if direct is None:
             direct = P.size < S.size
         if direct:
-            # ψF vanishes outside P: (A ψF)_P = A_PP (ψF)_P
-            X = np.hstack([np.asarray(blk[P], dtype=np.float64) for blk in self._blocks])
-            X *= psi[P, None]
-            AX = weighted_rows(A, P, psi, self._blocks)
-            G = gram_cross(X, AX)
-            W = gram_sym(X, mass[P])
+            # ψF vanishes outside P: Σ_P ψ_i F_iᵀ (A ψF)_i and Σ_P m_i ψ_i² F_iᵀ F_i
+            p = psi[P]
+            G, W = row_grams(A, P, p, psi, mass[P] * p * p, self._blocks)
             return 0.5 * (G + G.T), W, len(self._blocks)
-        Z = weighted_rows(A, S, 1.0 + psi, self._blocks)          # (A (1 + ψ) F)_S
-        FS = np.hstack([np.asarray(blk[S], dtype=np.float64) for blk in self._blocks])
         e = 1.0 - psi[S]
-        W = fixed.W - gram_sym(FS, mass[S] * e * (2.0 - e))
-        FS *= e[:, None]                                         # (eF)_S
-        # in fixed slabs on every core (gram_cross: the same sums for any thread count)
-        X = gram_cross(FS, Z)
+        X, Wc = row_grams(A, S, e, 1.0 + psi, mass[S] * e * (2.0 - e), self._blocks)
         G = fixed.G - 0.5 * (X + X.T)
-        return 0.5 * (G + G.T), W, len(self._blocks)
+        return 0.5 * (G + G.T), fixed.W - Wc, len(self._blocks)
 
     def _region_step(self, H, w, gamma, handles, labels, regions, points, fixed=()) -> "SubspaceStep":
         """The subspace with handle regions (docs/subspace_regions.md): every function of
