@@ -70,7 +70,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from solvers.dense import tall_tmatmul
 from solvers.gram import row_grams
-from solvers.subspace import Subspace, SubspaceProblem, gram_cross
+from solvers.subspace import Subspace, SubspaceProblem
 from solvers.threads import single_threaded_blas
 
 from ..handles import at_rest, fixed_groups
