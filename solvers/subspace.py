@@ -30,6 +30,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from . import sparse_blocks as sb
 from .dense import PARALLEL_MIN, T_PARALLEL_MIN, tall_matmul, tall_tmatmul
 from .threads import single_threaded_blas
 
@@ -74,6 +75,8 @@ def _sparse_cross(F, S) -> np.ndarray:
     rows in use (``A K[:, H]`` is ``E_H`` up to the null space): only those rows of ``F``
     are read, in float64 (``S.T @ F`` would first copy all of a float32 ``F`` to float64,
     most of a large handle-set change: docs/results/editor.md, "Thresholds in the code")."""
+    if sp.issparse(F):  # a sparse block (solvers/sparse_blocks.py)
+        return sb.cross(F, S)
     S = sp.csr_matrix(S)
     used = np.flatnonzero(np.diff(S.indptr))
     return np.asarray(S[used].T @ np.asarray(F[used], dtype=np.float64)).T
@@ -106,6 +109,13 @@ def gram_cross(F, Y):
     for p in parts[1:]:
         out += p
     return out
+
+
+def _block_cross(F, Y) -> np.ndarray:
+    """``Fᵀ Y`` of a block and a Gram factor (``[A X | M X]``): :func:`gram_cross` when both
+    are dense (the same sums as before), :func:`solvers.sparse_blocks.cross` when either is
+    sparse (a local frame)."""
+    return sb.cross(F, Y) if sp.issparse(F) or sp.issparse(Y) else gram_cross(F, Y)
 
 
 class Subspace:
@@ -206,9 +216,8 @@ class Subspace:
             X = self.blocks[jn]
             a, b = self.offsets[jn], self.offsets[jn + 1]
             known = stiffness.get(jn)
-            X64 = np.asarray(X, dtype=np.float64)
-            MX = self.mass[:, None] * X64
-            Y = MX if known is not None else np.hstack([np.asarray(A @ X64), MX])
+            # [A X | M X] (M X alone with a known stiffness); sparse for a sparse block
+            Y = sb.gram_rhs(X, A, self.mass, stiffness=known is None)
             for jo in range(jn + 1):
                 Fo = self.blocks[jo]
                 c, d = self.offsets[jo], self.offsets[jo + 1]
@@ -217,13 +226,13 @@ class Subspace:
                     W[c:d, a:b] = given
                     P = None
                 else:
-                    P = gram_cross(Fo, Y)
+                    P = _block_cross(Fo, Y)
                 if known is None:
                     G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
                 else:
                     Sk, Pk, Qk = known
                     FtS = _sparse_cross(Fo, Sk) if sp.issparse(Sk) else \
-                        gram_cross(Fo, np.asarray(Sk, dtype=np.float64))
+                        _block_cross(Fo, np.asarray(Sk, dtype=np.float64))
                     G[c:d, a:b] = FtS - (self._cross(parent, jo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
                     if P is not None:
                         W[c:d, a:b] = P
@@ -277,7 +286,7 @@ class Subspace:
         Y = np.hstack([np.asarray(self.A @ Z), self.mass[:, None] * Z])
         P, q = self.packed if self.packed is not None else (None, 0)
         X = np.vstack(([] if P is None else [gram_cross(P, Y)])
-                      + [gram_cross(b, Y) for b in self.blocks[q:]] + [Z.T @ Y])  # (k + m, 2m)
+                      + [_block_cross(b, Y) for b in self.blocks[q:]] + [Z.T @ Y])  # (k + m, 2m)
         new = object.__new__(Subspace)
         new.__dict__.update({key: v for key, v in self.__dict__.items() if key != "_cross_memo"})
         new.blocks = self.blocks + [Z]
@@ -315,25 +324,26 @@ class Subspace:
         matrix passed again (the same array, e.g. ``M N`` of every handle set's known
         stiffness) costs no pass over them."""
         if parent is None or j >= len(parent.blocks):
-            return gram_cross(self.blocks[j], P)
+            return _block_cross(self.blocks[j], P)
         memo = parent.__dict__.setdefault("_cross_memo", {})
         hit = memo.get((j, id(P)))
         if hit is None or hit[0] is not P:
-            hit = memo[(j, id(P))] = (P, gram_cross(self.blocks[j], P))
+            hit = memo[(j, id(P))] = (P, _block_cross(self.blocks[j], P))
         return hit[1]
 
     def rows(self, H) -> np.ndarray:
         """(l, k) float64 rows ``B_H``."""
         H = np.asarray(H, dtype=np.int64)
-        return np.hstack([np.asarray(b[H], dtype=np.float64) for b in self.blocks])
+        return np.hstack([sb.rows(b, H) for b in self.blocks])
 
     def project(self, Y) -> np.ndarray:
         """(k, m) ``Bᵀ Y``: one pass over every block."""
-        # all blocks on all threads when they are large together (as for expand)
-        par = True if self.n * self.k >= T_PARALLEL_MIN else None
+        # all dense blocks on all threads when they are large together (as for expand);
+        # sparse blocks (a local frame) cost O(nnz): solvers/sparse_blocks.py
+        par = True if self.n * sb.dense_columns(self.blocks) >= T_PARALLEL_MIN else None
         P, q = self.packed if self.packed is not None else (None, 0)
         parts = [] if P is None else [tall_tmatmul(P, Y, parallel=par)]
-        return np.vstack(parts + [tall_tmatmul(b, Y, parallel=par) for b in self.blocks[q:]])
+        return np.vstack(parts + [sb.tmatmul(b, Y, parallel=par) for b in self.blocks[q:]])
 
     def expand(self, c) -> np.ndarray:
         """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block."""
@@ -341,13 +351,13 @@ class Subspace:
         out = None
         # all blocks on all threads when they are large together (serial, the small blocks
         # took half of a large expansion: docs/results/editor.md)
-        par = True if self.n * self.k >= PARALLEL_MIN else None
+        par = True if self.n * sb.dense_columns(self.blocks) >= PARALLEL_MIN else None
         P, q = self.packed if self.packed is not None else (None, 0)
         if P is not None:
             out = tall_matmul(P, c[:P.shape[1]], parallel=par)
         for j in range(q, len(self.blocks)):
             b = self.blocks[j]
-            part = tall_matmul(b, c[self.offsets[j]:self.offsets[j + 1]], parallel=par)
+            part = sb.matmul(b, c[self.offsets[j]:self.offsets[j + 1]], parallel=par)
             out = part if out is None else out + part
         return out
 

@@ -459,9 +459,17 @@ class LocalWaveletKernel(Kernel):
         """(n, 0): no handle-independent basis (the frame comes with the handles)."""
         return np.zeros((self.n, 0))
 
-    def local_basis(self, H) -> np.ndarray:
-        """(n, r) the frame of the handle rows ``H`` for the subspace step."""
-        return self.frame(H).Phi
+    def local_basis(self, H) -> sp.csr_matrix:
+        """(n, r) the frame of the handle rows ``H`` for the subspace step, as one sparse
+        CSR matrix (:meth:`frame`'s functions; kept with it): the subspace step's products
+        with it (``B c``, ``Bᵀ y``, its Gram terms) then cost O(Σ supports), not O(n r)
+        (:mod:`solvers.sparse_blocks`)."""
+        fr = self.frame(H)
+        if getattr(self, "_last_sparse", (None,))[0] is not fr:
+            from solvers.sparse_blocks import as_sparse_block
+
+            self._last_sparse = (fr, as_sparse_block(fr.Phi))
+        return self._last_sparse[1]
 
     def gle_frame(self, H) -> LocalFrame:
         """The frame GLE's kernel ``K_H = Φ diag(w) Φᵀ`` uses for the handle rows ``H``:

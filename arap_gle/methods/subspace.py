@@ -68,6 +68,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from solvers import sparse_blocks
 from solvers.dense import tall_tmatmul
 from solvers.subspace import Subspace, SubspaceProblem, gram_cross
 from solvers.threads import single_threaded_blas
@@ -212,6 +213,12 @@ def _pack(blocks):
     array (``Subspace(packed=)``: one pass per product instead of one per block) when they
     are all float64, with that array; otherwise the blocks as arrays and ``None`` (a float32
     basis keeps its storage)."""
+    first = next((i for i, b in enumerate(blocks) if sp.issparse(b)), None)
+    if first is not None:
+        # a sparse block (a local frame: solvers/sparse_blocks.py) is not packed; the dense
+        # blocks before it may be
+        head, P = _pack(blocks[:first])
+        return head + [b.array() if isinstance(b, _Weighted) else b for b in blocks[first:]], P
     if len(blocks) < 2 or any(b.dtype != np.float64 for b in blocks):
         return [b.array() if isinstance(b, _Weighted) else b for b in blocks], None
     n = blocks[0].shape[0]
@@ -384,7 +391,10 @@ class SubspaceBuilder:
         other kernels."""
         if not getattr(self.kernel, "has_local_basis", False) or H.size == 0:
             return []
-        B = np.ascontiguousarray(self.kernel.local_basis(H), dtype=np.float64)
+        B = self.kernel.local_basis(H)
+        # a sparse frame stays one sparse block (its products cost O(nnz), not O(n r))
+        B = sparse_blocks.as_sparse_block(B) if sp.issparse(B) else \
+            np.ascontiguousarray(B, dtype=np.float64)
         return [B] if B.shape[1] else []
 
     def region_labels(self, labels, gamma, points=()) -> np.ndarray:
@@ -436,7 +446,7 @@ class SubspaceBuilder:
             if self._FtAV is None:
                 self._AV = np.asarray(self.domain.A @ np.asarray(self.domain.V, dtype=np.float64))
                 self._FtAV = fixed.project(self._AV)
-            BtAV = np.vstack([self._FtAV] + [tall_tmatmul(b, self._AV) for b in extra])
+            BtAV = np.vstack([self._FtAV] + [sparse_blocks.tmatmul(b, self._AV) for b in extra])
             step = SubspaceStep(S, H, w, gamma, self.domain.V, BtAV,
                                 handles=H if handles is None else handles)
             step.builder = self
@@ -531,10 +541,9 @@ class SubspaceBuilder:
                         protect.append(len(blocks))
                     blocks.append(np.asarray(psi[:, None] * e, dtype=e.dtype))
             for e in self.local_blocks(H):
-                e = psi[:, None] * e
-                keep = np.any(e != 0, axis=0)   # a function inside a region vanishes with ψ
-                if keep.any():
-                    blocks.append(np.ascontiguousarray(e[:, keep]))
+                e = sparse_blocks.weighted(e, psi)  # without the functions inside a region
+                if e is not None:
+                    blocks.append(e)
             gm, d = len(mov), self.coords
             Rb = np.empty((n, (d + 1) * gm))
             Rb[:, :gm] = Wr[:, mov]

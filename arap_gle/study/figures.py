@@ -719,7 +719,8 @@ def scale_subspace_edits(subdivisions=SCALE_SUBDIVISIONS, rho=SCALE_BUMP_RADIUS,
     issue 21 step 4; no handle columns, no lifted functions) and the global eigenbasis of
     the same size (``SpectralKernel``, the editor's default handle and lifted functions).
     ``[(label, U, row)]`` with ``row`` the spread beyond 2ρ and 3ρ (relative to the height),
-    the subspace size, the seconds per iteration and to build, and the handle residual."""
+    the subspace size, the seconds per iteration (the median of the run's iterations) and to
+    build (frame, editor, the handle set's step), and the handle residual."""
     import time
 
     from ..kernels.localized import LocalWaveletKernel
@@ -750,16 +751,27 @@ def scale_subspace_edits(subdivisions=SCALE_SUBDIVISIONS, rho=SCALE_BUMP_RADIUS,
         ed = make()
         ed.set_handles(H)
         built = time.perf_counter() - t0 + (t_frame if "frame" in label else 0.0)
+        # ed.solve's iterations one by one: the seconds of an iteration are the median of
+        # its steps' (begin's set-up and a first step's numba compilation excluded: over 10
+        # iterations against the eigenbasis's 30 they made the frame's look 4x slower)
         t0 = time.perf_counter()
-        res = ed.solve(H, C, iterations=iterations)
-        secs = time.perf_counter() - t0
+        run = ed.begin(H, C, iterations=iterations)
+        built += time.perf_counter() - t0
+        steps = []
+        while True:
+            t0 = time.perf_counter()
+            if not run.step(1):
+                break
+            steps.append(time.perf_counter() - t0)
+        res = run.result()
         d = np.linalg.norm(res.U - mesh.V, axis=1)
         e = np.asarray(res.energies)
         out.append((label, res.U, {
             "edit": label, "size": int(ed.global_step.size),
             "beyond_2": float(d[geo > 2 * rho].max() / SCALE_BUMP_HEIGHT),
             "beyond_3": float(d[geo > 3 * rho].max() / SCALE_BUMP_HEIGHT),
-            "per_iteration": secs / max(res.iterations, 1), "iterations": int(res.iterations),
+            "per_iteration": float(np.median(steps)) if steps else 0.0,
+            "iterations": int(res.iterations),
             "build": built, "residual": float(res.handle_residual),
             "monotone": bool(np.all(np.diff(e) <= 1e-12 * abs(e[0]))) if e.size else True,
             "bounds": (a, b) if "frame" in label else None}))
@@ -776,7 +788,7 @@ def scale_subspace_measurements(result, print_table=True) -> str:
         "", markdown_table(rows, [("edit", "edit"), ("size", "subspace size"),
                                   ("beyond_2", "largest move beyond 2ρ", "{:.3%}"),
                                   ("beyond_3", "beyond 3ρ", "{:.3%}"),
-                                  ("per_iteration", "s / iteration", "{:.3f}"),
+                                  ("per_iteration", "s / iteration (median)", "{:.3f}"),
                                   ("iterations", "iterations"),
                                   ("build", "s to build (frame, eigenbasis, step)", "{:.1f}"),
                                   ("residual", "handle residual", "{:.1e}")]), "",
