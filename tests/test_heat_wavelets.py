@@ -171,6 +171,62 @@ def test_refinement_displacement_converges():
     err = [float(np.abs(f - fields[-1]).max()) for f in fields[:-1]]
     assert all(e1 < e0 for e0, e1 in zip(err, err[1:])), err
     assert err[-1] < 0.25 * err[0], err
+    # the north-biased icosphere 4 (a one-vertex handle in its finest patch): with the
+    # per-vertex resolved band as close as icosphere 4 (0.0018 against 0.0047; the global
+    # band's merge gave 0.12)
+    from arap_gle.study import figures
+    nb = figures._north_biased(shapes.icosphere(4))
+    H = np.array([np.argmax(nb.V[:, 2]), np.argmin(nb.V[:, 2])])
+    K = _heat(nb, penalty=("alpha", 16.0))
+    assert K.resolved is not None and K.resolved[H[0]] < K.resolved[H[1]]
+    U = nb.V + gle_solve(K, H, np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.0]]), gamma=0.0)
+    f = figures._sample_field(nb, U, probe)
+    assert float(np.abs(f - fields[-1]).max()) < err[-1]
+
+
+def _per_vertex_reference(mesh, alpha, H):
+    """``K[:, H]`` of the per-vertex resolved band from ``eigh`` (heat.py's formula: a mode
+    of level j weighs √(w_{max(j, j_r(x))} w_{max(j, j_r(y))}) between x and y)."""
+    from arap_gle.kernels.heat import local_resolution, resolved_levels
+    s = 1.0 / np.sqrt(mesh.mass)
+    S = s[:, None] * mesh.A.toarray() * s[None, :]
+    lam, Q = np.linalg.eigh(0.5 * (S + S.T))
+    t, m = heat_schedule(mesh)
+    cut = heat_cutoffs(t, m, 1e-6)
+    lev = np.minimum(1 + np.sum(cut[None, :] > lam[:, None], axis=1), m)
+    jr = resolved_levels(cut, local_resolution(mesh))
+    c = np.maximum(lev[None, :], jr[:, None]).astype(float) ** (alpha / 2)
+    E = c * (s[:, None] * Q)
+    return E @ E[H].T, jr
+
+
+def test_per_vertex_resolved_band_is_the_formula():
+    """On a non-uniform mesh (the north-biased icosphere 3) the kernel is heat.py's
+    per-vertex formula (from eigh) in every product, the sparse tree's within its usual
+    accuracy; on an icosphere one level everywhere (the plain merge)."""
+    from arap_gle.study import figures
+    assert _heat(shapes.icosphere(3), construction="dense").resolved is None
+    m = figures._north_biased(shapes.icosphere(3))
+    K = _heat(m, construction="dense", penalty=("alpha", 16.0))
+    H = np.array([int(np.argmax(m.V[:, 2])), 7, int(np.argmin(m.V[:, 2]))])
+    ref, jr = _per_vertex_reference(m, 16.0, H)
+    assert np.array_equal(K.resolved, jr) and jr.min() < jr.max()
+    # the tree merges below the finest local band only
+    dims = K.tree.level_dims()
+    assert all(d == 0 for d in dims[:jr.min() - 1]) and dims[jr.min() - 1] > 0
+    top = np.abs(ref).max()
+    assert np.abs(K.columns(H) - ref).max() < 1e-10 * top
+    assert np.abs(K.block(H) - ref[H]).max() < 1e-10 * top
+    a = np.random.default_rng(0).standard_normal((3, 2))
+    assert np.abs(K.apply(H, a) - ref @ a).max() < 1e-10 * np.abs(ref @ a).max()
+    B = K.block_factor(H)
+    assert np.abs(B @ B.T - ref[H]).max() < 1e-10 * top
+    Y = np.zeros((m.n, 3))
+    Y[H, np.arange(3)] = 1.0
+    assert np.abs(K.apply_full(Y) - ref).max() < 1e-10 * top
+    Ks = _heat(m, construction="sparse", penalty=("alpha", 16.0))
+    assert Ks.tree.level_dims() == dims
+    assert np.abs(Ks.columns(H) - ref).max() < 5e-3 * top
 
 
 # ------------------------------------------------------ the resampled point cloud (step 2)

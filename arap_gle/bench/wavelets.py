@@ -164,13 +164,14 @@ def _operator_and_thresholds(n, which, k=10, precision=1e-6):
     if which == "knn":
         return pointcloud_operator(sphere_points(n), k=k), None
     if which == "heat":
-        from ..kernels.heat import (heat_cutoffs, heat_linear_operator, heat_resolution,
-                                    heat_schedule, heat_thresholds)
+        from ..kernels.heat import (heat_cutoffs, heat_linear_operator, heat_schedule,
+                                    heat_thresholds, local_resolution)
         mesh = sphere_mesh(n)
         T, tau = heat_linear_operator(mesh)
         t, m = heat_schedule(mesh, precision=precision)
-        return T, heat_thresholds(heat_cutoffs(t, m, precision, resolution=heat_resolution(mesh)),
-                                  tau)
+        # the tree merges below the finest local resolved band, as WaveletKernel's does
+        res = float(local_resolution(mesh).max())
+        return T, heat_thresholds(heat_cutoffs(t, m, precision, resolution=res), tau)
     return sphere_mesh_operator(n), None
 
 

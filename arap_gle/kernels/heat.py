@@ -64,7 +64,30 @@ both; ``ρ`` from 0.2 to 0.3 gives the same levels and numbers at ``m = 16 … 2
 (``docs/wavelets.md``). The cost: a one-vertex handle inside a patch of much finer
 triangles than the mesh's average (the north-biased sphere of the refinement table) gets
 that patch's high frequencies at level ``j_r``'s weight, a needle (refinement error 0.0018
-→ 0.12 there); region handles are not affected.
+→ 0.12 there) — hence the per-vertex band below.
+
+The resolved band, per vertex: a mesh finer than its average somewhere resolves more there.
+At every vertex ``x``
+
+    λ_res(x) = max(λ_res, ρ a / (m̄(x) t_A))        (:func:`local_resolution`)
+
+with ``m̄(x)`` the mean Voronoi mass of ``x`` and its neighbours (``a / m̄(x)``: the vertex
+count of a mesh that dense everywhere), and ``j_r(x)`` the level holding it
+(:func:`resolved_levels`). The tree merges the levels finer than the finest of them, ``j_min
+= min_x j_r(x)``, and the kernel gives a mode of level ``j`` the weight ``w_{max(j, j_r(x))}``
+at ``x``, symmetrically:
+
+    K = s Σ_j w_j D_j B_j B_jᵀ D_j s,      D_j = diag(√(w_{max(j, j_r(x))} / w_j))
+
+(positive semidefinite; ``D_j = I`` for ``j >= j_r(x)``). On a mesh with one ``j_r`` at every
+vertex (icospheres: every test and figure mesh but the non-uniform ones) this is the merge
+above, bit for bit; where the mesh is locally finer its own fine levels keep their weights,
+as they did before the merge. Only finer, never coarser: a locally coarse patch keeps the
+global band (letting it merge more cost 0.0056 → 0.0106 on the south-dense random remesh).
+Measured (``docs/wavelets.md``): the north-biased sphere 0.1228 → 0.0018, the other
+refinement columns unchanged; Fig. 3 a unchanged, b 0.0112 / 0.0493 → 0.0120 / 0.0497 (the
+lon-lat sphere's polar rings are finer than its average), still below Laplacian editing's
+0.0134 / 0.0606.
 
 How it is computed: ``H_t`` is never formed. ``H_t`` and the linear operator
 ``T_lin = I − τ S`` (τ = 1/λ_max, :func:`~arap_gle.kernels.diffusion.mesh_operator`) have
@@ -80,8 +103,8 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["HEAT_KAPPA", "HEAT_LEVELS", "HEAT_RESOLVED", "surface_time", "heat_resolution",
-           "heat_schedule", "heat_cutoffs", "heat_thresholds", "heat_operator",
-           "heat_linear_operator"]
+           "local_resolution", "resolved_levels", "heat_schedule", "heat_cutoffs",
+           "heat_thresholds", "heat_operator", "heat_linear_operator"]
 
 #: coarsest cutoff ``Λ_m = κ / t_A`` (0.8 × the round sphere's first non-zero eigenvalue)
 HEAT_KAPPA = 1.6
@@ -114,6 +137,43 @@ def heat_resolution(mesh) -> float:
     161
     """
     return HEAT_RESOLVED * mesh.n / surface_time(mesh)
+
+
+def local_resolution(mesh) -> np.ndarray:
+    """(n,) ``λ_res(x) = max(λ_res, ρ a / (m̄(x) t_A))``: the resolved band at every vertex
+    (module docstring, "The resolved band, per vertex"). ``m̄(x)`` is the mean Voronoi mass
+    of ``x`` and its neighbours (the area per vertex around ``x``), ``a / m̄(x)`` the vertex
+    count of a mesh that dense everywhere; where the mesh is coarser than its average the
+    global :func:`heat_resolution` stays.
+
+    >>> import arap_gle
+    >>> m = arap_gle.shapes.icosphere(3)
+    >>> bool(local_resolution(m).min() == heat_resolution(m))
+    True
+    """
+    mass = np.asarray(mesh.mass, dtype=np.float64)
+    adj = sp.csr_matrix(mesh.A, copy=True)
+    adj.eliminate_zeros()
+    adj.data[:] = 1.0
+    adj = adj + sp.eye(mesh.n, format="csr")          # x and its neighbours, once each
+    adj.data[:] = 1.0
+    ring = np.asarray(adj @ mass).ravel() / np.asarray(adj.sum(axis=1)).ravel()
+    a = float(np.sum(mass))
+    glob = heat_resolution(mesh)
+    return np.maximum(glob, HEAT_RESOLVED * a / (np.maximum(ring, 1e-300) * surface_time(mesh)))
+
+
+def resolved_levels(cutoffs, resolution) -> np.ndarray:
+    """Level ``j_r`` (1-based) holding each resolution ``λ_res`` (scalar or (n,)): the first
+    ``j`` with ``Λ_j <= λ_res`` (``m`` when none is), the level the finer ones are merged
+    into.
+
+    >>> resolved_levels([8.0, 4.0, 2.0], [5.0, 9.0, 1.0]).tolist()
+    [2, 1, 3]
+    """
+    lam = np.asarray(cutoffs, dtype=np.float64)
+    res = np.asarray(resolution, dtype=np.float64)
+    return np.minimum(1 + np.sum(lam[None, :] > res.reshape(-1, 1), axis=1), lam.size).reshape(res.shape)
 
 
 def heat_schedule(mesh, time=None, levels=None, precision: float = 1e-6):

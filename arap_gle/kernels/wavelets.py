@@ -43,7 +43,7 @@ from ..progress import note, progress_bar
 from ..memory import budget_bytes, check_memory
 from .diffusion import mesh_operator, pointcloud_operator
 from .heat import (heat_cutoffs, heat_linear_operator, heat_resolution, heat_schedule,
-                   heat_thresholds)
+                   heat_thresholds, local_resolution, resolved_levels)
 from .protocol import Kernel
 from .roi import roi_kernel
 
@@ -154,7 +154,7 @@ def _build_tree(mesh, operator, params, precision, levels, progress, constructio
             T, tau = heat_linear_operator(mesh)
             extra["thresholds"] = heat_thresholds(
                 heat_cutoffs(params["time"], params["levels"], precision,
-                             resolution=heat_resolution(mesh)), tau)
+                             resolution=params.get("resolution", heat_resolution(mesh))), tau)
         elif operator == "mesh-linear":
             T = mesh_operator(mesh, tau=params["tau"])
         else:
@@ -308,7 +308,11 @@ class WaveletKernel(Kernel):
             self.params = {"time": None if time is None else float(time)}
             #: the finest diffusion time t and the level count m (heat operator)
             self.time, m = heat_schedule(mesh, time, levels, precision)
-            build_params, build_levels = {"time": self.time, "levels": m}, None
+            # the tree merges the levels finer than the finest local resolved band; the
+            # kernel's per-vertex weights merge the rest where the mesh is coarser (heat.py)
+            res = local_resolution(mesh)
+            build_params, build_levels = {"time": self.time, "levels": m,
+                                          "resolution": float(res.max())}, None
         elif operator == "mesh-linear":
             self.params = {"tau": None if tau is None else float(tau)}
         else:
@@ -332,6 +336,57 @@ class WaveletKernel(Kernel):
         self._last = None  # (H, K[:, H]) of a sparse tree
         self._blocks = [] if self._sparse else [(self.tree.block(b), self.weights[b])
                                                  for b in range(dims.size) if dims[b]]
+        #: (n,) the level ``j_r(x)`` holding each vertex's resolved band when it is not one
+        #: level everywhere (``None``: one level, the plain merge; :mod:`.heat`)
+        self.resolved = None
+        self._d = [None] * len(self._blocks)
+        if operator == "mesh":
+            jr = resolved_levels(heat_cutoffs(self.time, self.n_levels, precision), res)
+            if jr.min() != jr.max():
+                self.resolved = jr
+                lev = [min(b + 1, self.n_levels) for b in range(dims.size) if dims[b]]
+                self._d = [self._vertex_factor(j) for j in lev]
+
+    # ------------------------------------------------- the per-vertex resolved band
+    def _vertex_factor(self, j):
+        """(n,) ``√(w_{max(j, j_r(x))} / w_j)`` of level ``j`` (``None`` where it is 1 at
+        every vertex): the per-vertex merge of :mod:`arap_gle.kernels.heat`."""
+        w = self.weights[:self.n_levels]
+        d = np.sqrt(w[np.maximum(j, self.resolved) - 1] / w[j - 1])
+        return None if np.all(d == 1.0) else d
+
+    def _pair_weights(self, r, q) -> np.ndarray:
+        """(m + 1,) level weights ``√(w_{max(j, r)} w_{max(j, q)})`` between the vertices of
+        resolved level ``r`` and those of ``q``."""
+        m = self.n_levels
+        w = self.weights[:m]
+        j = np.minimum(np.arange(1, m + 2), m)
+        return np.sqrt(w[np.maximum(j, r) - 1] * w[np.maximum(j, q) - 1])
+
+    def _classes(self):
+        return [(int(r), np.flatnonzero(self.resolved == r)) for r in np.unique(self.resolved)]
+
+    def _vertex_columns(self, H) -> np.ndarray:
+        """``Σ_j w_j D_j B_j B_j[H]ᵀ D_j[H]`` (before the scaling ``s``): per pair of resolved
+        levels of a row and a handle one tree product with the pair's weights."""
+        C = np.empty((self.n, H.size))
+        jH = self.resolved[H]
+        for q in np.unique(jH):
+            cols = np.flatnonzero(jH == q)
+            for r, rows in self._classes():
+                C[np.ix_(rows, cols)] = self.tree.kernel_columns(self._pair_weights(r, q), H[cols])[rows]
+        return C
+
+    def _vertex_apply_full(self, Y) -> np.ndarray:
+        """``Σ_j w_j D_j B_j B_jᵀ D_j Y`` (before the scaling) by pairs of resolved levels."""
+        out = np.zeros_like(Y)
+        classes = self._classes()
+        for q, cols in classes:
+            Yq = np.zeros_like(Y)
+            Yq[cols] = Y[cols]
+            for r, rows in classes:
+                out[rows] += self.tree.apply_kernel(self._pair_weights(r, q), Yq)[rows]
+        return out
 
     # ---------------------------------------------------------------- structure
     def with_penalty(self, penalty):
@@ -391,7 +446,8 @@ class WaveletKernel(Kernel):
         H = np.asarray(H, dtype=np.int64).ravel()
         if self._sparse and self._last is not None and np.array_equal(self._last[0], H):
             return self._last[1]
-        C = self.tree.kernel_columns(self.weights, H)
+        C = self.tree.kernel_columns(self.weights, H) if self.resolved is None else \
+            self._vertex_columns(H)
         C = self.scale[:, None] * C * self.scale[H][None, :]
         if self._sparse:
             C.flags.writeable = False
@@ -405,8 +461,8 @@ class WaveletKernel(Kernel):
             out = self.columns(H)[H]
             return 0.5 * (out + out.T)
         out = np.zeros((H.size, H.size))
-        for Bk, w in self._blocks:
-            BH = Bk[H]
+        for (Bk, w), d in zip(self._blocks, self._d):
+            BH = Bk[H] if d is None else d[H][:, None] * Bk[H]
             out += w * (BH @ BH.T)
         sH = self.scale[H]
         out = sH[:, None] * out * sH[None, :]
@@ -421,12 +477,17 @@ class WaveletKernel(Kernel):
         if self._sparse:
             if self._last is not None and np.array_equal(self._last[0], H):
                 out = tall_matmul(self._last[1], a[:, None] if vec else a)  # kept K[:, H]
+            elif self.resolved is not None:
+                out = tall_matmul(self.columns(H), a[:, None] if vec else a)
             else:
                 out = self.tree.apply_columns(self.weights, H, a2) * self.scale[:, None]
             return out[:, 0] if vec else out
         out = np.zeros((self.n, a2.shape[1]))
-        for Bk, w in self._blocks:
-            out += Bk @ (w * (Bk[H].T @ a2))
+        for (Bk, w), d in zip(self._blocks, self._d):
+            if d is None:
+                out += Bk @ (w * (Bk[H].T @ a2))
+            else:
+                out += d[:, None] * (Bk @ (w * ((d[H][:, None] * Bk[H]).T @ a2)))
         out *= self.scale[:, None]
         return out[:, 0] if vec else out
 
@@ -437,7 +498,8 @@ class WaveletKernel(Kernel):
         if self._sparse:
             return None
         H = np.asarray(H, dtype=np.int64).ravel()
-        B = np.hstack([np.sqrt(w) * Bk[H] for Bk, w in self._blocks])
+        B = np.hstack([np.sqrt(w) * (Bk[H] if d is None else d[H][:, None] * Bk[H])
+                       for (Bk, w), d in zip(self._blocks, self._d)])
         return self.scale[H][:, None] * B
 
     def apply_factor(self, y) -> np.ndarray:
@@ -445,9 +507,10 @@ class WaveletKernel(Kernel):
         y = np.asarray(y, dtype=np.float64)
         out = np.zeros((self.n, y.shape[1]))
         off = 0
-        for Bk, w in self._blocks:
+        for (Bk, w), f in zip(self._blocks, self._d):
             d = Bk.shape[1]
-            out += Bk @ (np.sqrt(w) * y[off:off + d])
+            part = Bk @ (np.sqrt(w) * y[off:off + d])
+            out += part if f is None else f[:, None] * part
             off += d
         return self.scale[:, None] * out
 
@@ -455,6 +518,10 @@ class WaveletKernel(Kernel):
         """``K Y`` for any (n, k) ``Y`` (``tree.apply_kernel``)."""
         Y = np.asarray(Y, dtype=np.float64)
         s = self.scale if Y.ndim == 1 else self.scale[:, None]
+        if self.resolved is not None:
+            sY = s * Y
+            out = self._vertex_apply_full(sY[:, None] if Y.ndim == 1 else sY)
+            return s * (out[:, 0] if Y.ndim == 1 else out)
         return s * self.tree.apply_kernel(self.weights, s * Y)
 
     def __repr__(self):
