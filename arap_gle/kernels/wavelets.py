@@ -232,7 +232,9 @@ class WaveletKernel(Kernel):
     ----------
     mesh : Mesh
     operator : {"mesh", "mesh-linear", "pointcloud"}
-        ``"mesh"``: the heat operator in physical time (:mod:`arap_gle.kernels.heat`);
+        ``"mesh"``: the heat operator in physical time (:mod:`arap_gle.kernels.heat`),
+        the levels finer than the mesh's resolved band merged, per vertex where the mesh
+        is finer than its average (:attr:`resolved`; ``K = s Σ_j w_j D_j B_j B_jᵀ D_j s``);
         ``"mesh-linear"``: ``I − τ M^{-1/2} A M^{-1/2}``; ``"pointcloud"``: the paper's.
     levels : int, optional
         ``"mesh"``: the number of levels ``m`` (default 18, :func:`heat_schedule`; a level
