@@ -18,9 +18,14 @@ faster on large meshes (``arap-gle bench arap``, its local-step table in
 ``docs/results/arap.md``; the thresholds below: its "Thresholds in the code").
 
 Every output row is computed by one thread from its own inputs in a fixed order, so the
-results do not depend on the number of threads.
+results do not depend on the number of threads, and every pass exists serial and parallel
+with bitwise equal results. Which one runs is measured (:class:`PassChoice`): on a busy
+machine a parallel pass waits for a time slice of the other core (16–24 ms per pass at
+4.5k–43k rows, load 3–5, against 0.1–9 ms serial: docs/results/editor.md, session 9).
 """
 from __future__ import annotations
+
+import time
 
 import numba
 import numpy as np
@@ -33,10 +38,102 @@ __all__ = ["LocalStep", "LocalStep2", "csr_quadratic", "csr_quadratic2"]
 
 DEFAULT_TOL, DEFAULT_MAX_ITER = 1e-14, 30
 
-#: passes over at least this many rows use all cores. Lower than the batched fit's
-#: (solvers.rotations.PARALLEL_MIN): a fused pass does more per row. Below it, waiting
-#: for a time slice of a busy second core costs more than the second core gives.
+#: passes over at least this many rows may use all cores (:class:`PassChoice` decides).
+#: Lower than the batched fit's (solvers.rotations.PARALLEL_MIN): a fused pass does more
+#: per row. Below it, waiting for a time slice of a busy second core costs more than the
+#: second core gives.
 PARALLEL_MIN = 4096
+
+#: every this many calls a :class:`PassChoice` times the variant it does not use again
+PROBE_EVERY, PROBE_MAX = 8, 256
+
+#: timed calls per variant that a :class:`PassChoice` compares (their median)
+SAMPLES = 3
+
+#: ``None``: passes of at least :data:`PARALLEL_MIN` rows run the measured faster variant;
+#: ``"serial"`` / ``"parallel"``: always that one (tests, benchmarks)
+FORCE = None
+
+
+class PassChoice:
+    """Serial or parallel for one pass of a given size, by measurement: the variant with the
+    lower median time of its last :data:`SAMPLES` timed calls runs (the median, not the
+    best: on a busy machine the parallel pass is fast when it finds both cores free and
+    slow, a scheduler tick or more, most of the time), and the other one is timed again
+    after :data:`PROBE_EVERY` calls (the load of a shared machine changes), after twice as
+    many each time it loses again (up to :data:`PROBE_MAX`: a probe of the slow variant
+    can cost 20 times a serial pass). The first call of each variant (numba's cache load)
+    is not counted. Both variants give bitwise equal results, so the choice changes only
+    the time.
+
+    Examples
+    --------
+    >>> c = PassChoice()
+    >>> [c.run(lambda: 1, lambda: 1) for _ in range(6)]
+    [1, 1, 1, 1, 1, 1]
+    >>> min(c.seen), sum(c.seen)      # two calls of each first (one a warm-up), then the faster
+    (2, 6)
+    """
+
+    __slots__ = ("seconds", "calls", "seen", "interval", "probe", "best")
+
+    def __init__(self):
+        self.seconds = ([], [])  # last timed calls: serial, parallel
+        self.calls = 0
+        self.seen = [0, 0]
+        self.interval = PROBE_EVERY  # calls between probes of the other variant
+        self.probe = PROBE_EVERY  # the call of the next probe
+        self.best = None
+
+    def pick(self) -> int:
+        """0 (serial) or 1 (parallel) for the next call."""
+        self.calls += 1
+        if FORCE is not None:
+            return int(FORCE == "parallel")
+        for mode in (1, 0):
+            if self.seen[mode] < 2:  # the first call of each is a warm-up
+                return mode
+        best = int(np.median(self.seconds[1]) < np.median(self.seconds[0]))
+        if self.best is not None and best == self.best and self.calls > self.probe:
+            # the last probe lost: probe less often
+            self.interval = min(2 * self.interval, PROBE_MAX)
+            self.probe = self.calls + self.interval
+        elif best != self.best:
+            self.interval = PROBE_EVERY
+            self.probe = self.calls + self.interval
+        self.best = best
+        return 1 - best if self.calls == self.probe else best
+
+    def run(self, serial, parallel):
+        """Run ``serial()`` or ``parallel()`` (:meth:`pick`) and time it."""
+        mode = self.pick()
+        t = time.perf_counter()
+        out = (parallel if mode else serial)()
+        dt = time.perf_counter() - t
+        if self.seen[mode]:
+            last = self.seconds[mode]
+            last.append(dt)
+            if len(last) > SAMPLES:
+                del last[0]
+        self.seen[mode] += 1
+        return out
+
+
+#: the choices of the module-level passes (csr_quadratic), per (pass, rows)
+_CHOICES: dict = {}
+
+
+def _run_pass(choices, key, size, ser, par, *args):
+    """``ser(*args)`` below :data:`PARALLEL_MIN` rows, else the variant that the
+    :class:`PassChoice` ``choices[key]`` (made on first use) picks."""
+    if size < PARALLEL_MIN:
+        return ser(*args)
+    c = choices.get(key)
+    if c is None:
+        if len(choices) > 256:  # module-level passes of many sizes: forget old ones
+            choices.clear()
+        c = choices[key] = PassChoice()
+    return c.run(lambda: ser(*args), lambda: par(*args))
 
 
 def _regroup(CSM, n_rot):
@@ -165,7 +262,7 @@ class LocalStep:
         X = np.empty((self.n_rot, 3, 3))
         R = np.empty((self.n_rot, 3, 3))
         hard = np.empty(self.n_rot, np.bool_)
-        self._kernel("fit")(*self._rows, U, X, R, hard, DEFAULT_TOL, DEFAULT_MAX_ITER, False)
+        self._pass("fit", *self._rows, U, X, R, hard, DEFAULT_TOL, DEFAULT_MAX_ITER, False)
         return X
 
     def fit(self, U, tol: float = DEFAULT_TOL, max_iter: int = DEFAULT_MAX_ITER):
@@ -178,7 +275,7 @@ class LocalStep:
         X = np.empty((self.n_rot, 3, 3))
         R = np.empty((self.n_rot, 3, 3))
         hard = np.empty(self.n_rot, np.bool_)
-        self._kernel("fit")(*self._rows, U, X, R, hard, float(tol), int(max_iter), True)
+        self._pass("fit", *self._rows, U, X, R, hard, float(tol), int(max_iter), True)
         idx = np.flatnonzero(hard)
         if idx.size:
             R[idx] = closest_rotations_svd(X[idx])
@@ -190,7 +287,7 @@ class LocalStep:
         if R.shape != (self.n_rot, 3, 3):
             raise ValueError(f"R has shape {R.shape}; expected ({self.n_rot}, 3, 3)")
         b = np.empty((self.rhs_rows, 3))
-        self._kernel("rhs", self.rhs_rows)(*self._cols, R, b)
+        self._pass("rhs", *self._cols, R, b)
         return b
 
     # ------------------------------------------------------------------ internals
@@ -200,9 +297,12 @@ class LocalStep:
             raise ValueError(f"U has shape {U.shape}; expected ({self.n_vert}, 3)")
         return U
 
-    def _kernel(self, name, size=None):
-        size = self.n_rot if size is None else size
-        return _PAR[name] if size >= PARALLEL_MIN else _SER[name]
+    def _pass(self, name, *args):
+        """Run the pass ``name`` ("fit": rows are rotations, "rhs": vertices) serial or
+        parallel (:class:`PassChoice`, one per pass of this step)."""
+        size = self.n_rot if name == "fit" else self.rhs_rows
+        return _run_pass(self.__dict__.setdefault("_choices", {}), name, size, _SER[name],
+                         _PAR[name], *args)
 
 
 def csr_quadratic(A, U) -> float:
@@ -212,8 +312,8 @@ def csr_quadratic(A, U) -> float:
     A = A if sp.isspmatrix_csr(A) or isinstance(A, sp.csr_array) else sp.csr_matrix(A)
     U = np.ascontiguousarray(U, dtype=np.float64)
     rows = np.empty(A.shape[0])
-    f = _quad_par if A.shape[0] >= PARALLEL_MIN else _quad_ser
-    f(A.indptr, A.indices, A.data, U, rows)
+    _run_pass(_CHOICES, ("quad", A.shape[0]), A.shape[0], _quad_ser, _quad_par, A.indptr,
+              A.indices, A.data, U, rows)
     return float(np.sum(rows))
 
 
@@ -377,8 +477,8 @@ class LocalStep2:
         U = self._positions(U)
         X = np.empty((self.n_rot, 2, 2))
         R = np.empty((self.n_rot, 2, 2))
-        f = _fit2_par if self.n_rot >= PARALLEL_MIN else _fit2_ser
-        f(*self._rows, U, X, R)
+        _run_pass(self.__dict__.setdefault("_choices", {}), "fit", self.n_rot, _fit2_ser,
+                  _fit2_par, *self._rows, U, X, R)
         return R, X
 
     def covariances(self, U) -> np.ndarray:
@@ -399,8 +499,9 @@ class LocalStep2:
         if minus is not None and sub.shape != (rows.size, 2):
             raise ValueError(f"minus has shape {sub.shape}; expected ({rows.size}, 2)")
         b = np.empty((rows.size, 2))
-        f = _rhs2_par if rows.size >= PARALLEL_MIN else _rhs2_ser
-        f(*self._cols, R, rows, float(scale), sub, minus is not None, b)
+        _run_pass(self.__dict__.setdefault("_choices", {}), ("rhs", rows.size), rows.size,
+                  _rhs2_ser, _rhs2_par, *self._cols, R, rows, float(scale), sub,
+                  minus is not None, b)
         return b
 
 
@@ -475,8 +576,8 @@ def csr_quadratic2(A, U) -> float:
     if not U.flags.c_contiguous:
         U = np.ascontiguousarray(U)
     rows = np.empty(A.shape[0])
-    f = _quad2_par if A.shape[0] >= PARALLEL_MIN else _quad2_ser
-    f(A.indptr, A.indices, A.data, U, rows)
+    _run_pass(_CHOICES, ("quad2", A.shape[0]), A.shape[0], _quad2_ser, _quad2_par, A.indptr,
+              A.indices, A.data, U, rows)
     return float(np.sum(rows))
 
 

@@ -179,3 +179,28 @@ def test_row_blocks_with_different_patterns():
     Rt = np.ascontiguousarray(R.transpose(2, 0, 1)).reshape(3 * m.n, 3)
     b_ref = CSM.T @ Rt
     assert np.abs(step.rhs(R) - b_ref).max() <= 1e-13 * np.abs(b_ref).max()
+
+
+def test_measured_choice_runs_both_variants_with_equal_results(monkeypatch):
+    """The pass choice (serial or parallel, by measurement) times both variants and hands
+    back the same bits whichever runs; ``FORCE`` pins one."""
+    m = mesh("bumpy.off")
+    E = ArapEnergy(m)
+    U = _deformed(m, 3)
+    monkeypatch.setattr(ls, "PARALLEL_MIN", 0)
+    out = {}
+    for force in ("serial", "parallel"):
+        monkeypatch.setattr(ls, "FORCE", force)
+        step = LocalStep(E.CSM, m.n)
+        R, X = step.fit(U)
+        out[force] = (R, X, step.rhs(R))
+    monkeypatch.setattr(ls, "FORCE", None)
+    step = LocalStep(E.CSM, m.n)
+    for _ in range(12):
+        R, X = step.fit(U)
+        b = step.rhs(R)
+        for a, c in zip((R, X, b), out["serial"]):
+            assert np.array_equal(a, c)
+    assert all(np.array_equal(a, c) for a, c in zip(out["serial"], out["parallel"]))
+    choice = step._choices["fit"]
+    assert choice.seen[0] >= 2 and choice.seen[1] >= 2 and choice.calls == 12
