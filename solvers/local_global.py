@@ -184,6 +184,13 @@ class LocalGlobal:
         # finite iterate of the new problem is better, the current one the fallback
         self._best = (self.res.x, self.res.aux, np.inf, self.res.iterations)
 
+    def forget(self):
+        """Forget the acceleration history (nothing else): the caller changed the
+        fixed-point map (e.g. the subspace step's span grew), so the differences of the old
+        map's iterates would extrapolate along the wrong directions. Called from inside
+        ``global_``, the current step is then the plain one."""
+        self._hist_f, self._hist_g, self._prev_f, self._prev_g = [], [], None, None
+
     def _stop(self, stop, reason):
         """End the run with ``stop`` (one of :data:`STOPS`); a failed stop (diverging,
         non-finite) puts the best iterate back as the result."""

@@ -93,7 +93,7 @@ class PassChoice:
         for mode in (1, 0):
             if self.seen[mode] < 2:  # the first call of each is a warm-up
                 return mode
-        best = int(np.median(self.seconds[1]) < np.median(self.seconds[0]))
+        best = int(_median(self.seconds[1]) < _median(self.seconds[0]))
         if self.best is not None and best == self.best and self.calls > self.probe:
             # the last probe lost: probe less often
             self.interval = min(2 * self.interval, PROBE_MAX)
@@ -117,6 +117,11 @@ class PassChoice:
                 del last[0]
         self.seen[mode] += 1
         return out
+
+
+def _median(x) -> float:
+    """The median of a few numbers (np.median costs 50 µs, a pass of 4k rows 100 µs)."""
+    return sorted(x)[len(x) // 2]
 
 
 #: the choices of the module-level passes (csr_quadratic), per (pass, rows)

@@ -98,6 +98,12 @@ ENRICH_ROUNDS, ENRICH_TOL = 30, 1e-4
 #: the energy by at most this fraction (:attr:`SubspaceStep.gap`)
 ENRICH_GAP = 1e-3
 
+#: whether an enrichment clears Anderson's history (the map it extrapolated has changed).
+#: Off: measured (session 9, docs/subspace_regions.md) it took the fertility bend from 62 to
+#: 41 iterations but stopped after 3 rounds instead of 7 (1.0051 instead of 1.0014× classic's
+#: energy) and raised the stored knight subspace cases' energies (+6e-5, +1.8e-4 relative)
+ENRICH_FORGET = False
+
 
 def resolve_step(step, kernel) -> str:
     """``"correction"`` or ``"subspace"`` for ``step`` (one of :data:`STEPS`) and a kernel
@@ -724,6 +730,8 @@ class EditRun(LoopRun):
                     due[0] = False
                     R, _, U = aux
                     prob.enrich(E.rhs(R), U)
+                    if ENRICH_FORGET:
+                        loop.forget()
                     # the span is good enough once a full-space step would gain less than
                     # ENRICH_GAP of the energy for the stalled iterate's rotations
                     enough[0] = E.c * prob.gap <= ENRICH_GAP * max(abs(seen[0]), 1e-300)

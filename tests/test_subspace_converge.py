@@ -1,0 +1,66 @@
+"""Issue 20, session 9: the iteration of the subspace step with handle regions — the
+measured serial/parallel choice of the local step's passes and Anderson's history across
+an enrichment — changes the time, not what the step computes."""
+import numpy as np
+import pytest
+
+from arap_gle import Editor, SpectralKernel
+from arap_gle.methods import editor as editor_mod
+from solvers import local_step as ls
+from solvers.local_global import LocalGlobal
+from meshdata import mesh
+from test_subspace_regions import region_edit
+
+
+@pytest.mark.parametrize("forget", [False, True])
+def test_enriched_run_with_or_without_anderson_history_is_monotone_and_meets_regions(monkeypatch, forget):
+    """With Anderson's history cleared at every enrichment (``ENRICH_FORGET``) or kept, a
+    region edit that enriches keeps a monotone energy and meets its regions to 1e-10."""
+    monkeypatch.setattr(editor_mod, "ENRICH_FORGET", forget)
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "twist")
+    ed = Editor(m, SpectralKernel(m, 20, "gradient", progress=False), step="subspace", lifted=5,
+                enrich=10)
+    res = ed.solve(H, C, iterations=150, tol=1e-7)
+    assert ed.global_step.rounds >= 2
+    assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+    e = np.array(res.energies)
+    assert np.all(np.diff(e) <= 1e-11 * abs(e[0])), np.diff(e).max()
+
+
+def test_forget_clears_only_the_history():
+    """``LocalGlobal.forget`` from inside the global step: that iteration is the plain
+    step (no extrapolation), the iterate and the traces go on."""
+    seen = {}
+
+    def G(x):
+        return np.array([np.cos(x[1]), 0.5 * np.sin(x[0]) + 0.3])
+
+    def global_(x):
+        if seen.get("forget"):
+            loop.forget()
+        return G(x)
+
+    loop = LocalGlobal(np.zeros(2), lambda x: x, global_,
+                       lambda x, aux: float(np.sum((x - G(x)) ** 2)), accelerate="anderson")
+    loop.step(3)
+    assert loop._hist_f and not loop.done
+    x = loop.x.copy()
+    seen["forget"] = True
+    loop.step(1)
+    assert not loop._hist_f and loop.res.iterations == 4
+    assert np.array_equal(loop.x, G(x))
+
+
+def test_editor_results_do_not_depend_on_the_pass_choice(monkeypatch):
+    """Serial, parallel or measured passes of the local step: the same iterates bit for bit
+    (every row is computed by one thread in a fixed order)."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    K = SpectralKernel(m, 50, "gradient", progress=False)
+    monkeypatch.setattr(ls, "PARALLEL_MIN", 0)
+    out = []
+    for force in ("serial", "parallel", None):
+        monkeypatch.setattr(ls, "FORCE", force)
+        out.append(Editor(m, K, step="subspace").solve(H, C, iterations=15, tol=0).U)
+    assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])
