@@ -47,7 +47,7 @@ PARALLEL_MIN = 4096
 #: every this many calls a :class:`PassChoice` times the variant it does not use again
 PROBE_EVERY, PROBE_MAX = 8, 256
 
-#: timed calls per variant that a :class:`PassChoice` compares (their median)
+#: timed calls per variant that a :class:`PassChoice` compares (their mean)
 SAMPLES = 3
 
 #: ``None``: passes of at least :data:`PARALLEL_MIN` rows run the measured faster variant;
@@ -57,12 +57,12 @@ FORCE = None
 
 class PassChoice:
     """Serial or parallel for one pass of a given size, by measurement: the variant with the
-    lower median time of its last :data:`SAMPLES` timed calls runs (the median, not the
-    best: on a busy machine the parallel pass is fast when it finds both cores free and
-    slow, a scheduler tick or more, most of the time), and the other one is timed again
-    after :data:`PROBE_EVERY` calls (the load of a shared machine changes), after twice as
-    many each time it loses again (up to :data:`PROBE_MAX`: a probe of the slow variant
-    can cost 20 times a serial pass). The first call of each variant (numba's cache load)
+    lower mean time of its last :data:`SAMPLES` timed calls runs (the mean, not the best:
+    on a busy machine the parallel pass is fast when it finds both cores free and slow, a
+    scheduler tick or more, most of the time: what a run pays is the mean), and the other
+    one is timed again after :data:`PROBE_EVERY` calls (the load of a shared machine
+    changes), after twice as many each time it loses again (up to :data:`PROBE_MAX`: a
+    probe of the slow variant can cost 20 times a serial pass). The first call of each variant (numba's cache load)
     is not counted. Both variants give bitwise equal results, so the choice changes only
     the time.
 
@@ -93,7 +93,8 @@ class PassChoice:
         for mode in (1, 0):
             if self.seen[mode] < 2:  # the first call of each is a warm-up
                 return mode
-        best = int(_median(self.seconds[1]) < _median(self.seconds[0]))
+        best = int(sum(self.seconds[1]) / len(self.seconds[1])
+                   < sum(self.seconds[0]) / len(self.seconds[0]))
         if self.best is not None and best == self.best and self.calls > self.probe:
             # the last probe lost: probe less often
             self.interval = min(2 * self.interval, PROBE_MAX)
@@ -117,11 +118,6 @@ class PassChoice:
                 del last[0]
         self.seen[mode] += 1
         return out
-
-
-def _median(x) -> float:
-    """The median of a few numbers (np.median costs 50 µs, a pass of 4k rows 100 µs)."""
-    return sorted(x)[len(x) // 2]
 
 
 #: the choices of the module-level passes (csr_quadratic), per (pass, rows)
