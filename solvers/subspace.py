@@ -263,13 +263,18 @@ class Subspace:
             Gt = self.T.T @ self.G @ self.T
         self.Gt = 0.5 * (Gt + Gt.T)
 
+    #: index of the block that :meth:`extend` grows (``None``: not extended yet)
+    _grown = None
+
     def extend(self, Z) -> "Subspace":
         """This subspace with the block ``Z`` (n × m) appended, **nested**: the kept
         directions ``B T`` stay the first columns of the new basis, and only the parts of
         ``Z`` M-orthogonal to them that are above :attr:`rank_tol` of ``Z``'s norms are
         added (a fresh :class:`Subspace` of all the blocks would truncate them together and
         could drop an old direction, so that a minimiser over the old span left the new
-        one). O(n·k·m) for the Gram rows of ``Z`` and O(k²·rank) for the new stiffness."""
+        one). O(n·k·m) for the Gram rows of ``Z`` and O(k²·rank) for the new stiffness.
+        ``Z`` joins the block of earlier extensions (one block, the same columns in the same
+        order), so that :meth:`project` and :meth:`expand` make one pass over all of them."""
         Z = np.asarray(Z, dtype=np.float64)
         if Z.ndim != 2 or Z.shape[0] != self.n:
             raise ValueError(f"subspace block of shape {Z.shape}; expected ({self.n}, m)")
@@ -280,8 +285,18 @@ class Subspace:
                       + [gram_cross(b, Y) for b in self.blocks[q:]] + [Z.T @ Y])  # (k + m, 2m)
         new = object.__new__(Subspace)
         new.__dict__.update({key: v for key, v in self.__dict__.items() if key != "_cross_memo"})
-        new.blocks = self.blocks + [Z]
-        new.offsets = np.append(self.offsets, k + m)
+        q_packed = 0 if self.packed is None else self.packed[1]
+        if self._grown is not None and self._grown == len(self.blocks) - 1 >= q_packed:
+            # the functions of earlier extensions and these in one block (the same columns in
+            # the same order): project and expand make one pass over them, not one per round
+            # (a pass over n × 3 waits for a time slice of the other core on a busy machine
+            # like a large one: 11 rounds on the armadillo made 12 passes per product)
+            new.blocks = self.blocks[:-1] + [np.hstack([self.blocks[-1], Z])]
+            new.offsets = np.append(self.offsets[:-1], k + m)
+        else:
+            new.blocks = self.blocks + [Z]
+            new.offsets = np.append(self.offsets, k + m)
+        new._grown = len(new.blocks) - 1
         new.k = k + m
         G = np.empty((k + m, k + m))
         W = np.empty((k + m, k + m))

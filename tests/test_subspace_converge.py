@@ -64,3 +64,29 @@ def test_editor_results_do_not_depend_on_the_pass_choice(monkeypatch):
         monkeypatch.setattr(ls, "FORCE", force)
         out.append(Editor(m, K, step="subspace").solve(H, C, iterations=15, tol=0).U)
     assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])
+
+
+def test_extensions_share_one_block_and_equal_the_concatenated_span():
+    """Three extensions make one block after the first ones (one pass per product), with
+    the Gram matrices, coordinates and products of the blocks side by side."""
+    import scipy.sparse as sp
+    from solvers.subspace import Subspace
+    rng = np.random.default_rng(3)
+    n = 400
+    A = sp.diags([-np.ones(n - 1), 2.0 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tocsr()
+    mass = 1.0 + rng.random(n)
+    B0 = rng.standard_normal((n, 20))
+    S = Subspace([B0], A, mass)
+    Zs = [rng.standard_normal((n, 3)) for _ in range(3)]
+    for Z in Zs:
+        S = S.extend(Z)
+    assert len(S.blocks) == 2 and S.blocks[1].shape == (n, 9)
+    full = np.hstack([B0] + Zs)
+    assert np.allclose(S.G, full.T @ (A @ full), rtol=0, atol=1e-10 * np.abs(S.G).max())
+    assert np.allclose(S.W, full.T @ (mass[:, None] * full), rtol=0, atol=1e-10 * np.abs(S.W).max())
+    Y = rng.standard_normal((n, 3))
+    c = rng.standard_normal((S.k, 3))
+    assert np.allclose(S.project(Y), full.T @ Y, rtol=0, atol=1e-12 * np.abs(full.T @ Y).max())
+    assert np.allclose(S.expand(c), full @ c, rtol=0, atol=1e-12 * np.abs(full @ c).max())
+    BT = full @ S.T                                   # still M-orthonormal
+    assert np.allclose(BT.T @ (mass[:, None] * BT), np.eye(S.rank), atol=1e-9)
