@@ -253,6 +253,10 @@ def region_edit(m, kind, frac=0.1):
 #: iteration cap and energy tolerance of the region edits (all three solvers)
 REGION_ITERATIONS, REGION_TOL = 300, 1e-6
 
+#: the region edits also report when the subspace run's energy first came within this
+#: factor of classic ARAP's converged energy (issue 20's energy target)
+REGION_NEAR = 1.10
+
 
 def _backend(no_cholmod):
     """Context: ``ARAP_GLE_NO_CHOLMOD`` set (``no_cholmod``) or unset for the block, and the
@@ -330,6 +334,8 @@ def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), re
             ("regions", "regions"), ("k", "k"), ("c_it", "classic: iterations"),
             ("c_s", "classic: time", "{:.2f} s"), ("s_it", "subspace: iterations"),
             ("s_s", "subspace: time (new handle set + run)", "{:.2f} s"),
+            ("near_s", f"subspace: time to {REGION_NEAR:g}× classic's energy",
+             lambda v: v if isinstance(v, str) else f"{v:.2f} s"),
             ("ratio", "energy subspace / classic", "{:.3f}"), ("res", "handles / diag", "{:.1e}"),
             ("it_ms", "subspace: 1 iteration", "{:.1f} ms"), ("igl_it_ms", "libigl: 1 iteration", "{:.1f} ms"),
             ("it_ratio", "ratio", "{:.2f}"),
@@ -368,14 +374,23 @@ def _region_rows(name, make, kinds, repeats, backend):
         tc = time.perf_counter() - t
         sub.reset()
         t = time.perf_counter()
-        rs = sub.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+        run = sub.begin(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+        stamps = []  # seconds since the start after every iteration (the same iterates)
+        while not run.done:
+            run.step(1)
+            stamps.append(time.perf_counter() - t)
+        rs = run.result()
         ts = time.perf_counter() - t
         step = sub.global_step
+        # time to an energy within REGION_NEAR of classic ARAP's converged one
+        near = np.flatnonzero(np.asarray(rs.energies) <= REGION_NEAR * rc.energies[-1])
+        t_near = stamps[near[0]] if near.size else None
         row = {"mesh": f"{name} ({m.n})", "backend": backend, "edit": kind, "l": H.size,
                "k": step.size, "regions": f"{len(step.regions)} ({len(step.fixed)} fixed)",
                "c_it": rc.iterations, "c_s": tc, "s_it": rs.iterations, "s_s": ts,
                "ratio": rs.energies[-1] / rc.energies[-1],
-               "res": rs.handle_residual / m.bbox_diagonal, "basis_s": t_basis}
+               "res": rs.handle_residual / m.bbox_diagonal, "basis_s": t_basis,
+               "near_s": t_near if t_near is not None else "never"}
         if kind == kinds[0]:
             plain = Editor(m, K, step="subspace", accelerate=None)
             U = plain.solve(H, C, iterations=3).U
