@@ -24,3 +24,32 @@ def test_a_sweep_keeps_the_scenes_intrinsic_laplacian(tmp_path):
     cot = sw.prepare_scene(str(SCENES / "bar_jittered.toml"), SCENES / "bar_jittered.toml", 2)
     assert cot.mesh().laplacian == "cotan" and np.array_equal(cot.V, scene.V)
     assert cot.fingerprint != scene.fingerprint
+
+
+def test_a_sweep_run_ended_at_a_failed_time_step_has_no_last_frame(monkeypatch):
+    """The run's ``U`` is its last frame's (the report draws it as the last frame, coloured
+    by its distance from the reference's last frame): a dynamics run that ended at a failed
+    time step has none (it handed back the failed step's shape, of an earlier time)."""
+    from arap_gle.methods import registry
+
+    scene = sw.prepare_scene("bar_gravity.toml", SCENES / "bar_gravity.toml", 4)
+    real = registry.make_solver
+
+    class FailsSecond:
+        def __init__(self, solver):
+            self.solver, self.calls = solver, 0
+
+        def solve(self, H, C, init=None):
+            self.calls += 1
+            res = self.solver.solve(H, C, init)
+            if self.calls == 2:
+                res.stop, res.converged, res.reason = "diverging", False, "made to diverge by the test"
+            return res
+
+    params = {"name": "arap", "iterations": 20}
+    ok = sw.run_task(scene, dict(params), None)
+    assert ok["U"] is not None and all(r["error"] is None for r in ok["rows"])
+    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: FailsSecond(real(mesh, p, roi=roi)))
+    got = sw.run_task(scene, dict(params), None)
+    assert got["rows"][1]["stop"] == "diverging" and got["rows"][3]["error"].startswith("not run")
+    assert got["U"] is None

@@ -272,7 +272,9 @@ def run_task(scene: SweepScene, params: dict, ref: dict | None, key: str = "") -
                 # velocity would be of a diverged shape): the later steps are not run
                 frames = solve_frames(solver, scene.handles, scene.targets, on_frame,
                                       stop_on_failure=scene.dynamics is not None)
-                U_last = np.asarray(frames[-1][0].U, dtype=np.float64)
+                if len(frames) == len(scene.targets):  # a run ended at a failed time step
+                    # has no last frame (its shape is of an earlier time: not drawn as the last)
+                    U_last = np.asarray(frames[-1][0].U, dtype=np.float64)
             except Exception as exc:
                 error = f"frame {len(rows)}: {type(exc).__name__}: {exc}"
     failed_at = len(rows)
