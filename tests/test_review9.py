@@ -53,3 +53,26 @@ def test_a_sweep_run_ended_at_a_failed_time_step_has_no_last_frame(monkeypatch):
     got = sw.run_task(scene, dict(params), None)
     assert got["rows"][1]["stop"] == "diverging" and got["rows"][3]["error"].startswith("not run")
     assert got["U"] is None
+
+
+@pytest.mark.parametrize("name", ["gle", "rotation-gle"])
+def test_direct_methods_give_n_by_2_on_a_planar_mesh(name):
+    """Every method's result is n × 2 on a mesh given as n × 2 (docs/planar.md): gle's and
+    rotation-gle's were n × 3, and rotation-gle refused an n × 2 warm start (a frame loop or the
+    viewer after another method's result)."""
+    import warnings
+
+    import meshdata
+    from arap_gle.methods import registry
+    from arap_gle.methods.rotation_editing import rotation_editing
+    m = meshdata.plate()
+    H, C = meshdata.plate_bend(m)
+    solver = registry.make_solver(m, {"name": name})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        r = solver.solve(H, C)
+        assert np.asarray(r.U).shape == (m.n, 2) and r.stop == "direct"
+        again = solver.solve(H, C, init=np.asarray(r.U))
+        np.testing.assert_allclose(again.U, r.U, atol=1e-12)  # the same edit (a kept system)
+        if name == "rotation-gle":
+            assert rotation_editing(m, H, C).U.shape == (m.n, 2)

@@ -60,6 +60,7 @@ def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None, hard=Fal
     if not np.all(np.isfinite(U)):
         U0 = mesh.V.copy() if start is None else np.array(start, dtype=np.float64)
         bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
+        U0 = mesh.output(U0)  # n x 2 on a mesh given as n x 2, as every method's result
         return EditResult(U=U0, energies=[], handle_residual=_residual(U0, H, C), iterations=1,
                           converged=False, stop="non-finite",
                           reason=f"{reason}: the solution is not finite (vertex {bad} first); "
@@ -67,6 +68,7 @@ def _direct(mesh, U, H, C, reason="direct solve", roi=None, start=None, hard=Fal
     energy = default_energy(mesh)  # spokes and rims; spokes (intrinsic L); elements (tets)
     E = arap_energy(mesh, energy)(U) if roi is None else \
         roi_arap_energy(roi, energy)(U[roi.vertices])
+    U = mesh.output(U)  # n x 2 on a mesh given as n x 2 (the gle method's solve is n x 3)
     res = _residual(U, H, C)
     if hard and not res <= HARD_TOL * mesh.bbox_diagonal:
         return EditResult(U=U, energies=[E], handle_residual=res, iterations=1, converged=False,

@@ -466,7 +466,9 @@ def rotation_editing(mesh, handles, targets, kernel=None, roi=None, *, groups=No
     """
     with single_threaded_blas():  # small products only: OpenBLAS's spinning threads would slow
         # the solves and numba passes between them (as in GLEProblem)
-        return _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, gamma)
+        res = _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, gamma)
+    res.U = mesh.output(res.U)  # n x 2 on a mesh given as n x 2, as every method's result
+    return res
 
 
 def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, gamma):
@@ -740,10 +742,8 @@ def _build_rotation_gle(mesh, p, roi=None):
 
     def begin(handles, targets, init=None):
         H, C = check_handles(mesh, handles, targets)
-        # arap.check_init's check, not imported: arap imports this module (its "rotations" start)
-        U0 = mesh.V.copy() if init is None else np.array(init, dtype=np.float64)
-        if U0.shape != mesh.V.shape or not np.isfinite(U0).all():
-            raise ValueError(f"init must be a finite array of shape {mesh.V.shape}")
+        from .arap import check_init  # here: arap imports this module (its "rotations" start)
+        U0 = check_init(mesh, init)  # (n, 2) too on a mesh given as n x 2
         return DirectRun(lambda: rotation_editing(mesh, H, C, kernel, roi=roi, gamma=p["gamma"]), U0)
     begin.state = {"kernel": kernel}
     return begin
