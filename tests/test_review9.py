@@ -76,3 +76,13 @@ def test_direct_methods_give_n_by_2_on_a_planar_mesh(name):
         np.testing.assert_allclose(again.U, r.U, atol=1e-12)  # the same edit (a kept system)
         if name == "rotation-gle":
             assert rotation_editing(m, H, C).U.shape == (m.n, 2)
+
+
+def test_lazy_info_setdefault_and_popitem_see_the_made_value():
+    """``LazyInfo`` (rotation_editing's ``info``): every read sees the made value; dict's own
+    ``setdefault`` and ``popitem`` handed back the placeholder ``None``."""
+    from arap_gle.methods.rotation_editing import LazyInfo
+    d = LazyInfo({"a": 1}, b=lambda: 2)
+    assert d.setdefault("b", 5) == 2 and d["b"] == 2
+    d = LazyInfo({}, b=lambda: 2)
+    assert d.popitem() == ("b", 2)

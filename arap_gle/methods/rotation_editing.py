@@ -136,6 +136,15 @@ class LazyInfo(dict):
         self._make()
         return dict(dict.items(self))
 
+    def setdefault(self, key, default=None):
+        if key in self._lazy:  # dict's own would hand back the placeholder
+            self._make(key)
+        return dict.setdefault(self, key, default)
+
+    def popitem(self):
+        self._make()
+        return dict.popitem(self)
+
     def pop(self, key, *default):
         if key in self._lazy:
             self._make(key)
