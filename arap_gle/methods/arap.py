@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from solvers.cholesky import cholesky
+from solvers.dirichlet import hard_solve
 from solvers.local_global import LocalGlobal, check_iterations
 
 from .arap_energy import arap_energy, default_energy, planar_edit
@@ -264,19 +265,6 @@ def _arap_roi_run(mesh, roi, H, C, energy, iterations, tol, init, accelerate, st
     x0[h] = C
     return _hard_run(dom, E, h, C, x0, iterations, tol, accelerate, mesh.bbox_diagonal,
                      output_expand(mesh, E.expand), start_rot)
-
-
-def hard_solve(x0, H, C, free, fac, fixed_rhs):
-    """The global step with hard handles: ``rhs -> x`` with ``x[H] = C`` and
-    ``x_f = A_ff⁻¹ (rhs_f − A_fH C)`` (``fac`` solves with ``A_ff``, ``fixed_rhs = A_fH C``;
-    ``x0`` gives the shape). Shared by ARAP's static and time steps."""
-    def solve(rhs):
-        x = np.empty_like(x0)
-        x[H] = C
-        if free.size:
-            x[free] = fac(rhs[free] - fixed_rhs)
-        return x
-    return solve
 
 
 def _hard_run(dom, E, H, C, x0, iterations, tol, accelerate, scale, expand=None,

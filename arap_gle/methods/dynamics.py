@@ -42,11 +42,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from solvers.cholesky import cholesky
+from solvers.dirichlet import hard_solve
 from solvers.local_global import LocalGlobal
 
 from ..cache import array_key, memo
 from ..validate import check_accelerate, check_choice
-from .arap import hard_solve
 from .runs import LoopRun
 
 __all__ = ["Dynamics", "MASSES", "dynamics_run"]
