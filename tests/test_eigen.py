@@ -305,3 +305,21 @@ def test_inputs_are_not_modified(method):
     assert all(np.array_equal(a, b) for a, b in zip(before, after))
     assert [id(x) for x in (A.data, A.indices, A.indptr)] == ids
     assert np.all(np.diff(lam) >= 0)
+
+
+def test_residuals_at_their_floor_inside_tol_are_accepted(ico642, monkeypatch):
+    """A band whose residuals cannot reach the margin below the tolerance (their round-off
+    floor: the 164k icosphere without CHOLMOD stopped at 5.3e-11 relative against a margin
+    of 2.5e-11, and `figure scale` failed) is accepted when they are within the tolerance
+    itself; the final residual check still judges the result. Made reproducible here by a
+    margin no residual can reach."""
+    from solvers.eigen import slicing
+
+    A, M = ico642
+    monkeypatch.setattr(slicing, "MARGIN", 1e-7)
+    info = {}
+    lam, Phi = smallest_eigenpairs(A, M, 30, method="bands", info=info)
+    assert info["residual_floor"] <= 1e-10 and info["max_residual"] <= 1e-10
+    ref = eigsh(A, k=30, M=M, sigma=-1e-3, which="LM")[0]
+    assert np.allclose(lam, np.sort(ref), atol=1e-8)
+    assert np.abs(Phi.T @ (M @ Phi) - np.eye(30)).max() <= 1e-10

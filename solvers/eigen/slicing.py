@@ -27,6 +27,9 @@ DEBUG = False
 RESTART = 3.0  # Krylov-Schur restart length / band size
 KEEP = 1.5  # Ritz vectors kept at a restart / band size
 SOLVES = 16  # solve budget of a band / band size
+#: a band's residuals must be this fraction of the tolerance (room for the final
+#: Rayleigh-Ritz), unless they cannot get there (their round-off floor)
+MARGIN = 0.25
 CONV = 0.2  # a Ritz pair has converged at a residual <= CONV * tol * ||A~||
 
 
@@ -275,19 +278,24 @@ def band(At, factor, fs, sigma, d, lo, count, need, kb, b, res_tol_abs, normA,
         Y = lz.vectors(S[:, idx])
         lam_sel = lam[idx]
         rn = np.linalg.norm(spmm(At, Y) - Y * lam_sel[None, :], axis=0)
-        if np.any(rn > 0.25 * res_tol_abs):  # margin for the final Rayleigh-Ritz
+        if np.any(rn > MARGIN * res_tol_abs):  # margin for the final Rayleigh-Ritz
             # the estimate was off (inexact solves): converge further
             stats["residual_retries"] = stats.get("residual_retries", 0) + 1
             if DEBUG:
                 bad = np.argsort(-rn)[:3]
                 print(f"  residual retry at sigma={sigma:.5g}: worst lam={lam_sel[bad]} "
-                      f"rn/thr={rn[bad] / (0.25 * res_tol_abs)}")
-            res_conv *= min(0.5, 0.125 * res_tol_abs / float(np.max(rn)))
-            if res_conv < 1e-8 * res_tol_abs:
+                      f"rn/thr={rn[bad] / (MARGIN * res_tol_abs)}")
+            res_conv *= min(0.5, 0.5 * MARGIN * res_tol_abs / float(np.max(rn)))
+            if res_conv >= 1e-8 * res_tol_abs:
+                continue
+            if np.any(rn > res_tol_abs):
                 raise RuntimeError(
                     f"spectrum slicing: relative residual {rn.max() / normA:.3e} above tol at "
                     f"shift {sigma:.6e}")
-            continue
+            # the residuals are at their round-off floor (the shift-invert solves' accuracy,
+            # e.g. 5e-11 on the 164k icosphere without CHOLMOD), inside the tolerance but
+            # not its margin: accepted; the final residual check still judges the result
+            stats["residual_floor"] = max(stats.get("residual_floor", 0.0), float(rn.max() / normA))
         stats["krylov_dims"].append(int(lz.k))
         if DEBUG:
             print(f"band: sigma={sigma:.6g} lo={lo:.6g} c_next={c_next:.6g} found={lam_sel.size} "
