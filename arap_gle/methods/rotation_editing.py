@@ -751,8 +751,12 @@ def _build_rotation_gle(mesh, p, roi=None):
 
     def begin(handles, targets, init=None):
         H, C = check_handles(mesh, handles, targets)
-        from .arap import check_init  # here: arap imports this module (its "rotations" start)
-        U0 = check_init(mesh, init)  # (n, 2) too on a mesh given as n x 2
+        # arap.check_init's check, not imported: arap imports this module (its "rotations" start)
+        U0 = mesh.V.copy() if init is None else np.array(init, dtype=np.float64)
+        if getattr(mesh, "input_dim", 3) == 2 and U0.shape == (mesh.n, 2):  # a planar mesh's
+            U0 = np.hstack([U0, np.zeros((mesh.n, 1))])
+        if U0.shape != mesh.V.shape or not np.isfinite(U0).all():
+            raise ValueError(f"init must be a finite array of shape {mesh.V.shape}")
         return DirectRun(lambda: rotation_editing(mesh, H, C, kernel, roi=roi, gamma=p["gamma"]), U0)
     begin.state = {"kernel": kernel}
     return begin
