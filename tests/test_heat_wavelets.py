@@ -303,3 +303,24 @@ def test_random_remeshed_sphere_converges_with_the_icospheres():
         fields[name] = figures._sample_field(mesh, U, probe)
     err = {k: float(np.abs(fields[k] - fields["ico4"]).max()) for k in ("random", "ico3")}
     assert err["random"] < err["ico3"], err
+
+
+def test_a_uniform_open_mesh_has_one_resolved_band():
+    """The per-vertex band reads the area per vertex: a boundary vertex's Voronoi cell is part
+    of a disc (half on a straight edge, a quarter at a square corner), scaled to the whole one,
+    so a uniform open mesh keeps the global band everywhere (session 9's review: 12 boundary
+    vertices of a regular rectangle got finer levels) and a closed mesh is as before."""
+    import scipy.sparse as sp
+
+    from arap_gle.kernels.heat import HEAT_RESOLVED, heat_resolution, local_resolution, surface_time
+    from arap_gle.mesh.planar import rectangle
+
+    m = rectangle((4.0, 1.0), (32, 8), jitter=0.0)
+    assert np.array_equal(local_resolution(m), np.full(m.n, heat_resolution(m)))
+    ico = shapes.icosphere(3)
+    mass = np.asarray(ico.mass)
+    adj = (ico.A != 0).astype(float) + sp.eye(ico.n)
+    adj.data[:] = 1.0
+    ring = (adj @ mass) / np.asarray(adj.sum(axis=1)).ravel()
+    want = np.maximum(heat_resolution(ico), HEAT_RESOLVED * mass.sum() / (ring * surface_time(ico)))
+    assert np.allclose(local_resolution(ico), want, rtol=1e-13, atol=0)

@@ -99,6 +99,7 @@ from __future__ import annotations
 
 import math
 
+import igl
 import numpy as np
 import scipy.sparse as sp
 
@@ -142,7 +143,8 @@ def heat_resolution(mesh) -> float:
 def local_resolution(mesh) -> np.ndarray:
     """(n,) ``λ_res(x) = max(λ_res, ρ a / (m̄(x) t_A))``: the resolved band at every vertex
     (module docstring, "The resolved band, per vertex"). ``m̄(x)`` is the mean Voronoi mass
-    of ``x`` and its neighbours (the area per vertex around ``x``), ``a / m̄(x)`` the vertex
+    of ``x`` and its neighbours (the area per vertex around ``x``; a boundary vertex's mass
+    scaled to the whole disc, :func:`_cell_areas`), ``a / m̄(x)`` the vertex
     count of a mesh that dense everywhere; where the mesh is coarser than its average the
     global :func:`heat_resolution` stays.
 
@@ -151,7 +153,7 @@ def local_resolution(mesh) -> np.ndarray:
     >>> bool(local_resolution(m).min() == heat_resolution(m))
     True
     """
-    mass = np.asarray(mesh.mass, dtype=np.float64)
+    mass = _cell_areas(mesh)
     adj = sp.csr_matrix(mesh.A, copy=True)
     adj.eliminate_zeros()
     adj.data[:] = 1.0
@@ -161,6 +163,29 @@ def local_resolution(mesh) -> np.ndarray:
     a = float(np.sum(mass))
     glob = heat_resolution(mesh)
     return np.maximum(glob, HEAT_RESOLVED * a / (np.maximum(ring, 1e-300) * surface_time(mesh)))
+
+
+def _cell_areas(mesh) -> np.ndarray:
+    """(n,) the Voronoi mass per vertex, a boundary vertex's scaled by ``2π / θ(x)`` (θ its
+    angle sum): its cell covers ``θ / 2π`` of the disc an interior vertex's does, so without
+    this a uniform mesh's boundary would look twice as fine as its inside (four times at a
+    square corner) and get finer levels. Closed meshes: the Voronoi mass itself. Tet meshes:
+    the volume mass (their boundary is not corrected)."""
+    mass = np.asarray(mesh.mass, dtype=np.float64)
+    if getattr(mesh, "T", None) is not None or getattr(mesh, "F", None) is None:
+        return mass
+    F = np.asarray(mesh.F, dtype=np.int64)
+    try:
+        border = np.asarray(igl.is_border_vertex(F), dtype=bool)
+    except (RuntimeError, ValueError):  # not a manifold: leave the masses
+        return mass
+    if border.shape != mass.shape or not border.any():
+        return mass
+    V = np.ascontiguousarray(mesh.V, dtype=np.float64)
+    theta = np.bincount(F.ravel(), weights=igl.internal_angles(V, F).ravel(), minlength=mass.size)
+    out = mass.copy()
+    out[border] *= 2.0 * np.pi / np.maximum(theta[border], 1e-3)
+    return out
 
 
 def resolved_levels(cutoffs, resolution) -> np.ndarray:
