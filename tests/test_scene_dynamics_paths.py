@@ -99,3 +99,26 @@ def test_a_sweep_does_not_step_on_from_a_failed_time_step(gravity, monkeypatch):
     static = sw.prepare_scene("knight.toml", SCENES / "knight.toml", 3)
     got = sw.run_task(static, {"name": "arap", "iterations": 5}, None)
     assert [r["error"] for r in got["rows"]] == [None, None, None]
+
+
+def test_a_sweep_reference_that_fails_a_time_step_is_a_reference_error(monkeypatch):
+    """The reference's time steps too: a failed one gives no reference (the runs are then
+    recorded without distances) instead of later frames integrated from a failed shape."""
+    from arap_gle.methods import registry
+    from arap_gle.study import sweep as sw
+
+    scene = sw.prepare_scene("bar_gravity.toml", SCENES / "bar_gravity.toml", 3)
+    real = registry.make_solver
+
+    class FailsFirst:
+        def __init__(self, solver):
+            self.solver = solver
+
+        def solve(self, H, C, init=None):
+            res = self.solver.solve(H, C, init)
+            res.stop, res.converged, res.reason = "diverging", False, "made to diverge by the test"
+            return res
+
+    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: FailsFirst(real(mesh, p, roi=roi)))
+    ref = sw.reference_task(scene)
+    assert ref["error"] == "reference failed: time step 0 failed (diverging: made to diverge by the test)"

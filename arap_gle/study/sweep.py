@@ -211,9 +211,13 @@ def reference_task(scene: SweepScene) -> dict:
         try:
             mesh = scene.mesh()
             E = energy_of(mesh)
-            frames = solve_frames(scene.solver(mesh, dict(REFERENCE)), scene.handles, scene.targets)
+            frames = solve_frames(scene.solver(mesh, dict(REFERENCE)), scene.handles, scene.targets,
+                                  stop_on_failure=scene.dynamics is not None)
         except Exception as exc:  # recorded, never the end of the sweep
             return {"error": f"reference failed: {type(exc).__name__}: {exc}"}
+        if len(frames) < len(scene.targets):  # a time step failed: no later frames to measure against
+            bad = frames[-1][0]
+            return {"error": f"reference failed: time step {len(frames) - 1} failed ({bad.stop}: {bad.reason})"}
     return {"U": [np.asarray(r.U, dtype=np.float64) for r, _ in frames],
             "energy": [E(r.U) for r, _ in frames],
             "iterations": [int(r.iterations) for r, _ in frames],
