@@ -33,6 +33,14 @@ SLAB = 8192
 _POOL = max(1, min(4, os.cpu_count() or 1))
 
 
+def _syrk(a) -> np.ndarray:
+    """The upper triangle of ``a aᵀ`` (``a`` (k, m)) by BLAS ``syrk``; zeros when ``a`` has no
+    rows or columns (BLAS refuses a leading dimension of 0 and prints to stderr)."""
+    if a.shape[0] == 0 or a.shape[1] == 0:
+        return np.zeros((a.shape[0], a.shape[0]))
+    return dsyrk(1.0, a, trans=0, lower=0)
+
+
 def gram_sym(X, d=None) -> np.ndarray:
     """(k, k) float64 ``Xᵀ diag(d) X`` for ``X`` (n, k) and weights ``d`` (n,) ≥ 0 (``None``:
     ones), symmetric.
@@ -60,7 +68,7 @@ def gram_sym(X, d=None) -> np.ndarray:
         if d is not None:
             Xa *= s[a:a + SLAB, None]
         # Xaᵀ Xa from the transposed view (k × rows, Fortran order: no copy); upper triangle
-        return dsyrk(1.0, Xa.T, trans=0, lower=0)
+        return _syrk(Xa.T)
 
     with single_threaded_blas():
         if n <= SLAB:
@@ -186,7 +194,7 @@ def row_grams(A, rows, u, w, d, blocks):
             X[:, c:c + b.shape[1]] = b[r]
             c += b.shape[1]
         X *= sd[a:a + ROW_SLAB, None]
-        Wp = dsyrk(1.0, X.T, trans=0, lower=0)
+        Wp = _syrk(X.T)
         # u F = (u / √d) (√d F) where d > 0; rows with d = 0 scaled afresh
         dz = sd[a:a + ROW_SLAB] > 0
         if dz.all():

@@ -157,3 +157,18 @@ def test_row_grams_match_numpy_for_any_slab_count(monkeypatch):
     G3, W3 = gram.row_grams(A, rows, u, w, d, blocks)
     assert np.array_equal(G2, G3) and np.array_equal(W2, W3)
     assert np.abs(G2 - Gr).max() <= 1e-12 * np.abs(Gr).max()
+
+
+def test_blocks_without_columns_make_empty_grams_silently(capfd):
+    """A block set with no columns (a local frame's subspace with lifted = 0 and no handle
+    functions): BLAS syrk refused its leading dimension of 0 and printed "On entry to DSYRK
+    parameter number 7 had an illegal value" (8 times in `figure scale` at 164k)."""
+    import scipy.sparse as sp
+
+    from solvers.gram import gram_sym, row_grams
+
+    A = sp.random(8, 8, density=0.4, random_state=1, format="csr")
+    assert gram_sym(np.zeros((5, 0))).shape == (0, 0)
+    G, W = row_grams(A, np.array([1, 4]), np.ones(2), np.ones(8), np.ones(2), [np.zeros((8, 0))])
+    assert G.shape == W.shape == (0, 0)
+    assert "DSYRK" not in capfd.readouterr().err
