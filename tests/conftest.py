@@ -74,6 +74,28 @@ def fake_methods(monkeypatch):
     return FakeSolver
 
 
+def diverge_solves(monkeypatch, which):
+    """Every solver the registry builds from now on reports its solves numbered ``which``
+    (1-based; a callable ``k -> bool``) as diverged (``stop = "diverging"``, reason "made to
+    diverge by the test"): a failed time step or frame without a real divergence."""
+    from arap_gle.methods import registry
+
+    real = registry.make_solver
+
+    class Diverging:
+        def __init__(self, solver):
+            self.solver, self.calls = solver, 0
+
+        def solve(self, H, C, init=None):
+            self.calls += 1
+            res = self.solver.solve(H, C, init)
+            if which(self.calls):
+                res.stop, res.converged, res.reason = "diverging", False, "made to diverge by the test"
+            return res
+
+    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: Diverging(real(mesh, p, roi=roi)))
+
+
 def run_command(*args, cwd=None, timeout=300):
     """``python -m arap_gle ARGS`` (any command) in a subprocess."""
     cmd = [sys.executable, "-m", "arap_gle", *args]

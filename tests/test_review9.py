@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import SCENES
+from conftest import SCENES, diverge_solves
 
 from arap_gle.scene.loader import load_scene
 from arap_gle.study import sweep as sw
@@ -30,26 +30,11 @@ def test_a_sweep_run_ended_at_a_failed_time_step_has_no_last_frame(monkeypatch):
     """The run's ``U`` is its last frame's (the report draws it as the last frame, coloured
     by its distance from the reference's last frame): a dynamics run that ended at a failed
     time step has none (it handed back the failed step's shape, of an earlier time)."""
-    from arap_gle.methods import registry
-
     scene = sw.prepare_scene("bar_gravity.toml", SCENES / "bar_gravity.toml", 4)
-    real = registry.make_solver
-
-    class FailsSecond:
-        def __init__(self, solver):
-            self.solver, self.calls = solver, 0
-
-        def solve(self, H, C, init=None):
-            self.calls += 1
-            res = self.solver.solve(H, C, init)
-            if self.calls == 2:
-                res.stop, res.converged, res.reason = "diverging", False, "made to diverge by the test"
-            return res
-
     params = {"name": "arap", "iterations": 20}
     ok = sw.run_task(scene, dict(params), None)
     assert ok["U"] is not None and all(r["error"] is None for r in ok["rows"])
-    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: FailsSecond(real(mesh, p, roi=roi)))
+    diverge_solves(monkeypatch, lambda k: k == 2)
     got = sw.run_task(scene, dict(params), None)
     assert got["rows"][1]["stop"] == "diverging" and got["rows"][3]["error"].startswith("not run")
     assert got["U"] is None

@@ -8,7 +8,7 @@ from arap_gle.errors import SceneError
 from arap_gle.scene.loader import load_scene
 from arap_gle.scene.runner import run_scene
 from arap_gle.scene.solve import scene_solver, solve_frames
-from conftest import SCENES
+from conftest import SCENES, diverge_solves
 
 
 @pytest.fixture(scope="module")
@@ -71,24 +71,10 @@ def test_a_sweep_does_not_step_on_from_a_failed_time_step(gravity, monkeypatch):
     [dynamics]: the next step would integrate the velocity of a failed shape. The later
     frames are rows with an error saying so (a static scene's later frames still run: each is
     its own edit)."""
-    from arap_gle.methods import registry
     from arap_gle.study import sweep as sw
 
     scene = sw.prepare_scene("bar_gravity.toml", SCENES / "bar_gravity.toml", 4)
-    real = registry.make_solver
-
-    class FailsSecond:
-        def __init__(self, solver):
-            self.solver, self.calls = solver, 0
-
-        def solve(self, H, C, init=None):
-            self.calls += 1
-            res = self.solver.solve(H, C, init)
-            if self.calls == 2:
-                res.stop, res.converged, res.reason = "diverging", False, "made to diverge by the test"
-            return res
-
-    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: FailsSecond(real(mesh, p, roi=roi)))
+    diverge_solves(monkeypatch, lambda k: k == 2)
     got = sw.run_task(scene, {k: v for k, v in gravity.method.items() if k != "dynamics"}, None)
     rows = got["rows"]
     assert [r["frame"] for r in rows] == [0, 1, 2, 3]
@@ -104,21 +90,9 @@ def test_a_sweep_does_not_step_on_from_a_failed_time_step(gravity, monkeypatch):
 def test_a_sweep_reference_that_fails_a_time_step_is_a_reference_error(monkeypatch):
     """The reference's time steps too: a failed one gives no reference (the runs are then
     recorded without distances) instead of later frames integrated from a failed shape."""
-    from arap_gle.methods import registry
     from arap_gle.study import sweep as sw
 
     scene = sw.prepare_scene("bar_gravity.toml", SCENES / "bar_gravity.toml", 3)
-    real = registry.make_solver
-
-    class FailsFirst:
-        def __init__(self, solver):
-            self.solver = solver
-
-        def solve(self, H, C, init=None):
-            res = self.solver.solve(H, C, init)
-            res.stop, res.converged, res.reason = "diverging", False, "made to diverge by the test"
-            return res
-
-    monkeypatch.setattr(registry, "make_solver", lambda mesh, p, roi=None: FailsFirst(real(mesh, p, roi=roi)))
+    diverge_solves(monkeypatch, lambda k: True)
     ref = sw.reference_task(scene)
     assert ref["error"] == "reference failed: time step 0 failed (diverging: made to diverge by the test)"
