@@ -96,3 +96,22 @@ def test_a_sweep_reference_that_fails_a_time_step_is_a_reference_error(monkeypat
     diverge_solves(monkeypatch, lambda k: True)
     ref = sw.reference_task(scene)
     assert ref["error"] == "reference failed: time step 0 failed (diverging: made to diverge by the test)"
+
+
+def test_run_keep_going_stops_at_a_failed_time_step(tmp_path, monkeypatch, capsys):
+    """`arap-gle run --keep-going` solves a static scene's frames after a failed one, but a
+    failed time step of a [dynamics] scene ends the run (the next step would integrate a failed
+    shape's velocity): the report and the error say so, and the exit status is 1."""
+    from arap_gle.cli import main as cli_main
+    import json
+
+    diverge_solves(monkeypatch, lambda k: k == 2)
+    out = tmp_path / "o"
+    assert cli_main(["run", str(SCENES / "bar_gravity.toml"), "--frames", "4", "--out", str(out),
+                     "--keep-going"]) == 1
+    err = capsys.readouterr().err
+    assert "frame 2/4" in err and "failed (diverging: made to diverge by the test)" in err
+    assert "frames 3..4 were not solved (a dynamics scene's later time steps" in err
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["frames_solved"] == 2 and rep["failed_frames"] == [1] and rep["stopped_at_failed_step"]
+    assert sorted(p.name for p in out.glob("frame_*")) == ["frame_0000.ply"]

@@ -64,8 +64,11 @@ def main(args) -> int:
         print(f"arap-gle: error: frame {k + 1}/{n} (t = {f['t']:.4g}) failed ({f['stop']}: "
               f"{f['reason']}); it was not written", file=sys.stderr)
     if run.failed and len(frames) < n:
-        print(f"arap-gle: error: frames {len(frames) + 1}..{n} were not solved (--keep-going solves "
-              f"them from the failed frame's best iterate)", file=sys.stderr)
+        why = ("a dynamics scene's later time steps would integrate from the failed step"
+               if run.report.get("stopped_at_failed_step") or args.keep_going else
+               "--keep-going solves them from the failed frame's best iterate")
+        print(f"arap-gle: error: frames {len(frames) + 1}..{n} were not solved ({why})",
+              file=sys.stderr)
     if run.not_converged:
         print(f"arap-gle: error: {len(run.not_converged)} of {n} frame(s) did not converge within "
               f"the iteration budget (written; report.json has each frame's stop)", file=sys.stderr)

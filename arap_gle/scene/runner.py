@@ -123,7 +123,9 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
     A frame whose result failed (``stop`` diverging or non-finite) is not written and ends
     the run, unless ``keep_going`` (then the next frame starts from the failed frame's best
     iterate and the others are written); a frame that ran out of iterations is written and
-    recorded as not converged. ``report.json`` records both (``failed_frames``,
+    recorded as not converged. A failed time step of a dynamics scene ends the run even
+    with ``keep_going``: the later steps would integrate from the failed shape's velocity
+    (``report.json``'s ``stopped_at_failed_step``). ``report.json`` records both (``failed_frames``,
     ``not_converged_frames``; every frame's ``stop``).
 
     Parameters
@@ -145,7 +147,8 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
         One line per frame on stderr (default: unless ``--quiet``,
         :func:`arap_gle.progress.is_quiet`).
     keep_going : bool
-        Solve and write the frames after a failed one.
+        Solve and write the frames after a failed one (static scenes; a dynamics scene
+        stops at a failed time step).
     format : {"obj", "ply", "off", "mesh"}, optional
         The frames' file format (:func:`frame_format`; default: the mesh file's, PLY for
         a generated mesh). Frames are written by :func:`arap_gle.mesh.write_mesh`, so an
@@ -246,8 +249,11 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
             targets.append(scene.solver_targets(t))
         except ValueError as exc:
             raise prefixed(exc, f"{scene.path}: frame {k + 1}/{n_frames} (t = {t:.4g}): ") from exc
+    # a time step that failed leaves the simulation no state to go on from
+    dynamic = scene.dynamics is not None or "dynamics" in params
     try:
-        solved = solve_frames(solver, handles, targets, on_frame, stop_on_failure=not keep_going)
+        solved = solve_frames(solver, handles, targets, on_frame,
+                              stop_on_failure=not keep_going or dynamic)
     except ValueError as exc:
         k = len(frame_reports)
         raise prefixed(exc, f"{scene.path}: frame {k + 1}/{n_frames} (t = {times[k]:.4g}, "
@@ -278,6 +284,7 @@ def run_scene(scene, method=None, frames=None, out=None, screenshot=False, progr
         "failed_frames": failed,
         "not_converged_frames": not_converged,
         "keep_going": bool(keep_going),
+        "stopped_at_failed_step": bool(keep_going and dynamic and failed and k_done < n_frames),
         "warm_start": "frame 0 from the rest pose, frame k from frame k-1",
         "setup_seconds": setup_seconds,
         "frames": frame_reports,
