@@ -99,3 +99,29 @@ def test_named_starts_of_a_subspace_time_step(bar):
         ra = a.solve(H, bar.V[H], iterations=10, tol=0)
         rb = b.solve(H, bar.V[H], iterations=10, tol=0, init="rest")
         assert np.array_equal(ra.U, rb.U)
+
+
+def test_a_subspace_time_step_enriches_its_span_as_static_runs_do():
+    """``Editor(enrich=)`` reaches the dynamics path: a time step that stalls adds the
+    full-space direction of its residual to the span (lower energy than without, monotone,
+    handles met); with ``tol = 0`` (a fixed path) nothing is added, as in static runs."""
+    bar = ag.shapes.bar((4.0, 1.0, 1.0), (16, 4, 4))
+    x = bar.V[:, 0]
+    H = np.flatnonzero((x <= x.min() + 0.5) | (x >= x.max() - 0.5))
+    C = bar.V[H].copy()
+    C[x[H] > 0, 2] += 0.3
+    K = ag.SpectralKernel(bar, 20, progress=False)
+    got = {}
+    for enrich, tol in ((0, 1e-7), (5, 1e-7), (5, 0.0)):
+        d = ag.Dynamics(0.05, gravity=[0, 0, -9.8], stiffness=40.0)
+        ed = ag.Editor(bar, K, dynamics=d, enrich=enrich)
+        res = ed.solve(H, C, iterations=60 if tol else 8, tol=tol)
+        e = np.array(res.energies)
+        assert np.all(np.diff(e) <= 1e-11 * abs(e).max())
+        assert np.abs(res.U[H] - C).max() <= 1e-10 * bar.bbox_diagonal
+        got[enrich, tol] = (e[-1], ed.set_handles(H, targets=C).rounds, res.U)
+    assert got[0, 1e-7][1] == 0 and got[5, 1e-7][1] >= 1 and got[5, 0.0][1] == 0
+    assert got[5, 1e-7][0] < got[0, 1e-7][0] * (1 - 1e-4)
+    ref = ag.Editor(bar, K, dynamics=ag.Dynamics(0.05, gravity=[0, 0, -9.8], stiffness=40.0),
+                    enrich=0).solve(H, C, iterations=8, tol=0.0)
+    assert np.array_equal(ref.U, got[5, 0.0][2])

@@ -192,15 +192,16 @@ def _dynamic_factor(mesh, H, beta, mass, masses):
 
 
 def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, expand=None,
-                 static_factor=None, global_step=None) -> LoopRun:
+                 static_factor=None, global_step=None, callback=None) -> LoopRun:
     """One time step of ``d`` as a run (:class:`~arap_gle.methods.runs.LoopRun`): local/global
     iterations of ``J`` (module docstring) from ``x0`` with rows ``H`` held at ``C``; ``d``
     advances when the run's :meth:`result` is taken (``run()`` included). ``static_factor``
     (``(mesh, H) → (free, factor of A_ff, A_fH)``, static ARAP's kept one) serves ``h = ∞``.
-    ``global_step`` (``(n, 3) b' → (n, 3) positions``, optional): the minimiser of
-    ``uᵀ(A + βM)u − 2uᵀb'`` with the handles at ``C`` some other way (the subspace's,
-    :func:`~arap_gle.methods.subspace_dynamics.subspace_dynamics_run`), instead of the
-    factorisation of ``(A + βM)_ff``."""
+    ``global_step`` (``((n, 3) b', (n, 3) U) → (n, 3) positions``, optional): the minimiser
+    of ``uᵀ(A + βM)u − 2uᵀb'`` with the handles at ``C`` some other way (the subspace's,
+    :func:`~arap_gle.methods.subspace_dynamics.subspace_dynamics_run`; ``U`` is the iterate
+    whose rotations made ``b'``), instead of the factorisation of ``(A + βM)_ff``.
+    ``callback`` (``(k, x, J)``, optional) is called after every accepted iterate."""
     accelerate = check_accelerate(accelerate)
     beta = d.beta
     m = d.masses(mesh)
@@ -208,9 +209,14 @@ def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, ex
     f = d.forces(mesh)
     k, c = d.stiffness, E.c
     extra = beta * (m[:, None] * ut) + f / k
+    local = E.local
     if global_step is not None:
+        def local(x):
+            R, S = E.local(x)
+            return R, S, x
+
         def global_(aux):
-            return global_step(E.rhs(aux[0]) + extra)
+            return global_step(E.rhs(aux[0]) + extra, aux[2])
     else:
         if beta == 0.0 and static_factor is not None:
             free, fac, A_fH = static_factor(mesh, H)
@@ -229,8 +235,8 @@ def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, ex
             e -= 2.0 * c / k * float(np.sum(f * x))
         return e
 
-    loop = LocalGlobal(x0, E.local, global_, objective, tol=tol, accelerate=accelerate,
-                       scale=mesh.bbox_diagonal)
+    loop = LocalGlobal(x0, local, global_, objective, tol=tol, accelerate=accelerate,
+                       scale=mesh.bbox_diagonal, callback=callback)
     # hard handles: a step that ends with one off its target is failed ('handles-missed')
     run = _StepRun(loop, H, C, iterations, expand=expand, hard_scale=mesh.bbox_diagonal)
     run.dynamics, run.mesh = d, mesh

@@ -79,7 +79,7 @@ def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None) 
     x0[rest] = start[rest]
     flat = step.flat
 
-    def global_step(b):
+    def global_step(b, U):
         step._check_targets(C)            # a non-affine region gets its columns (a new problem)
         Q = time_step_problem(step, beta, masses)
         if flat and not (np.any(b[:, 2]) or np.any(C[:, 2])):
@@ -92,8 +92,41 @@ def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None) 
         x[rest] = start[rest]
         return x
 
+    global_step, callback = _enriching(ed, step, E, beta, masses, tol, global_step)
     return dynamics_run(mesh, E, H, C, x0, d, iterations, tol, ed.accelerate, output_expand(mesh),
-                        global_step=global_step)
+                        global_step=global_step, callback=callback)
+
+
+def _enriching(ed, step, E, beta, masses, tol, global_step):
+    """``global_step`` with the editor's enrichment (``Editor(enrich=, enrich_tol=)``, as its
+    static runs: :meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`) for a time step:
+    when the step's objective stalls to ``enrich_tol``, the full-space direction of its
+    residual ``b' − (A + βM) U`` joins the span before the next global step (passed to
+    ``enrich`` as ``b = b' − βMU``; ``A⁺`` instead of ``(A + βM)⁻¹`` makes it a preconditioned
+    descent direction, and its gap an upper bound of the time step's, so the rounds stop no
+    earlier than the static rule would). The handle set's subspace keeps what it gained for
+    the later time steps, as a static run's does for later frames."""
+    if not (ed.enrich and float(tol) > 0 and getattr(step, "enrich", None) is not None
+            and not getattr(ed.local_kernel, "has_local_basis", False)):
+        return global_step, None
+    from .editor import ENRICH_GAP
+
+    due, seen, enough = [False], [None], [False]
+    m = np.asarray(masses, dtype=np.float64)[:, None]
+
+    def enriched(b, U):
+        if due[0]:
+            due[0] = False
+            step.enrich(b - beta * (m * U), U)
+            enough[0] = E.c * step.gap <= ENRICH_GAP * max(abs(seen[0]), 1e-300)
+        return global_step(b, U)
+
+    def callback(k, x, e):
+        prev, seen[0] = seen[0], e
+        due[0] = (prev is not None and step.rounds < ed.enrich and not enough[0]
+                  and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
+
+    return enriched, callback
 
 
 def _solve_columns(Q, b, D, BtAx0):
