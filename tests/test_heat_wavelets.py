@@ -324,3 +324,24 @@ def test_a_uniform_open_mesh_has_one_resolved_band():
     ring = (adj @ mass) / np.asarray(adj.sum(axis=1)).ravel()
     want = np.maximum(heat_resolution(ico), HEAT_RESOLVED * mass.sum() / (ring * surface_time(ico)))
     assert np.allclose(local_resolution(ico), want, rtol=1e-13, atol=0)
+
+
+def test_a_tet_meshs_boundary_cells_are_scaled_to_the_whole_solid_angle():
+    """Tets too: a boundary vertex's volume mass covers Ω / 4π of an interior one's ball
+    (half on a flat face), scaled back by 4π / Ω, so a uniform tet grid's boundary does not
+    look 2–8× finer than its inside (before: 392 of 729 vertices got a finer band, up to
+    2.8× the global one)."""
+    from arap_gle.kernels.heat import _cell_areas, _solid_angles, heat_resolution, local_resolution
+    from arap_gle.mesh.tetmesh import tet_grid
+
+    m = tet_grid(8, 2.0)
+    omega = _solid_angles(m.V, m.T)
+    on = np.sum(np.isclose(m.V, 0.0) | np.isclose(m.V, 2.0), axis=1)   # 0 inside … 3 corner
+    for c, want in enumerate([4.0, 2.0, 1.0, 0.5]):
+        assert np.allclose(omega[on == c], want * np.pi, rtol=0, atol=1e-12)
+    cells, inner = _cell_areas(m), np.asarray(m.mass)[on == 0].mean()
+    assert np.allclose(cells[on == 0], np.asarray(m.mass)[on == 0], rtol=0, atol=0)
+    assert np.allclose(cells[on == 1], inner, rtol=1e-12)
+    for c in (2, 3):   # Kuhn's split is not symmetric at edges and corners: on average
+        assert abs(cells[on == c].mean() / inner - 1.0) <= 1e-12
+    assert local_resolution(m).max() <= 1.2 * heat_resolution(m)

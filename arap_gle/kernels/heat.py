@@ -170,9 +170,13 @@ def _cell_areas(mesh) -> np.ndarray:
     angle sum): its cell covers ``θ / 2π`` of the disc an interior vertex's does, so without
     this a uniform mesh's boundary would look twice as fine as its inside (four times at a
     square corner) and get finer levels. Closed meshes: the Voronoi mass itself. Tet meshes:
-    the volume mass (their boundary is not corrected)."""
+    the volume mass, a boundary vertex's scaled by ``4π / Ω(x)`` (Ω the solid angle of its
+    tets, :func:`_solid_angles`) for the same reason (a Kuhn grid's face, edge and corner
+    vertices: 2×, 4×, 8× their mean mass)."""
     mass = np.asarray(mesh.mass, dtype=np.float64)
-    if getattr(mesh, "T", None) is not None or getattr(mesh, "F", None) is None:
+    if getattr(mesh, "T", None) is not None:
+        return _tet_cell_volumes(mesh, mass)
+    if getattr(mesh, "F", None) is None:
         return mass
     F = np.asarray(mesh.F, dtype=np.int64)
     try:
@@ -185,6 +189,33 @@ def _cell_areas(mesh) -> np.ndarray:
     theta = np.bincount(F.ravel(), weights=igl.internal_angles(V, F).ravel(), minlength=mass.size)
     out = mass.copy()
     out[border] *= 2.0 * np.pi / np.maximum(theta[border], 1e-3)
+    return out
+
+
+def _solid_angles(V, T) -> np.ndarray:
+    """(n,) the solid angle of the tets ``T`` (m, 4) at every vertex: per tet, the sum of the
+    dihedral angles at a corner's three edges minus π (libigl's ``dihedral_angles``, edges
+    in its order 30 31 32 12 20 01); 4π at an interior vertex, 2π on a flat boundary."""
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    T = np.ascontiguousarray(T, dtype=np.int64)
+    th, _ = igl.dihedral_angles(V, T)
+    at = np.stack([th[:, 0] + th[:, 4] + th[:, 5], th[:, 1] + th[:, 3] + th[:, 5],
+                   th[:, 2] + th[:, 3] + th[:, 4], th[:, 0] + th[:, 1] + th[:, 2]], axis=1) - np.pi
+    return np.bincount(T.ravel(), weights=at.ravel(), minlength=V.shape[0])
+
+
+def _tet_cell_volumes(mesh, mass) -> np.ndarray:
+    """:func:`_cell_areas` of a tet mesh: boundary vertices' masses scaled by ``4π / Ω``."""
+    try:
+        border = np.zeros(mass.size, dtype=bool)
+        border[np.unique(np.asarray(mesh.boundary_faces, dtype=np.int64))] = True
+        omega = _solid_angles(mesh.V, mesh.T)
+    except (AttributeError, RuntimeError, ValueError):  # no boundary surface: leave the masses
+        return mass
+    if not border.any() or omega.shape != mass.shape:
+        return mass
+    out = mass.copy()
+    out[border] *= 4.0 * np.pi / np.maximum(omega[border], 1e-3)
     return out
 
 
