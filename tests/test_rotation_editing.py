@@ -371,3 +371,27 @@ def test_bench_rotation_rows():
         assert all(np.isfinite(r[k]) and r[k] > 0 for k in ("grad_ms", "rot_ms", "ratio", "energy_ms",
                                                              "rot_frame_ms", "grad_frame_ms"))
     assert np.isfinite(res.rows[0]["linear_ms"]) and "rotation / gradient" in res.markdown()
+
+
+def test_a_clamped_straight_edge_of_a_planar_mesh_has_its_in_plane_rotation():
+    """In an in-plane edit of a planar mesh a group of collinear handles (a clamped edge) has
+    a rotation: the rotation about z that fits its two or more points. Before, it had none
+    (fewer than three non-collinear points), so the turned end did not turn the surface and
+    the shape sheared like gradient editing."""
+    import warnings
+
+    from meshdata import plate, plate_bend
+
+    m = plate()
+    H, C = plate_bend(m, 1.0)
+    right = np.flatnonzero(m.V[H, 0] > 4 - 1e-9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)   # every group has a rotation now
+        res = ag.rotation_editing(m, H, C)
+    R = res.info["rotations"]
+    want = np.array([[np.cos(1.0), -np.sin(1.0)], [np.sin(1.0), np.cos(1.0)]])
+    assert np.abs(R[H[right]][:, :2, :2] - want).max() <= 1e-12
+    assert np.abs(R[H[~np.isin(np.arange(H.size), right)]] - np.eye(3)).max() <= 1e-12
+    assert np.abs(res.U[H] - C).max() <= 1e-10 * m.bbox_diagonal
+    blind = ag.rotation_editing(m, H, C, rotations=np.tile(np.eye(3), (2, 1, 1)))
+    assert res.energy < 0.5 * blind.energy

@@ -3,8 +3,9 @@ one Poisson solve of the rotated rest gradients (issue 22, steps 1–2; paper §
 
 1. **Group rotations.** Every handle group gets a rotation ``R_g``: given (``rotations=``),
    or the best-fit (Kabsch) rotation of the group's rest positions onto its targets. A group
-   whose rest positions are fewer than three non-collinear points has no rotation: it
-   constrains positions only (a ``RuntimeWarning`` says so).
+   whose rest positions are fewer than three non-collinear points has no rotation (in an
+   in-plane edit of a planar mesh: fewer than two distinct points): it constrains positions
+   only (a ``RuntimeWarning`` says so).
 2. **Propagation.** Rotations are blended in the log map relative to a reference ``R₀``:
    ``ω_g = log(R₀ᵀ R_g)`` is spread by GLE with hard constraints (any kernel: exact, spectral,
    wavelets, on an ROI), and every vertex gets ``R(v) = R₀ exp(ω(v))``, a proper rotation
@@ -52,7 +53,7 @@ from ..mesh.roi import edge_graph, resolve_roi
 from ..cache import memo, array_key
 from ..result import HARD_TOL, EditResult
 from ..validate import check_gamma
-from .arap_energy import arap_energy, default_energy
+from .arap_energy import arap_energy, default_energy, planar_edit
 from .roi_energy import roi_arap_energy
 
 __all__ = ["rotation_editing", "DirectEditResult", "LazyInfo", "rotation_start", "rotation_start_state", "StartRotations", "harmonic_poisson_editing",
@@ -192,15 +193,23 @@ def _check_groups(groups, l):
 def group_rotations(mesh, H, C, groups):
     """``(R, defined)``: (g, 3, 3) the best-fit rotation of every group (Kabsch: the proper
     rotation minimising ``Σ ‖R (v − v̄) − (c − c̄)‖²`` over its handles) and (g,) whether it is
-    defined (at least three non-collinear rest positions)."""
+    defined (at least three non-collinear rest positions; in an in-plane edit of a planar
+    mesh, :func:`~arap_gle.methods.arap_energy.planar_edit`, two distinct ones: the rotation
+    about z, ``θ = atan2(Σ p × q, Σ p · q)``, e.g. of a clamped straight edge)."""
     k = int(groups.max()) + 1
     R = np.tile(np.eye(3), (k, 1, 1))
     ok = np.zeros(k, bool)
+    plane = planar_edit(mesh, C)
     for g in range(k):
         ids = np.flatnonzero(groups == g)
         P = mesh.V[H[ids]] - mesh.V[H[ids]].mean(axis=0)
         Q = C[ids] - C[ids].mean(axis=0)
         s = np.linalg.svd(P, compute_uv=False)
+        if plane and ids.size >= 2 and s[0] > 0:
+            t = np.arctan2(np.sum(P[:, 0] * Q[:, 1] - P[:, 1] * Q[:, 0]), np.sum(P[:, :2] * Q[:, :2]))
+            R[g, :2, :2] = [[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]
+            ok[g] = True
+            continue
         if ids.size < 3 or s[1] <= 1e-10 * max(s[0], 1e-300):
             continue
         U_, _, Vt = np.linalg.svd(P.T @ Q)
