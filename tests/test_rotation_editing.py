@@ -395,3 +395,64 @@ def test_a_clamped_straight_edge_of_a_planar_mesh_has_its_in_plane_rotation():
     assert np.abs(res.U[H] - C).max() <= 1e-10 * m.bbox_diagonal
     blind = ag.rotation_editing(m, H, C, rotations=np.tile(np.eye(3), (2, 1, 1)))
     assert res.energy < 0.5 * blind.energy
+
+
+def _region_edit(m, point=False):
+    z = m.V[:, 2]
+    lo = np.flatnonzero(z < z.min() + 0.15 * np.ptp(z))
+    hi = np.flatnonzero(z > z.max() - 0.15 * np.ptp(z))
+    H = np.r_[lo, hi]
+    R = ag.scene.rotation_matrix([1, 0, 0], 50)
+    c = m.V[hi].mean(axis=0)
+    C = np.r_[m.V[lo], (m.V[hi] - c) @ R.T + c + [0.1, 0, 0]]
+    if point:  # a point handle: it constrains positions, not the rotations
+        mid = int(np.argmin(np.abs(z - np.median(z))))
+        H, C = np.r_[H, mid], np.r_[C, m.V[mid][None] + [0, 0.05, 0]]
+    return H, C
+
+
+@pytest.mark.parametrize("where", ["mesh", "point handle", "roi", "tets"])
+def test_many_handles_eliminate_the_handles_with_the_same_result(where, monkeypatch):
+    """From ELIMINATION_HANDLES handles the exact gradient kernel's edit solves Dirichlet
+    problems (one factorisation of A_ff) instead of forming K[H, H] (the armadillo's 10 % +
+    10 % regions: 243 s through K[H, H]); the result is the GLE route's to round-off."""
+    import warnings
+
+    import arap_gle.methods.rotation_editing as rot
+    from arap_gle.mesh.roi import ROI
+    from arap_gle.mesh.tetmesh import tet_grid
+
+    m = tet_grid([3, 3, 8], size=[1.0, 1.0, 4.0], jitter=0.2) if where == "tets" else ag.shapes.icosphere(3)
+    roi = ROI(m, np.flatnonzero(m.V[:, 0] > -0.75)) if where == "roi" else None
+    H, C = _region_edit(m, point=where == "point handle")
+    got = {}
+    for thr in (10 ** 9, 0):
+        monkeypatch.setattr(rot, "ELIMINATION_HANDLES", thr)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # the point handle has no rotation
+            got[thr] = ag.rotation_editing(m, H, C, roi=roi)
+    gle, elim = got[10 ** 9], got[0]
+    assert gle.info["gle_solver"] == "lu" and elim.info["gle_solver"] == "elimination"
+    d = m.bbox_diagonal
+    assert np.abs(gle.U - elim.U).max() <= 1e-12 * d
+    assert np.abs(gle.info["log_rotations"] - elim.info["log_rotations"]).max() <= 1e-12
+    assert np.abs(elim.U[H] - C).max() <= 1e-12 * d and elim.stop == "direct"
+    assert elim.energy == pytest.approx(gle.energy, rel=1e-10)
+    if roi is not None:
+        assert np.array_equal(elim.U[roi.fixed], m.V[roi.fixed])
+
+
+def test_elimination_is_chosen_by_the_handle_count_and_only_where_it_is_gle():
+    m = ag.shapes.icosphere(4)
+    z = m.V[:, 2]
+    H = np.flatnonzero(np.abs(z) > 0.2)                      # two caps, > 1000 handles
+    assert H.size >= 1000
+    C = m.V[H] @ ag.scene.rotation_matrix([0, 0, 1], 30).T
+    assert ag.rotation_editing(m, H, C).info["gle_solver"] == "elimination"
+    few = H[:40]
+    assert ag.rotation_editing(m, few, m.V[few]).info["gle_solver"] == "lu"
+    # a truncated kernel, or soft handles: GLE as before
+    K = ag.SpectralKernel(m, 30, progress=False)
+    with pytest.warns(RuntimeWarning, match="least squares"):  # 30 functions, > 1000 handles
+        assert ag.rotation_editing(m, H, C, kernel=K).info["gle_solver"] != "elimination"
+    assert ag.rotation_editing(m, H, C, gamma=0.1).info["gle_solver"] != "elimination"

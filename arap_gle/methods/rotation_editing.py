@@ -239,16 +239,22 @@ def _reference(Rg, use_identity):
     return Rotation.from_quat(m / np.linalg.norm(m)).as_matrix()
 
 
-def propagate_rotations(kernel, H, Rg, group_of, reference):
-    """(n, 3) the log-map field ``ω`` (module docstring, step 2): GLE with hard constraints of
-    ``ω_g = log(R₀ᵀ R_g)`` on the handles ``H`` (mesh ids; ``group_of`` their groups)."""
+def _log_rotations(Rg, reference):
+    """(g, 3) ``ω_g = log(R₀ᵀ R_g)``; a half turn's direction is ambiguous (a warning)."""
     W = Rotation.from_matrix(reference.T @ Rg).as_rotvec()
     half = np.flatnonzero(np.linalg.norm(W, axis=1) > np.pi - 1e-9)
     if half.size:
         warnings.warn(f"handle groups {half.tolist()} are turned by half a turn from the reference "
                       "rotation: the direction of the turn cannot be told from positions; taking "
                       f"rotation vectors {W[half].round(6).tolist()} (pass rotations= to choose)",
-                      RuntimeWarning, stacklevel=5)
+                      RuntimeWarning, stacklevel=6)
+    return W
+
+
+def propagate_rotations(kernel, H, Rg, group_of, reference):
+    """(n, 3) the log-map field ``ω`` (module docstring, step 2): GLE with hard constraints of
+    ``ω_g = log(R₀ᵀ R_g)`` on the handles ``H`` (mesh ids; ``group_of`` their groups)."""
+    W = _log_rotations(Rg, reference)
     prob = gle_problem(kernel, H, 0.0)
     f = gle_field(prob, W[group_of])
     roi = prob.roi
@@ -522,11 +528,16 @@ def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, ga
     rot_h = ok[lab]
     n = mesh.n
     prob = None
-    if rot_h.any():
+    elim = _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma)
+    if elim is not None:
+        W, x, prob = elim
+    elif rot_h.any():
         W, prob = propagate_rotations(kernel, H[rot_h], Rg, lab[rot_h], R0)
     else:
         W = np.zeros((n, 3))
-    if roi is None:
+    if elim is not None:
+        pass
+    elif roi is None:
         b = rotated_gradient_rhs(mesh, R0, W)
         ps = poisson_solver(mesh)
         u = _fix_translation(mesh, ps.solve(ps.project_rhs(b), project=True), H, C)
@@ -540,12 +551,13 @@ def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, ga
         h = roi.to_local(H)
         if dom.null_space.shape[1]:
             u += dom.null_space @ (dom.null_space.T @ (dom.mass[:, None] * dom.V))
-    rot_prob = prob
-    if prob is None or gamma != 0.0 or not rot_h.all():
-        prob = gle_problem(kernel, H, gamma)
-    x = u + gle_field(prob, C - u[h])
-    for pr in {id(p): p for p in (rot_prob, prob) if p is not None}.values():
-        pr.edits = getattr(pr, "edits", 0) + 1
+    if elim is None:
+        rot_prob = prob
+        if prob is None or gamma != 0.0 or not rot_h.all():
+            prob = gle_problem(kernel, H, gamma)
+        x = u + gle_field(prob, C - u[h])
+        for pr in {id(p): p for p in (rot_prob, prob) if p is not None}.values():
+            pr.edits = getattr(pr, "edits", 0) + 1
     U = x if roi is None else roi.expand(x)
     if not np.all(np.isfinite(U)):  # never handed back: the rest pose, said to be a failure
         bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
@@ -587,6 +599,64 @@ def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, ga
                             reason="direct solve: rotations propagated by GLE, one Poisson solve "
                                    f"(energy: {energy.replace('_', '-')} ARAP energy of the result)",
                             stop="direct", residuals=[res], info=_info())
+
+
+#: handle counts from which an edit with the exact gradient kernel and hard handles eliminates
+#: the handles (:func:`_eliminated`) instead of forming ``K[H, H]``, as the editor does
+#: (:attr:`~arap_gle.methods.editor.Editor.elimination_handles`): the armadillo (43k) with
+#: 10 % + 10 % regions (7,857 handles) took 243 s through ``K[H, H]`` (gradient editing: 2.7 s)
+ELIMINATION_HANDLES = 1000
+
+
+class _Eliminated:
+    """What an eliminated edit used (``info["gle_solver"]`` reads ``solver``)."""
+
+    solver = "elimination"
+
+
+def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
+    """``(ω (n, 3), x, marker)`` of an edit whose GLE steps are Dirichlet problems, or None.
+
+    With the exact gradient kernel (on the mesh or an ROI) and hard handles, GLE's
+    interpolation is the minimiser of the Dirichlet energy with the handle rows held
+    (NOTES.md §4; what :class:`~arap_gle.methods.editor.Elimination` uses): the rotations'
+    field is ``ω_f = −A_ff⁻¹ A_fH ω_H`` and the corrected Poisson solve
+    ``x_f = A_ff⁻¹ (b_f − A_fH C)``, ``x_H = C``, through one factorisation of ``A_ff`` per
+    handle set (kept on the domain with classic ARAP's, :func:`~arap_gle.methods.arap.free_factor`),
+    no ``K[H, H]``. Taken from :data:`ELIMINATION_HANDLES` handles, or when the dense GLE
+    system would not fit the memory budget, and only where the two are the same problem:
+    every component (of the ROI: every one touching no fixed vertex) has a handle."""
+    from ..memory import budget_bytes
+    from .arap import free_factor
+
+    local = getattr(kernel, "local", kernel) if roi is not None else kernel
+    if not (getattr(local, "gradient_inverse", False) and gamma == 0.0):
+        return None
+    if H.size < ELIMINATION_HANDLES and 8.0 * 4 * (H.size + 1) ** 2 <= budget_bytes():
+        return None
+    dom = mesh if roi is None else roi.domain
+    h = H if roi is None else roi.to_local(H)
+    if dom.free_vertices(h).size:
+        return None
+    W = np.zeros((dom.n, 3))
+    if rot_h.any():
+        hr = h[rot_h]
+        W[hr] = _log_rotations(Rg, R0)[lab[rot_h]]
+        free, fac, AfH = free_factor(dom, hr)
+        if free.size:
+            W[free] = fac(-(AfH @ W[hr]))
+    Wn = W if roi is None else roi.expand(W, base=0)
+    if roi is None:
+        b = rotated_gradient_rhs(mesh, R0, Wn)
+    else:
+        faces = np.flatnonzero(roi.mask[elements(mesh)].any(axis=1))
+        b = rotated_gradient_rhs(mesh, R0, Wn, faces)[roi.vertices] - dom.fixed_values
+    x = np.empty((dom.n, 3))
+    x[h] = C
+    free, fac, AfH = free_factor(dom, h)
+    if free.size:
+        x[free] = fac(b[free] - AfH @ C)
+    return Wn, x, _Eliminated()
 
 
 def rotation_start(mesh, handles, targets, kernel=None, roi=None) -> np.ndarray:
