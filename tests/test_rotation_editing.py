@@ -413,7 +413,7 @@ def _region_edit(m, point=False):
 
 @pytest.mark.parametrize("where", ["mesh", "point handle", "roi", "tets"])
 def test_many_handles_eliminate_the_handles_with_the_same_result(where, monkeypatch):
-    """From ELIMINATION_HANDLES handles the exact gradient kernel's edit solves Dirichlet
+    """From linear.ELIMINATION_HANDLES handles the exact gradient kernel's edit solves Dirichlet
     problems (one factorisation of A_ff) instead of forming K[H, H] (the armadillo's 10 % +
     10 % regions: 243 s through K[H, H]); the result is the GLE route's to round-off."""
     import warnings
@@ -427,7 +427,7 @@ def test_many_handles_eliminate_the_handles_with_the_same_result(where, monkeypa
     H, C = _region_edit(m, point=where == "point handle")
     got = {}
     for thr in (10 ** 9, 0):
-        monkeypatch.setattr(rot, "ELIMINATION_HANDLES", thr)
+        monkeypatch.setattr(rot.linear, "ELIMINATION_HANDLES", thr)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # the point handle has no rotation
             got[thr] = ag.rotation_editing(m, H, C, roi=roi)

@@ -17,18 +17,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from solvers.cholesky import cholesky
 from solvers.dirichlet import hard_solve
 from solvers.local_global import LocalGlobal, check_iterations
 
 from .arap_energy import arap_energy, default_energy, planar_edit
 from .smoothed_energy import SMOOTHED, smoothed_energy
-from ..cache import array_key, memo
 from ..handles import check_handles
 from ..mesh.roi import resolve_roi
 from ..result import EditResult
 from ..validate import check_accelerate
 from .roi_energy import roi_arap_energy
+from .linear import free_factor
 from .runs import LoopRun
 
 __all__ = ["arap", "arap_run", "initial_guess", "check_init", "resolve_start", "STARTS", "free_factor", "hold_free",
@@ -90,16 +89,6 @@ def initial_guess(mesh, H, C, init):
     U = check_init(mesh, init)
     U[H] = C
     return U
-
-
-def free_factor(mesh, H):
-    """``(free, factor of A_ff, A_fH)`` for handle rows ``H`` of ``mesh`` (a mesh, or an
-    ROI's domain with local ids), kept on it per handle set."""
-    def make():
-        free = np.setdiff1d(np.arange(mesh.n), H)
-        A = mesh.A
-        return free, cholesky(A[free][:, free]), A[free][:, H].tocsr()
-    return memo(mesh, ("arap_free_factor", array_key(H)), make)
 
 
 def arap(mesh, handles, targets, energy: str | None = None, iterations: int = ARAP_ITERATIONS,

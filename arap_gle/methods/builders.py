@@ -18,7 +18,7 @@ from .arap_energy import ENERGIES, arap_energy, default_energy
 from .editor import ENRICH_ROUNDS, ENRICH_TOL, STEPS, Editor
 from .subspace import HANDLE_FUNCTIONS
 from .libigl_arap import libigl_arap_run
-from .linear import gradient_editing, naive_laplacian
+from .linear import dirichlet_displacement, dirichlet_kind, eliminates, gradient_editing, naive_laplacian
 from .roi_energy import roi_arap_energy
 from .runs import DirectRun
 
@@ -164,7 +164,16 @@ def _gle(mesh, p, roi=None):
     kernel = make_kernel(mesh, p["kernel"], roi=roi)
     state = {}
 
+    # many hard handles with an exact kernel: the Dirichlet problem GLE solves, the handles
+    # eliminated (one factorisation of Q_ff) instead of the dense K[H, H] system
+    dirichlet = dirichlet_kind(kernel, roi) if p["gamma"] == 0 and p["null_space"] else None
+
     def compute(H, C, U0):
+        if dirichlet is not None and eliminates(H.size):
+            U = mesh.V + dirichlet_displacement(mesh, dirichlet, H, C, roi)
+            if roi is not None:
+                U[roi.fixed] = mesh.V[roi.fixed]
+            return _direct(mesh, U, H, C, roi=roi, start=U0, hard=True)
         key = H.tobytes()
         if state.get("key") != key:  # frames with the same handles reuse the factored system
             state["prob"], state["key"] = GLEProblem(kernel, H, p["gamma"], None, p["null_space"]), key

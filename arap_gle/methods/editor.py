@@ -468,7 +468,7 @@ class Editor:
             if self.step == "subspace":
                 from .subspace_dynamics import subspace_dynamics_run
                 return subspace_dynamics_run(self, handles, targets, int(iterations), tol,
-                                             self.init if init is None else init)
+                                             self.init if init is None else init, gap=ENRICH_GAP)
             return arap_run(self.mesh, handles, targets, self.smooth or self.energy_name, int(iterations),
                             tol, self.init if init is None else init, self.accelerate,
                             dynamics=self.dynamics, smooth_weight=self.smooth_weight)

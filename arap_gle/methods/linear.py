@@ -55,6 +55,58 @@ def roi_energy_matrix(roi, kind: str) -> sp.csc_matrix:
     raise ValueError(f"unknown energy {kind!r}; expected 'gradient' or 'bilaplacian'")
 
 
+#: handle counts from which GLE with an exact kernel and hard handles is solved as the Dirichlet
+#: problem it is (the handles eliminated: one factorisation of ``Q_ff`` per handle set) instead
+#: of through the dense ``K[H, H]`` system: the ``gle`` method and
+#: :func:`~arap_gle.methods.rotation_editing.rotation_editing` (the editor's own is
+#: :attr:`~arap_gle.methods.editor.Editor.elimination_handles`, the same count). Measured on
+#: the armadillo (43k, exact gradient kernel, CHOLMOD): 300 handles 0.26 s through ``K[H, H]``
+#: against 0.84 s eliminated, 1,000: 2.7 / 1.2 s, 2,000: 29.7 / 2.9 s, 7,857: 243 / 1.5 s.
+ELIMINATION_HANDLES = 1000
+
+
+def free_factor(mesh, H):
+    """``(free, factor of A_ff, A_fH)`` for handle rows ``H`` of ``mesh`` (a mesh, or an
+    ROI's domain with local ids), kept on it per handle set (classic ARAP's global step,
+    the editor's elimination, rotation editing with many handles)."""
+    def make():
+        free = np.setdiff1d(np.arange(mesh.n), H)
+        A = mesh.A
+        return free, cholesky(A[free][:, free]), A[free][:, H].tocsr()
+    return memo(mesh, ("arap_free_factor", array_key(H)), make)
+
+
+def eliminates(l: int) -> bool:
+    """Whether ``l`` hard handles are eliminated (:data:`ELIMINATION_HANDLES`), also when the
+    dense GLE system of ``l`` handles would not fit the memory budget."""
+    from ..memory import budget_bytes
+    return l >= ELIMINATION_HANDLES or 8.0 * 4 * (l + 1) ** 2 > budget_bytes()
+
+
+def dirichlet_kind(kernel, roi=None):
+    """``"gradient"`` or ``"bilaplacian"`` when GLE with ``kernel`` at γ = 0 (null-space
+    correction on) is hard-constrained gradient editing or naive Laplacian editing
+    (:func:`gradient_editing`, :func:`naive_laplacian` with ``roi``; NOTES.md §2): the exact
+    gradient kernel (on the mesh or an ROI), the exact bi-Laplacian kernel on the whole mesh,
+    ``"bilaplacian_mesh"`` on an ROI. None for any other kernel."""
+    local = getattr(kernel, "local", kernel) if roi is not None else kernel
+    if getattr(local, "gradient_inverse", False):
+        return "gradient"
+    kind = getattr(local, "kind", None)
+    from ..kernels.exact import ExactKernel
+    if not isinstance(local, ExactKernel):
+        return None
+    if (roi is None and kind == "bilaplacian") or (roi is not None and kind == "bilaplacian_mesh"):
+        return "bilaplacian"
+    return None
+
+
+def dirichlet_displacement(mesh, kind, H, C, roi=None) -> np.ndarray:
+    """(n, 3) the displacement of hard-constrained :func:`gradient_editing` (``kind``
+    ``"gradient"``) or :func:`naive_laplacian` (``"bilaplacian"``): zero outside ``roi``."""
+    return _solve(mesh, kind, H, C, 0.0, None, roi)
+
+
 def _edit(mesh, kind, handles, targets, gamma, weights, roi):
     """The edited positions ``V + f``: the vertices outside an ROI are their rest positions
     bit for bit, and with hard constraints the handles are exactly their targets

@@ -54,6 +54,7 @@ from ..cache import memo, array_key
 from ..result import HARD_TOL, EditResult
 from ..validate import check_gamma
 from .arap_energy import arap_energy, default_energy, planar_edit
+from . import linear
 from .roi_energy import roi_arap_energy
 
 __all__ = ["rotation_editing", "DirectEditResult", "LazyInfo", "rotation_start", "rotation_start_state", "StartRotations", "harmonic_poisson_editing",
@@ -601,13 +602,6 @@ def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, ga
                             stop="direct", residuals=[res], info=_info())
 
 
-#: handle counts from which an edit with the exact gradient kernel and hard handles eliminates
-#: the handles (:func:`_eliminated`) instead of forming ``K[H, H]``, as the editor does
-#: (:attr:`~arap_gle.methods.editor.Editor.elimination_handles`): the armadillo (43k) with
-#: 10 % + 10 % regions (7,857 handles) took 243 s through ``K[H, H]`` (gradient editing: 2.7 s)
-ELIMINATION_HANDLES = 1000
-
-
 class _Eliminated:
     """What an eliminated edit used (``info["gle_solver"]`` reads ``solver``)."""
 
@@ -622,17 +616,15 @@ def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
     (NOTES.md §4; what :class:`~arap_gle.methods.editor.Elimination` uses): the rotations'
     field is ``ω_f = −A_ff⁻¹ A_fH ω_H`` and the corrected Poisson solve
     ``x_f = A_ff⁻¹ (b_f − A_fH C)``, ``x_H = C``, through one factorisation of ``A_ff`` per
-    handle set (kept on the domain with classic ARAP's, :func:`~arap_gle.methods.arap.free_factor`),
-    no ``K[H, H]``. Taken from :data:`ELIMINATION_HANDLES` handles, or when the dense GLE
+    handle set (kept on the domain with classic ARAP's, :func:`~arap_gle.methods.linear.free_factor`),
+    no ``K[H, H]``. Taken from :data:`~arap_gle.methods.linear.ELIMINATION_HANDLES` handles, or when the dense GLE
     system would not fit the memory budget, and only where the two are the same problem:
     every component (of the ROI: every one touching no fixed vertex) has a handle."""
-    from ..memory import budget_bytes
-    from .arap import free_factor
 
     local = getattr(kernel, "local", kernel) if roi is not None else kernel
     if not (getattr(local, "gradient_inverse", False) and gamma == 0.0):
         return None
-    if H.size < ELIMINATION_HANDLES and 8.0 * 4 * (H.size + 1) ** 2 <= budget_bytes():
+    if not linear.eliminates(H.size):
         return None
     dom = mesh if roi is None else roi.domain
     h = H if roi is None else roi.to_local(H)
@@ -642,7 +634,7 @@ def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
     if rot_h.any():
         hr = h[rot_h]
         W[hr] = _log_rotations(Rg, R0)[lab[rot_h]]
-        free, fac, AfH = free_factor(dom, hr)
+        free, fac, AfH = linear.free_factor(dom, hr)
         if free.size:
             W[free] = fac(-(AfH @ W[hr]))
     Wn = W if roi is None else roi.expand(W, base=0)
@@ -653,7 +645,7 @@ def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
         b = rotated_gradient_rhs(mesh, R0, Wn, faces)[roi.vertices] - dom.fixed_values
     x = np.empty((dom.n, 3))
     x[h] = C
-    free, fac, AfH = free_factor(dom, h)
+    free, fac, AfH = linear.free_factor(dom, h)
     if free.size:
         x[free] = fac(b[free] - AfH @ C)
     return Wn, x, _Eliminated()

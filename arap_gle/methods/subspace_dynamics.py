@@ -56,12 +56,13 @@ def time_step_problem(step, beta, masses):
     return Q
 
 
-def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None) -> LoopRun:
+def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None, gap=1e-3) -> LoopRun:
     """One time step of ``editor.dynamics`` with the editor's subspace global step (module
     docstring of :mod:`arap_gle.methods.dynamics`): the editor's :class:`~arap_gle.methods.subspace.SubspaceStep` of the handle
     set (made once, :meth:`~arap_gle.methods.editor.Editor.set_handles`) with the inertia in
     its small system (:func:`time_step_problem`); hard handles. Components without a handle
-    stay where they are (held, as in the exact step)."""
+    stay where they are (held, as in the exact step). ``gap``: the enrichment's stop
+    (:data:`~arap_gle.methods.editor.ENRICH_GAP`, passed by the editor)."""
     ed, d = editor, editor.dynamics
     mesh = ed.mesh
     H, C = check_handles(mesh, handles, targets)
@@ -92,12 +93,12 @@ def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None) 
         x[rest] = start[rest]
         return x
 
-    global_step, callback = _enriching(ed, step, E, beta, masses, tol, global_step)
+    global_step, callback = _enriching(ed, step, E, beta, masses, tol, global_step, gap)
     return dynamics_run(mesh, E, H, C, x0, d, iterations, tol, ed.accelerate, output_expand(mesh),
                         global_step=global_step, callback=callback)
 
 
-def _enriching(ed, step, E, beta, masses, tol, global_step):
+def _enriching(ed, step, E, beta, masses, tol, global_step, gap):
     """``global_step`` with the editor's enrichment (``Editor(enrich=, enrich_tol=)``, as its
     static runs: :meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`) for a time step:
     when the step's objective stalls to ``enrich_tol``, the full-space direction of its
@@ -109,8 +110,6 @@ def _enriching(ed, step, E, beta, masses, tol, global_step):
     if not (ed.enrich and float(tol) > 0 and getattr(step, "enrich", None) is not None
             and not getattr(ed.local_kernel, "has_local_basis", False)):
         return global_step, None
-    from .editor import ENRICH_GAP
-
     due, seen, enough = [False], [None], [False]
     m = np.asarray(masses, dtype=np.float64)[:, None]
 
@@ -118,7 +117,7 @@ def _enriching(ed, step, E, beta, masses, tol, global_step):
         if due[0]:
             due[0] = False
             step.enrich(b - beta * (m * U), U)
-            enough[0] = E.c * step.gap <= ENRICH_GAP * max(abs(seen[0]), 1e-300)
+            enough[0] = E.c * step.gap <= gap * max(abs(seen[0]), 1e-300)
         return global_step(b, U)
 
     def callback(k, x, e):
