@@ -349,6 +349,7 @@ def _scene(tmp_path, method, extra="", name="bumpy.off", fixed="z < -2.5", moved
     'name = "gle"\nkernel = { type = "exact", penalty = "gradient" }',
     'name = "gle"\nkernel = { type = "exact", penalty = "bilaplacian_mesh" }',
     'name = "gle"\nkernel = { type = "exact", penalty = "bilaplacian" }',  # on the ROI: _mesh
+    'name = "gle"',  # the method's default kernel, the exact bi-Laplacian: _mesh on the ROI too
 ])
 def test_fixed_groups_as_boundary_equal_fixed_groups_as_hard_handles(tmp_path, method):
     p = _scene(tmp_path, method)
@@ -359,7 +360,7 @@ def test_fixed_groups_as_boundary_equal_fixed_groups_as_hard_handles(tmp_path, m
     U = run.frames_U[-1]
     # today's path: every group a hard handle, no ROI
     params = dict(s.method)
-    if params["name"] == "gle" and params["kernel"]["penalty"] == "bilaplacian_mesh":
+    if params["name"] == "gle" and params.get("kernel", {}).get("penalty") == "bilaplacian_mesh":
         params["kernel"] = {**params["kernel"], "penalty": "bilaplacian"}
     ref = ag.methods.make_solver(s.mesh, params).solve(s.handles(), s.targets(1.0)).U
     assert np.abs(U - ref).max() <= 1e-9 * s.mesh.bbox_diagonal
@@ -454,9 +455,11 @@ def test_memory_refusals_name_the_size_and_what_to_do():
 
 
 def test_memory_error_exits_with_status_1_not_a_kill(tmp_path):
-    """A fixed cap of 2,500 vertices as hard handles under a 64 MB budget: GLE refuses with a
-    clear error on the command line (status 1, no traceback); the editor takes the path that
-    fits (it eliminates the handles); the same cap as the ROI's boundary runs either way."""
+    """A fixed cap of 2,500 vertices as handles under a 64 MB budget: GLE with soft handles
+    (whose dense system has no smaller path) refuses with a clear error on the command line
+    (status 1, no traceback); with hard handles GLE and the editor take the path that fits
+    (they eliminate the handles: before session 10 hard GLE refused too); the same cap as the
+    ROI's boundary runs either way."""
     p = tmp_path / "cap.toml"
     base = ('[mesh]\ngenerate = "icosphere"\nsubdivisions = 5\n\n[[handle]]\nname = "cap"\n'
             'select = { where = "z < -0.5" }\n{cap}\n[[handle]]\nname = "top"\n'
@@ -472,7 +475,8 @@ def test_memory_error_exits_with_status_1_not_a_kill(tmp_path):
         return subprocess.run([sys.executable, "-m", "arap_gle", "run", str(p), "--out",
                                str(tmp_path / out), "--quiet"], capture_output=True, text=True,
                               env=env, timeout=600)
-    r = run(held, gle, "o1")
+    assert run(held, gle, "o0").returncode == 0             # hard: the handles eliminated
+    r = run(held, gle + "\ngamma = 0.1", "o1")
     assert r.returncode == 1, r.stderr
     assert "arap-gle: error:" in r.stderr and "memory budget of 64.0 MiB" in r.stderr
     assert "region of interest" in r.stderr and "Traceback" not in r.stderr

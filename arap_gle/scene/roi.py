@@ -42,8 +42,13 @@ FIXED_GROUPS = ("boundary", "handles")
 
 def method_on_roi(params: dict, roi) -> dict:
     """The ``[method]`` parameters to use on ``roi``: an exact ``"bilaplacian"`` kernel
-    becomes ``"bilaplacian_mesh"`` (module docstring); anything else is unchanged."""
+    becomes ``"bilaplacian_mesh"`` (module docstring), the method's default kernel too (the
+    ``gle`` method's, when the table names none); anything else is unchanged."""
     kernel = params.get("kernel")
+    if roi is not None and kernel is None:
+        from ..methods import registry
+        spec = registry.METHODS.get(params.get("name"))
+        kernel = None if spec is None else spec.defaults.get("kernel")
     if roi is None or not isinstance(kernel, dict) or kernel.get("type", "exact") != "exact" \
             or kernel.get("penalty") != "bilaplacian":
         return params
