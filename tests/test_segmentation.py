@@ -80,7 +80,7 @@ def test_kmeans_and_rand_index_exact_cases():
     assert rand_index([0, 0, 1, 1], [0, 0, 1, 0]) == pytest.approx(3 / 6)
 
 
-def test_cli_writes_labels_ply_and_picture(tmp_path, neck):
+def test_cli_writes_labels_ply_and_picture(tmp_path, neck, capsys):
     from arap_gle.mesh.io import write_ply
     mesh_path = tmp_path / "neck.ply"
     write_ply(mesh_path, neck.V, neck.F)
@@ -100,9 +100,13 @@ def test_cli_writes_labels_ply_and_picture(tmp_path, neck):
     knight = Path(__file__).resolve().parents[1] / "scenes" / "knight.toml"  # no ROI
     assert cli_main(["segment", str(knight), "--k", "2", "--roi", "--out", str(out)]) == 2
     bumpy = Path(__file__).resolve().parents[1] / "scenes" / "bumpy.toml"  # an ROI
+    capsys.readouterr()
     assert cli_main(["segment", str(bumpy), "--k", "3", "--roi", "--no-picture", "--out", str(out)]) == 0
     lab = read_dmat(out / "labels.dmat").ravel()
     assert (lab == -1).any() and sorted(np.unique(lab[lab >= 0]).tolist()) == [0, 1, 2]
+    # what was segmented: the ROI's vertices, not the mesh's
+    assert capsys.readouterr().out.startswith(
+        f"the {int((lab >= 0).sum())} vertices of the region of interest (of {lab.size}; the others -1) into 3 parts")
 
 
 def test_cli_picture_headless(tmp_path, neck):

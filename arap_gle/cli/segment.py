@@ -110,6 +110,8 @@ def main(args) -> int:
         render_labels(mesh, labels, out / "segmentation.png", camera)
         written.append("segmentation.png")
     sizes = np.bincount(labels[labels >= 0])
-    print(f"{mesh.n} vertices into {sizes.size} parts (sizes {sizes.tolist()}); wrote "
+    what = f"{mesh.n} vertices" if roi is None else \
+        f"the {int(sizes.sum())} vertices of the region of interest (of {mesh.n}; the others -1)"
+    print(f"{what} into {sizes.size} parts (sizes {sizes.tolist()}); wrote "
           f"{', '.join(written)} to {out}")
     return 0
