@@ -449,7 +449,8 @@ def test_elimination_is_chosen_by_the_handle_count_and_only_where_it_is_gle():
     assert H.size >= 1000
     C = m.V[H] @ ag.scene.rotation_matrix([0, 0, 1], 30).T
     assert ag.rotation_editing(m, H, C).info["gle_solver"] == "elimination"
-    few = H[:40]
+    few = np.flatnonzero(z > 0.95)                           # one small cap
+    assert 3 <= few.size < 1000
     assert ag.rotation_editing(m, few, m.V[few]).info["gle_solver"] == "lu"
     # a truncated kernel, or soft handles: GLE as before
     K = ag.SpectralKernel(m, 30, progress=False)
