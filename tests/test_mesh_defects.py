@@ -209,6 +209,36 @@ def test_gle_exact_kernels(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_rotation_editing(name, monkeypatch):
+    """rotation-gle on every defect, through K[H, H] and with the handles eliminated: before
+    session 10 a zero-area face gave NaN gradients (a HandleError about NaN displacements),
+    an unreferenced vertex or a component without handles a numpy shape error, and a
+    component without handles was turned by the reference rotation."""
+    import warnings
+
+    import arap_gle.methods.linear as linear
+
+    m, H, C, rest = _case(name)
+    z = m.V[:, 2]
+    caps = np.flatnonzero(z < z.min() + 0.3)                      # a region handle (no
+    caps = caps[np.isin(caps, m.F) & ~np.isin(caps, rest)]        # rest, referenced)
+    Hr = np.r_[H, np.setdiff1d(caps, H)]
+    Cr = np.r_[C, m.V[np.setdiff1d(caps, H)]]
+    for thr in (10 ** 9, 0):
+        monkeypatch.setattr(linear, "ELIMINATION_HANDLES", thr)
+        for HH, CC in ((H, C), (Hr, Cr)):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)   # point groups: no rotation
+                res = ag.rotation_editing(m, HH, CC)
+            assert res.stop == "direct", res.reason
+            _check(m, res.U, HH, CC, rest)
+            assert np.isfinite(res.energy)
+            R = res.info["rotations"]
+            if rest.size:
+                assert np.abs(R[rest] - np.eye(3)).max() <= 1e-12
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_classic_arap(name):
     m, H, C, rest = _case(name)
     res = ag.arap(m, H, C, energy="spokes", iterations=15)

@@ -301,7 +301,16 @@ def gle_field(prob, D):
     if prob.solver != "lu" or getattr(prob, "edits", 0) >= 1:
         return prob.solve_local(D)
     a, b = prob.coefficients(D)
-    return prob.kernel.apply_field(prob.H, a, b) if prob.k0 else prob.kernel.apply(prob.H, a)
+    if prob.k0 and not prob._reduced:
+        return prob.kernel.apply_field(prob.H, a, b)
+    # the system's null space is the handled components' (GLEProblem's N), and a component
+    # with no handle gets 0 exactly, as GLEProblem.solve_local gives
+    f = prob.kernel.apply(prob.H, a)
+    if prob.k0:
+        f += prob.N @ b
+    if prob.rest.size:
+        f[prob.rest] = 0.0
+    return f
 
 
 @numba.njit(cache=True, inline="always")
@@ -390,9 +399,14 @@ def _element_gradients(mesh, F):
     rows = (np.arange(3)[None, None, :] * m + np.arange(m)[:, None, None]).repeat(k, axis=1)
     cols = np.broadcast_to(F[:, :, None], (m, k, 3))
     GP = np.ascontiguousarray(np.asarray(G[rows.ravel(), cols.ravel()]).reshape(m, k, 3))
-    vol = igl.volume(mesh.V, F) if k == 4 else 0.5 * igl.doublearea(mesh.V, F)
+    vol = np.abs(np.ravel(igl.volume(mesh.V, F) if k == 4 else 0.5 * igl.doublearea(mesh.V, F)))
     GV = np.ascontiguousarray((G @ mesh.V).reshape(3, m, 3).transpose(1, 0, 2))
-    return GP, np.ascontiguousarray(np.abs(vol), dtype=np.float64), GV
+    # a zero-area (zero-volume) element has no gradient (igl divides by its area): it
+    # contributes nothing to the Poisson step, |f| = 0, instead of NaN
+    flat = ~(np.isfinite(GP).all(axis=(1, 2)) & np.isfinite(GV).all(axis=(1, 2))) | (vol == 0)
+    if flat.any():
+        GP[flat], GV[flat], vol[flat] = 0.0, 0.0, 0.0
+    return GP, np.ascontiguousarray(vol, dtype=np.float64), GV
 
 
 def rotated_gradient_rhs(mesh, reference, W, faces=None):
@@ -560,6 +574,16 @@ def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, ga
         for pr in {id(p): p for p in (rot_prob, prob) if p is not None}.values():
             pr.edits = getattr(pr, "edits", 0) + 1
     U = x if roi is None else roi.expand(x)
+    # a component no handle reaches (and unreferenced vertices) stays at rest bit for bit, as
+    # in every method; its rotations are the identity (R₀ exp(ω) = I)
+    rest = mesh.free_vertices(H) if roi is None else \
+        roi.vertices[roi.domain.free_vertices(roi.to_local(H))]
+    if rest.size:
+        U[rest] = mesh.V[rest]
+        if roi is not None:
+            x[roi.to_local(rest)] = mesh.V[rest]
+        W = np.array(W, dtype=np.float64)
+        W[rest] = Rotation.from_matrix(R0.T).as_rotvec()
     if not np.all(np.isfinite(U)):  # never handed back: the rest pose, said to be a failure
         bad = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
         U0 = mesh.V.copy()
