@@ -17,7 +17,11 @@ eigenvalue is below ``rank_tol`` times the largest are dropped, and
 :class:`SubspaceProblem` then solves per call a k×k problem (k the subspace size): the
 null-space method for the hard constraints (an SVD of ``(B T)_H`` once per handle set; the
 part of the constraints outside the subspace is met in least squares), the normal
-equations for the soft ones. Per call, only ``Bᵀ b`` and ``B c`` touch n: O(n·k).
+equations for the soft ones. The hard problem's solution is then one linear operator of
+``h = Bᵀ b − Bᵀ A x0`` and the targets, ``c = W Wᵀ h + P_d D`` (``W = T Z U⁻¹``, ``Z`` the
+null space of the constraints, ``UᵀU = Zᵀ (BT)ᵀA(BT) Z``), kept and bordered per
+enrichment: two k × z products per call instead of six. Per call, only ``Bᵀ b`` and
+``B c`` touch n: O(n·k).
 
 Nothing here knows about meshes; :mod:`arap_gle.methods.subspace` builds the blocks.
 """
@@ -442,6 +446,10 @@ class SubspaceProblem:
         met exactly, otherwise in least squares.
     """
 
+    #: ``(W, P_d)`` of the hard problem's solution operator ``c = W Wᵀ h + P_d D``
+    #: (:meth:`solve`); ``None`` for soft constraints and the pseudo-inverse fallback
+    _W = _Pd = None
+
     def __init__(self, subspace: Subspace, H, w, gamma, x0, BtAx0=None, rows=None):
         S = self.S = subspace
         self.H = np.asarray(H, dtype=np.int64)
@@ -476,14 +484,16 @@ class SubspaceProblem:
         constraints whose new columns lie in the range of the old ones (then the old
         minimum-norm particular solution still meets them), the null space gains one vector
         per new direction, ``[−V Σ⁻¹ Uᵀ B_n; I]``, and the Cholesky factor of the reduced
-        stiffness gains their rows: O(k²·m) instead of O(k³) per enrichment. Otherwise a
+        stiffness gains their rows, and the solution operator ``W`` its columns ``(T E −
+        [W; 0] X) Y⁻¹`` (``[[U, X], [0, Y]]`` the bordered factor): O(k²·m) instead of O(k³)
+        per enrichment (test: equal to a fresh factorisation to round-off). Otherwise a
         new :class:`SubspaceProblem`."""
         fresh = lambda: SubspaceProblem(S, self.H, self.w, self.gamma, self.x0, BtAx0=BtAx0,  # noqa: E731
                                         rows=rows)
         r0 = self.S.rank
         m = S.rank - r0
         # (S is nested by construction: its first r0 directions are this subspace's)
-        if self.gamma > 0 or self._chol is None or m <= 0 or self.S.k > S.k:
+        if self.gamma > 0 or self._chol is None or self._W is None or m <= 0 or self.S.k > S.k:
             return fresh()
         with single_threaded_blas():
             BH = (S.rows(self.H) if rows is None else np.asarray(rows[1], dtype=np.float64)) @ S.T
@@ -522,6 +532,19 @@ class SubspaceProblem:
         new._Q = None if rows is None else sp.csr_matrix(rows[0])
         new._Vr = np.vstack([Vr, np.zeros((m, Vr.shape[1]))])
         new._Z, new._GtZ, new._chol, new._pinv = Z, GtZ, (cn, False), None
+        with single_threaded_blas():
+            # the solution operator bordered as the factor is: W's old columns are the old
+            # W (its new rows zero), the new ones (T E − [W; 0] X) Y⁻¹; O(k²·m)
+            Wo = self._W
+            k0 = Wo.shape[0]
+            Wn = S.T @ E
+            Wn[:k0] -= Wo @ X
+            Wn = sla.solve_triangular(Y, Wn.T, trans="T", lower=False).T
+            W = np.zeros((S.k, z0 + m))
+            W[:k0, :z0] = Wo
+            W[:, z0:] = Wn
+            new._W = W
+            new._Pd = new._particular()
         return new
 
     def _factor(self, Gt, BH):
@@ -550,15 +573,44 @@ class SubspaceProblem:
             # a direction of the subspace the constraints leave free and A does not see (a
             # constant on a component without handles): the minimum-norm minimiser
             self._chol, self._pinv = None, np.linalg.pinv(Gz, rcond=1e-12, hermitian=True)
+        self._W = self._Pd = None
+        if self._chol is not None or not Z.shape[1]:
+            # the whole solve as one operator (``c = W Wᵀ h + P_d D``): two products of
+            # k × z with the m right-hand sides instead of six (module docstring of solve)
+            if Z.shape[1]:
+                U = np.triu(self._chol[0])
+                self._chol = (U, False)
+                TZ = self.S.T @ Z
+                self._W = sla.solve_triangular(U, TZ.T, trans="T", lower=False).T
+            else:
+                self._W = np.zeros((self.S.k, 0))
+            self._Pd = self._particular()
+
+    def _particular(self) -> np.ndarray:
+        """(k, p) ``P_d``: the coefficients' part that the (compressed) targets ``D``
+        determine, ``T (I − Z Gz⁻¹ (G Z)ᵀ) V Σ⁻¹ Uᵀ`` with ``Gz⁻¹ Zᵀ = U⁻¹ U⁻ᵀ Zᵀ`` of
+        the reduced factor (``W = T Z U⁻¹``): ``T yp − W U⁻ᵀ (G Z)ᵀ yp``."""
+        S = self.S
+        yp = self._Vr * (1.0 / self._sr)[None, :] @ self._Ur.T if self._sr.size else \
+            np.zeros((S.rank, self._Ur.shape[0]))
+        Pd = S.T @ yp
+        if self._W.shape[1]:
+            s = sla.solve_triangular(self._chol[0], self._GtZ.T @ yp, trans="T", lower=False)
+            Pd -= self._W @ s
+        return Pd
 
     def solve(self, b, C) -> np.ndarray:
         """(k, m) coefficients ``c`` of the minimiser for right-hand side ``b`` (n, m) and
         targets ``C`` (l, m)."""
         S = self.S
-        g = S.T.T @ (S.project(b) - self.BtAx0)    # (rank, m)
+        h = S.project(b) - self.BtAx0              # (k, m)
         D = np.asarray(C, dtype=np.float64) - self.x0H
         if self._Q is not None:
             D = self._Q @ D
+        if self._W is not None:
+            # c = T (yp + Z Gz⁻¹ (Zᵀ Tᵀ h − (G Z)ᵀ yp)) = W Wᵀ h + P_d D, yp = V Σ⁻¹ Uᵀ D
+            return self._W @ (self._W.T @ h) + self._Pd @ D
+        g = S.T.T @ h                              # (rank, m)
         if self.gamma > 0:
             y = sla.cho_solve(self._chol, g + self.BH.T @ ((self.w / self.gamma)[:, None] * D))
             return S.T @ y

@@ -90,3 +90,65 @@ def test_extensions_share_one_block_and_equal_the_concatenated_span():
     assert np.allclose(S.expand(c), full @ c, rtol=0, atol=1e-12 * np.abs(full @ c).max())
     BT = full @ S.T                                   # still M-orthonormal
     assert np.allclose(BT.T @ (mass[:, None] * BT), np.eye(S.rank), atol=1e-9)
+
+
+# ------------------------------------------------- session 10: the k × k solve as one operator
+def _old_path(prob):
+    """``prob`` with the solution operator removed: :meth:`SubspaceProblem.solve` then takes
+    the null-space path term by term (particular solution, reduced Cholesky solve)."""
+    import copy
+    q = copy.copy(prob)
+    q._W = q._Pd = None
+    return q
+
+
+def _region_problem(enrich_rounds=0):
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    rng = np.random.default_rng(5)
+    P = np.setdiff1d(rng.choice(m.n, 5, replace=False), H)  # point handles too
+    H = np.concatenate([H, P])
+    C = np.vstack([C, m.V[P] + 0.02 * m.bbox_diagonal * rng.standard_normal((P.size, 3))])
+    ed = Editor(m, SpectralKernel(m, 30, "gradient", progress=False), step="subspace",
+                accelerate=None, enrich=0)
+    res = ed.solve(H, C, iterations=8, tol=0)
+    step, E = ed.global_step, ed.energy
+    U = res.U
+    for _ in range(enrich_rounds):
+        R, _ = E.local(U)
+        b = E.rhs(R)
+        step.enrich(b, U)
+        U = step.step(b, C)
+    R, _ = E.local(U)
+    return m, step, E.rhs(R), C
+
+
+@pytest.mark.parametrize("rounds", [0, 3])
+def test_solution_operator_is_the_null_space_solve(rounds):
+    """``c = W Wᵀ (Bᵀb − BᵀAx0) + P_d D`` gives the null-space method's coefficients to
+    round-off, fresh and after enrichments (bordered ``W``), with regions and point handles."""
+    m, step, b, C = _region_problem(rounds)
+    prob = step.problem
+    assert prob._W is not None and prob._W.shape == (prob.S.k, prob._Z.shape[1])
+    U, U_old = prob.positions(b, C), _old_path(prob).positions(b, C)
+    assert np.abs(U - U_old).max() <= 1e-11 * m.bbox_diagonal
+    assert np.abs(U[prob.H] - C).max() <= 1e-10 * m.bbox_diagonal
+
+
+def test_bordered_operator_equals_a_fresh_factorisation():
+    """After three enrichments the updated ``W Wᵀ`` and ``P_d`` (bordered, O(k²·m) per
+    round) equal those of the problem factored afresh to round-off (both are independent
+    of the null-space basis chosen), and the updated factor is the fresh one's too."""
+    from solvers.subspace import SubspaceProblem
+    m, step, b, C = _region_problem(3)
+    prob = step.problem
+    assert step.rounds == 3 and step.enriched > 0
+    fresh = SubspaceProblem(prob.S, prob.H, prob.w, prob.gamma, prob.x0, BtAx0=prob.BtAx0,
+                            rows=prob.rows)
+    WW, WWf = prob._W @ prob._W.T, fresh._W @ fresh._W.T
+    assert np.abs(WW - WWf).max() <= 1e-9 * np.abs(WWf).max()
+    assert np.abs(prob._Pd - fresh._Pd).max() <= 1e-9 * np.abs(fresh._Pd).max()
+    Gz = lambda p: p._Z.T @ p.S.Gt @ p._Z  # noqa: E731
+    U = np.triu(prob._chol[0])
+    assert np.abs(U.T @ U - Gz(prob)).max() <= 1e-10 * np.abs(Gz(prob)).max()
+    assert np.abs(fresh.positions(b, C) - prob.positions(b, C)).max() <= 1e-10 * m.bbox_diagonal
