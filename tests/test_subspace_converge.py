@@ -152,3 +152,65 @@ def test_bordered_operator_equals_a_fresh_factorisation():
     U = np.triu(prob._chol[0])
     assert np.abs(U.T @ U - Gz(prob)).max() <= 1e-10 * np.abs(Gz(prob)).max()
     assert np.abs(fresh.positions(b, C) - prob.positions(b, C)).max() <= 1e-10 * m.bbox_diagonal
+
+
+# ------------------------------------------------- session 10: the enrichment schedule
+def test_a_round_of_two_full_space_steps_is_nested_monotone_and_meets_the_regions():
+    """``enrich(b, U, advance, steps=2)``: the corrections of the iterate and of the next
+    full-space iterate ``U + ψz`` in one extension (six functions), the old basis the first
+    directions, the step's energy at most the last one's, the regions met to round-off."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "twist")
+    ed = Editor(m, SpectralKernel(m, 30, "gradient", progress=False), step="subspace",
+                accelerate=None, enrich=0)
+    res = ed.solve(H, C, iterations=10, tol=0)
+    step, E = ed.global_step, ed.energy
+    S0 = step.subspace
+    R, _ = E.local(res.U)
+    b = E.rhs(R)
+    U1 = step.step(b, C)
+    calls = []
+
+    def advance(X):
+        calls.append(X)
+        return E.rhs(E.local(X)[0])
+    got = step.enrich(b, res.U, advance=advance, steps=2)
+    assert got == 6 and step.subspace.rank == S0.rank + 6 and step.rounds == 1 and len(calls) == 1
+    # the second step starts from the first full-space iterate, which meets the regions too
+    assert np.abs(calls[0][H] - C).max() <= 1e-10 * m.bbox_diagonal
+    S1 = step.subspace
+    assert np.array_equal(S1.T[:S0.k, :S0.rank], S0.T) and np.array_equal(S1.Gt[:S0.rank, :S0.rank], S0.Gt)
+    U2 = step.step(b, C)
+    assert E.value(U2, R) <= E.value(U1, R) * (1 + 1e-12)
+    assert np.abs(U2[H] - C).max() <= 1e-10 * m.bbox_diagonal
+
+
+def test_schedule_rounds_come_sooner_while_the_shortfall_is_large(monkeypatch):
+    """``ENRICH_ADAPT``: with it a round is due at a relative change of ADAPT × the last
+    shortfall (here above ``enrich_tol``), so the same run enriches at earlier iterations
+    than with the trigger at ``enrich_tol`` alone; both monotone, regions met."""
+    m = mesh("bumpy.off")
+    H, C = region_edit(m, "bend")
+    K = SpectralKernel(m, 20, "gradient", progress=False)
+    seen = {}
+    from arap_gle.methods import subspace as sub_mod
+    orig = sub_mod.SubspaceStep.enrich
+    for adapt in (0.0, 0.05):
+        monkeypatch.setattr(editor_mod, "ENRICH_ADAPT", adapt)
+        at = []
+        ed = Editor(m, K, step="subspace", lifted=5, enrich=4)
+
+        def spy(self, *a, _at=at, **k):
+            _at.append(len(run.loop.res.energies))
+            return orig(self, *a, **k)
+        monkeypatch.setattr(sub_mod.SubspaceStep, "enrich", spy)
+        run = ed.begin(H, C, iterations=150, tol=1e-7)
+        res = run.run()
+        monkeypatch.setattr(sub_mod.SubspaceStep, "enrich", orig)
+        assert res.handle_residual <= 1e-10 * m.bbox_diagonal
+        e = np.array(res.energies)
+        assert np.all(np.diff(e) <= 1e-11 * abs(e[0])), np.diff(e).max()
+        seen[adapt] = at
+    assert len(seen[0.0]) >= 2 and len(seen[0.05]) >= 2
+    assert seen[0.05][0] == seen[0.0][0]          # the first round: no shortfall known yet
+    assert seen[0.05][1] < seen[0.0][1]           # the second comes sooner

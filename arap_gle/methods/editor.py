@@ -104,6 +104,20 @@ ENRICH_GAP = 1e-3
 #: energy) and raised the stored knight subspace cases' energies (+6e-5, +1.8e-4 relative)
 ENRICH_FORGET = False
 
+#: full-space steps per enrichment round: the correction of the stalled iterate and of the
+#: next ``ENRICH_STEPS − 1`` full-space iterates (their rotations fitted anew), added in one
+#: extension. Measured (session 10, docs/subspace_regions.md): 2 took the fertility's region
+#: edits from 62 / 67 / 31 to 57 / 63 / 25 iterations and lowered the stored knight subspace
+#: cases' energies (one round's extension is a pass over the basis whatever its width)
+ENRICH_STEPS = 2
+
+#: a round is due once the relative energy change falls to ``max(enrich_tol, ENRICH_ADAPT ×
+#: the last round's shortfall)``: while the span lacks much (the last shortfall large), the
+#: next round comes before the run stalls completely. Measured with 2 steps: fertility 57 /
+#: 63 / 25 → 47 / 55 / 25 iterations, the stored knight cases lower still; 0.07 and 0.1
+#: raised them (docs/subspace_regions.md)
+ENRICH_ADAPT = 0.05
+
 
 def resolve_step(step, kernel) -> str:
     """``"correction"`` or ``"subspace"`` for ``step`` (one of :data:`STEPS`) and a kernel
@@ -199,11 +213,13 @@ class Editor:
     smooth_weight : float ≥ 0
         α of the smoothed energies (0: the plain energy exactly).
     enrich : int ≥ 0
-        Subspace step: when a run's relative energy change falls to ``enrich_tol`` (and
-        is still above ``tol``), the next global step first adds the full-space descent
-        direction of the current iterate to the span
-        (:meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`: one Poisson solve, three
-        functions that vanish on the handle regions), at most ``enrich`` times per handle
+        Subspace step: when a run's relative energy change falls to ``enrich_tol`` (or to
+        :data:`ENRICH_ADAPT` times the last round's shortfall, when larger; and is still
+        above ``tol``), the next global step first adds the full-space descent directions
+        of the current iterate and of the next full-space iterate to the span
+        (:meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`, :data:`ENRICH_STEPS`: a
+        Poisson solve per step, three functions per step that vanish on the handle
+        regions, one extension), at most ``enrich`` times per handle
         set (default :data:`ENRICH_ROUNDS`; 0: never), in runs with ``tol > 0`` (``tol = 0``
         runs the plain iterations; not with a kernel whose basis comes with the handles,
         ``kernel.has_local_basis``, whose edit stays local). The energy stays monotone (the span
@@ -211,7 +227,8 @@ class Editor:
         (docs/subspace_regions.md: the armadillo's 10 % + 10 % bend and twist from 1.49× and
         1.80× classic ARAP's energy to 1.011× and 1.005×).
     enrich_tol : float ≥ 0
-        The relative energy change that triggers an enrichment (default :data:`ENRICH_TOL`).
+        The relative energy change that triggers an enrichment at least (default
+        :data:`ENRICH_TOL`).
 
     Examples
     --------
@@ -724,28 +741,34 @@ class EditRun(LoopRun):
             inner = global_
 
             enough = [False]
+            frac = [0.0]  # the last round's shortfall, of the energy
+
+            def advance(X):
+                return E.rhs(E.local(X)[0])
 
             def global_(aux):
                 if due[0]:
                     due[0] = False
                     R, _, U = aux
-                    prob.enrich(E.rhs(R), U)
+                    prob.enrich(E.rhs(R), U, advance=advance, steps=ENRICH_STEPS)
                     if ENRICH_FORGET:
                         loop.forget()
                     # the span is good enough once a full-space step would gain less than
                     # ENRICH_GAP of the energy for the stalled iterate's rotations
-                    enough[0] = E.c * prob.gap <= ENRICH_GAP * max(abs(seen[0]), 1e-300)
+                    frac[0] = E.c * prob.gap / max(abs(seen[0]), 1e-300)
+                    enough[0] = frac[0] <= ENRICH_GAP
                 return inner(aux)
 
             def callback(k, x, e):
                 prev, seen[0] = seen[0], e
+                thr = max(ed.enrich_tol, ENRICH_ADAPT * frac[0])
                 due[0] = (prev is not None and prob.rounds < ed.enrich and not enough[0]
-                          and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
+                          and abs(prev - e) <= thr * max(abs(prev), 1e-300))
 
             def enrich_restart():
                 # new targets (retarget): the old targets' "span good enough" and stall
                 # history say nothing about the new ones
-                due[0], seen[0], enough[0] = False, None, False
+                due[0], seen[0], enough[0], frac[0] = False, None, False, 0.0
 
             self._enrich_restart = enrich_restart
 

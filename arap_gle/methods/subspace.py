@@ -51,7 +51,7 @@ rows near the regions (measurements: docs/subspace_regions.md).
 
 **Enrichment** (docs/subspace_regions.md): when a run stalls, :meth:`SubspaceStep.enrich`
 adds ``ψ·A⁺ P (b(R) − A U)``, the classic global step's correction of the current iterate,
-as three functions (nested: :meth:`solvers.subspace.Subspace.extend`, so the energy stays
+as three functions per full-space step, two steps per round (nested: :meth:`solvers.subspace.Subspace.extend`, so the energy stays
 monotone); what the basis cannot resolve at the scale of a detailed mesh's folds is what it
 gains (the armadillo's region edits: 1.49–1.80× classic ARAP's energy → 1.005–1.013×).
 
@@ -682,7 +682,7 @@ class SubspaceStep:
             self.psi = new.psi
         self._checked = key
 
-    def enrich(self, b, U) -> int:
+    def enrich(self, b, U, advance=None, steps=1) -> int:
         """Add the full-space descent direction of the current iterate to the span.
 
         For fixed rotations the ARAP energy's full-space gradient at ``U`` is
@@ -690,7 +690,8 @@ class SubspaceStep:
         classic global step's correction ``z = A⁺ P (b − A U)`` (``P`` zeroes the handle
         rows; one Poisson solve, 3 right-hand sides), and ``ψ z`` (zero on the regions, so
         the hard constraints stay met by the region functions) is added as three new
-        functions. The old span is kept, so the next global step's energy is at most the
+        functions (with ``advance``, three more per further full-space step). The old span
+        is kept, so the next global step's energy is at most the
         last one's (monotone), and whatever the span lacked for these rotations is what it
         gains. Returns the number of functions kept (directions already in the span are
         dropped).
@@ -699,25 +700,49 @@ class SubspaceStep:
         ----------
         b : (n, 3) the right-hand side ``b(R)`` of the current rotations (the domain's rows)
         U : (n, 3) the current iterate
+        advance : callable, optional
+            ``advance(U) → b(R(U))``, the local step's right-hand side at positions ``U``
+            (n, 3); with ``steps > 1`` the round also takes the corrections of the next
+            ``steps − 1`` full-space iterates ``U + ψ z`` (their rotations fitted anew), all
+            added in one extension (one pass over the basis for ``3·steps`` functions).
+        steps : int ≥ 1
         """
-        bld = self.builder
-        dom = bld.domain
-        S = self.subspace
         self.rounds += 1
-        r = np.asarray(b, dtype=np.float64) - np.asarray(dom.A @ np.asarray(U, dtype=np.float64))
-        r[self.H] = 0.0
-        r = bld.poisson.project_rhs(r)
-        z = bld.poisson.solve(r, project=True)
-        #: ``rᵀ A⁺ r`` summed over the coordinates: what a full-space global step from ``U``
-        #: would lower ``E / c_E`` by for these rotations (the span's shortfall, up to the
-        #: weight ψ near the regions)
-        self.gap = float(np.sum(r * z))
-        if self.psi is not None:
-            z *= self.psi[:, None]
+        Z, U = [], np.asarray(U, dtype=np.float64)
+        for j in range(steps if advance is not None else 1):
+            if j:
+                U = U + Z[-1]
+                b = advance(U)
+            z, gap = self._correction(b, U)
+            if not j:
+                #: ``rᵀ A⁺ r`` summed over the coordinates: what a full-space global step
+                #: from ``U`` would lower ``E / c_E`` by for these rotations (the span's
+                #: shortfall, up to the weight ψ near the regions)
+                self.gap = gap
+            Z.append(z)
+        z = np.hstack(Z)
         keep = np.linalg.norm(z, axis=0) > 0
         if not keep.any():
             return 0
-        z = np.ascontiguousarray(z[:, keep])
+        return self._extend(np.ascontiguousarray(z[:, keep]))
+
+    def _correction(self, b, U):
+        """``(ψ A⁺ P (b − A U), rᵀ A⁺ r)`` for the iterate ``U`` (n, 3) and ``b`` (n, 3)."""
+        bld = self.builder
+        r = np.asarray(b, dtype=np.float64) - np.asarray(bld.domain.A @ U)
+        r[self.H] = 0.0
+        r = bld.poisson.project_rhs(r)
+        z = bld.poisson.solve(r, project=True)
+        gap = float(np.sum(r * z))
+        if self.psi is not None:
+            z *= self.psi[:, None]
+        return z, gap
+
+    def _extend(self, z) -> int:
+        """Extend the span by the columns ``z`` (n, m) (nested) and update the problem;
+        the number of directions kept."""
+        bld = self.builder
+        S = self.subspace
         before = S.rank
         with single_threaded_blas():
             new = S.extend(z)
