@@ -337,6 +337,9 @@ def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), re
             ("regions", "regions"), ("k", "k"), ("c_it", "classic: iterations"),
             ("c_s", "classic: time", "{:.2f} s"), ("s_it", "subspace: iterations"),
             ("s_s", "subspace: time (new handle set + run)", "{:.2f} s"),
+            ("rounds", "subspace: enrichment rounds"),
+            ("s_parts", "subspace: new handle set / enrichment / iterations",
+             lambda v: v if isinstance(v, str) else "{:.2f} / {:.2f} / {:.2f} s".format(*v)),
             ("near_s", f"subspace: time to {REGION_NEAR:g}× classic's energy",
              lambda v: v if isinstance(v, str) else f"{v:.2f} s"),
             ("ratio", "energy subspace / classic", "{:.3f}"), ("res", "handles / diag", "{:.1e}"),
@@ -357,6 +360,32 @@ def region_table(armadillo=True, sizes=(7,), kinds=("bend", "twist", "pull"), re
             + markdown_table(rows, cols))
 
 
+def _enrich_clock():
+    """Context: a one-element list that sums the seconds spent in
+    :meth:`~arap_gle.methods.subspace.SubspaceStep.enrich` inside the block (the region
+    table's split of a converged subspace run into new handle set / enrichment / the rest)."""
+    import contextlib
+    import time
+    from ..methods.subspace import SubspaceStep
+
+    @contextlib.contextmanager
+    def ctx():
+        spent, orig = [0.0], SubspaceStep.enrich
+
+        def timed(self, *a, **k):
+            t = time.perf_counter()
+            try:
+                return orig(self, *a, **k)
+            finally:
+                spent[0] += time.perf_counter() - t
+        SubspaceStep.enrich = timed
+        try:
+            yield spent
+        finally:
+            SubspaceStep.enrich = orig
+    return ctx()
+
+
 def _region_rows(name, make, kinds, repeats, backend, converge=True):
     """The rows of :func:`region_table` for one mesh and backend (``converge=False``: the
     iteration and set-up columns only)."""
@@ -369,6 +398,12 @@ def _region_rows(name, make, kinds, repeats, backend, converge=True):
     sub = Editor(m, K, step="subspace")
     t_basis = time.perf_counter() - t
     classic = Editor(m)
+    if converge:
+        # the converged runs compare the methods, not the process's first calls: numba's
+        # cache loads and first allocations (1 s of a 2.3 s fertility pull) go here
+        H, C = region_edit(m, kinds[0])
+        for ed in (classic, sub):
+            ed.solve(H, C, iterations=2, tol=0)
     rows = []
     for kind in kinds:
         H, C = region_edit(m, kind)
@@ -380,14 +415,16 @@ def _region_rows(name, make, kinds, repeats, backend, converge=True):
             rc = classic.solve(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
             tc = time.perf_counter() - t
             sub.reset()
-            t = time.perf_counter()
-            run = sub.begin(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
-            stamps = []  # seconds since the start after every iteration (the same iterates)
-            while not run.done:
-                run.step(1)
-                stamps.append(time.perf_counter() - t)
-            rs = run.result()
-            ts = time.perf_counter() - t
+            with _enrich_clock() as spent:
+                t = time.perf_counter()
+                run = sub.begin(H, C, iterations=REGION_ITERATIONS, tol=REGION_TOL)
+                t_set = time.perf_counter() - t
+                stamps = []  # seconds since the start after every iteration (the same iterates)
+                while not run.done:
+                    run.step(1)
+                    stamps.append(time.perf_counter() - t)
+                rs = run.result()
+                ts = time.perf_counter() - t
             step = sub.global_step
             # time to an energy within REGION_NEAR of classic ARAP's converged one
             near = np.flatnonzero(np.asarray(rs.energies) <= REGION_NEAR * rc.energies[-1])
@@ -396,7 +433,8 @@ def _region_rows(name, make, kinds, repeats, backend, converge=True):
                        c_it=rc.iterations, c_s=tc, s_it=rs.iterations, s_s=ts,
                        ratio=rs.energies[-1] / rc.energies[-1],
                        res=rs.handle_residual / m.bbox_diagonal,
-                       near_s=t_near if t_near is not None else "never")
+                       near_s=t_near if t_near is not None else "never", rounds=step.rounds,
+                       s_parts=(t_set, spent[0], ts - t_set - spent[0]))
         if kind == kinds[0]:
             plain = Editor(m, K, step="subspace", accelerate=None)
             U = plain.solve(H, C, iterations=3).U
