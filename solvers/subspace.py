@@ -493,8 +493,19 @@ class SubspaceProblem:
         r0 = self.S.rank
         m = S.rank - r0
         # (S is nested by construction: its first r0 directions are this subspace's)
-        if self.gamma > 0 or self._chol is None or self._W is None or m <= 0 or self.S.k > S.k:
+        if self.gamma > 0 or self._chol is None or self._W is None or m < 0 or self.S.k > S.k:
             return fresh()
+        if m == 0:
+            # every new column was in the span already (its T rows are zero): the same
+            # problem, its operator padded with zero rows for the new columns
+            new = object.__new__(SubspaceProblem)
+            new.__dict__.update(self.__dict__)
+            new.S, new.BtAx0, new.rows = S, np.asarray(BtAx0, dtype=np.float64), rows
+            new._Q = None if rows is None else sp.csr_matrix(rows[0])
+            new.BH = self.BH
+            pad = lambda X: np.vstack([X, np.zeros((S.k - X.shape[0], X.shape[1]))])  # noqa: E731
+            new._W, new._Pd = pad(self._W), pad(self._Pd)
+            return new
         with single_threaded_blas():
             BH = (S.rows(self.H) if rows is None else np.asarray(rows[1], dtype=np.float64)) @ S.T
             Bn = BH[:, r0:]

@@ -214,3 +214,20 @@ def test_schedule_rounds_come_sooner_while_the_shortfall_is_large(monkeypatch):
     assert len(seen[0.0]) >= 2 and len(seen[0.05]) >= 2
     assert seen[0.05][0] == seen[0.0][0]          # the first round: no shortfall known yet
     assert seen[0.05][1] < seen[0.0][1]           # the second comes sooner
+
+
+def test_a_round_that_adds_nothing_keeps_the_factor():
+    """A round whose directions are in the span already (the correction of an iterate
+    whose correction was just added) keeps none, and the problem is the last one padded
+    with zero rows for the new columns: no factorisation, the same positions."""
+    from arap_gle.methods.subspace import SubspaceStep
+    m, step, b, C = _region_problem(1)
+    U = step.step(b, C)
+    z, _ = SubspaceStep._correction(step, b, U)
+    assert step._extend(np.ascontiguousarray(np.hstack([z, z]))) == 3   # the copy is dependent
+    before = step.problem
+    assert step._extend(np.ascontiguousarray(z)) == 0
+    after = step.problem
+    assert after._chol is before._chol and after.S.k == before.S.k + 3
+    assert np.array_equal(after._W[:before.S.k], before._W) and not after._W[before.S.k:].any()
+    assert np.abs(after.positions(b, C) - before.positions(b, C)).max() <= 1e-12 * m.bbox_diagonal
