@@ -31,7 +31,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from . import sparse_blocks as sb
+from .block_passes import Blocks
 from .dense import PARALLEL_MIN, T_PARALLEL_MIN, tall_matmul, tall_tmatmul
+from .local_step import PARALLEL_MIN as PASS_PARALLEL_MIN, PassChoice
 from .threads import single_threaded_blas
 
 __all__ = ["Subspace", "SubspaceProblem", "RANK_TOL", "gram_cross"]
@@ -159,6 +161,14 @@ class Subspace:
         ``rank_tol`` left the constraints satisfiable only in least squares); the other
         columns are made M-orthogonal to them before their own truncation. Store such
         blocks in float64.
+    weight : (psi, q), optional
+        The first ``q`` blocks stand for ``ψ∘B_j`` (rows scaled by the weight ``psi``, (n,)):
+        they are stored unweighted (float64, C-contiguous, typically the per-editor blocks
+        of a region subspace, never copied per handle set) and ``ψ`` is applied in every
+        product (``Bᵀ Y = Fᵀ(ψ∘Y)``, ``B c = ψ∘(F c)``, rows ``ψ_H F_H``); then every dense
+        float64 block is read in one pass per product (:class:`solvers.block_passes.Blocks`),
+        serial or parallel by measurement (:class:`solvers.local_step.PassChoice`: the same
+        bits either way). ``gram`` then gives the Gram matrices of the weighted blocks.
 
     Examples
     --------
@@ -171,9 +181,22 @@ class Subspace:
     """
 
     def __init__(self, blocks, A, mass, parent=None, rank_tol=None, stiffness=None, protect=None,
-                 mass_known=None, gram=None, packed=None):
-        self.blocks = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
+                 mass_known=None, gram=None, packed=None, weight=None):
+        #: the blocks as stored (a weighted block unweighted: :attr:`blocks` applies ψ)
+        self.stored = [b if b.dtype in (np.float32, np.float64) else np.asarray(b, np.float64)
                        for b in blocks]
+        #: (n,) the row weight of the first :attr:`weighted` blocks (``None``: none)
+        self.psi = None
+        self.weighted = 0
+        if weight is not None:
+            psi, q = weight
+            self.psi = np.ascontiguousarray(psi, dtype=np.float64)
+            self.weighted = int(q)
+            if packed is not None:
+                raise ValueError("weighted blocks are not packed (they are read in place)")
+            for b in self.stored[:self.weighted]:
+                if sp.issparse(b) or b.dtype != np.float64 or not b.flags.c_contiguous:
+                    raise ValueError("weighted blocks must be dense C-contiguous float64 arrays")
         #: ``(P, q)``: the first ``q`` blocks are consecutive column slices of one C-contiguous
         #: array ``P`` (n × k_P), so that :meth:`project` and :meth:`expand` read them in one
         #: pass (five blocks of 300, 90, 1, 4 and 8 columns took 1.7–1.9× one packed pass at
@@ -182,22 +205,25 @@ class Subspace:
         if packed is not None:
             P = packed
             q, w = 0, 0
-            while q < len(self.blocks) and w < P.shape[1]:
-                w += self.blocks[q].shape[1]
+            while q < len(self.stored) and w < P.shape[1]:
+                w += self.stored[q].shape[1]
                 q += 1
-            if not P.flags.c_contiguous or w != P.shape[1] or P.shape[0] != self.blocks[0].shape[0]:
+            if not P.flags.c_contiguous or w != P.shape[1] or P.shape[0] != self.stored[0].shape[0]:
                 raise ValueError("packed must be a C-contiguous array whose column slices are the "
                                  "first blocks")
             self.packed = (P, q)
         self.A, self.mass = A, np.asarray(mass, dtype=np.float64)
         self.n = self.mass.size
-        sizes = [b.shape[1] for b in self.blocks]
-        for b in self.blocks:
+        sizes = [b.shape[1] for b in self.stored]
+        for b in self.stored:
             if b.ndim != 2 or b.shape[0] != self.n:
                 raise ValueError(f"subspace block of shape {b.shape}; expected ({self.n}, k)")
+        if self.psi is not None and self.psi.shape != (self.n,):
+            raise ValueError(f"weight of shape {self.psi.shape}; expected ({self.n},)")
         self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         self.k = int(self.offsets[-1])
-        self.dtype = np.float32 if any(b.dtype == np.float32 for b in self.blocks) else np.float64
+        self.dtype = np.float32 if any(b.dtype == np.float32 for b in self.stored) else np.float64
+        self._setup_passes()
         #: eigenvalues of the scaled mass Gram below this fraction of the largest are dropped
         self.rank_tol = float(RANK_TOL if rank_tol is None else rank_tol)
         k = self.k
@@ -205,8 +231,9 @@ class Subspace:
         W = np.empty((k, k))
         start = 0
         if parent is not None:
-            p = len(parent.blocks)
-            if len(self.blocks) < p or any(a is not b for a, b in zip(parent.blocks, self.blocks)):
+            p = len(parent.stored)
+            if len(self.stored) < p or any(a is not b for a, b in zip(parent.stored, self.stored)) \
+                    or parent.weighted or self.weighted:
                 raise ValueError("parent's blocks must be the first blocks of this subspace")
             start = parent.k
             G[:start, :start], W[:start, :start] = parent.G, parent.W
@@ -253,27 +280,30 @@ class Subspace:
                     G[a:b, :e], W[a:b, :e] = s.T, t.T
                     c += mj
             first = q
-        for jn in range(first, len(self.blocks)):
-            X = self.blocks[jn]
+        if self.weighted and self.weighted <= first < len(self.stored) and not any(
+                j >= first for j in stiffness) and not any(j >= first for _, j in mass_known):
+            first = self._weighted_new_grams(first, G, W)
+        for jn in range(first, len(self.stored)):
+            X = self.stored[jn]
             a, b = self.offsets[jn], self.offsets[jn + 1]
             known = stiffness.get(jn)
             # [A X | M X] (M X alone with a known stiffness); sparse for a sparse block
             Y = sb.gram_rhs(X, A, self.mass, stiffness=known is None)
             for jo in range(jn + 1):
-                Fo = self.blocks[jo]
+                Fo = self.stored[jo]
                 c, d = self.offsets[jo], self.offsets[jo + 1]
                 given = mass_known.get((jo, jn))
                 if given is not None and known is not None:
                     W[c:d, a:b] = given
                     P = None
                 else:
-                    P = _block_cross(Fo, Y)
+                    P = _block_cross(Fo, self._weigh(jo, Y))
                 if known is None:
                     G[c:d, a:b], W[c:d, a:b] = P[:, :b - a], P[:, b - a:]
                 else:
                     Sk, Pk, Qk = known
-                    FtS = _sparse_cross(Fo, Sk) if sp.issparse(Sk) else \
-                        _block_cross(Fo, np.asarray(Sk, dtype=np.float64))
+                    Sk = self._weigh(jo, Sk if sp.issparse(Sk) else np.asarray(Sk, dtype=np.float64))
+                    FtS = _sparse_cross(Fo, Sk) if sp.issparse(Sk) else _block_cross(Fo, Sk)
                     G[c:d, a:b] = FtS - (self._cross(parent, jo, Pk) @ Qk.T if Pk.shape[1] else 0.0)
                     if P is not None:
                         W[c:d, a:b] = P
@@ -313,6 +343,91 @@ class Subspace:
             Gt = self.T.T @ self.G @ self.T
         self.Gt = 0.5 * (Gt + Gt.T)
 
+    @property
+    def blocks(self) -> list:
+        """The blocks of ``B`` as arrays; a weighted block materialised (``ψ∘F``: an n × k_j
+        copy, for inspection and tests: the products never form it)."""
+        if not self.weighted:
+            return list(self.stored)
+        return [self.psi[:, None] * b if j < self.weighted else b for j, b in enumerate(self.stored)]
+
+    def _weigh(self, j, Y):
+        """``ψ∘Y`` (rows scaled) when block ``j`` is weighted, else ``Y``: ``(ψ∘F)ᵀ Y = Fᵀ(ψ∘Y)``."""
+        if j >= self.weighted:
+            return Y
+        if sp.issparse(Y):
+            return sp.csr_matrix(sp.diags(self.psi) @ Y)
+        return np.multiply(self.psi[:, None], Y)
+
+    def _all_cross(self, Y) -> np.ndarray:
+        """(k, m) ``Bᵀ Y`` for a wide ``Y`` by the Gram products (:func:`gram_cross`: BLAS
+        slabs whose sums do not depend on the thread count)."""
+        P, q = self.packed if self.packed is not None else (None, 0)
+        parts = [] if P is None else [gram_cross(P, Y)]
+        Yw = self._weigh(0, Y) if self.weighted else Y
+        return np.vstack(parts + [_block_cross(self.stored[j], Yw if j < self.weighted else Y)
+                                  for j in range(q, len(self.stored))])
+
+    def _weighted_new_grams(self, first, G, W) -> int:
+        """The Gram rows of the dense blocks from ``first`` on (new per handle set, after the
+        weighted ones whose Gram is given) against every block, written into ``G`` and ``W``:
+        a block nonzero on most rows (with its A-product) in one product with all blocks
+        (``Fᵀ(ψ∘Y)`` for the weighted ones: no ``ψ∘F`` formed), the others over the rows
+        where they are nonzero (a region's functions vanish away from it). Returns the first
+        block not done (a sparse one: the general loop)."""
+        A, e = self.A, self.k
+        wide = []
+        j = first
+        while j < len(self.stored) and not sp.issparse(self.stored[j]):
+            a, b = int(self.offsets[j]), int(self.offsets[j + 1])
+            Y = _stiffness_mass(A, self.mass, self.stored[j])
+            used = np.flatnonzero(np.any(Y != 0, axis=1))
+            if 2 * used.size > self.n:
+                wide.append((a, b, Y))
+            else:
+                R = gram_cross(self.rows(used), Y[used])
+                G[:e, a:b], W[:e, a:b] = R[:, :b - a], R[:, b - a:]
+                G[a:b, :e], W[a:b, :e] = R[:, :b - a].T, R[:, b - a:].T
+            j += 1
+        if wide:
+            m = [b - a for a, b, _ in wide]
+            Y = np.hstack([Yj[:, :mj] for (_, _, Yj), mj in zip(wide, m)]
+                          + [Yj[:, mj:] for (_, _, Yj), mj in zip(wide, m)])
+            R = self._all_cross(Y)
+            c = 0
+            for (a, b, _), mj in zip(wide, m):
+                s, t = R[:, c:c + mj], R[:, sum(m) + c:sum(m) + c + mj]
+                G[:e, a:b], W[:e, a:b] = s, t
+                G[a:b, :e], W[a:b, :e] = s.T, t.T
+                c += mj
+        return j
+
+    def _setup_passes(self):
+        """With weighted blocks: every dense float64 C-contiguous block in one
+        :class:`solvers.block_passes.Blocks` (one pass per product), the others apart."""
+        self._fused = None
+        self._choices = {}
+        if self.psi is None:
+            return
+        idx = [j for j, b in enumerate(self.stored)
+               if not sp.issparse(b) and b.dtype == np.float64 and b.flags.c_contiguous]
+        rest = [j for j in range(len(self.stored)) if j not in idx]
+        rows = np.concatenate([np.arange(self.offsets[j], self.offsets[j + 1]) for j in idx])
+        whole = rows.size == self.k
+        self._fused = (Blocks([self.stored[j] for j in idx], [j < self.weighted for j in idx],
+                              self.psi), None if whole else rows, rest)
+
+    def _pass(self, kind, m, f):
+        """``f(parallel)``: serial below :data:`solvers.local_step.PARALLEL_MIN` rows, else the
+        variant a :class:`~solvers.local_step.PassChoice` measures faster (both give the same
+        bits)."""
+        if self.n < PASS_PARALLEL_MIN:
+            return f(False)
+        c = self._choices.get((kind, m))
+        if c is None:
+            c = self._choices[(kind, m)] = PassChoice()
+        return c.run(lambda: f(False), lambda: f(True))
+
     #: index of the block that :meth:`extend` grows (``None``: not extended yet)
     _grown = None
 
@@ -330,24 +445,25 @@ class Subspace:
             raise ValueError(f"subspace block of shape {Z.shape}; expected ({self.n}, m)")
         m, k = Z.shape[1], self.k
         Y = np.hstack([np.asarray(self.A @ Z), self.mass[:, None] * Z])
-        P, q = self.packed if self.packed is not None else (None, 0)
-        X = np.vstack(([] if P is None else [gram_cross(P, Y)])
-                      + [_block_cross(b, Y) for b in self.blocks[q:]] + [Z.T @ Y])  # (k + m, 2m)
+        X = np.vstack([self._all_cross(Y), Z.T @ Y])  # (k + m, 2m)
         new = object.__new__(Subspace)
         new.__dict__.update({key: v for key, v in self.__dict__.items() if key != "_cross_memo"})
-        q_packed = 0 if self.packed is None else self.packed[1]
-        if self._grown is not None and self._grown == len(self.blocks) - 1 >= q_packed:
+        q_packed = max(0 if self.packed is None else self.packed[1], self.weighted)
+        if self._grown is not None and self._grown == len(self.stored) - 1 >= q_packed:
             # the functions of earlier extensions and these in one block (the same columns in
             # the same order): project and expand make one pass over them, not one per round
             # (a pass over n × 3 waits for a time slice of the other core on a busy machine
             # like a large one: 11 rounds on the armadillo made 12 passes per product)
-            new.blocks = self.blocks[:-1] + [np.hstack([self.blocks[-1], Z])]
+            new.stored = self.stored[:-1] + [np.hstack([self.stored[-1], Z])]
             new.offsets = np.append(self.offsets[:-1], k + m)
         else:
-            new.blocks = self.blocks + [Z]
+            new.stored = self.stored + [Z]
             new.offsets = np.append(self.offsets, k + m)
-        new._grown = len(new.blocks) - 1
+        new._grown = len(new.stored) - 1
         new.k = k + m
+        choices = self._choices
+        new._setup_passes()
+        new._choices = choices   # the same passes, a few columns more: keep what was measured
         G = np.empty((k + m, k + m))
         W = np.empty((k + m, k + m))
         G[:k, :k], W[:k, :k] = self.G, self.W
@@ -379,40 +495,64 @@ class Subspace:
         """``F_jᵀ P`` for block ``j``; kept on ``parent`` for its own blocks, so that a
         matrix passed again (the same array, e.g. ``M N`` of every handle set's known
         stiffness) costs no pass over them."""
-        if parent is None or j >= len(parent.blocks):
-            return _block_cross(self.blocks[j], P)
+        if parent is None or j >= len(parent.stored):
+            return _block_cross(self.stored[j], self._weigh(j, P))
         memo = parent.__dict__.setdefault("_cross_memo", {})
         hit = memo.get((j, id(P)))
         if hit is None or hit[0] is not P:
-            hit = memo[(j, id(P))] = (P, _block_cross(self.blocks[j], P))
+            hit = memo[(j, id(P))] = (P, _block_cross(self.stored[j], P))
         return hit[1]
 
     def rows(self, H) -> np.ndarray:
-        """(l, k) float64 rows ``B_H``."""
+        """(l, k) float64 rows ``B_H`` (a weighted block's ``ψ_H F_H``)."""
         H = np.asarray(H, dtype=np.int64)
-        return np.hstack([sb.rows(b, H) for b in self.blocks])
+        if not self.weighted:
+            return np.hstack([sb.rows(b, H) for b in self.stored])
+        w = self.psi[H][:, None]
+        return np.hstack([w * sb.rows(b, H) if j < self.weighted else sb.rows(b, H)
+                          for j, b in enumerate(self.stored)])
 
     def project(self, Y) -> np.ndarray:
-        """(k, m) ``Bᵀ Y``: one pass over every block."""
+        """(k, m) ``Bᵀ Y``: one pass over every block (with weighted blocks one pass over all
+        dense ones, ``Fᵀ(ψ∘Y)``)."""
+        if self._fused is not None:
+            Bf, rows, rest = self._fused
+            Y = np.ascontiguousarray(Y, dtype=np.float64)
+            part = self._pass("project", Y.shape[1], lambda par: Bf.project(Y, parallel=par))
+            if rows is None:
+                return part
+            out = np.empty((self.k, Y.shape[1]))
+            out[rows] = part
+            for j in rest:
+                out[self.offsets[j]:self.offsets[j + 1]] = sb.tmatmul(self.stored[j], Y)
+            return out
         # all dense blocks on all threads when they are large together (as for expand);
         # sparse blocks (a local frame) cost O(nnz): solvers/sparse_blocks.py
-        par = True if self.n * sb.dense_columns(self.blocks) >= T_PARALLEL_MIN else None
+        par = True if self.n * sb.dense_columns(self.stored) >= T_PARALLEL_MIN else None
         P, q = self.packed if self.packed is not None else (None, 0)
         parts = [] if P is None else [tall_tmatmul(P, Y, parallel=par)]
-        return np.vstack(parts + [sb.tmatmul(b, Y, parallel=par) for b in self.blocks[q:]])
+        return np.vstack(parts + [sb.tmatmul(b, Y, parallel=par) for b in self.stored[q:]])
 
     def expand(self, c) -> np.ndarray:
-        """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block."""
+        """(n, m) ``B c`` for coefficients ``c`` (k, m): one pass over every block (with
+        weighted blocks ``ψ∘(F c_F) + E c_E`` in one pass over all dense ones)."""
         c = np.asarray(c, dtype=np.float64)
+        if self._fused is not None:
+            Bf, rows, rest = self._fused
+            cf = c if rows is None else c[rows]
+            out = self._pass("expand", c.shape[1], lambda par: Bf.expand(cf, parallel=par))
+            for j in rest:
+                out += sb.matmul(self.stored[j], c[self.offsets[j]:self.offsets[j + 1]])
+            return out
         out = None
         # all blocks on all threads when they are large together (serial, the small blocks
         # took half of a large expansion: docs/results/editor.md)
-        par = True if self.n * sb.dense_columns(self.blocks) >= PARALLEL_MIN else None
+        par = True if self.n * sb.dense_columns(self.stored) >= PARALLEL_MIN else None
         P, q = self.packed if self.packed is not None else (None, 0)
         if P is not None:
             out = tall_matmul(P, c[:P.shape[1]], parallel=par)
-        for j in range(q, len(self.blocks)):
-            b = self.blocks[j]
+        for j in range(q, len(self.stored)):
+            b = self.stored[j]
             part = sb.matmul(b, c[self.offsets[j]:self.offsets[j + 1]], parallel=par)
             out = part if out is None else out + part
         return out

@@ -194,48 +194,6 @@ def region_weights(A, V, regions, rho, shepard=False):
     return (psi, W, S) if shepard else (psi, W)
 
 
-class _Weighted:
-    """``ψ·F`` not yet formed (:func:`_pack` writes it where it is stored)."""
-
-    def __init__(self, F, psi):
-        self.F, self.psi = F, psi
-        self.shape, self.dtype = F.shape, F.dtype
-
-    def into(self, out):
-        np.multiply(self.psi[:, None], self.F, out=out)
-        return out
-
-    def array(self):
-        return np.asarray(self.psi[:, None] * self.F, dtype=self.F.dtype)
-
-
-def _pack(blocks):
-    """The blocks (arrays, or :class:`_Weighted` ones) as column slices of one C-contiguous
-    array (``Subspace(packed=)``: one pass per product instead of one per block) when they
-    are all float64, with that array; otherwise the blocks as arrays and ``None`` (a float32
-    basis keeps its storage)."""
-    first = next((i for i, b in enumerate(blocks) if sp.issparse(b)), None)
-    if first is not None:
-        # a sparse block (a local frame: solvers/sparse_blocks.py) is not packed; the dense
-        # blocks before it may be
-        head, P = _pack(blocks[:first])
-        return head + [b.array() if isinstance(b, _Weighted) else b for b in blocks[first:]], P
-    if len(blocks) < 2 or any(b.dtype != np.float64 for b in blocks):
-        return [b.array() if isinstance(b, _Weighted) else b for b in blocks], None
-    n = blocks[0].shape[0]
-    P = np.empty((n, sum(b.shape[1] for b in blocks)))
-    out, a = [], 0
-    for b in blocks:
-        w = b.shape[1]
-        if isinstance(b, _Weighted):
-            b.into(P[:, a:a + w])
-        else:
-            P[:, a:a + w] = b
-        out.append(P[:, a:a + w])
-        a += w
-    return out, P
-
-
 class SubspaceBuilder:
     """The part of the subspace that does not depend on the handles (basis, lifted
     functions, null space, and their Gram matrices), made once per editor; and for every
@@ -307,6 +265,16 @@ class SubspaceBuilder:
         #: whether regions whose targets are their rest positions are fixed (``Editor``'s
         #: ``fixed_groups="boundary"``)
         self.fixed_groups = True
+
+    def _weighted_blocks(self):
+        """The handle-independent blocks as the region step's weighted blocks (float64,
+        C-contiguous: read in place by :class:`solvers.block_passes.Blocks`; a column slice
+        of the kernel's basis is copied once per editor), or ``None`` for a float32 basis."""
+        if any(b.dtype != np.float64 for b in self._blocks):
+            return None
+        if getattr(self, "_Fc", None) is None:
+            self._Fc = [b if b.flags.c_contiguous else np.ascontiguousarray(b) for b in self._blocks]
+        return self._Fc
 
     def _csr(self) -> sp.csr_matrix:
         """The domain's ``A`` in CSR (kept: the region Gram reads its rows)."""
@@ -519,9 +487,13 @@ class SubspaceBuilder:
                      "vertices", "lower the kernel's rank or lifted")
         with single_threaded_blas():
             psi, Wr, Sh = region_weights(dom.A, V, groups, rho, shepard=True)
-            # ψ·F of the kept blocks, written straight into the packed array (_pack): no
-            # second n × k copy
-            blocks = [_Weighted(b, psi) for b in self._blocks]
+            # ψ·F of the kept blocks is never formed: they stay as they are and the products
+            # apply ψ (Subspace(weight=)), so a new handle set writes no n × k array (at 164k a
+            # fresh 0.5 GB copy whose page faults took seconds: docs/subspace_regions.md);
+            # a float32 basis gets its ψ·F (the weighted passes read float64)
+            F = self._weighted_blocks()
+            blocks = list(F) if F is not None else \
+                [np.asarray(psi[:, None] * b, dtype=b.dtype) for b in self._blocks]
             gram = self._weighted_gram(psi)
             protect = []
             if P.size:
@@ -550,9 +522,8 @@ class SubspaceBuilder:
             if gm:
                 protect.append(len(blocks))
                 blocks.append(Rb)
-            blocks, packed = _pack(blocks)
             S = Subspace(blocks, dom.A, dom.mass, rank_tol=self.rank_tol, protect=protect,
-                         gram=gram, packed=packed)
+                         gram=gram, weight=(psi, len(self._blocks)) if F is not None else None)
             if self._FtAV is None:
                 self._AV = np.asarray(dom.A @ V)
             rows = self._region_rows(S, H, labels, [regions[i] for i in mov], ~inreg)
