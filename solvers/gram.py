@@ -12,6 +12,8 @@ A new handle set with regions needs ``Fᵀ D F`` (diagonal ``D``) and ``Fᵀ Z``
   every core: scipy's CSR × dense product is single-threaded.
 - :func:`row_grams`: both at once, per slab of rows on a pool of threads (the region
   set-up's two Gram matrices with no |S| × k temporary).
+- :func:`rows_cross`: the Gram rows of a function supported on a few rows against blocks
+  that may be row-scaled (a region's functions against ``ψ∘F``), gathered per slab.
 """
 from __future__ import annotations
 
@@ -20,11 +22,12 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
+import scipy.sparse as sp
 from scipy.linalg.blas import dsyrk
 
 from .threads import single_threaded_blas
 
-__all__ = ["gram_sym", "weighted_rows", "row_grams"]
+__all__ = ["gram_sym", "weighted_rows", "row_grams", "rows_cross"]
 
 #: rows per slab (the same as solvers.subspace.GRAM_SLAB: fixed, so that the sums do not
 #: depend on the thread count)
@@ -221,3 +224,52 @@ def row_grams(A, rows, u, w, d, blocks):
     up = np.triu(Wc)
     return Gc, up + np.triu(up, 1).T
 
+
+
+def rows_cross(blocks, scales, rows, Y) -> np.ndarray:
+    """(Σ k_j, m) float64 ``Σ_{i ∈ rows} (s_j ∘ F_j)_iᵀ Y_i`` stacked over the blocks: the
+    Gram rows of a function supported on ``rows`` (``Y`` (|rows|, m): its ``[A X | M X]``
+    there) against blocks ``F_j`` (n, k_j; dense in any layout, or sparse) whose rows are scaled by
+    ``s_j`` (n,) or not (``None``).
+
+    Per slab of :data:`ROW_SLAB` rows: the slab's rows of every block gathered (scaled) into
+    one (slab, Σ k_j) buffer, one ``gemm``; slabs on a pool of one-thread BLAS calls,
+    summed in slab order (the same sums for any thread count), and no |rows| × Σ k_j copy.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> F, E, s = rng.random((9, 3)), rng.random((9, 2)), rng.random(9)
+    >>> r, Y = np.array([1, 4, 7]), rng.random((3, 2))
+    >>> ref = np.hstack([s[:, None] * F, E])[r].T @ Y
+    >>> bool(np.allclose(rows_cross([F, E], [s, None], r, Y), ref))
+    True
+    """
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    Y = np.asarray(Y, dtype=np.float64)
+    if Y.shape[0] != rows.size or len(scales) != len(blocks):
+        raise ValueError(f"Y of shape {Y.shape} for {rows.size} rows, {len(scales)} scales for "
+                         f"{len(blocks)} blocks")
+    k = sum(b.shape[1] for b in blocks)
+
+    def part(a):
+        r = rows[a:a + ROW_SLAB]
+        X = np.empty((r.size, k))
+        c = 0
+        for b, s in zip(blocks, scales):
+            w = b.shape[1]
+            X[:, c:c + w] = b[r].toarray() if sp.issparse(b) else b[r]
+            if s is not None:
+                X[:, c:c + w] *= s[r][:, None]
+            c += w
+        return X.T @ Y[a:a + ROW_SLAB]
+
+    with single_threaded_blas():
+        if rows.size <= ROW_SLAB:
+            return part(0) if rows.size else np.zeros((k, Y.shape[1]))
+        with ThreadPoolExecutor(max_workers=_POOL) as ex:
+            parts = list(ex.map(part, range(0, rows.size, ROW_SLAB)))
+    out = np.array(parts[0], dtype=np.float64)
+    for p in parts[1:]:
+        out += p
+    return out

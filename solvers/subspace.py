@@ -33,6 +33,7 @@ import scipy.sparse as sp
 from . import sparse_blocks as sb
 from .block_passes import Blocks
 from .dense import PARALLEL_MIN, T_PARALLEL_MIN, tall_matmul, tall_tmatmul
+from .gram import rows_cross
 from .local_step import PARALLEL_MIN as PASS_PARALLEL_MIN, PassChoice
 from .threads import single_threaded_blas
 
@@ -385,7 +386,9 @@ class Subspace:
             if 2 * used.size > self.n:
                 wide.append((a, b, Y))
             else:
-                R = gram_cross(self.rows(used), Y[used])
+                R = rows_cross(self.stored,
+                               [self.psi if i < self.weighted else None
+                                for i in range(len(self.stored))], used, Y[used])
                 G[:e, a:b], W[:e, a:b] = R[:, :b - a], R[:, b - a:]
                 G[a:b, :e], W[a:b, :e] = R[:, :b - a].T, R[:, b - a:].T
             j += 1

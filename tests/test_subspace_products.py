@@ -139,3 +139,24 @@ def test_pass_choice_changes_no_bit_and_regions_are_met():
     finally:
         local_step.FORCE = old
     assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])
+
+
+def test_rows_cross_matches_numpy_for_any_slab_count(monkeypatch):
+    """The Gram rows of a function supported on few rows against row-scaled blocks (a
+    region's functions against ψ∘F), a sparse block among them."""
+    from solvers import gram
+    rng = np.random.default_rng(6)
+    n = 900
+    F, E = rng.standard_normal((n, 7)), np.asfortranarray(rng.standard_normal((n, 3)))
+    Sb = sp.random(n, 4, density=0.2, random_state=3, format="csr")
+    s = rng.random(n)
+    rows = np.sort(rng.choice(n, 500, replace=False))
+    Y = rng.standard_normal((rows.size, 5))
+    ref = np.hstack([s[:, None] * F, E, Sb.toarray()])[rows].T @ Y
+    got = gram.rows_cross([F, E, Sb], [s, None, None], rows, Y)
+    assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
+    monkeypatch.setattr(gram, "ROW_SLAB", 64)
+    a = gram.rows_cross([F, E, Sb], [s, None, None], rows, Y)
+    monkeypatch.setattr(gram, "_POOL", 1)
+    assert np.array_equal(a, gram.rows_cross([F, E, Sb], [s, None, None], rows, Y))
+    assert np.abs(a - ref).max() <= 1e-12 * np.abs(ref).max()
