@@ -19,6 +19,10 @@
 - :mod:`solvers.subspace`: the constrained quadratic over a subspace given in blocks (the
   editor's subspace step).
 - :mod:`solvers.dense`: tall basis × few vectors at the speed of reading the basis.
+- :mod:`solvers.block_passes`: the same for a basis stored as blocks, some of them weighted
+  by a row weight (the region subspace's ``ψ∘F``, never formed), serial or parallel with the
+  same bits.
+- :mod:`solvers.gram`: Gram matrices over a subset of rows (a handle set's region set-up).
 - :mod:`solvers.threads`: BLAS threads (threadpoolctl) around many small solves, and
   the OpenMP spin count of numba's parallel loops.
 

@@ -23,7 +23,7 @@ measurement: on a busy 2-core machine a parallel pass waits for the other core) 
 only the time.
 
 Blocks are float64, C-contiguous (a column slice is not: numba compiles it without vector
-code). The measurements: docs/subspace_regions.md, "Session 10".
+code). The measurements: docs/subspace_regions.md, "Scale" (session 10).
 """
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ SLAB = 4096
 # compiled code by the function's name (solvers/dense.py). Every block is read by a loop of
 # its own over a run of rows with zero-based, contiguous coefficients and partial sums (an
 # offset into a longer row, or a typed list looked up per row, kept LLVM from vectorising it:
-# 2-4x slower, docs/subspace_regions.md, "Session 10").
+# 2-4x slower, docs/subspace_regions.md, "Scale" (session 10)).
 @numba.njit(fastmath=True, cache=True)
 def _t_rows(E, Y, lo, hi, outT):
     # outT[q, j] += E[i, j] · Y[i, q], contiguous in j
