@@ -52,6 +52,9 @@ RANK_TOL = 1e-8
 #: the tolerance of protected blocks (functions whose part outside the rest is 1e-7)
 PROTECT_TOL = 1e-14
 
+#: the serial / parallel choices of the weighted subspaces' passes, per (pass, rows, columns)
+_PASS_CHOICES: dict = {}
+
 
 def _orthonormal_coordinates(W, d, tol, absolute=False):
     """(k, r) ``T`` with ``Tᵀ W T = I`` for a PSD Gram ``W`` (k × k) of columns of norms
@@ -409,7 +412,6 @@ class Subspace:
         """With weighted blocks: every dense float64 C-contiguous block in one
         :class:`solvers.block_passes.Blocks` (one pass per product), the others apart."""
         self._fused = None
-        self._choices = {}
         if self.psi is None:
             return
         idx = [j for j, b in enumerate(self.stored)
@@ -423,12 +425,17 @@ class Subspace:
     def _pass(self, kind, m, f):
         """``f(parallel)``: serial below :data:`solvers.local_step.PARALLEL_MIN` rows, else the
         variant a :class:`~solvers.local_step.PassChoice` measures faster (both give the same
-        bits)."""
+        bits). The choices are kept per (pass, rows, columns) across subspaces: a new handle
+        set of the same domain starts from what the last one measured instead of timing both
+        variants again (two calls of each, a parallel one waiting for a busy core)."""
         if self.n < PASS_PARALLEL_MIN:
             return f(False)
-        c = self._choices.get((kind, m))
+        key = (kind, self.n, m)
+        c = _PASS_CHOICES.get(key)
         if c is None:
-            c = self._choices[(kind, m)] = PassChoice()
+            if len(_PASS_CHOICES) > 256:   # many domains in one process: forget old ones
+                _PASS_CHOICES.clear()
+            c = _PASS_CHOICES[key] = PassChoice()
         return c.run(lambda: f(False), lambda: f(True))
 
     #: index of the block that :meth:`extend` grows (``None``: not extended yet)
@@ -464,9 +471,7 @@ class Subspace:
             new.offsets = np.append(self.offsets, k + m)
         new._grown = len(new.stored) - 1
         new.k = k + m
-        choices = self._choices
         new._setup_passes()
-        new._choices = choices   # the same passes, a few columns more: keep what was measured
         G = np.empty((k + m, k + m))
         W = np.empty((k + m, k + m))
         G[:k, :k], W[:k, :k] = self.G, self.W
