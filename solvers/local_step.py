@@ -68,11 +68,13 @@ class PassChoice:
 
     Examples
     --------
+    >>> import time
     >>> c = PassChoice()
-    >>> [c.run(lambda: 1, lambda: 1) for _ in range(6)]
+    >>> slow = lambda: time.sleep(0.02) or 1       # a "parallel" variant that always waits
+    >>> [c.run(lambda: 1, slow) for _ in range(6)]
     [1, 1, 1, 1, 1, 1]
-    >>> min(c.seen), sum(c.seen)      # two calls of each first (one a warm-up), then the faster
-    (2, 6)
+    >>> c.seen                        # two calls of each first (one a warm-up), then the faster
+    [4, 2]
     """
 
     __slots__ = ("seconds", "calls", "seen", "interval", "probe", "best")

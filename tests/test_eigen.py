@@ -320,6 +320,9 @@ def test_residuals_at_their_floor_inside_tol_are_accepted(ico642, monkeypatch):
     info = {}
     lam, Phi = smallest_eigenpairs(A, M, 30, method="bands", info=info)
     assert info["residual_floor"] <= 1e-10 and info["max_residual"] <= 1e-10
-    ref = eigsh(A, k=30, M=M, sigma=-1e-3, which="LM")[0]
-    assert np.allclose(lam, np.sort(ref), atol=1e-8)
+    # dense reference: ARPACK's shift-invert from a random start sometimes missed one copy of
+    # the 5-fold eigenvalue at 28.67 that the 30th cuts through (1 run in 3 or so)
+    import scipy.linalg as sla
+    ref = sla.eigh(A.toarray(), M.toarray(), eigvals_only=True, subset_by_index=[0, 29])
+    assert np.allclose(lam, ref, atol=1e-8)
     assert np.abs(Phi.T @ (M @ Phi) - np.eye(30)).max() <= 1e-10
