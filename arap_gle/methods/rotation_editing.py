@@ -658,6 +658,9 @@ def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
     if rot_h.any():
         hr = h[rot_h]
         W[hr] = _log_rotations(Rg, R0)[lab[rot_h]]
+        # a component whose handles have no rotation (point handles only) gets ω = 0, as GLE
+        # gives it: held at 0 (else A_ff is singular there)
+        hr = np.r_[hr, dom.free_vertices(hr)]
         free, fac, AfH = linear.free_factor(dom, hr)
         if free.size:
             W[free] = fac(-(AfH @ W[hr]))
