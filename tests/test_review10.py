@@ -29,3 +29,19 @@ def test_rotation_elimination_with_a_component_of_point_handles_only(monkeypatch
     assert elim.info["gle_solver"] == "elimination"
     assert np.abs(gle.U - elim.U).max() <= 1e-12 * m.bbox_diagonal
     assert np.abs(gle.info["log_rotations"] - elim.info["log_rotations"]).max() <= 1e-12
+
+
+def test_run_without_keep_going_on_a_dynamics_scene_does_not_offer_keep_going(tmp_path, monkeypatch, capsys):
+    """A failed time step of a [dynamics] scene run without --keep-going: the CLI said the
+    later frames were not solved because "--keep-going solves them from the failed frame's
+    best iterate", but --keep-going stops at a failed time step all the same."""
+    from arap_gle.cli import main as cli_main
+    from conftest import SCENES, diverge_solves
+
+    diverge_solves(monkeypatch, lambda k: k == 2)
+    out = tmp_path / "o"
+    assert cli_main(["run", str(SCENES / "bar_gravity.toml"), "--frames", "4", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "frames 3..4 were not solved" in err
+    assert "--keep-going solves them" not in err
+    assert "a dynamics scene's later time steps would integrate from the failed step" in err

@@ -64,8 +64,10 @@ def main(args) -> int:
         print(f"arap-gle: error: frame {k + 1}/{n} (t = {f['t']:.4g}) failed ({f['stop']}: "
               f"{f['reason']}); it was not written", file=sys.stderr)
     if run.failed and len(frames) < n:
+        # a dynamics scene stops at a failed time step with or without --keep-going
+        dynamic = run.scene.dynamics is not None or "dynamics" in (run.report["method"]["parameters"] or {})
         why = ("a dynamics scene's later time steps would integrate from the failed step"
-               if run.report.get("stopped_at_failed_step") or args.keep_going else
+               if run.report.get("stopped_at_failed_step") or args.keep_going or dynamic else
                "--keep-going solves them from the failed frame's best iterate")
         print(f"arap-gle: error: frames {len(frames) + 1}..{n} were not solved ({why})",
               file=sys.stderr)
