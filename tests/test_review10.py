@@ -45,3 +45,20 @@ def test_run_without_keep_going_on_a_dynamics_scene_does_not_offer_keep_going(tm
     assert "frames 3..4 were not solved" in err
     assert "--keep-going solves them" not in err
     assert "a dynamics scene's later time steps would integrate from the failed step" in err
+
+
+def test_viewer_session_says_the_default_kernel_asked_on_an_roi(tmp_path):
+    """method_on_roi now fills the gle method's default kernel (the exact bi-Laplacian) as
+    "bilaplacian_mesh" on an ROI; the session, which keeps saying what was asked, said
+    "bilaplacian_mesh" for a table naming no kernel (and "bilaplacian" when it was named)."""
+    from pathlib import Path
+
+    from arap_gle.viewer.session import Session
+    src = (Path(__file__).parent.parent / "scenes" / "butterfly_roi.toml").read_text()
+    p = tmp_path / "s.toml"
+    p.write_text(src.replace('kernel = { type = "spectral", r = 20, penalty = "bilaplacian" }\n', ""))
+    s = Session(p)
+    assert s.solver.params["kernel"]["penalty"] == "bilaplacian_mesh"      # what ran
+    assert s.params["kernel"] == {"type": "exact", "penalty": "bilaplacian"}  # what was asked
+    named = Session(p, method={"name": "gle", "kernel": {"type": "exact", "penalty": "bilaplacian"}})
+    assert named.params["kernel"] == s.params["kernel"]

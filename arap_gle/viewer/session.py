@@ -102,6 +102,10 @@ def _as_given(resolved: dict, table: dict) -> dict:
     (:func:`arap_gle.scene.roi.method_on_roi`), and the session keeps saying what was asked."""
     out = dict(resolved)
     given, ran = table.get("kernel"), resolved.get("kernel")
+    if given is None:  # the method's default kernel, which method_on_roi fills on an ROI too
+        from ..methods import registry
+        spec = registry.METHODS.get(table.get("name"))
+        given = None if spec is None else spec.defaults.get("kernel")
     if isinstance(given, dict) and isinstance(ran, dict) and given.get("penalty") != ran.get("penalty"):
         out["kernel"] = {**ran, "penalty": given.get("penalty")}
     return out
