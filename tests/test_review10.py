@@ -62,3 +62,22 @@ def test_viewer_session_says_the_default_kernel_asked_on_an_roi(tmp_path):
     assert s.params["kernel"] == {"type": "exact", "penalty": "bilaplacian"}  # what was asked
     named = Session(p, method={"name": "gle", "kernel": {"type": "exact", "penalty": "bilaplacian"}})
     assert named.params["kernel"] == s.params["kernel"]
+
+
+def test_out_of_plane_gravity_on_an_n_x_2_mesh_is_refused():
+    """A mesh given as n x 2 returns n x 2 results (mesh.output): a time step under gravity
+    along z moved the plate out of its plane (z spread 0.5) and handed back its x, y only,
+    as if nothing had happened off the plane. Static edits refuse off-plane targets; a time
+    step now refuses off-plane forces, on the exact and the subspace paths."""
+    import pytest
+
+    from meshdata import plate, plate_bend
+    m = plate()
+    H, C = plate_bend(m, 0.5)
+    for run in (lambda d: ag.arap(m, H, C, dynamics=d),
+                lambda d: ag.Editor(m, ag.SpectralKernel(m, 20, progress=False), dynamics=d)
+                .solve(H, C, iterations=20, tol=1e-7)):
+        with pytest.raises(ValueError, match="planar mesh .* out of its plane"):
+            run(ag.Dynamics(0.05, gravity=[0, 0, -9.8], stiffness=40.0))
+        res = run(ag.Dynamics(0.05, gravity=[0, -9.8, 0], stiffness=40.0))   # in-plane: as before
+        assert res.U.shape == (m.n, 2) and res.stop == "energy"

@@ -207,6 +207,12 @@ def dynamics_run(mesh, E, H, C, x0, d: Dynamics, iterations, tol, accelerate, ex
     m = d.masses(mesh)
     ut = d.predicted(mesh)
     f = d.forces(mesh)
+    if getattr(mesh, "input_dim", 3) == 2 and np.any(f[:, 2]):
+        # its results are n x 2 (mesh.output): the z motion would be dropped, as the
+        # static edits refuse targets off the plane (check_handles)
+        raise ValueError(f"{mesh.name} is a planar mesh (n x 2 vertices): the dynamics' forces "
+                         "have z components (gravity or f_ext), which would move it out of its "
+                         "plane; give in-plane forces, or the vertices as n x 3 with z = 0")
     k, c = d.stiffness, E.c
     extra = beta * (m[:, None] * ut) + f / k
     local = E.local
