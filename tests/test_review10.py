@@ -81,3 +81,15 @@ def test_out_of_plane_gravity_on_an_n_x_2_mesh_is_refused():
             run(ag.Dynamics(0.05, gravity=[0, 0, -9.8], stiffness=40.0))
         res = run(ag.Dynamics(0.05, gravity=[0, -9.8, 0], stiffness=40.0))   # in-plane: as before
         assert res.U.shape == (m.n, 2) and res.stop == "energy"
+
+
+def test_set_handles_takes_the_targets_of_an_n_x_2_mesh():
+    """``Editor.set_handles(H, targets=C)`` with the (l, 2) targets every other call of a
+    planar mesh takes raised a numpy broadcast error ((l, 2) against (l, 3))."""
+    from meshdata import plate, plate_bend
+    m = plate()
+    H, C = plate_bend(m, 0.5)
+    ed = ag.Editor(m, ag.SpectralKernel(m, 20, progress=False))
+    res = ed.solve(H, C, iterations=20, tol=1e-7)
+    assert ed.set_handles(H, targets=C) is ed.global_step      # the prepared handle set
+    assert res.U.shape == (m.n, 2)

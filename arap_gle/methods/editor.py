@@ -384,7 +384,10 @@ class Editor:
         self.last_editor = self
         rest = None
         if targets is not None and self.step == "subspace" and self.fixed_groups == "boundary":
-            rest = at_rest(self.mesh.V, H, targets, self.mesh.bbox_diagonal)
+            T = np.asarray(targets, dtype=np.float64)
+            if getattr(self.mesh, "input_dim", 3) == 2 and T.ndim == 2 and T.shape[1] == 2:
+                T = np.hstack([T, np.zeros((T.shape[0], 1))])  # a mesh given as n x 2, as solve's
+            rest = at_rest(self.mesh.V, H, T, self.mesh.bbox_diagonal)
         key = (H.tobytes(), w.tobytes(), None if rest is None else rest.tobytes())
         if key == self._key:
             return self._problem
