@@ -231,6 +231,19 @@ class GLEProblem:
         cheaper = self.l < (self.kernel.n if rank is None else rank)
         if KH is None and cheaper and self._solves >= 2 and self.kernel.n * self.l * 8 <= self.column_budget:
             KH = self._KH = np.ascontiguousarray(self.kernel.columns(self.H))
+        return self._field(a, b, KH)
+
+    def field(self, a, b) -> np.ndarray:
+        """The GLE field ``K[:, H] a + N b`` of coefficients ``(a, b)`` (:meth:`coefficients`)
+        on the kernel's own ids, through ``kernel.apply`` (no kernel columns kept, whatever
+        the number of solves so far); components with no handle get 0 exactly, as in
+        :meth:`solve_local`."""
+        f = self._field(a, b, None)
+        if self.rest.size:
+            f[self.rest] = 0.0
+        return f
+
+    def _field(self, a, b, KH):
         with single_threaded_blas():
             if KH is None and self.k0 and not self._reduced:
                 return self.kernel.apply_field(self.H, a, b)  # basis kernels: one pass

@@ -45,7 +45,9 @@ SLAB = 4096
 # 2-4x slower, docs/subspace_regions.md, "Scale" (session 10)).
 @numba.njit(fastmath=True, cache=True)
 def _t_rows(E, Y, lo, hi, outT):
-    # outT[q, j] += E[i, j] · Y[i, q], contiguous in j
+    # outT[q, j] += E[i, j] · Y[i, q], contiguous in j. The twin of solvers/dense.py's, kept
+    # here on purpose: numba's disk cache of the passes below that inline it is invalidated by
+    # this file's changes only, not by a change of a kernel imported from another file
     k = E.shape[1]
     m = Y.shape[1]
     for i in range(lo, hi):

@@ -101,6 +101,21 @@ def _stiffness_mass(A, mass, X) -> np.ndarray:
     return Y
 
 
+def _wide_grams(wide, cross, G, W, e):
+    """Write the Gram rows of blocks nonzero on most rows into ``G`` and ``W`` (k, k):
+    ``wide`` lists ``(a, b, Y)`` with ``Y = [A B_j | M B_j]`` for the columns ``a:b``, and
+    ``cross(Y)`` gives the first ``e`` rows of ``Bᵀ Y``: one product for all of them."""
+    m = [b - a for a, b, _ in wide]
+    R = cross(np.hstack([Yj[:, :mj] for (_, _, Yj), mj in zip(wide, m)]
+                        + [Yj[:, mj:] for (_, _, Yj), mj in zip(wide, m)]))
+    c, total = 0, sum(m)
+    for (a, b, _), mj in zip(wide, m):
+        s, t = R[:e, c:c + mj], R[:e, total + c:total + c + mj]
+        G[:e, a:b], W[:e, a:b] = s, t
+        G[a:b, :e], W[a:b, :e] = s.T, t.T
+        c += mj
+
+
 def gram_cross(F, Y):
     """``Fᵀ Y`` in float64 for a block ``F`` (n × k, float64 or float32) and a wide float64
     ``Y``: slabs of :data:`GRAM_SLAB` rows, each a one-thread BLAS product (a float32 slab
@@ -277,16 +292,7 @@ class Subspace:
                 G[:e, a:b], W[:e, a:b] = R[:, :b - a], R[:, b - a:]
                 G[a:b, :e], W[a:b, :e] = R[:, :b - a].T, R[:, b - a:].T
             if wide:
-                m = [b - a for a, b, _ in wide]
-                Y = np.hstack([Yj[:, :mj] for (_, _, Yj), mj in zip(wide, m)]
-                              + [Yj[:, mj:] for (_, _, Yj), mj in zip(wide, m)])
-                R = gram_cross(P, Y)
-                c = 0
-                for (a, b, _), mj in zip(wide, m):
-                    s, t = R[:, c:c + mj], R[:, sum(m) + c:sum(m) + c + mj]
-                    G[:e, a:b], W[:e, a:b] = s, t
-                    G[a:b, :e], W[a:b, :e] = s.T, t.T
-                    c += mj
+                _wide_grams(wide, lambda Y: gram_cross(P, Y), G, W, e)
             first = q
         if self.weighted and self.weighted <= first < len(self.stored) and not any(
                 j >= first for j in stiffness) and not any(j >= first for _, j in mass_known):
@@ -400,16 +406,7 @@ class Subspace:
                 G[a:b, :e], W[a:b, :e] = R[:, :b - a].T, R[:, b - a:].T
             j += 1
         if wide:
-            m = [b - a for a, b, _ in wide]
-            Y = np.hstack([Yj[:, :mj] for (_, _, Yj), mj in zip(wide, m)]
-                          + [Yj[:, mj:] for (_, _, Yj), mj in zip(wide, m)])
-            R = self._all_cross(Y)
-            c = 0
-            for (a, b, _), mj in zip(wide, m):
-                s, t = R[:, c:c + mj], R[:, sum(m) + c:sum(m) + c + mj]
-                G[:e, a:b], W[:e, a:b] = s, t
-                G[a:b, :e], W[a:b, :e] = s.T, t.T
-                c += mj
+            _wide_grams(wide, self._all_cross, G, W, e)
         return j
 
     def _setup_passes(self):

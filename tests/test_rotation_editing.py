@@ -457,3 +457,21 @@ def test_elimination_is_chosen_by_the_handle_count_and_only_where_it_is_gle():
     with pytest.warns(RuntimeWarning, match="least squares"):  # 30 functions, > 1000 handles
         assert ag.rotation_editing(m, H, C, kernel=K).info["gle_solver"] != "elimination"
     assert ag.rotation_editing(m, H, C, gamma=0.1).info["gle_solver"] != "elimination"
+
+
+@pytest.mark.parametrize("eliminate", [False, True])
+def test_the_warnings_point_at_the_caller(bar, eliminate, monkeypatch):
+    """A half turn's (and the antipodal groups') warnings name the line that called
+    rotation_editing, on both routes (the frames between differ)."""
+    import warnings
+
+    import arap_gle.methods.linear as linear
+
+    monkeypatch.setattr(linear, "ELIMINATION_HANDLES", 0 if eliminate else 10 ** 9)
+    H, C, _ = _twist(bar, 180)
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        res = rotation_editing(bar, H, C)
+    assert res.info["gle_solver"] == ("elimination" if eliminate else "lu")
+    half = [w for w in got if "half a turn" in str(w.message)]
+    assert half and all(w.filename == __file__ for w in half), [(w.filename, str(w.message)[:40]) for w in got]

@@ -84,7 +84,7 @@ from .runs import LoopRun
 from ..mesh.poisson import poisson_solver
 from ..result import EditResult
 
-__all__ = ["Editor", "EditRun", "GlobalStep", "CorrectionStep", "Elimination", "STEPS",
+__all__ = ["Editor", "EditRun", "GlobalStep", "CorrectionStep", "Elimination", "EnrichTrigger", "STEPS",
            "resolve_step"]
 
 #: the editor's global steps (module docstring); ``"auto"`` picks one for the kernel
@@ -488,7 +488,7 @@ class Editor:
             if self.step == "subspace":
                 from .subspace_dynamics import subspace_dynamics_run
                 return subspace_dynamics_run(self, handles, targets, int(iterations), tol,
-                                             self.init if init is None else init, gap=ENRICH_GAP)
+                                             self.init if init is None else init, trigger=EnrichTrigger)
             return arap_run(self.mesh, handles, targets, self.smooth or self.energy_name, int(iterations),
                             tol, self.init if init is None else init, self.accelerate,
                             dynamics=self.dynamics, smooth_weight=self.smooth_weight)
@@ -654,6 +654,49 @@ class CorrectionStep:
         return u + prob.solve_local(C - u[H])
 
 
+class EnrichTrigger:
+    """When a subspace run enriches its span (``Editor(enrich=, enrich_tol=)``,
+    :meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`): a round is due once the run's
+    relative energy change falls to ``max(enrich_tol, ENRICH_ADAPT × the last round's
+    shortfall)``, at most ``editor.enrich`` rounds per handle set, and none once a round's
+    shortfall (:attr:`SubspaceStep.gap`) is at most :data:`ENRICH_GAP` of the energy. Shared
+    by static runs and time steps (:mod:`~arap_gle.methods.subspace_dynamics`).
+
+    Use: :meth:`observe` as the loop's callback, :meth:`take` before a global step (True:
+    enrich now), :meth:`done` after the round, :meth:`restart` for new targets."""
+
+    def __init__(self, editor, step, c):
+        self.editor, self.step, self.c = editor, step, float(c)
+        self.restart()
+
+    @staticmethod
+    def applies(editor, step, tol) -> bool:
+        """Runs to a tolerance only (``tol = 0`` runs the method's plain iterations, a fixed
+        path), a step that can enrich, and not a kernel whose functions come with the
+        handles (its edit stays in their supports)."""
+        return bool(editor.enrich and float(tol) > 0 and getattr(step, "enrich", None) is not None
+                    and not getattr(editor.local_kernel, "has_local_basis", False))
+
+    def restart(self):
+        self.due, self.seen, self.enough, self.frac = False, None, False, 0.0
+
+    def observe(self, k, x, e):
+        prev, self.seen = self.seen, e
+        thr = max(self.editor.enrich_tol, ENRICH_ADAPT * self.frac)
+        self.due = (prev is not None and self.step.rounds < self.editor.enrich and not self.enough
+                    and abs(prev - e) <= thr * max(abs(prev), 1e-300))
+
+    def take(self) -> bool:
+        due, self.due = self.due, False
+        return due
+
+    def done(self):
+        # the span is good enough once a full-space step would gain less than ENRICH_GAP of
+        # the energy for the stalled iterate's rotations
+        self.frac = self.c * self.step.gap / max(abs(self.seen), 1e-300)
+        self.enough = self.frac <= ENRICH_GAP
+
+
 class Elimination:
     """The exact gradient kernel's hard-constrained global step by eliminating the handles:
     ``A_ff U_f = b_f − A_fH C``, ``U_H = C`` (``f``: the domain's vertices that are not
@@ -737,43 +780,26 @@ class EditRun(LoopRun):
         # tolerance only: tol = 0 runs the method's plain iterations, a fixed path; not for
         # a kernel whose functions come with the handles, whose edit stays in their supports)
         callback = None
-        if (ed.step == "subspace" and ed.enrich and float(tol) > 0
-                and getattr(prob, "enrich", None) is not None
-                and not getattr(ed.local_kernel, "has_local_basis", False)):
-            due, seen = [False], [None]
+        if ed.step == "subspace" and EnrichTrigger.applies(ed, prob, tol):
+            trig = EnrichTrigger(ed, prob, E.c)
             inner = global_
-
-            enough = [False]
-            frac = [0.0]  # the last round's shortfall, of the energy
 
             def advance(X):
                 return E.rhs(E.local(X)[0])
 
             def global_(aux):
-                if due[0]:
-                    due[0] = False
+                if trig.take():
                     R, _, U = aux
                     prob.enrich(E.rhs(R), U, advance=advance, steps=ENRICH_STEPS)
                     if ENRICH_FORGET:
                         loop.forget()
-                    # the span is good enough once a full-space step would gain less than
-                    # ENRICH_GAP of the energy for the stalled iterate's rotations
-                    frac[0] = E.c * prob.gap / max(abs(seen[0]), 1e-300)
-                    enough[0] = frac[0] <= ENRICH_GAP
+                    trig.done()
                 return inner(aux)
 
-            def callback(k, x, e):
-                prev, seen[0] = seen[0], e
-                thr = max(ed.enrich_tol, ENRICH_ADAPT * frac[0])
-                due[0] = (prev is not None and prob.rounds < ed.enrich and not enough[0]
-                          and abs(prev - e) <= thr * max(abs(prev), 1e-300))
-
-            def enrich_restart():
-                # new targets (retarget): the old targets' "span good enough" and stall
-                # history say nothing about the new ones
-                due[0], seen[0], enough[0], frac[0] = False, None, False, 0.0
-
-            self._enrich_restart = enrich_restart
+            callback = trig.observe
+            # new targets (retarget): the old targets' "span good enough" and stall history
+            # say nothing about the new ones
+            self._enrich_restart = trig.restart
 
         def local(U):
             R, S = E.local(U)

@@ -232,7 +232,7 @@ def _reference(Rg, use_identity):
         warnings.warn(f"handle groups {tied.tolist()} are half a turn from group 0 (antipodal-"
                       "orthogonal quaternions: no sign alignment exists); their quaternion sign is "
                       "kept as given and the reference rotation is the resulting mean",
-                      RuntimeWarning, stacklevel=5)
+                      RuntimeWarning, stacklevel=4)
     q = np.where(dots[:, None] < 0, -q, q)
     m = q.sum(axis=0)
     if np.linalg.norm(m) < 1e-12:
@@ -240,15 +240,16 @@ def _reference(Rg, use_identity):
     return Rotation.from_quat(m / np.linalg.norm(m)).as_matrix()
 
 
-def _log_rotations(Rg, reference):
-    """(g, 3) ``ω_g = log(R₀ᵀ R_g)``; a half turn's direction is ambiguous (a warning)."""
+def _log_rotations(Rg, reference, stacklevel=6):
+    """(g, 3) ``ω_g = log(R₀ᵀ R_g)``; a half turn's direction is ambiguous (a warning at the
+    caller of :func:`rotation_editing`: ``stacklevel`` counts the frames from here)."""
     W = Rotation.from_matrix(reference.T @ Rg).as_rotvec()
     half = np.flatnonzero(np.linalg.norm(W, axis=1) > np.pi - 1e-9)
     if half.size:
         warnings.warn(f"handle groups {half.tolist()} are turned by half a turn from the reference "
                       "rotation: the direction of the turn cannot be told from positions; taking "
                       f"rotation vectors {W[half].round(6).tolist()} (pass rotations= to choose)",
-                      RuntimeWarning, stacklevel=6)
+                      RuntimeWarning, stacklevel=stacklevel)
     return W
 
 
@@ -300,17 +301,7 @@ def gle_field(prob, D):
     products with it, and the Poisson solve is the edit's only solve."""
     if prob.solver != "lu" or getattr(prob, "edits", 0) >= 1:
         return prob.solve_local(D)
-    a, b = prob.coefficients(D)
-    if prob.k0 and not prob._reduced:
-        return prob.kernel.apply_field(prob.H, a, b)
-    # the system's null space is the handled components' (GLEProblem's N), and a component
-    # with no handle gets 0 exactly, as GLEProblem.solve_local gives
-    f = prob.kernel.apply(prob.H, a)
-    if prob.k0:
-        f += prob.N @ b
-    if prob.rest.size:
-        f[prob.rest] = 0.0
-    return f
+    return prob.field(*prob.coefficients(D))
 
 
 @numba.njit(cache=True, inline="always")
@@ -541,38 +532,8 @@ def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, ga
         ok = np.ones(k, bool)
     R0 = _reference(Rg[ok], roi is not None)
     rot_h = ok[lab]
-    n = mesh.n
-    prob = None
-    elim = _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma)
-    if elim is not None:
-        W, x, prob = elim
-    elif rot_h.any():
-        W, prob = propagate_rotations(kernel, H[rot_h], Rg, lab[rot_h], R0)
-    else:
-        W = np.zeros((n, 3))
-    if elim is not None:
-        pass
-    elif roi is None:
-        b = rotated_gradient_rhs(mesh, R0, W)
-        ps = poisson_solver(mesh)
-        u = _fix_translation(mesh, ps.solve(ps.project_rhs(b), project=True), H, C)
-        h = H
-    else:
-        faces = np.flatnonzero(roi.mask[elements(mesh)].any(axis=1))
-        dom = roi.domain
-        b = rotated_gradient_rhs(mesh, R0, W, faces)[roi.vertices] - dom.fixed_values
-        ps = poisson_solver(dom)
-        u = ps.solve(ps.project_rhs(b), project=True)
-        h = roi.to_local(H)
-        if dom.null_space.shape[1]:
-            u += dom.null_space @ (dom.null_space.T @ (dom.mass[:, None] * dom.V))
-    if elim is None:
-        rot_prob = prob
-        if prob is None or gamma != 0.0 or not rot_h.all():
-            prob = gle_problem(kernel, H, gamma)
-        x = u + gle_field(prob, C - u[h])
-        for pr in {id(p): p for p in (rot_prob, prob) if p is not None}.values():
-            pr.edits = getattr(pr, "edits", 0) + 1
+    route = _eliminated if _eliminates(mesh, kernel, roi, H, gamma) else _gle_route
+    W, x, prob = route(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma)
     U = x if roi is None else roi.expand(x)
     # a component no handle reaches (and unreferenced vertices) stays at rest bit for bit, as
     # in every method; its rotations are the identity (R₀ exp(ω) = I)
@@ -626,38 +587,77 @@ def _rotation_editing(mesh, handles, targets, kernel, roi, groups, rotations, ga
                             stop="direct", residuals=[res], info=_info())
 
 
+def _poisson_rhs(mesh, roi, R0, W):
+    """The right-hand side of the Poisson step for the rotations ``R₀ exp(ω)`` (``W`` (n, 3)
+    ``ω``): on an ROI its domain's rows, the fixed vertices' part moved to the right."""
+    if roi is None:
+        return rotated_gradient_rhs(mesh, R0, W)
+    faces = np.flatnonzero(roi.mask[elements(mesh)].any(axis=1))
+    return rotated_gradient_rhs(mesh, R0, W, faces)[roi.vertices] - roi.domain.fixed_values
+
+
+def _gle_route(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
+    """``(ω (n, 3), x, problem)``: the rotations' GLE, the Poisson solve and its GLE
+    correction (module docstring; ``x`` on the domain's rows)."""
+    prob = None
+    if rot_h.any():
+        W, prob = propagate_rotations(kernel, H[rot_h], Rg, lab[rot_h], R0)
+    else:
+        W = np.zeros((mesh.n, 3))
+    b = _poisson_rhs(mesh, roi, R0, W)
+    if roi is None:
+        ps = poisson_solver(mesh)
+        u = _fix_translation(mesh, ps.solve(ps.project_rhs(b), project=True), H, C)
+        h = H
+    else:
+        dom = roi.domain
+        ps = poisson_solver(dom)
+        u = ps.solve(ps.project_rhs(b), project=True)
+        h = roi.to_local(H)
+        if dom.null_space.shape[1]:
+            u += dom.null_space @ (dom.null_space.T @ (dom.mass[:, None] * dom.V))
+    rot_prob = prob
+    if prob is None or gamma != 0.0 or not rot_h.all():
+        prob = gle_problem(kernel, H, gamma)
+    x = u + gle_field(prob, C - u[h])
+    for pr in {id(p): p for p in (rot_prob, prob) if p is not None}.values():
+        pr.edits = getattr(pr, "edits", 0) + 1
+    return W, x, prob
+
+
 class _Eliminated:
     """What an eliminated edit used (``info["gle_solver"]`` reads ``solver``)."""
 
     solver = "elimination"
 
 
-def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
-    """``(ω (n, 3), x, marker)`` of an edit whose GLE steps are Dirichlet problems, or None.
+def _eliminates(mesh, kernel, roi, H, gamma) -> bool:
+    """Whether the edit takes :func:`_eliminated`: the exact gradient kernel (on the mesh or
+    an ROI), hard handles, from :data:`~arap_gle.methods.linear.ELIMINATION_HANDLES` handles
+    or when the dense GLE system would not fit the memory budget, and every component (of the
+    ROI: every one touching no fixed vertex) with a handle (where both are the same problem)."""
+    local = getattr(kernel, "local", kernel) if roi is not None else kernel
+    if not (getattr(local, "gradient_inverse", False) and gamma == 0.0 and linear.eliminates(H.size)):
+        return False
+    dom = mesh if roi is None else roi.domain
+    return not dom.free_vertices(H if roi is None else roi.to_local(H)).size
 
-    With the exact gradient kernel (on the mesh or an ROI) and hard handles, GLE's
+
+def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
+    """``(ω (n, 3), x, marker)`` of an edit whose GLE steps are Dirichlet problems
+    (:func:`_eliminates`). With the exact gradient kernel and hard handles GLE's
     interpolation is the minimiser of the Dirichlet energy with the handle rows held
     (NOTES.md §4; what :class:`~arap_gle.methods.editor.Elimination` uses): the rotations'
     field is ``ω_f = −A_ff⁻¹ A_fH ω_H`` and the corrected Poisson solve
     ``x_f = A_ff⁻¹ (b_f − A_fH C)``, ``x_H = C``, through one factorisation of ``A_ff`` per
     handle set (kept on the domain with classic ARAP's, :func:`~arap_gle.methods.linear.free_factor`),
-    no ``K[H, H]``. Taken from :data:`~arap_gle.methods.linear.ELIMINATION_HANDLES` handles, or when the dense GLE
-    system would not fit the memory budget, and only where the two are the same problem:
-    every component (of the ROI: every one touching no fixed vertex) has a handle."""
-
-    local = getattr(kernel, "local", kernel) if roi is not None else kernel
-    if not (getattr(local, "gradient_inverse", False) and gamma == 0.0):
-        return None
-    if not linear.eliminates(H.size):
-        return None
+    no ``K[H, H]``."""
     dom = mesh if roi is None else roi.domain
     h = H if roi is None else roi.to_local(H)
-    if dom.free_vertices(h).size:
-        return None
     W = np.zeros((dom.n, 3))
     if rot_h.any():
         hr = h[rot_h]
-        W[hr] = _log_rotations(Rg, R0)[lab[rot_h]]
+        W[hr] = _log_rotations(Rg, R0, stacklevel=5)[lab[rot_h]]
         # a component whose handles have no rotation (point handles only) gets ω = 0, as GLE
         # gives it: held at 0 (else A_ff is singular there)
         hr = np.r_[hr, dom.free_vertices(hr)]
@@ -665,11 +665,7 @@ def _eliminated(mesh, kernel, roi, H, C, lab, Rg, rot_h, R0, gamma):
         if free.size:
             W[free] = fac(-(AfH @ W[hr]))
     Wn = W if roi is None else roi.expand(W, base=0)
-    if roi is None:
-        b = rotated_gradient_rhs(mesh, R0, Wn)
-    else:
-        faces = np.flatnonzero(roi.mask[elements(mesh)].any(axis=1))
-        b = rotated_gradient_rhs(mesh, R0, Wn, faces)[roi.vertices] - dom.fixed_values
+    b = _poisson_rhs(mesh, roi, R0, Wn)
     x = np.empty((dom.n, 3))
     x[h] = C
     free, fac, AfH = linear.free_factor(dom, h)

@@ -56,13 +56,13 @@ def time_step_problem(step, beta, masses):
     return Q
 
 
-def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None, gap=1e-3) -> LoopRun:
+def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None, trigger=None) -> LoopRun:
     """One time step of ``editor.dynamics`` with the editor's subspace global step (module
     docstring of :mod:`arap_gle.methods.dynamics`): the editor's :class:`~arap_gle.methods.subspace.SubspaceStep` of the handle
     set (made once, :meth:`~arap_gle.methods.editor.Editor.set_handles`) with the inertia in
     its small system (:func:`time_step_problem`); hard handles. Components without a handle
-    stay where they are (held, as in the exact step). ``gap``: the enrichment's stop
-    (:data:`~arap_gle.methods.editor.ENRICH_GAP`, passed by the editor)."""
+    stay where they are (held, as in the exact step). ``trigger``: the enrichment's schedule
+    (:class:`~arap_gle.methods.editor.EnrichTrigger`, passed by the editor; None: none)."""
     ed, d = editor, editor.dynamics
     mesh = ed.mesh
     H, C = check_handles(mesh, handles, targets)
@@ -93,39 +93,33 @@ def subspace_dynamics_run(editor, handles, targets, iterations, tol, init=None, 
         x[rest] = start[rest]
         return x
 
-    global_step, callback = _enriching(ed, step, E, beta, masses, tol, global_step, gap)
+    global_step, callback = _enriching(ed, step, E, beta, masses, tol, global_step, trigger)
     return dynamics_run(mesh, E, H, C, x0, d, iterations, tol, ed.accelerate, output_expand(mesh),
                         global_step=global_step, callback=callback)
 
 
-def _enriching(ed, step, E, beta, masses, tol, global_step, gap):
-    """``global_step`` with the editor's enrichment (``Editor(enrich=, enrich_tol=)``, as its
-    static runs: :meth:`~arap_gle.methods.subspace.SubspaceStep.enrich`) for a time step:
-    when the step's objective stalls to ``enrich_tol``, the full-space direction of its
-    residual ``b' − (A + βM) U`` joins the span before the next global step (passed to
-    ``enrich`` as ``b = b' − βMU``; ``A⁺`` instead of ``(A + βM)⁻¹`` makes it a preconditioned
-    descent direction, and its gap an upper bound of the time step's, so the rounds stop no
-    earlier than the static rule would). The handle set's subspace keeps what it gained for
-    the later time steps, as a static run's does for later frames."""
-    if not (ed.enrich and float(tol) > 0 and getattr(step, "enrich", None) is not None
-            and not getattr(ed.local_kernel, "has_local_basis", False)):
+def _enriching(ed, step, E, beta, masses, tol, global_step, trigger):
+    """``global_step`` with the editor's enrichment (``Editor(enrich=, enrich_tol=)``, the
+    schedule of its static runs, ``trigger``) for a time step: when the step's objective
+    stalls, the full-space direction of its residual ``b' − (A + βM) U`` joins the span before
+    the next global step (passed to ``enrich`` as ``b = b' − βMU``; ``A⁺`` instead of
+    ``(A + βM)⁻¹`` makes it a preconditioned descent direction, and its gap an upper bound of
+    the time step's, so the rounds stop no earlier than the static rule would). One
+    full-space step per round (a second one would need the inertia in its right-hand side).
+    The handle set's subspace keeps what it gained for the later time steps, as a static
+    run's does for later frames."""
+    if trigger is None or not trigger.applies(ed, step, tol):
         return global_step, None
-    due, seen, enough = [False], [None], [False]
+    trig = trigger(ed, step, E.c)
     m = np.asarray(masses, dtype=np.float64)[:, None]
 
     def enriched(b, U):
-        if due[0]:
-            due[0] = False
+        if trig.take():
             step.enrich(b - beta * (m * U), U)
-            enough[0] = E.c * step.gap <= gap * max(abs(seen[0]), 1e-300)
+            trig.done()
         return global_step(b, U)
 
-    def callback(k, x, e):
-        prev, seen[0] = seen[0], e
-        due[0] = (prev is not None and step.rounds < ed.enrich and not enough[0]
-                  and abs(prev - e) <= ed.enrich_tol * max(abs(prev), 1e-300))
-
-    return enriched, callback
+    return enriched, trig.observe
 
 
 def _solve_columns(Q, b, D, BtAx0):
